@@ -1,0 +1,78 @@
+"""Helpers shared by the command modules: consoles, list parsing, progress bars."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from pathlib import Path
+
+from rich.console import Console
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                           TimeRemainingColumn)
+
+from uavho.errors import ConfigError
+
+#: Results go to stdout; progress and diagnostics to stderr (STYLE.md rule 7).
+out = Console(highlight=False)
+err = Console(stderr=True, highlight=False)
+
+
+def parse_floats(text: str, option: str, *, allow_duplicates: bool = False) -> list[float]:
+    """Parse a comma-separated list of finite numbers, e.g. ``'20,40,80,120'``."""
+    parts = [p.strip() for p in str(text).split(",")]
+    if not parts or any(p == "" for p in parts):
+        raise ConfigError(f"{option} {text!r} is not allowed: give a comma-separated list of "
+                          "numbers, e.g. 20,40,80,120")
+    vals = []
+    for p in parts:
+        try:
+            v = float(p)
+        except ValueError:
+            raise ConfigError(f"{option}: {p!r} is not a number (give a comma-separated list of "
+                              "numbers)") from None
+        if not math.isfinite(v):
+            raise ConfigError(f"{option}: {p!r} is not allowed: values must be finite")
+        vals.append(v)
+    if not allow_duplicates and len(set(vals)) != len(vals):
+        raise ConfigError(f"{option} {text!r} lists a value twice; give each value once")
+    return vals
+
+
+def parse_point(text: str, option: str) -> tuple[float, float]:
+    vals = parse_floats(text, option, allow_duplicates=True)
+    if len(vals) != 2:
+        raise ConfigError(f"{option} {text!r} is not allowed: give x,y in metres, e.g. 300,500")
+    return vals[0], vals[1]
+
+
+@contextlib.contextmanager
+def progress_bar(description: str, total: float | None = None, extra: str = ""):
+    """A Rich progress bar on stderr, shown only on a terminal. Yields ``update(done, total, info)``."""
+    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TimeElapsedColumn(), TimeRemainingColumn(), TextColumn("{task.fields[info]}")]
+    with Progress(*columns, console=err, disable=not err.is_terminal, transient=False) as prog:
+        task = prog.add_task(description, total=total, info=extra)
+
+        def update(done: float, total_now: float | None = None, info: str | None = None) -> None:
+            kw = {"completed": done}
+            if total_now is not None:
+                kw["total"] = total_now
+            if info is not None:
+                kw["info"] = info
+            prog.update(task, **kw)
+
+        yield update
+
+
+def check_writable_file(path: Path, option: str = "--out") -> Path:
+    """Fail early (before any work) if ``path`` cannot be written."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise ConfigError(f"{option} {str(path)!r} is a directory; give a file name")
+    if not parent.is_dir():
+        raise ConfigError(f"{option} {str(path)!r}: folder {str(parent)!r} does not exist")
+    import os
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(f"{option} {str(path)!r}: folder {str(parent)!r} is not writable")
+    return path

@@ -1,0 +1,66 @@
+"""The ``uavho`` command line: a thin Typer app.
+
+Commands only parse, call the library and render. A :class:`uavho.errors.UavhoError` or a usage
+mistake becomes one line on stderr and a non-zero exit; anything else is a bug and keeps its
+traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import click
+import typer
+
+from uavho.errors import UavhoError
+
+app = typer.Typer(
+    name="uavho",
+    help="Cargo-UAV trajectory planning and cell association over LTE: radio maps, Q-learning, "
+         "baselines and the exact optimum.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", help="Print the version and exit.",
+                                       is_eager=True)) -> None:
+    if version:
+        from uavho import __version__
+        typer.echo(__version__)
+        raise typer.Exit(0)
+
+
+def _register() -> None:
+    """Attach the command modules (one module per command group)."""
+
+
+_register()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI on ``argv`` and return the exit code (never raises for user mistakes)."""
+    command = typer.main.get_command(app)
+    try:
+        rv = command.main(args=argv, prog_name="uavho", standalone_mode=False)
+    except click.exceptions.UsageError as exc:
+        msg = exc.format_message().replace("\n", " ")
+        sys.stderr.write(f"uavho: error: {msg}\n")
+        return 2
+    except UavhoError as exc:
+        sys.stderr.write(f"uavho: error: {exc}\n")
+        return 1
+    except (click.exceptions.Abort, KeyboardInterrupt):
+        sys.stderr.write("uavho: interrupted\n")
+        return 130
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    return rv if isinstance(rv, int) else 0
+
+
+def run() -> None:
+    """Console-script entry point."""
+    sys.exit(main())

@@ -1,0 +1,5 @@
+"""``python -m uavho`` runs the command line."""
+
+from cli.app import run
+
+run()

@@ -1,0 +1,427 @@
+"""Scenario and mission settings: frozen dataclasses, loaded from TOML and validated once.
+
+A scenario (``data/scenarios/*.toml``) holds everything that is *data* about a city and its network:
+the area and grid, the radio settings, the sites and their sectors, the city model, the UAV and
+the default warehouse / drop-off. Every wrong field is reported as one :class:`ConfigError` naming
+the field, the value given and what is allowed (STYLE.md rule 6).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "data" / "scenarios"
+
+#: ITU-R P.1410 built-up parameters (models.md §5.1): alpha (built-up ratio), beta (buildings/km²),
+#: gamma (Rayleigh height scale, m).
+ENVIRONMENTS: dict[str, tuple[float, float, float]] = {
+    "suburban": (0.1, 750.0, 8.0),
+    "urban": (0.3, 500.0, 15.0),
+    "dense-urban": (0.5, 300.0, 20.0),
+    "high-rise": (0.5, 300.0, 50.0),
+}
+
+LOS_MODES = ("geometric", "expected", "sampled")
+
+#: The altitude range of the 3GPP aerial models (SPEC §2): 1.5 m < h <= 300 m.
+ALTITUDE_MIN_M = 1.5
+ALTITUDE_MAX_M = 300.0
+
+
+# --------------------------------------------------------------------------- validation helpers
+
+
+def _number(section: str, key: str, value: Any, lo: float | None = None, hi: float | None = None,
+            lo_open: bool = False, integer: bool = False) -> float | int:
+    """Check that ``value`` is a finite number (an int if ``integer``) within [lo, hi]."""
+    name = f"{section}.{key}" if section else key
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        kind = "an integer" if integer else "a number"
+        raise ConfigError(f"{name} = {value!r} is not allowed: it must be {kind}")
+    if integer and not isinstance(value, int):
+        if not float(value).is_integer():
+            raise ConfigError(f"{name} = {value!r} is not allowed: it must be an integer")
+        value = int(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"{name} = {value!r} is not allowed: it must be finite")
+    bad_lo = lo is not None and (value <= lo if lo_open else value < lo)
+    bad_hi = hi is not None and value > hi
+    if bad_lo or bad_hi:
+        left = "(" if lo_open else "["
+        rng = f"{left}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
+        raise ConfigError(f"{name} = {value!r} is out of range: allowed is {rng}")
+    return value
+
+
+def _table(section: str, raw: Any) -> dict:
+    if not isinstance(raw, dict):
+        raise ConfigError(f"[{section}] must be a table, got {type(raw).__name__}")
+    return raw
+
+
+def _check_keys(section: str, raw: dict, allowed) -> None:
+    unknown = sorted(set(raw) - set(allowed))
+    if unknown:
+        raise ConfigError(
+            f"unknown key {unknown[0]!r} in [{section}]; allowed keys: {', '.join(sorted(allowed))}")
+
+
+def _from_table(cls, section: str, raw: Any, **checks):
+    """Build dataclass ``cls`` from TOML table ``raw``; ``checks`` maps field -> validator."""
+    raw = _table(section, raw)
+    names = [f.name for f in dataclasses.fields(cls)]
+    _check_keys(section, raw, names)
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name in raw:
+            value = raw[f.name]
+            check = checks.get(f.name)
+            kwargs[f.name] = check(section, f.name, value) if check else value
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:  # a missing required key
+        missing = [f.name for f in dataclasses.fields(cls)
+                   if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+                   and f.name not in raw]
+        raise ConfigError(f"[{section}] is missing required key {missing[0]!r}") from exc
+
+
+def _rng(lo=None, hi=None, lo_open=False, integer=False):
+    return lambda s, k, v: _number(s, k, v, lo, hi, lo_open, integer)
+
+
+def _bool(section, key, value):
+    if not isinstance(value, bool):
+        raise ConfigError(f"{section}.{key} = {value!r} is not allowed: it must be true or false")
+    return value
+
+
+def _str_choice(choices):
+    def check(section, key, value):
+        if value not in choices:
+            raise ConfigError(f"{section}.{key} = {value!r} is not allowed: choose one of "
+                              f"{', '.join(choices)}")
+        return value
+    return check
+
+
+def _point(section, key, value):
+    if (not isinstance(value, (list, tuple)) or len(value) != 2):
+        raise ConfigError(f"{section}.{key} = {value!r} is not allowed: it must be [x_m, y_m]")
+    return (float(_number(section, key, value[0])), float(_number(section, key, value[1])))
+
+
+# --------------------------------------------------------------------------- dataclasses
+
+
+@dataclass(frozen=True)
+class AntennaConfig:
+    """BS antenna: 3GPP TR 38.901 element (Table 7.3-1) times a vertical ULA with electrical tilt."""
+
+    n_elements: int = 8
+    spacing_wavelengths: float = 0.5
+    tilt_deg: float = 8.0
+    g_max_dbi: float = 8.0
+    theta_3db_deg: float = 65.0
+    phi_3db_deg: float = 65.0
+    sla_v_db: float = 30.0
+    a_max_db: float = 30.0
+
+
+@dataclass(frozen=True)
+class ShadowingConfig:
+    """Spatially correlated log-normal shadowing, one Gaussian field per site (models.md §5.3)."""
+
+    enabled: bool = True
+    corr_m: float = 50.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class RadioConfig:
+    fc_hz: float = 1.8e9
+    tx_power_dbm: float = 46.0
+    ue_gain_dbi: float = 0.0
+    antenna: AntennaConfig = field(default_factory=AntennaConfig)
+    shadowing: ShadowingConfig = field(default_factory=ShadowingConfig)
+    los_corr_m: float = 50.0  # correlation distance of the 'sampled' LoS field (TR 38.901 7.6.3)
+
+
+@dataclass(frozen=True)
+class CityConfig:
+    """A building-height raster: ITU-R P.1410 statistics, or the user's own raster file."""
+
+    environment: str = "urban"
+    alpha: float | None = None
+    beta_per_km2: float | None = None
+    gamma_m: float | None = None
+    seed: int = 0
+    resolution_m: float = 5.0
+    raster: str | None = None  # path to .npy or .h5 (dataset 'buildings'), metres; relative to TOML
+
+    @property
+    def params(self) -> tuple[float, float, float]:
+        a, b, g = ENVIRONMENTS[self.environment]
+        return (a if self.alpha is None else self.alpha,
+                b if self.beta_per_km2 is None else self.beta_per_km2,
+                g if self.gamma_m is None else self.gamma_m)
+
+
+@dataclass(frozen=True)
+class UavConfig:
+    """Rotary-wing UAV of Zeng, Xu, Zhang 2019 (Table I), its speed and its energy budget."""
+
+    speed_mps: float = 30.0
+    energy_budget_kj: float = 2500.0  # E_C - E_S
+    climb_model: str = "level"  # 'level': E(v,h) = P(v) h / v; 'momentum': axial momentum theory
+    climb_speed_mps: float = 5.0  # only for climb_model = 'momentum'
+    weight_n: float = 20.0
+    air_density: float = 1.225
+    rotor_radius_m: float = 0.4
+    rotor_area_m2: float = 0.503
+    blade_angular_velocity: float = 300.0
+    tip_speed_mps: float = 120.0
+    rotor_solidity: float = 0.05
+    fuselage_drag_ratio: float = 0.6
+    induced_power_correction: float = 0.1
+    profile_drag_coefficient: float = 0.012
+
+
+@dataclass(frozen=True)
+class Site:
+    name: str
+    x_m: float
+    y_m: float
+    height_m: float
+    azimuths_deg: tuple[float, ...]
+    tilt_deg: float | None = None  # None: the scenario's antenna tilt
+    tx_power_dbm: float | None = None  # None: the scenario's transmit power
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything about one city and its network that the radio maps and missions depend on."""
+
+    name: str
+    area_m: float = 3000.0
+    step_m: float = 20.0
+    warehouse_m: tuple[float, float] = (300.0, 500.0)
+    dropoff_m: tuple[float, float] = (2700.0, 2500.0)
+    description: str = ""
+    radio: RadioConfig = field(default_factory=RadioConfig)
+    city: CityConfig = field(default_factory=CityConfig)
+    uav: UavConfig = field(default_factory=UavConfig)
+    sites: tuple[Site, ...] = ()
+    source: str = ""  # the file it was loaded from (not part of the map's identity)
+
+    @property
+    def grid_size(self) -> int:
+        """J, the number of grid points along each axis."""
+        return int(round(self.area_m / self.step_m))
+
+    @property
+    def n_cells(self) -> int:
+        return sum(len(s.azimuths_deg) for s in self.sites)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d.pop("source")
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def _site(i: int, raw: Any, area: float) -> Site:
+    sec = f"sites[{i}]"
+    raw = _table(sec, raw)
+    names = [f.name for f in dataclasses.fields(Site)]
+    _check_keys(sec, raw, names)
+    for key in ("x_m", "y_m", "azimuths_deg"):
+        if key not in raw:
+            raise ConfigError(f"[{sec}] is missing required key {key!r}")
+    az = raw["azimuths_deg"]
+    if not isinstance(az, list) or not 1 <= len(az) <= 12:
+        raise ConfigError(f"{sec}.azimuths_deg = {az!r} is not allowed: it must be a list of 1 to 12"
+                          " sector azimuths in degrees")
+    return Site(
+        name=str(raw.get("name", f"site{i}")),
+        x_m=float(_number(sec, "x_m", raw["x_m"], 0.0, area)),
+        y_m=float(_number(sec, "y_m", raw["y_m"], 0.0, area)),
+        height_m=float(_number(sec, "height_m", raw.get("height_m", 25.0), 0.0, 300.0, lo_open=True)),
+        azimuths_deg=tuple(float(_number(sec, "azimuths_deg", a, -360.0, 360.0)) for a in az),
+        tilt_deg=None if raw.get("tilt_deg") is None else float(
+            _number(sec, "tilt_deg", raw["tilt_deg"], -90.0, 90.0)),
+        tx_power_dbm=None if raw.get("tx_power_dbm") is None else float(
+            _number(sec, "tx_power_dbm", raw["tx_power_dbm"], -50.0, 80.0)),
+    )
+
+
+def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None) -> Scenario:
+    """Validate a parsed scenario document (the TOML layout) and build a :class:`Scenario`."""
+    allowed = {"scenario", "radio", "city", "uav", "sites"}
+    _check_keys("top level", raw, allowed)
+    top = _table("scenario", raw.get("scenario", {}))
+    _check_keys("scenario", top, ["name", "description", "area_m", "step_m", "warehouse_m",
+                                  "dropoff_m"])
+    if "name" not in top or not isinstance(top["name"], str) or not top["name"]:
+        raise ConfigError("[scenario] needs a non-empty string key 'name'")
+    area = float(_number("scenario", "area_m", top.get("area_m", 3000.0), 0.0, 1e6, lo_open=True))
+    step = float(_number("scenario", "step_m", top.get("step_m", 20.0), 0.0, area, lo_open=True))
+    ratio = area / step
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ConfigError(f"scenario.area_m / scenario.step_m = {ratio:g} must be a whole number")
+
+    rraw = dict(_table("radio", raw.get("radio", {})))
+    antenna = _from_table(AntennaConfig, "radio.antenna", rraw.pop("antenna", {}),
+                          n_elements=_rng(1, 64, integer=True),
+                          spacing_wavelengths=_rng(0.0, 4.0, lo_open=True),
+                          tilt_deg=_rng(-90.0, 90.0), g_max_dbi=_rng(-30.0, 40.0),
+                          theta_3db_deg=_rng(1.0, 360.0), phi_3db_deg=_rng(1.0, 360.0),
+                          sla_v_db=_rng(0.0, 100.0), a_max_db=_rng(0.0, 100.0))
+    shadowing = _from_table(ShadowingConfig, "radio.shadowing", rraw.pop("shadowing", {}),
+                            enabled=_bool, corr_m=_rng(0.0, 1e5, lo_open=True),
+                            seed=_rng(0, 2**63 - 1, integer=True))
+    radio = _from_table(RadioConfig, "radio", rraw, fc_hz=_rng(1e8, 1e11),
+                        tx_power_dbm=_rng(-50.0, 80.0), ue_gain_dbi=_rng(-30.0, 30.0),
+                        los_corr_m=_rng(0.0, 1e5, lo_open=True))
+    radio = dataclasses.replace(radio, antenna=antenna, shadowing=shadowing)
+
+    city = _from_table(CityConfig, "city", raw.get("city", {}),
+                       environment=_str_choice(tuple(ENVIRONMENTS)),
+                       alpha=_rng(0.0, 0.95), beta_per_km2=_rng(0.0, 1e5, lo_open=True),
+                       gamma_m=_rng(0.0, 500.0, lo_open=True),
+                       seed=_rng(0, 2**63 - 1, integer=True),
+                       resolution_m=_rng(0.5, step))
+    if city.raster is not None:
+        if not isinstance(city.raster, str):
+            raise ConfigError(f"city.raster = {city.raster!r} must be a path string")
+        path = Path(city.raster)
+        if not path.is_absolute() and base_dir is not None:
+            path = base_dir / path
+        if not path.is_file():
+            raise ConfigError(f"city.raster = {city.raster!r}: no such file ({path})")
+        city = dataclasses.replace(city, raster=str(path.resolve()))
+
+    uav = _from_table(UavConfig, "uav", raw.get("uav", {}),
+                      speed_mps=_rng(0.0, 200.0, lo_open=True),
+                      energy_budget_kj=_rng(0.0, 1e9, lo_open=True),
+                      climb_model=_str_choice(("level", "momentum")),
+                      climb_speed_mps=_rng(0.0, 100.0, lo_open=True),
+                      weight_n=_rng(0.0, 1e6, lo_open=True), air_density=_rng(0.0, 10.0, lo_open=True),
+                      rotor_radius_m=_rng(0.0, 100.0, lo_open=True),
+                      rotor_area_m2=_rng(0.0, 1e4, lo_open=True),
+                      blade_angular_velocity=_rng(0.0, 1e5, lo_open=True),
+                      tip_speed_mps=_rng(0.0, 1e4, lo_open=True),
+                      rotor_solidity=_rng(0.0, 1.0, lo_open=True),
+                      fuselage_drag_ratio=_rng(0.0, 100.0),
+                      induced_power_correction=_rng(0.0, 10.0),
+                      profile_drag_coefficient=_rng(0.0, 10.0))
+
+    sites_raw = raw.get("sites", [])
+    if not isinstance(sites_raw, list) or not sites_raw:
+        raise ConfigError("the scenario needs at least one [[sites]] entry")
+    sites = tuple(_site(i, s, area) for i, s in enumerate(sites_raw))
+
+    def inside(key, default):
+        p = _point("scenario", key, top.get(key, list(default)))
+        if not (0.0 <= p[0] <= area and 0.0 <= p[1] <= area):
+            raise ConfigError(f"scenario.{key} = {list(p)} is outside the area [0, {area:g}] m")
+        return p
+
+    return Scenario(name=top["name"], description=str(top.get("description", "")), area_m=area,
+                    step_m=step, warehouse_m=inside("warehouse_m", (300.0, 500.0)),
+                    dropoff_m=inside("dropoff_m", (2700.0, 2500.0)), radio=radio, city=city,
+                    uav=uav, sites=sites, source=source)
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a scenario by preset name (``leuven``) or from a TOML file."""
+    text = str(name_or_path)
+    path = Path(text)
+    if not text.endswith(".toml"):
+        preset = SCENARIO_DIR / f"{text}.toml"
+        if not preset.is_file():
+            known = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+            raise ConfigError(f"unknown scenario {text!r}: give a preset ({', '.join(known)}) "
+                              "or a path to a .toml file")
+        path = preset
+    if not path.is_file():
+        raise ConfigError(f"scenario file {text!r} does not exist")
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"scenario file {text!r} is not valid TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"scenario file {text!r} cannot be read: {exc}") from None
+    return scenario_from_dict(raw, source=str(path), base_dir=path.parent)
+
+
+# --------------------------------------------------------------------------- mission settings
+
+
+@dataclass(frozen=True)
+class Weights:
+    """The reward weights (w_en, w_sig, w_ho) of eq. (6): non-negative, summing to 1."""
+
+    w_en: float
+    w_sig: float
+    w_ho: float
+
+    def __post_init__(self):
+        vals = (self.w_en, self.w_sig, self.w_ho)
+        for name, v in zip(("w_en", "w_sig", "w_ho"), vals):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ConfigError(f"weights: {name} = {v!r} is not allowed: weights must be "
+                                  "non-negative finite numbers")
+        if abs(sum(vals) - 1.0) > 1e-6:
+            raise ConfigError(f"weights {self.text} sum to {sum(vals):g}; they must sum to 1 "
+                              "(e.g. 0.025,0.9,0.075)")
+
+    @property
+    def text(self) -> str:
+        return f"{self.w_en:g},{self.w_sig:g},{self.w_ho:g}"
+
+    def as_tuple(self) -> tuple[float, float, float]:
+        return (float(self.w_en), float(self.w_sig), float(self.w_ho))
+
+    @classmethod
+    def parse(cls, text: str) -> "Weights":
+        """Parse ``'w_en,w_sig,w_ho'``, e.g. ``'0.025,0.9,0.075'``."""
+        parts = [p.strip() for p in str(text).split(",")]
+        if len(parts) != 3:
+            raise ConfigError(f"--weights {text!r} is not allowed: give three numbers "
+                              "w_en,w_sig,w_ho summing to 1, e.g. 0.025,0.9,0.075")
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError:
+            raise ConfigError(f"--weights {text!r} is not allowed: give three numbers "
+                              "w_en,w_sig,w_ho summing to 1, e.g. 0.025,0.9,0.075") from None
+        return cls(*vals)
+
+
+#: The paper's two weight sets (Sec. V): Prop. 1 and Prop. 2.
+PAPER_WEIGHTS = {"Prop. 1": Weights(0.025, 0.9, 0.075), "Prop. 2": Weights(0.04, 0.8, 0.16)}
+PAPER_ALTITUDES_M = (20.0, 40.0, 80.0, 120.0)
+DEFAULT_THRESHOLD_DBM = -65.0
+
+
+def check_altitude(h: float, name: str = "--h") -> float:
+    """Validate an altitude against the 3GPP model range 1.5 m < h <= 300 m."""
+    return float(_number("", name, h, ALTITUDE_MIN_M, ALTITUDE_MAX_M, lo_open=True))
+
+
+def check_threshold(t: float, name: str = "--threshold") -> float:
+    """Validate an RSRP threshold in dBm."""
+    return float(_number("", name, t, -200.0, 50.0))

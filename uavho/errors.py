@@ -1,0 +1,21 @@
+"""The errors uavho raises for user mistakes and bad data.
+
+The CLI turns a :class:`UavhoError` into one line on stderr and exit code 1; any other exception is a
+bug and keeps its traceback.
+"""
+
+
+class UavhoError(Exception):
+    """Base class: a problem the user can fix (the message says how)."""
+
+
+class ConfigError(UavhoError, ValueError):
+    """A setting, option or scenario field has a value that is not allowed."""
+
+
+class DataError(UavhoError):
+    """A file (cache, heatmap, sweep record) is missing, corrupt or of the wrong kind."""
+
+
+class CacheError(DataError):
+    """The heatmap cache cannot be used (unreadable, unwritable, damaged)."""

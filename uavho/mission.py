@@ -1,0 +1,237 @@
+"""The mission on the grid: top-K tables, the 8 moves, and the metrics of SPEC §7.
+
+Every algorithm (shortest, rsrp, optimal, qlearning) works on one :class:`Mission` and reports its
+result through :func:`evaluate`, so that all of them are measured by the same function.
+
+Conventions (SPEC §2, §5):
+- arrays are indexed ``[i, j]`` = ``[x, y]``; grid point (i, j) is at ((i + ½)Δ, (j + ½)Δ);
+- the moves are, in this order, E, W, N, S, NE, NW, SE, SW (move index m = 0..7);
+- a move that would leave the grid keeps the UAV in place (it still pays its cost);
+- a serving cell is given by its *rank* k among the point's top-K cells (k = 0 strongest);
+- the action index of the Q-learning core is ``a = m * K + k'``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .config import UavConfig, Weights, check_threshold
+from .energy import EnergyModel
+from .errors import ConfigError
+
+MOVE_NAMES = ("E", "W", "N", "S", "NE", "NW", "SE", "SW")
+#: x (i) and y (j) displacement of each move, in grid steps.
+MOVE_DI = np.array([1, -1, 0, 0, 1, -1, 1, -1], dtype=np.int64)
+MOVE_DJ = np.array([0, 0, 1, -1, 1, 1, -1, -1], dtype=np.int64)
+#: |W_mo| of each move (eq. (6)): 1/√2 for N, S, E, W; 1 for diagonals.
+MOVE_COST = np.array([1 / math.sqrt(2)] * 4 + [1.0] * 4, dtype=np.float64)
+#: Length of each move in grid steps (multiply by Δ for metres).
+MOVE_STEPS = np.array([1.0] * 4 + [math.sqrt(2)] * 4, dtype=np.float64)
+N_MOVES = 8
+
+
+def top_k(rsrp: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The K strongest cells at every grid point.
+
+    Parameters
+    ----------
+    rsrp : ndarray(float, (J, J, M)), dBm. NaN means "no signal" and ranks last.
+    k : int, 1 <= k; if k > M, only M ranks exist and K = M is used.
+
+    Returns
+    -------
+    top_ids : ndarray(int32, (J, J, K)), cell ids, k = 0 strongest; ties go to the lower cell id.
+    top_rsrp : ndarray(float32, (J, J, K)), dBm (-inf where the input was NaN).
+    """
+    if k < 1:
+        raise ConfigError(f"--top-k = {k} is not allowed: it must be at least 1")
+    m = rsrp.shape[2]
+    k = min(k, m)
+    vals = np.where(np.isnan(rsrp), -np.inf, rsrp).astype(np.float32)
+    order = np.argsort(-vals, axis=2, kind="stable")[:, :, :k]
+    ids = order.astype(np.int32)
+    return ids, np.take_along_axis(vals, order, axis=2)
+
+
+def snap_to_grid(point_m, step_m: float, grid_size: int, name: str) -> tuple[int, int]:
+    """The grid point (i, j) whose square contains ``point_m`` = (x, y) [m]; validated."""
+    try:
+        x, y = (float(v) for v in point_m)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} = {point_m!r} is not allowed: give x,y in metres") from None
+    area = step_m * grid_size
+    if not (math.isfinite(x) and math.isfinite(y) and 0.0 <= x <= area and 0.0 <= y <= area):
+        raise ConfigError(f"{name} = {x:g},{y:g} is outside the area: x and y must be in "
+                          f"[0, {area:g}] m")
+    i = min(int(x // step_m), grid_size - 1)
+    j = min(int(y // step_m), grid_size - 1)
+    return i, j
+
+
+@dataclass(frozen=True, eq=False)
+class Mission:
+    """One planning problem: a top-K radio view, the start and goal, the weights and the energy.
+
+    Attributes
+    ----------
+    top_ids : ndarray(int32, (J, J, K)) serving-cell ids by rank.
+    top_rsrp : ndarray(float32, (J, J, K)) their RSRP, dBm.
+    step_m : grid step Δ, m.
+    start, goal : grid points (i, j) of q_w and q_d.
+    threshold_dbm : T_th, dBm.
+    weights : (w_en, w_sig, w_ho).
+    energy : the energy model at this altitude.
+    heatmap_key : the cache key of the heatmap it was made from ("" for synthetic maps).
+    """
+
+    top_ids: np.ndarray
+    top_rsrp: np.ndarray
+    step_m: float
+    start: tuple[int, int]
+    goal: tuple[int, int]
+    threshold_dbm: float
+    weights: Weights
+    energy: EnergyModel
+    heatmap_key: str = ""
+
+    @property
+    def grid_size(self) -> int:
+        return self.top_ids.shape[0]
+
+    @property
+    def top_k(self) -> int:
+        return self.top_ids.shape[2]
+
+    @property
+    def altitude_m(self) -> float:
+        return self.energy.altitude_m
+
+    def covered(self) -> np.ndarray:
+        """ndarray(bool, (J, J, K)): rank k at (i, j) reaches the threshold."""
+        return self.top_rsrp >= np.float32(self.threshold_dbm)
+
+    def config(self) -> dict:
+        """The settings that define this mission (for run records)."""
+        return {"altitude_m": self.altitude_m, "threshold_dbm": self.threshold_dbm,
+                "w_en": self.weights.w_en, "w_sig": self.weights.w_sig, "w_ho": self.weights.w_ho,
+                "top_k": self.top_k, "start": list(self.start), "goal": list(self.goal),
+                "step_m": self.step_m, "grid_size": self.grid_size,
+                "heatmap_key": self.heatmap_key}
+
+
+def build_mission(rsrp: np.ndarray, *, step_m: float, altitude_m: float, top_k_cells: int = 3,
+                  threshold_dbm: float = -65.0, weights: Weights = Weights(0.025, 0.9, 0.075),
+                  start_m=(300.0, 500.0), goal_m=(2700.0, 2500.0), uav: UavConfig = UavConfig(),
+                  heatmap_key: str = "") -> Mission:
+    """Make a :class:`Mission` from a full RSRP tensor ``rsrp`` (J, J, M) in dBm."""
+    if rsrp.ndim != 3 or rsrp.shape[0] != rsrp.shape[1]:
+        raise ConfigError(f"the RSRP tensor must have shape (J, J, M), got {rsrp.shape}")
+    grid = rsrp.shape[0]
+    start = snap_to_grid(start_m, step_m, grid, "--start")
+    goal = snap_to_grid(goal_m, step_m, grid, "--goal")
+    if start == goal:
+        raise ConfigError(f"--start and --goal snap to the same grid point {start}: they must "
+                          "differ")
+    ids, vals = top_k(rsrp, top_k_cells)
+    return Mission(top_ids=ids, top_rsrp=vals, step_m=float(step_m), start=start, goal=goal,
+                   threshold_dbm=check_threshold(threshold_dbm), weights=weights,
+                   energy=EnergyModel(uav, float(altitude_m)), heatmap_key=heatmap_key)
+
+
+# --------------------------------------------------------------------------- metrics (SPEC §7)
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """The metrics of one trajectory (SPEC §7). Units are in the names."""
+
+    reached: bool
+    feasible: bool
+    waypoints: int
+    handoffs: int
+    disconnectivity_pct: float
+    outage_waypoints_pct: float
+    path_length_m: float
+    flight_time_s: float
+    energy_kj: float
+    battery_pct: float
+    objective: float
+    optimality_gap_pct: float | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A trajectory with its serving cells, RSRP samples and metrics (the run JSON's core)."""
+
+    trajectory: np.ndarray  # int64 (T, 2) grid points
+    ranks: np.ndarray  # int64 (T,) rank of the serving cell among the top-K
+    cells: np.ndarray  # int64 (T,) serving cell ids
+    rsrp_dbm: np.ndarray  # float64 (T,) serving RSRP
+    metrics: Metrics
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"trajectory": self.trajectory.tolist(), "cells": self.cells.tolist(),
+                "rsrp_dbm": [float(r) for r in self.rsrp_dbm], "metrics": self.metrics.to_dict()}
+
+
+def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) -> Evaluation:
+    """Measure a trajectory and its association with the metrics of SPEC §7.
+
+    Parameters
+    ----------
+    mission : the mission it was planned on.
+    trajectory : array-like(int, (T, 2)), grid points p_1..p_T, consecutive ones 8-adjacent (or equal,
+        for a move blocked at the border).
+    ranks : array-like(int, (T,)), rank k_t of the serving cell at p_t among its top-K.
+    optimum : the exact optimum J_opt of the same mission, for ``optimality_gap_pct``.
+
+    The objective is J = Σ_t [w_en |W_mo,t| + w_sig [r_{t+1} < T_th] + w_ho [c_{t+1} ≠ c_t]]
+    over the T - 1 steps, the negated undiscounted return of eq. (6); a blocked move (p_{t+1} = p_t)
+    is charged as a straight move, the cheapest way to stay in place.
+    """
+    path = np.asarray(trajectory, dtype=np.int64).reshape(-1, 2)
+    ranks = np.asarray(ranks, dtype=np.int64).reshape(-1)
+    if len(path) == 0 or len(path) != len(ranks):
+        raise ValueError("trajectory and ranks must be non-empty and of the same length")
+    grid, k = mission.grid_size, mission.top_k
+    if path.min() < 0 or path.max() >= grid or ranks.min() < 0 or ranks.max() >= k:
+        raise ValueError("trajectory or ranks outside the mission's grid or top-K")
+    steps = np.diff(path, axis=0)
+    if len(steps) and np.abs(steps).max() > 1:
+        raise ValueError("consecutive waypoints must be 8-adjacent")
+    cells = mission.top_ids[path[:, 0], path[:, 1], ranks].astype(np.int64)
+    rsrp = mission.top_rsrp[path[:, 0], path[:, 1], ranks].astype(np.float64)
+    below = rsrp < mission.threshold_dbm
+
+    n_axes = np.abs(steps).sum(axis=1) if len(steps) else np.zeros(0, dtype=np.int64)
+    d = np.where(n_axes == 2, math.sqrt(2.0), np.where(n_axes == 1, 1.0, 0.0)) * mission.step_m
+    handoff = cells[1:] != cells[:-1]
+    total = float(d.sum())
+    disc = float((d * (below[:-1] & below[1:])).sum())
+    w = mission.weights
+    move_cost = np.where(n_axes == 2, 1.0, 1.0 / math.sqrt(2.0))
+    objective = float((w.w_en * move_cost + w.w_sig * below[1:] + w.w_ho * handoff).sum())
+    reached = bool(tuple(path[-1]) == tuple(mission.goal))
+    en = mission.energy
+    gap = None
+    if optimum is not None and reached:
+        if optimum > 0:
+            gap = 100.0 * (objective - optimum) / optimum
+        else:
+            gap = 0.0 if objective <= optimum else math.inf
+    metrics = Metrics(
+        reached=reached, feasible=bool(en.feasible(total)), waypoints=int(len(path)),
+        handoffs=int(handoff.sum()),
+        disconnectivity_pct=100.0 * disc / total if total > 0 else 0.0,
+        outage_waypoints_pct=100.0 * float(below.mean()),
+        path_length_m=total, flight_time_s=total / en.uav.speed_mps,
+        energy_kj=en.mission_energy_j(total) / 1e3, battery_pct=en.battery_pct(total),
+        objective=objective, optimality_gap_pct=gap)
+    return Evaluation(trajectory=path, ranks=ranks, cells=cells, rsrp_dbm=rsrp, metrics=metrics)
