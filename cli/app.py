@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import sys
 
-import click
 import typer
 
 from uavho.errors import UavhoError
@@ -36,6 +35,8 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
 
 def _register() -> None:
     """Attach the command modules (one module per command group)."""
+    from cli import heatmap
+    app.command("build-heatmap")(heatmap.build_heatmap)
 
 
 _register()
@@ -46,17 +47,17 @@ def main(argv: list[str] | None = None) -> int:
     command = typer.main.get_command(app)
     try:
         rv = command.main(args=argv, prog_name="uavho", standalone_mode=False)
-    except click.exceptions.UsageError as exc:
-        msg = exc.format_message().replace("\n", " ")
-        sys.stderr.write(f"uavho: error: {msg}\n")
-        return 2
     except UavhoError as exc:
         sys.stderr.write(f"uavho: error: {exc}\n")
         return 1
-    except (click.exceptions.Abort, KeyboardInterrupt):
+    except typer.TyperException as exc:  # usage errors: bad option, missing value, ...
+        msg = " ".join(exc.format_message().split())
+        sys.stderr.write(f"uavho: error: {msg} (see uavho --help)\n")
+        return exc.exit_code or 2
+    except (typer.Abort, KeyboardInterrupt):
         sys.stderr.write("uavho: interrupted\n")
         return 130
-    except click.exceptions.Exit as exc:
+    except typer.Exit as exc:
         return exc.exit_code
     return rv if isinstance(rv, int) else 0
 

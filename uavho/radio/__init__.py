@@ -1,0 +1,7 @@
+"""Radio maps: antenna, pathloss, city and the heatmap builder (SPEC §3, models.md §1, §5)."""
+
+from .builder import Heatmap, build_heatmap, cell_table, check_los_mode, gaussian_field
+from .city import city_raster, load_raster, p1410_city
+
+__all__ = ["Heatmap", "build_heatmap", "cell_table", "check_los_mode", "gaussian_field",
+           "city_raster", "load_raster", "p1410_city"]

@@ -1,0 +1,251 @@
+"""The precompute stage: the per-altitude RSRP tensor H[i, j, c] of a scenario (SPEC §3).
+
+Public layer of the radio kernels: it validates and prepares the inputs (sites, cells, building
+raster, shadowing fields), calls the jitted kernels in row blocks (so that progress can be
+reported), and wraps the result in a :class:`Heatmap`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..config import LOS_MODES, Scenario, check_altitude
+from ..errors import ConfigError
+from . import _kernels as K
+from .city import city_raster
+
+Progress = Callable[[int, int], None]
+
+_MODE_CODE = {"geometric": K.LOS_GEOMETRIC, "expected": K.LOS_EXPECTED, "sampled": K.LOS_SAMPLED}
+_ROW_BLOCK = 10  # rows per kernel call: progress granularity
+
+
+@dataclass(frozen=True, eq=False)
+class Heatmap:
+    """One altitude's radio map of a scenario (the HDF5 file of SPEC §9, in memory).
+
+    Attributes
+    ----------
+    rsrp : ndarray(float32, (J, J, M)), dBm.
+    los : ndarray(uint8, (J, J, M)), 1 = LoS (``expected`` mode: round(255 P_LoS)).
+    shadow_db : ndarray(float32, (J, J, M)), dB (zeros when shadowing is off).
+    x, y : ndarray(float64, (J,)), grid-point coordinates, m.
+    cells : dict of ndarray(M,): x, y, height_m, azimuth_deg, tilt_deg, site, tx_power_dbm.
+    attrs : the root attributes (format, altitude_m, step_m, fc_hz, scenario, los_mode, key, ...).
+    """
+
+    rsrp: np.ndarray
+    los: np.ndarray
+    shadow_db: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    cells: dict
+    attrs: dict
+    path: str | None = None
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def key(self) -> str:
+        return self.attrs["key"]
+
+    @property
+    def altitude_m(self) -> float:
+        return float(self.attrs["altitude_m"])
+
+    @property
+    def step_m(self) -> float:
+        return float(self.attrs["step_m"])
+
+    @property
+    def n_cells(self) -> int:
+        return self.rsrp.shape[2]
+
+    def best_rsrp(self) -> np.ndarray:
+        """ndarray(float32, (J, J)): the strongest cell's RSRP at every grid point, dBm."""
+        return self.rsrp.max(axis=2)
+
+    def coverage(self, threshold_dbm: float) -> float:
+        """Share of grid points whose best RSRP >= threshold (0..1)."""
+        return float((self.best_rsrp() >= threshold_dbm).mean())
+
+
+# --------------------------------------------------------------------------- inputs
+
+
+def check_los_mode(los_mode: str) -> str:
+    if los_mode not in LOS_MODES:
+        raise ConfigError(f"--los {los_mode!r} is not allowed: choose one of {', '.join(LOS_MODES)}")
+    return los_mode
+
+
+def cell_table(scenario: Scenario, raster: np.ndarray | None = None) -> dict:
+    """Per-cell arrays (M,) of the scenario: position, effective antenna height, azimuth, tilt,
+    site index and transmit power. A mast lower than the roof under it is raised to roof + 3 m
+    (models.md §5.2, step 4)."""
+    res = scenario.city.resolution_m
+    xs, ys, hs, az, tilt, site, ptx = [], [], [], [], [], [], []
+    for s_idx, s in enumerate(scenario.sites):
+        h = s.height_m
+        if raster is not None:
+            pi = min(int(s.x_m / res), raster.shape[0] - 1)
+            pj = min(int(s.y_m / res), raster.shape[1] - 1)
+            h = max(h, float(raster[pi, pj]) + 3.0)
+        for a in s.azimuths_deg:
+            xs.append(s.x_m)
+            ys.append(s.y_m)
+            hs.append(h)
+            az.append(a)
+            tilt.append(scenario.radio.antenna.tilt_deg if s.tilt_deg is None else s.tilt_deg)
+            site.append(s_idx)
+            ptx.append(scenario.radio.tx_power_dbm if s.tx_power_dbm is None else s.tx_power_dbm)
+    return {"x": np.array(xs, np.float64), "y": np.array(ys, np.float64),
+            "height_m": np.array(hs, np.float64), "azimuth_deg": np.array(az, np.float64),
+            "tilt_deg": np.array(tilt, np.float64), "site": np.array(site, np.int32),
+            "tx_power_dbm": np.array(ptx, np.float64)}
+
+
+def gaussian_field(n: int, step_m: float, corr_m: float, rng: np.random.Generator) -> np.ndarray:
+    """A unit-variance Gaussian field on an n × n grid with ACF exp(-r / corr_m) (Gudmundson).
+
+    Circulant embedding on a 2n × 2n torus: white noise filtered by the square root of the
+    exponential ACF's spectrum (models.md §5.3). Returns ndarray(float64, (n, n)).
+    """
+    m = 2 * n
+    k = np.arange(m)
+    k = np.minimum(k, m - k) * step_m
+    r = np.sqrt(k[:, None] ** 2 + k[None, :] ** 2)
+    spectrum = np.maximum(np.fft.fft2(np.exp(-r / corr_m)).real, 0.0)
+    noise = rng.standard_normal((m, m))
+    return np.fft.ifft2(np.sqrt(spectrum) * np.fft.fft2(noise)).real[:n, :n]
+
+
+def _site_fields(scenario: Scenario, altitude_m: float, salt: int, n: int, corr_m: float,
+                 enabled: bool) -> np.ndarray:
+    """One unit field per site, seeded by (shadowing seed, site, altitude, salt): (S, n, n) f32."""
+    out = np.zeros((len(scenario.sites), n, n), dtype=np.float32)
+    if not enabled:
+        return out
+    h_code = int(round(altitude_m * 1000))
+    for s in range(len(scenario.sites)):
+        rng = np.random.default_rng(np.random.SeedSequence(
+            [scenario.radio.shadowing.seed, s, h_code, salt]))
+        out[s] = gaussian_field(n, scenario.step_m, corr_m, rng)
+    return out
+
+
+def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
+    """Every input that changes the tensor: the canonical config behind the cache key."""
+    d = scenario.to_dict()
+    for k in ("name", "description", "uav", "warehouse_m", "dropoff_m"):
+        d.pop(k)
+    if scenario.city.raster:
+        import hashlib
+        with open(scenario.city.raster, "rb") as f:
+            d["city"]["raster"] = "sha256:" + hashlib.sha256(f.read()).hexdigest()
+    d["altitude_m"] = float(altitude_m)
+    d["los_mode"] = los_mode
+    return d
+
+
+# --------------------------------------------------------------------------- the builder
+
+
+def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geometric",
+                  progress: Progress | None = None, raster: np.ndarray | None = None,
+                  parallel: bool = True) -> Heatmap:
+    """Compute the RSRP tensor of ``scenario`` at ``altitude_m`` (SPEC §3).
+
+    RSRP_c(x, y, h) = P_T,c + G_UE + G_c(θ, φ) - PL_c - SF_c [dBm], with the TR 38.901 element ×
+    vertical-ULA gain, TR 36.777 UMa-AV (h > 22.5 m) / TR 38.901 UMa pathloss, the LoS state from
+    ``los_mode`` and per-site correlated shadowing.
+
+    Parameters
+    ----------
+    scenario : the city and its network.
+    altitude_m : h, 1.5 < h <= 300 m.
+    los_mode : 'geometric' (segment vs. building raster), 'expected' (P_LoS-weighted pathloss) or
+        'sampled' (spatially consistent LoS draw).
+    progress : called as ``progress(done, total)`` after each block of rows.
+    raster : the building raster, if already computed (shared across altitudes).
+    parallel : use the prange kernels (the serial twins give identical numbers).
+    """
+    from .. import __version__
+
+    h = check_altitude(altitude_m)
+    mode = _MODE_CODE[check_los_mode(los_mode)]
+    t0 = time.perf_counter()
+    n = scenario.grid_size
+    step = scenario.step_m
+    xs = (np.arange(n) + 0.5) * step
+    ys = xs.copy()
+    if raster is None and mode == K.LOS_GEOMETRIC:
+        raster = city_raster(scenario.area_m, scenario.city)
+    cells = cell_table(scenario, raster if mode == K.LOS_GEOMETRIC else None)
+    n_sites = len(scenario.sites)
+    site_xyz = np.zeros((n_sites, 3), np.float64)
+    for c in range(len(cells["site"])):
+        s = cells["site"][c]
+        site_xyz[s] = (cells["x"][c], cells["y"][c], cells["height_m"][c])
+    ant_cfg = scenario.radio.antenna
+    ant = np.array([ant_cfg.n_elements, ant_cfg.spacing_wavelengths, ant_cfg.g_max_dbi,
+                    ant_cfg.theta_3db_deg, ant_cfg.phi_3db_deg, ant_cfg.sla_v_db,
+                    ant_cfg.a_max_db], np.float64)
+    sh = scenario.radio.shadowing
+    shadow_unit = _site_fields(scenario, h, 0, n, sh.corr_m, sh.enabled)
+    u_site = (_site_fields(scenario, h, 1, n, scenario.radio.los_corr_m, True)
+              if mode == K.LOS_SAMPLED else np.zeros((n_sites, 1, 1), np.float32))
+    t_inputs = time.perf_counter() - t0
+
+    m = len(cells["site"])
+    rsrp = np.empty((n, n, m), np.float32)
+    los = np.empty((n, n, m), np.uint8)
+    shadow = np.empty((n, n, m), np.float32)
+    blocks = [(lo, min(lo + _ROW_BLOCK, n)) for lo in range(0, n, _ROW_BLOCK)]
+    geometric = mode == K.LOS_GEOMETRIC
+    total = len(blocks) * (2 if geometric else 1)
+    done = 0
+    if geometric:
+        los_site = np.empty((n, n, n_sites), np.uint8)
+        los_fn = K.los_geometric if parallel else K.los_geometric_serial
+        h_top = float(raster.max()) if raster.size else 0.0
+        for lo, hi in blocks:
+            los_fn(xs, ys, h, site_xyz, raster, scenario.city.resolution_m, h_top, lo, hi, los_site)
+            done += 1
+            if progress:
+                progress(done, total)
+    else:
+        los_site = np.zeros((1, 1, 1), np.uint8)
+    t_los = time.perf_counter() - t0 - t_inputs
+    rsrp_fn = K.rsrp_map if parallel else K.rsrp_map_serial
+    fc_ghz = scenario.radio.fc_hz / 1e9
+    for lo, hi in blocks:
+        rsrp_fn(xs, ys, h, site_xyz, cells["site"], cells["azimuth_deg"], cells["tilt_deg"],
+                cells["tx_power_dbm"], ant, fc_ghz, scenario.radio.ue_gain_dbi, mode, los_site,
+                u_site, shadow_unit, lo, hi, rsrp, los, shadow)
+        done += 1
+        if progress:
+            progress(done, total)
+
+    from ..store import FORMAT, FORMAT_VERSION, heatmap_key
+    config = tensor_config(scenario, h, los_mode)
+    config_json = json.dumps(config, sort_keys=True, separators=(",", ":"))
+    attrs = {"format": FORMAT, "format_version": FORMAT_VERSION, "altitude_m": h,
+             "step_m": float(step), "fc_hz": float(scenario.radio.fc_hz),
+             "scenario": scenario.name, "los_mode": los_mode, "config_json": config_json,
+             "key": heatmap_key(config_json), "uavho_version": __version__,
+             "ue_gain_dbi": float(scenario.radio.ue_gain_dbi),
+             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    if mode == K.LOS_EXPECTED:
+        attrs["los_encoding"] = ("round(255 * P_LoS); the pathloss used P_LoS = los / 255 exactly: "
+                                 "PL = P PL_LoS + (1 - P) PL_NLoS")
+    else:
+        attrs["los_encoding"] = "1 = LoS, 0 = NLoS"
+    timings = {"inputs_s": t_inputs, "los_s": t_los,
+               "total_s": time.perf_counter() - t0}
+    return Heatmap(rsrp=rsrp, los=los, shadow_db=shadow, x=xs, y=ys, cells=cells, attrs=attrs,
+                   timings=timings)

@@ -1,0 +1,88 @@
+"""Building-height rasters: ITU-R P.1410 statistical cities, or a user's own raster (models.md §5).
+
+A raster is ``ndarray(float32, (N, N))`` of roof heights in metres (0 = street or open ground),
+indexed ``[i, j]`` = ``[x, y]`` like every uavho grid, pixel (i, j) covering
+[i·res, (i+1)·res) × [j·res, (j+1)·res).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..config import CityConfig
+from ..errors import ConfigError, DataError
+
+
+def p1410_city(area_m: float, cfg: CityConfig) -> np.ndarray:
+    """A Manhattan-like city with ITU-R P.1410 statistics (models.md §5.1, §5.2).
+
+    The area is tiled with lots of pitch P = 1000/√β m; each lot holds one square building of width
+    W = 1000·√(α/β) m (so the built-up fraction is α), shifted at random inside its lot, with a
+    Rayleigh(γ) height. Pixels whose centre lies inside a footprint take its height.
+
+    Returns
+    -------
+    ndarray(float32, (N, N)), m, with N = round(area_m / cfg.resolution_m).
+    """
+    alpha, beta, gamma = cfg.params
+    res = cfg.resolution_m
+    n = int(round(area_m / res))
+    pitch = 1000.0 / math.sqrt(beta)
+    width = 1000.0 * math.sqrt(alpha / beta)
+    lots = int(math.ceil(area_m / pitch))
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1410]))
+    heights = rng.rayleigh(gamma, size=(lots, lots))
+    slack = pitch - width
+    off_x = rng.uniform(0.0, slack, size=(lots, lots))
+    off_y = rng.uniform(0.0, slack, size=(lots, lots))
+
+    centres = (np.arange(n) + 0.5) * res
+    lot = np.minimum((centres // pitch).astype(np.int64), lots - 1)
+    within = centres - lot * pitch  # position of each pixel centre inside its lot
+    # pixel (a, b) is built if its centre is inside the footprint of lot (lot[a], lot[b])
+    ox = off_x[lot[:, None], lot[None, :]]
+    oy = off_y[lot[:, None], lot[None, :]]
+    inside = ((within[:, None] >= ox) & (within[:, None] < ox + width)
+              & (within[None, :] >= oy) & (within[None, :] < oy + width))
+    raster = np.where(inside, heights[lot[:, None], lot[None, :]], 0.0)
+    return raster.astype(np.float32)
+
+
+def load_raster(path: str | Path, area_m: float, resolution_m: float) -> np.ndarray:
+    """Read a user's building raster (``.npy``, or HDF5 with dataset ``buildings``), metres.
+
+    The raster must be square and cover the area at ``resolution_m``; arrays are read with pickling
+    disabled.
+    """
+    path = Path(path)
+    try:
+        if path.suffix == ".npy":
+            arr = np.load(path, allow_pickle=False)
+        elif path.suffix in (".h5", ".hdf5"):
+            import h5py
+            with h5py.File(path, "r") as f:
+                if "buildings" not in f:
+                    raise DataError(f"building raster {str(path)!r} has no dataset 'buildings'")
+                arr = f["buildings"][()]
+        else:
+            raise ConfigError(f"building raster {str(path)!r}: use a .npy or .h5 file")
+    except (OSError, ValueError) as exc:
+        raise DataError(f"building raster {str(path)!r} cannot be read: {exc}") from None
+    n = int(round(area_m / resolution_m))
+    if arr.ndim != 2 or arr.shape != (n, n):
+        raise DataError(f"building raster {str(path)!r} has shape {arr.shape}; the area needs "
+                        f"({n}, {n}) pixels of {resolution_m:g} m")
+    arr = np.asarray(arr, dtype=np.float32)
+    if not np.all(np.isfinite(arr)) or arr.min() < 0:
+        raise DataError(f"building raster {str(path)!r} must hold finite heights >= 0 m")
+    return np.ascontiguousarray(arr)
+
+
+def city_raster(area_m: float, cfg: CityConfig) -> np.ndarray:
+    """The scenario's building raster: the user's file if given, else a P.1410 city."""
+    if cfg.raster:
+        return load_raster(cfg.raster, area_m, cfg.resolution_m)
+    return p1410_city(area_m, cfg)
