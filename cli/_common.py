@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
+import sys
 from pathlib import Path
 
 from rich.console import Console
@@ -12,8 +14,10 @@ from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, 
 
 from uavho.errors import ConfigError
 
-#: Results go to stdout; progress and diagnostics to stderr (STYLE.md rule 7).
-out = Console(highlight=False)
+#: Results go to stdout; progress and diagnostics to stderr (STYLE.md rule 7). Piped output gets a
+#: wide page so that tables stay one row per line in files and logs.
+_piped_width = None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160
+out = Console(highlight=False, width=_piped_width)
 err = Console(stderr=True, highlight=False)
 
 
@@ -72,7 +76,6 @@ def check_writable_file(path: Path, option: str = "--out") -> Path:
         raise ConfigError(f"{option} {str(path)!r} is a directory; give a file name")
     if not parent.is_dir():
         raise ConfigError(f"{option} {str(path)!r}: folder {str(parent)!r} does not exist")
-    import os
     if not os.access(parent, os.W_OK):
         raise ConfigError(f"{option} {str(path)!r}: folder {str(parent)!r} is not writable")
     return path

@@ -185,7 +185,9 @@ def los_geometric_serial(xs, ys, h, site_xyz, raster, res, h_top, i_lo, i_hi, ou
 
 @jit_radio
 def _rsrp_row(i, xs, ys, h, site_xyz, cell_site, cell_az, cell_tilt, cell_ptx, ant, fc_ghz,
-              ue_gain, mode, los_site, u_site, shadow_unit, rsrp, los_out, shadow_out):
+              ue_gain, mode, los_site, u_site, rsrp, los_out, shadow_out):
+    # shadow_out holds the unit shadowing field of each cell's site on entry; it is scaled by σ of
+    # the link's LoS state in place (saves a (S, J, J) input array)
     n = int(ant[0])
     spacing, g_max, th3, ph3, sla, amax = ant[1], ant[2], ant[3], ant[4], ant[5], ant[6]
     for j in range(ys.shape[0]):
@@ -216,24 +218,23 @@ def _rsrp_row(i, xs, ys, h, site_xyz, cell_site, cell_az, cell_tilt, cell_ptx, a
                 pl = pl_l if los else pl_n
                 sigma = shadow_sigma_db(h, los)
                 los_out[i, j, c] = 1 if los else 0
-            sf = np.float32(sigma * shadow_unit[s, i, j])
+            sf = np.float32(sigma * shadow_out[i, j, c])
             shadow_out[i, j, c] = sf
             rsrp[i, j, c] = np.float32(cell_ptx[c] + ue_gain + gain - pl - sf)
 
 
 @jit_radio_parallel
 def rsrp_map(xs, ys, h, site_xyz, cell_site, cell_az, cell_tilt, cell_ptx, ant, fc_ghz, ue_gain,
-             mode, los_site, u_site, shadow_unit, i_lo, i_hi, rsrp, los_out, shadow_out):
+             mode, los_site, u_site, i_lo, i_hi, rsrp, los_out, shadow_out):
     """RSRP_c = P_T,c + G_UE + G_c(θ, φ) - PL_c(LoS state) - SF_c for rows i_lo..i_hi-1 [dBm]."""
     for i in prange(i_lo, i_hi):
         _rsrp_row(i, xs, ys, h, site_xyz, cell_site, cell_az, cell_tilt, cell_ptx, ant, fc_ghz,
-                  ue_gain, mode, los_site, u_site, shadow_unit, rsrp, los_out, shadow_out)
+                  ue_gain, mode, los_site, u_site, rsrp, los_out, shadow_out)
 
 
 @jit_radio
 def rsrp_map_serial(xs, ys, h, site_xyz, cell_site, cell_az, cell_tilt, cell_ptx, ant, fc_ghz,
-                    ue_gain, mode, los_site, u_site, shadow_unit, i_lo, i_hi, rsrp, los_out,
-                    shadow_out):
+                    ue_gain, mode, los_site, u_site, i_lo, i_hi, rsrp, los_out, shadow_out):
     for i in range(i_lo, i_hi):
         _rsrp_row(i, xs, ys, h, site_xyz, cell_site, cell_az, cell_tilt, cell_ptx, ant, fc_ghz,
-                  ue_gain, mode, los_site, u_site, shadow_unit, rsrp, los_out, shadow_out)
+                  ue_gain, mode, los_site, u_site, rsrp, los_out, shadow_out)

@@ -124,18 +124,11 @@ def gaussian_field(n: int, step_m: float, corr_m: float, rng: np.random.Generato
     return np.fft.ifft2(np.sqrt(spectrum) * np.fft.fft2(noise)).real[:n, :n]
 
 
-def _site_fields(scenario: Scenario, altitude_m: float, salt: int, n: int, corr_m: float,
-                 enabled: bool) -> np.ndarray:
-    """One unit field per site, seeded by (shadowing seed, site, altitude, salt): (S, n, n) f32."""
-    out = np.zeros((len(scenario.sites), n, n), dtype=np.float32)
-    if not enabled:
-        return out
-    h_code = int(round(altitude_m * 1000))
-    for s in range(len(scenario.sites)):
-        rng = np.random.default_rng(np.random.SeedSequence(
-            [scenario.radio.shadowing.seed, s, h_code, salt]))
-        out[s] = gaussian_field(n, scenario.step_m, corr_m, rng)
-    return out
+def _site_field(scenario: Scenario, site: int, altitude_m: float, salt: int, corr_m: float):
+    """The unit field of one site, seeded by (shadowing seed, site, altitude, salt): (J, J) f64."""
+    seq = np.random.SeedSequence([scenario.radio.shadowing.seed, site,
+                                  int(round(altitude_m * 1000)), salt])
+    return gaussian_field(scenario.grid_size, scenario.step_m, corr_m, np.random.default_rng(seq))
 
 
 def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
@@ -195,16 +188,20 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     ant = np.array([ant_cfg.n_elements, ant_cfg.spacing_wavelengths, ant_cfg.g_max_dbi,
                     ant_cfg.theta_3db_deg, ant_cfg.phi_3db_deg, ant_cfg.sla_v_db,
                     ant_cfg.a_max_db], np.float64)
+    m = len(cells["site"])
     sh = scenario.radio.shadowing
-    shadow_unit = _site_fields(scenario, h, 0, n, sh.corr_m, sh.enabled)
-    u_site = (_site_fields(scenario, h, 1, n, scenario.radio.los_corr_m, True)
-              if mode == K.LOS_SAMPLED else np.zeros((n_sites, 1, 1), np.float32))
+    shadow = np.zeros((n, n, m), np.float32)  # unit fields in, shadowing [dB] out (see kernel)
+    if sh.enabled:
+        for s in range(n_sites):
+            shadow[:, :, cells["site"] == s] = _site_field(scenario, s, h, 0, sh.corr_m)[:, :, None]
+    u_site = np.zeros((n_sites, 1, 1), np.float32)
+    if mode == K.LOS_SAMPLED:
+        u_site = np.stack([_site_field(scenario, s, h, 1, scenario.radio.los_corr_m)
+                           for s in range(n_sites)]).astype(np.float32)
     t_inputs = time.perf_counter() - t0
 
-    m = len(cells["site"])
     rsrp = np.empty((n, n, m), np.float32)
     los = np.empty((n, n, m), np.uint8)
-    shadow = np.empty((n, n, m), np.float32)
     blocks = [(lo, min(lo + _ROW_BLOCK, n)) for lo in range(0, n, _ROW_BLOCK)]
     geometric = mode == K.LOS_GEOMETRIC
     total = len(blocks) * (2 if geometric else 1)
@@ -226,7 +223,7 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     for lo, hi in blocks:
         rsrp_fn(xs, ys, h, site_xyz, cells["site"], cells["azimuth_deg"], cells["tilt_deg"],
                 cells["tx_power_dbm"], ant, fc_ghz, scenario.radio.ue_gain_dbi, mode, los_site,
-                u_site, shadow_unit, lo, hi, rsrp, los, shadow)
+                u_site, lo, hi, rsrp, los, shadow)
         done += 1
         if progress:
             progress(done, total)

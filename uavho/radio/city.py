@@ -39,16 +39,19 @@ def p1410_city(area_m: float, cfg: CityConfig) -> np.ndarray:
     off_x = rng.uniform(0.0, slack, size=(lots, lots))
     off_y = rng.uniform(0.0, slack, size=(lots, lots))
 
-    centres = (np.arange(n) + 0.5) * res
-    lot = np.minimum((centres // pitch).astype(np.int64), lots - 1)
-    within = centres - lot * pitch  # position of each pixel centre inside its lot
-    # pixel (a, b) is built if its centre is inside the footprint of lot (lot[a], lot[b])
-    ox = off_x[lot[:, None], lot[None, :]]
-    oy = off_y[lot[:, None], lot[None, :]]
-    inside = ((within[:, None] >= ox) & (within[:, None] < ox + width)
-              & (within[None, :] >= oy) & (within[None, :] < oy + width))
-    raster = np.where(inside, heights[lot[:, None], lot[None, :]], 0.0)
-    return raster.astype(np.float32)
+    raster = np.zeros((n, n), dtype=np.float32)
+    # pixel a is inside [start, start + W) if its centre (a + ½)·res is: a in [ceil(start/res - ½),
+    # ceil((start + W)/res - ½)); footprints stay inside their lots, so they never overlap
+    x0 = np.arange(lots)[:, None] * pitch + off_x
+    y0 = np.arange(lots)[None, :] * pitch + off_y
+    a_lo = np.ceil(x0 / res - 0.5).astype(np.int64)
+    a_hi = np.ceil((x0 + width) / res - 0.5).astype(np.int64)
+    b_lo = np.ceil(y0 / res - 0.5).astype(np.int64)
+    b_hi = np.ceil((y0 + width) / res - 0.5).astype(np.int64)
+    for p in range(lots):
+        for q in range(lots):
+            raster[max(a_lo[p, q], 0):a_hi[p, q], max(b_lo[p, q], 0):b_hi[p, q]] = heights[p, q]
+    return raster
 
 
 def load_raster(path: str | Path, area_m: float, resolution_m: float) -> np.ndarray:

@@ -1,0 +1,81 @@
+"""asv benchmarks of the precompute stage on the default 'leuven' scenario (150 x 150 x 64).
+
+Targets (issue 2, 2-core machine): one altitude <= 1.5 s after warm-up, the four paper altitudes
+<= 6 s, a cache hit <= 0.2 s, peak memory of a build <= 3x the tensor's size above the baseline.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+
+from uavho.config import PAPER_ALTITUDES_M, load_scenario
+from uavho.radio import build_heatmap, city_raster
+from uavho.store import load_or_build
+
+
+class BuildHeatmap:
+    """Building one altitude (geometric LoS, shadowing on), with the JIT warmed in setup."""
+
+    params = [[20.0, 40.0, 80.0, 120.0], ["geometric", "expected"]]
+    param_names = ["altitude_m", "los_mode"]
+    timeout = 120
+
+    def setup(self, altitude_m, los_mode):
+        self.scenario = load_scenario("leuven")
+        self.raster = city_raster(self.scenario.area_m, self.scenario.city)
+        build_heatmap(self.scenario, altitude_m, los_mode, raster=self.raster)  # warm the JIT
+
+    def time_build(self, altitude_m, los_mode):
+        build_heatmap(self.scenario, altitude_m, los_mode, raster=self.raster)
+
+
+class BuildPaperAltitudes:
+    """The four paper altitudes, city raster included, as `uavho build-heatmap --h 20,40,80,120`."""
+
+    timeout = 120
+
+    def setup(self):
+        self.scenario = load_scenario("leuven")
+        build_heatmap(self.scenario, 40.0)
+
+    def time_four_altitudes(self):
+        raster = city_raster(self.scenario.area_m, self.scenario.city)
+        for h in PAPER_ALTITUDES_M:
+            build_heatmap(self.scenario, h, raster=raster)
+
+
+class CacheHit:
+    """Loading a cached map (read + validation, checksum included)."""
+
+    def setup(self):
+        self.folder = tempfile.mkdtemp(prefix="uavho-asv-")
+        self.scenario = load_scenario("leuven")
+        load_or_build(self.scenario, 40.0, cache_dir=self.folder)
+
+    def teardown(self):
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+    def time_cache_hit(self):
+        load_or_build(self.scenario, 40.0, cache_dir=self.folder)
+
+
+class BuildMemory:
+    """Peak memory of one build (the tensor itself is 150*150*64*4 B = 5.8 MB)."""
+
+    def setup(self):
+        self.scenario = load_scenario("leuven")
+        build_heatmap(self.scenario, 40.0)
+
+    def peakmem_build(self):
+        build_heatmap(self.scenario, 40.0)
+
+
+class Import:
+    def timeraw_import_uavho(self):
+        return "import uavho, uavho.store, uavho.radio"
+
+
+if os.environ.get("UAVHO_BENCH_QUICK"):
+    BuildHeatmap.params = [[40.0], ["geometric"]]

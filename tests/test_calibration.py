@@ -1,0 +1,22 @@
+"""The default scenario's calibration (SPEC §3): the paper's Fig. 1 ordering at T_th = -65 dBm."""
+
+from __future__ import annotations
+
+import pytest
+
+from uavho.config import PAPER_ALTITUDES_M, load_scenario
+from uavho.store import load_or_build
+
+
+@pytest.fixture(scope="module")
+def coverage(shared_cache):
+    sc = load_scenario("leuven")
+    return {h: load_or_build(sc, h, cache_dir=shared_cache)[0].coverage(-65.0)
+            for h in PAPER_ALTITUDES_M}
+
+
+def test_coverage_is_highest_at_40m_and_lowest_at_120m(coverage):
+    c20, c40, c80, c120 = (coverage[h] for h in PAPER_ALTITUDES_M)
+    assert c40 > c20 > c120
+    assert c40 > c80 > c120
+    assert all(0.50 <= c <= 0.95 for c in coverage.values()), coverage

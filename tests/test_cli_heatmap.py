@@ -1,0 +1,90 @@
+"""``uavho build-heatmap`` as a user runs it, including every kind of bad input."""
+
+from __future__ import annotations
+
+import pytest
+
+from conftest import small_scenario_dict
+
+
+def _write_toml(path, d):
+    lines = []
+
+    def emit(prefix, table):
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+        lines.append(f"[{prefix}]")
+        for k, v in scalars.items():
+            lines.append(f"{k} = {_toml(v)}")
+        for k, v in table.items():
+            if isinstance(v, dict):
+                emit(f"{prefix}.{k}", v)
+
+    for section in ("scenario", "radio", "city"):
+        emit(section, d[section])
+    for site in d["sites"]:
+        lines.append("[[sites]]")
+        lines += [f"{k} = {_toml(v)}" for k, v in site.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _toml(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return repr(v)
+
+
+@pytest.fixture
+def tiny_toml(tmp_path):
+    return _write_toml(tmp_path / "tiny.toml", small_scenario_dict())
+
+
+def test_build_then_cache_hit(cli, cache, tiny_toml):
+    code, out, err = cli("build-heatmap", "--h", "20,40", "--scenario", tiny_toml,
+                         "--threshold", "-65,-70")
+    assert code == 0, err
+    assert out.count("built") == 2 and "cov@-65" in out and "cov@-70" in out
+    assert len(list(cache.glob("*.h5"))) == 2
+    code, out, _ = cli("build-heatmap", "--h", "40", "--scenario", tiny_toml)
+    assert code == 0 and "cached" in out
+    code, out, _ = cli("build-heatmap", "--h", "40", "--scenario", tiny_toml, "--force",
+                       "--los", "expected")
+    assert code == 0 and "built" in out and len(list(cache.glob("*.h5"))) == 3
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--h", "0"], "--h"),
+    (["--h", "500"], "--h"),
+    (["--h", "40,40"], "twice"),
+    (["--h", "forty"], "not a number"),
+    (["--h", "40", "--scenario", "atlantis"], "unknown scenario"),
+    (["--h", "40", "--los", "raytraced"], "--los"),
+    (["--h", "40", "--threshold", "inf"], "finite"),
+    (["--h", "40", "--no-such-option"], "no-such-option"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(cli, cache, tiny_toml, args, needle):
+    if "--scenario" not in args:
+        args = args + ["--scenario", str(tiny_toml)]
+    code, out, err = cli("build-heatmap", *args)
+    assert code != 0
+    assert needle in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not cache.exists() or not any(cache.iterdir())
+
+
+def test_malformed_toml(cli, cache, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[scenario]\nname = \n")
+    code, _, err = cli("build-heatmap", "--h", "40", "--scenario", bad)
+    assert code == 1 and "not valid TOML" in err and err.count("\n") == 1
+
+
+def test_unwritable_cache_folder(cli, tmp_path, tiny_toml):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("")
+    code, _, err = cli("build-heatmap", "--h", "40", "--scenario", tiny_toml,
+                       "--cache-dir", blocker / "cache")
+    assert code == 1 and "not writable" in err and err.count("\n") == 1

@@ -1,0 +1,150 @@
+"""The HDF5 heatmap cache: hits, misses, damaged files, interrupted writes, concurrent builders."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from uavho.config import scenario_from_dict
+from uavho.errors import CacheError, DataError
+from uavho.store import FORMAT_VERSION, load_or_build, read_heatmap, write_heatmap
+from conftest import small_scenario_dict
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _files(folder):
+    return sorted(p.name for p in Path(folder).iterdir()) if Path(folder).exists() else []
+
+
+def test_hit_returns_the_same_map(small_scenario, cache):
+    a, built_a = load_or_build(small_scenario, 40.0)
+    b, built_b = load_or_build(small_scenario, 40.0)
+    assert built_a and not built_b
+    np.testing.assert_array_equal(a.rsrp, b.rsrp)
+    assert a.key == b.key and a.path == b.path
+    assert b.attrs["format"] == "uavho.heatmap" and b.attrs["format_version"] == FORMAT_VERSION
+    with h5py.File(b.path) as f:
+        for name in ("rsrp", "los", "shadow_db", "x", "y", "cells/x", "cells/y", "cells/height_m",
+                     "cells/azimuth_deg", "cells/tilt_deg", "cells/site", "cells/tx_power_dbm"):
+            assert name in f
+        for attr in ("altitude_m", "step_m", "fc_hz", "scenario", "los_mode", "config_json", "key",
+                     "uavho_version", "created"):
+            assert attr in f.attrs
+
+
+@pytest.mark.parametrize("change", [
+    lambda d: d["radio"].update(tx_power_dbm=30.0),
+    lambda d: d["radio"]["antenna"].update(tilt_deg=6.0),
+    lambda d: d["city"].update(seed=6),
+    lambda d: d["sites"][0].update(x_m=120.0),
+    lambda d: d["radio"]["shadowing"].update(seed=4),
+])
+def test_any_changed_input_is_a_miss(cache, change):
+    base = scenario_from_dict(small_scenario_dict())
+    d = small_scenario_dict()
+    change(d)
+    other = scenario_from_dict(d)
+    a, _ = load_or_build(base, 40.0)
+    b, built = load_or_build(other, 40.0)
+    assert built and a.key != b.key and a.path != b.path
+
+
+def test_altitude_and_los_mode_are_part_of_the_key(small_scenario, cache):
+    keys = {load_or_build(small_scenario, h, m)[0].key
+            for h in (40.0, 80.0) for m in ("geometric", "expected")}
+    assert len(keys) == 4
+
+
+def test_inputs_that_do_not_change_the_tensor_share_the_key(cache):
+    d = small_scenario_dict()
+    d["scenario"]["warehouse_m"] = [50.0, 50.0]
+    d["uav"] = {"speed_mps": 20.0}
+    a, _ = load_or_build(scenario_from_dict(small_scenario_dict()), 40.0)
+    b, built = load_or_build(scenario_from_dict(d), 40.0)
+    assert not built and a.key == b.key
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "version", "foreign"])
+def test_damaged_file_is_reported_and_rebuilt(small_scenario, cache, damage):
+    good, _ = load_or_build(small_scenario, 40.0)
+    path = Path(good.path)
+    if damage == "truncate":
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 2])
+    elif damage == "flip":
+        with h5py.File(path, "r+") as f:
+            f["rsrp"][0, 0, 0] = f["rsrp"][0, 0, 0] + 1.0
+    elif damage == "version":
+        with h5py.File(path, "r+") as f:
+            f.attrs["format_version"] = FORMAT_VERSION + 1
+    else:  # another configuration's file under this name
+        other, _ = load_or_build(dataclasses.replace(
+            small_scenario, radio=dataclasses.replace(small_scenario.radio, tx_power_dbm=10.0)),
+            40.0)
+        os.replace(other.path, path)
+    with pytest.raises(DataError):
+        read_heatmap(path, expect_key=good.key)
+    warnings = []
+    again, built = load_or_build(small_scenario, 40.0, on_warning=warnings.append)
+    assert built and len(warnings) == 1 and "rebuilding" in warnings[0]
+    np.testing.assert_array_equal(again.rsrp, good.rsrp)
+    read_heatmap(path, expect_key=good.key)  # the rebuilt file is valid
+
+
+def test_interrupted_write_leaves_no_file(small_scenario, cache, monkeypatch):
+    hm, _ = load_or_build(small_scenario, 40.0)
+    target = cache / "interrupted.h5"
+    orig = h5py.Group.create_dataset
+    calls = {"n": 0}
+
+    def interrupted(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt  # Ctrl-C in the middle of writing
+        return orig(self, *args, **kwargs)
+
+    monkeypatch.setattr(h5py.Group, "create_dataset", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_heatmap(hm, target)
+    assert calls["n"] == 2
+    assert not target.exists()
+    assert not [n for n in _files(cache) if n.endswith(".tmp")]
+
+
+def test_unwritable_cache_folder_is_one_clear_error(small_scenario, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    with pytest.raises(CacheError, match="not writable"):
+        load_or_build(small_scenario, 40.0, cache_dir=blocker / "sub")
+
+
+def test_concurrent_builders_both_end_with_a_valid_file(tmp_path):
+    """Two processes build the same map at once: both succeed, and the file is whole."""
+    script = textwrap.dedent(f"""
+        import sys
+        sys.path[:0] = [{str(ROOT)!r}, {str(ROOT / 'tests')!r}]
+        from conftest import small_scenario_dict
+        from uavho.config import scenario_from_dict
+        from uavho.store import load_or_build
+        hm, built = load_or_build(scenario_from_dict(small_scenario_dict()), 80.0,
+                                  cache_dir={str(tmp_path)!r}, force=True)
+        print(hm.key)
+    """)
+    procs = [subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    keys = {o[0].strip() for o in outs}
+    assert len(keys) == 1
+    files = [p for p in tmp_path.iterdir() if p.suffix == ".h5"]
+    assert len(files) == 1 and not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
+    read_heatmap(files[0], expect_key=keys.pop())
