@@ -24,7 +24,7 @@ app = typer.Typer(
 )
 
 
-@app.callback()
+@app.callback(invoke_without_command=True)
 def _root(version: bool = typer.Option(False, "--version", help="Print the version and exit.",
                                        is_eager=True)) -> None:
     if version:
@@ -45,6 +45,10 @@ _register()
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (never raises for user mistakes)."""
     command = typer.main.get_command(app)
+    if argv is None:
+        argv = sys.argv[1:]
+    if not argv:
+        argv = ["--help"]
     try:
         rv = command.main(args=argv, prog_name="uavho", standalone_mode=False)
     except UavhoError as exc:
