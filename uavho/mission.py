@@ -235,3 +235,15 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) 
         energy_kj=en.mission_energy_j(total) / 1e3, battery_pct=en.battery_pct(total),
         objective=objective, optimality_gap_pct=gap)
     return Evaluation(trajectory=path, ranks=ranks, cells=cells, rsrp_dbm=rsrp, metrics=metrics)
+
+
+def mission_from_heatmap(heatmap, scenario, *, top_k_cells: int = 3, threshold_dbm: float = -65.0,
+                         weights: Weights = Weights(0.025, 0.9, 0.075), start_m=None,
+                         goal_m=None) -> Mission:
+    """The mission over a built heatmap of ``scenario``: its UAV, and its warehouse and drop-off
+    unless ``start_m`` / ``goal_m`` (x, y in metres) are given."""
+    return build_mission(heatmap.rsrp, step_m=heatmap.step_m, altitude_m=heatmap.altitude_m,
+                         top_k_cells=top_k_cells, threshold_dbm=threshold_dbm, weights=weights,
+                         start_m=scenario.warehouse_m if start_m is None else start_m,
+                         goal_m=scenario.dropoff_m if goal_m is None else goal_m,
+                         uav=scenario.uav, heatmap_key=heatmap.key)
