@@ -1,0 +1,208 @@
+"""Slow, obvious reference versions of uavho's kernels (STYLE.md: tests compare against these).
+
+Each section belongs to one part of uavho; keep new sections separate and clearly headed.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+
+# ============================================================================================
+# Mission metrics and planners (issue 3: shortest, rsrp, optimal, evaluate)
+# ============================================================================================
+
+#: The moves of SPEC §5 in uavho's order E, W, N, S, NE, NW, SE, SW, restated here on purpose.
+NAIVE_MOVES = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1)]
+SQ2 = math.sqrt(2.0)
+
+
+def naive_metrics(mission, trajectory, ranks) -> dict:
+    """SPEC §7 metrics of a trajectory with plain Python loops."""
+    traj = [tuple(int(v) for v in p) for p in trajectory]
+    ranks = [int(k) for k in ranks]
+    thr = mission.threshold_dbm
+    cells = [int(mission.top_ids[i, j, k]) for (i, j), k in zip(traj, ranks)]
+    rsrp = [float(mission.top_rsrp[i, j, k]) for (i, j), k in zip(traj, ranks)]
+    handoffs = 0
+    total = disc = objective = 0.0
+    w = mission.weights
+    for t in range(len(traj) - 1):
+        dx = abs(traj[t + 1][0] - traj[t][0])
+        dy = abs(traj[t + 1][1] - traj[t][1])
+        d = mission.step_m * (SQ2 if dx + dy == 2 else (1.0 if dx + dy == 1 else 0.0))
+        total += d
+        if rsrp[t] < thr and rsrp[t + 1] < thr:
+            disc += d
+        ho = cells[t + 1] != cells[t]
+        handoffs += ho
+        move = 1.0 if dx + dy == 2 else 1.0 / SQ2
+        objective += w.w_en * move + w.w_sig * (rsrp[t + 1] < thr) + w.w_ho * ho
+    outage = sum(r < thr for r in rsrp)
+    return {"handoffs": handoffs, "path_length_m": total,
+            "disconnectivity_pct": 100.0 * disc / total if total else 0.0,
+            "outage_waypoints_pct": 100.0 * outage / len(traj), "objective": objective,
+            "reached": traj[-1] == tuple(mission.goal), "cells": cells, "rsrp_dbm": rsrp}
+
+
+def _step_cost(mission, cell_from, i, j, k, move_cost):
+    w = mission.weights
+    below = float(mission.top_rsrp[i, j, k]) < mission.threshold_dbm
+    return (w.w_en * move_cost + w.w_sig * below
+            + w.w_ho * (int(mission.top_ids[i, j, k]) != cell_from))
+
+
+def brute_force_optimum(mission, max_len_steps: float = math.inf, association: str = "enumerate"):
+    """min J over every position-simple path q_w -> q_d and every association; None if none fits.
+
+    Why simple paths suffice although the planner's graph also has border self-loops and may revisit
+    positions: cutting a cycle p(k1) -> ... -> p(k2) -> q(k3) down to p(k1) -> q(k3) removes move
+    and outage costs and, by the triangle inequality of [c != c'], never adds a handoff; it also
+    shortens the path, so it keeps the budget. Hence the optimum over all walks is attained by a
+    position-simple path without self-loops.
+
+    ``association``: 'enumerate' tries every sequence of ranks (K^(T-1) per path, the literal brute
+    force); 'viterbi' takes the best association of each path by a per-path DP (for 4 x 4 grids).
+    """
+    n, kk = mission.grid_size, mission.top_k
+    start, goal = tuple(mission.start), tuple(mission.goal)
+    c0 = int(mission.top_ids[start[0], start[1], 0])
+    best = [math.inf]
+
+    def assoc_cost(path):
+        moves = []
+        for a, b in zip(path[:-1], path[1:]):
+            diag = abs(a[0] - b[0]) + abs(a[1] - b[1]) == 2
+            moves.append(1.0 if diag else 1.0 / SQ2)
+        if association == "enumerate":
+            out = math.inf
+            for ks in itertools.product(range(kk), repeat=len(path) - 1):
+                cell, cost = c0, 0.0
+                for (i, j), k, mc in zip(path[1:], ks, moves):
+                    cost += _step_cost(mission, cell, i, j, k, mc)
+                    cell = int(mission.top_ids[i, j, k])
+                out = min(out, cost)
+            return out
+        # Viterbi over ranks along the fixed path
+        dist = {0: 0.0}
+        prev = path[0]
+        for (i, j), mc in zip(path[1:], moves):
+            new = {}
+            for k2 in range(kk):
+                new[k2] = min(d + _step_cost(mission, int(mission.top_ids[prev[0], prev[1], k]),
+                                             i, j, k2, mc) for k, d in dist.items())
+            dist, prev = new, (i, j)
+        return min(dist.values())
+
+    def dfs(path, visited, length):
+        p = path[-1]
+        if p == goal:
+            best[0] = min(best[0], assoc_cost(path))
+            return
+        for di, dj in NAIVE_MOVES:
+            q = (p[0] + di, p[1] + dj)
+            step = SQ2 if di and dj else 1.0
+            if (0 <= q[0] < n and 0 <= q[1] < n and q not in visited
+                    and length + step <= max_len_steps + 1e-9):
+                visited.add(q)
+                path.append(q)
+                dfs(path, visited, length + step)
+                path.pop()
+                visited.remove(q)
+
+    dfs([start], {start}, 0.0)
+    return None if best[0] == math.inf else best[0]
+
+
+def dijkstra_optimum(mission) -> float:
+    """min J by textbook Dijkstra (heapq, dicts) on the product graph with border self-loops."""
+    n, kk = mission.grid_size, mission.top_k
+    start = (mission.start[0], mission.start[1], 0)
+    dist = {start: 0.0}
+    heap = [(0.0, start)]
+    done = set()
+    while heap:
+        d, s = heapq.heappop(heap)
+        if s in done:
+            continue
+        done.add(s)
+        i, j, k = s
+        if (i, j) == tuple(mission.goal):
+            return d
+        cell = int(mission.top_ids[i, j, k])
+        for di, dj in NAIVE_MOVES:
+            ni, nj = i + di, j + dj
+            mc = 1.0 if di and dj else 1.0 / SQ2
+            if not (0 <= ni < n and 0 <= nj < n):
+                ni, nj, mc = i, j, 1.0 / SQ2  # blocked: stay, charged as a straight move
+            for k2 in range(kk):
+                t = (ni, nj, k2)
+                nd = d + _step_cost(mission, cell, ni, nj, k2, mc)
+                if nd < dist.get(t, math.inf):
+                    dist[t] = nd
+                    heapq.heappush(heap, (nd, t))
+    raise AssertionError("goal unreachable")
+
+
+def dijkstra_rsrp(mission) -> tuple[float, float]:
+    """(disconnected distance, length) in grid steps, lexicographic minimum, by heapq Dijkstra."""
+    n = mission.grid_size
+    below = mission.top_rsrp[:, :, 0] < mission.threshold_dbm
+    start, goal = tuple(mission.start), tuple(mission.goal)
+    dist = {start: (0.0, 0.0)}
+    heap = [((0.0, 0.0), start)]
+    done = set()
+    while heap:
+        (d, length), p = heapq.heappop(heap)
+        if p in done:
+            continue
+        done.add(p)
+        if p == goal:
+            return d, length
+        for di, dj in NAIVE_MOVES:
+            q = (p[0] + di, p[1] + dj)
+            if not (0 <= q[0] < n and 0 <= q[1] < n):
+                continue
+            step = SQ2 if di and dj else 1.0
+            nd = (d + (step if below[p] and below[q] else 0.0), length + step)
+            if nd < dist.get(q, (math.inf, math.inf)):
+                dist[q] = nd
+                heapq.heappush(heap, (nd, q))
+    raise AssertionError("goal unreachable")
+
+
+def all_shortest_paths(start, goal):
+    """Every shortest 8-connected path from ``start`` to ``goal`` (lists of (i, j))."""
+    def octile(a, b):
+        dx, dy = abs(a[0] - b[0]), abs(a[1] - b[1])
+        return max(dx, dy) - min(dx, dy) + SQ2 * min(dx, dy)
+
+    total = octile(start, goal)
+    out = []
+
+    def dfs(path, length):
+        p = path[-1]
+        if p == tuple(goal):
+            out.append(list(path))
+            return
+        for di, dj in NAIVE_MOVES:
+            q = (p[0] + di, p[1] + dj)
+            step = SQ2 if di and dj else 1.0
+            if abs(length + step + octile(q, goal) - total) < 1e-9:
+                path.append(q)
+                dfs(path, length + step)
+                path.pop()
+
+    dfs([tuple(start)], 0.0)
+    return out
+
+
+def distance_to_segment(p, a, b) -> float:
+    """Euclidean distance from point p to the segment a-b."""
+    ax, ay = a
+    bx, by = b
+    vx, vy = bx - ax, by - ay
+    t = ((p[0] - ax) * vx + (p[1] - ay) * vy) / (vx * vx + vy * vy)
+    t = min(1.0, max(0.0, t))
+    return math.hypot(p[0] - ax - t * vx, p[1] - ay - t * vy)

@@ -1,0 +1,85 @@
+"""The one metrics function (SPEC §7): a hand-worked trajectory and a naive reference."""
+
+import math
+
+import numpy as np
+import pytest
+
+from uavho.mission import MOVE_DI, MOVE_DJ, evaluate
+
+from .conftest import make_mission
+from .naive import naive_metrics
+
+
+def hand_mission():
+    """3 x 3 grid, 3 cells; only the four points of the hand-worked trajectory matter."""
+    rsrp = np.full((3, 3, 3), -100.0, dtype=np.float32)
+    rsrp[0, 0] = [-60, -70, -80]   # ranks: c0 (-60), c1 (-70)
+    rsrp[1, 1] = [-70, -62, -75]   # ranks: c1 (-62), c0 (-70)
+    rsrp[1, 2] = [-68, -69, -90]   # ranks: c0 (-68), c1 (-69)
+    rsrp[2, 2] = [-90, -66, -50]   # ranks: c2 (-50), c1 (-66)
+    return make_mission(rsrp, (0, 0), (2, 2), k=2)
+
+
+def test_hand_worked_trajectory():
+    m = hand_mission()
+    # a blocked move at (0, 0) (stay, switch to rank 1), NE, N, E
+    traj = [(0, 0), (0, 0), (1, 1), (1, 2), (2, 2)]
+    ranks = [0, 1, 1, 0, 0]
+    ev = evaluate(m, traj, ranks)
+    assert ev.cells.tolist() == [0, 1, 0, 0, 2]
+    assert ev.rsrp_dbm.tolist() == [-60, -70, -70, -68, -50]
+    mt = ev.metrics
+    # steps 0, 20√2, 20, 20 m; disconnected: the diagonal and the N step (both ends < -65 dBm)
+    total = 20 * (2 + math.sqrt(2))
+    assert mt.path_length_m == pytest.approx(total)
+    assert mt.disconnectivity_pct == pytest.approx(100 * (20 * math.sqrt(2) + 20) / total)
+    assert mt.handoffs == 3  # c0 -> c1, c1 -> c0, c0 -> c2
+    assert mt.outage_waypoints_pct == pytest.approx(60.0)
+    assert mt.waypoints == 5 and mt.reached and mt.feasible
+    # J: blocked w_en/√2 + w_sig + w_ho; diagonal w_en + w_sig + w_ho; N w_en/√2 + w_sig;
+    #    E w_en/√2 + w_ho  ->  3·0.025/√2 + 0.025 + 3·0.9 + 3·0.075
+    assert mt.objective == pytest.approx(3 * 0.025 / math.sqrt(2) + 0.025 + 2.7 + 0.225)
+    assert mt.flight_time_s == pytest.approx(total / 30.0)
+    assert mt.energy_kj == pytest.approx(m.energy.mission_energy_j(total) / 1e3)
+    assert mt.battery_pct == pytest.approx(m.energy.battery_pct(total))
+    gap = evaluate(m, traj, ranks, optimum=2.0).metrics.optimality_gap_pct
+    assert gap == pytest.approx(100 * (mt.objective - 2.0) / 2.0)
+
+
+def test_not_reached_has_no_gap():
+    m = hand_mission()
+    ev = evaluate(m, [(0, 0), (1, 1)], [0, 0], optimum=1.0)
+    assert not ev.metrics.reached
+    assert ev.metrics.optimality_gap_pct is None
+
+
+def random_walk(rng, n, k, steps, start):
+    """A walk under the boundary rule of SPEC §5 (a move off the grid stays in place)."""
+    p = list(start)
+    traj, ranks = [tuple(p)], [0]
+    for _ in range(steps):
+        mv = rng.integers(8)
+        q = (p[0] + MOVE_DI[mv], p[1] + MOVE_DJ[mv])
+        if 0 <= q[0] < n and 0 <= q[1] < n:
+            p = list(q)
+        traj.append(tuple(p))
+        ranks.append(int(rng.integers(k)))
+    return traj, ranks
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_evaluate_matches_naive(seed):
+    rng = np.random.default_rng(seed)
+    n, kk = 6, 3
+    rsrp = (-66 + 6 * rng.standard_normal((n, n, 5))).astype(np.float32)
+    m = make_mission(rsrp, (0, 0), (n - 1, n - 1), k=kk)
+    traj, ranks = random_walk(rng, n, kk, int(rng.integers(1, 40)), (0, 0))
+    ev = evaluate(m, traj, ranks)
+    ref = naive_metrics(m, traj, ranks)
+    assert ev.cells.tolist() == ref["cells"]
+    assert ev.rsrp_dbm.tolist() == pytest.approx(ref["rsrp_dbm"])
+    for name in ("handoffs", "reached"):
+        assert getattr(ev.metrics, name) == ref[name]
+    for name in ("path_length_m", "disconnectivity_pct", "outage_waypoints_pct", "objective"):
+        assert getattr(ev.metrics, name) == pytest.approx(ref[name], rel=1e-12, abs=1e-12)
