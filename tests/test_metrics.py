@@ -7,8 +7,8 @@ import pytest
 
 from uavho.mission import MOVE_DI, MOVE_DJ, evaluate
 
-from .conftest import make_mission
-from .naive import naive_metrics
+from conftest import make_mission
+from naive import naive_metrics
 
 
 def hand_mission():

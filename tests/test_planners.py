@@ -12,8 +12,8 @@ from uavho.config import UavConfig, Weights
 from uavho.errors import ConfigError
 from uavho.planners import optimal_objective, optimal_path, plan, shortest_path
 
-from .conftest import make_mission, synthetic_rsrp
-from .naive import (all_shortest_paths, brute_force_optimum, dijkstra_optimum, dijkstra_rsrp,
+from conftest import make_mission, synthetic_rsrp
+from naive import (all_shortest_paths, brute_force_optimum, dijkstra_optimum, dijkstra_rsrp,
                     distance_to_segment)
 
 SQ2 = math.sqrt(2.0)
