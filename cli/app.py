@@ -35,8 +35,9 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
 
 def _register() -> None:
     """Attach the command modules (one module per command group)."""
-    from cli import heatmap
+    from cli import heatmap, plan
     app.command("build-heatmap")(heatmap.build_heatmap)
+    app.command("plan")(plan.plan)
 
 
 _register()

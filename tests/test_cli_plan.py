@@ -1,0 +1,144 @@
+"""``uavho plan`` as a user runs it: a synthetic map behind the cache API, and bad input."""
+
+from __future__ import annotations
+
+import json
+import types
+
+import numpy as np
+import pytest
+
+from conftest import synthetic_rsrp
+from uavho import store
+from uavho.config import Weights, load_scenario
+from uavho.mission import build_mission
+from uavho.planners import optimal_objective, plan
+
+TOML = """
+[scenario]
+name = "grid20"
+area_m = 400.0
+step_m = 20.0
+warehouse_m = [30.0, 30.0]
+dropoff_m = [370.0, 350.0]
+
+[[sites]]
+name = "A"
+x_m = 110.0
+y_m = 130.0
+azimuths_deg = [10.0, 130.0, 250.0]
+
+[[sites]]
+name = "B"
+x_m = 300.0
+y_m = 280.0
+azimuths_deg = [45.0, 225.0]
+"""
+
+
+@pytest.fixture
+def scenario_file(tmp_path):
+    path = tmp_path / "grid20.toml"
+    path.write_text(TOML)
+    return path
+
+
+@pytest.fixture
+def fake_maps(monkeypatch):
+    """Replace the radio stage by a seeded synthetic 20 x 20 x 5 map; record every call."""
+    calls = []
+
+    def load_or_build(scenario, altitude_m, los_mode="geometric", cache_dir=None, force=False,
+                      progress=None, on_warning=None, raster=None):
+        calls.append((scenario.name, altitude_m, los_mode))
+        if progress:
+            progress(1, 1)
+        hm = types.SimpleNamespace(rsrp=synthetic_rsrp(scenario.grid_size, scenario.n_cells, 7),
+                                   key="synthetic-key", altitude_m=altitude_m,
+                                   step_m=scenario.step_m)
+        return hm, True
+
+    monkeypatch.setattr(store, "load_or_build", load_or_build)
+    return calls
+
+
+@pytest.mark.parametrize("algorithm", ["shortest", "rsrp", "optimal"])
+def test_plan_prints_metrics_and_writes_the_run(cli, tmp_path, scenario_file, fake_maps,
+                                                algorithm):
+    out_file = tmp_path / "run.json"
+    code, out, err = cli("plan", "--algorithm", algorithm, "--h", "40", "--scenario",
+                         scenario_file, "--weights", "0.04,0.8,0.16", "--top-k", "2",
+                         "--cache-dir", tmp_path / "cache", "--out", out_file)
+    assert code == 0, err
+    assert fake_maps == [("grid20", 40.0, "geometric")]
+    for needle in ("handoffs", "disconnectivity", "path length [m]", "energy [kJ]",
+                   "optimality gap [%]", "objective J"):
+        assert needle in out
+    run = json.loads(out_file.read_text())
+    assert not list(tmp_path.glob(".run.json.*"))  # no temporary file left behind
+    assert set(run) >= {"algorithm", "config", "metrics", "trajectory", "cells", "rsrp_dbm"}
+    assert run["algorithm"] == algorithm
+    cfg = run["config"]
+    assert cfg["heatmap_key"] == "synthetic-key" and cfg["uavho_version"]
+    assert (cfg["w_en"], cfg["w_sig"], cfg["w_ho"]) == (0.04, 0.8, 0.16)
+    assert cfg["top_k"] == 2 and cfg["altitude_m"] == 40.0 and cfg["threshold_dbm"] == -65.0
+    assert cfg["start"] == [1, 1] and cfg["goal"] == [18, 17]
+    # the same numbers as the library on the same map
+    sc = load_scenario(scenario_file)
+    mission = build_mission(synthetic_rsrp(20, 5, 7), step_m=20.0, altitude_m=40.0,
+                            top_k_cells=2, weights=Weights(0.04, 0.8, 0.16),
+                            start_m=sc.warehouse_m, goal_m=sc.dropoff_m, uav=sc.uav)
+    j_opt = optimal_objective(mission)
+    ev = plan(mission, algorithm, optimum=j_opt)
+    assert run["trajectory"] == ev.trajectory.tolist()
+    assert run["cells"] == ev.cells.tolist()
+    assert run["rsrp_dbm"] == pytest.approx(ev.rsrp_dbm.tolist())
+    assert run["metrics"]["objective"] == pytest.approx(ev.metrics.objective)
+    assert run["metrics"]["optimal_objective"] == pytest.approx(j_opt)
+    assert run["metrics"]["optimality_gap_pct"] == pytest.approx(ev.metrics.optimality_gap_pct)
+    if algorithm == "optimal":
+        assert run["metrics"]["optimality_gap_pct"] == 0.0 and "budget" in run["extra"]
+    else:
+        assert run["metrics"]["optimality_gap_pct"] > 0.0
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--weights", "0.5,0.5"], "--weights"),
+    (["--weights", "0.5,0.6,-0.1"], "non-negative"),
+    (["--weights", "0.3,0.3,0.3"], "sum to"),
+    (["--weights", "a,b,c"], "--weights"),
+    (["--start", "500,10"], "outside the area"),
+    (["--goal", "-1,10"], "outside the area"),
+    (["--start", "30,30", "--goal", "35,39"], "same grid point"),
+    (["--start", "30"], "--start"),
+    (["--algorithm", "dijkstra"], "shortest, rsrp, optimal"),
+    (["--h", "0"], "--h"),
+    (["--h", "400"], "--h"),
+    (["--top-k", "0"], "--top-k"),
+    (["--top-k", "6"], "only 5 cells"),
+    (["--los", "magic"], "--los"),
+    (["--threshold", "nan"], "--threshold"),
+    (["--out", "/nonexistent-folder/run.json"], "does not exist"),
+])
+def test_bad_input_is_one_line_and_writes_nothing(cli, tmp_path, scenario_file, fake_maps,
+                                                  args, needle):
+    base = {"--algorithm": "optimal", "--h": "80", "--scenario": str(scenario_file),
+            "--out": str(tmp_path / "run.json")}
+    given = dict(zip(args[::2], args[1::2]))
+    argv = ["plan"] + [x for k, v in {**base, **given}.items() for x in (k, v)]
+    code, out, err = cli(*argv)
+    assert code != 0
+    assert err.count("\n") == 1 and needle in err, err
+    assert not (tmp_path / "run.json").exists()
+    assert fake_maps == []  # rejected before any map was loaded or built
+
+
+def test_missing_algorithm_is_a_usage_error(cli, scenario_file, fake_maps):
+    code, _, err = cli("plan", "--h", "80", "--scenario", scenario_file)
+    assert code == 2 and "--algorithm" in err and err.count("\n") == 1
+    assert fake_maps == []
+
+
+def test_unknown_scenario(cli, fake_maps):
+    code, _, err = cli("plan", "--algorithm", "rsrp", "--h", "80", "--scenario", "atlantis")
+    assert code == 1 and "unknown scenario" in err and fake_maps == []
