@@ -37,6 +37,8 @@ def _register() -> None:
     """Attach the command modules (one module per command group)."""
     from cli import heatmap, plan
     app.command("build-heatmap")(heatmap.build_heatmap)
+    from cli import sweep
+    app.command("sweep")(sweep.sweep)
     app.command("plan")(plan.plan)
 
 
