@@ -1,0 +1,248 @@
+"""The Q-learning kernels against the slow reference, and the MDP's rules (SPEC §5)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from naive import XorShift64Star, naive_optimal_objective, naive_q_learning
+from rl_maps import at, random_mission
+from uavho.config import Weights
+from uavho.mission import MOVE_COST, build_mission
+from uavho.rl import _kernels as K_
+from uavho.rl.train import (AgentConfig, build_tables, initial_q, next_positions, rollout,
+                            seed_rng, train)
+
+
+def test_rng_matches_reference_stream():
+    state = seed_rng(7)
+    ref = XorShift64Star(int(state[0]))
+    for _ in range(50):
+        assert int(K_.rng_next(state)) == ref.next()
+    u = K_.rng_uniform(state)
+    assert u == ref.uniform() and 0.0 <= u < 1.0
+    for n in (1, 3, 24, 40):
+        v = K_.rng_below(state, n)
+        assert v == ref.below(n) and 0 <= v < n
+
+
+@pytest.mark.parametrize("n", [8, 16, 24, 40])
+def test_row_argmax_is_first_maximum(n):
+    rng = np.random.default_rng(n)
+    for _ in range(300):
+        row = rng.integers(-3, 3, size=n).astype(np.float32)  # many ties
+        q = np.concatenate([np.full(5, 99, np.float32), row, np.full(5, 99, np.float32)])
+        mx, a = K_.row_argmax(q, 5, n)
+        assert a == int(np.argmax(row)) and mx == row.max()
+
+
+@pytest.mark.parametrize("state", ["position-cell", "position"])
+@pytest.mark.parametrize("q_init", ["zero", "octile"])
+def test_kernel_matches_naive_reference(state, q_init):
+    mission = random_mission(grid=6, cells=4, seed=3, k=2)
+    cfg = AgentConfig(episodes=25, alpha=0.5, discount=0.9, epsilon=0.9, epsilon_min=0.05,
+                      epsilon_decay=1e-3, max_steps=14, top_k=2, state=state, q_init=q_init,
+                      chunk_episodes=7)
+    res = train(mission, cfg, seed=11)
+    q_ref = initial_q(mission, cfg)
+    _, ret, steps, reached, eps = naive_q_learning(
+        mission, q_ref, episodes=cfg.episodes, alpha=cfg.alpha, beta=cfg.discount,
+        epsilon=cfg.epsilon, epsilon_min=cfg.epsilon_min, epsilon_decay=cfg.epsilon_decay,
+        max_steps=cfg.max_steps, state=state, rng_state=int(seed_rng(11)[0]))
+    assert reached.any() and not reached.all()  # the comparison covers both episode ends
+    np.testing.assert_array_equal(res.q, q_ref)
+    np.testing.assert_array_equal(res.curve.episode_steps, steps)
+    np.testing.assert_array_equal(res.curve.episode_reached, reached)
+    np.testing.assert_allclose(res.curve.episode_return, ret, rtol=0, atol=1e-12)
+    assert res.epsilon_final == eps
+    assert res.total_steps == steps.sum()
+
+
+def test_epsilon_decays_after_every_action_down_to_the_floor():
+    mission = random_mission(grid=6, seed=1)
+    cfg = AgentConfig(episodes=3, epsilon=0.5, epsilon_min=0.2, epsilon_decay=1e-3,
+                      max_steps=40, q_init="zero")
+    res = train(mission, cfg, seed=0)
+    eps = 0.5
+    for _ in range(res.total_steps):
+        eps = max(0.2, eps - 1e-3)
+    assert res.epsilon_final == eps
+    assert 0.2 < eps < 0.5 - 1e-3 * (res.total_steps - 1)  # the floor is not hit yet in 3x40 steps
+    long = train(mission, cfg.replace(episodes=20), seed=0)
+    assert long.epsilon_final == 0.2
+
+
+def _corridor_rsrp():
+    grid = 7
+    rsrp = np.full((grid, grid, 2), -120.0, np.float32)  # rows j >= 3: no coverage at all
+    for i in range(grid):
+        for j in range(3):
+            rsrp[i, j, 0] = -50.0 - 5 * i  # west cell: strong in the west, fades east
+            rsrp[i, j, 1] = -80.0 + 5 * i  # east cell
+    return rsrp
+
+
+def _corridor(weights=(0.1, 0.8, 0.1)):
+    """A 7 × 3 corridor: cell 0 serves the west half, cell 1 the east half (a forced handoff), and
+    the middle row has a coverage hole at i = 2, 3, 4 that the top and bottom rows avoid."""
+    rsrp = _corridor_rsrp()
+    rsrp[2:5, 1, :] = -100.0  # the hole in the middle row
+    return build_mission(rsrp, step_m=20.0, altitude_m=80.0, top_k_cells=2, threshold_dbm=-65.0,
+                         weights=Weights(*weights), start_m=at(0, 1), goal_m=at(6, 1))
+
+
+def test_corridor_learns_the_known_optimal_policy():
+    mission = _corridor()
+    # by hand: the straight row j = 1 costs 6 straight moves + 3 disconnected waypoints; the
+    # detour NE, E, E, E, E, SE (or via j = 0) costs 4/√2 + 2 moves and no outage; exactly one
+    # handoff from the west to the east cell is forced (cell 0 is below T_th for i >= 4, cell 1
+    # below it for i <= 2), and it is free of outage only at i = 3 (both -65 dBm).
+    opt = 0.1 * (4 / math.sqrt(2) + 2) + 0.1 * 1
+    assert naive_optimal_objective(mission) == pytest.approx(opt)
+    for state in ("position-cell", "position"):
+        cfg = AgentConfig(episodes=400, alpha=1.0, discount=1.0, epsilon=0.5, epsilon_min=0.0,
+                          epsilon_decay=1e-4, max_steps=100, top_k=2, state=state,
+                          q_init="octile")
+        res = train(mission, cfg, seed=0, optimum=opt)
+        m = res.greedy.evaluation.metrics
+        assert res.greedy.status == "reached", state
+        assert m.objective == pytest.approx(opt), state
+        assert m.handoffs == 1 and m.outage_waypoints_pct == 0.0
+        assert len(res.greedy.evaluation.trajectory) == 7
+        assert res.best is not None and res.best.metrics.objective == pytest.approx(opt)
+
+
+def test_reaching_the_goal_terminates_without_bootstrapping():
+    mission = _corridor()
+    cfg = AgentConfig(episodes=1, alpha=1.0, discount=1.0, epsilon=0.0, epsilon_min=0.0,
+                      epsilon_decay=0.0, max_steps=10, top_k=2, q_init="zero")
+    # put the UAV next to the goal and make 'E with the east cell' greedy; make the goal's row huge
+    near = build_mission(np.ascontiguousarray(_corridor_rsrp()), step_m=20.0, altitude_m=80.0,
+                         top_k_cells=2, threshold_dbm=-65.0, weights=mission.weights,
+                         start_m=at(5, 1), goal_m=at(6, 1))
+    t = build_tables(near)
+    q0 = np.zeros((t.n_states, t.n_actions), np.float32)
+    s0 = t.start_p * 2
+    q0[s0, 0 * 2 + 0] = 1.0  # E, strongest cell at the new point
+    q0[t.goal_p * 2:(t.goal_p + 1) * 2, :] = 1000.0
+    res = train(near, cfg, seed=0, q0=q0)
+    assert res.curve.episode_reached[0] and res.curve.episode_steps[0] == 1
+    r = -0.1 * MOVE_COST[0] + (-0.1 if near.top_ids[6, 1, 0] != near.top_ids[5, 1, 0] else 0.0)
+    assert res.q[s0, 0] == np.float32(r)  # target = W alone: terminal value 0
+
+
+
+def test_step_limit_truncates_but_bootstraps():
+    mission = random_mission(grid=6, seed=2, k=2)
+    t = build_tables(mission)
+    cfg = AgentConfig(episodes=1, alpha=1.0, discount=0.5, epsilon=0.0, epsilon_min=0.0,
+                      epsilon_decay=0.0, max_steps=1, top_k=2, q_init="zero")
+    q0 = np.zeros((t.n_states, t.n_actions), np.float32)
+    s0 = t.start_p * 2
+    q0[s0, 2 * 2 + 1] = 5.0  # greedy: N, second cell
+    i, j = mission.start
+    s1 = ((i * 6) + j + 1) * 2 + 1
+    q0[s1, 3] = 8.0  # the next state's best value
+    res = train(mission, cfg, seed=0, q0=q0)
+    assert not res.curve.episode_reached[0] and res.curve.episode_steps[0] == 1
+    w = mission.weights
+    r = -(w.w_en * MOVE_COST[2])
+    r += -w.w_sig if float(mission.top_rsrp[i, j + 1, 1]) < mission.threshold_dbm else 0.0
+    r += -w.w_ho if mission.top_ids[i, j + 1, 1] != mission.top_ids[i, j, 0] else 0.0
+    assert res.q[s0, 5] == np.float32(r + 0.5 * 8.0)
+
+
+def test_energy_budget_truncates():
+    mission = random_mission(grid=6, seed=2)
+    cfg = AgentConfig(episodes=5, epsilon=1.0, epsilon_min=1.0, epsilon_decay=0.0,
+                      max_steps=1000, q_init="zero")
+    import dataclasses
+    from uavho.config import UavConfig
+    from uavho.energy import EnergyModel
+    # a budget of about 3 straight moves of 20 m: E_A / (J/m) = 60 m
+    e = mission.energy
+    budget_kj = (2 * e.vertical_j + 61.0 * e.j_per_m) / 1e3
+    tight = dataclasses.replace(mission, energy=EnergyModel(
+        UavConfig(energy_budget_kj=budget_kj), mission.altitude_m))
+    assert 60.0 < tight.energy.max_path_m < 62.0
+    res = train(tight, cfg, seed=1)
+    assert res.curve.episode_steps.max() <= 4  # 3 diagonal-or-straight moves pass 61 m at most
+
+
+def test_boundary_moves_stay_in_place_and_pay():
+    nxt = next_positions(4).reshape(4, 4, 8)
+    # corner (0, 0): W, S, NW, SE, SW leave the grid
+    here = 0
+    assert [int(v) for v in nxt[0, 0]] == [1 * 4 + 0, here, 1, here, 5, here, here, here]
+    assert [int(v) for v in nxt[3, 3]][0] == 15  # E from the east edge stays
+    mission = random_mission(grid=5, seed=4, k=2, start=(0, 0), goal=(4, 4))
+    t = build_tables(mission)
+    cfg = AgentConfig(episodes=1, alpha=1.0, discount=1.0, epsilon=0.0, epsilon_min=0.0,
+                      epsilon_decay=0.0, max_steps=1, top_k=2, q_init="zero")
+    q0 = np.zeros((t.n_states, t.n_actions), np.float32)
+    q0[0, 7 * 2 + 0] = 1.0  # SW from the corner, strongest cell: blocked, same state
+    res = train(mission, cfg, seed=0, q0=q0)
+    w = mission.weights
+    r = -(w.w_en * 1.0) + (-w.w_sig if float(mission.top_rsrp[0, 0, 0]) < -65.0 else 0.0)
+    # s' == s: the target bootstraps from the row before the update (max = 1.0)
+    assert res.q[0, 14] == np.float32(r + 1.0)
+    assert res.curve.episode_return[0] == pytest.approx(r)
+
+
+def test_position_state_has_the_papers_table_size():
+    mission = random_mission(grid=6, seed=0, k=3)
+    for state, rows in (("position-cell", 6 * 6 * 3), ("position", 6 * 6)):
+        res = train(mission, AgentConfig(episodes=5, max_steps=50, state=state), seed=0)
+        assert res.q.shape == (rows, 24) and res.q.dtype == np.float32
+        assert res.q.flags.c_contiguous
+
+
+def test_same_seed_same_everything_and_chunking_does_not_matter():
+    mission = random_mission(grid=8, seed=5)
+    cfg = AgentConfig(episodes=60, epsilon_decay=1e-3, max_steps=200)
+    a = train(mission, cfg.replace(chunk_episodes=60), seed=3)
+    b = train(mission, cfg.replace(chunk_episodes=7), seed=3)
+    c = train(mission, cfg, seed=4)
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.curve.episode_return, b.curve.episode_return)
+    np.testing.assert_array_equal(a.curve.episode_steps, b.curve.episode_steps)
+    np.testing.assert_array_equal(a.greedy.evaluation.trajectory, b.greedy.evaluation.trajectory)
+    np.testing.assert_array_equal(a.greedy.evaluation.ranks, b.greedy.evaluation.ranks)
+    assert a.best_episode == b.best_episode
+    assert not np.array_equal(a.curve.episode_steps, c.curve.episode_steps)
+
+
+def test_greedy_rollout_reports_loops_as_not_reached():
+    mission = random_mission(grid=6, seed=0, k=2)
+    t = build_tables(mission)
+    q = np.zeros((t.n_states, t.n_actions), np.float32)  # ties -> always E, then stuck at the edge
+    cfg = AgentConfig(top_k=2, max_steps=50)
+    r = rollout(mission, q, cfg)
+    assert r.status == "loop" and not r.evaluation.metrics.reached
+    # a policy that never repeats a state but is cut by the step limit
+    short = rollout(mission, initial_q(mission, AgentConfig(top_k=2)), cfg.replace(max_steps=2))
+    assert short.status == "step-limit" and not short.evaluation.metrics.reached
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_learned_return_reaches_the_exact_optimum_on_small_maps(seed):
+    from rl_maps import smooth_mission
+    mission = smooth_mission(seed=seed)
+    opt = naive_optimal_objective(mission)
+    cfg = AgentConfig(episodes=3000, epsilon_decay=2e-5, max_steps=500)
+    res = train(mission, cfg, seed=seed, optimum=opt)
+    m = res.greedy.evaluation.metrics
+    assert res.greedy.status == "reached"
+    assert m.objective >= opt - 1e-9
+    assert m.optimality_gap_pct <= 1.0
+    assert res.best.metrics.objective <= m.objective + 1e-9 or res.best.metrics.objective >= opt
+
+
+def test_paper_preset_runs_and_reports_what_it_gets():
+    from uavho.rl.train import PAPER
+    mission = random_mission(grid=8, seed=1)
+    res = train(mission, PAPER.replace(episodes=50), seed=0)
+    assert res.episodes_done == 50 and res.greedy.status in ("reached", "loop", "step-limit")
+    assert res.greedy.evaluation.metrics.reached == (res.greedy.status == "reached")

@@ -1,0 +1,246 @@
+"""Jitted kernels of the Q-learning core (SPEC §5, the paper's Algorithm 1). No validation here.
+
+Everything is passed in as flat tables prepared by :mod:`uavho.rl.train`:
+
+- positions are flattened ``p = i * J + j``; a (position, rank) pair is ``pk = p * K + k``;
+- the agent's state index is ``s = p * pos_stride + k * rank_stride``: ``(K, 1)`` for the Markov
+  state (i, j, k) (``--state position-cell``), ``(1, 0)`` for the paper's position-only Q-table
+  (``--state position``). The *environment* always tracks the serving rank k, so the reward (the
+  handoff term) is the same in both variants; only what the agent sees differs;
+- the action index is ``a = m * K + k'`` (move m, rank k' at the new position); ``act_move[a]`` and
+  ``act_rank[a]`` undo it without an integer division in the inner loop;
+- the Q-table is a flat float32 view of the C-contiguous (S, A) table, ``q[s * A + a]``.
+
+Random numbers come from xorshift64* (Vigna 2016) whose single 64-bit word of state lives in a
+``uint64`` array owned by the caller, so a run cut into chunks draws exactly the same stream as
+one long call. Per step the kernel draws one uniform ``u`` in [0, 1) (53 bits) and, only when
+``u < ε``, a second draw for the random action, ``(x >> 32) * A >> 32`` (multiply-shift; its bias
+is below A / 2³², i.e. < 10⁻⁸ for A = 24).
+
+Ties among equal Q-values go to the **lowest action index** (the first maximum, like
+``np.argmax``): E before W before N ... and, within a move, the strongest cell first.
+
+No fastmath (STYLE.md rule 2): the Bellman update is evaluated exactly as eq. (5),
+``Q ← (1 − α) Q + α (W + β max Q(s', ·))``, in float64 and rounded to float32 on store, so a
+pure-Python reference with the same operation order reproduces the table bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._jit import jit
+
+_XS_MULT = np.uint64(0x2545F4914F6CDD1D)
+_S12 = np.uint64(12)
+_S25 = np.uint64(25)
+_S27 = np.uint64(27)
+_S11 = np.uint64(11)
+_S32 = np.uint64(32)
+_INV53 = 1.0 / 9007199254740992.0  # 2**-53
+
+# status codes of a greedy rollout
+REACHED = 0
+LOOP = 1
+STEP_LIMIT = 2
+
+
+@jit
+def rng_next(rng):
+    """One xorshift64* output (uint64); advances ``rng[0]`` (must be non-zero)."""
+    x = rng[0]
+    x ^= x >> _S12
+    x ^= x << _S25
+    x ^= x >> _S27
+    rng[0] = x
+    return x * _XS_MULT
+
+
+@jit
+def rng_uniform(rng):
+    """A float64 uniform in [0, 1) from the top 53 bits of one draw."""
+    return np.float64(rng_next(rng) >> _S11) * _INV53
+
+
+@jit
+def rng_below(rng, n):
+    """An integer in [0, n) from the top 32 bits of one draw (multiply-shift)."""
+    return np.int64(((rng_next(rng) >> _S32) * np.uint64(n)) >> _S32)
+
+
+@jit
+def row_argmax(q, base, n):
+    """(max, first index of the max) of ``q[base : base + n]``; lowest index wins ties."""
+    kk = n >> 3
+    b0 = base
+    b1 = base + kk
+    b2 = b1 + kk
+    b3 = b2 + kk
+    b4 = b3 + kk
+    b5 = b4 + kk
+    b6 = b5 + kk
+    b7 = b6 + kk
+    v0 = q[b0]; i0 = b0
+    v1 = q[b1]; i1 = b1
+    v2 = q[b2]; i2 = b2
+    v3 = q[b3]; i3 = b3
+    v4 = q[b4]; i4 = b4
+    v5 = q[b5]; i5 = b5
+    v6 = q[b6]; i6 = b6
+    v7 = q[b7]; i7 = b7
+    for d in range(1, kk):
+        w = q[b0 + d]; g = w > v0; v0 = w if g else v0; i0 = b0 + d if g else i0
+        w = q[b1 + d]; g = w > v1; v1 = w if g else v1; i1 = b1 + d if g else i1
+        w = q[b2 + d]; g = w > v2; v2 = w if g else v2; i2 = b2 + d if g else i2
+        w = q[b3 + d]; g = w > v3; v3 = w if g else v3; i3 = b3 + d if g else i3
+        w = q[b4 + d]; g = w > v4; v4 = w if g else v4; i4 = b4 + d if g else i4
+        w = q[b5 + d]; g = w > v5; v5 = w if g else v5; i5 = b5 + d if g else i5
+        w = q[b6 + d]; g = w > v6; v6 = w if g else v6; i6 = b6 + d if g else i6
+        w = q[b7 + d]; g = w > v7; v7 = w if g else v7; i7 = b7 + d if g else i7
+    g = v1 > v0; v0 = v1 if g else v0; i0 = i1 if g else i0
+    g = v3 > v2; v2 = v3 if g else v2; i2 = i3 if g else i2
+    g = v5 > v4; v4 = v5 if g else v4; i4 = i5 if g else i4
+    g = v7 > v6; v6 = v7 if g else v6; i6 = i7 if g else i6
+    g = v2 > v0; v0 = v2 if g else v0; i0 = i2 if g else i0
+    g = v6 > v4; v4 = v6 if g else v4; i4 = i6 if g else i4
+    g = v4 > v0; v0 = v4 if g else v0; i0 = i4 if g else i0
+    return v0, i0 - base
+
+
+@jit
+def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_move, r_ho,
+                   step_len, pos_stride, rank_stride, n_ranks, start_p, start_k, goal_p,
+                   alpha, beta, eps_state, eps_min, eps_dec, max_steps, max_len_m, n_episodes,
+                   rng, ep_return, ep_steps, ep_reached, counters, cur_p, cur_k, best_p, best_k,
+                   best_info):
+    """Run ``n_episodes`` whole Q-learning episodes in place (Algorithm 1, eqs. (5), (6)).
+
+    Parameters
+    ----------
+    q : ndarray(float32, (S * A,)) the flat Q-table, updated in place.
+    n_actions : A = 8 K.
+    act_move, act_rank : ndarray(int64, (A,)) move m and rank k' of each action.
+    next_pos : ndarray(int64, (J * J * 8,)) position after move m from p (p itself at the border).
+    cell : ndarray(int32, (J * J * K,)) serving cell id of (p, k).
+    r_sig : ndarray(float64, (J * J * K,)) -w_sig where the RSRP of (p, k) < T_th, else 0.
+    r_move : ndarray(float64, (8,)) -w_en |W_mo| per move; ``r_ho`` = -w_ho.
+    step_len : ndarray(float64, (8,)) length of each move, m (a blocked move still pays it).
+    pos_stride, rank_stride, n_ranks : state index s = p * pos_stride + k * rank_stride; K.
+    start_p, start_k, goal_p : start position and rank, goal position.
+    alpha, beta : learning rate and discount of eq. (5).
+    eps_state : ndarray(float64, (1,)) ε, carried across calls; ``eps_min``, ``eps_dec``: ε schedule,
+        ε ← max(ε_min, ε − ε_dec) after every action.
+    max_steps, max_len_m : truncation by step count and by path length (the energy budget).
+    rng : ndarray(uint64, (1,)) xorshift64* state, carried across calls.
+    ep_return, ep_steps, ep_reached : per-episode learning curve (float64, int64, bool), written at
+        ``counters[0]``, ``counters[0] + 1``, ...
+    counters : ndarray(int64, (2,)) episodes done, environment steps done (updated per episode).
+    cur_p, cur_k : ndarray(int64, (max_steps + 1,)) scratch for the running episode.
+    best_p, best_k : ndarray(int64, (max_steps + 1,)) the best reaching episode's positions, ranks.
+    best_info : ndarray(float64, (3,)) [its return, its number of waypoints, its episode index];
+        return -inf while no episode has reached the goal.
+
+    Episode end (SPEC §5): reaching ``goal_p`` terminates (target = W, terminal value 0); the step
+    limit, or a path length above ``max_len_m``, truncates (the last update still bootstraps).
+    """
+    one_minus_alpha = 1.0 - alpha
+    eps = eps_state[0]
+    e0 = counters[0]
+    total = counters[1]
+    for e in range(e0, e0 + n_episodes):
+        p = start_p
+        k = start_k
+        pk = p * n_ranks + k
+        c = cell[pk]
+        s = p * pos_stride + k * rank_stride
+        mx, am = row_argmax(q, s * n_actions, n_actions)
+        ret = 0.0
+        length = 0.0
+        reached = False
+        cur_p[0] = p
+        cur_k[0] = k
+        t = 0
+        while t < max_steps:
+            if rng_uniform(rng) < eps:
+                a = rng_below(rng, n_actions)
+            else:
+                a = am
+            eps = max(eps_min, eps - eps_dec)
+            m = act_move[a]
+            k2 = act_rank[a]
+            p2 = next_pos[p * 8 + m]
+            pk2 = p2 * n_ranks + k2
+            c2 = cell[pk2]
+            r = r_move[m] + r_sig[pk2]
+            if c2 != c:
+                r = r + r_ho
+            idx = s * n_actions + a
+            t += 1
+            ret += r
+            length += step_len[m]
+            cur_p[t] = p2
+            cur_k[t] = k2
+            if p2 == goal_p:
+                q[idx] = np.float32(one_minus_alpha * q[idx] + alpha * r)
+                reached = True
+                break
+            s2 = p2 * pos_stride + k2 * rank_stride
+            mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
+            q[idx] = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * mx2))
+            if s2 == s:  # the row we just changed is the next state's row
+                mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
+            if length > max_len_m:
+                break
+            p = p2
+            k = k2
+            c = c2
+            s = s2
+            am = am2
+        ep_return[e] = ret
+        ep_steps[e] = t
+        ep_reached[e] = reached
+        total += t
+        if reached and ret > best_info[0]:
+            for u in range(t + 1):
+                best_p[u] = cur_p[u]
+                best_k[u] = cur_k[u]
+            best_info[0] = ret
+            best_info[1] = t + 1
+            best_info[2] = e
+        counters[0] = e + 1
+        counters[1] = total
+        eps_state[0] = eps
+    return total
+
+
+@jit
+def greedy_rollout(q, n_actions, act_move, act_rank, next_pos, pos_stride, rank_stride, start_p,
+                   start_k, goal_p, max_steps, out_p, out_k, visited):
+    """Follow argmax Q (lowest index on ties) from (start_p, start_k).
+
+    Stops at the goal (``REACHED``), on revisiting an agent state (``LOOP``: a deterministic policy
+    would cycle forever) or after ``max_steps`` moves (``STEP_LIMIT``). ``visited`` is a bool (S,)
+    scratch array (cleared here). Writes the waypoints into ``out_p``, ``out_k`` (length
+    ``max_steps + 1``) and returns (number of waypoints, status).
+    """
+    visited[:] = False
+    p = start_p
+    k = start_k
+    out_p[0] = p
+    out_k[0] = k
+    t = 0
+    while True:
+        s = p * pos_stride + k * rank_stride
+        if visited[s]:
+            return t + 1, LOOP
+        visited[s] = True
+        if t >= max_steps:
+            return t + 1, STEP_LIMIT
+        mx, a = row_argmax(q, s * n_actions, n_actions)
+        p = next_pos[p * 8 + act_move[a]]
+        k = act_rank[a]
+        t += 1
+        out_p[t] = p
+        out_k[t] = k
+        if p == goal_p:
+            return t + 1, REACHED

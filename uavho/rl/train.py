@@ -1,0 +1,452 @@
+"""Q-learning for joint trajectory planning and cell association (SPEC §5, the paper's §IV).
+
+Environment (Gymnasium-style description of the MDP the kernels implement):
+
+Description
+    A cargo UAV flies over the J × J grid of a :class:`~uavho.mission.Mission` from the warehouse
+    to the drop-off, choosing at every step a move and the cell to be served by at the new point.
+Action space
+    ``Discrete(8 K)``: ``a = m * K + k'``, move m in (E, W, N, S, NE, NW, SE, SW) and the rank k' of
+    the serving cell among the K strongest at the new position. A move that would leave the grid
+    keeps the UAV in place and still pays its cost.
+Observation space
+    ``state="position-cell"`` (default, Markov): s = (i, j, k), J² K states; ``state="position"``
+    (the paper's literal J × J × 8 M' table): s = (i, j), J² states, while the environment still
+    tracks the serving cell for the handoff term.
+Reward (eq. (6))
+    W = w_en W_mo + w_sig W_sig + w_ho W_ho: W_mo = −1/√2 straight, −1 diagonal; W_sig = −1 when the
+    new serving cell's RSRP at the new point is below T_th; W_ho = −1 when the serving cell id
+    changes.
+Episode end
+    Reaching the drop-off terminates (terminal value 0). The step limit ``max_steps`` or a flown
+    path longer than the energy budget (``mission.energy.max_path_m``) truncates: the last update
+    still bootstraps from the next state.
+
+Learning: eq. (5) with ε-greedy exploration, ε ← max(ε_min, ε − ε_dec) after every action; ties
+between equal Q-values go to the lowest action index. See ``docs/qlearning.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..mission import MOVE_COST, MOVE_DI, MOVE_DJ, MOVE_STEPS, N_MOVES, Evaluation, Mission, evaluate
+from . import _kernels as K_
+
+STATES = ("position-cell", "position")
+Q_INITS = ("zero", "octile")
+PRESETS = ("default", "paper")
+
+
+# --------------------------------------------------------------------------- configuration
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Every hyperparameter of the Q-learning agent (SPEC §5).
+
+    Attributes
+    ----------
+    episodes : number of training episodes.
+    alpha : learning rate α of eq. (5), in (0, 1].
+    discount : discount factor β of eq. (5), in [0, 1].
+    epsilon : initial exploration rate ε₀, in [0, 1].
+    epsilon_min : floor ε_min, in [0, ε₀].
+    epsilon_decay : ε_dec, subtracted after every action, ≥ 0.
+    max_steps : step limit per episode (truncation), ≥ 1.
+    top_k : K = M', the number of candidate cells per point (actions = 8 K).
+    state : "position-cell" (s = (i, j, k), Markov) or "position" (the paper's J × J × 8 M' table).
+    q_init : "zero" (the paper's empty table) or "octile" (the admissible heuristic
+        Q₀(s, a) = −w_en (|W_mo(m)| + octile distance from the next point to the drop-off, in move
+        units); an optimistic initialisation, equivalent to potential-based shaping).
+    chunk_episodes : episodes per jitted call (only the progress granularity; results do not
+        depend on it).
+    """
+
+    episodes: int = 30_000
+    alpha: float = 1.0
+    discount: float = 1.0
+    epsilon: float = 0.99
+    epsilon_min: float = 0.01
+    epsilon_decay: float = 2e-7
+    max_steps: int = 2000
+    top_k: int = 3
+    state: str = "position-cell"
+    q_init: str = "octile"
+    chunk_episodes: int = 500
+
+    def __post_init__(self):
+        _check_int("episodes", self.episodes, 1, 10**9)
+        _check_num("alpha", self.alpha, 0.0, 1.0, lo_open=True)
+        _check_num("discount", self.discount, 0.0, 1.0)
+        _check_num("epsilon", self.epsilon, 0.0, 1.0)
+        _check_num("epsilon_min", self.epsilon_min, 0.0, 1.0)
+        if self.epsilon_min > self.epsilon:
+            raise ConfigError(f"epsilon_min = {self.epsilon_min!r} is not allowed: it must not "
+                              f"exceed epsilon = {self.epsilon!r}")
+        _check_num("epsilon_decay", self.epsilon_decay, 0.0, 1.0)
+        _check_int("max_steps", self.max_steps, 1, 10**7)
+        _check_int("top_k", self.top_k, 1, 64)
+        _check_int("chunk_episodes", self.chunk_episodes, 1, 10**9)
+        if self.state not in STATES:
+            raise ConfigError(f"state = {self.state!r} is not allowed: choose one of "
+                              f"{', '.join(STATES)}")
+        if self.q_init not in Q_INITS:
+            raise ConfigError(f"q_init = {self.q_init!r} is not allowed: choose one of "
+                              f"{', '.join(Q_INITS)}")
+
+    def replace(self, **changes) -> "AgentConfig":
+        """A copy with some fields changed (``None`` values are ignored), validated again."""
+        changes = {k: v for k, v in changes.items() if v is not None}
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = sorted(set(changes) - names)
+        if unknown:
+            raise ConfigError(f"unknown agent setting {unknown[0]!r}; known: {', '.join(sorted(names))}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _check_num(name, value, lo, hi, lo_open=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{name} = {value!r} is not allowed: it must be a number")
+    v = float(value)
+    bad = not math.isfinite(v) or (v <= lo if lo_open else v < lo) or v > hi
+    if bad:
+        rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+        raise ConfigError(f"{name} = {value!r} is out of range: allowed is {rng}")
+
+
+def _check_int(name, value, lo, hi):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigError(f"{name} = {value!r} is not allowed: it must be an integer")
+    if not lo <= int(value) <= hi:
+        raise ConfigError(f"{name} = {value!r} is out of range: allowed is [{lo}, {hi}]")
+
+
+#: The paper's literal values (Sec. V): α = 0.01, β = 0.9, ε₀ = 0.99, ε_min = 0.01, 10⁴ episodes,
+#: K = 3, an empty (zero) Q-table. Not given by the paper, chosen here: a 2000-step limit (≈ 17×
+#: the 120 moves of the shortest path, as in ``default``) and ε_dec = 1.4·10⁻⁷, which brings ε to
+#: ε_min after 7·10⁶ actions, i.e. by episode ≈ 3500 if episodes run to the step limit — where the
+#: paper's Fig. 2 says its agent converged.
+PAPER = AgentConfig(episodes=10_000, alpha=0.01, discount=0.9, epsilon=0.99, epsilon_min=0.01,
+                    epsilon_decay=1.4e-7, max_steps=2000, top_k=3, state="position-cell",
+                    q_init="zero")
+
+#: Settings that converge (SPEC §5); see ``docs/qlearning.md`` for every choice.
+DEFAULT = AgentConfig()
+
+
+def preset(name: str) -> AgentConfig:
+    """The named preset: ``"default"`` (converges) or ``"paper"`` (the paper's literal values)."""
+    if name == "default":
+        return DEFAULT
+    if name == "paper":
+        return PAPER
+    raise ConfigError(f"--preset {name!r} is not allowed: choose one of {', '.join(PRESETS)}")
+
+
+# --------------------------------------------------------------------------- tables
+
+
+@dataclass(frozen=True, eq=False)
+class Tables:
+    """The flat tables the kernels read (see :mod:`uavho.rl._kernels`)."""
+
+    n_states: int
+    n_actions: int
+    n_ranks: int
+    pos_stride: int
+    rank_stride: int
+    act_move: np.ndarray
+    act_rank: np.ndarray
+    next_pos: np.ndarray
+    cell: np.ndarray
+    r_sig: np.ndarray
+    r_move: np.ndarray
+    r_ho: float
+    step_len: np.ndarray
+    start_p: int
+    goal_p: int
+    max_len_m: float
+
+
+def next_positions(grid: int) -> np.ndarray:
+    """ndarray(int64, (J * J * 8,)): flat position after each move; blocked moves stay put."""
+    i, j = np.meshgrid(np.arange(grid), np.arange(grid), indexing="ij")
+    i2 = i[:, :, None] + MOVE_DI[None, None, :]
+    j2 = j[:, :, None] + MOVE_DJ[None, None, :]
+    inside = (i2 >= 0) & (i2 < grid) & (j2 >= 0) & (j2 < grid)
+    here = (i * grid + j)[:, :, None]
+    return np.where(inside, i2 * grid + j2, here).reshape(-1).astype(np.int64)
+
+
+def build_tables(mission: Mission, state: str = "position-cell") -> Tables:
+    """Flatten a mission into the kernels' tables (eq. (6) split into its three terms)."""
+    grid, k = mission.grid_size, mission.top_k
+    w = mission.weights
+    n_actions = N_MOVES * k
+    if state == "position-cell":
+        n_states, pos_stride, rank_stride = grid * grid * k, k, 1
+    elif state == "position":
+        n_states, pos_stride, rank_stride = grid * grid, 1, 0
+    else:
+        raise ConfigError(f"--state {state!r} is not allowed: choose one of {', '.join(STATES)}")
+    below = mission.top_rsrp.astype(np.float64) < mission.threshold_dbm
+    return Tables(
+        n_states=n_states, n_actions=n_actions, n_ranks=k, pos_stride=pos_stride,
+        rank_stride=rank_stride,
+        act_move=np.repeat(np.arange(N_MOVES, dtype=np.int64), k),
+        act_rank=np.tile(np.arange(k, dtype=np.int64), N_MOVES),
+        next_pos=next_positions(grid),
+        cell=np.ascontiguousarray(mission.top_ids.reshape(-1), dtype=np.int32),
+        r_sig=np.where(below, -float(w.w_sig), 0.0).reshape(-1),
+        r_move=-(float(w.w_en) * MOVE_COST),
+        r_ho=-float(w.w_ho),
+        step_len=MOVE_STEPS * mission.step_m,
+        start_p=mission.start[0] * grid + mission.start[1],
+        goal_p=mission.goal[0] * grid + mission.goal[1],
+        max_len_m=float(mission.energy.max_path_m),
+    )
+
+
+def octile_moves(mission: Mission) -> np.ndarray:
+    """ndarray(float64, (J, J)): octile distance to the drop-off in move units (|W_mo| summed).
+
+    min(|Δi|, |Δj|) diagonal moves (1 each) plus the rest straight (1/√2 each): the cheapest
+    obstacle-free move cost to the goal, a lower bound on every path's Σ|W_mo|.
+    """
+    grid = mission.grid_size
+    i, j = np.meshgrid(np.arange(grid), np.arange(grid), indexing="ij")
+    di = np.abs(i - mission.goal[0])
+    dj = np.abs(j - mission.goal[1])
+    lo, hi = np.minimum(di, dj), np.maximum(di, dj)
+    return lo * 1.0 + (hi - lo) * (1.0 / math.sqrt(2.0))
+
+
+def initial_q(mission: Mission, config: AgentConfig, tables: Tables | None = None) -> np.ndarray:
+    """The initial Q-table, ndarray(float32, (S, A)), C-contiguous.
+
+    ``zero``: the paper's empty table. ``octile``: Q₀(s, a) = −w_en (|W_mo(m)| + h(p')) with p' the
+    point move m leads to and h the octile distance of :func:`octile_moves`. Since every reward
+    term is ≤ 0 and h is a lower bound on the remaining move cost, Q₀ ≥ Q* (optimistic and
+    admissible), which keeps the optimal policy (Wiewiora 2003: equivalent to potential-based
+    shaping) and makes the untrained greedy policy head for the drop-off.
+    """
+    t = tables if tables is not None else build_tables(mission, config.state)
+    if config.q_init == "zero":
+        return np.zeros((t.n_states, t.n_actions), dtype=np.float32)
+    h = octile_moves(mission).reshape(-1)
+    w_en = float(mission.weights.w_en)
+    per_pm = -w_en * (MOVE_COST[None, :] + h[t.next_pos.reshape(-1, N_MOVES)])  # (J², 8)
+    k = t.n_ranks
+    per_pa = np.repeat(per_pm, k, axis=1)  # (J², 8K): a = m K + k'
+    if config.state == "position-cell":
+        q = np.repeat(per_pa[:, None, :], k, axis=1).reshape(t.n_states, t.n_actions)
+    else:
+        q = per_pa
+    return np.ascontiguousarray(q, dtype=np.float32)
+
+
+# --------------------------------------------------------------------------- results
+
+
+@dataclass(frozen=True)
+class LearningCurve:
+    """Per-episode record: undiscounted return (float64), steps (int64), reached (bool)."""
+
+    episode_return: np.ndarray
+    episode_steps: np.ndarray
+    episode_reached: np.ndarray
+
+    def to_dict(self) -> dict:
+        return {"episode_return": [float(v) for v in self.episode_return],
+                "episode_steps": [int(v) for v in self.episode_steps],
+                "episode_reached": [bool(v) for v in self.episode_reached]}
+
+
+@dataclass(frozen=True)
+class Rollout:
+    """A greedy rollout of a Q-table: its evaluation and why it stopped."""
+
+    evaluation: Evaluation
+    status: str  # "reached", "loop" (revisited a state) or "step-limit"
+
+    @property
+    def reached(self) -> bool:
+        return self.status == "reached"
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What :func:`train` learned.
+
+    Attributes
+    ----------
+    q : ndarray(float32, (S, A)) the Q-table.
+    config, seed : the agent settings and the master seed.
+    curve : the learning curve (only the episodes that ran).
+    episodes_done, total_steps : episodes run and environment steps taken.
+    train_seconds, steps_per_second : wall time of the training loop and its throughput.
+    interrupted : True when Ctrl-C stopped training early (everything above is still valid).
+    epsilon_final : ε after the last action.
+    greedy : the greedy rollout from the start state.
+    best : the best training episode that reached the drop-off (lowest objective), or None;
+        ``best_episode`` is its index (or None).
+    """
+
+    q: np.ndarray
+    config: AgentConfig
+    seed: int
+    curve: LearningCurve
+    episodes_done: int
+    total_steps: int
+    train_seconds: float
+    steps_per_second: float
+    interrupted: bool
+    epsilon_final: float
+    greedy: Rollout
+    best: Evaluation | None
+    best_episode: int | None
+
+    def config_dict(self, mission: Mission) -> dict:
+        from .. import __version__
+        return {"agent": self.config.to_dict(), "seed": self.seed, **mission.config(),
+                "uavho_version": __version__}
+
+
+ProgressFn = Callable[[dict], None]
+
+
+# --------------------------------------------------------------------------- public functions
+
+
+def seed_rng(seed: int) -> np.ndarray:
+    """ndarray(uint64, (1,)): the xorshift64* state derived from ``seed`` by ``SeedSequence``."""
+    _check_int("seed", seed, 0, 2**63 - 1)
+    state = np.random.SeedSequence(int(seed)).generate_state(1, dtype=np.uint64)
+    if state[0] == 0:  # xorshift must not start at 0 (probability 2⁻⁶⁴)
+        state[0] = np.uint64(0x9E3779B97F4A7C15)
+    return state
+
+
+def check_mission(mission: Mission, config: AgentConfig) -> None:
+    """The mission must match the agent (K) — raised before any work."""
+    if mission.top_k != config.top_k:
+        raise ConfigError(f"top_k = {config.top_k} does not match the mission's {mission.top_k} "
+                          "ranks; build the mission with the same --top-k")
+
+
+def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
+          progress: ProgressFn | None = None, optimum: float | None = None,
+          q0: np.ndarray | None = None) -> TrainResult:
+    """Train the agent on ``mission`` (Algorithm 1) and roll the learned policy out.
+
+    Parameters
+    ----------
+    mission : the mission (its top-K must equal ``config.top_k``).
+    config : the hyperparameters.
+    seed : master seed; the same seed gives a bit-identical Q-table, curve and trajectory.
+    progress : called after every chunk with a dict: ``episodes``, ``total`` (episodes),
+        ``epsilon``, ``mean_return`` and ``reached_share`` (over the last chunk), ``steps``.
+    optimum : J_opt of the mission, for the optimality gaps.
+    q0 : an initial Q-table (S, A) float32 to continue from instead of ``config.q_init``.
+
+    Ctrl-C (KeyboardInterrupt) stops between chunks; the result then has ``interrupted=True`` and
+    holds what was learned so far.
+    """
+    check_mission(mission, config)
+    rng = seed_rng(seed)
+    t = build_tables(mission, config.state)
+    if q0 is None:
+        q = initial_q(mission, config, t)
+    else:
+        q = np.array(q0, dtype=np.float32, order="C", copy=True)
+        if q.shape != (t.n_states, t.n_actions):
+            raise ConfigError(f"the initial Q-table has shape {q.shape}; this mission and state "
+                              f"need {(t.n_states, t.n_actions)}")
+    n = config.episodes
+    ep_return = np.zeros(n, dtype=np.float64)
+    ep_steps = np.zeros(n, dtype=np.int64)
+    ep_reached = np.zeros(n, dtype=np.bool_)
+    counters = np.zeros(2, dtype=np.int64)
+    eps_state = np.array([config.epsilon], dtype=np.float64)
+    m1 = config.max_steps + 1
+    cur_p, cur_k = np.zeros(m1, np.int64), np.zeros(m1, np.int64)
+    best_p, best_k = np.zeros(m1, np.int64), np.zeros(m1, np.int64)
+    best_info = np.array([-np.inf, 0.0, -1.0])
+    qf = q.reshape(-1)
+
+    interrupted = False
+    start = time.perf_counter()
+    try:
+        while counters[0] < n:
+            chunk = int(min(config.chunk_episodes, n - counters[0]))
+            e0 = int(counters[0])
+            K_.train_episodes(
+                qf, t.n_actions, t.act_move, t.act_rank, t.next_pos, t.cell, t.r_sig, t.r_move,
+                t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks, t.start_p, 0,
+                t.goal_p, float(config.alpha), float(config.discount), eps_state,
+                float(config.epsilon_min), float(config.epsilon_decay), int(config.max_steps),
+                t.max_len_m, chunk, rng, ep_return, ep_steps, ep_reached, counters, cur_p, cur_k,
+                best_p, best_k, best_info)
+            if progress is not None:
+                e1 = int(counters[0])
+                progress({"episodes": e1, "total": n, "epsilon": float(eps_state[0]),
+                          "mean_return": float(ep_return[e0:e1].mean()),
+                          "reached_share": float(ep_reached[e0:e1].mean()),
+                          "steps": int(counters[1])})
+    except KeyboardInterrupt:
+        interrupted = True
+    seconds = time.perf_counter() - start
+    done = int(counters[0])
+    total_steps = int(counters[1])
+    curve = LearningCurve(ep_return[:done].copy(), ep_steps[:done].copy(),
+                          ep_reached[:done].copy())
+    best = best_ep = None
+    if best_info[0] > -np.inf:
+        nb = int(best_info[1])
+        best = evaluate(mission, _points(best_p[:nb], mission.grid_size), best_k[:nb], optimum)
+        best_ep = int(best_info[2])
+    return TrainResult(q=q, config=config, seed=int(seed), curve=curve, episodes_done=done,
+                       total_steps=total_steps, train_seconds=seconds,
+                       steps_per_second=total_steps / seconds if seconds > 0 else 0.0,
+                       interrupted=interrupted, epsilon_final=float(eps_state[0]),
+                       greedy=rollout(mission, q, config, optimum), best=best,
+                       best_episode=best_ep)
+
+
+def rollout(mission: Mission, q: np.ndarray, config: AgentConfig,
+            optimum: float | None = None) -> Rollout:
+    """The greedy policy of ``q`` from the start state (k = 0), measured by :func:`evaluate`.
+
+    A rollout that revisits an agent state (the deterministic policy would loop) or exceeds
+    ``config.max_steps`` moves has not reached the drop-off and is reported so.
+    """
+    check_mission(mission, config)
+    t = build_tables(mission, config.state)
+    q = np.ascontiguousarray(q, dtype=np.float32)
+    if q.shape != (t.n_states, t.n_actions):
+        raise ConfigError(f"the Q-table has shape {q.shape}; this mission and state need "
+                          f"{(t.n_states, t.n_actions)}")
+    m1 = config.max_steps + 1
+    out_p, out_k = np.zeros(m1, np.int64), np.zeros(m1, np.int64)
+    visited = np.zeros(t.n_states, dtype=np.bool_)
+    n, status = K_.greedy_rollout(q.reshape(-1), t.n_actions, t.act_move, t.act_rank, t.next_pos,
+                                  t.pos_stride, t.rank_stride, t.start_p, 0, t.goal_p,
+                                  int(config.max_steps), out_p, out_k, visited)
+    ev = evaluate(mission, _points(out_p[:n], mission.grid_size), out_k[:n], optimum)
+    name = {K_.REACHED: "reached", K_.LOOP: "loop", K_.STEP_LIMIT: "step-limit"}[int(status)]
+    return Rollout(evaluation=ev, status=name)
+
+
+def _points(flat: np.ndarray, grid: int) -> np.ndarray:
+    return np.stack([flat // grid, flat % grid], axis=1)
