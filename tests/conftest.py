@@ -29,6 +29,38 @@ def small_scenario_dict(**radio_overrides) -> dict:
     }
 
 
+def write_scenario_toml(path, d):
+    """Write scenario dict ``d`` as a TOML file (the layout load_scenario reads)."""
+    lines = []
+
+    def emit(prefix, table):
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
+        lines.append(f"[{prefix}]")
+        for k, v in scalars.items():
+            lines.append(f"{k} = {_toml(v)}")
+        for k, v in table.items():
+            if isinstance(v, dict):
+                emit(f"{prefix}.{k}", v)
+
+    for section in ("scenario", "radio", "city"):
+        emit(section, d[section])
+    for site in d["sites"]:
+        lines.append("[[sites]]")
+        lines += [f"{k} = {_toml(v)}" for k, v in site.items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _toml(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return repr(v)
+
+
 @pytest.fixture
 def small_scenario():
     return scenario_from_dict(small_scenario_dict())

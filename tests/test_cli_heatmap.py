@@ -4,43 +4,12 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import small_scenario_dict
-
-
-def _write_toml(path, d):
-    lines = []
-
-    def emit(prefix, table):
-        scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
-        lines.append(f"[{prefix}]")
-        for k, v in scalars.items():
-            lines.append(f"{k} = {_toml(v)}")
-        for k, v in table.items():
-            if isinstance(v, dict):
-                emit(f"{prefix}.{k}", v)
-
-    for section in ("scenario", "radio", "city"):
-        emit(section, d[section])
-    for site in d["sites"]:
-        lines.append("[[sites]]")
-        lines += [f"{k} = {_toml(v)}" for k, v in site.items()]
-    path.write_text("\n".join(lines) + "\n")
-    return path
-
-
-def _toml(v):
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml(x) for x in v) + "]"
-    return repr(v)
+from conftest import small_scenario_dict, write_scenario_toml
 
 
 @pytest.fixture
 def tiny_toml(tmp_path):
-    return _write_toml(tmp_path / "tiny.toml", small_scenario_dict())
+    return write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
 
 
 def test_build_then_cache_hit(cli, cache, tiny_toml):

@@ -518,17 +518,13 @@ def make_executor(jobs: int, scheduler: str | None):
     return ex, lambda: ex.shutdown(wait=True, cancel_futures=True)
 
 
-def _results(tasks: list[Task], jobs: int, scheduler: str | None, closers: list):
-    """Yield (task, record) as runs finish: in this process for ``jobs == 1`` without a
-    scheduler, else through a concurrent.futures executor (worker processes or Dask)."""
-    if not tasks:
-        return
-    if jobs == 1 and not scheduler:
+def _results(tasks: list[Task], executor):
+    """Yield (task, record) as runs finish: in this process when ``executor`` is None, else
+    through the concurrent.futures executor (worker processes or Dask)."""
+    if executor is None:
         for t in tasks:
             yield t, execute(t)
         return
-    executor, close = make_executor(jobs, scheduler)
-    closers.append(close)
     futures = {executor.submit(execute, t): t for t in tasks}
     for fut in cf.as_completed(futures):
         yield futures[fut], fut.result()
@@ -570,14 +566,26 @@ def run_sweep(cfg: SweepConfig, out: str | os.PathLike, *, resume: bool = False,
     tables are regenerated from the records either way.
     """
     from .config import load_scenario
-    from .mission import mission_from_heatmap
-    from .planners import optimal_objective
-    from .store import load_or_build
 
     t_start = time.perf_counter()
     sdir, cfg = prepare(cfg, out, resume)
     scenario = load_scenario(cfg.scenario)
     specs = cfg.expand()
+    executor, close = None, (lambda: None)
+    if scheduler:  # connect first: an unreachable cluster must not leave a half-made folder
+        executor, close = make_executor(jobs, scheduler)
+    try:
+        return _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning,
+                    t_start)
+    finally:
+        close()
+
+
+def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning, t_start):
+    from .mission import mission_from_heatmap
+    from .planners import optimal_objective
+    from .store import load_or_build
+
     with sdir.lock():
         sdir.write_config(cfg)
         done = sdir.done_ids()
@@ -603,9 +611,11 @@ def run_sweep(cfg: SweepConfig, out: str | os.PathLike, *, resume: bool = False,
             progress(n_done, len(specs), "")
         interrupted = False
         ran = 0
-        closers: list = []
+        close = lambda: None  # noqa: E731
+        if executor is None and jobs > 1 and len(tasks) > 1:
+            executor, close = make_executor(min(jobs, len(tasks)), None)
         try:
-            for task, rec in _results(tasks, jobs, scheduler, closers):
+            for task, rec in _results(tasks, executor):
                 sdir.write_record(rec)
                 ran += 1
                 if progress:
@@ -614,8 +624,7 @@ def run_sweep(cfg: SweepConfig, out: str | os.PathLike, *, resume: bool = False,
         except KeyboardInterrupt:
             interrupted = True
         finally:
-            for close in closers:
-                close()
+            close()
         rows, summary = write_tables(sdir, specs)
     return SweepResult(path=sdir.path, total=len(specs), done_before=n_done, ran=ran,
                        interrupted=interrupted, rows=rows, summary=summary,

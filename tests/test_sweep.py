@@ -1,0 +1,228 @@
+"""Sweeps: expansion, determinism across executors, durable records, resume, bad input."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from uavho.config import PAPER_ALTITUDES_M, PAPER_WEIGHTS
+from uavho.errors import ConfigError
+from uavho.sweep import RUN_COLUMNS, TIMING_COLUMNS, SweepConfig, SweepDir, run_sweep
+from conftest import small_scenario_dict, write_scenario_toml
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    return str(write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict()))
+
+
+def tiny_config(scenario, **kw) -> SweepConfig:
+    base = dict(scenario=scenario, altitudes_m=(40.0, 80.0), seeds=(0, 1), episodes=3000)
+    base.update(kw)
+    return SweepConfig(**base)
+
+
+def _rows(path):
+    with open(Path(path) / "runs.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def _without_timings(rows):
+    return [{k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in rows]
+
+
+# --------------------------------------------------------------------------- expansion
+
+
+def test_default_sweep_is_the_papers_fig3_setup():
+    cfg = SweepConfig()
+    runs = cfg.expand()
+    assert cfg.altitudes_m == PAPER_ALTITUDES_M and cfg.thresholds_dbm == (-65.0,)
+    labels = {r.label for r in runs}
+    assert labels == {"Sh. Path", "RSRP", "Prop. 1", "Prop. 2", "Optimal"}
+    # per altitude and weight set: 3 deterministic runs + 5 seeds of Q-learning
+    assert len(runs) == 4 * 2 * (3 + 5)
+    q = [r for r in runs if r.algorithm == "qlearning"]
+    assert {(r.w_en, r.w_sig, r.w_ho) for r in q} == {w.as_tuple() for w in PAPER_WEIGHTS.values()}
+    assert all(r.preset == "default" for r in q)
+
+
+def test_run_ids_are_stable_and_distinct():
+    a, b = SweepConfig().expand(), SweepConfig().expand()
+    assert [r.run_id for r in a] == [r.run_id for r in b]
+    assert len({r.run_id for r in a}) == len(a)
+    both = SweepConfig(presets=("default", "paper"), seeds=(0,)).expand()
+    assert {r.label for r in both if r.algorithm == "qlearning"} == {
+        "Prop. 1", "Prop. 2", "Prop. 1 (paper)", "Prop. 2 (paper)"}
+
+
+def test_expansion_counts():
+    cfg = SweepConfig(altitudes_m=(40.0,), thresholds_dbm=(-65.0, -70.0),
+                      weights=((0.1, 0.8, 0.1),), algorithms=("shortest", "qlearning"),
+                      seeds=(0, 1, 2))
+    runs = cfg.expand()
+    assert len(runs) == 2 * (1 + 3)
+    assert {r.label for r in runs} == {"Sh. Path", "w=(0.1,0.8,0.1)"}
+
+
+@pytest.mark.parametrize("kw,needle", [
+    (dict(altitudes_m=(40.0, 40.0)), "twice"),
+    (dict(altitudes_m=(0.5,)), "--altitudes"),
+    (dict(altitudes_m=()), "empty"),
+    (dict(weights=((0.5, 0.5, 0.5),)), "sum"),
+    (dict(algorithms=("dijkstra",)), "--algorithms"),
+    (dict(seeds=(-1,)), "--seeds"),
+    (dict(presets=("fast",)), "--preset"),
+])
+def test_bad_sweep_configs(kw, needle):
+    with pytest.raises(ConfigError, match=needle):
+        SweepConfig(**kw)
+
+
+# --------------------------------------------------------------------------- running
+
+
+def test_serial_and_two_workers_give_identical_tables(tiny, tmp_path, cache):
+    cfg = tiny_config(tiny)
+    a = run_sweep(cfg, tmp_path / "serial", jobs=1)
+    b = run_sweep(cfg, tmp_path / "parallel", jobs=2)
+    assert a.ran == b.ran == len(cfg.expand()) and not a.interrupted
+    ra, rb = _rows(a.path), _rows(b.path)
+    assert list(ra[0]) == RUN_COLUMNS
+    assert _without_timings(ra) == _without_timings(rb)
+    for name in ("summary.csv", "summary.md", "runs.h5"):
+        assert (a.path / name).exists()
+    assert (a.path / "summary.md").read_text().startswith("| algorithm")
+    # every run reached the goal on this easy map, and Q-learning reports its gap
+    assert all(r["reached"] == "True" for r in ra)
+    assert all(r["optimality_gap_pct"] != "" for r in ra)
+
+
+def test_resume_runs_only_what_is_missing(tiny, tmp_path, cache):
+    cfg = tiny_config(tiny)
+    full = run_sweep(cfg, tmp_path / "full", jobs=1)
+    part = tmp_path / "part"
+    first = run_sweep(cfg, part, jobs=1)
+    victims = sorted((part / "records").glob("*.json"))[:3]
+    for v in victims:
+        v.unlink()  # as if these three had been in flight when the sweep was killed
+    with pytest.raises(ConfigError, match="--resume"):
+        run_sweep(cfg, part, jobs=1)
+    again = run_sweep(cfg, part, jobs=1, resume=True)
+    assert again.ran == 3 and again.done_before == first.ran - 3
+    assert _without_timings(_rows(part)) == _without_timings(_rows(full.path))
+
+
+def test_out_holding_another_sweep_is_refused(tiny, tmp_path, cache):
+    out = tmp_path / "s"
+    run_sweep(tiny_config(tiny, algorithms=("shortest",)), out, jobs=1)
+    before = sorted(p.name for p in (out / "records").iterdir())
+    other = tiny_config(tiny, algorithms=("shortest",), altitudes_m=(40.0,))
+    for resume in (False, True):
+        with pytest.raises(ConfigError, match="altitudes_m"):
+            run_sweep(other, out, jobs=1, resume=resume)
+    assert sorted(p.name for p in (out / "records").iterdir()) == before
+
+
+def test_a_running_sweep_holds_the_folder(tiny, tmp_path, cache):
+    sdir = SweepDir(tmp_path / "locked")
+    with sdir.lock():
+        with pytest.raises(ConfigError, match="another sweep"):
+            with SweepDir(tmp_path / "locked").lock():
+                pass
+    # a lock left by a dead process is taken over
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    sdir.lock_file.write_text(dead)
+    with sdir.lock():
+        pass
+
+
+def test_sigkill_then_resume_gives_the_uninterrupted_tables(tiny, tmp_path, cache):
+    """A sweep process killed with SIGKILL mid-way, then resumed: same tables, no run twice."""
+    cfg_args = ["sweep", "--scenario", tiny, "--altitudes", "40,80", "--seeds", "3",
+                "--episodes", "20000", "--jobs", "1"]
+    ref = tmp_path / "ref"
+    code = subprocess.run([sys.executable, "-m", "uavho", *cfg_args, "--out", str(ref)],
+                          capture_output=True, text=True, cwd=ROOT,
+                          env={**os.environ, "UAVHO_CACHE_DIR": str(cache)})
+    assert code.returncode == 0, code.stderr
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "uavho", *cfg_args, "--out", str(out)],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, "UAVHO_CACHE_DIR": str(cache)})
+    records = out / "records"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not records.is_dir() or len(list(records.glob("*.json"))) < 4):
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    n_killed = len(list(records.glob("*.json")))
+    total = len(_rows(ref))
+    assert 0 < n_killed < total, "the kill should land mid-way"
+    res = subprocess.run([sys.executable, "-m", "uavho", *cfg_args, "--out", str(out), "--resume"],
+                         capture_output=True, text=True, cwd=ROOT,
+                         env={**os.environ, "UAVHO_CACHE_DIR": str(cache)})
+    assert res.returncode == 0, res.stderr
+    rows = _rows(out)
+    assert len(rows) == total and len({r["run_id"] for r in rows}) == total
+    assert _without_timings(rows) == _without_timings(_rows(ref))
+
+
+def test_dask_local_cluster_gives_the_same_table(tiny, tmp_path, cache):
+    distributed = pytest.importorskip("distributed")
+    cfg = tiny_config(tiny, seeds=(0,))
+    local = run_sweep(cfg, tmp_path / "local", jobs=1)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        remote = run_sweep(cfg, tmp_path / "dask", scheduler=cluster.scheduler_address)
+    assert _without_timings(_rows(remote.path)) == _without_timings(_rows(local.path))
+
+
+# --------------------------------------------------------------------------- the command line
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--altitudes", "40,,80"], "--altitudes"),
+    (["--altitudes", "40,40"], "twice"),
+    (["--thresholds", "-65,abc"], "not a number"),
+    (["--weights", "0.5,0.5"], "weights"),
+    (["--seeds", "0.5"], "--seeds"),
+    (["--seeds", "1,1"], "twice"),
+    (["--algorithms", "shortest,astar"], "--algorithms"),
+    (["--preset", "fast"], "--preset"),
+    (["--jobs", "0"], "--jobs"),
+])
+def test_cli_bad_input_writes_nothing(cli, tmp_path, tiny, args, needle, cache):
+    out = tmp_path / "out"
+    code, _, err = cli("sweep", "--scenario", tiny, "--out", out, *args)
+    assert code != 0 and needle in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_cli_unreachable_scheduler(cli, tmp_path, tiny, cache):
+    pytest.importorskip("distributed")
+    out = tmp_path / "out"
+    code, _, err = cli("sweep", "--scenario", tiny, "--out", out, "--algorithms", "shortest",
+                       "--altitudes", "40", "--scheduler", "tcp://127.0.0.1:1")
+    assert code == 1 and "scheduler" in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_cli_small_sweep_prints_the_summary(cli, tmp_path, tiny, cache):
+    out = tmp_path / "out"
+    code, stdout, err = cli("sweep", "--scenario", tiny, "--out", out, "--altitudes", "40",
+                            "--seeds", "2", "--episodes", "2000", "--jobs", "1")
+    assert code == 0, err
+    for label in ("Sh. Path", "RSRP", "Prop. 1", "Prop. 2", "Optimal", "h = 40 m"):
+        assert label in stdout
+    assert (out / "runs.csv").exists() and "tables in" in err
