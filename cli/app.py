@@ -40,6 +40,8 @@ def _register() -> None:
     from cli import sweep
     app.command("sweep")(sweep.sweep)
     app.command("plan")(plan.plan)
+    from cli import report
+    app.command("report")(report.report)
 
 
 _register()

@@ -66,6 +66,8 @@ def sweep(
     start: str = typer.Option(None, "--start", help="Warehouse x,y in m (default: scenario's)."),
     goal: str = typer.Option(None, "--goal", help="Drop-off x,y in m (default: scenario's)."),
     cache_dir: Path = typer.Option(None, "--cache-dir", help="Heatmap cache folder."),
+    no_report: bool = typer.Option(False, "--no-report", help="Do not draw the figures and "
+                                   "report.md at the end (uavho report DIR does it later)."),
 ) -> None:
     """Sweep altitude x threshold x weights x algorithm (x seeds): Fig. 3 of the paper."""
     presets = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
@@ -117,6 +119,11 @@ def sweep(
         err.print(f"interrupted: {res.done_before + res.ran} of {res.total} runs are recorded; "
                   f"finish with: uavho sweep --out {res.path} --resume")
         raise typer.Exit(130)
+    if not no_report:
+        from cli.report import render
+        from uavho.report import write_report
+        render(write_report(res.path, cache_dir=cache_dir,
+                            on_warning=lambda m: err.print(f"warning: {m}")), console=err)
 
 
 def _print_summary(summary: list[dict]) -> None:
