@@ -533,6 +533,33 @@ def best_server(hm) -> np.ndarray:
     return np.argmax(hm.rsrp, axis=2)
 
 
+def best_server_borders(bs: np.ndarray, x: np.ndarray, y: np.ndarray, step_m: float) -> np.ndarray:
+    """ndarray(float64, (n, 2, 2)), m: the grid-cell edges that separate two best-server regions
+    (vertical segments where bs[i, j] != bs[i + 1, j], horizontal where bs[i, j] != bs[i, j + 1]),
+    collinear neighbours merged."""
+    half = step_m / 2
+    segs = []
+    vi, vj = np.nonzero(bs[:-1, :] != bs[1:, :])  # edge between columns i and i+1 at row j
+    for i in np.unique(vi):
+        segs += [((x[i] + half, y[a] - half), (x[i] + half, y[b] + half))
+                 for a, b in _runs(np.sort(vj[vi == i]))]
+    hi, hj = np.nonzero(bs[:, :-1] != bs[:, 1:])
+    for j in np.unique(hj):
+        segs += [((x[a] - half, y[j] + half), (x[b] + half, y[j] + half))
+                 for a, b in _runs(np.sort(hi[hj == j]))]
+    return np.asarray(segs, dtype=np.float64).reshape(-1, 2, 2)
+
+
+def _runs(idx: np.ndarray) -> list[tuple[int, int]]:
+    """Consecutive runs [(first, last), ...] of sorted integers."""
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) != 1)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [idx.size - 1]])
+    return [(int(idx[a]), int(idx[b])) for a, b in zip(starts, ends)]
+
+
 def _representative(rows: list[dict]) -> dict | None:
     """The run drawn for a series: the lowest seed (deterministic algorithms have one run)."""
     if not rows:
@@ -571,14 +598,11 @@ def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = 80.0,
         shade = np.where(best >= th, 0.86, 0.5)
         ax.imshow(shade.T, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1,
                   interpolation="nearest", gid="background")
-        edge = np.zeros(bs.shape, dtype=bool)
-        edge[:-1, :] |= bs[:-1, :] != bs[1:, :]
-        edge[:, :-1] |= bs[:, :-1] != bs[:, 1:]
-        rgba = np.zeros(bs.shape + (4,))
-        rgba[edge] = (1.0, 1.0, 1.0, 0.9)
-        ax.imshow(rgba.transpose(1, 0, 2), origin="lower", extent=extent,
-                  interpolation="nearest", gid="best-server")
+        from matplotlib.collections import LineCollection
+        ax.add_collection(LineCollection(best_server_borders(bs, hm.x, hm.y, hm.step_m),
+                                         colors="white", linewidths=0.45, gid="best-server"))
         start = goal = None
+        n_q = 0
         for s in g.series:
             rec_row = _representative(g.rows.get((s, h), []))
             if rec_row is None:
@@ -589,6 +613,9 @@ def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = 80.0,
                 continue
             px, py = hm.x[traj[:, 0]], hm.y[traj[:, 1]]
             st = _style(s)
+            if rec_row["algorithm"] == "qlearning":  # shared stretches: the later, thinner line
+                st["linewidth"] = max(1.0, 2.2 - 0.6 * n_q)  # drawn on top, both stay visible
+                n_q += 1
             n_ho = int(rec_row["handoffs"])
             ax.plot(px, py, color=colors[s], label=f"{s} ({n_ho} HO)", gid=f"path:{s}",
                     solid_capstyle="round", **st)

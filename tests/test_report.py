@@ -1,0 +1,411 @@
+"""Figures and report.md from a sweep folder: files are valid images, what is drawn matches the
+records it was drawn from, and bad folders give one clear line."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from uavho.errors import DataError
+from uavho.report import (FIGURES, best_server_borders, cdf_figure, comparison_figure, coverage_figure, ecdf,
+                          gap_figure, learning_figure, load_heatmaps, load_sweep, moving_mean,
+                          pareto_figure, pareto_front, series_colors, series_order,
+                          trajectories_figure, write_report)
+from uavho.sweep import SweepConfig, run_sweep
+from conftest import small_scenario_dict, write_scenario_toml
+
+ROOT = Path(__file__).resolve().parent.parent
+ALTITUDES = (40.0, 80.0)
+THRESHOLD = -65.0
+SERIES = ["Sh. Path", "RSRP", "Prop. 1", "Prop. 2", "Optimal · Prop. 1", "Optimal · Prop. 2"]
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    """One tiny sweep for the whole module: 2 altitudes, 2 seeds, 2000 episodes."""
+    base = tmp_path_factory.mktemp("report")
+    scenario = write_scenario_toml(base / "tiny.toml", small_scenario_dict())
+    cache = base / "cache"
+    cfg = SweepConfig(scenario=str(scenario), altitudes_m=ALTITUDES, seeds=(0, 1), episodes=2000)
+    res = run_sweep(cfg, base / "sweep", jobs=1, cache_dir=cache)
+    assert res.ran == len(cfg.expand()) and not res.interrupted
+    return {"dir": base / "sweep", "cache": cache, "scenario": scenario, "base": base}
+
+
+@pytest.fixture(scope="module")
+def sweep(made):
+    return load_sweep(made["dir"])
+
+
+@pytest.fixture(scope="module")
+def heatmaps(sweep, made):
+    return load_heatmaps(sweep, cache_dir=made["cache"])
+
+
+@pytest.fixture(scope="module")
+def csv_rows(made):
+    """runs.csv as written by the sweep: an independent view of the same data."""
+    with open(made["dir"] / "runs.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def _copy(made, tmp_path, name="copy") -> Path:
+    dst = tmp_path / name
+    shutil.copytree(made["dir"], dst, ignore=shutil.ignore_patterns("figures", "report.md"))
+    return dst
+
+
+def _csv_mean(rows, label, h, metric, w=(0.025, 0.9, 0.075)):
+    sel = [float(r[metric]) for r in rows if r["label"] == label and float(r["altitude_m"]) == h
+           and (r["algorithm"] not in ("shortest", "rsrp", "optimal")
+                or tuple(float(r[k]) for k in ("w_en", "w_sig", "w_ho")) == w)]
+    assert sel, (label, h)
+    return sum(sel) / len(sel)
+
+
+def _by_gid(artists, prefix):
+    return [a for a in artists if (a.get_gid() or "").startswith(prefix)]
+
+
+# --------------------------------------------------------------------------- files
+
+
+def test_every_figure_is_a_valid_png_and_report_md_embeds_them(made, tmp_path):
+    import matplotlib.image
+    d = _copy(made, tmp_path)
+    res = write_report(d, cache_dir=made["cache"])
+    assert list(res.figures) == list(FIGURES)
+    md = res.report.read_text()
+    assert "| algorithm | h [m] |" in md and "| Prop. 2 | 80 |" in md  # the summary table
+    for name in FIGURES:
+        p = d / "figures" / f"{name}.png"
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        img = matplotlib.image.imread(p)
+        assert img.ndim == 3 and img.shape[0] > 300 and img.shape[1] > 600  # 3.5 in at 300 dpi
+        assert img.shape[1] < 1300  # still single-column width
+        line = f"](figures/{name}.png)"
+        assert line in md
+        caption = md.split(line, 1)[1].strip().splitlines()[0]
+        assert caption.startswith("*") and len(caption) > 40
+    assert "h = 80 m" in res.captions["trajectories"] and "-65 dBm" in res.captions["rsrp_cdf"]
+    assert not list((d / "figures").glob(".*tmp"))  # atomic writes leave no temporaries
+
+
+def test_pdf_through_the_cli_and_svg(made, tmp_path, cli):
+    d = _copy(made, tmp_path)
+    code, out, err = cli("report", d, "--format", "pdf", "--cache-dir", made["cache"])
+    assert code == 0, err
+    for name in FIGURES:
+        p = d / "figures" / f"{name}.pdf"
+        assert p.read_bytes()[:5] == b"%PDF-"
+        assert str(p) in out
+    assert str(d / "report.md") in out
+    assert "[coverage.pdf](figures/coverage.pdf)" in (d / "report.md").read_text()
+    res = write_report(d, fmt="svg", cache_dir=made["cache"], altitude_m=45)
+    assert res.altitude_m == 40.0  # the nearest altitude of the sweep
+    assert any("nearest" in n for n in res.notes)
+    text = (d / "figures" / "rsrp_cdf.svg").read_text()
+    assert "<svg" in text[:500]
+
+
+# --------------------------------------------------------------------------- content
+
+
+def test_coverage_draws_each_altitudes_best_rsrp_with_the_threshold_contour(heatmaps):
+    fig = coverage_figure(heatmaps, THRESHOLD)
+    panels = [ax for ax in fig.axes if ax.images and ax.get_title()]
+    assert len(panels) == len(ALTITUDES)
+    clims = set()
+    for ax, h in zip(panels, ALTITUDES):
+        assert f"{h:g} m" in ax.get_title()
+        best = heatmaps[h].best_rsrp()
+        cov = 100 * float((best >= THRESHOLD).mean())
+        assert f"{cov:.0f} %" in ax.get_title()
+        im = ax.images[0]
+        np.testing.assert_array_equal(np.asarray(im.get_array()), best.T)  # [i,j] -> image rows y
+        assert im.origin == "lower"
+        clims.add(im.get_clim())
+        contours = _by_gid(ax.collections, "threshold")
+        assert len(contours) == 1 and list(contours[0].levels) == [THRESHOLD]
+        sites = _by_gid(ax.lines, "sites")[0]
+        assert len(sites.get_xdata()) == 2  # the tiny scenario's two sites
+        np.testing.assert_allclose(sorted(sites.get_xdata()), [110.0, 300.0])
+    assert len(clims) == 1  # one shared colour scale
+    assert panels[-1].get_xlabel() == "x [m]" and panels[0].get_ylabel() == "y [m]"
+    assert "dBm" in fig.axes[-1].get_ylabel()  # the colour bar
+
+
+def test_comparison_bars_are_the_means_of_runs_csv(sweep, csv_rows):
+    fig = comparison_figure(sweep)
+    axes = fig.axes
+    assert [ax.get_ylabel() for ax in axes] == ["handoffs", "disconnectivity [%]", "battery [%]"]
+    assert axes[-1].get_xlabel() == "altitude h [m]"
+    assert [t.get_text() for t in axes[-1].get_xticklabels()] == ["40", "80"]
+    for ax, metric in zip(axes, ("handoffs", "disconnectivity_pct", "battery_pct")):
+        bars = _by_gid(ax.patches, "bar:")
+        assert len(bars) == len(SERIES) * len(ALTITUDES)
+        for s in SERIES:
+            mine = sorted(_by_gid(bars, f"bar:{s}"), key=lambda b: b.get_x())
+            assert len(mine) == len(ALTITUDES)
+            label = "Optimal" if s.startswith("Optimal") else s
+            w = (0.04, 0.8, 0.16) if s.endswith("Prop. 2") else (0.025, 0.9, 0.075)
+            for bar, h in zip(mine, ALTITUDES):
+                assert bar.get_height() == pytest.approx(_csv_mean(csv_rows, label, h, metric, w))
+    # Q-learning has two seeds: its 95 % whiskers are drawn when seeds differ, never for baselines
+    assert not _by_gid(axes[0].collections, "ci:Sh. Path")
+
+
+def test_learning_curves_one_line_per_weight_set_and_the_optimum(sweep):
+    fig = learning_figure(sweep)
+    panels = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(panels) == len(ALTITUDES)
+    recs = [r for r in sweep.records if r["row"]["algorithm"] == "qlearning"]
+    for ax, h in zip(panels, ALTITUDES):
+        assert ax.get_title() == f"h = {h:g} m"
+        lines = _by_gid(ax.lines, "return:")
+        assert sorted(ln.get_label() for ln in lines) == ["Prop. 1", "Prop. 2"]
+        assert len(_by_gid(ax.collections, "band:")) == 2
+        for ln in lines:
+            label = ln.get_label()
+            curves = [np.asarray(r["learning_curve"]["episode_return"]) for r in recs
+                      if r["row"]["label"] == label and r["row"]["altitude_m"] == h]
+            assert len(curves) == 2
+            w = max(1, len(curves[0]) // 100)
+            # naive trailing moving mean of the last episode, averaged over seeds
+            last = np.mean([c[-w:].mean() for c in curves])
+            assert ln.get_ydata()[-1] == pytest.approx(last)
+            assert ln.get_xdata()[-1] == len(curves[0])
+            w_ho = 0.075 if label == "Prop. 1" else 0.16
+            opt = [r["row"]["objective"] for r in sweep.records
+                   if r["row"]["algorithm"] == "optimal" and r["row"]["altitude_m"] == h
+                   and r["row"]["w_ho"] == w_ho]
+            ref = _by_gid(ax.lines, f"optimum:{label}")[0]
+            assert ref.get_ydata()[0] == pytest.approx(-opt[0])
+    assert panels[-1].get_xlabel() == "episode" and panels[0].get_ylabel() == "episode return"
+
+
+def test_trajectories_follow_the_records_and_mark_handoffs(sweep, heatmaps):
+    hm = heatmaps[80.0]
+    fig = trajectories_figure(sweep, hm, 80.0)
+    ax = fig.axes[0]
+    paths = _by_gid(ax.lines, "path:")
+    assert sorted(p.get_gid()[5:] for p in paths) == sorted(SERIES)
+    rows = {(r["row"]["label"], r["row"]["w_ho"], r["row"]["seed"]): r for r in sweep.records
+            if r["row"]["altitude_m"] == 80.0}
+    for p in paths:
+        s = p.get_gid()[5:]
+        key = {"Sh. Path": ("Sh. Path", 0.075, None), "RSRP": ("RSRP", 0.075, None),
+               "Prop. 1": ("Prop. 1", 0.075, 0), "Prop. 2": ("Prop. 2", 0.16, 0),
+               "Optimal · Prop. 1": ("Optimal", 0.075, None),
+               "Optimal · Prop. 2": ("Optimal", 0.16, None)}[s]
+        rec = rows[key]
+        traj = np.asarray(rec["trajectory"])
+        np.testing.assert_allclose(p.get_xdata(), hm.x[traj[:, 0]])
+        np.testing.assert_allclose(p.get_ydata(), hm.y[traj[:, 1]])
+        ho = _by_gid(ax.lines, f"handoffs:{s}")[0]
+        assert len(ho.get_xdata()) == rec["row"]["handoffs"]
+        assert f"({rec['row']['handoffs']} HO)" in p.get_label()
+    w = _by_gid(ax.lines, "warehouse")[0]
+    d = _by_gid(ax.lines, "dropoff")[0]
+    assert (w.get_xdata()[0], w.get_ydata()[0]) == (30.0, 30.0)
+    assert (d.get_xdata()[0], d.get_ydata()[0]) == (370.0, 350.0)
+    texts = [t.get_text() for t in ax.texts]
+    assert "warehouse" in texts and "drop-off" in texts
+    assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
+
+
+def test_cdf_has_one_line_per_series_and_the_threshold_line(sweep):
+    fig = cdf_figure(sweep, 40.0)
+    ax = fig.axes[0]
+    th = _by_gid(ax.lines, "threshold")
+    assert len(th) == 1 and list(th[0].get_xdata()) == [THRESHOLD, THRESHOLD]
+    lines = _by_gid(ax.lines, "cdf:")
+    assert sorted(ln.get_gid()[4:] for ln in lines) == sorted(SERIES)
+    for ln in lines:
+        if ln.get_gid() == "cdf:Prop. 1":  # two seeds pooled
+            samples = [v for r in sweep.records if r["row"]["label"] == "Prop. 1"
+                       and r["row"]["altitude_m"] == 40.0 for v in r["rsrp_dbm"]]
+            assert len(ln.get_xdata()) == len(samples) + 1
+            np.testing.assert_allclose(ln.get_xdata()[1:], np.sort(samples))
+        assert ln.get_ydata()[0] == 0.0 and ln.get_ydata()[-1] == pytest.approx(1.0)
+    assert "RSRP [dBm]" in ax.get_xlabel() and ax.get_ylabel() == "CDF"
+
+
+def test_gap_panels_per_weight_set_without_the_optimum(sweep, csv_rows):
+    fig = gap_figure(sweep)
+    assert len(fig.axes) == 2
+    for ax, (w, q) in zip(fig.axes, (((0.025, 0.9, 0.075), "Prop. 1"),
+                                     ((0.04, 0.8, 0.16), "Prop. 2"))):
+        bars = _by_gid(ax.patches, "bar:")
+        assert {b.get_gid() for b in bars} == {"bar:Sh. Path", "bar:RSRP", f"bar:{q}"}
+        for s in ("Sh. Path", "RSRP", q):
+            mine = sorted(_by_gid(bars, f"bar:{s}"), key=lambda b: b.get_x())
+            for bar, h in zip(mine, ALTITUDES):
+                want = _csv_mean(csv_rows, s, h, "optimality_gap_pct", w)
+                assert bar.get_height() == pytest.approx(want)
+        assert ax.get_ylabel() == "gap to optimum [%]"
+
+
+def test_pareto_points_and_front(sweep, csv_rows):
+    fig = pareto_figure(sweep)
+    panels = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(panels) == len(ALTITUDES)
+    for ax, h in zip(panels, ALTITUDES):
+        pts = {ln.get_gid()[6:]: ln for ln in _by_gid(ax.lines, "point:")}
+        assert sorted(pts) == sorted(SERIES)
+        for s in ("Sh. Path", "Prop. 2"):
+            assert pts[s].get_xdata()[0] == pytest.approx(_csv_mean(csv_rows, s, h, "handoffs"))
+            assert pts[s].get_ydata()[0] == pytest.approx(
+                _csv_mean(csv_rows, s, h, "disconnectivity_pct"))
+        assert _by_gid(ax.lines, "front")
+        assert ax.get_xlabel() == "handoffs"
+    assert panels[0].get_ylabel() == "disconnectivity [%]"
+    assert pareto_front([(1, 5), (2, 2), (3, 3), (5, 1), (2, 2.5)]) == [0, 1, 3]
+
+
+def test_one_colour_per_series_in_every_figure(sweep, heatmaps):
+    colors = series_colors(series_order(sweep))
+    assert len(set(colors.values())) == len(colors)
+    assert colors["Prop. 1"] == "#009E73" and colors["Prop. 2"] == "#CC79A7"  # as in the paper
+    from matplotlib.colors import to_hex
+    seen: dict[str, set] = {}
+    for fig in (comparison_figure(sweep), cdf_figure(sweep),
+                trajectories_figure(sweep, heatmaps[80.0])):
+        for ax in fig.axes:
+            for a in list(ax.patches) + list(ax.lines):
+                gid = a.get_gid() or ""
+                if ":" in gid and gid.split(":")[0] in ("bar", "cdf", "path"):
+                    c = a.get_facecolor() if gid.startswith("bar") else a.get_color()
+                    seen.setdefault(gid.split(":", 1)[1], set()).add(to_hex(c))
+    assert set(seen) == set(SERIES)
+    for s, cs in seen.items():
+        assert cs == {colors[s].lower()}, s
+
+
+def test_helpers_against_naive_versions():
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=57)
+    for w in (1, 4, 57, 100):
+        naive = [v[max(0, t - w + 1):t + 1].mean() for t in range(v.size)]
+        np.testing.assert_allclose(moving_mean(v, w), naive)
+    x, y = ecdf([3.0, 1.0, 2.0, 2.0])
+    assert list(x) == [1.0, 2.0, 2.0, 3.0] and list(y) == [0.25, 0.5, 0.75, 1.0]
+    # best-server borders: cell 0 on the left column, cell 1 elsewhere, except (2, 2) = cell 2
+    bs = np.array([[0, 0, 0], [1, 1, 1], [1, 1, 2]])  # [i, j] = [x, y]
+    xy = np.array([10.0, 30.0, 50.0])
+    segs = {tuple(map(tuple, s)) for s in best_server_borders(bs, xy, xy, 20.0)}
+    assert segs == {((20.0, 0.0), (20.0, 60.0)),   # x = 20 m, the whole height, merged
+                    ((40.0, 40.0), (40.0, 60.0)),  # between (1, 2) and (2, 2)
+                    ((40.0, 40.0), (60.0, 40.0))}  # between (2, 1) and (2, 2)
+
+
+# --------------------------------------------------------------------------- the sweep command
+
+
+def test_sweep_ends_by_writing_the_report_unless_told_not_to(made, tmp_path, cli):
+    args = ["sweep", "--scenario", made["scenario"], "--altitudes", "40", "--algorithms",
+            "shortest,rsrp", "--jobs", "1", "--cache-dir", made["cache"]]
+    code, out, err = cli(*args, "--out", tmp_path / "a")
+    assert code == 0, err
+    figs = sorted(p.name for p in (tmp_path / "a" / "figures").iterdir())
+    # no Q-learning and no optimum in this sweep: no learning curves, no gaps
+    assert figs == sorted(f"{n}.png" for n in FIGURES if n not in ("learning", "optimality_gap"))
+    assert "report.md" in err and (tmp_path / "a" / "report.md").exists()
+    code, out, err = cli(*args, "--out", tmp_path / "b", "--no-report")
+    assert code == 0, err
+    assert not (tmp_path / "b" / "figures").exists() and not (tmp_path / "b" / "report.md").exists()
+    assert (tmp_path / "b" / "summary.md").exists()
+
+
+def test_a_partial_sweep_is_drawn_and_says_so(made, tmp_path):
+    d = _copy(made, tmp_path)
+    victim = sorted((d / "records").glob("*.json"))[0]
+    victim.unlink()
+    res = write_report(d, cache_dir=made["cache"])
+    assert res.runs == res.expected - 1
+    assert "partial sweep" in (d / "report.md").read_text()
+
+
+# --------------------------------------------------------------------------- bad folders
+
+
+def _one_line_error(cli, *args):
+    code, out, err = cli("report", *args)
+    assert code == 1
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("uavho: error: "), err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+def test_missing_folder(cli, tmp_path):
+    msg = _one_line_error(cli, tmp_path / "nope")
+    assert "does not exist" in msg
+
+
+def test_folder_without_sweep_json(cli, tmp_path):
+    (tmp_path / "x").mkdir()
+    (tmp_path / "x" / "runs.csv").write_text("a,b\n")
+    msg = _one_line_error(cli, tmp_path / "x")
+    assert "sweep.json" in msg
+    assert not (tmp_path / "x" / "figures").exists()
+
+
+def test_damaged_sweep_json(made, tmp_path, cli):
+    d = _copy(made, tmp_path)
+    (d / "sweep.json").write_text('{"format": "something.else"}')
+    msg = _one_line_error(cli, d)
+    assert "sweep.json" in msg and "damaged" in msg
+
+
+@pytest.mark.parametrize("damage,needle", [
+    (lambda p: p.write_text(p.read_text()[:100]), "not readable JSON"),
+    (lambda p: p.write_text(json.dumps({**json.loads(p.read_text()), "rsrp_dbm": [1.0]})),
+     "different lengths"),
+    (lambda p: p.write_text(json.dumps({k: v for k, v in json.loads(p.read_text()).items()
+                                        if k != "row"})), "no 'row'"),
+])
+def test_damaged_record(made, tmp_path, cli, damage, needle):
+    d = _copy(made, tmp_path)
+    victim = sorted((d / "records").glob("*.json"))[1]
+    damage(victim)
+    msg = _one_line_error(cli, d, "--cache-dir", made["cache"])
+    assert victim.name in msg and needle in msg
+    assert not (d / "report.md").exists()
+
+
+def test_foreign_record(made, tmp_path, cli):
+    d = _copy(made, tmp_path)
+    (d / "records" / "0123456789abcdef.json").write_text("{}")
+    msg = _one_line_error(cli, d, "--cache-dir", made["cache"])
+    assert "0123456789abcdef.json" in msg and "no run of this sweep" in msg
+
+
+def test_maps_that_changed_since_the_sweep_are_refused(made, tmp_path, cli):
+    """The heatmaps are not in the given cache and the scenario file now describes another
+    network: the rebuilt maps are not the ones the runs saw."""
+    d = _copy(made, tmp_path)
+    changed = write_scenario_toml(tmp_path / "tiny.toml",
+                                  small_scenario_dict(tx_power_dbm=30.0))
+    doc = json.loads((d / "sweep.json").read_text())
+    doc["config"]["scenario"] = str(changed)
+    (d / "sweep.json").write_text(json.dumps(doc))
+    msg = _one_line_error(cli, d, "--cache-dir", tmp_path / "empty-cache")
+    assert "scenario changed" in msg
+
+
+def test_import_uavho_does_not_import_matplotlib():
+    code = ("import sys, uavho, uavho.report, uavho.sweep; "
+            "print('matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
+                         env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
