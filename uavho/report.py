@@ -494,8 +494,9 @@ def _bars(ax, g: _Groups, series: list[str], metric: str, colors: dict, *,
                 ax.text(xc, 0, "n/r", rotation=90, ha="center", va="bottom", fontsize=5,
                         gid=f"nr:{s}")
             elif label_below is not None and abs(m) < label_below:
-                ax.text(xc, max(m, 0.0), f"{m if abs(m) >= 0.05 else 0.0:.1f}", rotation=90, ha="center", va="bottom",
-                        fontsize=5, gid=f"value:{s}")
+                shown = m if abs(m) >= 0.05 else 0.0  # no "-0.0" for a rounding residue
+                ax.text(xc, max(m, 0.0), f"{shown:.1f}", rotation=90, ha="center",
+                        va="bottom", fontsize=5, gid=f"value:{s}")
         ci = np.nan_to_num(cis, nan=0.0)
         if np.any(ci > 0):
             ax.errorbar(pos, np.nan_to_num(means, nan=0.0), yerr=ci, fmt="none", ecolor="black",
