@@ -20,3 +20,18 @@ def test_coverage_is_highest_at_40m_and_lowest_at_120m(coverage):
     assert c40 > c20 > c120
     assert c40 > c80 > c120
     assert all(0.50 <= c <= 0.95 for c in coverage.values()), coverage
+
+
+def test_calibration_scan_agrees_with_the_built_maps_and_holds(coverage):
+    """The scan's shifted coverage at the scenario's own P_T equals the built maps', the committed
+    P_T lies inside the window that meets every criterion of SPEC §3, and the default shortest
+    path crosses holes at every paper altitude."""
+    from uavho.radio.calibrate import scan
+    sc = load_scenario("leuven")
+    rows = scan(sc, [sc.radio.antenna.tilt_deg],
+                [sc.radio.tx_power_dbm - 1, sc.radio.tx_power_dbm, sc.radio.tx_power_dbm + 1])
+    own = rows[1]
+    for h in PAPER_ALTITUDES_M:
+        assert own.coverage[h] == pytest.approx(coverage[h], abs=1e-12)
+        assert own.holes_on_shortest[h] > 0
+    assert all(r.ok for r in rows)
