@@ -199,3 +199,16 @@ def test_user_raster_is_used(tmp_path):
     west = hm.los[:6, :, 3:].astype(bool)
     assert not west.any()
     assert dataclasses.replace(sc.city).raster == str(path.resolve())
+
+
+def test_a_map_too_big_for_memory_is_refused_before_allocation(small_scenario):
+    from uavho.errors import ConfigError
+    from uavho.radio.builder import check_fits, map_bytes
+    need = map_bytes(small_scenario.grid_size, small_scenario.n_cells, 2)
+    assert need == 20 * 20 * (5 * 9 + 2)
+    check_fits(small_scenario, available=10 * need)
+    with pytest.raises(ConfigError, match="would need .* GiB"):
+        check_fits(small_scenario, available=need)
+    huge = dataclasses.replace(small_scenario, area_m=400_000.0, step_m=1.0)  # J = 400 000
+    with pytest.raises(ConfigError, match="coarser step_m"):
+        build_heatmap(huge, 40.0)
