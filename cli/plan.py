@@ -15,7 +15,7 @@ from uavho import __version__, store
 from uavho.config import Weights, check_altitude, check_threshold, load_scenario
 from uavho.errors import ConfigError
 from uavho.mission import build_mission, snap_to_grid
-from uavho.planners import ALGORITHMS, check_algorithm, optimal_objective
+from uavho.planners import check_algorithm, optimal_objective
 from uavho.planners import plan as run_planner
 from uavho.radio import check_los_mode
 
@@ -50,7 +50,7 @@ def plan(
     altitude_m = check_altitude(h)
     threshold_dbm = check_threshold(threshold)
     w = Weights.parse(weights)
-    if isinstance(top_k, bool) or top_k < 1:
+    if top_k < 1:
         raise ConfigError(f"--top-k = {top_k} is not allowed: it must be at least 1")
     check_los_mode(los)
     if out_path is not None:
@@ -101,7 +101,9 @@ def _fmt(value) -> str:
     if isinstance(value, bool):
         return "yes" if value else "NO"
     if isinstance(value, float):
-        return "inf" if math.isinf(value) else f"{value:.4g}" if abs(value) < 1e4 else f"{value:.0f}"
+        if math.isinf(value):
+            return "inf"
+        return f"{value:.4g}" if abs(value) < 1e4 else f"{value:.0f}"
     return str(value)
 
 
@@ -131,6 +133,3 @@ def _write_json(path: Path, record: dict) -> None:
     """Write ``record`` to ``path`` atomically (temporary file in the same folder, os.replace)."""
     with store.atomic_path(Path(path)) as tmp:
         tmp.write_text(json.dumps(record, indent=1, allow_nan=True) + "\n", encoding="utf-8")
-
-
-__all__ = ["plan", "ALGORITHMS"]

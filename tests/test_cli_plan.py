@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import types
 
-import numpy as np
 import pytest
 
 from conftest import synthetic_rsrp

@@ -201,8 +201,8 @@ def test_optimal_is_deterministic():
 
 
 def test_optimal_breaks_ties_towards_the_shorter_path():
-    # all cells strong and equal: J is w_en·length/√2 + handoffs; with w_en = 0 every path ties on J,
-    # and the tie-break must pick a shortest one (octile length), not a wandering one.
+    # all cells strong and equal: J is w_en·length/√2 + handoffs; with w_en = 0 every path ties on
+    # J, and the tie-break must pick a shortest one (octile length), not a wandering one.
     rsrp = np.full((6, 6, 1), -50.0, dtype=np.float32)
     m = make_mission(rsrp, (0, 0), (5, 2), k=1, weights=Weights(0.0, 0.5, 0.5))
     ev = plan(m, "optimal")

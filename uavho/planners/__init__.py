@@ -55,11 +55,11 @@ def _round_half_away(num: np.ndarray, den: int) -> np.ndarray:
 
 
 def shortest_path(start: tuple[int, int], goal: tuple[int, int]) -> np.ndarray:
-    """The shortest 8-connected grid path from ``start`` to ``goal`` closest to the straight segment.
+    """The shortest 8-connected path from ``start`` to ``goal`` closest to the straight segment.
 
-    Every shortest path has n = max(|Δi|, |Δj|) moves, each advancing the major axis by exactly one,
-    so waypoint t sits at major coordinate t; rounding the segment's minor coordinate there (a
-    digital straight line, Bresenham 1965) minimises every waypoint's distance to the segment at
+    Every shortest path has n = max(|Δi|, |Δj|) moves, each advancing the major axis by exactly
+    one, so waypoint t sits at major coordinate t; rounding the segment's minor coordinate there (a
+    digital straight line, Bresenham 1965) minimises every waypoint's distance to the line at
     once, and consecutive rounded values differ by at most one, so the result is a valid path.
     Its length is the octile distance (n - m + √2 m steps, m = min(|Δi|, |Δj|)).
 

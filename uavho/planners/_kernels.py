@@ -135,8 +135,8 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, w_en, w_sig, w_ho, move_di,
     move_di, move_dj : ndarray(int64, (8,)), the moves (0-3 straight, 4-7 diagonal).
     max_len : float, path-length bound in grid steps (only with ``pareto``; pass inf otherwise).
     pareto : bool.
-        False: A* with the consistent heuristic (w_en/√2 · octile, octile); a state is settled when
-        first popped, so its label is lexicographically minimal in (J, length).
+        False: A* with the consistent heuristic (w_en/√2 · octile, octile); a state is settled
+        when first popped, so its label is lexicographically minimal in (J, length).
         True: the length-constrained problem, exactly, by bi-objective label setting (BOA*,
         Hernández et al., SoCS 2020): labels pop in (J + h_J, L + h_L) order and a label is kept
         only if its length is below every length already settled at its state; labels whose
