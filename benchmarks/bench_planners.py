@@ -95,9 +95,12 @@ class PlannerCompile:
     timeout = 300
 
     def timeraw_import_and_plan(self):
+        # self-contained: asv runs this in a fresh interpreter where benchmarks/ is not importable
         return """
+import numpy as np
+from uavho.mission import build_mission
 from uavho.planners import plan
-from benchmarks.bench_planners import default_mission
-m = default_mission()
-plan(m, "optimal"); plan(m, "rsrp")
+rsrp = (-66.0 + 8.0 * np.random.default_rng(0).standard_normal((150, 150, 8))).astype(np.float32)
+m = build_mission(rsrp, step_m=20.0, altitude_m=80.0)
+plan(m, "optimal"); plan(m, "rsrp"); plan(m, "shortest")
 """
