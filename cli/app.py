@@ -24,7 +24,7 @@ app = typer.Typer(
 )
 
 
-@app.callback()
+@app.callback(invoke_without_command=True)
 def _root(version: bool = typer.Option(False, "--version", help="Print the version and exit.",
                                        is_eager=True)) -> None:
     if version:
@@ -37,6 +37,8 @@ def _register() -> None:
     """Attach the command modules (one module per command group)."""
     from cli import heatmap, plan
     app.command("build-heatmap")(heatmap.build_heatmap)
+    from cli import sweep
+    app.command("sweep")(sweep.sweep)
     app.command("plan")(plan.plan)
 
 
@@ -46,6 +48,10 @@ _register()
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (never raises for user mistakes)."""
     command = typer.main.get_command(app)
+    if argv is None:
+        argv = sys.argv[1:]
+    if not argv:
+        argv = ["--help"]
     try:
         rv = command.main(args=argv, prog_name="uavho", standalone_mode=False)
     except UavhoError as exc:
