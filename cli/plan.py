@@ -14,7 +14,7 @@ from cli._common import check_writable_file, err, out, parse_point, progress_bar
 from uavho import __version__, store
 from uavho.config import Weights, check_altitude, check_threshold, load_scenario
 from uavho.errors import ConfigError
-from uavho.mission import build_mission, snap_to_grid
+from uavho.mission import mission_from_heatmap, snap_to_grid
 from uavho.planners import check_algorithm, optimal_objective
 from uavho.planners import plan as run_planner
 from uavho.radio import check_los_mode
@@ -72,9 +72,8 @@ def plan(
         hm, _ = store.load_or_build(sc, altitude_m, los, cache_dir=folder,
                                     progress=lambda d, n: update(d, n),
                                     on_warning=lambda m: err.print(f"warning: {m}"))
-    mission = build_mission(hm.rsrp, step_m=hm.step_m, altitude_m=altitude_m,
-                            top_k_cells=top_k, threshold_dbm=threshold_dbm, weights=w,
-                            start_m=start_m, goal_m=goal_m, uav=sc.uav, heatmap_key=hm.key)
+    mission = mission_from_heatmap(hm, sc, top_k_cells=top_k, threshold_dbm=threshold_dbm,
+                                   weights=w, start_m=start_m, goal_m=goal_m)
 
     j_opt = None if algorithm == "optimal" else optimal_objective(mission)
     ev = run_planner(mission, algorithm, optimum=j_opt)
