@@ -122,6 +122,22 @@ def test_resume_runs_only_what_is_missing(tiny, tmp_path, cache):
     assert _without_timings(_rows(part)) == _without_timings(_rows(full.path))
 
 
+def test_a_damaged_record_stops_the_resume_and_is_kept(tiny, tmp_path, cache):
+    from uavho.errors import DataError
+    cfg = tiny_config(tiny, algorithms=("shortest", "optimal"))
+    out = tmp_path / "s"
+    run_sweep(cfg, out, jobs=1)
+    victim = sorted((out / "records").glob("*.json"))[0]
+    victim.write_text(victim.read_text()[:40])  # torn by a disk fault
+    (out / "runs.csv").write_text("garbage")  # derived data damaged too
+    with pytest.raises(DataError, match="damaged"):
+        run_sweep(cfg, out, jobs=1, resume=True)
+    assert len(victim.read_text()) == 40  # the record is reported, never silently overwritten
+    victim.unlink()  # the user moves it away, as the message says
+    again = run_sweep(cfg, out, jobs=1, resume=True)
+    assert again.ran == 1 and len(_rows(out)) == len(cfg.expand())
+
+
 def test_out_holding_another_sweep_is_refused(tiny, tmp_path, cache):
     out = tmp_path / "s"
     run_sweep(tiny_config(tiny, algorithms=("shortest",)), out, jobs=1)

@@ -295,11 +295,6 @@ class SweepDir:
     def record_path(self, run_id: str) -> Path:
         return self.records / f"{run_id}.json"
 
-    def done_ids(self) -> set[str]:
-        if not self.records.is_dir():
-            return set()
-        return {p.stem for p in self.records.glob("*.json")}
-
     def write_record(self, record: dict) -> None:
         _write_text(self.record_path(record["run_id"]), json.dumps(record) + "\n")
 
@@ -588,7 +583,7 @@ def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_war
 
     with sdir.lock():
         sdir.write_config(cfg)
-        done = sdir.done_ids()
+        done = {r["run_id"] for r in sdir.read_records(specs)}  # a damaged record stops us here
         todo = [s for s in specs if s.run_id not in done]
         heatmaps = {}
         for h in cfg.altitudes_m:
