@@ -40,6 +40,9 @@ def _register() -> None:
     from cli import sweep
     app.command("sweep")(sweep.sweep)
     app.command("plan")(plan.plan)
+    from cli import train
+    app.command("train")(train.train)
+    app.command("rollout")(train.rollout)
 
 
 _register()

@@ -1,0 +1,70 @@
+"""Saved Q-tables: HDF5 with the agent and mission configuration, written atomically.
+
+Layout: dataset ``q`` (S, A) float32; root attributes ``format`` = "uavho.qtable",
+``format_version``, ``config_json`` (canonical JSON: agent settings, seed, mission settings,
+scenario, LoS mode), ``heatmap_key``, ``uavho_version``, ``created``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError
+from .train import AgentConfig
+
+FORMAT = "uavho.qtable"
+FORMAT_VERSION = 1
+
+
+def save_q(path: str | os.PathLike, q: np.ndarray, config: dict) -> Path:
+    """Write ``q`` and ``config`` (a JSON-able dict with an ``agent`` entry) to ``path``."""
+    import h5py
+
+    from .. import __version__
+    from ..store import atomic_path
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.create_dataset("q", data=np.ascontiguousarray(q, dtype=np.float32),
+                             compression="lzf", chunks=True)
+            f.attrs["format"] = FORMAT
+            f.attrs["format_version"] = FORMAT_VERSION
+            f.attrs["config_json"] = json.dumps(config, sort_keys=True)
+            f.attrs["heatmap_key"] = str(config.get("heatmap_key", ""))
+            f.attrs["uavho_version"] = __version__
+            f.attrs["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    return path
+
+
+def load_q(path: str | os.PathLike) -> tuple[np.ndarray, AgentConfig, dict]:
+    """Read a file written by :func:`save_q`: (Q-table, agent settings, the whole config dict)."""
+    import h5py
+
+    where = f"Q-table file {str(path)!r}"
+    if not Path(path).is_file():
+        raise DataError(f"{where} does not exist")
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != FORMAT:
+                raise DataError(f"{where} is not a uavho Q-table (format "
+                                f"{f.attrs.get('format')!r}); write one with uavho train --save-q")
+            if int(f.attrs.get("format_version", -1)) != FORMAT_VERSION:
+                raise DataError(f"{where} has format version {f.attrs.get('format_version')}; "
+                                f"this uavho reads version {FORMAT_VERSION}")
+            q = np.asarray(f["q"][...])
+            config = json.loads(f.attrs["config_json"])
+    except (OSError, KeyError, ValueError) as exc:
+        raise DataError(f"{where} cannot be read: {exc}") from None
+    names = {fl.name for fl in dataclasses.fields(AgentConfig)}
+    agent = AgentConfig(**{k: v for k, v in config.get("agent", {}).items() if k in names})
+    if q.dtype != np.float32 or q.ndim != 2 or q.shape[1] != 8 * agent.top_k:
+        raise DataError(f"{where} holds a Q-table of shape {q.shape} {q.dtype}, which does not "
+                        f"match its top_k = {agent.top_k}")
+    return q, agent, config
