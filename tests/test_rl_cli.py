@@ -1,0 +1,127 @@
+"""``uavho train`` / ``uavho rollout`` as a user runs them, and the training loop's edges."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import small_scenario_dict
+from rl_maps import random_mission
+from test_cli_heatmap import _write_toml
+from uavho.errors import ConfigError
+from uavho.rl.train import DEFAULT, PAPER, AgentConfig, preset, train
+
+W = "0.025,0.9,0.075"
+
+
+@pytest.fixture
+def tiny_toml(tmp_path):
+    return _write_toml(tmp_path / "tiny.toml", small_scenario_dict())
+
+
+def test_train_writes_run_json_and_q_table_and_rollout_replays_it(cli, tiny_toml, cache, tmp_path):
+    run, qf = tmp_path / "run.json", tmp_path / "q.h5"
+    code, out, err = cli("train", "--weights", W, "--scenario", tiny_toml, "--episodes", "400",
+                         "--epsilon-decay", "1e-4", "--max-steps", "300", "--seed", "2",
+                         "--out", run, "--save-q", qf)
+    assert code == 0, err
+    assert "greedy rollout" in out and "best episode" in out and "ns/step" in out
+    doc = json.loads(run.read_text())
+    for key in ("algorithm", "config", "metrics", "trajectory", "cells", "rsrp_dbm",
+                "learning_curve", "total_steps", "train_seconds", "steps_per_second",
+                "best_episode", "rollout_status"):
+        assert key in doc
+    assert doc["algorithm"] == "qlearning"
+    cfg = doc["config"]
+    assert cfg["seed"] == 2 and cfg["agent"]["episodes"] == 400 and cfg["heatmap_key"]
+    assert cfg["agent"]["epsilon_decay"] == 1e-4 and cfg["uavho_version"]
+    assert len(doc["learning_curve"]["episode_return"]) == 400
+    assert doc["total_steps"] == sum(doc["learning_curve"]["episode_steps"])
+    assert doc["metrics"]["optimality_gap_pct"] is None or doc["metrics"]["reached"]
+    with h5py.File(qf, "r") as f:
+        assert f.attrs["format"] == "uavho.qtable" and f["q"].dtype == np.float32
+        assert f["q"].shape == (20 * 20 * 3, 24)
+    code, out2, err = cli("rollout", qf, "--out", tmp_path / "replay.json")
+    assert code == 0, err
+    replay = json.loads((tmp_path / "replay.json").read_text())
+    assert replay["trajectory"] == doc["trajectory"] and replay["cells"] == doc["cells"]
+    assert replay["metrics"] == doc["metrics"]
+    assert replay["rollout_status"] == doc["rollout_status"]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--weights", "0.5,0.5,0.5"], "sum to 1"),
+    (["--weights", "1,0"], "three numbers"),
+    (["--weights", W, "--alpha", "0"], "alpha"),
+    (["--weights", W, "--discount", "1.5"], "discount"),
+    (["--weights", W, "--epsilon", "0.1", "--epsilon-min", "0.2"], "epsilon_min"),
+    (["--weights", W, "--episodes", "0"], "episodes"),
+    (["--weights", W, "--max-steps", "-3"], "max_steps"),
+    (["--weights", W, "--state", "cell"], "position-cell"),
+    (["--weights", W, "--preset", "fast"], "--preset"),
+    (["--weights", W, "--q-init", "random"], "q_init"),
+    (["--weights", W, "--h", "500"], "--h"),
+    (["--weights", W, "--seed", "-1"], "seed"),
+    (["--weights", W, "--los", "magic"], "--los"),
+    (["--weights", W, "--scenario", "atlantis"], "atlantis"),
+    (["--weights", W, "--out", "/no/such/dir/run.json"], "--out"),
+])
+def test_bad_input_is_one_clear_line_and_writes_nothing(cli, cache, tmp_path, args, words):
+    out_file = tmp_path / "run.json"
+    extra = [] if "--out" in args else ["--out", out_file]
+    code, out, err = cli("train", *args, *extra)
+    assert code != 0
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert len(lines) == 1 and words in lines[0], err
+    assert not out_file.exists()
+    assert not any(cache.glob("*.h5")) if cache.exists() else True  # failed before any map
+
+
+def test_rollout_rejects_a_file_that_is_not_a_q_table(cli, tmp_path):
+    bad = tmp_path / "x.h5"
+    with h5py.File(bad, "w") as f:
+        f.attrs["format"] = "uavho.heatmap"
+    code, _, err = cli("rollout", bad)
+    assert code == 1 and "not a uavho Q-table" in err
+    code, _, err = cli("rollout", tmp_path / "missing.h5")
+    assert code == 1 and "does not exist" in err
+
+
+def test_ctrl_c_between_chunks_keeps_what_was_learned():
+    mission = random_mission(grid=8, seed=0)
+    cfg = AgentConfig(episodes=100, chunk_episodes=10, max_steps=100)
+    seen = []
+
+    def progress(p):
+        seen.append(p)
+        if p["episodes"] >= 30:
+            raise KeyboardInterrupt
+
+    res = train(mission, cfg, seed=0, progress=progress)
+    assert res.interrupted and res.episodes_done == 30 and len(res.curve.episode_return) == 30
+    full = train(mission, cfg, seed=0)
+    assert not full.interrupted
+    np.testing.assert_array_equal(res.curve.episode_steps, full.curve.episode_steps[:30])
+    assert [p["episodes"] for p in seen] == [10, 20, 30]
+    assert 0.0 <= seen[0]["reached_share"] <= 1.0 and seen[0]["total"] == 100
+
+
+def test_presets_are_the_documented_values():
+    assert (PAPER.alpha, PAPER.discount, PAPER.epsilon, PAPER.epsilon_min, PAPER.episodes,
+            PAPER.top_k, PAPER.q_init) == (0.01, 0.9, 0.99, 0.01, 10_000, 3, "zero")
+    assert (DEFAULT.alpha, DEFAULT.discount, DEFAULT.q_init, DEFAULT.epsilon_decay,
+            DEFAULT.episodes, DEFAULT.max_steps) == (1.0, 1.0, "octile", 2e-7, 30_000, 2000)
+    assert preset("paper") is PAPER and preset("default") is DEFAULT
+    with pytest.raises(ConfigError, match="paper"):
+        preset("fastest")
+    with pytest.raises(ConfigError, match="unknown agent setting"):
+        DEFAULT.replace(gamma=0.5)
+
+
+def test_mission_and_agent_must_agree_on_k():
+    mission = random_mission(grid=6, k=2)
+    with pytest.raises(ConfigError, match="top_k"):
+        train(mission, AgentConfig(top_k=3), seed=0)

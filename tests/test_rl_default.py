@@ -1,0 +1,43 @@
+"""The `default` preset on the full default scenario: the greedy rollout is within 1 % of the exact
+optimum at the paper's four altitudes for both weight sets (seed 0), and the `paper` preset runs."""
+
+from __future__ import annotations
+
+import pytest
+
+from uavho.config import PAPER_ALTITUDES_M, PAPER_WEIGHTS, load_scenario
+from uavho.mission import mission_from_heatmap
+from uavho.planners import optimal_objective
+from uavho.rl.train import DEFAULT, PAPER, train
+from uavho.store import load_or_build
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def heatmaps(shared_cache):
+    sc = load_scenario("leuven")
+    return sc, {h: load_or_build(sc, h, cache_dir=shared_cache)[0] for h in PAPER_ALTITUDES_M}
+
+
+@pytest.mark.parametrize("h", PAPER_ALTITUDES_M)
+@pytest.mark.parametrize("label", list(PAPER_WEIGHTS))
+def test_default_preset_reaches_the_optimum(heatmaps, h, label):
+    sc, hms = heatmaps
+    mission = mission_from_heatmap(hms[h], sc, weights=PAPER_WEIGHTS[label])
+    j_opt = optimal_objective(mission)
+    res = train(mission, DEFAULT, seed=0, optimum=j_opt)
+    m = res.greedy.evaluation.metrics
+    assert res.greedy.status == "reached" and m.feasible
+    assert m.objective >= j_opt - 1e-9  # nothing beats the optimum
+    assert m.optimality_gap_pct <= 1.0
+    assert res.best is not None and res.best.metrics.objective >= j_opt - 1e-9
+
+
+def test_paper_preset_runs_end_to_end(heatmaps):
+    sc, hms = heatmaps
+    mission = mission_from_heatmap(hms[80.0], sc, weights=PAPER_WEIGHTS["Prop. 1"])
+    res = train(mission, PAPER, seed=0, optimum=optimal_objective(mission))
+    assert res.episodes_done == PAPER.episodes
+    # whatever it gives is reported honestly: a loop or step limit is "not reached"
+    assert res.greedy.evaluation.metrics.reached == (res.greedy.status == "reached")
