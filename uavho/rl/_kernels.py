@@ -70,41 +70,96 @@ def rng_below(rng, n):
 
 @jit
 def row_argmax(q, base, n):
-    """(max, first index of the max) of ``q[base : base + n]``; lowest index wins ties."""
-    kk = n >> 3
-    b0 = base
-    b1 = base + kk
+    """(max, first index of the max) of ``q[base : base + n]``; lowest index wins ties.
+
+    n = 8 K is split into 8 blocks of K consecutive actions (one block per move). Each block keeps
+    its first maximum (strict ``>`` while scanning up), then a three-level tournament merges the
+    blocks, taking the right one only when strictly larger; since every index of a left block is
+    below every index of a right block, the winner is the lowest-index maximum, as ``np.argmax``.
+    The eight chains are independent (instruction-level parallelism) and the selects compile to
+    branch-free code. Indices are unsigned so that no negative-index wraparound is emitted.
+    """
+    kk = np.uint64(n >> 3)
+    b0 = np.uint64(base)
+    b1 = b0 + kk
     b2 = b1 + kk
     b3 = b2 + kk
     b4 = b3 + kk
     b5 = b4 + kk
     b6 = b5 + kk
     b7 = b6 + kk
-    v0 = q[b0]; i0 = b0
-    v1 = q[b1]; i1 = b1
-    v2 = q[b2]; i2 = b2
-    v3 = q[b3]; i3 = b3
-    v4 = q[b4]; i4 = b4
-    v5 = q[b5]; i5 = b5
-    v6 = q[b6]; i6 = b6
-    v7 = q[b7]; i7 = b7
-    for d in range(1, kk):
-        w = q[b0 + d]; g = w > v0; v0 = w if g else v0; i0 = b0 + d if g else i0
-        w = q[b1 + d]; g = w > v1; v1 = w if g else v1; i1 = b1 + d if g else i1
-        w = q[b2 + d]; g = w > v2; v2 = w if g else v2; i2 = b2 + d if g else i2
-        w = q[b3 + d]; g = w > v3; v3 = w if g else v3; i3 = b3 + d if g else i3
-        w = q[b4 + d]; g = w > v4; v4 = w if g else v4; i4 = b4 + d if g else i4
-        w = q[b5 + d]; g = w > v5; v5 = w if g else v5; i5 = b5 + d if g else i5
-        w = q[b6 + d]; g = w > v6; v6 = w if g else v6; i6 = b6 + d if g else i6
-        w = q[b7 + d]; g = w > v7; v7 = w if g else v7; i7 = b7 + d if g else i7
-    g = v1 > v0; v0 = v1 if g else v0; i0 = i1 if g else i0
-    g = v3 > v2; v2 = v3 if g else v2; i2 = i3 if g else i2
-    g = v5 > v4; v4 = v5 if g else v4; i4 = i5 if g else i4
-    g = v7 > v6; v6 = v7 if g else v6; i6 = i7 if g else i6
-    g = v2 > v0; v0 = v2 if g else v0; i0 = i2 if g else i0
-    g = v6 > v4; v4 = v6 if g else v4; i4 = i6 if g else i4
-    g = v4 > v0; v0 = v4 if g else v0; i0 = i4 if g else i0
-    return v0, i0 - base
+    v0 = q[b0]
+    i0 = b0
+    v1 = q[b1]
+    i1 = b1
+    v2 = q[b2]
+    i2 = b2
+    v3 = q[b3]
+    i3 = b3
+    v4 = q[b4]
+    i4 = b4
+    v5 = q[b5]
+    i5 = b5
+    v6 = q[b6]
+    i6 = b6
+    v7 = q[b7]
+    i7 = b7
+    for dd in range(1, n >> 3):
+        d = np.uint64(dd)
+        w = q[b0 + d]
+        g = w > v0
+        v0 = w if g else v0
+        i0 = b0 + d if g else i0
+        w = q[b1 + d]
+        g = w > v1
+        v1 = w if g else v1
+        i1 = b1 + d if g else i1
+        w = q[b2 + d]
+        g = w > v2
+        v2 = w if g else v2
+        i2 = b2 + d if g else i2
+        w = q[b3 + d]
+        g = w > v3
+        v3 = w if g else v3
+        i3 = b3 + d if g else i3
+        w = q[b4 + d]
+        g = w > v4
+        v4 = w if g else v4
+        i4 = b4 + d if g else i4
+        w = q[b5 + d]
+        g = w > v5
+        v5 = w if g else v5
+        i5 = b5 + d if g else i5
+        w = q[b6 + d]
+        g = w > v6
+        v6 = w if g else v6
+        i6 = b6 + d if g else i6
+        w = q[b7 + d]
+        g = w > v7
+        v7 = w if g else v7
+        i7 = b7 + d if g else i7
+    g = v1 > v0
+    v0 = v1 if g else v0
+    i0 = i1 if g else i0
+    g = v3 > v2
+    v2 = v3 if g else v2
+    i2 = i3 if g else i2
+    g = v5 > v4
+    v4 = v5 if g else v4
+    i4 = i5 if g else i4
+    g = v7 > v6
+    v6 = v7 if g else v6
+    i6 = i7 if g else i6
+    g = v2 > v0
+    v0 = v2 if g else v0
+    i0 = i2 if g else i0
+    g = v6 > v4
+    v4 = v6 if g else v4
+    i4 = i6 if g else i4
+    g = v4 > v0
+    v0 = v4 if g else v0
+    i0 = i4 if g else i0
+    return v0, np.int64(i0 - b0)
 
 
 @jit
@@ -166,20 +221,21 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             else:
                 a = am
             eps = max(eps_min, eps - eps_dec)
-            m = act_move[a]
-            k2 = act_rank[a]
-            p2 = next_pos[p * 8 + m]
-            pk2 = p2 * n_ranks + k2
+            ua = np.uint64(a)
+            m = act_move[ua]
+            k2 = act_rank[ua]
+            p2 = next_pos[np.uint64(p * 8 + m)]
+            pk2 = np.uint64(p2 * n_ranks + k2)
             c2 = cell[pk2]
-            r = r_move[m] + r_sig[pk2]
-            if c2 != c:
-                r = r + r_ho
-            idx = s * n_actions + a
+            um = np.uint64(m)
+            # the handoff term without a branch: r_ho * 0 adds -0.0, which leaves r unchanged
+            r = r_move[um] + r_sig[pk2] + r_ho * (c2 != c)
+            idx = np.uint64(s * n_actions + a)
             t += 1
             ret += r
-            length += step_len[m]
-            cur_p[t] = p2
-            cur_k[t] = k2
+            length += step_len[um]
+            cur_p[np.uint64(t)] = p2
+            cur_k[np.uint64(t)] = k2
             if p2 == goal_p:
                 q[idx] = np.float32(one_minus_alpha * q[idx] + alpha * r)
                 reached = True
