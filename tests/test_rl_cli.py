@@ -8,9 +8,8 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import small_scenario_dict
+from conftest import small_scenario_dict, write_scenario_toml
 from rl_maps import random_mission
-from test_cli_heatmap import _write_toml
 from uavho.errors import ConfigError
 from uavho.rl.train import DEFAULT, PAPER, AgentConfig, preset, train
 
@@ -19,7 +18,7 @@ W = "0.025,0.9,0.075"
 
 @pytest.fixture
 def tiny_toml(tmp_path):
-    return _write_toml(tmp_path / "tiny.toml", small_scenario_dict())
+    return write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
 
 
 def test_train_writes_run_json_and_q_table_and_rollout_replays_it(cli, tiny_toml, cache, tmp_path):
