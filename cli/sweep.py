@@ -15,7 +15,7 @@ from rich.table import Table
 from cli._common import err, out, parse_floats, parse_point, progress_bar
 from uavho.config import Weights
 from uavho.errors import ConfigError
-from uavho.sweep import ALGORITHMS, SweepConfig, run_sweep
+from uavho.sweep import ALGORITHMS, SweepConfig, format_mean_ci, run_sweep
 
 
 def _parse_seeds(text: str) -> tuple[int, ...]:
@@ -127,12 +127,6 @@ def _print_summary(summary: list[dict]) -> None:
                  "battery %", "J", "gap %"):
         table.add_column(name, justify="left" if name in ("algorithm", "weights") else "right")
 
-    def cell(s, key, nd):
-        m, ci = s[f"{key}_mean"], s[f"{key}_ci95"]
-        if m != m:  # NaN
-            return "–"
-        return f"{m:.{nd}f} ± {ci:.{nd}f}" if s["runs"] > 1 and ci > 0 else f"{m:.{nd}f}"
-
     order = sorted(summary, key=lambda s: (s["altitude_m"], s["threshold_dbm"], s["w_en"],
                                            s["w_sig"], s["w_ho"],
                                            ALGORITHMS.index(s["algorithm"])))
@@ -145,7 +139,7 @@ def _print_summary(summary: list[dict]) -> None:
             last = s["altitude_m"]
         table.add_row(s["label"], f"{s['threshold_dbm']:g}",
                       f"{s['w_en']:g},{s['w_sig']:g},{s['w_ho']:g}", str(s["runs"]),
-                      cell(s, "reached", 2), cell(s, "handoffs", 1),
-                      cell(s, "disconnectivity_pct", 1), cell(s, "battery_pct", 2),
-                      cell(s, "objective", 3), cell(s, "optimality_gap_pct", 2))
+                      format_mean_ci(s, "reached", 2), format_mean_ci(s, "handoffs", 1),
+                      format_mean_ci(s, "disconnectivity_pct", 1), format_mean_ci(s, "battery_pct", 2),
+                      format_mean_ci(s, "objective", 3), format_mean_ci(s, "optimality_gap_pct", 2))
     out.print(table)

@@ -422,6 +422,19 @@ def _csv_text(rows: list[dict], columns: list[str]) -> str:
     return buf.getvalue()
 
 
+def format_mean_ci(s: dict, metric: str, digits: int) -> str:
+    """'mean ± ci' of a summary row's metric, at ``digits`` decimals ('–' when undefined); an
+    interval that rounds to zero is left out."""
+    m, ci = s[f"{metric}_mean"], s[f"{metric}_ci95"]
+    if isinstance(m, float) and math.isnan(m):
+        return "–"
+    v = round(m, digits)
+    text = f"{v if v != 0 else 0.0:.{digits}f}"  # no '-0.00'
+    if s["runs"] > 1 and round(ci, digits) > 0:
+        text += f" ± {ci:.{digits}f}"
+    return text
+
+
 def summary_markdown(summary: list[dict]) -> str:
     cols = [("algorithm", "label", "{}"), ("h [m]", "altitude_m", "{:g}"),
             ("T_th [dBm]", "threshold_dbm", "{:g}"), ("weights", None, None), ("runs", "runs", "{}")]
@@ -436,14 +449,7 @@ def summary_markdown(summary: list[dict]) -> str:
                                             ALGORITHMS.index(s["algorithm"]), s["label"])):
         cells = [s["label"], f"{s['altitude_m']:g}", f"{s['threshold_dbm']:g}",
                  f"{s['w_en']:g}, {s['w_sig']:g}, {s['w_ho']:g}", str(s["runs"])]
-        for _, key, nd in mets:
-            m, ci = s[f"{key}_mean"], s[f"{key}_ci95"]
-            if isinstance(m, float) and math.isnan(m):
-                cells.append("–")
-            elif s["runs"] > 1 and ci > 0:
-                cells.append(f"{m:.{nd}f} ± {ci:.{nd}f}")
-            else:
-                cells.append(f"{m:.{nd}f}")
+        cells += [format_mean_ci(s, key, nd) for _, key, nd in mets]
         lines.append("| " + " | ".join(cells) + " |")
     note = ("\nMean over seeds ± half-width of the 95 % Student-t interval. `reached`: share of "
             "runs whose trajectory ends at the drop-off; `gap %`: (J − J_opt) / J_opt on the same "
