@@ -380,6 +380,13 @@ def test_damaged_record(made, tmp_path, cli, damage, needle):
     assert not (d / "report.md").exists()
 
 
+def test_unwritable_figures_folder(made, tmp_path, cli):
+    d = _copy(made, tmp_path)
+    (d / "figures").write_text("a file where the folder should be")
+    msg = _one_line_error(cli, d, "--cache-dir", made["cache"])
+    assert "cannot write" in msg
+
+
 def test_foreign_record(made, tmp_path, cli):
     d = _copy(made, tmp_path)
     (d / "records" / "0123456789abcdef.json").write_text("{}")

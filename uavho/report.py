@@ -959,20 +959,22 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
         skip.add("optimality_gap")
         notes.append("no optimal runs: no optimality gaps")
     fig_dir = sweep.path / "figures"
-    fig_dir.mkdir(exist_ok=True)
-    written: dict[str, Path] = {}
-    for name in FIGURES:
-        if name in skip:
-            continue
-        if progress:
-            progress(name)
-        fig = makers[name]()
-        target = fig_dir / f"{name}.{fmt}"
-        _save(fig, target, fmt)
-        written[name] = target
-    md = _markdown(sweep, written, captions, notes, fmt)
     report = sweep.path / "report.md"
-    _write_text(report, md)
+    written: dict[str, Path] = {}
+    try:
+        fig_dir.mkdir(exist_ok=True)
+        for name in FIGURES:
+            if name in skip:
+                continue
+            if progress:
+                progress(name)
+            fig = makers[name]()
+            target = fig_dir / f"{name}.{fmt}"
+            _save(fig, target, fmt)
+            written[name] = target
+        _write_text(report, _markdown(sweep, written, captions, notes, fmt))
+    except OSError as exc:
+        raise DataError(f"cannot write the report into {sweep.path}: {exc}") from None
     return ReportResult(path=sweep.path, report=report, figures=written,
                         captions={k: captions[k] for k in written}, altitude_m=h,
                         threshold_dbm=th, runs=len(sweep.records), expected=sweep.expected,
