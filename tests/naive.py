@@ -412,3 +412,13 @@ def naive_optimal_objective(mission) -> float:
                     dist[(i2, j2, k2)] = nd
                     heapq.heappush(heap, (nd, i2, j2, k2))
     return math.inf
+
+
+# =========================================================================== top-K view (SPEC §3)
+
+
+def top_k(rsrp, k):
+    """The K strongest cells by a stable sort of -rsrp (NaN last, ties to the lower id)."""
+    vals = np.where(np.isnan(rsrp), -np.inf, rsrp).astype(np.float32)
+    order = np.argsort(-vals, axis=2, kind="stable")[:, :, :min(k, rsrp.shape[2])]
+    return order.astype(np.int32), np.take_along_axis(vals, order, axis=2)

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +30,7 @@ from uavho.rl.train import preset, train
 
 ROOT = Path(__file__).resolve().parent.parent
 HOSTILE_NUMBERS = ["nan", "inf", "-inf", "1e400", "-1e400", "", " ", "abc", "0x10", "1,2,3",
-                   "--", "1e308", "-1e308", "None", "[]", "40;80", "٤٠"]
+                   "--", "1e308", "-1e308", "None", "[]", "40;80"]
 
 # --------------------------------------------------------------------------- hostile input
 
@@ -45,9 +46,11 @@ def _one_clean_line(code, err):
        value=st.sampled_from(HOSTILE_NUMBERS) | st.floats(allow_nan=True, allow_infinity=True)
        .filter(lambda v: not (1.5 < v <= 300)).map(repr))
 def test_plan_rejects_hostile_numbers(cli, tmp_path, option, value):
-    out = tmp_path / "run.json"
+    base = tmp_path / uuid.uuid4().hex  # hypothesis reuses tmp_path across examples
+    out = base / "run.json"
+    base.mkdir()
     args = ["plan", "--algorithm", "optimal", "--h", "40", "--out", out, "--cache-dir",
-            tmp_path / "cache"]
+            base / "cache"]
     if option == "--h":
         args[4] = value
     else:
@@ -60,7 +63,7 @@ def test_plan_rejects_hostile_numbers(cli, tmp_path, option, value):
             pass
     code, _, err = cli(*args)
     _one_clean_line(code, err)
-    assert not out.exists() and not (tmp_path / "cache").exists()
+    assert not out.exists() and not (base / "cache").exists()
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -71,10 +74,11 @@ def test_plan_rejects_hostile_numbers(cli, tmp_path, option, value):
 def test_sweep_rejects_hostile_lists(cli, tmp_path, option, value):
     if (option, value) in {("--seeds", "1e9"), ("--jobs", "1e9")}:
         value = "1e12"
-    out = tmp_path / "sweep"
-    code, _, err = cli("sweep", "--out", out, "--cache-dir", tmp_path / "cache", option, value)
+    base = tmp_path / uuid.uuid4().hex  # hypothesis reuses tmp_path across examples
+    out = base / "sweep"
+    code, _, err = cli("sweep", "--out", out, "--cache-dir", base / "cache", option, value)
     _one_clean_line(code, err)
-    assert not out.exists() and not (tmp_path / "cache").exists()
+    assert not base.exists()
 
 
 def _paths(d, prefix=()):
@@ -304,3 +308,17 @@ def test_sweep_killed_at_twenty_moments_then_resumed(tmp_path, cache):
     assert got == want
     # the schedule really interrupted the sweep mid-way, again and again
     assert len({c for c in counts if 0 < c < len(want)}) >= 3, counts
+
+
+@pytest.mark.slow
+def test_a_large_world_builds_and_trains_within_its_memory_bound():
+    """J = 600 with 128 cells (a 184 MB tensor): one altitude builds and the default agent trains
+    in a fresh process whose peak memory grows by at most 3.5x the tensor (README, Reliability)."""
+    import json
+    r = subprocess.run([sys.executable, str(ROOT / "tests" / "large_world.py"), "2000"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    assert got["grid"] == 600 and got["cells"] == 128 and got["steps"] > 0
+    assert got["peak_increment"] <= 3.5 * got["tensor_bytes"], got

@@ -83,3 +83,18 @@ def test_evaluate_matches_naive(seed):
         assert getattr(ev.metrics, name) == ref[name]
     for name in ("path_length_m", "disconnectivity_pct", "outage_waypoints_pct", "objective"):
         assert getattr(ev.metrics, name) == pytest.approx(ref[name], rel=1e-12, abs=1e-12)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 7, 9])
+def test_top_k_kernel_matches_a_stable_sort(k):
+    """Ties (rounded values), NaN (no signal) and K > M against tests/naive.py's stable argsort."""
+    import naive
+    from uavho.mission import top_k
+    rng = np.random.default_rng(k)
+    rsrp = np.round(rng.normal(-65, 6, (9, 11, 7))).astype(np.float32)  # many exact ties
+    rsrp[rng.random(rsrp.shape) < 0.15] = np.nan
+    rsrp[0, 0, :] = np.nan
+    ids, vals = top_k(rsrp, k)
+    want_ids, want_vals = naive.top_k(rsrp, k)
+    np.testing.assert_array_equal(ids, want_ids)
+    np.testing.assert_array_equal(vals, want_vals)

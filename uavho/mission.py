@@ -48,12 +48,13 @@ def top_k(rsrp: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """
     if k < 1:
         raise ConfigError(f"--top-k = {k} is not allowed: it must be at least 1")
-    m = rsrp.shape[2]
+    from ._topk import top_k_kernel
+    n0, n1, m = rsrp.shape
     k = min(k, m)
-    vals = np.where(np.isnan(rsrp), -np.inf, rsrp).astype(np.float32)
-    order = np.argsort(-vals, axis=2, kind="stable")[:, :, :k]
-    ids = order.astype(np.int32)
-    return ids, np.take_along_axis(vals, order, axis=2)
+    ids = np.empty((n0, n1, k), dtype=np.int32)
+    vals = np.empty((n0, n1, k), dtype=np.float32)
+    top_k_kernel(np.ascontiguousarray(rsrp, dtype=np.float32), k, ids, vals)
+    return ids, vals
 
 
 def snap_to_grid(point_m, step_m: float, grid_size: int, name: str) -> tuple[int, int]:

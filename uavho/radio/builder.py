@@ -16,6 +16,7 @@ import numpy as np
 
 from ..config import LOS_MODES, Scenario, check_altitude
 from ..errors import ConfigError
+from ..resources import check_memory
 from . import _kernels as K
 from .city import city_raster
 
@@ -145,18 +146,6 @@ def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
     return d
 
 
-def available_memory_bytes() -> int | None:
-    """MemAvailable of /proc/meminfo (None where it cannot be read)."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        return None
-    return None
-
-
 def map_bytes(grid_size: int, n_cells: int, n_sites: int) -> int:
     """Bytes a build allocates: rsrp + shadow (float32) and los (uint8) per (point, cell), plus the
     per-site LoS table (uint8)."""
@@ -165,14 +154,10 @@ def map_bytes(grid_size: int, n_cells: int, n_sites: int) -> int:
 
 def check_fits(scenario: Scenario, available: int | None = None) -> None:
     """Refuse, before any allocation, a map that would not fit in the available memory."""
-    need = map_bytes(scenario.grid_size, scenario.n_cells, len(scenario.sites))
-    have = available_memory_bytes() if available is None else available
-    if have is not None and need > 0.8 * have:
-        raise ConfigError(
-            f"the radio map of scenario {scenario.name!r} would need {need / 2**30:.2f} GiB "
-            f"({scenario.grid_size}x{scenario.grid_size} points x {scenario.n_cells} cells) but "
-            f"only {have / 2**30:.2f} GiB are available; use a coarser step_m, a smaller area or "
-            "fewer cells")
+    check_memory(map_bytes(scenario.grid_size, scenario.n_cells, len(scenario.sites)),
+                 f"the radio map of scenario {scenario.name!r} ({scenario.grid_size}x"
+                 f"{scenario.grid_size} points x {scenario.n_cells} cells)",
+                 "use a coarser step_m, a smaller area or fewer cells", available)
 
 
 # --------------------------------------------------------------------------- the builder

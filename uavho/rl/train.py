@@ -38,6 +38,7 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..mission import MOVE_COST, MOVE_DI, MOVE_DJ, MOVE_STEPS, N_MOVES, Evaluation, Mission, evaluate
+from ..resources import check_memory
 from . import _kernels as K_
 
 STATES = ("position-cell", "position")
@@ -338,6 +339,16 @@ def seed_rng(seed: int) -> np.ndarray:
     return state
 
 
+def training_bytes(mission: Mission, config: AgentConfig) -> int:
+    """Bytes :func:`train` allocates: the float32 Q-table (and its float64 initialiser), the flat
+    tables per position, and the per-episode curve."""
+    points = mission.grid_size ** 2
+    states = points * (config.top_k if config.state == "position-cell" else 1)
+    q = states * N_MOVES * config.top_k * (4 + 8)
+    tables = points * (N_MOVES * 8 + config.top_k * (4 + 8))
+    return q + tables + config.episodes * 17
+
+
 def check_mission(mission: Mission, config: AgentConfig) -> None:
     """The mission must match the agent (K) — raised before any work."""
     if mission.top_k != config.top_k:
@@ -364,6 +375,9 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
     holds what was learned so far.
     """
     check_mission(mission, config)
+    check_memory(training_bytes(mission, config), f"training on a {mission.grid_size}x"
+                 f"{mission.grid_size} grid with K = {config.top_k} ({config.state})",
+                 "use a coarser grid, a smaller K or --state position")
     rng = seed_rng(seed)
     t = build_tables(mission, config.state)
     if q0 is None:
