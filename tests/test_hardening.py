@@ -286,14 +286,24 @@ def test_sweep_killed_at_twenty_moments_then_resumed(tmp_path, cache):
     rng = random.Random(2024)
     resume = []
     counts = []
+
+    def recorded():
+        return len(list((out / "records").glob("*.json"))) if (out / "records").is_dir() else 0
+
     for _ in range(20):
+        before = recorded()
         p = subprocess.Popen(base + ["--out", str(out)] + resume, cwd=ROOT, env=_env(cache),
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                              start_new_session=True)
-        time.sleep(rng.uniform(0.5, 3.0))
+        # a seeded moment after this process has recorded at least one new run (so that the
+        # schedule lands mid-way however fast or slow the machine is)
+        deadline = time.time() + 120
+        while recorded() <= before and p.poll() is None and time.time() < deadline:
+            time.sleep(0.005)
+        time.sleep(rng.uniform(0.0, 0.4))
         os.killpg(p.pid, signal.SIGKILL)  # the sweep and its workers, as in a power cut
         p.wait()
-        counts.append(len(list((out / "records").glob("*.json"))) if out.exists() else 0)
+        counts.append(recorded())
         resume = ["--resume"] if (out / "sweep.json").exists() else []
     r = subprocess.run(base + ["--out", str(out)] + resume, cwd=ROOT, env=_env(cache),
                        capture_output=True, text=True)
