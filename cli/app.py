@@ -40,6 +40,8 @@ def _register() -> None:
     from cli import sweep
     app.command("sweep")(sweep.sweep)
     app.command("plan")(plan.plan)
+    from cli import interop
+    app.command("import-heatmap")(interop.import_heatmap)
 
 
 _register()

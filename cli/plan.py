@@ -14,7 +14,7 @@ from cli._common import check_writable_file, err, out, parse_point, progress_bar
 from uavho import __version__, store
 from uavho.config import Weights, check_altitude, check_threshold, load_scenario
 from uavho.errors import ConfigError
-from uavho.mission import build_mission, snap_to_grid
+from uavho.mission import build_mission, mission_from_heatmap, snap_to_grid
 from uavho.planners import ALGORITHMS, check_algorithm, optimal_objective
 from uavho.planners import plan as run_planner
 from uavho.radio import check_los_mode
@@ -25,7 +25,8 @@ def plan(
                                   "strongest cell), rsrp (least disconnected distance, then "
                                   "shortest; strongest cell) or optimal (exact minimum of J "
                                   "over paths and top-K associations)."),
-    h: float = typer.Option(..., "--h", help="UAV altitude in m (1.5 < h <= 300)."),
+    h: float = typer.Option(None, "--h", help="UAV altitude in m (1.5 < h <= 300); required "
+                            "unless --heatmap gives the map (and its altitude)."),
     threshold: float = typer.Option(-65.0, "--threshold", help="RSRP threshold T_th in dBm."),
     weights: str = typer.Option("0.025,0.9,0.075", "--weights", help="Reward weights "
                                 "w_en,w_sig,w_ho: non-negative, summing to 1."),
@@ -40,6 +41,10 @@ def plan(
                             "geometric, expected or sampled."),
     cache_dir: Path = typer.Option(None, "--cache-dir", help="Heatmap cache folder (default: "
                                    "$UAVHO_CACHE_DIR, else the user cache folder)."),
+    heatmap: Path = typer.Option(None, "--heatmap", help="Use this heatmap file (built, or made "
+                                 "by uavho import-heatmap) instead of building the scenario's "
+                                 "map; the altitude is the file's. The scenario still gives the "
+                                 "UAV and the default --start/--goal."),
     out_path: Path = typer.Option(None, "--out", help="Write the run as JSON (SPEC §9) to this "
                                   "file."),
 ) -> None:
@@ -47,7 +52,10 @@ def plan(
     exact optimum."""
     # validate everything before any map is loaded or built
     check_algorithm(algorithm)
-    altitude_m = check_altitude(h)
+    if heatmap is None and h is None:
+        raise ConfigError("--h is required (the UAV altitude in m), unless --heatmap FILE gives "
+                          "the map")
+    altitude_m = check_altitude(h) if h is not None else None
     threshold_dbm = check_threshold(threshold)
     w = Weights.parse(weights)
     if isinstance(top_k, bool) or top_k < 1:
@@ -56,25 +64,39 @@ def plan(
     if out_path is not None:
         check_writable_file(out_path)
     sc = load_scenario(scenario)
-    if top_k > sc.n_cells:
-        raise ConfigError(f"--top-k = {top_k} is not allowed: scenario {sc.name!r} has only "
-                          f"{sc.n_cells} cells")
     start_m = parse_point(start, "--start") if start is not None else tuple(sc.warehouse_m)
     goal_m = parse_point(goal, "--goal") if goal is not None else tuple(sc.dropoff_m)
-    if snap_to_grid(start_m, sc.step_m, sc.grid_size, "--start") == \
-            snap_to_grid(goal_m, sc.step_m, sc.grid_size, "--goal"):
-        raise ConfigError(f"--start {start_m[0]:g},{start_m[1]:g} and --goal "
-                          f"{goal_m[0]:g},{goal_m[1]:g} fall on the same grid point: they must "
-                          "differ")
-    folder = store.ensure_writable(store.resolve_cache_dir(cache_dir))
+    if heatmap is not None:  # reading a file is cheap: validate against the file's grid
+        hm = store.read_heatmap(heatmap)
+        if altitude_m is not None and abs(altitude_m - hm.altitude_m) > 1e-9:
+            raise ConfigError(f"--h {altitude_m:g} differs from the altitude of --heatmap "
+                              f"{str(heatmap)!r} ({hm.altitude_m:g} m); drop --h")
+        altitude_m = hm.altitude_m
+        los = str(hm.attrs.get("los_mode", los))
+        if top_k > hm.n_cells:
+            raise ConfigError(f"--top-k = {top_k} is not allowed: the heatmap has only "
+                              f"{hm.n_cells} cells")
+        mission = mission_from_heatmap(hm, sc, top_k_cells=top_k, threshold_dbm=threshold_dbm,
+                                       weights=w, start_m=start_m if start else None,
+                                       goal_m=goal_m if goal else None)
+    else:
+        if top_k > sc.n_cells:
+            raise ConfigError(f"--top-k = {top_k} is not allowed: scenario {sc.name!r} has only "
+                              f"{sc.n_cells} cells")
+        if snap_to_grid(start_m, sc.step_m, sc.grid_size, "--start") == \
+                snap_to_grid(goal_m, sc.step_m, sc.grid_size, "--goal"):
+            raise ConfigError(f"--start {start_m[0]:g},{start_m[1]:g} and --goal "
+                              f"{goal_m[0]:g},{goal_m[1]:g} fall on the same grid point: they "
+                              "must differ")
+        folder = store.ensure_writable(store.resolve_cache_dir(cache_dir))
 
-    with progress_bar(f"radio map h = {altitude_m:g} m") as update:
-        hm, _ = store.load_or_build(sc, altitude_m, los, cache_dir=folder,
-                                    progress=lambda d, n: update(d, n),
-                                    on_warning=lambda m: err.print(f"warning: {m}"))
-    mission = build_mission(hm.rsrp, step_m=hm.step_m, altitude_m=altitude_m,
-                            top_k_cells=top_k, threshold_dbm=threshold_dbm, weights=w,
-                            start_m=start_m, goal_m=goal_m, uav=sc.uav, heatmap_key=hm.key)
+        with progress_bar(f"radio map h = {altitude_m:g} m") as update:
+            hm, _ = store.load_or_build(sc, altitude_m, los, cache_dir=folder,
+                                        progress=lambda d, n: update(d, n),
+                                        on_warning=lambda m: err.print(f"warning: {m}"))
+        mission = build_mission(hm.rsrp, step_m=hm.step_m, altitude_m=altitude_m,
+                                top_k_cells=top_k, threshold_dbm=threshold_dbm, weights=w,
+                                start_m=start_m, goal_m=goal_m, uav=sc.uav, heatmap_key=hm.key)
 
     j_opt = None if algorithm == "optimal" else optimal_objective(mission)
     ev = run_planner(mission, algorithm, optimum=j_opt)
@@ -82,7 +104,8 @@ def plan(
         j_opt = ev.metrics.objective
 
     config = {"algorithm": algorithm, "scenario": sc.name, "scenario_file": sc.source,
-              "los_mode": los, "start_m": list(start_m), "goal_m": list(goal_m), "seed": None,
+              "los_mode": los, "heatmap_file": None if heatmap is None else str(heatmap),
+              "start_m": list(start_m), "goal_m": list(goal_m), "seed": None,
               "speed_mps": sc.uav.speed_mps, "energy_budget_kj": sc.uav.energy_budget_kj,
               "uavho_version": __version__, **mission.config()}
     out.print(_table(algorithm, config, ev, j_opt))
@@ -107,7 +130,8 @@ def _fmt(value) -> str:
 
 def _table(algorithm: str, config: dict, ev, j_opt: float | None) -> Table:
     m = ev.metrics
-    table = Table(title=f"{algorithm} on {config['scenario']}, h = {config['altitude_m']:g} m, "
+    where = Path(config["heatmap_file"]).name if config.get("heatmap_file") else config["scenario"]
+    table = Table(title=f"{algorithm} on {escape(where)}, h = {config['altitude_m']:g} m, "
                         f"T_th = {config['threshold_dbm']:g} dBm, weights {config['w_en']:g},"
                         f"{config['w_sig']:g},{config['w_ho']:g}, K = {config['top_k']}")
     table.add_column("metric")

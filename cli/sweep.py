@@ -39,7 +39,8 @@ def _parse_list(text: str, option: str) -> tuple[str, ...]:
 
 
 def sweep(
-    altitudes: str = typer.Option("20,40,80,120", "--altitudes", help="UAV altitudes in m."),
+    altitudes: str = typer.Option(None, "--altitudes", help="UAV altitudes in m (default: the "
+                                  "paper's 20,40,80,120; with --heatmap: the file's)."),
     thresholds: str = typer.Option("-65", "--thresholds", help="RSRP thresholds T_th in dBm."),
     weights: list[str] = typer.Option(None, "--weights", help="A weight set w_en,w_sig,w_ho "
                                       "(repeat for several). Default: the paper's Prop. 1 "
@@ -66,6 +67,10 @@ def sweep(
     start: str = typer.Option(None, "--start", help="Warehouse x,y in m (default: scenario's)."),
     goal: str = typer.Option(None, "--goal", help="Drop-off x,y in m (default: scenario's)."),
     cache_dir: Path = typer.Option(None, "--cache-dir", help="Heatmap cache folder."),
+    heatmap: Path = typer.Option(None, "--heatmap", help="Sweep over this heatmap file (built, "
+                                 "or made by uavho import-heatmap) instead of the scenario's "
+                                 "maps: one altitude, the file's. The scenario still gives the "
+                                 "UAV and the default --start/--goal."),
 ) -> None:
     """Sweep altitude x threshold x weights x algorithm (x seeds): Fig. 3 of the paper."""
     presets = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
@@ -77,8 +82,19 @@ def sweep(
     check_los_mode(los)
     wsets = tuple(Weights.parse(w).as_tuple() for w in weights) if weights else None
     kw = {} if wsets is None else {"weights": wsets}
+    alts = tuple(parse_floats(altitudes, "--altitudes")) if altitudes is not None else None
+    if heatmap is not None:
+        from uavho.store import read_heatmap
+        hm = read_heatmap(heatmap)
+        if alts is not None and alts != (hm.altitude_m,):
+            raise ConfigError(f"--altitudes {altitudes} does not match --heatmap "
+                              f"{str(heatmap)!r}, a map at {hm.altitude_m:g} m; drop --altitudes")
+        alts = (hm.altitude_m,)
+        los = str(hm.attrs.get("los_mode", los))
+        kw.update(heatmap_file=str(Path(heatmap).resolve()), heatmap_key=hm.key)
+    if alts is not None:
+        kw["altitudes_m"] = alts
     cfg = SweepConfig(scenario=scenario, los_mode=los,
-                      altitudes_m=tuple(parse_floats(altitudes, "--altitudes")),
                       thresholds_dbm=tuple(parse_floats(thresholds, "--thresholds")),
                       algorithms=_parse_list(algorithms, "--algorithms"),
                       seeds=_parse_seeds(seeds), presets=presets[preset], top_k=top_k,

@@ -56,18 +56,24 @@ def top_k(rsrp: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     return ids, np.take_along_axis(vals, order, axis=2)
 
 
-def snap_to_grid(point_m, step_m: float, grid_size: int, name: str) -> tuple[int, int]:
-    """The grid point (i, j) whose square contains ``point_m`` = (x, y) [m]; validated."""
+def snap_to_grid(point_m, step_m: float, grid_size: int, name: str,
+                 origin_m=(0.0, 0.0)) -> tuple[int, int]:
+    """The grid point (i, j) whose square contains ``point_m`` = (x, y) [m]; validated.
+
+    ``origin_m`` is the south-west corner of the grid (0, 0 for built maps; an imported map may
+    sit elsewhere, see :mod:`uavho.interop`)."""
     try:
         x, y = (float(v) for v in point_m)
     except (TypeError, ValueError):
         raise ConfigError(f"{name} = {point_m!r} is not allowed: give x,y in metres") from None
+    ox, oy = (float(v) for v in origin_m)
     area = step_m * grid_size
-    if not (math.isfinite(x) and math.isfinite(y) and 0.0 <= x <= area and 0.0 <= y <= area):
-        raise ConfigError(f"{name} = {x:g},{y:g} is outside the area: x and y must be in "
-                          f"[0, {area:g}] m")
-    i = min(int(x // step_m), grid_size - 1)
-    j = min(int(y // step_m), grid_size - 1)
+    if not (math.isfinite(x) and math.isfinite(y) and ox <= x <= ox + area
+            and oy <= y <= oy + area):
+        raise ConfigError(f"{name} = {x:g},{y:g} is outside the area: x must be in "
+                          f"[{ox:g}, {ox + area:g}] m and y in [{oy:g}, {oy + area:g}] m")
+    i = min(int((x - ox) // step_m), grid_size - 1)
+    j = min(int((y - oy) // step_m), grid_size - 1)
     return i, j
 
 
@@ -125,13 +131,15 @@ class Mission:
 def build_mission(rsrp: np.ndarray, *, step_m: float, altitude_m: float, top_k_cells: int = 3,
                   threshold_dbm: float = -65.0, weights: Weights = Weights(0.025, 0.9, 0.075),
                   start_m=(300.0, 500.0), goal_m=(2700.0, 2500.0), uav: UavConfig = UavConfig(),
-                  heatmap_key: str = "") -> Mission:
-    """Make a :class:`Mission` from a full RSRP tensor ``rsrp`` (J, J, M) in dBm."""
+                  heatmap_key: str = "", origin_m=(0.0, 0.0)) -> Mission:
+    """Make a :class:`Mission` from a full RSRP tensor ``rsrp`` (J, J, M) in dBm.
+
+    ``start_m`` and ``goal_m`` are in the map's frame, whose south-west corner is ``origin_m``."""
     if rsrp.ndim != 3 or rsrp.shape[0] != rsrp.shape[1]:
         raise ConfigError(f"the RSRP tensor must have shape (J, J, M), got {rsrp.shape}")
     grid = rsrp.shape[0]
-    start = snap_to_grid(start_m, step_m, grid, "--start")
-    goal = snap_to_grid(goal_m, step_m, grid, "--goal")
+    start = snap_to_grid(start_m, step_m, grid, "--start", origin_m)
+    goal = snap_to_grid(goal_m, step_m, grid, "--goal", origin_m)
     if start == goal:
         raise ConfigError(f"--start and --goal snap to the same grid point {start}: they must "
                           "differ")
@@ -240,10 +248,26 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) 
 def mission_from_heatmap(heatmap, scenario, *, top_k_cells: int = 3, threshold_dbm: float = -65.0,
                          weights: Weights = Weights(0.025, 0.9, 0.075), start_m=None,
                          goal_m=None) -> Mission:
-    """The mission over a built heatmap of ``scenario``: its UAV, and its warehouse and drop-off
-    unless ``start_m`` / ``goal_m`` (x, y in metres) are given."""
+    """The mission over a heatmap (built or imported) with the UAV of ``scenario``, and its
+    warehouse and drop-off unless ``start_m`` / ``goal_m`` (x, y in metres, in the map's frame)
+    are given."""
+    origin = heatmap_origin(heatmap)
+    grid = heatmap.rsrp.shape[0]
+    for given, default, option in ((start_m, scenario.warehouse_m, "--start"),
+                                   (goal_m, scenario.dropoff_m, "--goal")):
+        if given is None:  # a scenario default on a map of another area: say where it came from
+            snap_to_grid(default, heatmap.step_m, grid,
+                         f"{option} (the default of scenario {scenario.name!r}; give "
+                         f"{option} for this map)", origin)
     return build_mission(heatmap.rsrp, step_m=heatmap.step_m, altitude_m=heatmap.altitude_m,
                          top_k_cells=top_k_cells, threshold_dbm=threshold_dbm, weights=weights,
                          start_m=scenario.warehouse_m if start_m is None else start_m,
                          goal_m=scenario.dropoff_m if goal_m is None else goal_m,
-                         uav=scenario.uav, heatmap_key=heatmap.key)
+                         uav=scenario.uav, heatmap_key=heatmap.key, origin_m=origin)
+
+
+def heatmap_origin(heatmap) -> tuple[float, float]:
+    """The south-west corner (x, y) [m] of a heatmap's grid: (0, 0) for built maps, the
+    ``--origin`` of an imported one (grid point (i, j) sits at origin + ((i + ½)Δ, (j + ½)Δ))."""
+    half = 0.5 * heatmap.step_m
+    return float(heatmap.x[0]) - half, float(heatmap.y[0]) - half

@@ -109,6 +109,10 @@ class SweepConfig:
     episodes: int | None = None
     start_m: tuple[float, float] | None = None
     goal_m: tuple[float, float] | None = None
+    #: a heatmap file (built or imported) used instead of building the scenario's maps; its key is
+    #: what a resumed sweep compares (the file may move), its altitude the only one of the sweep.
+    heatmap_file: str | None = None
+    heatmap_key: str | None = None
 
     def __post_init__(self):
         def distinct(name, values):
@@ -118,6 +122,11 @@ class SweepConfig:
                 raise ConfigError(f"{name} lists a value twice: {', '.join(map(str, values))}")
 
         distinct("--altitudes", self.altitudes_m)
+        if (self.heatmap_file is None) != (self.heatmap_key is None):
+            raise ConfigError("heatmap_file and heatmap_key go together: give both or neither")
+        if self.heatmap_file is not None and len(self.altitudes_m) != 1:
+            raise ConfigError("a sweep over --heatmap FILE has one altitude, the file's; drop "
+                              "--altitudes")
         for h in self.altitudes_m:
             check_altitude(h, "--altitudes")
         distinct("--thresholds", self.thresholds_dbm)
@@ -185,9 +194,13 @@ class SweepConfig:
                 kw[key] = tuple(kw[key])
         return cls(**kw)
 
+    #: fields that do not change a result (where the heatmap file is does not; its key does)
+    _NOT_COMPARED = ("heatmap_file",)
+
     def differences(self, other: "SweepConfig") -> list[str]:
         a, b = self.to_dict(), other.to_dict()
-        return [f"{k}: {a[k]} vs {b[k]}" for k in a if a[k] != b[k]]
+        return [f"{k}: {a.get(k)} vs {b.get(k)}" for k in a
+                if k not in self._NOT_COMPARED and a.get(k) != b.get(k)]
 
 
 # --------------------------------------------------------------------------- one run
@@ -546,7 +559,8 @@ def prepare(cfg: SweepConfig, out: str | os.PathLike, resume: bool) -> tuple[Swe
         if diff:
             raise ConfigError(f"--out {str(sdir.path)!r} holds a different sweep (" +
                               "; ".join(diff) + "); give the same options or another --out")
-        return sdir, existing
+        from dataclasses import replace
+        return sdir, replace(existing, heatmap_file=cfg.heatmap_file)
     if diff:
         raise ConfigError(f"--out {str(sdir.path)!r} holds another sweep (" + "; ".join(diff) +
                           "); use another --out")
@@ -584,14 +598,20 @@ def run_sweep(cfg: SweepConfig, out: str | os.PathLike, *, resume: bool = False,
 def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning, t_start):
     from .mission import mission_from_heatmap
     from .planners import optimal_objective
-    from .store import load_or_build
+    from .store import load_or_build, read_heatmap
 
     with sdir.lock():
         sdir.write_config(cfg)
         done = sdir.done_ids()
         todo = [s for s in specs if s.run_id not in done]
         heatmaps = {}
-        for h in cfg.altitudes_m:
+        if cfg.heatmap_file is not None:
+            hm = read_heatmap(cfg.heatmap_file, expect_key=cfg.heatmap_key)
+            if float(cfg.altitudes_m[0]) != hm.altitude_m:
+                raise ConfigError(f"the sweep's altitude {cfg.altitudes_m[0]:g} m is not the "
+                                  f"altitude of {cfg.heatmap_file!r} ({hm.altitude_m:g} m)")
+            heatmaps[hm.altitude_m] = hm
+        for h in cfg.altitudes_m if cfg.heatmap_file is None else ():
             hm, _ = load_or_build(scenario, h, cfg.los_mode, cache_dir=cache_dir,
                                   on_warning=on_warning)
             heatmaps[float(h)] = hm

@@ -66,8 +66,11 @@ class Heatmap:
         return self.rsrp.shape[2]
 
     def best_rsrp(self) -> np.ndarray:
-        """ndarray(float32, (J, J)): the strongest cell's RSRP at every grid point, dBm."""
-        return self.rsrp.max(axis=2)
+        """ndarray(float32, (J, J)): the strongest cell's RSRP at every grid point, dBm.
+
+        NaN (no signal from a cell, imported maps only) is skipped; a point where every cell is
+        NaN stays NaN (never covered)."""
+        return np.fmax.reduce(self.rsrp, axis=2)
 
     def coverage(self, threshold_dbm: float) -> float:
         """Share of grid points whose best RSRP >= threshold (0..1)."""

@@ -1,0 +1,515 @@
+"""Bring your own radio map: turn measured or ray-traced RSRP into a standard heatmap file.
+
+:func:`import_heatmap` reads an RSRP tensor from
+
+- a NumPy ``.npy`` file, or one array of a ``.npz`` file (``dataset``), shape (J, J, M), dBm;
+- a dataset of an HDF5 file (``dataset``; optional when the file holds a single 3-D dataset);
+- a long-format CSV with the columns ``x_m, y_m, cell, rsrp_dbm`` (one row per grid point and cell,
+  the shape drive tests produce; extra columns are ignored). The grid comes from the coordinates,
+  which are grid-point centres; the step and origin are inferred unless given.
+
+and returns a :class:`~uavho.radio.builder.Heatmap` that :func:`uavho.store.write_heatmap` writes as
+a file of SPEC §9, which ``plan``, ``sweep``, ``train`` (``--heatmap FILE``) and
+:class:`uavho.gym.CargoUavEnv` then use exactly like a built one.
+
+Files are data, never code: NumPy files are read with ``allow_pickle=False``.
+
+What an imported file holds where a built one holds physics (recorded in its attributes):
+
+- ``rsrp``: the user's values as float32 dBm. **NaN means "no signal from that cell here"** (a
+  missing sample, a cell not heard); it is kept as NaN in the file (so the file says what was
+  measured), -inf on input is stored as NaN too. The top-K view ranks NaN last (RSRP -inf, always
+  below the threshold), and coverage counts a point only if some cell has a finite value there;
+- ``los``: 255 everywhere, meaning "unknown" (built maps use 0/1 or round(255 P_LoS)); attribute
+  ``los_mode = "unknown"``;
+- ``shadow_db``: zeros, meaning "not known", not "no shadowing": the identity
+  ``rsrp = P_T + G - PL - SF`` of SPEC §9 does not hold for imported maps (``source = "imported"``);
+- cell metadata (``cells/...``): from ``cells`` (a CSV with a ``cell`` column and any of ``x_m,
+  y_m, height_m, azimuth_deg, tilt_deg, site, tx_power_dbm``) when given, else NaN (``site`` = -1);
+  attribute ``cells_metadata`` says which;
+- ``key``: sha256 of the canonical JSON of the altitude, the grid (step, origin, J), the cell
+  labels and metadata and a sha256 of the RSRP tensor itself, plus the format version. The key does
+  not depend on the input format: the same tensor imported from ``.npy`` or CSV has the same key.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError, DataError
+
+#: Suffixes of each input kind.
+NUMPY_SUFFIXES = (".npy", ".npz")
+HDF5_SUFFIXES = (".h5", ".hdf5", ".hdf")
+CSV_SUFFIXES = (".csv",)
+CSV_COLUMNS = ("x_m", "y_m", "cell", "rsrp_dbm")
+CELL_COLUMNS = {"x_m": "x", "y_m": "y", "height_m": "height_m", "azimuth_deg": "azimuth_deg",
+                "tilt_deg": "tilt_deg", "site": "site", "tx_power_dbm": "tx_power_dbm"}
+LOS_UNKNOWN = 255
+#: Highest plausible RSRP [dBm]: no cell delivers more than its transmit power (< 50 dBm).
+MAX_PLAUSIBLE_DBM = 50.0
+IMPORT_VERSION = 1
+
+
+# --------------------------------------------------------------------------- the public function
+
+
+def import_heatmap(source: str | Path, *, altitude_m: float, step_m: float | None = None,
+                   origin_m: tuple[float, float] | None = None, dataset: str | None = None,
+                   cells: str | Path | None = None, name: str | None = None,
+                   fc_hz: float | None = None):
+    """Read a user's RSRP data and wrap it as a standard heatmap (not yet written).
+
+    Parameters
+    ----------
+    source : path of a ``.npy``, ``.npz``, ``.h5``/``.hdf5`` or ``.csv`` file.
+    altitude_m : h of the map, 1.5 < h <= 300 m (it sets the take-off/landing energy).
+    step_m : grid step Δ, m; required for arrays, inferred from the coordinates of a CSV.
+    origin_m : south-west corner (x, y) of the grid, m: grid point (i, j) is at
+        origin + ((i + ½)Δ, (j + ½)Δ). Default (0, 0) for arrays; inferred for a CSV.
+    dataset : the array's name in a ``.npz`` or HDF5 file.
+    cells : optional CSV of cell metadata (column ``cell`` plus any of :data:`CELL_COLUMNS`).
+    name : the map's ``scenario`` attribute (default: the file's stem).
+    fc_hz : carrier frequency, Hz, if known (else NaN).
+
+    Returns
+    -------
+    Heatmap: rsrp ndarray(float32, (J, J, M)) dBm (NaN = no signal), los uint8 255 (unknown),
+    shadow_db float32 zeros, x, y ndarray(float64, (J,)) m, cells (M,), attrs of SPEC §9 plus
+    ``source = "imported"``.
+
+    Raises
+    ------
+    DataError for unreadable or malformed data; ConfigError for bad options.
+    """
+    from .config import check_altitude
+
+    path = Path(source)
+    h = check_altitude(altitude_m)
+    if step_m is not None:
+        step_m = _check_step(step_m)
+    if origin_m is not None:
+        origin_m = _check_origin(origin_m)
+    if fc_hz is not None and not (math.isfinite(fc_hz) and fc_hz > 0):
+        raise ConfigError(f"--fc-hz {fc_hz!r} is not allowed: give a positive frequency in Hz")
+    if not path.is_file():
+        raise DataError(f"input {str(path)!r} does not exist or is not a file")
+    suffix = path.suffix.lower()
+    labels = None
+    if suffix in CSV_SUFFIXES:
+        if dataset is not None:
+            raise ConfigError("--dataset is for .npz and HDF5 inputs; a CSV has no datasets")
+        rsrp, labels, step_m, origin_m = read_long_csv(path, step_m=step_m, origin_m=origin_m)
+        fmt = "csv"
+    else:
+        if suffix in NUMPY_SUFFIXES:
+            arr = _read_numpy(path, dataset)
+            fmt = suffix[1:]
+        elif suffix in HDF5_SUFFIXES:
+            arr = _read_hdf5(path, dataset)
+            fmt = "hdf5"
+        else:
+            raise DataError(f"input {str(path)!r}: unknown file type {suffix or '(none)'!r}; give "
+                            "a .npy, .npz, .h5/.hdf5 or .csv file")
+        if step_m is None:
+            raise ConfigError(f"--step is required for a {fmt} input: give the grid step in m, "
+                              "e.g. --step 20")
+        rsrp = check_rsrp(arr, f"input {str(path)!r}")
+        origin_m = origin_m if origin_m is not None else (0.0, 0.0)
+    m = rsrp.shape[2]
+    if labels is None:
+        labels = [str(c) for c in range(m)]
+    meta, meta_note = _cell_metadata(cells, labels)
+    return _wrap(rsrp, meta, labels, altitude_m=h, step_m=step_m, origin_m=origin_m,
+                 name=name or path.stem, fc_hz=fc_hz, source_file=path.name, source_format=fmt,
+                 meta_note=meta_note)
+
+
+def coverage_share(rsrp: np.ndarray, threshold_dbm: float) -> float:
+    """Share (0..1) of grid points where some cell's RSRP >= threshold (NaN never counts)."""
+    best = np.fmax.reduce(rsrp, axis=2)
+    return float((best >= threshold_dbm).mean())
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _check_step(step_m) -> float:
+    try:
+        v = float(step_m)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not (math.isfinite(v) and v > 0):
+        raise ConfigError(f"--step {step_m!r} is not allowed: give a positive grid step in m")
+    return v
+
+
+def _check_origin(origin_m) -> tuple[float, float]:
+    try:
+        ox, oy = (float(v) for v in origin_m)
+    except (TypeError, ValueError):
+        raise ConfigError(f"--origin {origin_m!r} is not allowed: give x,y in m") from None
+    if not (math.isfinite(ox) and math.isfinite(oy)):
+        raise ConfigError(f"--origin {ox:g},{oy:g} is not allowed: x and y must be finite")
+    return ox, oy
+
+
+def check_rsrp(arr: np.ndarray, where: str) -> np.ndarray:
+    """Validate an RSRP tensor and return it as C-contiguous float32 (J, J, M), -inf -> NaN.
+
+    Rejects: a non-numeric dtype, ndim != 3, a non-square grid, fewer than 2 × 2 points, +inf,
+    no finite value at all, and values that look like linear power (mW or W) instead of dBm:
+    all finite values >= 0, or any above :data:`MAX_PLAUSIBLE_DBM`.
+    """
+    if arr.dtype.kind not in "fiu" or arr.dtype == np.bool_:
+        raise DataError(f"{where} holds {arr.dtype} values; give RSRP as numbers in dBm")
+    if arr.ndim != 3:
+        raise DataError(f"{where} has {arr.ndim} dimension(s) {arr.shape}; an RSRP tensor has 3: "
+                        "(J, J, M) = x points, y points, cells (for one cell use shape (J, J, 1))")
+    nx, ny, m = arr.shape
+    if nx != ny:
+        raise DataError(f"{where}: the grid is not square ({nx} x {ny} points); uavho needs a "
+                        "J x J grid (crop or pad with NaN)")
+    if nx < 2 or m < 1:
+        raise DataError(f"{where} has shape {arr.shape}: need at least 2 x 2 points and 1 cell")
+    a = np.array(arr, dtype=np.float32, order="C")
+    if np.isposinf(a).any():
+        raise DataError(f"{where} contains +inf; RSRP must be finite dBm or NaN (no signal)")
+    a[np.isneginf(a)] = np.nan
+    finite = a[np.isfinite(a)]
+    if finite.size == 0:
+        raise DataError(f"{where} holds no finite RSRP value (all NaN)")
+    lo, hi = float(finite.min()), float(finite.max())
+    if lo >= 0.0:
+        raise DataError(f"{where}: all values are >= 0 (min {lo:.3g}, max {hi:.3g}); this looks "
+                        "like linear power (mW or W), not dBm: convert with 10*log10(P_mW)")
+    if hi > MAX_PLAUSIBLE_DBM:
+        raise DataError(f"{where}: values up to {hi:.3g} are not a plausible RSRP in dBm (at most "
+                        f"{MAX_PLAUSIBLE_DBM:g}); are they in mW, W or another unit?")
+    return a
+
+
+# --------------------------------------------------------------------------- readers
+
+
+def _read_numpy(path: Path, dataset: str | None) -> np.ndarray:
+    where = f"input {str(path)!r}"
+    try:
+        obj = np.load(path, allow_pickle=False)
+    except ValueError as exc:
+        if "pickle" in str(exc).lower():
+            raise DataError(f"{where} holds Python objects; uavho reads plain numeric arrays "
+                            "only (pickled data is never loaded)") from None
+        raise DataError(f"{where} is not a readable NumPy file: {exc}") from None
+    except (OSError, EOFError) as exc:
+        raise DataError(f"{where} is not a readable NumPy file: {exc}") from None
+    if isinstance(obj, np.ndarray):
+        if dataset is not None:
+            raise ConfigError(f"--dataset {dataset!r}: a .npy file holds a single array; drop "
+                              "--dataset")
+        return obj
+    with obj as npz:
+        names = list(npz.files)
+        if dataset is None:
+            if len(names) != 1:
+                raise ConfigError(f"{where} holds {len(names)} arrays "
+                                  f"({', '.join(names) or 'none'}); choose one with --dataset NAME")
+            dataset = names[0]
+        if dataset not in names:
+            raise ConfigError(f"--dataset {dataset!r} is not in {where}; it holds: "
+                              f"{', '.join(names) or 'nothing'}")
+        try:
+            return npz[dataset]
+        except ValueError as exc:
+            if "pickle" in str(exc).lower():
+                raise DataError(f"{where}: array {dataset!r} holds Python objects; uavho reads "
+                                "plain numeric arrays only (pickled data is never loaded)") from None
+            raise DataError(f"{where}: array {dataset!r} cannot be read: {exc}") from None
+
+
+def _read_hdf5(path: Path, dataset: str | None) -> np.ndarray:
+    import h5py
+
+    from .store import FORMAT
+    where = f"input {str(path)!r}"
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") == FORMAT:
+                raise ConfigError(f"{where} is already a uavho heatmap; use it directly "
+                                  "(--heatmap FILE)")
+            if dataset is None:
+                found: list[tuple[str, int]] = []
+                f.visititems(lambda n, o: found.append((n, o.ndim))
+                             if isinstance(o, h5py.Dataset) else None)
+                three = [n for n, nd in found if nd == 3]
+                if len(three) != 1:
+                    listed = ", ".join(n for n, _ in found) or "none"
+                    raise ConfigError(f"{where} holds {len(three)} three-dimensional datasets "
+                                      f"(datasets: {listed}); choose one with --dataset NAME")
+                dataset = three[0]
+            obj = f.get(dataset)
+            if not isinstance(obj, h5py.Dataset):
+                raise ConfigError(f"--dataset {dataset!r} is not a dataset of {where}")
+            return obj[()]
+    except (ConfigError, DataError):
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError) as exc:
+        raise DataError(f"{where} is not a readable HDF5 file: {exc}") from None
+
+
+def _float(text: str, where: str, column: str) -> float:
+    t = text.strip()
+    try:
+        return float(t) if t else math.nan
+    except ValueError:
+        raise DataError(f"{where}: {column} = {text!r} is not a number") from None
+
+
+def read_long_csv(path: Path, *, step_m: float | None = None,
+                  origin_m: tuple[float, float] | None = None):
+    """Read a long-format CSV (``x_m, y_m, cell, rsrp_dbm``) into a (J, J, M) tensor.
+
+    Coordinates are grid-point centres in m. The step, if not given, is the smallest spacing
+    between distinct coordinates (x and y must agree); the origin, if not given, is half a step
+    below the smallest x and y. Every coordinate must then sit on the lattice
+    origin + (n + ½)Δ; the grid spans as many points in x as in y. Grid points or cells without a
+    row are NaN. Cells are the distinct labels of ``cell`` (numeric labels in numeric order).
+
+    Returns
+    -------
+    (rsrp float32 (J, J, M), cell labels list[str], step_m, origin_m)
+    """
+    where = f"input {str(path)!r}"
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                raise DataError(f"{where} is empty; expected a header {','.join(CSV_COLUMNS)}")
+            cols = [c.strip().lower() for c in header]
+            missing = [c for c in CSV_COLUMNS if c not in cols]
+            if missing:
+                raise DataError(f"{where} lacks column(s) {', '.join(missing)}; a long-format "
+                                f"CSV needs {', '.join(CSV_COLUMNS)} (header found: "
+                                f"{', '.join(cols)})")
+            ix, iy, ic, ir = (cols.index(c) for c in CSV_COLUMNS)
+            xs, ys, cs, rs, lines = [], [], [], [], []
+            for n, row in enumerate(reader, start=2):
+                if not row or all(not v.strip() for v in row):
+                    continue
+                if len(row) < len(cols):
+                    raise DataError(f"{where} line {n}: {len(row)} fields, the header has "
+                                    f"{len(cols)}")
+                x = _float(row[ix], f"{where} line {n}", "x_m")
+                y = _float(row[iy], f"{where} line {n}", "y_m")
+                if not (math.isfinite(x) and math.isfinite(y)):
+                    raise DataError(f"{where} line {n}: coordinates x_m = {row[ix]!r}, y_m = "
+                                    f"{row[iy]!r} must be finite numbers")
+                c = row[ic].strip()
+                if not c:
+                    raise DataError(f"{where} line {n}: the cell is empty")
+                xs.append(x)
+                ys.append(y)
+                cs.append(c)
+                rs.append(_float(row[ir], f"{where} line {n}", "rsrp_dbm"))
+                lines.append(n)
+    except UnicodeDecodeError:
+        raise DataError(f"{where} is not a text CSV file (UTF-8)") from None
+    except OSError as exc:
+        raise DataError(f"{where} cannot be read: {exc}") from None
+    if not xs:
+        raise DataError(f"{where} has a header but no data rows")
+    x = np.array(xs)
+    y = np.array(ys)
+    ux, uy = np.unique(x), np.unique(y)
+    if step_m is None:
+        diffs = np.concatenate([np.diff(ux), np.diff(uy)])
+        if diffs.size == 0:
+            raise DataError(f"{where}: all rows are at one point; a grid needs at least 2 x 2 "
+                            "points (or give --step)")
+        sx = float(np.diff(ux).min()) if ux.size > 1 else math.inf
+        sy = float(np.diff(uy).min()) if uy.size > 1 else math.inf
+        step_m = min(sx, sy)
+        if math.isfinite(sx) and math.isfinite(sy) and not math.isclose(sx, sy, rel_tol=1e-6):
+            raise DataError(f"{where}: the grid is not regular: the spacing is {sx:g} m in x "
+                            f"and {sy:g} m in y (give --step if points are missing)")
+    if origin_m is None:
+        origin_m = (float(ux[0]) - step_m / 2, float(uy[0]) - step_m / 2)
+    ox, oy = origin_m
+    gi = (x - ox) / step_m - 0.5
+    gj = (y - oy) / step_m - 0.5
+    ii, jj = np.rint(gi).astype(np.int64), np.rint(gj).astype(np.int64)
+    off = (np.abs(gi - ii) > 1e-6 * np.maximum(1.0, np.abs(gi))) | \
+          (np.abs(gj - jj) > 1e-6 * np.maximum(1.0, np.abs(gj)))
+    if off.any():
+        r = int(np.argmax(off))
+        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:g}, {ys[r]:g}) is not on the "
+                        f"regular grid of step {step_m:g} m and origin ({ox:g}, {oy:g}) (points "
+                        "are grid-square centres, origin + (n + 1/2) step); the grid is irregular")
+    if ii.min() < 0 or jj.min() < 0:
+        r = int(np.argmax((ii < 0) | (jj < 0)))
+        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:g}, {ys[r]:g}) lies west or "
+                        f"south of --origin {ox:g},{oy:g}")
+    nx, ny = int(ii.max()) + 1, int(jj.max()) + 1
+    if nx != ny:
+        raise DataError(f"{where}: the grid is not square ({nx} x {ny} points of {step_m:g} m); "
+                        "uavho needs a J x J grid (add rows with an empty rsrp_dbm to pad)")
+    labels = _sorted_labels(set(cs))
+    index = {c: n for n, c in enumerate(labels)}
+    kk = np.array([index[c] for c in cs], dtype=np.int64)
+    flat = (ii * ny + jj) * len(labels) + kk
+    order = np.argsort(flat, kind="stable")
+    dup = np.nonzero(np.diff(flat[order]) == 0)[0]
+    if dup.size:
+        a, b = order[dup[0]], order[dup[0] + 1]
+        raise DataError(f"{where}: lines {lines[a]} and {lines[b]} both give cell {cs[a]!r} at "
+                        f"({xs[a]:g}, {ys[a]:g}); keep one row per point and cell (average "
+                        "repeated measurements first)")
+    if nx * ny * len(labels) > 2**31:
+        raise DataError(f"{where}: a {nx} x {ny} x {len(labels)} grid is too large")
+    rsrp = np.full((nx, ny, len(labels)), np.nan, dtype=np.float64)
+    rsrp.reshape(-1)[flat] = rs
+    return check_rsrp(rsrp, where), labels, float(step_m), (float(ox), float(oy))
+
+
+def _sorted_labels(labels: set[str]) -> list[str]:
+    try:
+        return sorted(labels, key=lambda c: (float(c), c))
+    except ValueError:
+        return sorted(labels)
+
+
+def _cell_metadata(cells: str | Path | None, labels: list[str]) -> tuple[dict, str]:
+    m = len(labels)
+    meta = {f: np.full(m, np.nan, np.float64) for f in CELL_COLUMNS.values() if f != "site"}
+    meta["site"] = np.full(m, -1, np.int32)
+    if cells is None:
+        return meta, "missing: cells/* are NaN and cells/site is -1"
+    path = Path(cells)
+    where = f"--cells {str(path)!r}"
+    if not path.is_file():
+        raise DataError(f"{where} does not exist or is not a file")
+    index = {c: n for n, c in enumerate(labels)}
+    seen: set[int] = set()
+    given: set[str] = set()
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            reader = csv.reader(f)
+            header = [c.strip().lower() for c in next(reader, [])]
+            if "cell" not in header:
+                raise DataError(f"{where} lacks a 'cell' column; columns: cell, "
+                                f"{', '.join(CELL_COLUMNS)} (any subset)")
+            known = {c: header.index(c) for c in CELL_COLUMNS if c in header}
+            given = set(known)
+            for n, row in enumerate(reader, start=2):
+                if not row or all(not v.strip() for v in row):
+                    continue
+                label = row[header.index("cell")].strip()
+                if label not in index:
+                    raise DataError(f"{where} line {n}: cell {label!r} is not in the map (cells: "
+                                    f"{', '.join(labels[:8])}{' ...' if m > 8 else ''})")
+                c = index[label]
+                if c in seen:
+                    raise DataError(f"{where} line {n}: cell {label!r} is listed twice")
+                seen.add(c)
+                for col, pos in known.items():
+                    v = _float(row[pos] if pos < len(row) else "", f"{where} line {n}", col)
+                    if col == "site":
+                        if not (math.isfinite(v) and v.is_integer() and v >= 0):
+                            raise DataError(f"{where} line {n}: site = {row[pos]!r} must be an "
+                                            "integer >= 0")
+                        meta["site"][c] = int(v)
+                    else:
+                        meta[CELL_COLUMNS[col]][c] = v
+    except UnicodeDecodeError:
+        raise DataError(f"{where} is not a text CSV file (UTF-8)") from None
+    except OSError as exc:
+        raise DataError(f"{where} cannot be read: {exc}") from None
+    note = (f"given for {len(seen)} of {m} cells ({', '.join(sorted(given)) or 'no columns'}); "
+            "missing values are NaN, missing sites -1")
+    return meta, note
+
+
+# --------------------------------------------------------------------------- the heatmap
+
+
+def _sha(arr: np.ndarray) -> str:
+    a = np.ascontiguousarray(arr)
+    return hashlib.sha256(f"{a.dtype.str}{a.shape}".encode() + a.tobytes()).hexdigest()
+
+
+def import_config(rsrp: np.ndarray, meta: dict, labels: list[str], *, altitude_m: float,
+                  step_m: float, origin_m: tuple[float, float], fc_hz: float | None) -> dict:
+    """The canonical config behind an imported map's key: everything in the file that is data."""
+    return {"source": "imported", "import_version": IMPORT_VERSION, "altitude_m": float(altitude_m),
+            "step_m": float(step_m), "origin_m": [float(origin_m[0]), float(origin_m[1])],
+            "grid_size": int(rsrp.shape[0]), "n_cells": int(rsrp.shape[2]),
+            "fc_hz": None if fc_hz is None else float(fc_hz), "cell_labels": list(labels),
+            "cells_sha256": {k: _sha(v) for k, v in sorted(meta.items())},
+            "rsrp_sha256": _sha(rsrp)}
+
+
+def _wrap(rsrp, meta, labels, *, altitude_m, step_m, origin_m, name, fc_hz, source_file,
+          source_format, meta_note):
+    from . import __version__
+    from .radio.builder import Heatmap
+    from .store import FORMAT, FORMAT_VERSION, heatmap_key
+
+    n = rsrp.shape[0]
+    config_json = json.dumps(import_config(rsrp, meta, labels, altitude_m=altitude_m,
+                                           step_m=step_m, origin_m=origin_m, fc_hz=fc_hz),
+                             sort_keys=True, separators=(",", ":"))
+    attrs = {"format": FORMAT, "format_version": FORMAT_VERSION, "altitude_m": float(altitude_m),
+             "step_m": float(step_m), "fc_hz": math.nan if fc_hz is None else float(fc_hz),
+             "scenario": str(name), "los_mode": "unknown", "config_json": config_json,
+             "key": heatmap_key(config_json), "uavho_version": __version__,
+             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+             "source": "imported", "source_file": str(source_file),
+             "source_format": source_format,
+             "origin_m": np.array(origin_m, np.float64),
+             "cell_labels_json": json.dumps(list(labels)),
+             "nan_meaning": "NaN in rsrp = no signal from that cell at that point (ranks last in "
+                            "the top-K view, never covers the point)",
+             "los_encoding": f"{LOS_UNKNOWN} = unknown (imported map: the LoS state is not known)",
+             "shadow_encoding": "zeros = not known (imported map); the identity rsrp = P_T + G - "
+                                "PL - SF of SPEC §9 does not hold for imported maps",
+             "cells_metadata": meta_note}
+    xs = origin_m[0] + (np.arange(n) + 0.5) * step_m
+    ys = origin_m[1] + (np.arange(n) + 0.5) * step_m
+    return Heatmap(rsrp=rsrp, los=np.full(rsrp.shape, LOS_UNKNOWN, np.uint8),
+                   shadow_db=np.zeros(rsrp.shape, np.float32), x=xs, y=ys, cells=meta,
+                   attrs=attrs)
+
+
+# --------------------------------------------------------------------------- export
+
+
+def export_long_csv(heatmap, path: str | Path) -> Path:
+    """Write a heatmap's RSRP as a long-format CSV (``x_m, y_m, cell, rsrp_dbm``), atomically.
+
+    The inverse of the CSV import: values are written with ``repr`` of float32 (exact round trip),
+    NaN as an empty field. Cell labels are the cell indices 0..M-1.
+    """
+    from .store import atomic_path
+    path = Path(path)
+    rsrp = heatmap.rsrp
+    n, _, m = rsrp.shape
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(CSV_COLUMNS)
+            for i in range(n):
+                x = repr(float(heatmap.x[i]))
+                for j in range(n):
+                    y = repr(float(heatmap.y[j]))
+                    for c in range(m):
+                        v = rsrp[i, j, c]
+                        w.writerow((x, y, c, "" if np.isnan(v) else repr(float(v))))
+    return path
