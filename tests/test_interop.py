@@ -1,0 +1,403 @@
+"""Bring-your-own radio maps (uavho import-heatmap, --heatmap) and the Gymnasium environment."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import small_scenario_dict, write_scenario_toml
+from uavho import interop, store
+from uavho.config import UavConfig, Weights, scenario_from_dict
+from uavho.energy import EnergyModel
+from uavho.mission import build_mission, mission_from_heatmap, top_k
+from uavho.radio.builder import build_heatmap
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+# =========================================================================== fixtures
+
+
+@pytest.fixture(scope="module")
+def built():
+    """A real (tiny) built map: the 400 m scenario of conftest at 80 m, J = 20, 5 cells."""
+    return build_heatmap(scenario_from_dict(small_scenario_dict()), 80.0)
+
+
+@pytest.fixture
+def tiny_toml(tmp_path):
+    return write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
+
+
+def holey(seed=0, n=6, m=3) -> np.ndarray:
+    """A seeded (n, n, m) dBm tensor with NaN holes (no signal) and one all-NaN point."""
+    rng = np.random.default_rng(seed)
+    a = (-68.0 + 8.0 * rng.standard_normal((n, n, m))).astype(np.float32)
+    a[rng.random(a.shape) < 0.2] = np.nan
+    a[1, 2, :] = np.nan
+    return a
+
+
+def write_csv(path, rows, header="x_m,y_m,cell,rsrp_dbm"):
+    path.write_text(header + "\n" + "\n".join(",".join(map(str, r)) for r in rows) + "\n")
+    return path
+
+
+def grid_rows(n=3, step=20.0, cells=(0, 1), origin=(0.0, 0.0)):
+    return [(origin[0] + (i + 0.5) * step, origin[1] + (j + 0.5) * step, c,
+             -60.0 - i - j - c) for i in range(n) for j in range(n) for c in cells]
+
+
+def run_import(cli, src, out, *extra):
+    return cli("import-heatmap", src, "--h", "80", "--out", out, *extra)
+
+
+# =========================================================================== round trips
+
+
+def test_npy_and_csv_round_trips_give_the_built_tensor(cli, tmp_path, built):
+    np.save(tmp_path / "m.npy", built.rsrp)
+    interop.export_long_csv(built, tmp_path / "m.csv")
+    code, out, err = run_import(cli, tmp_path / "m.npy", tmp_path / "a.h5", "--step", "20")
+    assert code == 0, err
+    assert "20x20" in out and store.read_heatmap(tmp_path / "a.h5").key[:16] in out
+    code, _, err = run_import(cli, tmp_path / "m.csv", tmp_path / "b.h5")  # step, origin inferred
+    assert code == 0, err
+    a, b = store.read_heatmap(tmp_path / "a.h5"), store.read_heatmap(tmp_path / "b.h5")
+    for hm in (a, b):
+        assert hm.rsrp.dtype == np.float32
+        np.testing.assert_array_equal(hm.rsrp, built.rsrp)
+        np.testing.assert_array_equal(hm.x, built.x)
+        np.testing.assert_array_equal(hm.y, built.y)
+        assert hm.altitude_m == 80.0 and hm.step_m == 20.0 and hm.attrs["source"] == "imported"
+    assert a.key == b.key != built.key  # the key is the content's, not the input format's
+    assert a.attrs["source_format"] == "npy" and b.attrs["source_format"] == "csv"
+
+
+def test_nan_survives_csv_with_empty_fields_or_missing_rows(cli, tmp_path):
+    a = holey()
+    hm = interop._wrap(a, interop._cell_metadata(None, ["0", "1", "2"])[0], ["0", "1", "2"],
+                       altitude_m=40.0, step_m=25.0, origin_m=(1000.0, 2000.0), name="x",
+                       fc_hz=None, source_file="x", source_format="npy", meta_note="")
+    interop.export_long_csv(hm, tmp_path / "full.csv")  # NaN as empty rsrp_dbm
+    lines = (tmp_path / "full.csv").read_text().splitlines()
+    kept = [ln for ln in lines if not ln.endswith(",")]  # NaN as absent rows
+    (tmp_path / "sparse.csv").write_text("\n".join(kept) + "\n")
+    for name in ("full", "sparse"):
+        code, _, err = cli("import-heatmap", tmp_path / f"{name}.csv", "--h", "40", "--step", "25",
+                           "--origin", "1000,2000", "--out", tmp_path / f"{name}.h5")
+        assert code == 0, err
+        got = store.read_heatmap(tmp_path / f"{name}.h5")
+        np.testing.assert_array_equal(got.rsrp, a)  # NaN positions included
+        assert got.key == hm.key
+
+
+def test_npz_and_hdf5_inputs(cli, tmp_path):
+    a = holey(1)
+    np.savez(tmp_path / "one.npz", rsrp=a)
+    np.savez(tmp_path / "two.npz", rsrp=a, other=np.zeros(3))
+    with h5py.File(tmp_path / "d.h5", "w") as f:
+        f.create_dataset("maps/rsrp_h80", data=a.astype(np.float64))
+        f.create_dataset("x", data=np.arange(6.0))
+    cases = [("one.npz", []), ("two.npz", ["--dataset", "rsrp"]), ("d.h5", []),
+             ("d.h5", ["--dataset", "maps/rsrp_h80"])]
+    for n, (src, extra) in enumerate(cases):
+        code, _, err = run_import(cli, tmp_path / src, tmp_path / f"o{n}.h5", "--step", "20",
+                                  *extra)
+        assert code == 0, (src, err)
+        np.testing.assert_array_equal(store.read_heatmap(tmp_path / f"o{n}.h5").rsrp, a)
+
+
+def test_imported_file_is_a_standard_heatmap_with_honest_placeholders(tmp_path):
+    np.save(tmp_path / "m.npy", holey(2))
+    (tmp_path / "cells.csv").write_text("cell,x_m,y_m,site\n1,10.5,20.5,0\n")
+    hm = interop.import_heatmap(tmp_path / "m.npy", altitude_m=120, step_m=20,
+                                cells=tmp_path / "cells.csv")
+    store.write_heatmap(hm, tmp_path / "m.h5")
+    got = store.read_heatmap(tmp_path / "m.h5", expect_key=hm.key)  # full validation passes
+    assert got.attrs["format"] == store.FORMAT and got.attrs["los_mode"] == "unknown"
+    assert (got.los == interop.LOS_UNKNOWN).all() and not got.shadow_db.any()
+    assert got.cells["site"].tolist() == [-1, 0, -1] and got.cells["x"][1] == 10.5
+    assert np.isnan(got.cells["x"][0]) and np.isnan(got.cells["tilt_deg"]).all()
+    assert "1 of 3 cells" in got.attrs["cells_metadata"]
+    # other cell metadata -> another key (the metadata is part of the file's content)
+    assert interop.import_heatmap(tmp_path / "m.npy", altitude_m=120, step_m=20).key != hm.key
+
+
+def test_nan_is_no_signal_for_top_k_coverage_and_planning(cli, tmp_path, tiny_toml):
+    a = np.full((4, 4, 3), np.nan, np.float32)
+    a[..., 0] = -80.0
+    a[0, 0] = [np.nan, -60.0, -90.0]
+    ids, vals = top_k(a, 3)
+    assert ids[0, 0].tolist() == [1, 2, 0] and vals[0, 0, 2] == -np.inf
+    assert ids[3, 3, 0] == 0 and np.isneginf(vals[3, 3, 1:]).all()
+    hm = interop._wrap(a, interop._cell_metadata(None, ["0", "1", "2"])[0], ["0", "1", "2"],
+                       altitude_m=80.0, step_m=100.0, origin_m=(0.0, 0.0), name="x",
+                       fc_hz=None, source_file="x", source_format="npy", meta_note="")
+    assert hm.coverage(-65.0) == interop.coverage_share(a, -65.0) == 1 / 16
+    store.write_heatmap(hm, tmp_path / "h.h5")
+    code, _, err = cli("plan", "--algorithm", "optimal", "--heatmap", tmp_path / "h.h5",
+                       "--scenario", tiny_toml, "--out", tmp_path / "run.json")
+    assert code == 0, err
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["metrics"]["reached"] and run["config"]["heatmap_key"] == hm.key
+    assert run["config"]["altitude_m"] == 80.0 and run["config"]["los_mode"] == "unknown"
+
+
+def test_csv_origin_is_the_frame_of_start_and_goal(tmp_path):
+    write_csv(tmp_path / "o.csv", grid_rows(n=4, step=50.0, origin=(5000.0, 7000.0)))
+    hm = interop.import_heatmap(tmp_path / "o.csv", altitude_m=80)
+    assert hm.step_m == 50.0 and hm.attrs["origin_m"].tolist() == [5000.0, 7000.0]
+    sc = scenario_from_dict(small_scenario_dict())
+    m = mission_from_heatmap(hm, sc, top_k_cells=2, start_m=(5010.0, 7010.0),
+                             goal_m=(5199.0, 7120.0))
+    assert m.start == (0, 0) and m.goal == (3, 2)
+    from uavho.errors import ConfigError
+    with pytest.raises(ConfigError, match="--start.*default of scenario 'tiny'"):
+        mission_from_heatmap(hm, sc, top_k_cells=2)  # the scenario's q_w is off this map
+
+
+# =========================================================================== malformed input
+
+
+def _obj_npy(p):
+    np.save(p, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+
+
+BAD_INPUTS = [
+    ("2d.npy", lambda p: np.save(p, np.zeros((5, 5)) - 70), ["--step", "20"], "3"),
+    ("rect.npy", lambda p: np.save(p, np.zeros((5, 4, 2)) - 70), ["--step", "20"], "not square"),
+    ("mw.npy", lambda p: np.save(p, 10 ** (holey() / 10)), ["--step", "20"], "mW"),
+    ("big.npy", lambda p: np.save(p, np.where(holey() < -70, 2000.0, -70.0)), ["--step", "20"],
+     "plausible"),
+    ("nan.npy", lambda p: np.save(p, np.full((3, 3, 1), np.nan)), ["--step", "20"], "no finite"),
+    ("inf.npy", lambda p: np.save(p, np.full((3, 3, 1), np.inf)), ["--step", "20"], "+inf"),
+    ("obj.npy", _obj_npy, ["--step", "20"], "Python objects"),
+    ("nostep.npy", lambda p: np.save(p, holey()), [], "--step is required"),
+    ("two.npz", lambda p: np.savez(p, a=holey(), b=holey()), ["--step", "20"], "--dataset"),
+    ("one.npz", lambda p: np.savez(p, a=holey()), ["--step", "20", "--dataset", "zz"], "'zz'"),
+    ("m.txt", lambda p: p.write_text("x"), ["--step", "20"], "unknown file type"),
+    ("cols.csv", lambda p: write_csv(p, [(10, 10, 0)], "x_m,y_m,cell"), [], "rsrp_dbm"),
+    ("dup.csv", lambda p: write_csv(p, grid_rows() + [(10.0, 30.0, 1, -70)]), [], "lines"),
+    ("irreg.csv", lambda p: write_csv(p, [r for r in grid_rows() if r[0] < 50]
+                                      + [(55.0, 10.0, 0, -70)]), [], "irregular"),
+    ("xy.csv", lambda p: write_csv(p, [(10, 10, 0, -70), (30, 10, 0, -70), (10, 35, 0, -70),
+                                       (30, 35, 0, -70)]), [], "not regular"),
+    ("nsq.csv", lambda p: write_csv(p, [r for r in grid_rows() if r[0] < 50]), [], "not square"),
+    ("nanxy.csv", lambda p: write_csv(p, grid_rows() + [("nan", 10, 0, -70)]), [], "finite"),
+    ("infxy.csv", lambda p: write_csv(p, grid_rows() + [(10, "inf", 0, -70)]), [], "finite"),
+    ("text.csv", lambda p: write_csv(p, grid_rows() + [(10, 10, 3, "strong")]), [], "number"),
+    ("mw.csv", lambda p: write_csv(p, [(x, y, c, 1e-9) for x, y, c, _ in grid_rows()]), [],
+     "mW"),
+]
+
+
+@pytest.mark.parametrize("name,make,extra,needle", BAD_INPUTS, ids=[b[0] for b in BAD_INPUTS])
+def test_malformed_input_is_one_clear_line_and_writes_nothing(cli, tmp_path, name, make, extra,
+                                                              needle):
+    src = tmp_path / name
+    make(src)
+    out = tmp_path / "out.h5"
+    code, stdout, err = run_import(cli, src, out, *extra)
+    assert code != 0 and stdout == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("uavho: error:") and needle in lines[0], err
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]  # no temporary file left
+
+
+def test_importing_a_uavho_heatmap_is_refused(cli, tmp_path, built):
+    store.write_heatmap(built, tmp_path / "b.h5")
+    code, _, err = run_import(cli, tmp_path / "b.h5", tmp_path / "o.h5", "--step", "20")
+    assert code == 1 and "already a uavho heatmap" in err and not (tmp_path / "o.h5").exists()
+
+
+# =========================================================================== --heatmap on plan / sweep
+
+
+def test_plan_on_an_imported_map_equals_plan_on_the_built_one(cli, tmp_path, built, tiny_toml):
+    store.write_heatmap(built, tmp_path / "built.h5")
+    np.save(tmp_path / "m.npy", built.rsrp)
+    assert run_import(cli, tmp_path / "m.npy", tmp_path / "imp.h5", "--step", "20")[0] == 0
+    runs = {}
+    for name in ("built", "imp"):
+        code, _, err = cli("plan", "--algorithm", "optimal", "--heatmap", tmp_path / f"{name}.h5",
+                           "--scenario", tiny_toml, "--out", tmp_path / f"{name}.json")
+        assert code == 0, err
+        runs[name] = json.loads((tmp_path / f"{name}.json").read_text())
+    assert runs["imp"]["trajectory"] == runs["built"]["trajectory"]
+    assert runs["imp"]["metrics"] == runs["built"]["metrics"]
+    assert runs["imp"]["config"]["heatmap_key"] == store.read_heatmap(tmp_path / "imp.h5").key
+    code, _, err = cli("plan", "--algorithm", "optimal", "--heatmap", tmp_path / "imp.h5",
+                       "--scenario", tiny_toml, "--h", "40")
+    assert code == 1 and "drop --h" in err
+    code, _, err = cli("plan", "--algorithm", "optimal", "--scenario", tiny_toml)
+    assert code == 1 and "--h is required" in err
+
+
+def test_sweep_on_a_heatmap_records_its_key_and_resume_compares_it(cli, tmp_path, built,
+                                                                    tiny_toml):
+    store.write_heatmap(built, tmp_path / "a.h5")
+    args = ["sweep", "--scenario", tiny_toml, "--algorithms", "shortest,optimal", "--jobs", "1",
+            "--out", tmp_path / "sw"]
+    code, _, err = cli(*args, "--heatmap", tmp_path / "a.h5")
+    assert code == 0, err
+    doc = json.loads((tmp_path / "sw" / "sweep.json").read_text())["config"]
+    assert doc["heatmap_key"] == built.key and doc["altitudes_m"] == [80.0]
+    (tmp_path / "a.h5").rename(tmp_path / "moved.h5")  # the key matters, not the path
+    code, _, err = cli(*args, "--heatmap", tmp_path / "moved.h5", "--resume")
+    assert code == 0 and "0 runs this time" in err, err
+    other = built.__class__(**{**built.__dict__, "attrs": {**built.attrs, "key": "0" * 64}})
+    np.save(tmp_path / "m.npy", other.rsrp)
+    assert run_import(cli, tmp_path / "m.npy", tmp_path / "imp.h5", "--step", "20")[0] == 0
+    code, _, err = cli(*args, "--heatmap", tmp_path / "imp.h5", "--resume")
+    assert code == 1 and "heatmap_key" in err
+    code, _, err = cli(*args, "--heatmap", tmp_path / "moved.h5", "--altitudes", "40")
+    assert code == 1 and "drop --altitudes" in err
+
+
+# =========================================================================== the Gymnasium environment
+
+
+def test_import_uavho_does_not_import_gymnasium():
+    code = ("import sys, uavho, uavho.mission, uavho.interop, uavho.rl.train, uavho.sweep; "
+            "sys.exit('gymnasium' in sys.modules)")
+    assert subprocess.run([sys.executable, "-c", code], cwd=ROOT).returncode == 0
+
+
+def _mission(seed, grid=6, budget_m=None):
+    rng = np.random.default_rng(seed)
+    rsrp = (-66.0 + 8.0 * rng.standard_normal((grid, grid, 4))).astype(np.float32)
+    uav = UavConfig()
+    if budget_m is not None:  # an energy budget that allows budget_m metres of flight
+        e = EnergyModel(uav, 80.0)
+        uav = UavConfig(energy_budget_kj=(2 * e.vertical_j + e.j_per_m * budget_m) / 1e3)
+    return build_mission(rsrp, step_m=20.0, altitude_m=80.0, top_k_cells=3,
+                         weights=Weights(0.04, 0.8, 0.16), start_m=(30.0, 10.0),
+                         goal_m=((grid - 1.5) * 20, (grid - 0.5) * 20), uav=uav)
+
+
+@pytest.mark.parametrize("state", ["position-cell", "position"])
+def test_env_passes_the_gymnasium_checker(state):
+    gym = pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    import uavho.gym
+    env = gym.make(uavho.gym.ENV_ID, mission=_mission(0), state=state, render_mode="ansi")
+    check_env(env.unwrapped)
+    assert env.observation_space.n == 36 * (3 if state == "position-cell" else 1)
+    assert env.action_space.n == 24
+    obs, info = env.reset(seed=3)
+    assert obs == env.unwrapped._obs(env.unwrapped.tables.start_p, 0) and info["rank"] == 0
+    assert "U" in env.render()
+
+
+def _core_random_episodes(mission, state, episodes, max_steps, seed):
+    """Run the jitted core with ε = 1 (every action drawn from its RNG) and return its learning
+    curve, the first RNG state (to replay the same actions) and the best reaching episode."""
+    from uavho.rl import _kernels as K_
+    from uavho.rl.train import build_tables, seed_rng
+    t = build_tables(mission, state)
+    rng = seed_rng(seed)
+    s0 = int(rng[0])
+    q = np.zeros(t.n_states * t.n_actions, np.float32)
+    ret, steps = np.zeros(episodes), np.zeros(episodes, np.int64)
+    reached = np.zeros(episodes, np.bool_)
+    m1 = max_steps + 1
+    scratch = [np.zeros(m1, np.int64) for _ in range(4)]
+    best = np.array([-np.inf, 0.0, -1.0])
+    K_.train_episodes(q, t.n_actions, t.act_move, t.act_rank, t.next_pos, t.cell, t.r_sig,
+                      t.r_move, t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks,
+                      t.start_p, 0, t.goal_p, 0.5, 1.0, np.array([1.0]), 1.0, 0.0, max_steps,
+                      t.max_len_m, episodes, rng, ret, steps, reached, np.zeros(2, np.int64),
+                      *scratch, best)
+    return ret, steps, reached, s0, (scratch[2], scratch[3], best)
+
+
+@pytest.mark.parametrize("state,seed,budget_m", [("position-cell", 1, None),
+                                                  ("position", 2, None),
+                                                  ("position-cell", 3, 300.0)])
+def test_env_and_jitted_core_give_the_same_returns_on_the_same_actions(state, seed, budget_m):
+    pytest.importorskip("gymnasium")
+    from naive import XorShift64Star
+    from uavho.gym import CargoUavEnv
+
+    mission = _mission(seed, budget_m=budget_m)
+    episodes, max_steps = 60, 40
+    ret, steps, reached, s0, (best_p, best_k, best) = _core_random_episodes(
+        mission, state, episodes, max_steps, seed)
+    env = CargoUavEnv(mission, state=state, max_steps=max_steps)
+    rng = XorShift64Star(s0)  # the core's action stream: one uniform, then the action
+    paths = []
+    for e in range(episodes):
+        obs, info = env.reset()
+        total, n, path = 0.0, 0, [(info["position"], info["rank"])]
+        while True:
+            assert rng.uniform() < 1.0
+            a = rng.below(env.action_space.n)
+            obs, r, terminated, truncated, info = env.step(a)
+            total += r
+            n += 1
+            path.append((info["position"], info["rank"]))
+            assert env.observation_space.contains(obs)
+            if terminated or truncated:
+                break
+        assert total == ret[e] and n == steps[e] and terminated == reached[e], e
+        assert truncated != terminated
+        paths.append(path)
+    assert reached.any() and not reached.all()  # both episode ends were exercised
+    if budget_m is not None:  # truncated by energy, well before the step limit
+        assert (steps[~reached] < max_steps).all()
+    else:
+        assert (steps[~reached] == max_steps).all()
+    nb, eb = int(best[1]), int(best[2])
+    grid = mission.grid_size
+    core_path = [((int(p) // grid, int(p) % grid), int(k)) for p, k in zip(best_p[:nb], best_k[:nb])]
+    assert paths[eb] == core_path  # and the very same trajectory
+
+
+def test_env_info_matches_the_mission_tables():
+    pytest.importorskip("gymnasium")
+    from uavho.gym import CargoUavEnv
+    from uavho.mission import MOVE_COST
+    m = _mission(4)
+    env = CargoUavEnv(m)
+    _, info = env.reset()
+    assert info["position"] == m.start and info["cell"] == m.top_ids[m.start + (0,)]
+    w = m.weights
+    # W (move 1) at i = 1 -> (0, 0); then W again: blocked at the border, pays the move, stays
+    for a, pos, blocked in ((1 * 3 + 2, (0, 0), False), (1 * 3 + 2, (0, 0), True)):
+        prev = info["cell"]
+        _, r, term, trunc, info = env.step(a)
+        cell = int(m.top_ids[pos + (2,)])
+        rsrp = float(m.top_rsrp[pos + (2,)])
+        assert info["position"] == pos and info["blocked"] == blocked and info["rank"] == 2
+        assert info["cell"] == cell and info["rsrp_dbm"] == rsrp
+        assert info["handoff"] == (cell != prev) and info["move"] == "W"
+        expected = -w.w_en * MOVE_COST[1] - w.w_sig * (rsrp < m.threshold_dbm) \
+            - w.w_ho * (cell != prev)
+        assert r == pytest.approx(expected) and not (term or trunc)
+    env2 = CargoUavEnv(m, max_steps=1)
+    env2.reset()
+    assert env2.step(0)[3] is True
+    with pytest.raises(RuntimeError, match="reset"):
+        env2.step(0)
+    with pytest.raises(ValueError):
+        env.step(24)
+
+
+def test_env_from_a_heatmap_file_and_the_id(tmp_path, tiny_toml, built):
+    gym = pytest.importorskip("gymnasium")
+    import uavho.gym  # noqa: F401
+    store.write_heatmap(built, tmp_path / "b.h5")
+    env = gym.make("uavho/CargoUav-v0", heatmap=str(tmp_path / "b.h5"), scenario=str(tiny_toml),
+                   top_k=2)
+    mission = env.unwrapped.mission
+    assert mission.heatmap_key == built.key and mission.top_k == 2
+    assert mission.start == (1, 1) and mission.goal == (18, 17)  # the tiny scenario's q_w, q_d

@@ -1,0 +1,260 @@
+"""A Gymnasium environment of uavho's MDP (SPEC §5), for RL algorithms beyond tabular Q-learning.
+
+Importing this module needs ``gymnasium`` (``pip install uavho[gym]``) and registers the id
+``uavho/CargoUav-v0``; ``import uavho`` alone never imports gymnasium::
+
+    import gymnasium as gym
+    import uavho.gym  # noqa: F401  (registers the id)
+    env = gym.make("uavho/CargoUav-v0", heatmap="measured.h5", start_m=(30, 30), goal_m=(370, 350))
+
+The environment is the MDP of the jitted Q-learning core, step for step: it reads the same flat
+tables (:func:`uavho.rl.train.build_tables`), and a test replays the core's own action stream
+through it and gets the same returns, step counts and terminations.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+
+from .config import Weights
+from .errors import ConfigError
+from .mission import MOVE_NAMES, N_MOVES, Mission, mission_from_heatmap
+from .rl.train import STATES, build_tables
+
+ENV_ID = "uavho/CargoUav-v0"
+
+
+class CargoUavEnv(gymnasium.Env):
+    """A cargo UAV flies from the warehouse to the drop-off over a radio map, choosing at every
+    step a move and the cell that serves it at the new point.
+
+    ## Description
+    The grid is the J × J grid of a :class:`~uavho.mission.Mission` (grid step Δ, fixed altitude
+    h): a built uavho heatmap, an imported one (``uavho import-heatmap``), or any mission made with
+    :func:`uavho.mission.build_mission`. Every grid point offers its K strongest cells (the top-K
+    view, K = M'). The UAV starts at the warehouse q_w served by the strongest cell (rank 0) and
+    must reach the drop-off q_d with few handoffs, little disconnected flight and little energy:
+    problem P1 of Cherif et al., as the MDP of SPEC §5 — the one uavho's jitted Q-learning core
+    (:mod:`uavho.rl`) trains on.
+
+    ## Action Space
+    ``Discrete(8 K)``: action ``a = m * K + k'`` is move ``m`` in (E, W, N, S, NE, NW, SE, SW)
+    (``MOVE_NAMES``; x east = i, y north = j) and the rank ``k'`` (0 = strongest) of the cell to
+    be served by **at the new position**. A move that would leave the grid keeps the UAV in place;
+    it still pays its move cost and its length.
+
+    ## Observation Space
+    ``Discrete(S)``, the state index of the core:
+
+    - ``state="position-cell"`` (default, Markov): ``s = (i J + j) K + k``, S = J² K, where
+      (i, j) is the grid point and k the serving cell's rank there;
+    - ``state="position"`` (the paper's literal table): ``s = i J + j``, S = J². The environment
+      still tracks the serving cell, so the reward is the same; only the observation differs.
+
+    ## Reward
+    Eq. (6): ``W = w_en W_mo + w_sig W_sig + w_ho W_ho`` with W_mo = −1/√2 for E, W, N, S and −1
+    for diagonals, W_sig = −1 if the new serving cell's RSRP at the new point is below T_th (a
+    missing sample, NaN in an imported map, counts as below), W_ho = −1 if the serving cell id
+    changes. Every reward is ≤ 0; the undiscounted return is −J(T, C), the P1 objective.
+
+    ## Starting State
+    (q_w, k = 0), always: the MDP is deterministic, so ``reset(seed=...)`` only seeds
+    ``self.np_random`` (for agents that draw from the environment's generator).
+
+    ## Episode End
+    - Termination: the UAV reaches the drop-off q_d (terminal value 0), whatever the serving cell.
+    - Truncation: ``max_steps`` moves were taken, or the flown path is longer than the energy
+      budget allows (``mission.energy.max_path_m``, constraint P1.a) — checked after the goal,
+      exactly like the core. Stepping after the end raises ``RuntimeError``: call ``reset()``.
+
+    ## Info
+    ``reset`` and every ``step`` return ``info`` with ``position`` (i, j), ``cell`` (serving cell
+    id), ``rank`` (its rank k), ``rsrp_dbm`` (serving RSRP, −inf where there is no signal),
+    ``connected`` (RSRP ≥ T_th), ``handoff`` (the serving cell changed on this step; False on
+    reset), ``move`` (its name; None on reset), ``blocked`` (the move hit the border),
+    ``path_length_m`` and ``steps`` so far.
+
+    ## Arguments
+    mission : Mission, optional. The problem to solve; when given, the arguments below that
+        build a mission are ignored.
+    heatmap : str, Path or Heatmap, optional. A heatmap file (built or imported) or object; its
+        altitude is used. Default: the map of ``scenario`` at ``altitude_m`` from the cache
+        (built on first use, a few seconds for ``leuven``).
+    scenario : str. Scenario preset or TOML file: the UAV, the default start and goal and (without
+        ``heatmap``) the radio map. Default ``"leuven"``.
+    altitude_m : float. h in m when the map is built. Default 80.
+    los_mode : str. LoS mode when the map is built. Default ``"geometric"``.
+    threshold_dbm : float. T_th in dBm. Default −65.
+    weights : (w_en, w_sig, w_ho). Default the paper's Prop. 1, (0.025, 0.9, 0.075).
+    top_k : int. K, candidate cells per point. Default 3.
+    start_m, goal_m : (x, y) in m, in the map's frame. Default the scenario's q_w and q_d.
+    state : ``"position-cell"`` (default) or ``"position"``: what the agent observes.
+    max_steps : int. Step limit per episode (truncation). Default 2000, as the core's presets.
+    cache_dir : heatmap cache folder (default ``$UAVHO_CACHE_DIR`` or the user cache).
+    render_mode : None or ``"ansi"`` (a text picture of the grid, for small maps).
+
+    ## Version History
+    - v0: initial version.
+    """
+
+    metadata = {"render_modes": ["ansi"], "render_fps": 4}
+
+    def __init__(self, mission: Mission | None = None, *, heatmap=None, scenario: str = "leuven",
+                 altitude_m: float = 80.0, los_mode: str = "geometric",
+                 threshold_dbm: float = -65.0, weights=(0.025, 0.9, 0.075), top_k: int = 3,
+                 start_m=None, goal_m=None, state: str = "position-cell", max_steps: int = 2000,
+                 cache_dir=None, render_mode: str | None = None):
+        if state not in STATES:
+            raise ConfigError(f"state = {state!r} is not allowed: choose one of "
+                              f"{', '.join(STATES)}")
+        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
+                or max_steps < 1:
+            raise ConfigError(f"max_steps = {max_steps!r} is not allowed: give an integer >= 1")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode = {render_mode!r} is not allowed: choose None or "
+                              "'ansi'")
+        if mission is None:
+            mission = _make_mission(heatmap=heatmap, scenario=scenario, altitude_m=altitude_m,
+                                    los_mode=los_mode, threshold_dbm=threshold_dbm,
+                                    weights=weights, top_k=top_k, start_m=start_m,
+                                    goal_m=goal_m, cache_dir=cache_dir)
+        self.mission = mission
+        self.state_kind = state
+        self.max_steps = int(max_steps)
+        self.render_mode = render_mode
+        self.tables = t = build_tables(mission, state)
+        self.observation_space = spaces.Discrete(t.n_states)
+        self.action_space = spaces.Discrete(t.n_actions)
+        # per-step lookups as plain Python lists: much faster than numpy scalars in a Python loop
+        self._act_move = t.act_move.tolist()
+        self._act_rank = t.act_rank.tolist()
+        self._next_pos = t.next_pos.tolist()
+        self._cell = t.cell.tolist()
+        self._r_sig = t.r_sig.tolist()
+        self._r_move = t.r_move.tolist()
+        self._step_len = t.step_len.tolist()
+        self._rsrp = mission.top_rsrp.reshape(-1).astype(np.float64).tolist()
+        self._p = self._k = self._c = self._t = 0
+        self._length = 0.0
+        self._done = True
+        self._started = False
+
+    # ------------------------------------------------------------------ the MDP
+
+    def _obs(self, p: int, k: int) -> int:
+        t = self.tables
+        return p * t.pos_stride + k * t.rank_stride
+
+    def _info(self, p: int, k: int, move: str | None, handoff: bool, blocked: bool) -> dict:
+        grid = self.mission.grid_size
+        pk = p * self.tables.n_ranks + k
+        rsrp = self._rsrp[pk]
+        return {"position": (p // grid, p % grid), "cell": self._cell[pk], "rank": k,
+                "rsrp_dbm": rsrp, "connected": rsrp >= self.mission.threshold_dbm,
+                "handoff": handoff, "move": move, "blocked": blocked,
+                "path_length_m": self._length, "steps": self._t}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start a new episode at (q_w, k = 0). Returns (observation, info)."""
+        super().reset(seed=seed)
+        t = self.tables
+        self._p = t.start_p
+        self._k = 0
+        self._c = self._cell[self._p * t.n_ranks]
+        self._t = 0
+        self._length = 0.0
+        self._done = False
+        self._started = True
+        return self._obs(self._p, 0), self._info(self._p, 0, None, False, False)
+
+    def step(self, action):
+        """Take action ``a = m * K + k'``. Returns (obs, reward, terminated, truncated, info)."""
+        if self._done:
+            raise RuntimeError("the episode has ended (or reset() was never called): call "
+                               "reset() first")
+        a = int(action)
+        if a != action or not 0 <= a < self.tables.n_actions:
+            raise ValueError(f"action {action!r} is not in Discrete({self.tables.n_actions})")
+        t = self.tables
+        m = self._act_move[a]
+        k2 = self._act_rank[a]
+        p2 = self._next_pos[self._p * N_MOVES + m]
+        pk2 = p2 * t.n_ranks + k2
+        c2 = self._cell[pk2]
+        # the same float64 operations in the same order as the kernel (uavho.rl._kernels)
+        r = self._r_move[m] + self._r_sig[pk2]
+        handoff = c2 != self._c
+        if handoff:
+            r = r + t.r_ho
+        blocked = p2 == self._p
+        self._t += 1
+        self._length += self._step_len[m]
+        terminated = p2 == t.goal_p
+        truncated = (not terminated) and (self._t >= self.max_steps
+                                          or self._length > t.max_len_m)
+        self._p, self._k, self._c = p2, k2, c2
+        self._done = terminated or truncated
+        return (self._obs(p2, k2), float(r), bool(terminated), bool(truncated),
+                self._info(p2, k2, MOVE_NAMES[m], bool(handoff), bool(blocked)))
+
+    def render(self):
+        """``"ansi"``: the grid, north up: U = UAV, W = warehouse, D = drop-off, # = no cell of
+        the top-K reaches T_th, . = covered."""
+        if self.render_mode != "ansi":
+            return None
+        grid = self.mission.grid_size
+        covered = self.mission.covered().any(axis=2)
+        rows = []
+        for j in reversed(range(grid)):
+            line = []
+            for i in range(grid):
+                p = i * grid + j
+                if self._started and p == self._p:
+                    line.append("U")
+                elif (i, j) == tuple(self.mission.start):
+                    line.append("W")
+                elif (i, j) == tuple(self.mission.goal):
+                    line.append("D")
+                else:
+                    line.append("." if covered[i, j] else "#")
+            rows.append("".join(line))
+        return "\n".join(rows) + "\n"
+
+    # ------------------------------------------------------------------ helpers
+
+    def decode_action(self, action: int) -> tuple[str, int]:
+        """(move name, rank k') of action ``a = m * K + k'``."""
+        a = int(action)
+        return MOVE_NAMES[self._act_move[a]], self._act_rank[a]
+
+
+def _make_mission(*, heatmap, scenario, altitude_m, los_mode, threshold_dbm, weights, top_k,
+                  start_m, goal_m, cache_dir) -> Mission:
+    from .config import load_scenario
+    from .store import load_or_build, read_heatmap
+
+    sc = load_scenario(scenario)
+    if heatmap is None:
+        hm, _ = load_or_build(sc, altitude_m, los_mode, cache_dir=cache_dir)
+    elif isinstance(heatmap, (str, bytes)) or hasattr(heatmap, "__fspath__"):
+        hm = read_heatmap(heatmap)
+    else:
+        hm = heatmap
+    w = weights if isinstance(weights, Weights) else Weights(*weights)
+    return mission_from_heatmap(hm, sc, top_k_cells=top_k, threshold_dbm=threshold_dbm,
+                                weights=w, start_m=start_m, goal_m=goal_m)
+
+
+def register() -> None:
+    """Register :class:`CargoUavEnv` as ``uavho/CargoUav-v0`` (idempotent; done on import)."""
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=ENV_ID, entry_point="uavho.gym:CargoUavEnv")
+
+
+register()
+
+__all__ = ["CargoUavEnv", "ENV_ID", "register"]
