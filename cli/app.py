@@ -40,6 +40,9 @@ def _register() -> None:
     from cli import sweep
     app.command("sweep")(sweep.sweep)
     app.command("plan")(plan.plan)
+    from cli import train
+    app.command("train")(train.train)
+    app.command("rollout")(train.rollout)
     from cli import interop
     app.command("import-heatmap")(interop.import_heatmap)
 
