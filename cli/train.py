@@ -22,7 +22,8 @@ def train(
     weights: str = typer.Option(..., "--weights", help="Reward weights w_en,w_sig,w_ho "
                                 "(non-negative, sum 1), e.g. 0.025,0.9,0.075 (Prop. 1) or "
                                 "0.04,0.8,0.16 (Prop. 2)."),
-    h: float = typer.Option(80.0, "--h", help="UAV altitude in m (1.5 < h <= 300)."),
+    h: float = typer.Option(None, "--h", help="UAV altitude in m (1.5 < h <= 300) [80; with "
+                            "--heatmap: the file's]."),
     threshold: float = typer.Option(-65.0, "--threshold", help="RSRP threshold T_th in dBm."),
     preset: str = typer.Option("default", "--preset", help="Hyperparameter preset: default "
                                "(converges) or paper (the paper's literal values)."),
@@ -47,6 +48,10 @@ def train(
     start: str = typer.Option(None, "--start", help="Warehouse x,y in m [scenario's]."),
     goal: str = typer.Option(None, "--goal", help="Drop-off x,y in m [scenario's]."),
     cache_dir: Path = typer.Option(None, "--cache-dir", help="Heatmap cache folder."),
+    heatmap: Path = typer.Option(None, "--heatmap", help="Train on this heatmap file (built, or "
+                                 "made by uavho import-heatmap) instead of the scenario's map; "
+                                 "the altitude is the file's. The scenario still gives the UAV "
+                                 "and the default --start/--goal."),
     out_file: Path = typer.Option(None, "--out", help="Write the run JSON (SPEC §9) here."),
     save_q: Path = typer.Option(None, "--save-q", help="Write the Q-table and its config to "
                                 "this HDF5 file (replay it with uavho rollout)."),
@@ -58,7 +63,7 @@ def train(
 
     # ---- validate everything before any work
     w = Weights.parse(weights)
-    h = check_altitude(h)
+    h = check_altitude(h) if h is not None else (None if heatmap is not None else 80.0)
     threshold = check_threshold(threshold)
     config = get_preset(preset).replace(
         episodes=episodes, alpha=alpha, discount=discount, epsilon=epsilon,
@@ -74,7 +79,16 @@ def train(
         check_writable_file(save_q, "--save-q")
     sc = load_scenario(scenario)
 
-    mission = _mission(sc, h, los, cache_dir, config.top_k, threshold, w, start_m, goal_m)
+    hm = None
+    if heatmap is not None:
+        from uavho.store import read_heatmap
+        hm = read_heatmap(heatmap)
+        if h is not None and abs(h - hm.altitude_m) > 1e-9:
+            raise ConfigError(f"--h {h:g} differs from the altitude of --heatmap "
+                              f"{str(heatmap)!r} ({hm.altitude_m:g} m); drop --h")
+        h = hm.altitude_m
+        los = str(hm.attrs.get("los_mode", los))
+    mission = _mission(sc, h, los, cache_dir, config.top_k, threshold, w, start_m, goal_m, hm)
     optimum = _optimum(mission)
 
     from uavho.rl import train as run_training
@@ -92,7 +106,8 @@ def train(
 
     scenario_ref = str(Path(scenario).resolve()) if scenario.endswith(".toml") else scenario
     run_config = {**result.config_dict(mission), "scenario": scenario_ref,
-                  "scenario_name": sc.name, "los_mode": los, "preset": preset}
+                  "scenario_name": sc.name, "los_mode": los, "preset": preset,
+                  "heatmap_file": None if heatmap is None else str(Path(heatmap).resolve())}
     _render(mission, result.greedy, result.best, optimum,
             title=f"Q-learning ({preset} preset, {config.state}), h = {h:g} m, weights {w.text}, "
                   f"seed {seed}")
@@ -137,15 +152,21 @@ def rollout(
     try:
         sc = load_scenario(cfg["scenario"])
         w = Weights(cfg["w_en"], cfg["w_sig"], cfg["w_ho"])
-        start_m = [(v + 0.5) * cfg["step_m"] for v in cfg["start"]]
-        goal_m = [(v + 0.5) * cfg["step_m"] for v in cfg["goal"]]
+        hm, origin = None, (0.0, 0.0)
+        if cfg.get("heatmap_file"):  # trained on a given heatmap file: replay on the same file
+            from uavho.mission import heatmap_origin
+            from uavho.store import read_heatmap
+            hm = read_heatmap(cfg["heatmap_file"])
+            origin = heatmap_origin(hm)
+        start_m = [o + (v + 0.5) * cfg["step_m"] for o, v in zip(origin, cfg["start"])]
+        goal_m = [o + (v + 0.5) * cfg["step_m"] for o, v in zip(origin, cfg["goal"])]
         mission = _mission(sc, cfg["altitude_m"], cfg["los_mode"], cache_dir, agent.top_k,
-                           cfg["threshold_dbm"], w, start_m, goal_m)
+                           cfg["threshold_dbm"], w, start_m, goal_m, hm)
     except KeyError as exc:
         raise DataError(f"Q-table file {str(qfile)!r} lacks the setting {exc.args[0]!r}") from None
     if mission.heatmap_key != cfg.get("heatmap_key"):
         raise DataError(f"the radio map of Q-table file {str(qfile)!r} is no longer the one it was "
-                        "trained on (the scenario changed); retrain it")
+                        "trained on (the scenario or heatmap file changed); retrain it")
     optimum = _optimum(mission)
     r = greedy(mission, q, agent, optimum)
     _render(mission, r, None, optimum, title=f"rollout of {qfile} (h = {cfg['altitude_m']:g} m, "
@@ -159,14 +180,16 @@ def rollout(
 # --------------------------------------------------------------------------- helpers
 
 
-def _mission(sc, h, los, cache_dir, top_k, threshold, w, start_m, goal_m):
+def _mission(sc, h, los, cache_dir, top_k, threshold, w, start_m, goal_m, hm=None):
+    """The mission on heatmap ``hm`` (a given file) or, when None, the scenario's cached map."""
     from uavho.mission import mission_from_heatmap
     from uavho.store import load_or_build
 
-    with progress_bar(f"radio map h = {h:g} m") as update:
-        hm, _ = load_or_build(sc, h, los, cache_dir=cache_dir,
-                              progress=lambda d, n: update(d, n),
-                              on_warning=lambda m: err.print(f"warning: {m}"))
+    if hm is None:
+        with progress_bar(f"radio map h = {h:g} m") as update:
+            hm, _ = load_or_build(sc, h, los, cache_dir=cache_dir,
+                                  progress=lambda d, n: update(d, n),
+                                  on_warning=lambda m: err.print(f"warning: {m}"))
     mission = mission_from_heatmap(hm, sc, top_k_cells=top_k, threshold_dbm=threshold,
                                    weights=w, start_m=start_m, goal_m=goal_m)
     if mission.top_k != top_k:

@@ -401,3 +401,23 @@ def test_env_from_a_heatmap_file_and_the_id(tmp_path, tiny_toml, built):
     mission = env.unwrapped.mission
     assert mission.heatmap_key == built.key and mission.top_k == 2
     assert mission.start == (1, 1) and mission.goal == (18, 17)  # the tiny scenario's q_w, q_d
+
+
+def test_train_and_rollout_on_an_imported_map_with_an_origin(cli, tmp_path, built, tiny_toml):
+    shifted = built.__class__(**{**built.__dict__, "x": built.x + 1000.0, "y": built.y + 500.0})
+    interop.export_long_csv(shifted, tmp_path / "m.csv")
+    assert run_import(cli, tmp_path / "m.csv", tmp_path / "imp.h5")[0] == 0
+    args = ["train", "--weights", "0.025,0.9,0.075", "--heatmap", tmp_path / "imp.h5",
+            "--scenario", tiny_toml, "--episodes", "300", "--start", "1030,530", "--goal",
+            "1370,850"]
+    code, _, err = cli(*args, "--out", tmp_path / "run.json", "--save-q", tmp_path / "q.h5")
+    assert code == 0, err
+    run = json.loads((tmp_path / "run.json").read_text())
+    key = store.read_heatmap(tmp_path / "imp.h5").key
+    assert run["config"]["heatmap_key"] == key and run["config"]["altitude_m"] == 80.0
+    assert run["config"]["start"] == [1, 1] and run["config"]["goal"] == [18, 17]
+    code, _, err = cli("rollout", tmp_path / "q.h5", "--out", tmp_path / "ro.json")
+    assert code == 0, err
+    assert json.loads((tmp_path / "ro.json").read_text())["trajectory"] == run["trajectory"]
+    code, _, err = cli(*args, "--h", "40")
+    assert code == 1 and "drop --h" in err
