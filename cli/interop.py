@@ -15,9 +15,9 @@ from uavho.errors import ConfigError, DataError
 
 
 def import_heatmap(
-    source: Path = typer.Argument(..., help="RSRP data: .npy / .npz array (J, J, M) in dBm, an "
-                                  "HDF5 file (.h5, .hdf5) or a long-format CSV with columns "
-                                  "x_m, y_m, cell, rsrp_dbm."),
+    source: Path = typer.Argument(..., metavar="INPUT", help="RSRP data: .npy / .npz array "
+                                  "(J, J, M) in dBm, an HDF5 file (.h5, .hdf5) or a long-format "
+                                  "CSV with columns x_m, y_m, cell, rsrp_dbm."),
     h: float = typer.Option(..., "--h", help="UAV altitude of the map in m (1.5 < h <= 300)."),
     out_path: Path = typer.Option(..., "--out", help="The heatmap file to write (HDF5)."),
     step: float = typer.Option(None, "--step", help="Grid step in m (required for arrays; "
