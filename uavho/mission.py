@@ -269,5 +269,8 @@ def mission_from_heatmap(heatmap, scenario, *, top_k_cells: int = 3, threshold_d
 def heatmap_origin(heatmap) -> tuple[float, float]:
     """The south-west corner (x, y) [m] of a heatmap's grid: (0, 0) for built maps, the
     ``--origin`` of an imported one (grid point (i, j) sits at origin + ((i + ½)Δ, (j + ½)Δ))."""
+    x, y = getattr(heatmap, "x", None), getattr(heatmap, "y", None)
+    if x is None or y is None or len(x) == 0:  # a bare tensor holder: the built-map convention
+        return 0.0, 0.0
     half = 0.5 * heatmap.step_m
-    return float(heatmap.x[0]) - half, float(heatmap.y[0]) - half
+    return float(x[0]) - half, float(y[0]) - half
