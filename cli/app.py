@@ -43,6 +43,8 @@ def _register() -> None:
     from cli import train
     app.command("train")(train.train)
     app.command("rollout")(train.rollout)
+    from cli import interop
+    app.command("import-heatmap")(interop.import_heatmap)
 
 
 _register()
