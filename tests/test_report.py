@@ -323,6 +323,19 @@ def test_sweep_ends_by_writing_the_report_unless_told_not_to(made, tmp_path, cli
     assert (tmp_path / "b" / "summary.md").exists()
 
 
+def test_a_sweep_over_a_heatmap_file_is_drawn_from_that_file(made, tmp_path, cli):
+    src = sorted(Path(made["cache"]).glob("*_h80m_*.h5"))[0]
+    shutil.copy(src, tmp_path / "map.h5")
+    code, out, err = cli("sweep", "--scenario", made["scenario"], "--heatmap", tmp_path / "map.h5",
+                         "--algorithms", "shortest,rsrp", "--jobs", "1", "--out", tmp_path / "s",
+                         "--cache-dir", tmp_path / "empty-cache")
+    assert code == 0, err
+    assert (tmp_path / "s" / "figures" / "coverage.png").exists()
+    (tmp_path / "map.h5").unlink()
+    msg = _one_line_error(cli, tmp_path / "s", "--cache-dir", tmp_path / "empty-cache")
+    assert "map.h5" in msg and "put it back" in msg
+
+
 def test_a_partial_sweep_is_drawn_and_says_so(made, tmp_path):
     d = _copy(made, tmp_path)
     victim = sorted((d / "records").glob("*.json"))[0]

@@ -832,8 +832,9 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
                   progress: Callable[[int, int], None] | None = None) -> dict[float, object]:
     """The heatmap of every altitude of the sweep, the very ones its runs used.
 
-    Looks first in the cache for the file whose key the records carry; when it is not there,
-    rebuilds it from the sweep's scenario (the key must then match, else the scenario changed
+    A sweep over a given heatmap file (``uavho sweep --heatmap FILE``) reads that file (or, if it
+    moved, the cache's copy with the same key). Otherwise looks first in the cache for the file
+    whose key the records carry; when it is not there, rebuilds it from the sweep's scenario (the key must then match, else the scenario changed
     since the sweep and the maps would not be the ones the runs saw: DataError).
     """
     from .store import load_or_build, read_heatmap, resolve_cache_dir
@@ -844,6 +845,20 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
         keys.setdefault(float(r["altitude_m"]), r.get("heatmap_key"))
     folder = resolve_cache_dir(cache_dir)
     out: dict[float, object] = {}
+    file = getattr(cfg, "heatmap_file", None)
+    if file is not None:  # a sweep over one given (built or imported) heatmap file
+        key = cfg.heatmap_key
+        try:
+            return {float(cfg.altitudes_m[0]): read_heatmap(file, expect_key=key)}
+        except DataError as exc:
+            for p in sorted(folder.glob(f"*{key[:16]}*.h5")) if folder.is_dir() else []:
+                try:
+                    return {float(cfg.altitudes_m[0]): read_heatmap(p, expect_key=key)}
+                except DataError:
+                    continue
+            raise DataError(f"the sweep ran over the heatmap file {file!r}, which cannot be used "
+                            f"now ({exc}); put it back, or give with --cache-dir a cache that "
+                            f"holds the map of key {key[:16]}") from None
     scenario = None
     for h in sorted(float(x) for x in cfg.altitudes_m):
         key = keys.get(h)
