@@ -5,6 +5,7 @@ Quick attacks run in every CI run; the long kill schedule is marked ``slow`` (ru
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import math
 import os
@@ -66,15 +67,23 @@ def test_plan_rejects_hostile_numbers(cli, tmp_path, option, value):
     assert not out.exists() and not (base / "cache").exists()
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(option=st.sampled_from(["--altitudes", "--thresholds", "--seeds", "--algorithms",
-                               "--weights", "--jobs", "--episodes", "--top-k", "--preset"]),
-       value=st.sampled_from(HOSTILE_NUMBERS + ["40,40", ",".join(["40"] * 1000), "-1", "0",
-                                                "1e9", "shortest,shortest", "default,paper"]))
+SWEEP_ATTACKS = [(option, value) for option, values in {
+    "--altitudes": ["nan", "inf", "", "abc", "40,", ",", "40,40", "0", "-1", "1e308", "1e400",
+                    "40;80", ",".join(["40"] * 1000), "300.5"],
+    "--thresholds": ["nan", "-inf", "", "abc", "-65,-65", "1e308", "51", "-201"],
+    "--seeds": ["0", "-1", "0.5", "1e12", "", "abc", "1,1", "nan", "10001"],
+    "--algorithms": ["", "astar", "shortest,shortest", ",", "qlearning,"],
+    "--weights": ["1,2,3", "nan,0.5,0.5", "0.5,0.5", "", "-0.1,1,0.1", "inf,0,0"],
+    "--jobs": ["0", "-1", "1e12", "abc", "", "257"],
+    "--episodes": ["0", "-5", "abc", "1e12", ""],
+    "--top-k": ["0", "65", "abc", "", "-3"],
+    "--preset": ["fast", "", "default,paper"],
+}.items() for value in values]
+
+
+@pytest.mark.parametrize("option,value", SWEEP_ATTACKS)
 def test_sweep_rejects_hostile_lists(cli, tmp_path, option, value):
-    if (option, value) in {("--seeds", "1e9"), ("--jobs", "1e9")}:
-        value = "1e12"
-    base = tmp_path / uuid.uuid4().hex  # hypothesis reuses tmp_path across examples
+    base = tmp_path / "attack"
     out = base / "sweep"
     code, _, err = cli("sweep", "--out", out, "--cache-dir", base / "cache", option, value)
     _one_clean_line(code, err)
@@ -301,7 +310,8 @@ def test_sweep_killed_at_twenty_moments_then_resumed(tmp_path, cache):
         while recorded() <= before and p.poll() is None and time.time() < deadline:
             time.sleep(0.005)
         time.sleep(rng.uniform(0.0, 0.4))
-        os.killpg(p.pid, signal.SIGKILL)  # the sweep and its workers, as in a power cut
+        with contextlib.suppress(ProcessLookupError):  # it may have finished the whole sweep
+            os.killpg(p.pid, signal.SIGKILL)  # the sweep and its workers, as in a power cut
         p.wait()
         counts.append(recorded())
         resume = ["--resume"] if (out / "sweep.json").exists() else []
