@@ -148,3 +148,11 @@ def test_concurrent_builders_both_end_with_a_valid_file(tmp_path):
     files = [p for p in tmp_path.iterdir() if p.suffix == ".h5"]
     assert len(files) == 1 and not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
     read_heatmap(files[0], expect_key=keys.pop())
+
+
+def test_written_files_get_the_usual_permissions(small_scenario, cache):
+    import stat
+    hm, _ = load_or_build(small_scenario, 40.0)
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(os.stat(hm.path).st_mode) == 0o666 & ~mask
