@@ -165,7 +165,10 @@ class FirstCompile:
         return """
 import os, tempfile
 os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp()
-from benchmarks.bench_rl import synthetic_mission
+import numpy as np
+from uavho.mission import build_mission
 from uavho.rl.train import DEFAULT, train
-train(synthetic_mission(grid=30), DEFAULT.replace(episodes=5), seed=0)
+rsrp = np.random.default_rng(0).normal(-65.0, 6.0, (30, 30, 8)).astype(np.float32)
+m = build_mission(rsrp, step_m=20.0, altitude_m=80.0, start_m=(30.0, 30.0), goal_m=(570.0, 550.0))
+train(m, DEFAULT.replace(episodes=5), seed=0)
 """
