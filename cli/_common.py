@@ -18,7 +18,7 @@ from uavho.errors import ConfigError
 #: wide page so that tables stay one row per line in files and logs.
 _piped_width = None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160
 out = Console(highlight=False, width=_piped_width)
-err = Console(stderr=True, highlight=False)
+err = Console(stderr=True, highlight=False, soft_wrap=True)  # no hard wraps in logs
 
 
 def parse_floats(text: str, option: str, *, allow_duplicates: bool = False) -> list[float]:
