@@ -98,3 +98,21 @@ def test_top_k_kernel_matches_a_stable_sort(k):
     want_ids, want_vals = naive.top_k(rsrp, k)
     np.testing.assert_array_equal(ids, want_ids)
     np.testing.assert_array_equal(vals, want_vals)
+
+
+def test_one_definition_of_below_the_threshold():
+    """An RSRP exactly at float32(T_th) for a T_th that float32 cannot hold: the planners, the
+    metrics, the Q-learning tables and the Gymnasium env all call it connected."""
+    from uavho.config import Weights
+    from uavho.mission import build_mission
+    from uavho.planners import plan
+    from uavho.rl.train import build_tables
+    thr = -65.3
+    rsrp = np.full((6, 6, 3), np.float32(thr), dtype=np.float32)
+    assert float(np.float32(thr)) != thr
+    m = build_mission(rsrp, step_m=20.0, altitude_m=80.0, threshold_dbm=thr,
+                      weights=Weights(0.025, 0.9, 0.075), start_m=(10, 10), goal_m=(110, 110))
+    assert m.covered().all()
+    for algo in ("shortest", "rsrp", "optimal"):
+        assert plan(m, algo).metrics.disconnectivity_pct == 0.0
+    assert not build_tables(m).r_sig.any()

@@ -122,6 +122,29 @@ def test_resume_runs_only_what_is_missing(tiny, tmp_path, cache):
     assert _without_timings(_rows(part)) == _without_timings(_rows(full.path))
 
 
+def test_ctrl_c_inside_training_does_not_record_a_half_trained_run(tiny, tmp_path, cache,
+                                                                   monkeypatch):
+    import importlib
+    rl_train = importlib.import_module("uavho.rl.train")  # the module (uavho.rl.train is also a function)
+    real = rl_train.train
+
+    def interrupted_train(mission, config, seed=0, progress=None, **kw):
+        def ctrl_c(info):  # Ctrl-C (or SIGTERM, which the CLI turns into it) after one chunk
+            raise KeyboardInterrupt
+        return real(mission, config.replace(chunk_episodes=100), seed, progress=ctrl_c, **kw)
+
+    cfg = tiny_config(tiny, altitudes_m=(40.0,), algorithms=("shortest", "qlearning"))
+    monkeypatch.setattr(rl_train, "train", interrupted_train)
+    res = run_sweep(cfg, tmp_path / "s", jobs=1)
+    assert res.interrupted and res.ran == 1  # Prop. 1's Sh. Path ran; its first Q-learning did not
+    assert {r["algorithm"] for r in _rows(res.path)} == {"shortest"}
+    monkeypatch.setattr(rl_train, "train", real)
+    again = run_sweep(cfg, tmp_path / "s", jobs=1, resume=True)
+    rows = _rows(again.path)
+    assert again.ran == 5 and len(rows) == 6
+    assert all(int(r["episodes"]) == 3000 for r in rows if r["algorithm"] == "qlearning")
+
+
 def test_a_damaged_record_stops_the_resume_and_is_kept(tiny, tmp_path, cache):
     from uavho.errors import DataError
     cfg = tiny_config(tiny, algorithms=("shortest", "optimal"))

@@ -138,6 +138,7 @@ class CargoUavEnv(gymnasium.Env):
         self._r_move = t.r_move.tolist()
         self._step_len = t.step_len.tolist()
         self._rsrp = mission.top_rsrp.reshape(-1).astype(np.float64).tolist()
+        self._connected = mission.covered().reshape(-1).tolist()
         self._p = self._k = self._c = self._t = 0
         self._length = 0.0
         self._done = True
@@ -154,7 +155,7 @@ class CargoUavEnv(gymnasium.Env):
         pk = p * self.tables.n_ranks + k
         rsrp = self._rsrp[pk]
         return {"position": (p // grid, p % grid), "cell": self._cell[pk], "rank": k,
-                "rsrp_dbm": rsrp, "connected": rsrp >= self.mission.threshold_dbm,
+                "rsrp_dbm": rsrp, "connected": self._connected[pk],
                 "handoff": handoff, "move": move, "blocked": blocked,
                 "path_length_m": self._length, "steps": self._t}
 

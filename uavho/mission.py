@@ -117,7 +117,11 @@ class Mission:
         return self.energy.altitude_m
 
     def covered(self) -> np.ndarray:
-        """ndarray(bool, (J, J, K)): rank k at (i, j) reaches the threshold."""
+        """ndarray(bool, (J, J, K)): rank k at (i, j) reaches the threshold.
+
+        The one definition of "connected" that every algorithm and metric uses: the float32 RSRP
+        compared with the threshold rounded to float32 (a missing sample, -inf, is never covered).
+        """
         return self.top_rsrp >= np.float32(self.threshold_dbm)
 
     def config(self) -> dict:
@@ -217,7 +221,7 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) 
         raise ValueError("consecutive waypoints must be 8-adjacent")
     cells = mission.top_ids[path[:, 0], path[:, 1], ranks].astype(np.int64)
     rsrp = mission.top_rsrp[path[:, 0], path[:, 1], ranks].astype(np.float64)
-    below = rsrp < mission.threshold_dbm
+    below = ~mission.covered()[path[:, 0], path[:, 1], ranks]
 
     n_axes = np.abs(steps).sum(axis=1) if len(steps) else np.zeros(0, dtype=np.int64)
     d = np.where(n_axes == 2, math.sqrt(2.0), np.where(n_axes == 1, 1.0, 0.0)) * mission.step_m

@@ -243,6 +243,8 @@ def execute(task: Task) -> dict:
         if spec.episodes is not None:
             cfg = cfg.replace(episodes=spec.episodes)
         res = train(mission, cfg, seed=spec.seed, optimum=task.optimum)
+        if res.interrupted:  # Ctrl-C / SIGTERM inside training: this run did not finish
+            raise KeyboardInterrupt
         ev = res.greedy.evaluation
         episodes, total_steps, seconds = res.episodes_done, res.total_steps, res.train_seconds
         extra = {"agent": cfg.to_dict(), "rollout_status": res.greedy.status,

@@ -201,7 +201,7 @@ def build_tables(mission: Mission, state: str = "position-cell") -> Tables:
         n_states, pos_stride, rank_stride = grid * grid, 1, 0
     else:
         raise ConfigError(f"--state {state!r} is not allowed: choose one of {', '.join(STATES)}")
-    below = mission.top_rsrp.astype(np.float64) < mission.threshold_dbm
+    below = ~mission.covered()
     return Tables(
         n_states=n_states, n_actions=n_actions, n_ranks=k, pos_stride=pos_stride,
         rank_stride=rank_stride,
