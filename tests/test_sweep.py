@@ -145,6 +145,31 @@ def test_ctrl_c_inside_training_does_not_record_a_half_trained_run(tiny, tmp_pat
     assert all(int(r["episodes"]) == 3000 for r in rows if r["algorithm"] == "qlearning")
 
 
+@pytest.mark.parametrize("kw,needle", [
+    (dict(start_m=(5000.0, 10.0)), "--start"),
+    (dict(start_m=(30.0, 30.0), goal_m=(35.0, 35.0)), "same grid point"),
+    (dict(top_k=9), "--top-k 9"),
+])
+def test_mission_mistakes_are_caught_before_anything_is_written(tiny, tmp_path, cache, kw, needle):
+    out = tmp_path / "s"
+    with pytest.raises(ConfigError, match=needle):
+        run_sweep(tiny_config(tiny, **kw), out, jobs=1)
+    assert not out.exists()
+
+
+def test_resume_refuses_runs_recorded_on_another_map(tmp_path, cache):
+    d = small_scenario_dict()
+    toml = write_scenario_toml(tmp_path / "tiny.toml", d)
+    cfg = tiny_config(str(toml), algorithms=("shortest", "optimal"))
+    out = tmp_path / "s"
+    run_sweep(cfg, out, jobs=1)
+    sorted((out / "records").glob("*.json"))[0].unlink()
+    d["radio"]["tx_power_dbm"] = 31.0  # the user edits the scenario between crash and resume
+    write_scenario_toml(toml, d)
+    with pytest.raises(ConfigError, match="not the one the recorded runs used"):
+        run_sweep(cfg, out, jobs=1, resume=True)
+
+
 def test_a_damaged_record_stops_the_resume_and_is_kept(tiny, tmp_path, cache):
     from uavho.errors import DataError
     cfg = tiny_config(tiny, algorithms=("shortest", "optimal"))

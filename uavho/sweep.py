@@ -598,26 +598,50 @@ def run_sweep(cfg: SweepConfig, out: str | os.PathLike, *, resume: bool = False,
         close()
 
 
+def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
+    """The sweep's maps by altitude (built through the cache if needed), checked against the
+    sweep's start, goal and K — before anything is written to the sweep folder."""
+    from .mission import mission_from_heatmap
+    from .store import load_or_build, read_heatmap
+
+    heatmaps = {}
+    if cfg.heatmap_file is not None:
+        hm = read_heatmap(cfg.heatmap_file, expect_key=cfg.heatmap_key)
+        if float(cfg.altitudes_m[0]) != hm.altitude_m:
+            raise ConfigError(f"the sweep's altitude {cfg.altitudes_m[0]:g} m is not the "
+                              f"altitude of {cfg.heatmap_file!r} ({hm.altitude_m:g} m)")
+        heatmaps[hm.altitude_m] = hm
+    for h in cfg.altitudes_m if cfg.heatmap_file is None else ():
+        hm, _ = load_or_build(scenario, h, cfg.los_mode, cache_dir=cache_dir,
+                              on_warning=on_warning)
+        heatmaps[float(h)] = hm
+    for hm in heatmaps.values():
+        if cfg.top_k > hm.n_cells:
+            raise ConfigError(f"--top-k {cfg.top_k} is not allowed: the map has only "
+                              f"{hm.n_cells} cells")
+        # snaps and checks --start / --goal (inside the map, distinct points)
+        mission_from_heatmap(hm, scenario, top_k_cells=1, start_m=cfg.start_m, goal_m=cfg.goal_m)
+    return heatmaps
+
+
 def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning, t_start):
     from .mission import mission_from_heatmap
     from .planners import optimal_objective
-    from .store import load_or_build, read_heatmap
 
+    heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning)
     with sdir.lock():
+        records = sdir.read_records(specs)  # a damaged record stops us here
+        for rec in records:  # resuming over another map would mix two worlds in one table
+            row = rec["row"]
+            hm = heatmaps.get(float(row["altitude_m"]))
+            if hm is not None and row["heatmap_key"] != hm.key:
+                raise ConfigError(
+                    f"the radio map at h = {row['altitude_m']:g} m is not the one the recorded runs "
+                    f"used (key {hm.key[:16]}, recorded {row['heatmap_key'][:16]}): the scenario "
+                    "changed since; use another --out")
         sdir.write_config(cfg)
-        done = {r["run_id"] for r in sdir.read_records(specs)}  # a damaged record stops us here
+        done = {r["run_id"] for r in records}
         todo = [s for s in specs if s.run_id not in done]
-        heatmaps = {}
-        if cfg.heatmap_file is not None:
-            hm = read_heatmap(cfg.heatmap_file, expect_key=cfg.heatmap_key)
-            if float(cfg.altitudes_m[0]) != hm.altitude_m:
-                raise ConfigError(f"the sweep's altitude {cfg.altitudes_m[0]:g} m is not the "
-                                  f"altitude of {cfg.heatmap_file!r} ({hm.altitude_m:g} m)")
-            heatmaps[hm.altitude_m] = hm
-        for h in cfg.altitudes_m if cfg.heatmap_file is None else ():
-            hm, _ = load_or_build(scenario, h, cfg.los_mode, cache_dir=cache_dir,
-                                  on_warning=on_warning)
-            heatmaps[float(h)] = hm
         # the optimum of each problem (altitude, threshold, weights), over the sweep's top-K
         optima: dict[tuple, float | None] = {}
         for s in todo:
