@@ -421,3 +421,12 @@ def test_train_and_rollout_on_an_imported_map_with_an_origin(cli, tmp_path, buil
     assert json.loads((tmp_path / "ro.json").read_text())["trajectory"] == run["trajectory"]
     code, _, err = cli(*args, "--h", "40")
     assert code == 1 and "drop --h" in err
+
+
+def test_a_cells_file_with_a_short_row_is_one_clear_error(tmp_path):
+    np.save(tmp_path / "m.npy", holey(2))
+    (tmp_path / "cells.csv").write_text("x_m,cell\n5\n")
+    from uavho.errors import DataError
+    with pytest.raises(DataError, match="line 2: no value in the .cell. column"):
+        interop.import_heatmap(tmp_path / "m.npy", altitude_m=120, step_m=20,
+                               cells=tmp_path / "cells.csv")

@@ -87,9 +87,10 @@ def test_segment_blocked_matches_naive():
         assert K.segment_blocked(*p0, *p1, raster, 5.0, top) == naive.blocked(p0, p1, raster, 5.0)
 
 
-def test_parallel_and_serial_builders_agree(small_scenario):
-    a = build_heatmap(small_scenario, 40.0, parallel=True)
-    b = build_heatmap(small_scenario, 40.0, parallel=False)
+@pytest.mark.parametrize("mode", ["geometric", "expected", "sampled"])
+def test_parallel_and_serial_builders_agree(small_scenario, mode):
+    a = build_heatmap(small_scenario, 40.0, mode, parallel=True)
+    b = build_heatmap(small_scenario, 40.0, mode, parallel=False)
     np.testing.assert_array_equal(a.rsrp, b.rsrp)
     np.testing.assert_array_equal(a.los, b.los)
 

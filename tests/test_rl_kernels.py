@@ -237,12 +237,17 @@ def test_learned_return_reaches_the_exact_optimum_on_small_maps(seed):
     assert res.greedy.status == "reached"
     assert m.objective >= opt - 1e-9
     assert m.optimality_gap_pct <= 1.0
-    assert res.best.metrics.objective <= m.objective + 1e-9 or res.best.metrics.objective >= opt
+    # the best reaching episode is a real trajectory of the mission: never better than the optimum
+    assert res.best is not None and res.best.metrics.reached
+    assert res.best.metrics.objective >= opt - 1e-9
 
 
 def test_paper_preset_runs_and_reports_what_it_gets():
     from uavho.rl.train import PAPER
     mission = random_mission(grid=8, seed=1)
     res = train(mission, PAPER.replace(episodes=50), seed=0)
-    assert res.episodes_done == 50 and res.greedy.status in ("reached", "loop", "step-limit")
+    assert res.episodes_done == 50 and len(res.curve.episode_return) == 50
+    # whatever the literal preset gets, the report is honest: "reached" means the drop-off
     assert res.greedy.evaluation.metrics.reached == (res.greedy.status == "reached")
+    if res.greedy.status != "reached":
+        assert tuple(res.greedy.evaluation.trajectory[-1]) != mission.goal

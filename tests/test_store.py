@@ -156,3 +156,16 @@ def test_written_files_get_the_usual_permissions(small_scenario, cache):
     mask = os.umask(0)
     os.umask(mask)
     assert stat.S_IMODE(os.stat(hm.path).st_mode) == 0o666 & ~mask
+
+
+def test_a_read_only_cache_still_serves_its_hits(small_scenario, cache):
+    hm, _ = load_or_build(small_scenario, 40.0)
+    os.chmod(cache, 0o555)
+    try:
+        again, built = load_or_build(small_scenario, 40.0)
+        assert not built and again.key == hm.key
+        if os.geteuid() != 0:  # root may write anywhere
+            with pytest.raises(CacheError, match="not writable"):
+                load_or_build(small_scenario, 80.0)
+    finally:
+        os.chmod(cache, 0o755)

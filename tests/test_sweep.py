@@ -203,10 +203,18 @@ def test_a_running_sweep_holds_the_folder(tiny, tmp_path, cache):
         with pytest.raises(ConfigError, match="another sweep"):
             with SweepDir(tmp_path / "locked").lock():
                 pass
-    # a lock left by a dead process is taken over
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True).stdout.strip()
-    sdir.lock_file.write_text(dead)
+    # a sweep killed while holding the lock does not hold it forever
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; sys.path.insert(0, %r)\n"
+         "from uavho.sweep import SweepDir\n"
+         "with SweepDir(%r).lock():\n    print('locked', flush=True); time.sleep(60)"
+         % (str(ROOT), str(tmp_path / "locked"))], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "locked"
+    with pytest.raises(ConfigError, match=f"pid {holder.pid}"):
+        with sdir.lock():
+            pass
+    holder.send_signal(signal.SIGKILL)
+    holder.wait()
     with sdir.lock():
         pass
 

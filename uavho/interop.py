@@ -411,7 +411,10 @@ def _cell_metadata(cells: str | Path | None, labels: list[str]) -> tuple[dict, s
             for n, row in enumerate(reader, start=2):
                 if not row or all(not v.strip() for v in row):
                     continue
-                label = row[header.index("cell")].strip()
+                pos_cell = header.index("cell")
+                if pos_cell >= len(row):
+                    raise DataError(f"{where} line {n}: no value in the 'cell' column")
+                label = row[pos_cell].strip()
                 if label not in index:
                     raise DataError(f"{where} line {n}: cell {label!r} is not in the map (cells: "
                                     f"{', '.join(labels[:8])}{' ...' if m > 8 else ''})")

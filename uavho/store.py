@@ -171,7 +171,7 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
 
     altitude_m = check_altitude(altitude_m)
     check_los_mode(los_mode)
-    folder = ensure_writable(resolve_cache_dir(cache_dir))
+    folder = resolve_cache_dir(cache_dir)  # a read-only shared cache serves its hits
     config_json = json.dumps(tensor_config(scenario, altitude_m, los_mode), sort_keys=True,
                              separators=(",", ":"))
     key = heatmap_key(config_json)
@@ -182,6 +182,7 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
         except DataError as exc:
             if on_warning:
                 on_warning(f"{exc}; rebuilding it")
+    ensure_writable(folder)
     hm = build_heatmap(scenario, altitude_m, los_mode, progress=progress, raster=raster)
     try:
         write_heatmap(hm, path)

@@ -7,7 +7,7 @@ A sweep directory holds:
 - ``records/<run_id>.json``: one file per finished run, written atomically the moment it finishes;
 - ``runs.csv``, ``summary.csv``, ``summary.md``, ``runs.h5``: derived from the records, rebuilt at the
   end of every (also interrupted) sweep;
-- ``.lock``: held by the sweep that is running (a lock left by a dead process is taken over).
+- ``.lock``: flock-ed by the sweep that is running (the kernel releases it if that process dies).
 
 Results never depend on the executor or the number of workers: every run is a pure function of its
 :class:`RunSpec` (seeds included) and the heatmap file.
@@ -334,40 +334,24 @@ class SweepDir:
     # -- lock
     @contextlib.contextmanager
     def lock(self):
+        """Hold the folder for this sweep: an exclusive ``flock`` on ``.lock`` (the kernel drops
+        it when the process dies, so a crashed sweep never blocks the next one); the file holds
+        the owner's pid for the message a second sweep gets."""
+        import fcntl
         self.path.mkdir(parents=True, exist_ok=True)
-        for _ in range(2):
-            try:
-                fd = os.open(self.lock_file, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-                break
-            except FileExistsError:
-                try:
-                    pid = int(self.lock_file.read_text().strip() or 0)
-                except (OSError, ValueError):
-                    pid = 0
-                if pid and _alive(pid):
-                    raise ConfigError(f"another sweep (pid {pid}) is writing to {self.path}; wait "
-                                      "for it or use another --out") from None
-                with contextlib.suppress(FileNotFoundError):
-                    self.lock_file.unlink()  # left by a dead process
-        else:  # pragma: no cover - lost a race twice
-            raise ConfigError(f"cannot lock {self.path}; another sweep is starting there")
+        fd = os.open(self.lock_file, os.O_CREAT | os.O_RDWR, 0o644)
         try:
-            os.write(fd, str(os.getpid()).encode())
-            os.close(fd)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                raise ConfigError(f"another sweep (pid {owner}) is writing to {self.path}; wait "
+                                  "for it or use another --out") from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, str(os.getpid()).encode(), 0)
             yield
         finally:
-            with contextlib.suppress(FileNotFoundError):
-                self.lock_file.unlink()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+            os.close(fd)  # releases the lock
 
 
 def _write_text(path: Path, text: str) -> None:
