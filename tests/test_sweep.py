@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import math
 import os
 import signal
 import subprocess
@@ -298,3 +299,24 @@ def test_cli_small_sweep_prints_the_summary(cli, tmp_path, tiny, cache):
     for label in ("Sh. Path", "RSRP", "Prop. 1", "Prop. 2", "Optimal", "h = 40 m"):
         assert label in stdout
     assert (out / "runs.csv").exists() and "tables in" in err
+
+
+def test_summary_averages_path_metrics_over_the_runs_that_reached_only():
+    from uavho.sweep import summarize
+    base = dict(algorithm="qlearning", label="Prop. 1", altitude_m=40.0, threshold_dbm=-65.0,
+                w_en=0.025, w_sig=0.9, w_ho=0.075, top_k=3)
+    rows = [dict(base, reached=True, objective=3.0, battery_pct=1.7, handoffs=4,
+                 disconnectivity_pct=0.0, outage_waypoints_pct=0.0, path_length_m=3500.0,
+                 energy_kj=42.0, optimality_gap_pct=0.0),
+            dict(base, reached=True, objective=5.0, battery_pct=1.9, handoffs=6,
+                 disconnectivity_pct=1.0, outage_waypoints_pct=1.0, path_length_m=3700.0,
+                 energy_kj=45.0, optimality_gap_pct=10.0),
+            dict(base, reached=False, objective=0.1, battery_pct=0.1, handoffs=0,
+                 disconnectivity_pct=0.0, outage_waypoints_pct=0.0, path_length_m=60.0,
+                 energy_kj=3.0, optimality_gap_pct=None)]
+    (s,) = summarize(rows)
+    assert s["runs"] == 3 and s["reached_runs"] == 2
+    assert s["reached_mean"] == pytest.approx(2 / 3)
+    assert s["objective_mean"] == pytest.approx(4.0) and s["battery_pct_mean"] == pytest.approx(1.8)
+    (none,) = summarize([rows[2]])
+    assert none["reached_mean"] == 0.0 and math.isnan(none["objective_mean"])

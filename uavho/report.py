@@ -36,7 +36,8 @@ import numpy as np
 from .config import DEFAULT_THRESHOLD_DBM, Weights
 from .errors import ConfigError, DataError
 from .sweep import (ALGORITHMS, CONFIG_COLUMNS, METRIC_COLUMNS, SWEEP_FORMAT, SweepConfig,
-                    mean_ci95, summarize, summary_markdown, weights_label)
+                    mean_ci95, reached_only, summarize, summary_markdown,
+                    weights_label)
 
 FORMATS = ("png", "pdf", "svg")
 FIGURES = ("coverage", "learning", "comparison", "trajectories", "rsrp_cdf", "optimality_gap",
@@ -479,7 +480,7 @@ def _bars(ax, g: _Groups, series: list[str], metric: str, colors: dict, *,
     for k, s in enumerate(series):
         means, cis = [], []
         for h in g.altitudes:
-            rows = g.rows.get((s, h), [])
+            rows = reached_only(g.rows.get((s, h), []))  # a run that went nowhere has no bar
             m, ci = mean_ci95([None if r[metric] is None else float(r[metric]) for r in rows])
             means.append(m)
             cis.append(ci)
@@ -777,7 +778,7 @@ def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
         for ax, h in zip(axes.flat, g.altitudes):
             pts, names = [], []
             for s in g.series:
-                rows = g.rows.get((s, h), [])
+                rows = reached_only(g.rows.get((s, h), []))  # only runs that delivered
                 if not rows:
                     continue
                 mx, cx = mean_ci95([float(r["handoffs"]) for r in rows])

@@ -388,8 +388,15 @@ SUMMARY_METRICS = ["reached", "handoffs", "disconnectivity_pct", "outage_waypoin
                    "path_length_m", "energy_kj", "battery_pct", "objective", "optimality_gap_pct"]
 
 
+def reached_only(rows: list[dict]) -> list[dict]:
+    """The runs whose trajectory ended at the drop-off: the only ones whose path metrics mean
+    anything (a loop cut short has a small J and battery use because it went nowhere)."""
+    return [r for r in rows if r["reached"] in (True, "True")]
+
+
 def summarize(rows: list[dict]) -> list[dict]:
-    """Mean and 95 % interval over seeds of every metric, per configuration."""
+    """Per configuration: the share of runs that reached the drop-off, and the mean and 95 %
+    interval over those runs of every other metric (NaN when none reached)."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault(tuple(r[k] for k in SUMMARY_KEYS), []).append(r)
@@ -397,8 +404,11 @@ def summarize(rows: list[dict]) -> list[dict]:
     for key, rs in groups.items():
         s = dict(zip(SUMMARY_KEYS, key))
         s["runs"] = len(rs)
+        ok = reached_only(rs)
+        s["reached_runs"] = len(ok)
         for m in SUMMARY_METRICS:
-            vals = [float(r[m]) if r[m] is not None else None for r in rs]
+            vals = [float(r[m]) if r[m] is not None else None for r in (rs if m == "reached"
+                                                                       else ok)]
             s[f"{m}_mean"], s[f"{m}_ci95"] = mean_ci95(vals)
         out.append(s)
     return out
@@ -451,8 +461,9 @@ def summary_markdown(summary: list[dict]) -> str:
         cells += [format_mean_ci(s, key, nd) for _, key, nd in mets]
         lines.append("| " + " | ".join(cells) + " |")
     note = ("\nMean over seeds ± half-width of the 95 % Student-t interval. `reached`: share of "
-            "runs whose trajectory ends at the drop-off; `gap %`: (J − J_opt) / J_opt on the same "
-            "weights, K and threshold (blank when not reached).\n")
+            "runs whose trajectory ends at the drop-off; every other column is over those runs "
+            "only (– when none reached); `gap %`: (J − J_opt) / J_opt on the same weights, K and "
+            "threshold.\n")
     return "\n".join(lines) + "\n" + note
 
 
@@ -463,7 +474,8 @@ def write_tables(sdir: SweepDir, specs: list[RunSpec]) -> tuple[list[dict], list
     rows = [r["row"] for r in records]
     summary = summarize(rows)
     _write_text(sdir.path / "runs.csv", _csv_text(rows, RUN_COLUMNS))
-    scols = SUMMARY_KEYS + ["runs"] + [f"{m}_{s}" for m in SUMMARY_METRICS for s in ("mean", "ci95")]
+    scols = SUMMARY_KEYS + ["runs", "reached_runs"] + [f"{m}_{s}" for m in SUMMARY_METRICS
+                                                       for s in ("mean", "ci95")]
     _write_text(sdir.path / "summary.csv", _csv_text(summary, scols))
     _write_text(sdir.path / "summary.md", summary_markdown(summary))
     with atomic_path(sdir.path / "runs.h5") as tmp:
