@@ -37,9 +37,9 @@ def build_heatmap(
 
     table = Table(title=f"{sc.name}: {sc.grid_size}x{sc.grid_size} grid, {sc.n_cells} cells, "
                         f"LoS {los}",
-                  caption=f"covered: share of grid points whose best RSRP >= T_th; best: best-"
-                          f"server RSRP (dBm); files in {folder}")
-    table.add_column("h [m]", justify="right")
+                  caption="cov@T: share of grid points whose best RSRP >= T dBm; best: "
+                          "best-server RSRP (dBm)")
+    table.add_column("h (m)", justify="right")
     table.add_column("cells", justify="right")
     for t in thresholds:
         table.add_column(f"cov@{t:g}", justify="right")
@@ -47,7 +47,7 @@ def build_heatmap(
         table.add_column(f"best {name}", justify="right")
     table.add_column("status")
     table.add_column("s", justify="right")
-    table.add_column("file", overflow="fold")
+    files = []
 
     raster = city_raster(sc.area_m, sc.city) if los == "geometric" else None
     for alt in altitudes:
@@ -62,6 +62,9 @@ def build_heatmap(
         row = [f"{alt:g}", str(hm.n_cells)]
         row += [f"{100 * hm.coverage(t):.1f}%" for t in thresholds]
         row += [f"{v:.1f}" for v in (best.min(), float(np.median(best)), best.max())]
-        row += ["built" if built else "cached", f"{dt:.2f}", Path(hm.path).name]
+        row += ["built" if built else "cached", f"{dt:.2f}"]
         table.add_row(*row)
+        files.append(f"h = {alt:g} m: {hm.path}")
     out.print(table)
+    for line in files:
+        out.print(line, soft_wrap=True)

@@ -15,7 +15,7 @@ from rich.table import Table
 from cli._common import err, out, parse_floats, parse_point, progress_bar
 from uavho.config import Weights
 from uavho.errors import ConfigError
-from uavho.sweep import ALGORITHMS, SweepConfig, format_mean_ci, run_sweep
+from uavho.sweep import ALGORITHMS, SweepConfig, format_mean_ci, run_sweep, weights_label
 
 
 def _parse_seeds(text: str) -> tuple[int, ...]:
@@ -143,26 +143,31 @@ def sweep(
 
 
 def _print_summary(summary: list[dict]) -> None:
+    """One table per (threshold, weight set), a section per altitude (fits 80 columns)."""
     if not summary:
         return
-    table = Table(title="Sweep summary (mean ± 95 % interval over seeds)")
-    for name in ("algorithm", "T_th", "weights", "runs", "reached", "handoffs", "disconn. %",
-                 "battery %", "J", "gap %"):
-        table.add_column(name, justify="left" if name in ("algorithm", "weights") else "right")
-
-    order = sorted(summary, key=lambda s: (s["altitude_m"], s["threshold_dbm"], s["w_en"],
-                                           s["w_sig"], s["w_ho"],
-                                           ALGORITHMS.index(s["algorithm"])))
-    last = None
-    for s in order:
-        if s["altitude_m"] != last:
-            if last is not None:
-                table.add_section()
-            table.add_row(f"h = {s['altitude_m']:g} m", *[""] * 9, style="bold")
-            last = s["altitude_m"]
-        table.add_row(s["label"], f"{s['threshold_dbm']:g}",
-                      f"{s['w_en']:g},{s['w_sig']:g},{s['w_ho']:g}", str(s["runs"]),
-                      format_mean_ci(s, "reached", 2), format_mean_ci(s, "handoffs", 1),
-                      format_mean_ci(s, "disconnectivity_pct", 1), format_mean_ci(s, "battery_pct", 2),
-                      format_mean_ci(s, "objective", 3), format_mean_ci(s, "optimality_gap_pct", 2))
-    out.print(table)
+    groups: dict[tuple, list[dict]] = {}
+    for s in summary:
+        groups.setdefault((s["threshold_dbm"], s["w_en"], s["w_sig"], s["w_ho"]), []).append(s)
+    for (thr, *w), rows in sorted(groups.items(), key=lambda kv: (-kv[0][0], kv[0][1:])):
+        weights = Weights(*w)
+        table = Table(title=f"T_th = {thr:g} dBm, weights {weights.text} "
+                            f"({weights_label(weights)}): mean ± 95 % interval over seeds",
+                      caption="path metrics over the runs that reached the drop-off")
+        for name in ("algorithm", "runs", "reached", "handoffs", "disc. %", "battery %", "J",
+                     "gap %"):
+            table.add_column(name, justify="left" if name == "algorithm" else "right")
+        last = None
+        for s in sorted(rows, key=lambda s: (s["altitude_m"], ALGORITHMS.index(s["algorithm"]),
+                                             s["label"])):
+            if s["altitude_m"] != last:
+                if last is not None:
+                    table.add_section()
+                table.add_row(f"h = {s['altitude_m']:g} m", *[""] * 7, style="bold")
+                last = s["altitude_m"]
+            table.add_row(s["label"], str(s["runs"]), format_mean_ci(s, "reached", 2),
+                          format_mean_ci(s, "handoffs", 1),
+                          format_mean_ci(s, "disconnectivity_pct", 1),
+                          format_mean_ci(s, "battery_pct", 2), format_mean_ci(s, "objective", 3),
+                          format_mean_ci(s, "optimality_gap_pct", 1))
+        out.print(table)

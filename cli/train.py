@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 from rich.table import Table
 
 from cli._common import check_writable_file, err, out, parse_point, progress_bar
@@ -169,8 +170,9 @@ def rollout(
                         "trained on (the scenario or heatmap file changed); retrain it")
     optimum = _optimum(mission)
     r = greedy(mission, q, agent, optimum)
-    _render(mission, r, None, optimum, title=f"rollout of {qfile} (h = {cfg['altitude_m']:g} m, "
-                                             f"weights {w.text}, seed {cfg.get('seed')})")
+    _render(mission, r, None, optimum, show_best=False,
+            title=f"rollout of {qfile} (h = {cfg['altitude_m']:g} m, weights {w.text}, seed "
+                  f"{cfg.get('seed')})")
     if out_file is not None:
         write_json(out_file, {"algorithm": "qlearning", "config": cfg, **r.evaluation.to_dict(),
                               "rollout_status": r.status, "optimum": optimum})
@@ -211,24 +213,36 @@ def _ns(result) -> float:
     return 1e9 * result.train_seconds / result.total_steps if result.total_steps else math.nan
 
 
-def _render(mission, greedy, best, optimum, title: str) -> None:
+def _render(mission, greedy, best, optimum, title: str, show_best: bool = True) -> None:
+    """The SPEC §7 metrics, one row per metric and one column per policy (fits 80 columns)."""
     table = Table(title=title, caption=None if optimum is None else
                   f"exact optimum J_opt = {optimum:.4f}")
-    cols = ["policy", "status", "waypoints", "handoffs", "discon. %", "outage wp %", "length km",
-            "energy kJ", "battery %", "feasible", "objective", "gap %"]
-    for c in cols:
-        table.add_column(c, justify="left" if c in ("policy", "status") else "right")
-    rows = [("greedy rollout", greedy.status, greedy.evaluation.metrics)]
-    if best is not None:
-        rows.append(("best episode", "reached", best.metrics))
-    for name, status, m in rows:
-        gap = "-" if m.optimality_gap_pct is None else f"{m.optimality_gap_pct:.2f}"
-        table.add_row(name, status, str(m.waypoints), str(m.handoffs),
-                      f"{m.disconnectivity_pct:.2f}", f"{m.outage_waypoints_pct:.2f}",
-                      f"{m.path_length_m / 1e3:.2f}", f"{m.energy_kj:.1f}", f"{m.battery_pct:.2f}",
-                      "yes" if m.feasible else "NO", f"{m.objective:.4f}", gap)
-    if best is None:
-        table.add_row("best episode", "none reached", *["-"] * 10)
+    table.add_column("metric")
+    policies = [("greedy rollout", greedy.status, greedy.evaluation.metrics)]
+    if show_best:
+        policies.append(("best episode", "reached" if best is not None else "none reached",
+                         None if best is None else best.metrics))
+    for name, _, _ in policies:
+        table.add_column(name, justify="right")
+
+    def each(fn):
+        return ["-" if m is None else fn(m) for _, _, m in policies]
+
+    def row(label, *cells):  # labels hold brackets: not Rich markup
+        table.add_row(escape(label), *cells)
+
+    row("status", *[status for _, status, _ in policies])
+    row("waypoints", *each(lambda m: str(m.waypoints)))
+    row("handoffs", *each(lambda m: str(m.handoffs)))
+    row("disconnectivity [% of distance]", *each(lambda m: f"{m.disconnectivity_pct:.2f}"))
+    row("outage [% of waypoints]", *each(lambda m: f"{m.outage_waypoints_pct:.2f}"))
+    row("path length [m]", *each(lambda m: f"{m.path_length_m:.0f}"))
+    row("energy [kJ]", *each(lambda m: f"{m.energy_kj:.1f}"))
+    row("battery [%]", *each(lambda m: f"{m.battery_pct:.2f}"))
+    row("feasible (energy budget)", *each(lambda m: "yes" if m.feasible else "NO"))
+    row("objective J", *each(lambda m: f"{m.objective:.4f}"))
+    row("optimality gap [%]", *each(
+        lambda m: "-" if m.optimality_gap_pct is None else f"{m.optimality_gap_pct:.2f}"))
     out.print(table)
 
 
