@@ -71,6 +71,11 @@ def main(argv: list[str] | None = None) -> int:
     except (typer.Abort, KeyboardInterrupt):
         sys.stderr.write("uavho: interrupted\n")
         return 130
+    except SystemError as exc:  # Ctrl-C that landed inside a jitted call
+        if isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+            sys.stderr.write("uavho: interrupted\n")
+            return 130
+        raise
     except typer.Exit as exc:
         return exc.exit_code
     return rv if isinstance(rv, int) else 0

@@ -23,7 +23,7 @@ def report(
     cache_dir: Path = typer.Option(None, "--cache-dir", help="Heatmap cache folder (maps missing "
                                    "there are rebuilt from the sweep's scenario)."),
 ) -> None:
-    """Redraw the paper's Figs. 1-5 (and more) from a sweep's records and write DIR/report.md."""
+    """Draw the paper's Figs. 1 to 5 (and more) from a sweep's records; write DIR/report.md."""
     fmt = fmt.lower()
     from uavho.report import FORMATS, write_report
     if fmt not in FORMATS:

@@ -78,6 +78,9 @@ def train(
         check_writable_file(out_file, "--out")
     if save_q is not None:
         check_writable_file(save_q, "--save-q")
+        if out_file is not None and Path(save_q).resolve() == Path(out_file).resolve():
+            raise ConfigError(f"--out and --save-q name the same file {str(out_file)!r}; give "
+                              "two files (run JSON and Q-table)")
     sc = load_scenario(scenario)
 
     hm = None

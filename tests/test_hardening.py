@@ -342,3 +342,18 @@ def test_a_large_world_builds_and_trains_within_its_memory_bound():
     got = json.loads(r.stdout)
     assert got["grid"] == 600 and got["cells"] == 128 and got["steps"] > 0
     assert got["peak_increment"] <= 3.5 * got["tensor_bytes"], got
+
+
+def test_file_mistakes_say_what_to_do(cli, tmp_path):
+    np.save(tmp_path / "measured.npy", np.zeros((4, 4, 2), np.float32))
+    for args, needle in [
+        (["plan", "--algorithm", "optimal", "--heatmap", tmp_path / "nofile.h5"], "does not exist"),
+        (["plan", "--algorithm", "optimal", "--heatmap", tmp_path / "measured.npy"],
+         "uavho import-heatmap"),
+        (["train", "--weights", "0.025,0.9,0.075", "--out", tmp_path / "x.h5", "--save-q",
+          tmp_path / "x.h5"], "same file"),
+    ]:
+        code, _, err = cli(*args)
+        _one_clean_line(code, err)
+        assert needle in err
+    assert not (tmp_path / "x.h5").exists()

@@ -278,7 +278,7 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
     if "name" not in top or not isinstance(top["name"], str) or not top["name"]:
         raise ConfigError("[scenario] needs a non-empty string key 'name'")
     area = float(_number("scenario", "area_m", top.get("area_m", 3000.0), 0.0, 1e6, lo_open=True))
-    step = float(_number("scenario", "step_m", top.get("step_m", 20.0), 0.0, area, lo_open=True))
+    step = float(_number("scenario", "step_m", top.get("step_m", 20.0), 0.5, area))
     ratio = area / step
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
         raise ConfigError(f"scenario.area_m / scenario.step_m = {ratio:g} must be a whole number")

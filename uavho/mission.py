@@ -235,7 +235,9 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) 
     en = mission.energy
     gap = None
     if optimum is not None and reached:
-        if optimum > 0:
+        if math.isclose(objective, optimum, rel_tol=1e-12, abs_tol=1e-12):
+            gap = 0.0  # the same J summed in another order: not a negative gap
+        elif optimum > 0:
             gap = 100.0 * (objective - optimum) / optimum
         else:
             gap = 0.0 if objective <= optimum else math.inf

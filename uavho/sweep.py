@@ -16,6 +16,7 @@ Results never depend on the executor or the number of workers: every run is a pu
 from __future__ import annotations
 
 import concurrent.futures as cf
+from concurrent.futures.process import BrokenProcessPool
 import contextlib
 import csv
 import hashlib
@@ -526,8 +527,14 @@ def make_executor(jobs: int, scheduler: str | None):
         return client.get_executor(), client.close
     import multiprocessing
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds Numba threads
-    ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+    ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
     return ex, lambda: ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _worker_init() -> None:
+    """Workers leave Ctrl-C to the sweep process, which stops them and keeps what finished."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _results(tasks: list[Task], executor):
@@ -664,8 +671,8 @@ def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_war
                 if progress:
                     s = task.spec
                     progress(n_done + ran, len(specs), f"{s.label} h={s.altitude_m:g}")
-        except KeyboardInterrupt:
-            interrupted = True
+        except (KeyboardInterrupt, BrokenProcessPool):
+            interrupted = True  # Ctrl-C, SIGTERM, or a worker killed: keep what finished
         finally:
             close()
         rows, summary = write_tables(sdir, specs)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import PAPER_ALTITUDES_M, Scenario, load_scenario
+from ..errors import UavhoError
 from ..mission import snap_to_grid
 from .builder import build_heatmap
 from .city import city_raster
@@ -74,19 +75,31 @@ def scan(scenario: Scenario, tilts, powers, threshold_dbm: float = -65.0,
 def _range(text: str) -> list[float]:
     if ":" in text:
         lo, hi, step = (float(v) for v in text.split(":"))
+        if not step > 0:
+            raise ValueError(text)
         return list(np.round(np.arange(lo, hi + step / 2, step), 6))
     return [float(v) for v in text.split(",")]
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description="Scan P_T and tilt against SPEC §3's criteria.")
-    ap.add_argument("--scenario", default="leuven")
-    ap.add_argument("--tilts", default="8", help="comma-separated tilts in degrees")
+    ap = argparse.ArgumentParser(prog="python -m uavho.radio.calibrate",
+                                 description="Scan P_T and tilt against SPEC §3's criteria.")
+    ap.add_argument("--scenario", default="leuven", help="preset name or .toml file")
+    ap.add_argument("--tilts", default="8", help="comma-separated tilts in degrees, in [-90, 90]")
     ap.add_argument("--powers", default="24:30:0.5", help="lo:hi:step or a list, dBm")
-    ap.add_argument("--threshold", type=float, default=-65.0)
+    ap.add_argument("--threshold", type=float, default=-65.0, help="T_th in dBm")
     args = ap.parse_args()
-    sc = load_scenario(args.scenario)
-    rows = scan(sc, _range(args.tilts), _range(args.powers), args.threshold)
+    try:
+        tilts, powers = _range(args.tilts), _range(args.powers)
+    except ValueError:
+        ap.error("--tilts and --powers take a comma-separated list or lo:hi:step of numbers")
+    if not tilts or not powers or any(not -90 <= t <= 90 for t in tilts):
+        ap.error("give at least one tilt in [-90, 90] degrees and one power (lo <= hi)")
+    try:
+        sc = load_scenario(args.scenario)
+    except UavhoError as exc:
+        ap.error(str(exc))
+    rows = scan(sc, tilts, powers, args.threshold)
     alts = list(rows[0].coverage)
     print("tilt  P_T   " + "  ".join(f"{h:>5g}m" for h in alts) + "   holes on Sh. Path   ok")
     for r in rows:

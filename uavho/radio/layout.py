@@ -102,11 +102,14 @@ def leuven_toml(tx_power_dbm: float, tilt_deg: float, seed: int = 2023) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m uavho.radio.layout",
+                                 description=__doc__.splitlines()[0])
     ap.add_argument("--tx-power", type=float, default=27.0, help="P_T per cell, dBm")
     ap.add_argument("--tilt", type=float, default=8.0, help="electrical downtilt, degrees")
     ap.add_argument("--seed", type=int, default=2023)
     args = ap.parse_args()
+    if not (-90 <= args.tilt <= 90 and -50 <= args.tx_power <= 80 and args.seed >= 0):
+        ap.error("--tilt must be in [-90, 90] degrees, --tx-power in [-50, 80] dBm, --seed >= 0")
     print(leuven_toml(args.tx_power, args.tilt, args.seed), end="")
 
 
