@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -113,7 +112,7 @@ def plan(
                   "metrics": {**ev.metrics.to_dict(), "optimal_objective": j_opt},
                   **{k: v for k, v in ev.to_dict().items() if k != "metrics"},
                   "ranks": ev.ranks.tolist(), "extra": ev.extra}
-        _write_json(out_path, record)
+        store.write_json(out_path, record)
         err.print(f"wrote {out_path}")
 
 
@@ -150,9 +149,3 @@ def _table(algorithm: str, config: dict, ev, j_opt: float | None) -> Table:
     for name, value in rows:
         table.add_row(escape(name), _fmt(value))
     return table
-
-
-def _write_json(path: Path, record: dict) -> None:
-    """Write ``record`` to ``path`` atomically (temporary file in the same folder, os.replace)."""
-    with store.atomic_path(Path(path)) as tmp:
-        tmp.write_text(json.dumps(record, indent=1, allow_nan=True) + "\n", encoding="utf-8")

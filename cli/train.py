@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path
@@ -14,6 +13,7 @@ from rich.table import Table
 from cli._common import check_writable_file, err, out, parse_point, progress_bar
 from uavho.config import Weights, check_altitude, check_threshold, load_scenario
 from uavho.errors import ConfigError, DataError
+from uavho.store import write_json
 
 _STATE_HELP = "Agent state: position-cell (i, j, serving rank; Markov) or position (the paper's " \
               "J x J x 8M' table)."
@@ -249,21 +249,3 @@ def _render(mission, greedy, best, optimum, title: str, show_best: bool = True) 
     out.print(table)
 
 
-def write_json(path: Path, doc: dict) -> None:
-    """Write ``doc`` as JSON atomically (temporary file in the same folder, then os.replace)."""
-    from uavho.store import atomic_path
-
-    with atomic_path(Path(path)) as tmp:
-        tmp.write_text(json.dumps(_finite(doc), indent=1, allow_nan=False) + "\n",
-                       encoding="utf-8")
-
-
-def _finite(v):
-    """JSON has no inf/NaN: such numbers become null."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_finite(x) for x in v]
-    return v

@@ -169,3 +169,14 @@ def test_a_read_only_cache_still_serves_its_hits(small_scenario, cache):
                 load_or_build(small_scenario, 80.0)
     finally:
         os.chmod(cache, 0o755)
+
+
+def test_run_files_are_strict_json(tmp_path):
+    import json
+    from uavho.store import write_json
+    p = write_json(tmp_path / "run.json", {"rsrp_dbm": [-60.0, float("-inf")], "gap": float("inf"),
+                                           "nested": [{"x": float("nan")}], "n": 3})
+    text = p.read_text()
+    assert "Infinity" not in text and "NaN" not in text
+    assert json.loads(text) == {"rsrp_dbm": [-60.0, None], "gap": None, "nested": [{"x": None}],
+                                "n": 3}

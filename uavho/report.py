@@ -693,7 +693,8 @@ def cdf_figure(sweep: Sweep, altitude_m: float = 80.0, threshold_dbm: float | No
         ax = fig.subplots()
         for s in g.series:
             rows = g.rows.get((s, h), [])
-            samples = [v for r in rows for v in recs[r["run_id"]]["rsrp_dbm"]]
+            samples = [-np.inf if v is None else v  # null: no signal from the serving cell
+                       for r in rows for v in recs[r["run_id"]]["rsrp_dbm"]]
             if not samples:
                 continue
             x, y = ecdf(samples)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -87,6 +88,29 @@ def atomic_path(path: Path):
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def json_safe(v):
+    """``v`` with every non-finite float (a missing sample's -inf RSRP, an infinite gap) as None:
+    strict JSON has neither NaN nor infinities."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [json_safe(x) for x in v]
+    return v
+
+
+def write_json(path: str | os.PathLike, doc, indent: int | None = 1) -> Path:
+    """Write ``doc`` as strict JSON (non-finite numbers as null), atomically and durably."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(json.dumps(json_safe(doc), indent=indent, allow_nan=False) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+    return path
 
 
 def write_heatmap(hm, path: Path) -> Path:

@@ -312,7 +312,8 @@ class SweepDir:
         return self.records / f"{run_id}.json"
 
     def write_record(self, record: dict) -> None:
-        _write_text(self.record_path(record["run_id"]), json.dumps(record) + "\n")
+        from .store import write_json
+        write_json(self.record_path(record["run_id"]), record, indent=None)
 
     def read_records(self, specs: list[RunSpec]) -> list[dict]:
         """The records of ``specs`` that exist, in the order of ``specs``; a damaged record is
