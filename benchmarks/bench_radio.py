@@ -61,8 +61,25 @@ class CacheHit:
         load_or_build(self.scenario, 40.0, cache_dir=self.folder)
 
 
+_MEMORY_SCRIPT = """
+from uavho.config import load_scenario, scenario_from_dict
+from uavho.radio import build_heatmap
+tiny = {"scenario": {"name": "t", "area_m": 200.0, "step_m": 20.0, "warehouse_m": [10.0, 10.0],
+                     "dropoff_m": [190.0, 190.0]},
+        "sites": [{"x_m": 100.0, "y_m": 100.0, "azimuths_deg": [0.0]}]}
+build_heatmap(scenario_from_dict(tiny), 40.0)  # JIT warm, baseline taken after it
+sc = load_scenario("leuven")
+from uavho.resources import peak_rss_bytes
+base = peak_rss_bytes()
+hm = build_heatmap(sc, 40.0)
+print((peak_rss_bytes() - base) / hm.rsrp.nbytes)
+"""
+
+
 class BuildMemory:
-    """Peak memory of one build (the tensor itself is 150*150*64*4 B = 5.8 MB)."""
+    """Peak memory of one build (the tensor itself is 150*150*64*4 B = 5.5 MiB)."""
+
+    timeout = 300
 
     def setup(self):
         self.scenario = load_scenario("leuven")
@@ -70,6 +87,16 @@ class BuildMemory:
 
     def peakmem_build(self):
         build_heatmap(self.scenario, 40.0)
+
+    def track_peak_over_tensor(self):
+        """Growth of a fresh process's peak RSS during one build, in tensor sizes (target <= 3)."""
+        import subprocess
+        import sys
+        out = subprocess.run([sys.executable, "-c", _MEMORY_SCRIPT], capture_output=True,
+                             text=True, check=True).stdout
+        return float(out.strip().splitlines()[-1])
+
+    track_peak_over_tensor.unit = "x tensor"
 
 
 class Import:

@@ -4,7 +4,6 @@ builds one altitude and trains on it and prints the peak memory and times as JSO
 from __future__ import annotations
 
 import json
-import resource
 import sys
 import time
 
@@ -29,21 +28,22 @@ def main() -> None:
     from uavho.config import Weights, scenario_from_dict
     from uavho.mission import mission_from_heatmap
     from uavho.radio import build_heatmap
+    from uavho.resources import peak_rss_bytes
     from uavho.rl.train import preset, train
 
     sc = scenario_from_dict(large_scenario_dict())
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    base = peak_rss_bytes()
     t0 = time.perf_counter()
     hm = build_heatmap(sc, 80.0)
     t_build = time.perf_counter() - t0
-    after_build = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    after_build = peak_rss_bytes()
     m = mission_from_heatmap(hm, sc, top_k_cells=3, weights=Weights(0.025, 0.9, 0.075))
     del hm
     t0 = time.perf_counter()
     res = train(m, preset("default").replace(episodes=int(sys.argv[1]) if len(sys.argv) > 1
                                              else 3000), seed=0)
     t_train = time.perf_counter() - t0
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak = peak_rss_bytes()
     print(json.dumps({"grid": sc.grid_size, "cells": sc.n_cells, "tensor_bytes": 600 * 600 * 128 * 4,
                       "build_s": t_build, "train_s": t_train, "steps": res.total_steps,
                       "build_peak_increment": after_build - base, "peak_increment": peak - base,

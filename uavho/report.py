@@ -839,7 +839,7 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
     whose key the records carry; when it is not there, rebuilds it from the sweep's scenario (the key must then match, else the scenario changed
     since the sweep and the maps would not be the ones the runs saw: DataError).
     """
-    from .store import load_or_build, read_heatmap, resolve_cache_dir
+    from .store import find_heatmap, load_or_build, read_heatmap, resolve_cache_dir
 
     cfg = sweep.config
     keys: dict[float, str] = {}
@@ -853,26 +853,16 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
         try:
             return {float(cfg.altitudes_m[0]): read_heatmap(file, expect_key=key)}
         except DataError as exc:
-            for p in sorted(folder.glob(f"*{key[:16]}*.h5")) if folder.is_dir() else []:
-                try:
-                    return {float(cfg.altitudes_m[0]): read_heatmap(p, expect_key=key)}
-                except DataError:
-                    continue
+            copy = find_heatmap(folder, key)
+            if copy is not None:
+                return {float(cfg.altitudes_m[0]): copy}
             raise DataError(f"the sweep ran over the heatmap file {file!r}, which cannot be used "
                             f"now ({exc}); put it back, or give with --cache-dir a cache that "
                             f"holds the map of key {key[:16]}") from None
     scenario = None
     for h in sorted(float(x) for x in cfg.altitudes_m):
         key = keys.get(h)
-        hit = None
-        if key and folder.is_dir():
-            for p in sorted(folder.glob(f"*_h{h:g}m_{cfg.los_mode}_{key[:16]}.h5")):
-                try:
-                    hit = read_heatmap(p, expect_key=key)
-                    break
-                except DataError as exc:
-                    if on_warning:
-                        on_warning(str(exc))
+        hit = find_heatmap(folder, key, on_warning) if key else None
         if hit is None:
             if scenario is None:
                 from .config import load_scenario
@@ -892,19 +882,11 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
     return out
 
 
-def _readable(tmp) -> None:
-    """mkstemp makes 0600 files; figures and the report are for sharing: 0666 minus the umask."""
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(tmp, 0o666 & ~mask)
-
-
 def _save(fig, path: Path, fmt: str) -> None:
     from .store import atomic_path
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=fmt, dpi=_PNG_DPI if fmt == "png" else None,
                     metadata=_metadata(fmt))
-        _readable(tmp)
 
 
 def _metadata(fmt: str) -> dict:
@@ -914,13 +896,6 @@ def _metadata(fmt: str) -> dict:
     if fmt == "pdf":
         return {"Creator": f"uavho {__version__}", "CreationDate": None}
     return {"Creator": f"uavho {__version__}", "Date": None}
-
-
-def _write_text(path: Path, text: str) -> None:
-    from .store import atomic_path
-    with atomic_path(path) as tmp:
-        Path(tmp).write_text(text, encoding="utf-8")
-        _readable(tmp)
 
 
 def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 80.0,
@@ -989,7 +964,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
             target = fig_dir / f"{name}.{fmt}"
             _save(fig, target, fmt)
             written[name] = target
-        _write_text(report, _markdown(sweep, written, captions, notes, fmt))
+        from .store import write_text
+        write_text(report, _markdown(sweep, written, captions, notes, fmt))
     except OSError as exc:
         raise DataError(f"cannot write the report into {sweep.path}: {exc}") from None
     return ReportResult(path=sweep.path, report=report, figures=written,

@@ -18,6 +18,16 @@ def available_memory_bytes() -> int | None:
     return None
 
 
+def peak_rss_bytes() -> int:
+    """This process's peak resident memory (VmHWM). Unlike ``getrusage``'s ru_maxrss it starts
+    afresh at exec, so a child of a large process is measured on its own."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    raise OSError("VmHWM not found in /proc/self/status")
+
+
 def check_memory(need_bytes: int, what: str, hint: str, available: int | None = None) -> None:
     """Raise :class:`ConfigError` if ``need_bytes`` exceeds 80 % of the available memory."""
     have = available_memory_bytes() if available is None else available

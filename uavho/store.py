@@ -63,6 +63,21 @@ def heatmap_filename(scenario: str, altitude_m: float, los_mode: str, key: str) 
     return f"{safe}_h{altitude_m:g}m_{los_mode}_{key[:16]}.h5"
 
 
+def find_heatmap(folder: str | os.PathLike, key: str,
+                 on_warning: Callable[[str], None] | None = None):
+    """The valid heatmap of ``key`` in cache ``folder`` (whatever its scenario name), or None."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    for p in sorted(folder.glob(f"*_{key[:16]}.h5")):  # see heatmap_filename
+        try:
+            return read_heatmap(p, expect_key=key)
+        except DataError as exc:
+            if on_warning:
+                on_warning(str(exc))
+    return None
+
+
 def _digest(arr: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest()
 
@@ -102,15 +117,20 @@ def json_safe(v):
     return v
 
 
-def write_json(path: str | os.PathLike, doc, indent: int | None = 1) -> Path:
-    """Write ``doc`` as strict JSON (non-finite numbers as null), atomically and durably."""
+def write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically and durably (fsync before the rename)."""
     path = Path(path)
     with atomic_path(path) as tmp:
         with open(tmp, "w", encoding="utf-8") as f:
-            f.write(json.dumps(json_safe(doc), indent=indent, allow_nan=False) + "\n")
+            f.write(text)
             f.flush()
             os.fsync(f.fileno())
     return path
+
+
+def write_json(path: str | os.PathLike, doc, indent: int | None = 1) -> Path:
+    """Write ``doc`` as strict JSON (non-finite numbers as null), atomically and durably."""
+    return write_text(path, json.dumps(json_safe(doc), indent=indent, allow_nan=False) + "\n")
 
 
 def write_heatmap(hm, path: Path) -> Path:
@@ -196,14 +216,12 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
     (Heatmap, built): ``built`` is False for a cache hit.
     """
     from .config import check_altitude
-    from .radio.builder import build_heatmap, check_los_mode, tensor_config
+    from .radio.builder import build_heatmap, check_los_mode, heatmap_identity
 
     altitude_m = check_altitude(altitude_m)
     check_los_mode(los_mode)
     folder = resolve_cache_dir(cache_dir)  # a read-only shared cache serves its hits
-    config_json = json.dumps(tensor_config(scenario, altitude_m, los_mode), sort_keys=True,
-                             separators=(",", ":"))
-    key = heatmap_key(config_json)
+    config_json, key = identity = heatmap_identity(scenario, altitude_m, los_mode)
     path = folder / heatmap_filename(scenario.name, altitude_m, los_mode, key)
     if path.exists() and not force:
         try:
@@ -212,7 +230,8 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
             if on_warning:
                 on_warning(f"{exc}; rebuilding it")
     ensure_writable(folder)
-    hm = build_heatmap(scenario, altitude_m, los_mode, progress=progress, raster=raster)
+    hm = build_heatmap(scenario, altitude_m, los_mode, progress=progress, raster=raster,
+                       identity=identity)
     try:
         write_heatmap(hm, path)
     except OSError as exc:

@@ -34,7 +34,7 @@ import numpy as np
 from .config import (DEFAULT_THRESHOLD_DBM, PAPER_ALTITUDES_M, PAPER_WEIGHTS, Scenario, Weights,
                      check_altitude, check_threshold)
 from .errors import ConfigError, DataError
-from .store import atomic_path
+from .store import atomic_path, write_text
 
 ALGORITHMS = ("shortest", "rsrp", "qlearning", "optimal")
 BASELINE_LABELS = {"shortest": "Sh. Path", "rsrp": "RSRP", "optimal": "Optimal"}
@@ -305,7 +305,7 @@ class SweepDir:
         self.records.mkdir(parents=True, exist_ok=True)
         doc = {"format": SWEEP_FORMAT, "format_version": SWEEP_FORMAT_VERSION,
                "uavho_version": __version__, "config": cfg.to_dict()}
-        _write_text(self.config_file, json.dumps(doc, indent=2, sort_keys=True) + "\n")
+        write_text(self.config_file, json.dumps(doc, indent=2, sort_keys=True) + "\n")
 
     # -- records
     def record_path(self, run_id: str) -> Path:
@@ -354,14 +354,6 @@ class SweepDir:
             yield
         finally:
             os.close(fd)  # releases the lock
-
-
-def _write_text(path: Path, text: str) -> None:
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
 
 
 # --------------------------------------------------------------------------- tables
@@ -475,11 +467,11 @@ def write_tables(sdir: SweepDir, specs: list[RunSpec]) -> tuple[list[dict], list
     records = sdir.read_records(specs)
     rows = [r["row"] for r in records]
     summary = summarize(rows)
-    _write_text(sdir.path / "runs.csv", _csv_text(rows, RUN_COLUMNS))
+    write_text(sdir.path / "runs.csv", _csv_text(rows, RUN_COLUMNS))
     scols = SUMMARY_KEYS + ["runs", "reached_runs"] + [f"{m}_{s}" for m in SUMMARY_METRICS
                                                        for s in ("mean", "ci95")]
-    _write_text(sdir.path / "summary.csv", _csv_text(summary, scols))
-    _write_text(sdir.path / "summary.md", summary_markdown(summary))
+    write_text(sdir.path / "summary.csv", _csv_text(summary, scols))
+    write_text(sdir.path / "summary.md", summary_markdown(summary))
     with atomic_path(sdir.path / "runs.h5") as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = "uavho.sweep-runs"

@@ -163,12 +163,20 @@ def check_fits(scenario: Scenario, available: int | None = None) -> None:
                  "use a coarser step_m, a smaller area or fewer cells", available)
 
 
+def heatmap_identity(scenario: Scenario, altitude_m: float, los_mode: str) -> tuple[str, str]:
+    """(canonical config JSON, cache key): the one place that maps a map's inputs to its key."""
+    from ..store import heatmap_key
+    config_json = json.dumps(tensor_config(scenario, altitude_m, los_mode), sort_keys=True,
+                             separators=(",", ":"))
+    return config_json, heatmap_key(config_json)
+
+
 # --------------------------------------------------------------------------- the builder
 
 
 def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geometric",
                   progress: Progress | None = None, raster: np.ndarray | None = None,
-                  parallel: bool = True) -> Heatmap:
+                  parallel: bool = True, identity: tuple[str, str] | None = None) -> Heatmap:
     """Compute the RSRP tensor of ``scenario`` at ``altitude_m`` (SPEC §3).
 
     RSRP_c(x, y, h) = P_T,c + G_UE + G_c(θ, φ) - PL_c - SF_c [dBm], with the TR 38.901 element ×
@@ -184,6 +192,7 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     progress : called as ``progress(done, total)`` after each block of rows.
     raster : the building raster, if already computed (shared across altitudes).
     parallel : use the prange kernels (the serial twins give identical numbers).
+    identity : :func:`heatmap_identity` of these inputs, if the caller already has it.
     """
     from .. import __version__
 
@@ -247,13 +256,12 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
         if progress:
             progress(done, total)
 
-    from ..store import FORMAT, FORMAT_VERSION, heatmap_key
-    config = tensor_config(scenario, h, los_mode)
-    config_json = json.dumps(config, sort_keys=True, separators=(",", ":"))
+    from ..store import FORMAT, FORMAT_VERSION
+    config_json, key = identity or heatmap_identity(scenario, h, los_mode)
     attrs = {"format": FORMAT, "format_version": FORMAT_VERSION, "altitude_m": h,
              "step_m": float(step), "fc_hz": float(scenario.radio.fc_hz),
              "scenario": scenario.name, "los_mode": los_mode, "config_json": config_json,
-             "key": heatmap_key(config_json), "uavho_version": __version__,
+             "key": key, "uavho_version": __version__,
              "ue_gain_dbi": float(scenario.radio.ue_gain_dbi),
              "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     if mode == K.LOS_EXPECTED:
