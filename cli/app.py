@@ -35,17 +35,17 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
 
 def _register() -> None:
     """Attach the command modules (one module per command group)."""
-    from cli import heatmap, plan
+    from uavho.cli import heatmap, plan
     app.command("build-heatmap")(heatmap.build_heatmap)
-    from cli import sweep
+    from uavho.cli import sweep
     app.command("sweep")(sweep.sweep)
     app.command("plan")(plan.plan)
-    from cli import train
+    from uavho.cli import train
     app.command("train")(train.train)
     app.command("rollout")(train.rollout)
-    from cli import interop
+    from uavho.cli import interop
     app.command("import-heatmap")(interop.import_heatmap)
-    from cli import report
+    from uavho.cli import report
     app.command("report")(report.report)
 
 

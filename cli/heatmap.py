@@ -9,7 +9,7 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from cli._common import err, out, parse_floats, progress_bar
+from uavho.cli._common import err, out, parse_floats, progress_bar
 from uavho.config import check_altitude, check_threshold, load_scenario
 from uavho.radio import check_los_mode, city_raster
 from uavho.store import ensure_writable, load_or_build, resolve_cache_dir

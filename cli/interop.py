@@ -9,7 +9,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cli._common import check_writable_file, err, out, parse_point
+from uavho.cli._common import check_writable_file, err, out, parse_point
 from uavho.config import check_altitude, check_threshold
 from uavho.errors import ConfigError, DataError
 

@@ -9,7 +9,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from cli._common import check_writable_file, err, out, parse_point, progress_bar
+from uavho.cli._common import check_writable_file, err, out, parse_point, progress_bar
 from uavho import __version__, store
 from uavho.config import Weights, check_altitude, check_threshold, load_scenario
 from uavho.errors import ConfigError

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cli._common import err, out
+from uavho.cli._common import err, out
 from uavho.errors import ConfigError
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import typer
 from rich.table import Table
 
-from cli._common import err, out, parse_floats, parse_point, progress_bar
+from uavho.cli._common import err, out, parse_floats, parse_point, progress_bar
 from uavho.config import Weights
 from uavho.errors import ConfigError
 from uavho.sweep import ALGORITHMS, SweepConfig, format_mean_ci, run_sweep, weights_label
@@ -136,7 +136,7 @@ def sweep(
                   f"finish with: uavho sweep --out {res.path} --resume")
         raise typer.Exit(130)
     if not no_report:
-        from cli.report import render
+        from uavho.cli.report import render
         from uavho.report import write_report
         render(write_report(res.path, cache_dir=cache_dir,
                             on_warning=lambda m: err.print(f"warning: {m}")), console=err)

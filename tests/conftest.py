@@ -86,7 +86,7 @@ def shared_cache(tmp_path_factory):
 @pytest.fixture
 def cli(capsys):
     """Run the CLI in-process: ``code, out, err = cli("build-heatmap", "--h", "40")``."""
-    from cli.app import main
+    from uavho.cli.app import main
 
     def run(*args):
         code = main([str(a) for a in args])

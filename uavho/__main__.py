@@ -1,5 +1,5 @@
 """``python -m uavho`` runs the command line."""
 
-from cli.app import run
+from uavho.cli.app import run
 
 run()

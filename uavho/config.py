@@ -18,7 +18,24 @@ from typing import Any
 
 from .errors import ConfigError
 
-SCENARIO_DIR = Path(__file__).resolve().parent.parent / "data" / "scenarios"
+
+
+def scenario_dir() -> Path:
+    """The folder of the shipped scenario presets: ``uavho.scenarios`` when installed (a wheel or
+    an editable install), else ``data/scenarios`` of the source tree."""
+    try:
+        from importlib.resources import files
+        folder = Path(str(files("uavho.scenarios")))
+        if folder.is_dir():
+            return folder
+    except ModuleNotFoundError:  # a source tree that is not installed
+        pass
+    return Path(__file__).resolve().parent.parent / "data" / "scenarios"
+
+
+def preset_names() -> list[str]:
+    """The names of the shipped scenario presets, e.g. ``['leuven']``."""
+    return sorted(p.stem for p in scenario_dir().glob("*.toml"))
 
 #: ITU-R P.1410 built-up parameters (models.md §5.1): alpha (built-up ratio), beta (buildings/km²),
 #: gamma (Rayleigh height scale, m).
@@ -351,11 +368,12 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     text = str(name_or_path)
     path = Path(text)
     if not text.endswith(".toml"):
-        preset = SCENARIO_DIR / f"{text}.toml"
-        if not preset.is_file():
-            known = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
-            raise ConfigError(f"unknown scenario {text!r}: give a preset ({', '.join(known)}) "
-                              "or a path to a .toml file")
+        known = preset_names()
+        if text not in known:
+            raise ConfigError(f"unknown scenario {text!r}: give a preset "
+                              f"({', '.join(known) or 'none installed'}) or a path to a .toml "
+                              "file")
+        preset = scenario_dir() / f"{text}.toml"
         path = preset
     if not path.is_file():
         raise ConfigError(f"scenario file {text!r} does not exist")

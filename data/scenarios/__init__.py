@@ -1,0 +1,1 @@
+"""The scenario presets shipped with uavho (``<name>.toml``), installed as ``uavho.scenarios``."""
