@@ -1,8 +1,9 @@
-"""Helpers shared by the command modules: consoles, list parsing, progress bars."""
+"""Helpers shared by the command modules: consoles, list parsing, progress bars, output."""
 
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import os
 import sys
@@ -12,13 +13,59 @@ from rich.console import Console
 from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
                            TimeRemainingColumn)
 
+from uavho import settings
 from uavho.errors import ConfigError
+from uavho.files import json_safe, write_json
 
 #: Results go to stdout; progress and diagnostics to stderr (STYLE.md rule 7). Piped output gets a
 #: wide page so that tables stay one row per line in files and logs.
 _piped_width = None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160
 out = Console(highlight=False, width=_piped_width)
 err = Console(stderr=True, highlight=False, soft_wrap=True)  # no hard wraps in logs
+_quiet = False
+
+
+def set_quiet(quiet: bool) -> None:
+    """``--quiet``: no progress bars and no notes for the rest of this command."""
+    global _quiet
+    _quiet = bool(quiet)
+
+
+def note(message: str) -> None:
+    """A diagnostic line on stderr (silenced by ``--quiet``)."""
+    if not _quiet:
+        err.print(message, markup=False)
+
+
+def warn(message: str) -> None:
+    """A warning on stderr (silenced by ``--quiet``)."""
+    note(f"warning: {message}")
+
+
+def is_stdout(path) -> bool:
+    return path is not None and str(path) == "-"
+
+
+def table_console(*, json_out: bool, out_path=None) -> Console:
+    """Where a command's table goes: stdout, unless stdout carries JSON (--json, --out -)."""
+    return err if json_out or is_stdout(out_path) else out
+
+
+def print_json(doc) -> None:
+    """``doc`` as strict JSON on stdout (non-finite numbers as null)."""
+    sys.stdout.write(json.dumps(json_safe(doc), indent=1, allow_nan=False) + "\n")
+    sys.stdout.flush()
+
+
+def write_output(path, doc, what: str = "run record") -> None:
+    """Write ``doc`` as JSON to ``path`` (``-``: stdout), atomically for a file."""
+    if path is None:
+        return
+    if is_stdout(path):
+        print_json(doc)
+        return
+    write_json(path, doc)
+    note(f"wrote {what} {path}")
 
 
 def parse_floats(text: str, option: str, *, allow_duplicates: bool = False) -> list[float]:
@@ -42,6 +89,20 @@ def parse_floats(text: str, option: str, *, allow_duplicates: bool = False) -> l
     return vals
 
 
+def parse_seeds(text: str, option: str = "--seeds") -> tuple[int, ...]:
+    """``--seeds``: a count N (seeds 0..N-1) or a list of seeds ``0,3,7``; ``5,`` is seed 5."""
+    text = str(text).strip()
+    as_list = "," in text
+    vals = parse_floats(text[:-1] if text.endswith(",") else text, option)
+    if any(not v.is_integer() or v < 0 for v in vals):
+        raise ConfigError(f"{option} {text!r} is not allowed: give a count N (seeds 0..N-1) or a "
+                          "list of integers >= 0 such as 0,3,7 (one seed: 5, or --seed 5)")
+    if not as_list:
+        n = settings.SEED_COUNT.check(f"{option} (a count)", vals[0])
+        return tuple(range(n))
+    return tuple(settings.SEED.check(option, v) for v in vals)
+
+
 def parse_point(text: str, option: str) -> tuple[float, float]:
     vals = parse_floats(text, option, allow_duplicates=True)
     if len(vals) != 2:
@@ -54,7 +115,8 @@ def progress_bar(description: str, total: float | None = None, extra: str = ""):
     """A Rich progress bar on stderr, shown only on a terminal. Yields ``update(done, total, info)``."""
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn(), TimeRemainingColumn(), TextColumn("{task.fields[info]}")]
-    with Progress(*columns, console=err, disable=not err.is_terminal, transient=False) as prog:
+    with Progress(*columns, console=err, disable=_quiet or not err.is_terminal,
+                  transient=False) as prog:
         task = prog.add_task(description, total=total, info=extra)
 
         def update(done: float, total_now: float | None = None, info: str | None = None) -> None:
@@ -70,6 +132,8 @@ def progress_bar(description: str, total: float | None = None, extra: str = ""):
 
 def check_writable_file(path: Path, option: str = "--out") -> Path:
     """Fail early (before any work) if ``path`` cannot be written."""
+    if path is None or is_stdout(path):
+        return path
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
     if path.is_dir():

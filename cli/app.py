@@ -7,10 +7,15 @@ traceback.
 
 from __future__ import annotations
 
+import difflib
+import re
 import sys
 
 import typer
 
+from uavho import __version__
+from uavho.cli import heatmap, interop, plan, report, sweep, train
+from uavho.cli.options import OPTION_OF
 from uavho.errors import UavhoError
 
 app = typer.Typer(
@@ -18,7 +23,7 @@ app = typer.Typer(
     help="Cargo-UAV trajectory planning and cell association over LTE: radio maps, Q-learning, "
          "baselines and the exact optimum.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
 )
@@ -28,45 +33,61 @@ app = typer.Typer(
 def _root(version: bool = typer.Option(False, "--version", help="Print the version and exit.",
                                        is_eager=True)) -> None:
     if version:
-        from uavho import __version__
         typer.echo(__version__)
         raise typer.Exit(0)
 
 
-def _register() -> None:
-    """Attach the command modules (one module per command group)."""
-    from uavho.cli import heatmap, plan
-    app.command("build-heatmap")(heatmap.build_heatmap)
-    from uavho.cli import sweep
-    app.command("sweep")(sweep.sweep)
-    app.command("plan")(plan.plan)
-    from uavho.cli import train
-    app.command("train")(train.train)
-    app.command("rollout")(train.rollout)
-    from uavho.cli import interop
-    app.command("import-heatmap")(interop.import_heatmap)
-    from uavho.cli import report
-    app.command("report")(report.report)
+#: (name, function, one-line summary for the command list: whole sentences, never cut).
+COMMANDS = [
+    ("build-heatmap", heatmap.build_heatmap, "Build and cache the radio maps of a scenario."),
+    ("plan", plan.plan, "Plan with a baseline or the exact optimum on one map."),
+    ("train", train.train, "Train the Q-learning agent on one map."),
+    ("rollout", train.rollout, "Replay a saved Q-table greedily."),
+    ("sweep", sweep.sweep, "Run a grid of altitudes, thresholds and weights."),
+    ("report", report.report, "Draw the figures and report.md of a sweep."),
+    ("import-heatmap", interop.import_heatmap, "Import your own RSRP data as a heatmap."),
+]
+for _name, _fn, _short in COMMANDS:
+    app.command(_name, short_help=_short)(_fn)
 
 
-_register()
+def user_message(exc: UavhoError) -> str:
+    """The library's message with its setting names shown as the CLI's options."""
+    msg = str(exc)
+    for setting, option in OPTION_OF.items():
+        if "_" in setting:  # top_k, altitude_m: unambiguous anywhere in the text
+            msg = re.sub(rf"(?<![\w-]){setting}(?![\w-])", option, msg)
+        else:  # plain words (seed, weights): only as the subject of the message
+            msg = re.sub(rf"^{setting}(?= =|:| )", option, msg)
+    return msg
+
+
+def usage_message(exc: typer.TyperException) -> str:
+    """One line for a usage mistake; an unknown option suggests the near options of its command."""
+    ctx = getattr(exc, "ctx", None)
+    where = ctx.command_path if ctx is not None else "uavho"
+    if type(exc).__name__ == "NoSuchOption" and ctx is not None:
+        names = [n for p in ctx.command.params for n in getattr(p, "opts", [])
+                 if n.startswith("--") and n != "--help"]
+        near = difflib.get_close_matches(exc.option_name, names, n=3, cutoff=0.5)
+        near += [n for n in names if n.startswith(exc.option_name) and n not in near]
+        hint = f"; did you mean {', '.join(near[:3])}?" if near else ""
+        return f"no such option: {exc.option_name}{hint} (see {where} --help)"
+    msg = " ".join(exc.format_message().split()).replace("Value error, ", "")
+    return f"{msg} (see {where} --help)"
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (never raises for user mistakes)."""
     command = typer.main.get_command(app)
-    if argv is None:
-        argv = sys.argv[1:]
-    if not argv:
-        argv = ["--help"]
+    argv = sys.argv[1:] if argv is None else argv
     try:
-        rv = command.main(args=argv, prog_name="uavho", standalone_mode=False)
+        rv = command.main(args=argv or ["--help"], prog_name="uavho", standalone_mode=False)
     except UavhoError as exc:
-        sys.stderr.write(f"uavho: error: {exc}\n")
+        sys.stderr.write(f"uavho: error: {user_message(exc)}\n")
         return 1
     except typer.TyperException as exc:  # usage errors: bad option, missing value, ...
-        msg = " ".join(exc.format_message().split())
-        sys.stderr.write(f"uavho: error: {msg} (see uavho --help)\n")
+        sys.stderr.write(f"uavho: error: {usage_message(exc)}\n")
         return exc.exit_code or 2
     except (typer.Abort, KeyboardInterrupt):
         sys.stderr.write("uavho: interrupted\n")

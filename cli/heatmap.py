@@ -3,68 +3,73 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 import typer
 from rich.table import Table
 
-from uavho.cli._common import err, out, parse_floats, progress_bar
-from uavho.config import check_altitude, check_threshold, load_scenario
-from uavho.radio import check_los_mode, city_raster
-from uavho.store import ensure_writable, load_or_build, resolve_cache_dir
+from uavho import app, settings
+from uavho.cli import options as o
+from uavho.cli._common import (out, parse_floats, print_json, progress_bar, set_quiet,
+                               table_console, warn)
+from uavho.config import check_altitude, check_threshold
+from uavho.radio import city_raster
 
 
 def build_heatmap(
-    h: str = typer.Option("40", "--h", help="UAV altitude(s) in m, comma-separated "
-                          "(1.5 < h <= 300), e.g. 20,40,80,120."),
-    scenario: str = typer.Option("leuven", "--scenario", help="Scenario preset name or a .toml "
-                                 "file."),
-    los: str = typer.Option("geometric", "--los", help="LoS/NLoS decision: geometric (segment "
-                            "vs. buildings), expected (P_LoS-weighted pathloss) or sampled."),
-    threshold: str = typer.Option("-65", "--threshold", help="RSRP threshold(s) T_th in dBm for "
-                                  "the coverage column, comma-separated."),
+    h: o.Altitudes = None, scenario: o.Scenario = o.DEFAULTS["scenario"],
+    los: o.Los = o.DEFAULTS["los"],
+    threshold: o.Thresholds = f"{o.DEFAULTS['threshold']:g}",
     force: bool = typer.Option(False, "--force", help="Rebuild even if the cache has the map."),
-    cache_dir: Path = typer.Option(None, "--cache-dir", help="Cache folder (default: "
-                                   "$UAVHO_CACHE_DIR, else the user cache folder)."),
+    cache_dir: o.CacheDir = None, json_out: o.Json = False, quiet: o.Quiet = False,
 ) -> None:
-    """Build the per-altitude RSRP tensor H[i, j, c] (dBm) and cache it as HDF5."""
-    altitudes = [check_altitude(v) for v in parse_floats(h, "--h")]
-    thresholds = [check_threshold(t) for t in parse_floats(threshold, "--threshold")]
-    check_los_mode(los)
-    sc = load_scenario(scenario)
-    folder = ensure_writable(resolve_cache_dir(cache_dir))
+    """Build the per-altitude RSRP tensor H[i, j, c] (dBm) and cache it as HDF5.
 
+    --h takes one altitude or several (--altitudes is the same option) [default: 40]."""
+    set_quiet(quiet)
+    text = h if h is not None else f"{settings.DEFAULT_ALTITUDE_M:g}"
+    altitudes = [check_altitude(v, "--h") for v in parse_floats(text, "--h")]
+    thresholds = [check_threshold(t, "--threshold") for t in parse_floats(threshold, "--threshold")]
+    sc = app.scenario_of(scenario)
+    raster = city_raster(sc.area_m, sc.city) if los.value == "geometric" else None
+    rows = []
+    for alt in altitudes:
+        t0 = time.perf_counter()
+        with progress_bar(f"h = {alt:g} m") as update:
+            hm, built = app.open_map(sc, alt, los_mode=los.value, cache_dir=cache_dir,
+                                     force=force, progress=lambda d, n: update(d, n),
+                                     on_warning=warn, raster=raster)
+        rows.append(_row(hm, built, thresholds, time.perf_counter() - t0))
+    table_console(json_out=json_out).print(_table(sc, los.value, thresholds, rows))
+    if json_out:
+        print_json({"scenario": sc.name, "los_mode": los.value, "maps": rows})
+    else:
+        for r in rows:
+            out.print(f"h = {r['altitude_m']:g} m: {r['file']}", soft_wrap=True, markup=False)
+
+
+def _row(hm, built: bool, thresholds: list[float], seconds: float) -> dict:
+    best = hm.best_rsrp()
+    return {"altitude_m": hm.altitude_m, "cells": hm.n_cells,
+            "coverage": {f"{t:g}": hm.coverage(t) for t in thresholds},
+            "best_rsrp_dbm": {"min": float(np.nanmin(best)), "median": float(np.nanmedian(best)),
+                              "max": float(np.nanmax(best))},
+            "status": "built" if built else "cached", "seconds": seconds, "key": hm.key,
+            "file": hm.path}
+
+
+def _table(sc, los: str, thresholds: list[float], rows: list[dict]) -> Table:
     table = Table(title=f"{sc.name}: {sc.grid_size}x{sc.grid_size} grid, {sc.n_cells} cells, "
                         f"LoS {los}",
                   caption="cov@T: share of grid points whose best RSRP >= T dBm; best: "
                           "best-server RSRP (dBm)")
-    table.add_column("h (m)", justify="right")
-    table.add_column("cells", justify="right")
-    for t in thresholds:
-        table.add_column(f"cov@{t:g}", justify="right")
-    for name in ("min", "median", "max"):
-        table.add_column(f"best {name}", justify="right")
-    table.add_column("status")
-    table.add_column("s", justify="right")
-    files = []
-
-    raster = city_raster(sc.area_m, sc.city) if los == "geometric" else None
-    for alt in altitudes:
-        t0 = time.perf_counter()
-        with progress_bar(f"h = {alt:g} m") as update:
-            hm, built = load_or_build(sc, alt, los, cache_dir=folder, force=force,
-                                      progress=lambda d, n: update(d, n),
-                                      on_warning=lambda m: err.print(f"warning: {m}"),
-                                      raster=raster)
-        dt = time.perf_counter() - t0
-        best = hm.best_rsrp()
-        row = [f"{alt:g}", str(hm.n_cells)]
-        row += [f"{100 * hm.coverage(t):.1f}%" for t in thresholds]
-        row += [f"{v:.1f}" for v in (best.min(), float(np.median(best)), best.max())]
-        row += ["built" if built else "cached", f"{dt:.2f}"]
-        table.add_row(*row)
-        files.append(f"h = {alt:g} m: {hm.path}")
-    out.print(table)
-    for line in files:
-        out.print(line, soft_wrap=True)
+    for name in ("h (m)", "cells", *[f"cov@{t:g}" for t in thresholds], "best min",
+                 "best median", "best max", "status", "s"):
+        table.add_column(name, justify="left" if name == "status" else "right")
+    for r in rows:
+        b = r["best_rsrp_dbm"]
+        table.add_row(f"{r['altitude_m']:g}", str(r["cells"]),
+                      *[f"{100 * v:.1f}%" for v in r["coverage"].values()],
+                      *[f"{b[k]:.1f}" for k in ("min", "median", "max")], r["status"],
+                      f"{r['seconds']:.2f}")
+    return table

@@ -1,4 +1,4 @@
-"""``uavho import-heatmap``: turn a user's RSRP data into a standard heatmap file (SPEC §9)."""
+"""``uavho import-heatmap``: turn a user's RSRP data into a standard heatmap file."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from uavho.cli._common import check_writable_file, err, out, parse_point
+from uavho import interop, store
+from uavho.cli import options as o
+from uavho.cli._common import check_writable_file, note, out, parse_point, set_quiet
 from uavho.config import check_altitude, check_threshold
 from uavho.errors import ConfigError, DataError
 
@@ -18,8 +20,10 @@ def import_heatmap(
     source: Path = typer.Argument(..., metavar="INPUT", help="RSRP data: .npy / .npz array "
                                   "(J, J, M) in dBm, an HDF5 file (.h5, .hdf5) or a long-format "
                                   "CSV with columns x_m, y_m, cell, rsrp_dbm."),
-    h: float = typer.Option(..., "--h", help="UAV altitude of the map in m (1.5 < h <= 300)."),
-    out_path: Path = typer.Option(..., "--out", help="The heatmap file to write (HDF5)."),
+    h: float = typer.Option(..., "--h", help="UAV altitude of the map in m, 1.5 < h <= 300.",
+                            show_default=False),
+    out_path: Path = typer.Option(..., "--out", help="The heatmap file to write (HDF5).",
+                                  show_default=False),
     step: float = typer.Option(None, "--step", help="Grid step in m (required for arrays; "
                                "inferred from a CSV's coordinates if omitted)."),
     origin: str = typer.Option(None, "--origin", help="South-west corner of the grid as x,y in m "
@@ -33,14 +37,12 @@ def import_heatmap(
     name: str = typer.Option(None, "--name", help="Name recorded as the map's scenario "
                              "(default: the input file's stem)."),
     fc_hz: float = typer.Option(None, "--fc-hz", help="Carrier frequency in Hz, if known."),
-    threshold: float = typer.Option(-65.0, "--threshold", help="T_th in dBm for the coverage "
-                                    "column of the summary."),
+    threshold: o.Threshold = o.DEFAULTS["threshold"], quiet: o.Quiet = False,
 ) -> None:
     """Import RSRP data (measurements, ray tracing) as a uavho heatmap, usable with --heatmap."""
-    from uavho import interop, store
-
-    check_altitude(h)
-    thr = check_threshold(threshold)
+    set_quiet(quiet)
+    check_altitude(h, "--h")
+    thr = check_threshold(threshold, "--threshold")
     origin_m = parse_point(origin, "--origin") if origin is not None else None
     check_writable_file(out_path)
     if out_path.exists() and out_path.resolve() == source.resolve():
@@ -66,4 +68,4 @@ def import_heatmap(
                   f"{100 * interop.coverage_share(hm.rsrp, thr):.1f}%", f"{nan_pct:.1f}%",
                   hm.key[:16], escape(str(out_path)))
     out.print(table)
-    err.print(f"wrote {out_path}")
+    note(f"wrote {out_path}")

@@ -8,109 +8,120 @@ import os
 import signal
 import time
 from pathlib import Path
+from typing import Annotated, Optional
 
 import typer
 from rich.table import Table
 
-from uavho.cli._common import err, out, parse_floats, parse_point, progress_bar
+from uavho import settings
+from uavho.cli import options as o
+from uavho.cli._common import (note, out, parse_floats, parse_point, parse_seeds, print_json,
+                               progress_bar, set_quiet, table_console, warn)
 from uavho.config import Weights
 from uavho.errors import ConfigError
-from uavho.sweep import ALGORITHMS, SweepConfig, format_mean_ci, run_sweep, weights_label
+from uavho.store import read_heatmap
+from uavho.sweep import SweepConfig, format_mean_ci, run_sweep, weights_label
 
-
-def _parse_seeds(text: str) -> tuple[int, ...]:
-    vals = parse_floats(text, "--seeds")
-    if any(not v.is_integer() or v < 0 for v in vals):
-        raise ConfigError(f"--seeds {text!r} is not allowed: give a count N (seeds 0..N-1) or a "
-                          "list of integers >= 0 such as 0,3,7")
-    if "," not in text:
-        n = int(vals[0])
-        if not 1 <= n <= 10_000:
-            raise ConfigError(f"--seeds {text!r} is not allowed: a count must be in [1, 10000]")
-        return tuple(range(n))
-    return tuple(int(v) for v in vals)
-
-
-def _parse_list(text: str, option: str) -> tuple[str, ...]:
-    items = tuple(p.strip() for p in text.split(","))
-    if not items or any(not p for p in items):
-        raise ConfigError(f"{option} {text!r} is not allowed: give a comma-separated list")
-    return items
+_PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
 
 
 def sweep(
-    altitudes: str = typer.Option(None, "--altitudes", help="UAV altitudes in m (default: the "
-                                  "paper's 20,40,80,120; with --heatmap: the file's)."),
-    thresholds: str = typer.Option("-65", "--thresholds", help="RSRP thresholds T_th in dBm."),
-    weights: list[str] = typer.Option(None, "--weights", help="A weight set w_en,w_sig,w_ho "
-                                      "(repeat for several). Default: the paper's Prop. 1 "
-                                      "(0.025,0.9,0.075) and Prop. 2 (0.04,0.8,0.16)."),
-    algorithms: str = typer.Option(",".join(ALGORITHMS), "--algorithms",
-                                   help="Algorithms to compare."),
-    seeds: str = typer.Option("5", "--seeds", help="Seeds for Q-learning: a count N (0..N-1) or "
-                              "a list such as 0,3,7."),
-    preset: str = typer.Option("default", "--preset", help="Q-learning hyperparameters: "
-                               "default, paper, or both (two labelled variants)."),
-    top_k: int = typer.Option(3, "--top-k", help="K, candidate cells per point for Q-learning "
-                              "and the optimum."),
-    episodes: int = typer.Option(None, "--episodes", help="Override the preset's number of "
-                                 "training episodes."),
-    jobs: int = typer.Option(None, "--jobs", help="Local worker processes (default: all cores)."),
-    scheduler: str = typer.Option(None, "--scheduler", help="Address of an existing Dask "
-                                  "scheduler, e.g. tcp://10.0.0.5:8786 (needs uavho[dask])."),
-    out_dir: Path = typer.Option(None, "--out", help="Sweep folder (default: results/paper for "
-                                 "the paper's sweep, else results/sweep-<id>)."),
-    resume: bool = typer.Option(False, "--resume", help="Finish an interrupted sweep in --out: "
-                                "run only what is missing."),
-    scenario: str = typer.Option("leuven", "--scenario", help="Scenario preset or .toml file."),
-    los: str = typer.Option("geometric", "--los", help="LoS mode of the heatmaps."),
-    start: str = typer.Option(None, "--start", help="Warehouse x,y in m (default: scenario's)."),
-    goal: str = typer.Option(None, "--goal", help="Drop-off x,y in m (default: scenario's)."),
-    cache_dir: Path = typer.Option(None, "--cache-dir", help="Heatmap cache folder."),
-    heatmap: Path = typer.Option(None, "--heatmap", help="Sweep over this heatmap file (built, "
-                                 "or made by uavho import-heatmap) instead of the scenario's "
-                                 "maps: one altitude, the file's. The scenario still gives the "
-                                 "UAV and the default --start/--goal."),
-    no_report: bool = typer.Option(False, "--no-report", help="Do not draw the figures and "
-                                   "report.md at the end (uavho report DIR does it later)."),
+    altitudes: o.Altitudes = None, thresholds: o.Thresholds = f"{o.DEFAULTS['threshold']:g}",
+    weights: Annotated[Optional[list[str]], typer.Option(
+        "--weights", show_default=False,
+        help="A weight set w_en,w_sig,w_ho (repeat for several) [default: the paper's Prop. 1 "
+             "0.025,0.9,0.075 and Prop. 2 0.04,0.8,0.16].")] = None,
+    algorithms: Annotated[str, typer.Option(
+        "--algorithms", help="Algorithms to compare, comma-separated, from: "
+                             f"{', '.join(settings.ALGORITHMS)}.")] = ",".join(settings.ALGORITHMS),
+    seeds: Annotated[str, typer.Option(
+        "--seeds", help="Q-learning seeds: a count N (seeds 0..N-1) or a list such as 0,3,7; one "
+                        "seed: 5, (or --seed 5).")] = "5",
+    seed: Annotated[Optional[int], typer.Option(
+        "--seed", show_default=False, help="One Q-learning seed (instead of --seeds).")] = None,
+    preset: Annotated[o.SweepPreset, typer.Option(
+        "--preset", help="Q-learning hyperparameters: default, paper, or both (two labelled "
+                         "variants).")] = o.SweepPreset("default"),
+    top_k: o.TopK = o.DEFAULTS["top_k"], episodes: o.Episodes = None,
+    jobs: Annotated[Optional[int], typer.Option(
+        "--jobs", show_default=False, help="Local worker processes [default: all cores].")] = None,
+    scheduler: Annotated[Optional[str], typer.Option(
+        "--scheduler", show_default=False, help="Address of an existing Dask scheduler, e.g. "
+        "tcp://scheduler.example.org:8786 (needs uavho[dask]).")] = None,
+    out_dir: Annotated[Optional[Path], typer.Option(
+        "--out", show_default=False, help="Sweep folder [default: results/paper for the paper's "
+                                          "sweep, else results/sweep-<id>].")] = None,
+    resume: Annotated[bool, typer.Option(
+        "--resume", help="Finish an interrupted sweep in --out: run only what is missing.")
+    ] = False,
+    scenario: o.Scenario = o.DEFAULTS["scenario"], los: o.Los = o.DEFAULTS["los"],
+    start: o.Start = None, goal: o.Goal = None, cache_dir: o.CacheDir = None,
+    heatmap: o.HeatmapFile = None,
+    no_report: Annotated[bool, typer.Option(
+        "--no-report", help="Do not draw the figures and report.md at the end (uavho report DIR "
+                            "does it later).")] = False,
+    json_out: o.Json = False, quiet: o.Quiet = False,
 ) -> None:
     """Sweep altitude x threshold x weights x algorithm (x seeds): Fig. 3 of the paper."""
-    presets = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
-    if preset not in presets:
-        raise ConfigError(f"--preset {preset!r} is not allowed: choose default, paper or both")
-    if jobs is not None and not 1 <= jobs <= 256:
-        raise ConfigError(f"--jobs {jobs} is not allowed: give a number of workers in [1, 256]")
-    from uavho.radio import check_los_mode
-    check_los_mode(los)
-    wsets = tuple(Weights.parse(w).as_tuple() for w in weights) if weights else None
-    kw = {} if wsets is None else {"weights": wsets}
+    set_quiet(quiet)
+    cfg = sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset.value,
+                       top_k, episodes, scenario, los.value, start, goal, heatmap)
+    if jobs is not None:
+        settings.JOBS.check("--jobs", jobs)
+    res = _run(cfg, out_dir or default_folder(cfg), resume, jobs or os.cpu_count() or 1,
+               scheduler, cache_dir)
+    table_console(json_out=json_out).print(*_summary_tables(res.summary))
+    note(f"{res.ran} runs this time, {res.done_before} already recorded, {res.total} in all; "
+         f"{res.seconds:.1f} s; tables in {res.path}")
+    if json_out:
+        print_json({"folder": str(res.path), "runs": res.total, "ran": res.ran,
+                    "interrupted": res.interrupted, "summary": res.summary})
+    if res.interrupted:
+        note(f"interrupted: {res.done_before + res.ran} of {res.total} runs are recorded; "
+             f"finish with: uavho sweep --out {res.path} --resume")
+        raise typer.Exit(130)
+    if not no_report:
+        from uavho.cli.report import render
+        from uavho.report import write_report
+        render(write_report(res.path, cache_dir=cache_dir, on_warning=warn))
+
+
+def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset, top_k,
+                 episodes, scenario, los, start, goal, heatmap) -> SweepConfig:
+    """The :class:`SweepConfig` of the command's options (validated by the library)."""
+    kw = {}
+    if weights:
+        kw["weights"] = tuple(Weights.parse(w).as_tuple() for w in weights)
     alts = tuple(parse_floats(altitudes, "--altitudes")) if altitudes is not None else None
     if heatmap is not None:
-        from uavho.store import read_heatmap
         hm = read_heatmap(heatmap)
         if alts is not None and alts != (hm.altitude_m,):
             raise ConfigError(f"--altitudes {altitudes} does not match --heatmap "
                               f"{str(heatmap)!r}, a map at {hm.altitude_m:g} m; drop --altitudes")
-        alts = (hm.altitude_m,)
-        los = str(hm.attrs.get("los_mode", los))
+        alts, los = (hm.altitude_m,), str(hm.attrs.get("los_mode", los))
         kw.update(heatmap_file=str(Path(heatmap).resolve()), heatmap_key=hm.key)
     if alts is not None:
         kw["altitudes_m"] = alts
-    cfg = SweepConfig(scenario=scenario, los_mode=los,
-                      thresholds_dbm=tuple(parse_floats(thresholds, "--thresholds")),
-                      algorithms=_parse_list(algorithms, "--algorithms"),
-                      seeds=_parse_seeds(seeds), presets=presets[preset], top_k=top_k,
-                      episodes=episodes,
-                      start_m=parse_point(start, "--start") if start else None,
-                      goal_m=parse_point(goal, "--goal") if goal else None, **kw)
-    if out_dir is None:
-        if cfg == SweepConfig(scenario=cfg.scenario):
-            out_dir = Path("results") / "paper"
-        else:
-            digest = hashlib.sha256(json.dumps(cfg.to_dict(), sort_keys=True).encode())
-            out_dir = Path("results") / f"sweep-{digest.hexdigest()[:8]}"
-    n_jobs = jobs or os.cpu_count() or 1
+    if seed is not None:
+        seeds = f"{settings.SEED.check('--seed', seed)},"
+    return SweepConfig(scenario=scenario, los_mode=los,
+                       thresholds_dbm=tuple(parse_floats(thresholds, "--thresholds")),
+                       algorithms=tuple(p.strip() for p in algorithms.split(",")),
+                       seeds=parse_seeds(seeds), presets=_PRESETS[preset], top_k=top_k,
+                       episodes=episodes,
+                       start_m=parse_point(start, "--start") if start else None,
+                       goal_m=parse_point(goal, "--goal") if goal else None, **kw)
 
+
+def default_folder(cfg: SweepConfig) -> Path:
+    """results/paper for the paper's sweep, else results/sweep-<hash of the settings>."""
+    if cfg == SweepConfig(scenario=cfg.scenario):
+        return Path("results") / "paper"
+    digest = hashlib.sha256(json.dumps(cfg.to_dict(), sort_keys=True).encode())
+    return Path("results") / f"sweep-{digest.hexdigest()[:8]}"
+
+
+def _run(cfg, folder, resume, jobs, scheduler, cache_dir):
     def on_term(signum, frame):  # SIGTERM: stop like Ctrl-C, keeping every finished run
         raise KeyboardInterrupt
 
@@ -123,51 +134,38 @@ def sweep(
                 rate = f"{done / minutes:.0f} runs/min" if minutes > 0 and done else ""
                 update(done, total, f"{rate}  {info}")
 
-            res = run_sweep(cfg, out_dir, resume=resume, jobs=n_jobs, scheduler=scheduler,
-                            cache_dir=cache_dir, progress=progress,
-                            on_warning=lambda m: err.print(f"warning: {m}"))
+            return run_sweep(cfg, folder, resume=resume, jobs=jobs, scheduler=scheduler,
+                             cache_dir=cache_dir, progress=progress, on_warning=warn)
     finally:
         signal.signal(signal.SIGTERM, old)
-    _print_summary(res.summary)
-    err.print(f"{res.ran} runs this time, {res.done_before} already recorded, {res.total} in all; "
-              f"{res.seconds:.1f} s; tables in {res.path}")
-    if res.interrupted:
-        err.print(f"interrupted: {res.done_before + res.ran} of {res.total} runs are recorded; "
-                  f"finish with: uavho sweep --out {res.path} --resume")
-        raise typer.Exit(130)
-    if not no_report:
-        from uavho.cli.report import render
-        from uavho.report import write_report
-        render(write_report(res.path, cache_dir=cache_dir,
-                            on_warning=lambda m: err.print(f"warning: {m}")), console=err)
 
 
-def _print_summary(summary: list[dict]) -> None:
+def _summary_tables(summary: list[dict]) -> list[Table]:
     """One table per (threshold, weight set), a section per altitude (fits 80 columns)."""
-    if not summary:
-        return
     groups: dict[tuple, list[dict]] = {}
     for s in summary:
         groups.setdefault((s["threshold_dbm"], s["w_en"], s["w_sig"], s["w_ho"]), []).append(s)
-    for (thr, *w), rows in sorted(groups.items(), key=lambda kv: (-kv[0][0], kv[0][1:])):
-        weights = Weights(*w)
-        table = Table(title=f"T_th = {thr:g} dBm, weights {weights.text} "
-                            f"({weights_label(weights)}): mean ± 95 % interval over seeds",
-                      caption="path metrics over the runs that reached the drop-off")
-        for name in ("algorithm", "runs", "reached", "handoffs", "disc. %", "battery %", "J",
-                     "gap %"):
-            table.add_column(name, justify="left" if name == "algorithm" else "right")
-        last = None
-        for s in sorted(rows, key=lambda s: (s["altitude_m"], ALGORITHMS.index(s["algorithm"]),
-                                             s["label"])):
-            if s["altitude_m"] != last:
-                if last is not None:
-                    table.add_section()
-                table.add_row(f"h = {s['altitude_m']:g} m", *[""] * 7, style="bold")
-                last = s["altitude_m"]
-            table.add_row(s["label"], str(s["runs"]), format_mean_ci(s, "reached", 2),
-                          format_mean_ci(s, "handoffs", 1),
-                          format_mean_ci(s, "disconnectivity_pct", 1),
-                          format_mean_ci(s, "battery_pct", 2), format_mean_ci(s, "objective", 3),
-                          format_mean_ci(s, "optimality_gap_pct", 1))
-        out.print(table)
+    return [_summary_table(thr, Weights(*w), rows)
+            for (thr, *w), rows in sorted(groups.items(), key=lambda kv: (-kv[0][0], kv[0][1:]))]
+
+
+def _summary_table(thr: float, weights: Weights, rows: list[dict]) -> Table:
+    table = Table(title=f"T_th = {thr:g} dBm, weights {weights.text} "
+                        f"({weights_label(weights)}): mean ± 95 % interval over seeds",
+                  caption="path metrics over the runs that reached the drop-off")
+    for name in ("algorithm", "runs", "reached", "handoffs", "disc. %", "battery %", "J",
+                 "gap %"):
+        table.add_column(name, justify="left" if name == "algorithm" else "right")
+    last = None
+    for s in sorted(rows, key=lambda s: (s["altitude_m"], settings.ALGORITHMS.index(
+            s["algorithm"]), s["label"])):
+        if s["altitude_m"] != last:
+            if last is not None:
+                table.add_section()
+            table.add_row(f"h = {s['altitude_m']:g} m", *[""] * 7, style="bold")
+            last = s["altitude_m"]
+        table.add_row(s["label"], str(s["runs"]), format_mean_ci(s, "reached", 2),
+                      *[format_mean_ci(s, k, d) for k, d in (
+                          ("handoffs", 1), ("disconnectivity_pct", 1), ("battery_pct", 2),
+                          ("objective", 3), ("optimality_gap_pct", 1))])
+    return table

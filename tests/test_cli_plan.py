@@ -54,7 +54,8 @@ def fake_maps(monkeypatch):
             progress(1, 1)
         hm = types.SimpleNamespace(rsrp=synthetic_rsrp(scenario.grid_size, scenario.n_cells, 7),
                                    key="synthetic-key", altitude_m=altitude_m,
-                                   step_m=scenario.step_m)
+                                   step_m=scenario.step_m, n_cells=scenario.n_cells,
+                                   attrs={"los_mode": los_mode}, path=None)
         return hm, True
 
     monkeypatch.setattr(store, "load_or_build", load_or_build)
@@ -110,7 +111,7 @@ def test_plan_prints_metrics_and_writes_the_run(cli, tmp_path, scenario_file, fa
     (["--goal", "-1,10"], "outside the area"),
     (["--start", "30,30", "--goal", "35,39"], "same grid point"),
     (["--start", "30"], "--start"),
-    (["--algorithm", "dijkstra"], "shortest, rsrp, optimal"),
+    (["--algorithm", "dijkstra"], "'shortest', 'rsrp', 'optimal'"),
     (["--h", "0"], "--h"),
     (["--h", "400"], "--h"),
     (["--top-k", "0"], "--top-k"),

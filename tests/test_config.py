@@ -62,7 +62,7 @@ def test_malformed_toml_and_unknown_preset(tmp_path):
 
 @pytest.mark.parametrize("h", [0, 1.5, 300.01, 500, float("nan"), float("inf")])
 def test_altitude_outside_the_3gpp_range(h):
-    with pytest.raises(ConfigError, match="--h"):
+    with pytest.raises(ConfigError, match="altitude_m"):
         check_altitude(h)
 
 

@@ -236,9 +236,9 @@ def test_plan_on_an_imported_map_equals_plan_on_the_built_one(cli, tmp_path, bui
     assert runs["imp"]["config"]["heatmap_key"] == store.read_heatmap(tmp_path / "imp.h5").key
     code, _, err = cli("plan", "--algorithm", "optimal", "--heatmap", tmp_path / "imp.h5",
                        "--scenario", tiny_toml, "--h", "40")
-    assert code == 1 and "drop --h" in err
-    code, _, err = cli("plan", "--algorithm", "optimal", "--scenario", tiny_toml)
-    assert code == 1 and "--h is required" in err
+    assert code == 1 and "leave it out" in err
+    code, out, err = cli("plan", "--algorithm", "optimal", "--scenario", tiny_toml, "--json")
+    assert code == 0 and json.loads(out)["config"]["altitude_m"] == 40.0  # no file: the default
 
 
 def test_sweep_on_a_heatmap_records_its_key_and_resume_compares_it(cli, tmp_path, built,
@@ -420,7 +420,7 @@ def test_train_and_rollout_on_an_imported_map_with_an_origin(cli, tmp_path, buil
     assert code == 0, err
     assert json.loads((tmp_path / "ro.json").read_text())["trajectory"] == run["trajectory"]
     code, _, err = cli(*args, "--h", "40")
-    assert code == 1 and "drop --h" in err
+    assert code == 1 and "leave it out" in err
 
 
 def test_a_cells_file_with_a_short_row_is_one_clear_error(tmp_path):

@@ -8,6 +8,8 @@ import h5py
 import numpy as np
 import pytest
 
+from test_app import RUN_KEYS
+
 from conftest import small_scenario_dict, write_scenario_toml
 from rl_maps import random_mission
 from uavho.errors import ConfigError
@@ -29,16 +31,16 @@ def test_train_writes_run_json_and_q_table_and_rollout_replays_it(cli, tiny_toml
     assert code == 0, err
     assert "greedy rollout" in out and "best episode" in out and "ns/step" in out
     doc = json.loads(run.read_text())
-    for key in ("algorithm", "config", "metrics", "trajectory", "cells", "rsrp_dbm",
-                "learning_curve", "total_steps", "train_seconds", "steps_per_second",
-                "best_episode", "rollout_status"):
-        assert key in doc
+    assert set(doc) == set(RUN_KEYS)
+    for key in ("episodes", "total_steps", "train_seconds", "steps_per_second", "best_episode",
+                "interrupted"):
+        assert key in doc["training"]
     assert doc["algorithm"] == "qlearning"
     cfg = doc["config"]
     assert cfg["seed"] == 2 and cfg["agent"]["episodes"] == 400 and cfg["heatmap_key"]
     assert cfg["agent"]["epsilon_decay"] == 1e-4 and cfg["uavho_version"]
     assert len(doc["learning_curve"]["episode_return"]) == 400
-    assert doc["total_steps"] == sum(doc["learning_curve"]["episode_steps"])
+    assert doc["training"]["total_steps"] == sum(doc["learning_curve"]["episode_steps"])
     assert doc["metrics"]["optimality_gap_pct"] is None or doc["metrics"]["reached"]
     with h5py.File(qf, "r") as f:
         assert f.attrs["format"] == "uavho.qtable" and f["q"].dtype == np.float32
@@ -48,7 +50,8 @@ def test_train_writes_run_json_and_q_table_and_rollout_replays_it(cli, tiny_toml
     replay = json.loads((tmp_path / "replay.json").read_text())
     assert replay["trajectory"] == doc["trajectory"] and replay["cells"] == doc["cells"]
     assert replay["metrics"] == doc["metrics"]
-    assert replay["rollout_status"] == doc["rollout_status"]
+    assert replay["status"] == doc["status"] and set(replay) == set(RUN_KEYS)
+    assert replay["config"]["heatmap_key"] == cfg["heatmap_key"]
 
 
 @pytest.mark.parametrize("args, words", [
@@ -56,12 +59,12 @@ def test_train_writes_run_json_and_q_table_and_rollout_replays_it(cli, tiny_toml
     (["--weights", "1,0"], "three numbers"),
     (["--weights", W, "--alpha", "0"], "alpha"),
     (["--weights", W, "--discount", "1.5"], "discount"),
-    (["--weights", W, "--epsilon", "0.1", "--epsilon-min", "0.2"], "epsilon_min"),
+    (["--weights", W, "--epsilon", "0.1", "--epsilon-min", "0.2"], "--epsilon-min"),
     (["--weights", W, "--episodes", "0"], "episodes"),
-    (["--weights", W, "--max-steps", "-3"], "max_steps"),
+    (["--weights", W, "--max-steps", "-3"], "--max-steps"),
     (["--weights", W, "--state", "cell"], "position-cell"),
     (["--weights", W, "--preset", "fast"], "--preset"),
-    (["--weights", W, "--q-init", "random"], "q_init"),
+    (["--weights", W, "--q-init", "random"], "--q-init"),
     (["--weights", W, "--h", "500"], "--h"),
     (["--weights", W, "--seed", "-1"], "seed"),
     (["--weights", W, "--los", "magic"], "--los"),

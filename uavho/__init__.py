@@ -5,13 +5,7 @@ Trajectory Planning and Cell Association for Minimum Handoffs, Disconnectivity, 
 Consumption". The library never prints and does not import typer or rich.
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("uavho")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.1.0+src"
-
-from .errors import ConfigError, DataError, UavhoError  # noqa: E402
+from ._version import __version__
+from .errors import ConfigError, DataError, UavhoError
 
 __all__ = ["__version__", "UavhoError", "ConfigError", "DataError"]

@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import settings
 from .errors import ConfigError
+from .settings import LOS_MODES
 
 
 
@@ -46,11 +48,6 @@ ENVIRONMENTS: dict[str, tuple[float, float, float]] = {
     "high-rise": (0.5, 300.0, 50.0),
 }
 
-LOS_MODES = ("geometric", "expected", "sampled")
-
-#: The altitude range of the 3GPP aerial models (SPEC §2): 1.5 m < h <= 300 m.
-ALTITUDE_MIN_M = 1.5
-ALTITUDE_MAX_M = 300.0
 
 
 # --------------------------------------------------------------------------- validation helpers
@@ -435,11 +432,16 @@ PAPER_ALTITUDES_M = (20.0, 40.0, 80.0, 120.0)
 DEFAULT_THRESHOLD_DBM = -65.0
 
 
-def check_altitude(h: float, name: str = "--h") -> float:
+def check_altitude(h: float, name: str = "altitude_m") -> float:
     """Validate an altitude against the 3GPP model range 1.5 m < h <= 300 m."""
-    return float(_number("", name, h, ALTITUDE_MIN_M, ALTITUDE_MAX_M, lo_open=True))
+    return float(settings.ALTITUDE_M.check(name, h))
 
 
-def check_threshold(t: float, name: str = "--threshold") -> float:
+def check_los_mode(los_mode: str, name: str = "los_mode") -> str:
+    """Validate a LoS mode (one of :data:`LOS_MODES`)."""
+    return settings.check_choice(name, los_mode, LOS_MODES)
+
+
+def check_threshold(t: float, name: str = "threshold_dbm") -> float:
     """Validate an RSRP threshold in dBm."""
-    return float(_number("", name, t, -200.0, 50.0))
+    return float(settings.THRESHOLD_DBM.check(name, t))

@@ -20,10 +20,13 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from .config import Weights
+from . import app
 from .errors import ConfigError
-from .mission import MOVE_NAMES, N_MOVES, Mission, mission_from_heatmap
-from .rl.train import STATES, build_tables
+from .mission import MOVE_NAMES, N_MOVES, Mission
+from .rl.train import build_tables
+from .app import DEFAULT_WEIGHTS
+from .config import DEFAULT_THRESHOLD_DBM
+from .settings import DEFAULT_ALTITUDE_M, DEFAULT_LOS_MODE, DEFAULT_TOP_K, STATES, check_choice
 
 ENV_ID = "uavho/CargoUav-v0"
 
@@ -86,7 +89,7 @@ class CargoUavEnv(gymnasium.Env):
         (built on first use, a few seconds for ``leuven``).
     scenario : str. Scenario preset or TOML file: the UAV, the default start and goal and (without
         ``heatmap``) the radio map. Default ``"leuven"``.
-    altitude_m : float. h in m when the map is built. Default 80.
+    altitude_m : float. h in m when the map is built. Default 40.
     los_mode : str. LoS mode when the map is built. Default ``"geometric"``.
     threshold_dbm : float. T_th in dBm. Default −65.
     weights : (w_en, w_sig, w_ho). Default the paper's Prop. 1, (0.025, 0.9, 0.075).
@@ -104,13 +107,12 @@ class CargoUavEnv(gymnasium.Env):
     metadata = {"render_modes": ["ansi"], "render_fps": 4}
 
     def __init__(self, mission: Mission | None = None, *, heatmap=None, scenario: str = "leuven",
-                 altitude_m: float = 80.0, los_mode: str = "geometric",
-                 threshold_dbm: float = -65.0, weights=(0.025, 0.9, 0.075), top_k: int = 3,
+                 altitude_m: float = DEFAULT_ALTITUDE_M, los_mode: str = DEFAULT_LOS_MODE,
+                 threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
+                 weights=DEFAULT_WEIGHTS.as_tuple(), top_k: int = DEFAULT_TOP_K,
                  start_m=None, goal_m=None, state: str = "position-cell", max_steps: int = 2000,
                  cache_dir=None, render_mode: str | None = None):
-        if state not in STATES:
-            raise ConfigError(f"state = {state!r} is not allowed: choose one of "
-                              f"{', '.join(STATES)}")
+        check_choice("state", state, STATES)
         if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
                 or max_steps < 1:
             raise ConfigError(f"max_steps = {max_steps!r} is not allowed: give an integer >= 1")
@@ -118,10 +120,9 @@ class CargoUavEnv(gymnasium.Env):
             raise ConfigError(f"render_mode = {render_mode!r} is not allowed: choose None or "
                               "'ansi'")
         if mission is None:
-            mission = _make_mission(heatmap=heatmap, scenario=scenario, altitude_m=altitude_m,
-                                    los_mode=los_mode, threshold_dbm=threshold_dbm,
-                                    weights=weights, top_k=top_k, start_m=start_m,
-                                    goal_m=goal_m, cache_dir=cache_dir)
+            mission = _mission(heatmap=heatmap, scenario=scenario, altitude_m=altitude_m,
+                               los_mode=los_mode, threshold_dbm=threshold_dbm, weights=weights,
+                               top_k=top_k, start_m=start_m, goal_m=goal_m, cache_dir=cache_dir)
         self.mission = mission
         self.state_kind = state
         self.max_steps = int(max_steps)
@@ -225,29 +226,18 @@ class CargoUavEnv(gymnasium.Env):
             rows.append("".join(line))
         return "\n".join(rows) + "\n"
 
-    # ------------------------------------------------------------------ helpers
 
-    def decode_action(self, action: int) -> tuple[str, int]:
-        """(move name, rank k') of action ``a = m * K + k'``."""
-        a = int(action)
-        return MOVE_NAMES[self._act_move[a]], self._act_rank[a]
-
-
-def _make_mission(*, heatmap, scenario, altitude_m, los_mode, threshold_dbm, weights, top_k,
-                  start_m, goal_m, cache_dir) -> Mission:
-    from .config import load_scenario
-    from .store import load_or_build, read_heatmap
-
-    sc = load_scenario(scenario)
-    if heatmap is None:
-        hm, _ = load_or_build(sc, altitude_m, los_mode, cache_dir=cache_dir)
-    elif isinstance(heatmap, (str, bytes)) or hasattr(heatmap, "__fspath__"):
-        hm = read_heatmap(heatmap)
-    else:
-        hm = heatmap
-    w = weights if isinstance(weights, Weights) else Weights(*weights)
-    return mission_from_heatmap(hm, sc, top_k_cells=top_k, threshold_dbm=threshold_dbm,
-                                weights=w, start_m=start_m, goal_m=goal_m)
+def _mission(*, heatmap, scenario, altitude_m, los_mode, threshold_dbm, weights, top_k, start_m,
+             goal_m, cache_dir) -> Mission:
+    """The env's mission through the application layer (a Heatmap object is used as given)."""
+    if heatmap is None or isinstance(heatmap, (str, bytes)) or hasattr(heatmap, "__fspath__"):
+        return app.prepare(scenario, None if heatmap is not None else altitude_m,
+                           los_mode=los_mode, heatmap_file=heatmap, cache_dir=cache_dir,
+                           top_k=top_k, threshold_dbm=threshold_dbm, weights=weights,
+                           start_m=start_m, goal_m=goal_m).mission
+    return app.make_mission(heatmap, app.scenario_of(scenario), top_k=top_k,
+                            threshold_dbm=threshold_dbm, weights=weights, start_m=start_m,
+                            goal_m=goal_m)
 
 
 def register() -> None:

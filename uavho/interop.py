@@ -43,7 +43,13 @@ from pathlib import Path
 
 import numpy as np
 
+import h5py
+
+from ._version import __version__
+from .config import check_altitude
 from .errors import ConfigError, DataError
+from .files import atomic_path
+from .heatmap import FORMAT, FORMAT_VERSION, Heatmap, heatmap_key
 
 #: Suffixes of each input kind.
 NUMPY_SUFFIXES = (".npy", ".npz")
@@ -89,7 +95,6 @@ def import_heatmap(source: str | Path, *, altitude_m: float, step_m: float | Non
     ------
     DataError for unreadable or malformed data; ConfigError for bad options.
     """
-    from .config import check_altitude
 
     path = Path(source)
     h = check_altitude(altitude_m)
@@ -235,9 +240,7 @@ def _read_numpy(path: Path, dataset: str | None) -> np.ndarray:
 
 
 def _read_hdf5(path: Path, dataset: str | None) -> np.ndarray:
-    import h5py
 
-    from .store import FORMAT
     where = f"input {str(path)!r}"
     try:
         with h5py.File(path, "r") as f:
@@ -461,9 +464,6 @@ def import_config(rsrp: np.ndarray, meta: dict, labels: list[str], *, altitude_m
 
 def _wrap(rsrp, meta, labels, *, altitude_m, step_m, origin_m, name, fc_hz, source_file,
           source_format, meta_note):
-    from . import __version__
-    from .radio.builder import Heatmap
-    from .store import FORMAT, FORMAT_VERSION, heatmap_key
 
     n = rsrp.shape[0]
     config_json = json.dumps(import_config(rsrp, meta, labels, altitude_m=altitude_m,
@@ -500,7 +500,6 @@ def export_long_csv(heatmap, path: str | Path) -> Path:
     The inverse of the CSV import: values are written with ``repr`` of float32 (exact round trip),
     NaN as an empty field. Cell labels are the cell indices 0..M-1.
     """
-    from .store import atomic_path
     path = Path(path)
     rsrp = heatmap.rsrp
     n, _, m = rsrp.shape

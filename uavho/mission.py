@@ -20,6 +20,7 @@ import numpy as np
 
 from .config import UavConfig, Weights, check_threshold
 from .energy import EnergyModel
+from ._topk import top_k_kernel
 from .errors import ConfigError
 
 MOVE_NAMES = ("E", "W", "N", "S", "NE", "NW", "SE", "SW")
@@ -48,7 +49,6 @@ def top_k(rsrp: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """
     if k < 1:
         raise ConfigError(f"--top-k = {k} is not allowed: it must be at least 1")
-    from ._topk import top_k_kernel
     n0, n1, m = rsrp.shape
     k = min(k, m)
     ids = np.empty((n0, n1, k), dtype=np.int32)

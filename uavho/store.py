@@ -12,27 +12,26 @@
 
 from __future__ import annotations
 
-import contextlib
+import dataclasses
 import hashlib
-import json
-import math
 import os
 import tempfile
 from pathlib import Path
 from typing import Callable
 
+import h5py
 import numpy as np
+import platformdirs
 
+from .config import check_altitude, check_los_mode
 from .errors import CacheError, DataError
+from .files import atomic_path, json_safe, write_json, write_text
+from .heatmap import CELL_FIELDS, FORMAT, FORMAT_VERSION, Heatmap, heatmap_filename, heatmap_key
+from .radio.builder import build_heatmap, heatmap_identity
 
-FORMAT = "uavho.heatmap"
-FORMAT_VERSION = 1
-_CELL_FIELDS = ("x", "y", "height_m", "azimuth_deg", "tilt_deg", "site", "tx_power_dbm")
-
-
-def heatmap_key(config_json: str) -> str:
-    """sha256 of the canonical config JSON and the format version (hex)."""
-    return hashlib.sha256(f"{FORMAT}/{FORMAT_VERSION}\n{config_json}".encode()).hexdigest()
+__all__ = ["resolve_cache_dir", "ensure_writable", "find_heatmap", "read_heatmap",
+           "write_heatmap", "load_or_build", "atomic_path", "json_safe", "write_json",
+           "write_text", "heatmap_key", "heatmap_filename", "FORMAT", "FORMAT_VERSION"]
 
 
 def resolve_cache_dir(explicit: str | os.PathLike | None = None) -> Path:
@@ -42,7 +41,6 @@ def resolve_cache_dir(explicit: str | os.PathLike | None = None) -> Path:
     env = os.environ.get("UAVHO_CACHE_DIR")
     if env:
         return Path(env)
-    import platformdirs
     return Path(platformdirs.user_cache_dir("uavho")) / "heatmaps"
 
 
@@ -56,11 +54,6 @@ def ensure_writable(folder: Path) -> Path:
         raise CacheError(f"cache folder {str(folder)!r} is not writable ({exc.strerror or exc}); "
                          "choose another with --cache-dir or UAVHO_CACHE_DIR") from None
     return folder
-
-
-def heatmap_filename(scenario: str, altitude_m: float, los_mode: str, key: str) -> str:
-    safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in scenario)
-    return f"{safe}_h{altitude_m:g}m_{los_mode}_{key[:16]}.h5"
 
 
 def find_heatmap(folder: str | os.PathLike, key: str,
@@ -82,60 +75,8 @@ def _digest(arr: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest()
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-@contextlib.contextmanager
-def atomic_path(path: Path):
-    """Yield a temporary path next to ``path``; on success it is renamed over ``path`` with the
-    permissions a plain ``open`` would give (mkstemp's are owner-only)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-def json_safe(v):
-    """``v`` with every non-finite float (a missing sample's -inf RSRP, an infinite gap) as None:
-    strict JSON has neither NaN nor infinities."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {k: json_safe(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [json_safe(x) for x in v]
-    return v
-
-
-def write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically and durably (fsync before the rename)."""
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-    return path
-
-
-def write_json(path: str | os.PathLike, doc, indent: int | None = 1) -> Path:
-    """Write ``doc`` as strict JSON (non-finite numbers as null), atomically and durably."""
-    return write_text(path, json.dumps(json_safe(doc), indent=indent, allow_nan=False) + "\n")
-
-
 def write_heatmap(hm, path: Path) -> Path:
     """Write heatmap ``hm`` to ``path`` atomically (SPEC §9 layout)."""
-    import h5py
     path = Path(path)
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
@@ -145,7 +86,7 @@ def write_heatmap(hm, path: Path) -> Path:
             f.create_dataset("x", data=hm.x)
             f.create_dataset("y", data=hm.y)
             g = f.create_group("cells")
-            for name in _CELL_FIELDS:
+            for name in CELL_FIELDS:
                 g.create_dataset(name, data=hm.cells[name])
             for k, v in hm.attrs.items():
                 f.attrs[k] = v
@@ -158,9 +99,6 @@ def write_heatmap(hm, path: Path) -> Path:
 
 def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
     """Read and validate a heatmap file; raise :class:`DataError` saying what is wrong."""
-    import h5py
-
-    from .radio.builder import Heatmap
     path = Path(path)
     where = f"heatmap file {str(path)!r}"
     if not path.is_file():
@@ -187,7 +125,7 @@ def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
             shadow = f["shadow_db"][()]
             x = f["x"][()]
             y = f["y"][()]
-            cells = {name: f["cells"][name][()] for name in _CELL_FIELDS}
+            cells = {name: f["cells"][name][()] for name in CELL_FIELDS}
     except DataError:
         raise
     except (OSError, KeyError, ValueError, RuntimeError) as exc:
@@ -215,9 +153,6 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
     -------
     (Heatmap, built): ``built`` is False for a cache hit.
     """
-    from .config import check_altitude
-    from .radio.builder import build_heatmap, check_los_mode, heatmap_identity
-
     altitude_m = check_altitude(altitude_m)
     check_los_mode(los_mode)
     folder = resolve_cache_dir(cache_dir)  # a read-only shared cache serves its hits
@@ -236,5 +171,4 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
         write_heatmap(hm, path)
     except OSError as exc:
         raise CacheError(f"cannot write {str(path)!r}: {exc}") from None
-    from dataclasses import replace
-    return replace(hm, path=str(path)), True
+    return dataclasses.replace(hm, path=str(path)), True

@@ -31,7 +31,8 @@ from ..errors import ConfigError
 from ..mission import MOVE_DI, MOVE_DJ, Evaluation, Mission, evaluate
 from . import _kernels
 
-ALGORITHMS = ("shortest", "rsrp", "optimal")
+from ..settings import PLANNERS as ALGORITHMS
+from ..settings import check_choice
 
 __all__ = ["ALGORITHMS", "plan", "optimal_objective", "shortest_path", "rsrp_path",
            "optimal_path"]
@@ -39,10 +40,7 @@ __all__ = ["ALGORITHMS", "plan", "optimal_objective", "shortest_path", "rsrp_pat
 
 def check_algorithm(name: str) -> str:
     """Validate a planner name (one of :data:`ALGORITHMS`)."""
-    if name not in ALGORITHMS:
-        raise ConfigError(f"--algorithm {name!r} is not allowed: choose one of "
-                          f"{', '.join(ALGORITHMS)}")
-    return name
+    return check_choice("algorithm", name, ALGORITHMS)
 
 
 # --------------------------------------------------------------------------- shortest

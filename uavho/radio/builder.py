@@ -7,15 +7,16 @@ reported), and wraps the result in a :class:`Heatmap`.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from ..config import LOS_MODES, Scenario, check_altitude
-from ..errors import ConfigError
+from .._version import __version__
+from ..config import Scenario, check_altitude, check_los_mode
+from ..heatmap import FORMAT, FORMAT_VERSION, Heatmap, heatmap_key
 from ..resources import check_memory
 from . import _kernels as K
 from .city import city_raster
@@ -26,65 +27,7 @@ _MODE_CODE = {"geometric": K.LOS_GEOMETRIC, "expected": K.LOS_EXPECTED, "sampled
 _ROW_BLOCK = 10  # rows per kernel call: progress granularity
 
 
-@dataclass(frozen=True, eq=False)
-class Heatmap:
-    """One altitude's radio map of a scenario (the HDF5 file of SPEC §9, in memory).
-
-    Attributes
-    ----------
-    rsrp : ndarray(float32, (J, J, M)), dBm.
-    los : ndarray(uint8, (J, J, M)), 1 = LoS (``expected`` mode: round(255 P_LoS)).
-    shadow_db : ndarray(float32, (J, J, M)), dB (zeros when shadowing is off).
-    x, y : ndarray(float64, (J,)), grid-point coordinates, m.
-    cells : dict of ndarray(M,): x, y, height_m, azimuth_deg, tilt_deg, site, tx_power_dbm.
-    attrs : the root attributes (format, altitude_m, step_m, fc_hz, scenario, los_mode, key, ...).
-    """
-
-    rsrp: np.ndarray
-    los: np.ndarray
-    shadow_db: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    cells: dict
-    attrs: dict
-    path: str | None = None
-    timings: dict = field(default_factory=dict)
-
-    @property
-    def key(self) -> str:
-        return self.attrs["key"]
-
-    @property
-    def altitude_m(self) -> float:
-        return float(self.attrs["altitude_m"])
-
-    @property
-    def step_m(self) -> float:
-        return float(self.attrs["step_m"])
-
-    @property
-    def n_cells(self) -> int:
-        return self.rsrp.shape[2]
-
-    def best_rsrp(self) -> np.ndarray:
-        """ndarray(float32, (J, J)): the strongest cell's RSRP at every grid point, dBm.
-
-        NaN (no signal from a cell, imported maps only) is skipped; a point where every cell is
-        NaN stays NaN (never covered)."""
-        return np.fmax.reduce(self.rsrp, axis=2)
-
-    def coverage(self, threshold_dbm: float) -> float:
-        """Share of grid points whose best RSRP >= threshold (0..1)."""
-        return float((self.best_rsrp() >= threshold_dbm).mean())
-
-
 # --------------------------------------------------------------------------- inputs
-
-
-def check_los_mode(los_mode: str) -> str:
-    if los_mode not in LOS_MODES:
-        raise ConfigError(f"--los {los_mode!r} is not allowed: choose one of {', '.join(LOS_MODES)}")
-    return los_mode
 
 
 def cell_table(scenario: Scenario, raster: np.ndarray | None = None) -> dict:
@@ -141,7 +84,6 @@ def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
     for k in ("name", "description", "uav", "warehouse_m", "dropoff_m"):
         d.pop(k)
     if scenario.city.raster:
-        import hashlib
         with open(scenario.city.raster, "rb") as f:
             d["city"]["raster"] = "sha256:" + hashlib.sha256(f.read()).hexdigest()
     d["altitude_m"] = float(altitude_m)
@@ -165,7 +107,6 @@ def check_fits(scenario: Scenario, available: int | None = None) -> None:
 
 def heatmap_identity(scenario: Scenario, altitude_m: float, los_mode: str) -> tuple[str, str]:
     """(canonical config JSON, cache key): the one place that maps a map's inputs to its key."""
-    from ..store import heatmap_key
     config_json = json.dumps(tensor_config(scenario, altitude_m, los_mode), sort_keys=True,
                              separators=(",", ":"))
     return config_json, heatmap_key(config_json)
@@ -194,12 +135,9 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     parallel : use the prange kernels (the serial twins give identical numbers).
     identity : :func:`heatmap_identity` of these inputs, if the caller already has it.
     """
-    from .. import __version__
-
     h = check_altitude(altitude_m)
     mode = _MODE_CODE[check_los_mode(los_mode)]
     check_fits(scenario)
-    t0 = time.perf_counter()
     n = scenario.grid_size
     step = scenario.step_m
     xs = (np.arange(n) + 0.5) * step
@@ -226,7 +164,6 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     if mode == K.LOS_SAMPLED:
         u_site = np.stack([_site_field(scenario, s, h, 1, scenario.radio.los_corr_m)
                            for s in range(n_sites)]).astype(np.float32)
-    t_inputs = time.perf_counter() - t0
 
     rsrp = np.empty((n, n, m), np.float32)
     los = np.empty((n, n, m), np.uint8)
@@ -245,7 +182,6 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
                 progress(done, total)
     else:
         los_site = np.zeros((1, 1, 1), np.uint8)
-    t_los = time.perf_counter() - t0 - t_inputs
     rsrp_fn = K.rsrp_map if parallel else K.rsrp_map_serial
     fc_ghz = scenario.radio.fc_hz / 1e9
     for lo, hi in blocks:
@@ -256,7 +192,6 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
         if progress:
             progress(done, total)
 
-    from ..store import FORMAT, FORMAT_VERSION
     config_json, key = identity or heatmap_identity(scenario, h, los_mode)
     attrs = {"format": FORMAT, "format_version": FORMAT_VERSION, "altitude_m": h,
              "step_m": float(step), "fc_hz": float(scenario.radio.fc_hz),
@@ -269,7 +204,4 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
                                  "PL = P PL_LoS + (1 - P) PL_NLoS")
     else:
         attrs["los_encoding"] = "1 = LoS, 0 = NLoS"
-    timings = {"inputs_s": t_inputs, "los_s": t_los,
-               "total_s": time.perf_counter() - t0}
-    return Heatmap(rsrp=rsrp, los=los, shadow_db=shadow, x=xs, y=ys, cells=cells, attrs=attrs,
-                   timings=timings)
+    return Heatmap(rsrp=rsrp, los=los, shadow_db=shadow, x=xs, y=ys, cells=cells, attrs=attrs)

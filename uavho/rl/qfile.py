@@ -15,7 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
+import h5py
+
+from .. import app
+from .._version import __version__
+from ..config import Weights
 from ..errors import DataError
+from ..mission import heatmap_origin
+from ..files import atomic_path
 from .train import AgentConfig
 
 FORMAT = "uavho.qtable"
@@ -24,11 +31,6 @@ FORMAT_VERSION = 1
 
 def save_q(path: str | os.PathLike, q: np.ndarray, config: dict) -> Path:
     """Write ``q`` and ``config`` (a JSON-able dict with an ``agent`` entry) to ``path``."""
-    import h5py
-
-    from .. import __version__
-    from ..store import atomic_path
-
     path = Path(path)
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
@@ -45,8 +47,6 @@ def save_q(path: str | os.PathLike, q: np.ndarray, config: dict) -> Path:
 
 def load_q(path: str | os.PathLike) -> tuple[np.ndarray, AgentConfig, dict]:
     """Read a file written by :func:`save_q`: (Q-table, agent settings, the whole config dict)."""
-    import h5py
-
     where = f"Q-table file {str(path)!r}"
     if not Path(path).is_file():
         raise DataError(f"{where} does not exist")
@@ -68,3 +68,33 @@ def load_q(path: str | os.PathLike) -> tuple[np.ndarray, AgentConfig, dict]:
         raise DataError(f"{where} holds a Q-table of shape {q.shape} {q.dtype}, which does not "
                         f"match its top_k = {agent.top_k}")
     return q, agent, config
+
+
+#: The settings a Q-table's config must hold to replay it on its mission.
+REQUIRED = ("scenario", "los_mode", "altitude_m", "threshold_dbm", "w_en", "w_sig", "w_ho",
+            "top_k", "start", "goal", "step_m", "heatmap_key")
+
+
+def problem_of(config: dict, path: str | os.PathLike, cache_dir=None) -> app.Problem:
+    """The problem a Q-table was trained on, rebuilt from its config (the same map: the key must
+    match, else the scenario or the heatmap file changed since training)."""
+    where = f"Q-table file {str(path)!r}"
+    missing = [k for k in REQUIRED if k not in config]
+    if missing:
+        raise DataError(f"{where} lacks the setting {missing[0]!r}; train it again with "
+                        "uavho train --save-q")
+    sc = app.scenario_of(config.get("scenario_file") or config["scenario"])
+    file = config.get("heatmap_file")
+    hm, _ = app.open_map(sc, None if file else config["altitude_m"], los_mode=config["los_mode"],
+                         heatmap_file=file, cache_dir=cache_dir)
+    if hm.key != config["heatmap_key"]:
+        raise DataError(f"the radio map of {where} is no longer the one it was trained on (the "
+                        "scenario or heatmap file changed); train it again")
+    origin, step = heatmap_origin(hm), float(config["step_m"])
+    start_m, goal_m = ([o + (v + 0.5) * step for o, v in zip(origin, config[key])]
+                       for key in ("start", "goal"))
+    mission = app.make_mission(hm, sc, top_k=config["top_k"],
+                               threshold_dbm=config["threshold_dbm"],
+                               weights=Weights(config["w_en"], config["w_sig"], config["w_ho"]),
+                               start_m=start_m, goal_m=goal_m)
+    return app.Problem(scenario=sc, heatmap=hm, mission=mission, built=False, heatmap_file=file)

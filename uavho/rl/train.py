@@ -36,14 +36,14 @@ from typing import Callable
 
 import numpy as np
 
+from .._version import __version__
 from ..errors import ConfigError
 from ..mission import MOVE_COST, MOVE_DI, MOVE_DJ, MOVE_STEPS, N_MOVES, Evaluation, Mission, evaluate
 from ..resources import check_memory
+from .. import settings as S
+from ..settings import PRESETS, Q_INITS, STATES, check_choice
 from . import _kernels as K_
 
-STATES = ("position-cell", "position")
-Q_INITS = ("zero", "octile")
-PRESETS = ("default", "paper")
 
 
 # --------------------------------------------------------------------------- configuration
@@ -84,24 +84,16 @@ class AgentConfig:
     chunk_episodes: int = 500
 
     def __post_init__(self):
-        _check_int("episodes", self.episodes, 1, 10**9)
-        _check_num("alpha", self.alpha, 0.0, 1.0, lo_open=True)
-        _check_num("discount", self.discount, 0.0, 1.0)
-        _check_num("epsilon", self.epsilon, 0.0, 1.0)
-        _check_num("epsilon_min", self.epsilon_min, 0.0, 1.0)
+        for name, rng in (("episodes", S.EPISODES), ("alpha", S.ALPHA), ("discount", S.DISCOUNT),
+                          ("epsilon", S.EPSILON), ("epsilon_min", S.EPSILON),
+                          ("epsilon_decay", S.EPSILON_DECAY), ("max_steps", S.MAX_STEPS),
+                          ("top_k", S.TOP_K), ("chunk_episodes", S.CHUNK_EPISODES)):
+            _check(name, getattr(self, name), rng)
         if self.epsilon_min > self.epsilon:
             raise ConfigError(f"epsilon_min = {self.epsilon_min!r} is not allowed: it must not "
                               f"exceed epsilon = {self.epsilon!r}")
-        _check_num("epsilon_decay", self.epsilon_decay, 0.0, 1.0)
-        _check_int("max_steps", self.max_steps, 1, 10**7)
-        _check_int("top_k", self.top_k, 1, 64)
-        _check_int("chunk_episodes", self.chunk_episodes, 1, 10**9)
-        if self.state not in STATES:
-            raise ConfigError(f"state = {self.state!r} is not allowed: choose one of "
-                              f"{', '.join(STATES)}")
-        if self.q_init not in Q_INITS:
-            raise ConfigError(f"q_init = {self.q_init!r} is not allowed: choose one of "
-                              f"{', '.join(Q_INITS)}")
+        check_choice("state", self.state, STATES)
+        check_choice("q_init", self.q_init, Q_INITS)
 
     def replace(self, **changes) -> "AgentConfig":
         """A copy with some fields changed (``None`` values are ignored), validated again."""
@@ -116,21 +108,14 @@ class AgentConfig:
         return dataclasses.asdict(self)
 
 
-def _check_num(name, value, lo, hi, lo_open=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(f"{name} = {value!r} is not allowed: it must be a number")
-    v = float(value)
-    bad = not math.isfinite(v) or (v <= lo if lo_open else v < lo) or v > hi
-    if bad:
-        rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
-        raise ConfigError(f"{name} = {value!r} is out of range: allowed is {rng}")
-
-
-def _check_int(name, value, lo, hi):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+def _check(name, value, rng: S.Range) -> None:
+    """Validate a number; integers must be given as integers (not 3.0), as in Python code."""
+    if rng.integer and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
         raise ConfigError(f"{name} = {value!r} is not allowed: it must be an integer")
-    if not lo <= int(value) <= hi:
-        raise ConfigError(f"{name} = {value!r} is out of range: allowed is [{lo}, {hi}]")
+    if not rng.integer and (isinstance(value, bool) or not isinstance(
+            value, (int, float, np.integer, np.floating))):
+        raise ConfigError(f"{name} = {value!r} is not allowed: it must be a number")
+    rng.check(name, value)
 
 
 #: The paper's literal values (Sec. V): α = 0.01, β = 0.9, ε₀ = 0.99, ε_min = 0.01, 10⁴ episodes,
@@ -148,11 +133,7 @@ DEFAULT = AgentConfig()
 
 def preset(name: str) -> AgentConfig:
     """The named preset: ``"default"`` (converges) or ``"paper"`` (the paper's literal values)."""
-    if name == "default":
-        return DEFAULT
-    if name == "paper":
-        return PAPER
-    raise ConfigError(f"--preset {name!r} is not allowed: choose one of {', '.join(PRESETS)}")
+    return {"default": DEFAULT, "paper": PAPER}[check_choice("preset", name, PRESETS)]
 
 
 # --------------------------------------------------------------------------- tables
@@ -200,7 +181,7 @@ def build_tables(mission: Mission, state: str = "position-cell") -> Tables:
     elif state == "position":
         n_states, pos_stride, rank_stride = grid * grid, 1, 0
     else:
-        raise ConfigError(f"--state {state!r} is not allowed: choose one of {', '.join(STATES)}")
+        check_choice("state", state, STATES)
     below = ~mission.covered()
     return Tables(
         n_states=n_states, n_actions=n_actions, n_ranks=k, pos_stride=pos_stride,
@@ -319,7 +300,6 @@ class TrainResult:
     best_episode: int | None
 
     def config_dict(self, mission: Mission) -> dict:
-        from .. import __version__
         return {"agent": self.config.to_dict(), "seed": self.seed, **mission.config(),
                 "uavho_version": __version__}
 
@@ -332,7 +312,7 @@ ProgressFn = Callable[[dict], None]
 
 def seed_rng(seed: int) -> np.ndarray:
     """ndarray(uint64, (1,)): the xorshift64* state derived from ``seed`` by ``SeedSequence``."""
-    _check_int("seed", seed, 0, 2**63 - 1)
+    _check("seed", seed, S.SEED)
     state = np.random.SeedSequence(int(seed)).generate_state(1, dtype=np.uint64)
     if state[0] == 0:  # xorshift must not start at 0 (probability 2⁻⁶⁴)
         state[0] = np.uint64(0x9E3779B97F4A7C15)
@@ -353,7 +333,7 @@ def check_mission(mission: Mission, config: AgentConfig) -> None:
     """The mission must match the agent (K) — raised before any work."""
     if mission.top_k != config.top_k:
         raise ConfigError(f"top_k = {config.top_k} does not match the mission's {mission.top_k} "
-                          "ranks; build the mission with the same --top-k")
+                          "ranks; build the mission with the same top_k")
 
 
 def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
@@ -377,7 +357,7 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
     check_mission(mission, config)
     check_memory(training_bytes(mission, config), f"training on a {mission.grid_size}x"
                  f"{mission.grid_size} grid with K = {config.top_k} ({config.state})",
-                 "use a coarser grid, a smaller K or --state position")
+                 "use a coarser grid, a smaller top_k or state = position")
     rng = seed_rng(seed)
     t = build_tables(mission, config.state)
     if q0 is None:

@@ -1,0 +1,95 @@
+"""The options that several commands share, defined once (Typer ``Annotated`` aliases).
+
+Same meaning, same option name, type, default and help text in every command. Choices are Enums
+built from :mod:`uavho.settings`, so ``--help`` lists their values. The library names a setting
+as Python does (``top_k``); :data:`OPTION_OF` maps those names to the options shown here.
+"""
+
+from __future__ import annotations
+
+import enum
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from uavho import settings
+from uavho.config import DEFAULT_THRESHOLD_DBM
+
+
+def _choices(name: str, values: tuple[str, ...]) -> type[enum.Enum]:
+    return enum.Enum(name, {v.replace("-", "_"): v for v in values}, type=str)
+
+
+LosMode = _choices("LosMode", settings.LOS_MODES)
+Planner = _choices("Planner", settings.PLANNERS)
+Preset = _choices("Preset", settings.PRESETS)
+SweepPreset = _choices("SweepPreset", (*settings.PRESETS, "both"))
+State = _choices("State", settings.STATES)
+QInit = _choices("QInit", settings.Q_INITS)
+
+#: The library's setting names and the options that set them (for error messages).
+OPTION_OF = {
+    "altitude_m": "--h", "altitudes_m": "--altitudes", "threshold_dbm": "--threshold",
+    "thresholds_dbm": "--thresholds", "top_k": "--top-k", "los_mode": "--los",
+    "start_m": "--start", "goal_m": "--goal", "epsilon_min": "--epsilon-min",
+    "epsilon_decay": "--epsilon-decay", "max_steps": "--max-steps", "q_init": "--q-init",
+    "algorithm": "--algorithm", "algorithms": "--algorithms", "preset": "--preset",
+    "presets": "--preset", "episodes": "--episodes", "seed": "--seed", "seeds": "--seeds",
+    "alpha": "--alpha", "discount": "--discount", "epsilon": "--epsilon", "state": "--state",
+    "weights": "--weights", "jobs": "--jobs", "heatmap_file": "--heatmap",
+}
+
+_DEFAULT_H = f"{settings.DEFAULT_ALTITUDE_M:g}"
+
+Scenario = Annotated[str, typer.Option(
+    "--scenario", help="Scenario: a preset name (leuven) or a .toml file.")]
+Los = Annotated[LosMode, typer.Option(
+    "--los", help="LoS/NLoS decision of the radio map: geometric (segment vs. buildings), "
+                  "expected (P_LoS-weighted pathloss) or sampled.")]
+CacheDir = Annotated[Optional[Path], typer.Option(
+    "--cache-dir", show_default=False,
+    help="Heatmap cache folder [default: $UAVHO_CACHE_DIR, else the user cache folder].")]
+HeatmapFile = Annotated[Optional[Path], typer.Option(
+    "--heatmap", show_default=False,
+    help="Use this heatmap file (built, or made by uavho import-heatmap) instead of the "
+         "scenario's map; the altitude is the file's. The scenario still gives the UAV and the "
+         "default --start/--goal.")]
+Altitude = Annotated[Optional[float], typer.Option(
+    "--h", show_default=False,
+    help=f"UAV altitude in m, 1.5 < h <= 300 [default: {_DEFAULT_H}; with --heatmap: the "
+         "file's].")]
+Altitudes = Annotated[Optional[str], typer.Option(
+    "--altitudes", "--h", show_default=False,
+    help="One or several UAV altitudes in m, comma-separated, e.g. 20,40,80,120 "
+         "(1.5 < h <= 300).")]
+Threshold = Annotated[float, typer.Option(
+    "--threshold", help="RSRP threshold T_th in dBm (below it a waypoint is disconnected).")]
+Thresholds = Annotated[str, typer.Option(
+    "--thresholds", "--threshold",
+    help="One or several RSRP thresholds T_th in dBm, comma-separated, e.g. -60,-65,-70.")]
+Weights = Annotated[str, typer.Option(
+    "--weights", help="Reward weights w_en,w_sig,w_ho: non-negative, summing to 1, e.g. "
+                      "0.025,0.9,0.075 (the paper's Prop. 1) or 0.04,0.8,0.16 (Prop. 2).")]
+TopK = Annotated[int, typer.Option(
+    "--top-k", help="K, the candidate serving cells per point (1 <= K <= the map's cells).")]
+Start = Annotated[Optional[str], typer.Option(
+    "--start", show_default=False,
+    help="Warehouse q_w as x,y in m [default: the scenario's].")]
+Goal = Annotated[Optional[str], typer.Option(
+    "--goal", show_default=False, help="Drop-off q_d as x,y in m [default: the scenario's].")]
+Seed = Annotated[int, typer.Option(
+    "--seed", help="Master seed (same seed, same result, bit for bit).")]
+Episodes = Annotated[Optional[int], typer.Option(
+    "--episodes", show_default=False,
+    help="Training episodes [default: the preset's, 30000 default, 10000 paper].")]
+Out = Annotated[Optional[Path], typer.Option(
+    "--out", show_default=False, help="Write the run record (JSON) to this file; - for stdout.")]
+Json = Annotated[bool, typer.Option(
+    "--json", help="Print a machine-readable summary (JSON) on stdout instead of the table.")]
+Quiet = Annotated[bool, typer.Option(
+    "--quiet", "-q", help="No progress bars or notes on stderr (errors are still shown).")]
+
+DEFAULTS = {"scenario": settings.DEFAULT_SCENARIO, "los": LosMode(settings.DEFAULT_LOS_MODE),
+            "threshold": DEFAULT_THRESHOLD_DBM, "weights": "0.025,0.9,0.075",
+            "top_k": settings.DEFAULT_TOP_K, "seed": 0}

@@ -1,0 +1,118 @@
+"""The application layer (map + mission, run records) and the CLI conventions built on it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from conftest import small_scenario_dict, write_scenario_toml
+from uavho import app, settings, store
+from uavho.cli.app import main, user_message
+from uavho.errors import ConfigError
+
+#: The top-level keys of every run record (plan, train, rollout, sweep runs).
+RUN_KEYS = ("format", "format_version", "algorithm", "config", "status", "metrics", "trajectory",
+            "ranks", "cells", "rsrp_dbm", "training", "learning_curve", "extra")
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    return write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
+
+
+@pytest.fixture
+def no_build(monkeypatch):
+    def refuse(*a, **k):
+        raise AssertionError("a map was loaded or built before the settings were checked")
+    monkeypatch.setattr(store, "load_or_build", refuse)
+
+
+@pytest.mark.parametrize("kw, words", [
+    ({"top_k": 6}, "top_k = 6 is not allowed: the radio map has only 5 cells"),
+    ({"top_k": 0}, "top_k = 0 is out of range"),
+    ({"threshold_dbm": float("nan")}, "threshold_dbm"),
+    ({"weights": (0.5, 0.5, 0.5)}, "sum to"),
+    ({"los_mode": "magic"}, "los_mode = 'magic'"),
+    ({"start_m": (30.0, 30.0), "goal_m": (31.0, 31.0)}, "same grid point"),
+    ({"start_m": (-5.0, 30.0)}, "start_m = -5,30 is outside the area"),
+    ({"altitude_m": 500.0}, "altitude_m = 500.0 is out of range"),
+])
+def test_prepare_checks_every_setting_before_any_map(tiny, no_build, kw, words):
+    kw = {"altitude_m": 40.0, **kw}
+    with pytest.raises(ConfigError) as e:
+        app.prepare(tiny, cache_dir="unused", **kw)
+    assert words in str(e.value)
+
+
+def test_prepare_and_open_map_agree_on_a_built_and_a_given_file(tiny, cache):
+    built = app.prepare(tiny, 40.0, top_k=2)
+    assert built.built and built.heatmap_file is None and built.mission.top_k == 2
+    again = app.prepare(tiny, 40.0, top_k=2)
+    assert not again.built and again.heatmap.key == built.heatmap.key
+    given = app.prepare(tiny, heatmap_file=built.heatmap.path, top_k=2)
+    assert given.heatmap_file == built.heatmap.path and given.mission.heatmap_key == built.heatmap.key
+    assert (given.mission.top_ids == built.mission.top_ids).all()
+    with pytest.raises(ConfigError, match="differs from the altitude of heatmap file"):
+        app.open_map(built.scenario, 80.0, heatmap_file=built.heatmap.path)
+    with pytest.raises(ConfigError, match="only 5 cells"):
+        app.prepare(tiny, heatmap_file=built.heatmap.path, top_k=7)
+
+
+def test_records_of_plan_train_and_rollout_share_one_schema(cli, tiny, cache, tmp_path):
+    plan, run, replay, q = (tmp_path / n for n in ("plan.json", "train.json", "replay.json",
+                                                   "q.h5"))
+    assert cli("plan", "--algorithm", "optimal", "--scenario", tiny, "--out", plan)[0] == 0
+    assert cli("train", "--scenario", tiny, "--episodes", "200", "--max-steps", "200",
+               "--out", run, "--save-q", q)[0] == 0
+    assert cli("rollout", q, "--out", replay)[0] == 0
+    docs = [json.loads(p.read_text()) for p in (plan, run, replay)]
+    for d in docs:
+        assert tuple(d) == RUN_KEYS and d["format"] == app.RUN_FORMAT
+        assert d["config"]["scenario"] == "tiny" and d["config"]["scenario_file"] == str(tiny)
+    assert set(docs[0]["config"]) == set(docs[1]["config"]) == set(docs[2]["config"])
+    assert docs[0]["config"]["altitude_m"] == settings.DEFAULT_ALTITUDE_M  # one default
+    assert docs[0]["training"] is None and docs[1]["training"]["episodes"] == 200
+    assert docs[0]["metrics"]["optimality_gap_pct"] in (0.0, None)
+
+
+def test_out_dash_json_and_quiet(cli, tiny, cache):
+    code, out, err = cli("plan", "--algorithm", "shortest", "--scenario", tiny, "--out", "-",
+                         "--quiet")
+    assert code == 0 and "objective J" in err and "wrote" not in err  # table: stderr
+    doc = json.loads(out)
+    assert tuple(doc) == RUN_KEYS
+    code, out, err = cli("plan", "--algorithm", "rsrp", "--scenario", tiny, "--json")
+    summary = json.loads(out)
+    assert code == 0 and summary["algorithm"] == "rsrp" and "trajectory" not in summary
+    assert "objective J" in err  # the table went to stderr, stdout is JSON only
+
+
+def test_library_setting_names_become_option_names():
+    assert user_message(ConfigError("top_k = 9 is not allowed")) == "--top-k = 9 is not allowed"
+    assert user_message(ConfigError("seed = -1 is out of range")) == "--seed = -1 is out of range"
+    # plain words are only replaced as the subject: prose keeps them
+    msg = "weights 0.5,0.5,0.5 sum to 1.5; weights must sum to 1"
+    assert user_message(ConfigError(msg)) == "--weights 0.5,0.5,0.5 sum to 1.5; weights must sum to 1"
+
+
+@pytest.mark.parametrize("argv, near", [
+    (["sweep", "--thresold", "-60"], "--thresholds"),
+    (["plan", "--heatmp", "x.h5"], "--heatmap"),
+    (["train", "--episode", "5"], "--episodes"),
+])
+def test_unknown_options_suggest_the_near_option_of_that_command(capsys, argv, near):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and near in err and "--help?" not in err
+    assert f"uavho {argv[0]} --help" in err
+
+
+def test_version_and_completion(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == app.__version__
+    done = subprocess.run([sys.executable, "-m", "uavho", "--show-completion", "bash"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and "_UAVHO_COMPLETE" in done.stdout, done.stderr

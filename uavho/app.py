@@ -1,0 +1,200 @@
+"""The application layer: "scenario or heatmap file + altitude -> radio map -> mission", and
+"result -> run record", each written once.
+
+Every entry point — the CLI commands, the sweep, the report, the Gymnasium environment and
+Python users — opens its map with :func:`open_map`, makes its mission with :func:`make_mission`
+(or both at once with :func:`prepare`) and records a run with :func:`run_record`, so that they
+check the same things with the same messages and write records of one schema
+(``docs/formats.md``).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from ._version import __version__
+from .config import DEFAULT_THRESHOLD_DBM, PAPER_WEIGHTS, Scenario, Weights, check_altitude
+from .config import check_los_mode, check_threshold, load_scenario
+from .errors import ConfigError
+from .heatmap import Heatmap
+from .mission import Evaluation, Mission, heatmap_origin, mission_from_heatmap, snap_to_grid
+from .settings import DEFAULT_LOS_MODE, DEFAULT_SCENARIO, DEFAULT_TOP_K, TOP_K
+from . import store
+
+#: The weights of the paper's first proposal, the default of every command.
+DEFAULT_WEIGHTS = PAPER_WEIGHTS["Prop. 1"]
+#: The format of a run record (plan, train, rollout and every sweep run).
+RUN_FORMAT = "uavho.run"
+RUN_FORMAT_VERSION = 2
+
+Warn = Callable[[str], None]
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A scenario, the radio map it is planned on, and the mission over that map."""
+
+    scenario: Scenario
+    heatmap: Heatmap
+    mission: Mission
+    built: bool  # the map was built now (not read from the cache or a file)
+    heatmap_file: str | None  # the file the user gave, if any (absolute path)
+
+
+def scenario_of(scenario: str | os.PathLike | Scenario) -> Scenario:
+    """A :class:`Scenario` from a preset name, a TOML path, or a Scenario (returned as is)."""
+    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+
+
+def open_map(scenario: Scenario, altitude_m: float | None = None, *,
+             los_mode: str = DEFAULT_LOS_MODE, heatmap_file: str | os.PathLike | None = None,
+             expect_key: str | None = None, cache_dir: str | os.PathLike | None = None,
+             progress: Progress | None = None, on_warning: Warn | None = None,
+             raster=None, force: bool = False) -> tuple[Heatmap, bool]:
+    """The radio map: the given ``heatmap_file`` (built or imported; its altitude is the map's),
+    else the scenario's map at ``altitude_m`` from the cache, built there if missing (or
+    rebuilt, with ``force``).
+
+    Returns ``(heatmap, built)``; ``built`` is True when the map was computed now.
+    """
+    if heatmap_file is not None:
+        hm = store.read_heatmap(heatmap_file, expect_key=expect_key)
+        if altitude_m is not None and abs(check_altitude(altitude_m) - hm.altitude_m) > 1e-9:
+            raise ConfigError(f"altitude_m = {altitude_m:g} differs from the altitude of heatmap "
+                              f"file {str(heatmap_file)!r} ({hm.altitude_m:g} m); leave it out")
+        return hm, False
+    if altitude_m is None:
+        raise ConfigError("altitude_m is required (the UAV altitude in m), unless a heatmap file "
+                          "gives the map")
+    check_los_mode(los_mode)
+    return store.load_or_build(scenario, check_altitude(altitude_m), los_mode, cache_dir=cache_dir,
+                               force=force, progress=progress, on_warning=on_warning, raster=raster)
+
+
+def check_top_k(top_k: int, n_cells: int) -> int:
+    """``top_k`` if it is allowed for a map of ``n_cells`` cells (1 <= K <= M)."""
+    k = TOP_K.check("top_k", top_k)
+    if k > n_cells:
+        raise ConfigError(f"top_k = {k} is not allowed: the radio map has only {n_cells} cells "
+                          f"(give 1 to {n_cells})")
+    return k
+
+
+def weights_of(weights) -> Weights:
+    """:class:`Weights` from Weights, a (w_en, w_sig, w_ho) sequence or 'w_en,w_sig,w_ho'."""
+    if isinstance(weights, Weights):
+        return weights
+    if isinstance(weights, str):
+        return Weights.parse(weights)
+    try:
+        w_en, w_sig, w_ho = weights
+    except (TypeError, ValueError):
+        raise ConfigError(f"weights = {weights!r} is not allowed: give three numbers w_en, "
+                          "w_sig, w_ho summing to 1") from None
+    return Weights(w_en, w_sig, w_ho)
+
+
+def make_mission(heatmap: Heatmap, scenario: Scenario, *, top_k: int = DEFAULT_TOP_K,
+                 threshold_dbm: float = DEFAULT_THRESHOLD_DBM, weights=DEFAULT_WEIGHTS,
+                 start_m=None, goal_m=None) -> Mission:
+    """The mission over ``heatmap`` with the UAV of ``scenario``; ``start_m`` / ``goal_m`` (x, y in
+    metres, in the map's frame) default to the scenario's warehouse and drop-off."""
+    return mission_from_heatmap(heatmap, scenario, top_k_cells=check_top_k(top_k, heatmap.n_cells),
+                                threshold_dbm=threshold_dbm, weights=weights_of(weights),
+                                start_m=start_m, goal_m=goal_m)
+
+
+def prepare(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO,
+            altitude_m: float | None = None, *, los_mode: str = DEFAULT_LOS_MODE,
+            heatmap_file: str | os.PathLike | None = None, cache_dir=None,
+            top_k: int = DEFAULT_TOP_K, threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
+            weights=DEFAULT_WEIGHTS, start_m=None, goal_m=None,
+            progress: Progress | None = None, on_warning: Warn | None = None) -> Problem:
+    """Scenario (or heatmap file) + altitude -> radio map -> mission, in one call.
+
+    Everything cheap is checked before a map is built: the settings, and when no file is given,
+    K against the scenario's cells and the start and goal against its grid."""
+    sc = scenario_of(scenario)
+    w = weights_of(weights)
+    check_threshold(threshold_dbm)
+    check_los_mode(los_mode)
+    if heatmap_file is None:
+        check_top_k(top_k, sc.n_cells)
+        _check_points(sc, start_m, goal_m)
+    hm, built = open_map(sc, altitude_m, los_mode=los_mode, heatmap_file=heatmap_file,
+                         cache_dir=cache_dir, progress=progress, on_warning=on_warning)
+    mission = make_mission(hm, sc, top_k=top_k, threshold_dbm=threshold_dbm, weights=w,
+                           start_m=start_m, goal_m=goal_m)
+    return Problem(scenario=sc, heatmap=hm, mission=mission, built=built,
+                   heatmap_file=None if heatmap_file is None else str(Path(heatmap_file).resolve()))
+
+
+def _check_points(sc: Scenario, start_m, goal_m) -> None:
+    """Start and goal inside the scenario's grid and on distinct points (before any map)."""
+    a = snap_to_grid(sc.warehouse_m if start_m is None else start_m, sc.step_m, sc.grid_size,
+                     "start_m")
+    b = snap_to_grid(sc.dropoff_m if goal_m is None else goal_m, sc.step_m, sc.grid_size,
+                     "goal_m")
+    if a == b:
+        raise ConfigError(f"start_m and goal_m snap to the same grid point {a}: they must differ")
+
+
+# --------------------------------------------------------------------------- run records
+
+
+def problem_config(problem: Problem, *, algorithm: str, seed: int | None = None,
+                   preset: str | None = None, agent: dict | None = None) -> dict:
+    """The settings of a run: everything needed to reproduce it (record key ``config``)."""
+    sc, hm, mission = problem.scenario, problem.heatmap, problem.mission
+    return {"algorithm": algorithm, "scenario": sc.name,
+            "scenario_file": sc.source or None, "heatmap_file": problem.heatmap_file,
+            "los_mode": str(hm.attrs.get("los_mode", DEFAULT_LOS_MODE)),
+            **mission.config(), "start_m": _centre(hm, mission.start),
+            "goal_m": _centre(hm, mission.goal), "seed": seed, "preset": preset, "agent": agent,
+            "speed_mps": sc.uav.speed_mps, "energy_budget_kj": sc.uav.energy_budget_kj,
+            "uavho_version": __version__}
+
+
+def _centre(hm: Heatmap, p: tuple[int, int]) -> list[float]:
+    ox, oy = heatmap_origin(hm)
+    return [ox + (p[0] + 0.5) * hm.step_m, oy + (p[1] + 0.5) * hm.step_m]
+
+
+def run_record(config: dict, evaluation: Evaluation, *, optimum: float | None,
+               training=None, status: str | None = None, extra: dict | None = None) -> dict:
+    """The run record of one result, the same schema for plan, train, rollout and sweep runs.
+
+    Parameters
+    ----------
+    config : :func:`problem_config` of the run.
+    evaluation : the trajectory, its cells and metrics.
+    optimum : J_opt of the mission (None when it has no feasible path).
+    training : the :class:`uavho.rl.TrainResult` of a training run (adds ``training`` and
+        ``learning_curve``).
+    status : how the trajectory ended ("reached", "loop", "step-limit"; planners: "reached" or
+        "unreached").
+    extra : algorithm-specific JSON-able details (e.g. the planner's energy-budget handling).
+    """
+    m = evaluation.metrics
+    rec = {"format": RUN_FORMAT, "format_version": RUN_FORMAT_VERSION,
+           "algorithm": config["algorithm"], "config": config,
+           "status": status or ("reached" if m.reached else "unreached"),
+           "metrics": {**m.to_dict(), "optimal_objective": optimum},
+           "trajectory": evaluation.trajectory.tolist(), "ranks": evaluation.ranks.tolist(),
+           "cells": evaluation.cells.tolist(),
+           "rsrp_dbm": [float(r) for r in evaluation.rsrp_dbm],
+           "training": None, "learning_curve": None, "extra": dict(extra or {})}
+    if training is not None:
+        r = training
+        rec["training"] = {
+            "episodes": r.episodes_done, "interrupted": r.interrupted,
+            "total_steps": r.total_steps, "train_seconds": r.train_seconds,
+            "steps_per_second": r.steps_per_second, "epsilon_final": r.epsilon_final,
+            "best_episode": None if r.best is None else {
+                **r.best.to_dict(), "episode": r.best_episode}}
+        rec["learning_curve"] = r.curve.to_dict()
+    return rec

@@ -1,0 +1,65 @@
+"""Atomic, durable file writes and strict JSON: the one way uavho writes a file (a leaf module).
+
+A file is written to a temporary file in the same folder and ``os.replace``d into place, so a
+reader sees either no file or a whole one, never a half-written one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path):
+    """Yield a temporary path next to ``path``; on success it is renamed over ``path`` with the
+    permissions a plain ``open`` would give (mkstemp's are owner-only)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def json_safe(v):
+    """``v`` with every non-finite float (a missing sample's -inf RSRP, an infinite gap) as None:
+    strict JSON has neither NaN nor infinities."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [json_safe(x) for x in v]
+    return v
+
+
+def write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically and durably (fsync before the rename)."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+    return path
+
+
+def write_json(path: str | os.PathLike, doc, indent: int | None = 1) -> Path:
+    """Write ``doc`` as strict JSON (non-finite numbers as null), atomically and durably."""
+    return write_text(path, json.dumps(json_safe(doc), indent=indent, allow_nan=False) + "\n")

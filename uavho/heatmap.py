@@ -1,0 +1,78 @@
+"""The radio map of one altitude, its file format and its key: the types that the builder
+(:mod:`uavho.radio.builder`), the cache (:mod:`uavho.store`) and the importer
+(:mod:`uavho.interop`) share. A leaf module: it imports nothing else of uavho.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+
+FORMAT = "uavho.heatmap"
+FORMAT_VERSION = 1
+#: The per-cell datasets of the ``cells/`` group, in file order.
+CELL_FIELDS = ("x", "y", "height_m", "azimuth_deg", "tilt_deg", "site", "tx_power_dbm")
+
+
+def heatmap_key(config_json: str) -> str:
+    """sha256 of the canonical config JSON and the format version (hex)."""
+    return hashlib.sha256(f"{FORMAT}/{FORMAT_VERSION}\n{config_json}".encode()).hexdigest()
+
+
+def heatmap_filename(scenario: str, altitude_m: float, los_mode: str, key: str) -> str:
+    """The cache file name: scenario, altitude, LoS mode and the key's first 16 hex digits."""
+    safe = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in scenario)
+    return f"{safe}_h{altitude_m:g}m_{los_mode}_{key[:16]}.h5"
+
+
+@dataclass(frozen=True, eq=False)
+class Heatmap:
+    """One altitude's radio map of a scenario (the HDF5 file of SPEC §9, in memory).
+
+    Attributes
+    ----------
+    rsrp : ndarray(float32, (J, J, M)), dBm.
+    los : ndarray(uint8, (J, J, M)), 1 = LoS (``expected`` mode: round(255 P_LoS)).
+    shadow_db : ndarray(float32, (J, J, M)), dB (zeros when shadowing is off).
+    x, y : ndarray(float64, (J,)), grid-point coordinates, m.
+    cells : dict of ndarray(M,): x, y, height_m, azimuth_deg, tilt_deg, site, tx_power_dbm.
+    attrs : the root attributes (format, altitude_m, step_m, fc_hz, scenario, los_mode, key, ...).
+    """
+
+    rsrp: np.ndarray
+    los: np.ndarray
+    shadow_db: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    cells: dict
+    attrs: dict
+    path: str | None = None
+
+    @property
+    def key(self) -> str:
+        return self.attrs["key"]
+
+    @property
+    def altitude_m(self) -> float:
+        return float(self.attrs["altitude_m"])
+
+    @property
+    def step_m(self) -> float:
+        return float(self.attrs["step_m"])
+
+    @property
+    def n_cells(self) -> int:
+        return self.rsrp.shape[2]
+
+    def best_rsrp(self) -> np.ndarray:
+        """ndarray(float32, (J, J)): the strongest cell's RSRP at every grid point, dBm.
+
+        NaN (no signal from a cell, imported maps only) is skipped; a point where every cell is
+        NaN stays NaN (never covered)."""
+        return np.fmax.reduce(self.rsrp, axis=2)
+
+    def coverage(self, threshold_dbm: float) -> float:
+        """Share of grid points whose best RSRP >= threshold (0..1)."""
+        return float((self.best_rsrp() >= threshold_dbm).mean())

@@ -1,0 +1,95 @@
+"""The bounds and choices of every user setting, in one place.
+
+The library (``AgentConfig``, ``SweepConfig``, the application layer) and the CLI's options take
+their ranges and choices from here, so that a value is allowed or refused the same way everywhere.
+Errors name the setting as the library calls it (``top_k``); the CLI shows its option instead
+(``--top-k``). A leaf module: it imports only :mod:`uavho.errors`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Range:
+    """An allowed interval [lo, hi] (or (lo, hi] when ``lo_open``), of integers if ``integer``."""
+
+    lo: float
+    hi: float
+    lo_open: bool = False
+    integer: bool = False
+
+    def text(self) -> str:
+        fmt = (lambda v: f"{int(v)}") if self.integer else (lambda v: f"{v:g}")
+        return f"{'(' if self.lo_open else '['}{fmt(self.lo)}, {fmt(self.hi)}]"
+
+    def check(self, name: str, value) -> float | int:
+        """``value`` as an int or float if it is allowed, else :class:`ConfigError`."""
+        kind = "an integer" if self.integer else "a number"
+        if isinstance(value, bool):
+            raise ConfigError(f"{name} = {value!r} is not allowed: it must be {kind}")
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{name} = {value!r} is not allowed: it must be {kind}") from None
+        if self.integer and not (math.isfinite(v) and v.is_integer()):
+            raise ConfigError(f"{name} = {value!r} is not allowed: it must be an integer")
+        if not math.isfinite(v):
+            raise ConfigError(f"{name} = {value!r} is not allowed: it must be finite")
+        if (v <= self.lo if self.lo_open else v < self.lo) or v > self.hi:
+            raise ConfigError(f"{name} = {value!r} is out of range: allowed is {self.text()}")
+        return int(v) if self.integer else v
+
+
+#: UAV altitude (m): the range of the 3GPP aerial models, 1.5 m < h <= 300 m.
+ALTITUDE_M = Range(1.5, 300.0, lo_open=True)
+#: RSRP threshold T_th (dBm).
+THRESHOLD_DBM = Range(-200.0, 50.0)
+#: Candidate serving cells per point, K (= M').
+TOP_K = Range(1, 64, integer=True)
+#: Master seed of a run.
+SEED = Range(0, 2**63 - 1, integer=True)
+#: Number of seeds given as a count.
+SEED_COUNT = Range(1, 10_000, integer=True)
+#: Q-learning training episodes.
+EPISODES = Range(1, 10**8, integer=True)
+#: Step limit per episode.
+MAX_STEPS = Range(1, 10**7, integer=True)
+#: Episodes per jitted call (progress granularity only).
+CHUNK_EPISODES = Range(1, 10**8, integer=True)
+ALPHA = Range(0.0, 1.0, lo_open=True)
+DISCOUNT = Range(0.0, 1.0)
+EPSILON = Range(0.0, 1.0)
+EPSILON_DECAY = Range(0.0, 1.0)
+#: Local worker processes of a sweep.
+JOBS = Range(1, 256, integer=True)
+
+#: The planners of :mod:`uavho.planners`.
+PLANNERS = ("shortest", "rsrp", "optimal")
+#: Every algorithm a sweep compares (the planners and Q-learning), in table order.
+ALGORITHMS = ("shortest", "rsrp", "qlearning", "optimal")
+#: Q-learning hyperparameter presets.
+PRESETS = ("default", "paper")
+#: LoS/NLoS decision of a radio map.
+LOS_MODES = ("geometric", "expected", "sampled")
+#: Agent state: (i, j, serving rank) or the paper's (i, j).
+STATES = ("position-cell", "position")
+#: Initial Q-table.
+Q_INITS = ("zero", "octile")
+
+#: Defaults shared by every command and the Python API.
+DEFAULT_ALTITUDE_M = 40.0
+DEFAULT_TOP_K = 3
+DEFAULT_SCENARIO = "leuven"
+DEFAULT_LOS_MODE = "geometric"
+
+
+def check_choice(name: str, value, choices: tuple[str, ...]) -> str:
+    """``value`` if it is one of ``choices``, else :class:`ConfigError` listing them."""
+    if value not in choices:
+        raise ConfigError(f"{name} = {value!r} is not allowed: choose one of {', '.join(choices)}")
+    return value
