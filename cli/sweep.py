@@ -28,9 +28,9 @@ _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "p
 def sweep(
     altitudes: o.Altitudes = None, thresholds: o.Thresholds = f"{o.DEFAULTS['threshold']:g}",
     weights: Annotated[Optional[list[str]], typer.Option(
-        "--weights", show_default=False,
-        help="A weight set w_en,w_sig,w_ho (repeat for several) [default: the paper's Prop. 1 "
-             "0.025,0.9,0.075 and Prop. 2 0.04,0.8,0.16].")] = None,
+        "--weight-sets", "--weights", show_default=False,
+        help="One or several weight sets w_en,w_sig,w_ho (repeat the option for several) "
+             "[default: the paper's Prop. 1 0.025,0.9,0.075 and Prop. 2 0.04,0.8,0.16].")] = None,
     algorithms: Annotated[str, typer.Option(
         "--algorithms", help="Algorithms to compare, comma-separated, from: "
                              f"{', '.join(settings.ALGORITHMS)}.")] = ",".join(settings.ALGORITHMS),
@@ -40,8 +40,8 @@ def sweep(
     seed: Annotated[Optional[int], typer.Option(
         "--seed", show_default=False, help="One Q-learning seed (instead of --seeds).")] = None,
     preset: Annotated[o.SweepPreset, typer.Option(
-        "--preset", help="Q-learning hyperparameters: default, paper, or both (two labelled "
-                         "variants).")] = o.SweepPreset("default"),
+        "--presets", "--preset", help="Q-learning hyperparameter presets: default, paper, or "
+                                      "both (two labelled variants).")] = o.SweepPreset("default"),
     top_k: o.TopK = o.DEFAULTS["top_k"], episodes: o.Episodes = None,
     jobs: Annotated[Optional[int], typer.Option(
         "--jobs", show_default=False, help="Local worker processes [default: all cores].")] = None,

@@ -116,3 +116,54 @@ def test_version_and_completion(capsys):
     done = subprocess.run([sys.executable, "-m", "uavho", "--show-completion", "bash"],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0 and "_UAVHO_COMPLETE" in done.stdout, done.stderr
+
+
+#: Options whose name is shared but whose object differs, on purpose: the sweep writes a folder
+#: and import-heatmap a heatmap file (not a run record); report's --threshold picks one of a
+#: sweep's thresholds for its figures; a sweep's --seed replaces its --seeds (so no default).
+_DIFFERENT_ON_PURPOSE = {("sweep", "--out"), ("import-heatmap", "--out"), ("sweep", "--seed"),
+                         ("report", "--threshold"), ("import-heatmap", "--h")}
+
+
+def test_shared_options_agree_across_commands():
+    import typer
+
+    from uavho.cli.app import app as cli_app
+    group = typer.main.get_command(cli_app)
+    seen: dict[tuple, tuple] = {}
+    for name, command in group.commands.items():
+        for p in command.params:
+            opts = tuple(getattr(p, "opts", ()))
+            if not opts or (name, opts[0]) in _DIFFERENT_ON_PURPOSE or opts[0] == "--help":
+                continue
+            fact = (p.help, p.default if not callable(p.default) else None,
+                    str(getattr(p, "type", None)))
+            if opts in seen:
+                assert seen[opts][1] == fact, (opts, name, seen[opts][0])
+            else:
+                seen[opts] = (name, fact)
+    # the altitude, scenario and weights options are shared by several commands
+    assert {("--h",), ("--scenario",), ("--weights",), ("--top-k",)} <= set(seen)
+
+
+@pytest.mark.parametrize("text, seeds", [("3", (0, 1, 2)), ("5,", (5,)), ("0,3,7", (0, 3, 7))])
+def test_seeds_take_a_count_or_a_list(text, seeds):
+    from uavho.cli._common import parse_seeds
+    assert parse_seeds(text) == seeds
+
+
+@pytest.mark.parametrize("text", ["0", "-1", "1.5", "3,3", "a", ","])
+def test_bad_seeds_are_refused(text):
+    from uavho.cli._common import parse_seeds
+    with pytest.raises(ConfigError, match="--seeds"):
+        parse_seeds(text)
+
+
+def test_sweep_takes_one_seed(cli, tiny, cache, tmp_path):
+    code, out, err = cli("sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms",
+                         "qlearning", "--seed", "5", "--episodes", "50", "--jobs", "1",
+                         "--weights", "0.025,0.9,0.075", "--no-report", "--out", tmp_path / "s",
+                         "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["runs"] == 1 and [s["runs"] for s in doc["summary"]] == [1]

@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .config import UavConfig, Weights, check_threshold
+from .config import DEFAULT_THRESHOLD_DBM, PAPER_WEIGHTS, UavConfig, Weights, check_threshold
 from .energy import EnergyModel
 from ._topk import top_k_kernel
 from .errors import ConfigError
@@ -134,7 +134,8 @@ class Mission:
 
 
 def build_mission(rsrp: np.ndarray, *, step_m: float, altitude_m: float, top_k_cells: int = 3,
-                  threshold_dbm: float = -65.0, weights: Weights = Weights(0.025, 0.9, 0.075),
+                  threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
+                  weights: Weights = PAPER_WEIGHTS["Prop. 1"],
                   start_m=(300.0, 500.0), goal_m=(2700.0, 2500.0), uav: UavConfig = UavConfig(),
                   heatmap_key: str = "", origin_m=(0.0, 0.0)) -> Mission:
     """Make a :class:`Mission` from a full RSRP tensor ``rsrp`` (J, J, M) in dBm.
@@ -252,8 +253,9 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) 
     return Evaluation(trajectory=path, ranks=ranks, cells=cells, rsrp_dbm=rsrp, metrics=metrics)
 
 
-def mission_from_heatmap(heatmap, scenario, *, top_k_cells: int = 3, threshold_dbm: float = -65.0,
-                         weights: Weights = Weights(0.025, 0.9, 0.075), start_m=None,
+def mission_from_heatmap(heatmap, scenario, *, top_k_cells: int = 3,
+                         threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
+                         weights: Weights = PAPER_WEIGHTS["Prop. 1"], start_m=None,
                          goal_m=None) -> Mission:
     """The mission over a heatmap (built or imported) with the UAV of ``scenario``, and its
     warehouse and drop-off unless ``start_m`` / ``goal_m`` (x, y in metres, in the map's frame)

@@ -27,7 +27,6 @@ import math
 
 import numpy as np
 
-from ..errors import ConfigError
 from ..mission import MOVE_DI, MOVE_DJ, Evaluation, Mission, evaluate
 from . import _kernels
 
@@ -133,9 +132,7 @@ def optimal_path(mission: Mission) -> tuple[np.ndarray, np.ndarray, dict]:
         ``labels`` (search labels created, summed over the searches run).
     """
     max_len_steps = mission.energy.max_path_m / mission.step_m
-    path, ranks, counts, n_lab = _search(mission, math.inf, False)
-    if len(path) == 0:  # cannot happen on an obstacle-free grid; kept for safety
-        raise ConfigError("no path from --start to --goal exists")
+    path, ranks, counts, n_lab = _search(mission, math.inf, False)  # the grid has no obstacles
     extra = {"budget": "not binding", "max_path_m": float(mission.energy.max_path_m),
              "labels": int(n_lab)}
     length_steps = counts[0] + math.sqrt(2.0) * counts[1]
@@ -145,11 +142,9 @@ def optimal_path(mission: Mission) -> tuple[np.ndarray, np.ndarray, dict]:
     if _octile_steps(mission.start, mission.goal) > max_len_steps * (1 + 1e-9):
         extra["budget"] = "infeasible"
         return path, ranks, extra
+    # the octile check above guarantees that some path fits the budget
     cpath, cranks, _, n_lab2 = _search(mission, max_len_steps, True)
     extra["labels"] += int(n_lab2)
-    if len(cpath) == 0:  # the octile check above makes this unreachable; kept for safety
-        extra["budget"] = "infeasible"
-        return path, ranks, extra
     extra["budget"] = "binding"
     return cpath, cranks, extra
 

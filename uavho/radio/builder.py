@@ -71,6 +71,12 @@ def gaussian_field(n: int, step_m: float, corr_m: float, rng: np.random.Generato
     return np.fft.ifft2(np.sqrt(spectrum) * np.fft.fft2(noise)).real[:n, :n]
 
 
+#: Salts of the per-site random fields, so that shadowing and the sampled LoS field of one site
+#: are independent draws.
+SHADOW_SALT = 0
+LOS_FIELD_SALT = 1
+
+
 def _site_field(scenario: Scenario, site: int, altitude_m: float, salt: int, corr_m: float):
     """The unit field of one site, seeded by (shadowing seed, site, altitude, salt): (J, J) f64."""
     seq = np.random.SeedSequence([scenario.radio.shadowing.seed, site,
@@ -159,10 +165,11 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     shadow = np.zeros((n, n, m), np.float32)  # unit fields in, shadowing [dB] out (see kernel)
     if sh.enabled:
         for s in range(n_sites):
-            shadow[:, :, cells["site"] == s] = _site_field(scenario, s, h, 0, sh.corr_m)[:, :, None]
+            shadow[:, :, cells["site"] == s] = _site_field(scenario, s, h, SHADOW_SALT, sh.corr_m)[:, :, None]
     u_site = np.zeros((n_sites, 1, 1), np.float32)
     if mode == K.LOS_SAMPLED:
-        u_site = np.stack([_site_field(scenario, s, h, 1, scenario.radio.los_corr_m)
+        u_site = np.stack([_site_field(scenario, s, h, LOS_FIELD_SALT,
+                                         scenario.radio.los_corr_m)
                            for s in range(n_sites)]).astype(np.float32)
 
     rsrp = np.empty((n, n, m), np.float32)

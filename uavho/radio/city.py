@@ -16,6 +16,10 @@ from ..config import CityConfig
 from ..errors import ConfigError, DataError
 
 
+#: Salt of the city generator's seed (the number of the ITU-R recommendation, P.1410).
+CITY_SALT = 1410
+
+
 def p1410_city(area_m: float, cfg: CityConfig) -> np.ndarray:
     """A Manhattan-like city with ITU-R P.1410 statistics (models.md §5.1, §5.2).
 
@@ -33,7 +37,7 @@ def p1410_city(area_m: float, cfg: CityConfig) -> np.ndarray:
     pitch = 1000.0 / math.sqrt(beta)
     width = 1000.0 * math.sqrt(alpha / beta)
     lots = int(math.ceil(area_m / pitch))
-    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1410]))
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, CITY_SALT]))
     heights = rng.rayleigh(gamma, size=(lots, lots))
     slack = pitch - width
     off_x = rng.uniform(0.0, slack, size=(lots, lots))
