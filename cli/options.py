@@ -38,6 +38,8 @@ OPTION_OF = {
     "presets": "--preset", "episodes": "--episodes", "seed": "--seed", "seeds": "--seeds",
     "alpha": "--alpha", "discount": "--discount", "epsilon": "--epsilon", "state": "--state",
     "weights": "--weights", "jobs": "--jobs", "heatmap_file": "--heatmap",
+    "fc_hz": "--fc-hz", "step_m": "--step", "origin_m": "--origin", "dataset": "--dataset",
+    "cells": "--cells", "cache_dir": "--cache-dir",
 }
 
 _DEFAULT_H = f"{settings.DEFAULT_ALTITUDE_M:g}"

@@ -10,6 +10,7 @@ import typer
 from uavho.cli import options as o
 from uavho.cli._common import note, out, set_quiet, warn
 from uavho.errors import ConfigError
+from uavho.report import FORMATS, write_report
 
 
 def report(
@@ -30,7 +31,6 @@ def report(
     """Draw the paper's Figs. 1 to 5 (and more) from a sweep's records; write DIR/report.md."""
     set_quiet(quiet)
     fmt = fmt.lower()
-    from uavho.report import FORMATS, write_report
     if fmt not in FORMATS:
         raise ConfigError(f"--format {fmt!r} is not allowed: choose {', '.join(FORMATS)}")
     res = write_report(sweep_dir, fmt=fmt, altitude_m=h, threshold_dbm=threshold,

@@ -18,7 +18,9 @@ from uavho.cli import options as o
 from uavho.cli._common import (note, out, parse_floats, parse_point, parse_seeds, print_json,
                                progress_bar, set_quiet, table_console, warn)
 from uavho.config import Weights
+from uavho.cli.report import render
 from uavho.errors import ConfigError
+from uavho.report import write_report
 from uavho.store import read_heatmap
 from uavho.sweep import SweepConfig, format_mean_ci, run_sweep, weights_label
 
@@ -81,8 +83,6 @@ def sweep(
              f"finish with: uavho sweep --out {res.path} --resume")
         raise typer.Exit(130)
     if not no_report:
-        from uavho.cli.report import render
-        from uavho.report import write_report
         render(write_report(res.path, cache_dir=cache_dir, on_warning=warn))
 
 

@@ -159,7 +159,7 @@ def test_csv_origin_is_the_frame_of_start_and_goal(tmp_path):
                              goal_m=(5199.0, 7120.0))
     assert m.start == (0, 0) and m.goal == (3, 2)
     from uavho.errors import ConfigError
-    with pytest.raises(ConfigError, match="--start.*default of scenario 'tiny'"):
+    with pytest.raises(ConfigError, match="start_m.*default of scenario 'tiny'"):
         mission_from_heatmap(hm, sc, top_k_cells=2)  # the scenario's q_w is off this map
 
 

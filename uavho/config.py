@@ -416,12 +416,12 @@ class Weights:
         """Parse ``'w_en,w_sig,w_ho'``, e.g. ``'0.025,0.9,0.075'``."""
         parts = [p.strip() for p in str(text).split(",")]
         if len(parts) != 3:
-            raise ConfigError(f"--weights {text!r} is not allowed: give three numbers "
+            raise ConfigError(f"weights {text!r} is not allowed: give three numbers "
                               "w_en,w_sig,w_ho summing to 1, e.g. 0.025,0.9,0.075")
         try:
             vals = [float(p) for p in parts]
         except ValueError:
-            raise ConfigError(f"--weights {text!r} is not allowed: give three numbers "
+            raise ConfigError(f"weights {text!r} is not allowed: give three numbers "
                               "w_en,w_sig,w_ho summing to 1, e.g. 0.025,0.9,0.075") from None
         return cls(*vals)
 

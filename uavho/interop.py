@@ -103,14 +103,14 @@ def import_heatmap(source: str | Path, *, altitude_m: float, step_m: float | Non
     if origin_m is not None:
         origin_m = _check_origin(origin_m)
     if fc_hz is not None and not (math.isfinite(fc_hz) and fc_hz > 0):
-        raise ConfigError(f"--fc-hz {fc_hz!r} is not allowed: give a positive frequency in Hz")
+        raise ConfigError(f"fc_hz {fc_hz!r} is not allowed: give a positive frequency in Hz")
     if not path.is_file():
         raise DataError(f"input {str(path)!r} does not exist or is not a file")
     suffix = path.suffix.lower()
     labels = None
     if suffix in CSV_SUFFIXES:
         if dataset is not None:
-            raise ConfigError("--dataset is for .npz and HDF5 inputs; a CSV has no datasets")
+            raise ConfigError("dataset is for .npz and HDF5 inputs; a CSV has no datasets")
         rsrp, labels, step_m, origin_m = read_long_csv(path, step_m=step_m, origin_m=origin_m)
         fmt = "csv"
     else:
@@ -124,8 +124,8 @@ def import_heatmap(source: str | Path, *, altitude_m: float, step_m: float | Non
             raise DataError(f"input {str(path)!r}: unknown file type {suffix or '(none)'!r}; give "
                             "a .npy, .npz, .h5/.hdf5 or .csv file")
         if step_m is None:
-            raise ConfigError(f"--step is required for a {fmt} input: give the grid step in m, "
-                              "e.g. --step 20")
+            raise ConfigError(f"step_m is required for a {fmt} input: give the grid step in m, "
+                              "e.g. step_m 20")
         rsrp = check_rsrp(arr, f"input {str(path)!r}")
         origin_m = origin_m if origin_m is not None else (0.0, 0.0)
     m = rsrp.shape[2]
@@ -152,7 +152,7 @@ def _check_step(step_m) -> float:
     except (TypeError, ValueError):
         v = math.nan
     if not (math.isfinite(v) and v > 0):
-        raise ConfigError(f"--step {step_m!r} is not allowed: give a positive grid step in m")
+        raise ConfigError(f"step_m {step_m!r} is not allowed: give a positive grid step in m")
     return v
 
 
@@ -160,9 +160,9 @@ def _check_origin(origin_m) -> tuple[float, float]:
     try:
         ox, oy = (float(v) for v in origin_m)
     except (TypeError, ValueError):
-        raise ConfigError(f"--origin {origin_m!r} is not allowed: give x,y in m") from None
+        raise ConfigError(f"origin_m {origin_m!r} is not allowed: give x,y in m") from None
     if not (math.isfinite(ox) and math.isfinite(oy)):
-        raise ConfigError(f"--origin {ox:g},{oy:g} is not allowed: x and y must be finite")
+        raise ConfigError(f"origin_m {ox:g},{oy:g} is not allowed: x and y must be finite")
     return ox, oy
 
 
@@ -217,18 +217,18 @@ def _read_numpy(path: Path, dataset: str | None) -> np.ndarray:
         raise DataError(f"{where} is not a readable NumPy file: {exc}") from None
     if isinstance(obj, np.ndarray):
         if dataset is not None:
-            raise ConfigError(f"--dataset {dataset!r}: a .npy file holds a single array; drop "
-                              "--dataset")
+            raise ConfigError(f"dataset {dataset!r}: a .npy file holds a single array; drop "
+                              "dataset")
         return obj
     with obj as npz:
         names = list(npz.files)
         if dataset is None:
             if len(names) != 1:
-                raise ConfigError(f"{where} holds {len(names)} arrays "
-                                  f"({', '.join(names) or 'none'}); choose one with --dataset NAME")
+                raise ConfigError(f"dataset: {where} holds {len(names)} arrays "
+                                  f"({', '.join(names) or 'none'}); choose one")
             dataset = names[0]
         if dataset not in names:
-            raise ConfigError(f"--dataset {dataset!r} is not in {where}; it holds: "
+            raise ConfigError(f"dataset {dataset!r} is not in {where}; it holds: "
                               f"{', '.join(names) or 'nothing'}")
         try:
             return npz[dataset]
@@ -246,7 +246,7 @@ def _read_hdf5(path: Path, dataset: str | None) -> np.ndarray:
         with h5py.File(path, "r") as f:
             if f.attrs.get("format") == FORMAT:
                 raise ConfigError(f"{where} is already a uavho heatmap; use it directly "
-                                  "(--heatmap FILE)")
+                                  "(heatmap_file)")
             if dataset is None:
                 found: list[tuple[str, int]] = []
                 f.visititems(lambda n, o: found.append((n, o.ndim))
@@ -254,12 +254,12 @@ def _read_hdf5(path: Path, dataset: str | None) -> np.ndarray:
                 three = [n for n, nd in found if nd == 3]
                 if len(three) != 1:
                     listed = ", ".join(n for n, _ in found) or "none"
-                    raise ConfigError(f"{where} holds {len(three)} three-dimensional datasets "
-                                      f"(datasets: {listed}); choose one with --dataset NAME")
+                    raise ConfigError(f"dataset: {where} holds {len(three)} three-dimensional "
+                                      f"datasets ({listed}); choose one")
                 dataset = three[0]
             obj = f.get(dataset)
             if not isinstance(obj, h5py.Dataset):
-                raise ConfigError(f"--dataset {dataset!r} is not a dataset of {where}")
+                raise ConfigError(f"dataset {dataset!r} is not a dataset of {where}")
             return obj[()]
     except (ConfigError, DataError):
         raise
@@ -336,13 +336,13 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
         diffs = np.concatenate([np.diff(ux), np.diff(uy)])
         if diffs.size == 0:
             raise DataError(f"{where}: all rows are at one point; a grid needs at least 2 x 2 "
-                            "points (or give --step)")
+                            "points (or give step_m)")
         sx = float(np.diff(ux).min()) if ux.size > 1 else math.inf
         sy = float(np.diff(uy).min()) if uy.size > 1 else math.inf
         step_m = min(sx, sy)
         if math.isfinite(sx) and math.isfinite(sy) and not math.isclose(sx, sy, rel_tol=1e-6):
             raise DataError(f"{where}: the grid is not regular: the spacing is {sx:g} m in x "
-                            f"and {sy:g} m in y (give --step if points are missing)")
+                            f"and {sy:g} m in y (give step_m if points are missing)")
     if origin_m is None:
         origin_m = (float(ux[0]) - step_m / 2, float(uy[0]) - step_m / 2)
     ox, oy = origin_m
@@ -359,7 +359,7 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
     if ii.min() < 0 or jj.min() < 0:
         r = int(np.argmax((ii < 0) | (jj < 0)))
         raise DataError(f"{where} line {lines[r]}: point ({xs[r]:g}, {ys[r]:g}) lies west or "
-                        f"south of --origin {ox:g},{oy:g}")
+                        f"south of origin_m {ox:g},{oy:g}")
     nx, ny = int(ii.max()) + 1, int(jj.max()) + 1
     if nx != ny:
         raise DataError(f"{where}: the grid is not square ({nx} x {ny} points of {step_m:g} m); "
@@ -396,7 +396,7 @@ def _cell_metadata(cells: str | Path | None, labels: list[str]) -> tuple[dict, s
     if cells is None:
         return meta, "missing: cells/* are NaN and cells/site is -1"
     path = Path(cells)
-    where = f"--cells {str(path)!r}"
+    where = f"cells {str(path)!r}"
     if not path.is_file():
         raise DataError(f"{where} does not exist or is not a file")
     index = {c: n for n, c in enumerate(labels)}

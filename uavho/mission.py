@@ -48,7 +48,7 @@ def top_k(rsrp: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     top_rsrp : ndarray(float32, (J, J, K)), dBm (-inf where the input was NaN).
     """
     if k < 1:
-        raise ConfigError(f"--top-k = {k} is not allowed: it must be at least 1")
+        raise ConfigError(f"top_k = {k} is not allowed: it must be at least 1")
     n0, n1, m = rsrp.shape
     k = min(k, m)
     ids = np.empty((n0, n1, k), dtype=np.int32)
@@ -144,10 +144,10 @@ def build_mission(rsrp: np.ndarray, *, step_m: float, altitude_m: float, top_k_c
     if rsrp.ndim != 3 or rsrp.shape[0] != rsrp.shape[1]:
         raise ConfigError(f"the RSRP tensor must have shape (J, J, M), got {rsrp.shape}")
     grid = rsrp.shape[0]
-    start = snap_to_grid(start_m, step_m, grid, "--start", origin_m)
-    goal = snap_to_grid(goal_m, step_m, grid, "--goal", origin_m)
+    start = snap_to_grid(start_m, step_m, grid, "start_m", origin_m)
+    goal = snap_to_grid(goal_m, step_m, grid, "goal_m", origin_m)
     if start == goal:
-        raise ConfigError(f"--start and --goal snap to the same grid point {start}: they must "
+        raise ConfigError(f"start_m and goal_m snap to the same grid point {start}: they must "
                           "differ")
     ids, vals = top_k(rsrp, top_k_cells)
     return Mission(top_ids=ids, top_rsrp=vals, step_m=float(step_m), start=start, goal=goal,
@@ -262,8 +262,8 @@ def mission_from_heatmap(heatmap, scenario, *, top_k_cells: int = 3,
     are given."""
     origin = heatmap_origin(heatmap)
     grid = heatmap.rsrp.shape[0]
-    for given, default, option in ((start_m, scenario.warehouse_m, "--start"),
-                                   (goal_m, scenario.dropoff_m, "--goal")):
+    for given, default, option in ((start_m, scenario.warehouse_m, "start_m"),
+                                   (goal_m, scenario.dropoff_m, "goal_m")):
         if given is None:  # a scenario default on a map of another area: say where it came from
             snap_to_grid(default, heatmap.step_m, grid,
                          f"{option} (the default of scenario {scenario.name!r}; give "

@@ -52,7 +52,7 @@ def ensure_writable(folder: Path) -> Path:
             pass
     except OSError as exc:
         raise CacheError(f"cache folder {str(folder)!r} is not writable ({exc.strerror or exc}); "
-                         "choose another with --cache-dir or UAVHO_CACHE_DIR") from None
+                         "choose another with cache_dir or UAVHO_CACHE_DIR") from None
     return folder
 
 
