@@ -1,0 +1,267 @@
+"""Running a sweep: one run (:func:`execute`, a pure function of its :class:`Task`), the executors
+(local worker processes or a Dask cluster) and :func:`run_sweep`, which records every finished run
+at once and rebuilds the tables at the end (also of an interrupted sweep)."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import json
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from .. import __version__
+from ..config import Scenario, load_scenario
+from ..errors import ConfigError
+from ..mission import mission_from_heatmap
+from ..store import load_or_build, read_heatmap
+from .folder import SweepDir
+from .spec import CONFIG_COLUMNS, RunSpec, SweepConfig
+from .stats import write_tables
+
+
+@dataclass(frozen=True)
+class Task:
+    """What a worker needs for one run (picklable, small)."""
+
+    spec: RunSpec
+    scenario: Scenario
+    heatmap_path: str
+    optimum: float | None
+    start_m: tuple[float, float] | None
+    goal_m: tuple[float, float] | None
+
+
+def _mission(task: Task, top_k: int):
+    from ..mission import mission_from_heatmap
+    from ..store import read_heatmap
+    hm = read_heatmap(task.heatmap_path)
+    spec = task.spec
+    return mission_from_heatmap(hm, task.scenario, top_k_cells=top_k,
+                                threshold_dbm=spec.threshold_dbm, weights=spec.weights,
+                                start_m=task.start_m, goal_m=task.goal_m)
+
+
+def execute(task: Task) -> dict:
+    """Run one sweep point and return its record (a JSON-ready dict)."""
+    spec = task.spec
+    mission = _mission(task, spec.top_k)
+    extra: dict = {}
+    episodes = total_steps = 0
+    seconds = 0.0
+    if spec.algorithm == "qlearning":
+        from ..rl.train import preset as agent_preset
+        from ..rl.train import train
+        cfg = agent_preset(spec.preset or "default").replace(top_k=spec.top_k)
+        if spec.episodes is not None:
+            cfg = cfg.replace(episodes=spec.episodes)
+        res = train(mission, cfg, seed=spec.seed, optimum=task.optimum)
+        if res.interrupted:  # Ctrl-C / SIGTERM inside training: this run did not finish
+            raise KeyboardInterrupt
+        ev = res.greedy.evaluation
+        episodes, total_steps, seconds = res.episodes_done, res.total_steps, res.train_seconds
+        extra = {"agent": cfg.to_dict(), "rollout_status": res.greedy.status,
+                 "learning_curve": {"episode_return": res.curve.episode_return.tolist(),
+                                    "episode_steps": res.curve.episode_steps.tolist()},
+                 "best_episode": None if res.best is None else res.best.to_dict()}
+    else:
+        from ..planners import plan
+        t0 = time.perf_counter()
+        ev = plan(mission, spec.algorithm, optimum=task.optimum)
+        seconds = time.perf_counter() - t0
+        extra = {k: v for k, v in ev.extra.items() if _jsonable(v)}
+    row = {**{k: getattr(spec, k) for k in CONFIG_COLUMNS}, **ev.metrics.to_dict(),
+           "episodes": episodes, "total_steps": total_steps, "train_seconds": seconds,
+           "heatmap_key": mission.heatmap_key, "uavho_version": __version__,
+           "preset": spec.preset, "run_id": spec.run_id}
+    return {"format": "uavho.run", "run_id": spec.run_id, "spec": asdict(spec), "row": row,
+            "trajectory": ev.trajectory.tolist(), "cells": ev.cells.tolist(),
+            "rsrp_dbm": [float(r) for r in ev.rsrp_dbm], **extra}
+
+
+def _jsonable(v) -> bool:
+    try:
+        json.dumps(v)
+        return True
+    except TypeError:
+        return False
+
+
+
+@dataclass
+class SweepResult:
+    path: Path
+    total: int
+    done_before: int
+    ran: int
+    interrupted: bool
+    rows: list[dict] = field(default_factory=list)
+    summary: list[dict] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def make_executor(jobs: int, scheduler: str | None):
+    """A concurrent.futures executor: local worker processes, or a Dask cluster's executor."""
+    if scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise ConfigError("--scheduler needs dask's distributed package: pip install "
+                              "'uavho[dask]'") from None
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as exc:
+            raise ConfigError(f"--scheduler {scheduler}: cannot reach the Dask scheduler "
+                              f"({exc})") from None
+        return client.get_executor(), client.close
+    import multiprocessing
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds Numba threads
+    ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
+    return ex, lambda: ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _worker_init() -> None:
+    """Workers leave Ctrl-C to the sweep process, which stops them and keeps what finished."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _results(tasks: list[Task], executor):
+    """Yield (task, record) as runs finish: in this process when ``executor`` is None, else
+    through the concurrent.futures executor (worker processes or Dask)."""
+    if executor is None:
+        for t in tasks:
+            yield t, execute(t)
+        return
+    futures = {executor.submit(execute, t): t for t in tasks}
+    for fut in cf.as_completed(futures):
+        yield futures[fut], fut.result()
+
+
+def prepare(cfg: SweepConfig, out: str | os.PathLike, resume: bool) -> tuple[SweepDir, SweepConfig]:
+    """Check ``out`` against ``cfg`` (before any work) and return the sweep to run."""
+    sdir = SweepDir(out)
+    if sdir.path.exists() and not sdir.path.is_dir():
+        raise ConfigError(f"--out {str(sdir.path)!r} is a file; give a folder")
+    existing = sdir.read_config()
+    if existing is None:
+        if sdir.path.is_dir() and any(p.name != ".lock" for p in sdir.path.iterdir()):
+            raise ConfigError(f"--out {str(sdir.path)!r} holds other files and no sweep; give an "
+                              "empty or new folder")
+        return sdir, cfg
+    diff = existing.differences(cfg)
+    if resume:
+        if diff:
+            raise ConfigError(f"--out {str(sdir.path)!r} holds a different sweep (" +
+                              "; ".join(diff) + "); give the same options or another --out")
+        from dataclasses import replace
+        return sdir, replace(existing, heatmap_file=cfg.heatmap_file)
+    if diff:
+        raise ConfigError(f"--out {str(sdir.path)!r} holds another sweep (" + "; ".join(diff) +
+                          "); use another --out")
+    raise ConfigError(f"--out {str(sdir.path)!r} already holds this sweep; add --resume to finish "
+                      "it, or use another --out")
+
+
+def run_sweep(cfg: SweepConfig, out: str | os.PathLike, *, resume: bool = False, jobs: int = 1,
+              scheduler: str | None = None, cache_dir=None,
+              progress: Callable[[int, int, str], None] | None = None,
+              on_warning: Callable[[str], None] | None = None) -> SweepResult:
+    """Run (or finish, with ``resume``) the sweep ``cfg`` into folder ``out``.
+
+    Heatmaps are built once per altitude through the cache before any run starts; the optimum of
+    every planning problem is computed once, here, and handed to the runs for their gaps. Each
+    finished run is recorded at once; Ctrl-C or SIGTERM loses only the runs in flight, and the
+    tables are regenerated from the records either way.
+    """
+    t_start = time.perf_counter()
+    sdir, cfg = prepare(cfg, out, resume)
+    scenario = load_scenario(cfg.scenario)
+    specs = cfg.expand()
+    executor, close = None, (lambda: None)
+    if scheduler:  # connect first: an unreachable cluster must not leave a half-made folder
+        executor, close = make_executor(jobs, scheduler)
+    try:
+        return _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning,
+                    t_start)
+    finally:
+        close()
+
+
+def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
+    """The sweep's maps by altitude (built through the cache if needed), checked against the
+    sweep's start, goal and K — before anything is written to the sweep folder."""
+    heatmaps = {}
+    if cfg.heatmap_file is not None:
+        hm = read_heatmap(cfg.heatmap_file, expect_key=cfg.heatmap_key)
+        if float(cfg.altitudes_m[0]) != hm.altitude_m:
+            raise ConfigError(f"the sweep's altitude {cfg.altitudes_m[0]:g} m is not the "
+                              f"altitude of {cfg.heatmap_file!r} ({hm.altitude_m:g} m)")
+        heatmaps[hm.altitude_m] = hm
+    for h in cfg.altitudes_m if cfg.heatmap_file is None else ():
+        hm, _ = load_or_build(scenario, h, cfg.los_mode, cache_dir=cache_dir,
+                              on_warning=on_warning)
+        heatmaps[float(h)] = hm
+    for hm in heatmaps.values():
+        if cfg.top_k > hm.n_cells:
+            raise ConfigError(f"--top-k {cfg.top_k} is not allowed: the map has only "
+                              f"{hm.n_cells} cells")
+        # snaps and checks --start / --goal (inside the map, distinct points)
+        mission_from_heatmap(hm, scenario, top_k_cells=1, start_m=cfg.start_m, goal_m=cfg.goal_m)
+    return heatmaps
+
+
+def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning, t_start):
+    from ..planners import optimal_objective
+
+    heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning)
+    with sdir.lock():
+        records = sdir.read_records(specs)  # a damaged record stops us here
+        for rec in records:  # resuming over another map would mix two worlds in one table
+            row = rec["row"]
+            hm = heatmaps.get(float(row["altitude_m"]))
+            if hm is not None and row["heatmap_key"] != hm.key:
+                raise ConfigError(
+                    f"the radio map at h = {row['altitude_m']:g} m is not the one the recorded runs "
+                    f"used (key {hm.key[:16]}, recorded {row['heatmap_key'][:16]}): the scenario "
+                    "changed since; use another --out")
+        sdir.write_config(cfg)
+        done = {r["run_id"] for r in records}
+        todo = [s for s in specs if s.run_id not in done]
+        # the optimum of each problem (altitude, threshold, weights), over the sweep's top-K
+        optima: dict[tuple, float | None] = {}
+        for s in todo:
+            if s.problem not in optima:
+                m = mission_from_heatmap(heatmaps[s.altitude_m], scenario, top_k_cells=cfg.top_k,
+                                         threshold_dbm=s.threshold_dbm, weights=s.weights,
+                                         start_m=cfg.start_m, goal_m=cfg.goal_m)
+                optima[s.problem] = optimal_objective(m)
+        tasks = [Task(spec=s, scenario=scenario, heatmap_path=heatmaps[s.altitude_m].path,
+                      optimum=optima[s.problem], start_m=cfg.start_m, goal_m=cfg.goal_m)
+                 for s in todo]
+        n_done = len(specs) - len(todo)
+        if progress:
+            progress(n_done, len(specs), "")
+        interrupted = False
+        ran = 0
+        close = lambda: None
+        if executor is None and jobs > 1 and len(tasks) > 1:
+            executor, close = make_executor(min(jobs, len(tasks)), None)
+        try:
+            for task, rec in _results(tasks, executor):
+                sdir.write_record(rec)
+                ran += 1
+                if progress:
+                    s = task.spec
+                    progress(n_done + ran, len(specs), f"{s.label} h={s.altitude_m:g}")
+        except (KeyboardInterrupt, BrokenProcessPool):
+            interrupted = True  # Ctrl-C, SIGTERM, or a worker killed: keep what finished
+        finally:
+            close()
+        rows, summary = write_tables(sdir, specs)
+    return SweepResult(path=sdir.path, total=len(specs), done_before=n_done, ran=ran,
+                       interrupted=interrupted, rows=rows, summary=summary,
+                       seconds=time.perf_counter() - t_start)

@@ -1,0 +1,184 @@
+"""What a sweep runs: its configuration (:class:`SweepConfig`) expanded into runs (:class:`RunSpec`),
+and the columns of the records and tables those runs fill."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+
+from ..config import (
+    DEFAULT_THRESHOLD_DBM,
+    PAPER_ALTITUDES_M,
+    PAPER_WEIGHTS,
+    Weights,
+    check_altitude,
+    check_threshold,
+)
+from ..errors import ConfigError
+
+ALGORITHMS = ("shortest", "rsrp", "qlearning", "optimal")
+BASELINE_LABELS = {"shortest": "Sh. Path", "rsrp": "RSRP", "optimal": "Optimal"}
+
+CONFIG_COLUMNS = ["algorithm", "label", "altitude_m", "threshold_dbm", "w_en", "w_sig", "w_ho",
+                  "top_k", "seed"]
+METRIC_COLUMNS = ["reached", "feasible", "waypoints", "handoffs", "disconnectivity_pct",
+                  "outage_waypoints_pct", "path_length_m", "flight_time_s", "energy_kj",
+                  "battery_pct", "objective", "optimality_gap_pct"]
+TAIL_COLUMNS = ["episodes", "total_steps", "train_seconds", "heatmap_key", "uavho_version",
+                "preset", "run_id"]
+RUN_COLUMNS = CONFIG_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
+#: columns that hold wall-clock measurements (the only ones allowed to differ between executors)
+TIMING_COLUMNS = ("train_seconds",)
+
+
+def weights_label(w: Weights) -> str:
+    """'Prop. 1' / 'Prop. 2' for the paper's weight sets, else 'w=(w_en,w_sig,w_ho)'."""
+    for name, pw in PAPER_WEIGHTS.items():
+        if pw.as_tuple() == w.as_tuple():
+            return name
+    return f"w=({w.text})"
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep: everything that determines its result."""
+
+    algorithm: str
+    label: str
+    altitude_m: float
+    threshold_dbm: float
+    w_en: float
+    w_sig: float
+    w_ho: float
+    top_k: int
+    seed: int | None = None
+    preset: str | None = None
+    episodes: int | None = None
+
+    @property
+    def weights(self) -> Weights:
+        return Weights(self.w_en, self.w_sig, self.w_ho)
+
+    @property
+    def run_id(self) -> str:
+        text = json.dumps(asdict(self), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @property
+    def problem(self) -> tuple:
+        """The planning problem (altitude, threshold, weights): its optimum is computed once."""
+        return (self.altitude_m, self.threshold_dbm, self.w_en, self.w_sig, self.w_ho)
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """A sweep: the cross product altitudes × thresholds × weight sets × algorithms (× seeds and
+    presets for Q-learning; the deterministic algorithms run once per configuration)."""
+
+    scenario: str = "leuven"
+    los_mode: str = "geometric"
+    altitudes_m: tuple[float, ...] = PAPER_ALTITUDES_M
+    thresholds_dbm: tuple[float, ...] = (DEFAULT_THRESHOLD_DBM,)
+    weights: tuple[tuple[float, float, float], ...] = tuple(
+        w.as_tuple() for w in PAPER_WEIGHTS.values())
+    algorithms: tuple[str, ...] = ALGORITHMS
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    presets: tuple[str, ...] = ("default",)
+    top_k: int = 3
+    episodes: int | None = None
+    start_m: tuple[float, float] | None = None
+    goal_m: tuple[float, float] | None = None
+    #: a heatmap file (built or imported) used instead of building the scenario's maps; its key is
+    #: what a resumed sweep compares (the file may move), its altitude the only one of the sweep.
+    heatmap_file: str | None = None
+    heatmap_key: str | None = None
+
+    def __post_init__(self):
+        def distinct(name, values):
+            if len(values) == 0:
+                raise ConfigError(f"{name} is empty: give at least one value")
+            if len(set(values)) != len(values):
+                raise ConfigError(f"{name} lists a value twice: {', '.join(map(str, values))}")
+
+        distinct("--altitudes", self.altitudes_m)
+        if (self.heatmap_file is None) != (self.heatmap_key is None):
+            raise ConfigError("heatmap_file and heatmap_key go together: give both or neither")
+        if self.heatmap_file is not None and len(self.altitudes_m) != 1:
+            raise ConfigError("a sweep over --heatmap FILE has one altitude, the file's; drop "
+                              "--altitudes")
+        for h in self.altitudes_m:
+            check_altitude(h, "--altitudes")
+        distinct("--thresholds", self.thresholds_dbm)
+        for t in self.thresholds_dbm:
+            check_threshold(t, "--thresholds")
+        distinct("--weights", self.weights)
+        for w in self.weights:
+            Weights(*w)
+        distinct("--algorithms", self.algorithms)
+        for a in self.algorithms:
+            if a not in ALGORITHMS:
+                raise ConfigError(f"--algorithms: {a!r} is not allowed: choose from "
+                                  f"{', '.join(ALGORITHMS)}")
+        distinct("--seeds", self.seeds)
+        for s in self.seeds:
+            if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+                raise ConfigError(f"--seeds: {s!r} is not allowed: seeds are integers >= 0")
+        distinct("--preset", self.presets)
+        for p in self.presets:
+            if p not in ("default", "paper"):
+                raise ConfigError(f"--preset {p!r} is not allowed: choose default, paper or both")
+        if not isinstance(self.top_k, int) or not 1 <= self.top_k <= 64:
+            raise ConfigError(f"--top-k {self.top_k!r} is not allowed: give an integer in [1, 64]")
+        if self.episodes is not None and (not isinstance(self.episodes, int)
+                                          or not 1 <= self.episodes <= 10**8):
+            raise ConfigError(f"--episodes {self.episodes!r} is not allowed: give an integer in "
+                              "[1, 100000000]")
+
+    def expand(self) -> list[RunSpec]:
+        """Every run of the sweep, in a stable order."""
+        runs = []
+        for h in self.altitudes_m:
+            for t in self.thresholds_dbm:
+                for w in self.weights:
+                    wl = weights_label(Weights(*w))
+                    for algo in self.algorithms:
+                        base = {"algorithm": algo, "altitude_m": float(h),
+                                "threshold_dbm": float(t), "w_en": w[0], "w_sig": w[1],
+                                "w_ho": w[2], "top_k": self.top_k}
+                        if algo != "qlearning":
+                            k_base = 1 if algo != "optimal" else self.top_k
+                            runs.append(RunSpec(label=BASELINE_LABELS[algo],
+                                                **{**base, "top_k": k_base}))
+                            continue
+                        for preset in self.presets:
+                            label = wl if len(self.presets) == 1 or preset == "default" \
+                                else f"{wl} (paper)"
+                            for seed in self.seeds:
+                                runs.append(RunSpec(label=label, seed=seed, preset=preset,
+                                                    episodes=self.episodes, **base))
+        return runs
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        return json.loads(json.dumps(d))  # tuples -> lists, canonical JSON types
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SweepConfig:
+        def tup(v):
+            return tuple(tuple(x) if isinstance(x, list) else x for x in v)
+        kw = dict(d)
+        for key in ("altitudes_m", "thresholds_dbm", "weights", "algorithms", "seeds", "presets"):
+            kw[key] = tup(kw[key])
+        for key in ("start_m", "goal_m"):
+            if kw.get(key) is not None:
+                kw[key] = tuple(kw[key])
+        return cls(**kw)
+
+    #: fields that do not change a result (where the heatmap file is does not; its key does)
+    _NOT_COMPARED = ("heatmap_file",)
+
+    def differences(self, other: SweepConfig) -> list[str]:
+        a, b = self.to_dict(), other.to_dict()
+        return [f"{k}: {a.get(k)} vs {b.get(k)}" for k in a
+                if k not in self._NOT_COMPARED and a.get(k) != b.get(k)]
