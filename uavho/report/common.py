@@ -1,0 +1,183 @@
+"""What the figures share: the colour and style of every series, the grouping of a sweep's rows
+into series and altitudes, and the matplotlib setup (rc parameters, figure size, legend)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import DEFAULT_THRESHOLD_DBM, Weights
+from ..errors import ConfigError
+from ..sweep import ALGORITHMS, weights_label
+from .loading import Sweep
+
+#: Okabe & Ito (2008) colour-blind-safe palette; the paper draws the proposed method in green and
+#: purple, so Prop. 1 / Prop. 2 keep those.
+OKABE_ITO = {"orange": "#E69F00", "sky": "#56B4E9", "green": "#009E73", "yellow": "#F0E442",
+             "blue": "#0072B2", "vermillion": "#D55E00", "purple": "#CC79A7", "black": "#000000"}
+FIXED_COLORS = {"Sh. Path": OKABE_ITO["vermillion"], "RSRP": OKABE_ITO["blue"],
+                "Prop. 1": OKABE_ITO["green"], "Prop. 2": OKABE_ITO["purple"],
+                "Optimal": OKABE_ITO["black"]}
+_EXTRA_COLORS = (OKABE_ITO["orange"], OKABE_ITO["sky"], "#882255", "#44AA99", OKABE_ITO["yellow"],
+                 "#332288", "#999933")
+_OPTIMAL_COLORS = ("#000000", "#6E6E6E", "#A8A8A8", "#444444", "#8C8C8C")
+
+#: single-column width of a two-column paper, inches
+COLUMN_WIDTH_IN = 3.5
+_RC = {"font.size": 7.5, "axes.titlesize": 7.5, "axes.labelsize": 7.5, "xtick.labelsize": 6.5,
+       "ytick.labelsize": 6.5, "legend.fontsize": 6.5, "lines.linewidth": 1.2,
+       "axes.linewidth": 0.6, "xtick.major.width": 0.6, "ytick.major.width": 0.6,
+       "legend.frameon": False, "figure.dpi": 100, "savefig.bbox": "tight",
+       "savefig.pad_inches": 0.02, "svg.fonttype": "none", "pdf.fonttype": 42}
+
+
+# =========================================================================== series and colours
+
+
+def _wkey(row: dict) -> tuple[float, float, float]:
+    return (float(row["w_en"]), float(row["w_sig"]), float(row["w_ho"]))
+
+
+def series_name(row: dict, n_weight_sets: int) -> str:
+    """The legend name of a run: its label, except that the optimum (which depends on the
+    weights) is told apart per weight set when the sweep has several."""
+    if row["algorithm"] == "optimal" and n_weight_sets > 1:
+        return f"Optimal · {weights_label(Weights(*_wkey(row)))}"
+    return row["label"]
+
+
+def series_order(sweep: Sweep) -> list[str]:
+    """Every series of the sweep, in a fixed order: Sh. Path, RSRP, Q-learning labels, optima."""
+    cfg = sweep.config
+    nw = len(cfg.weights)
+    names: dict[str, tuple] = {}
+    for spec in cfg.expand():
+        row = {"algorithm": spec.algorithm, "label": spec.label, "w_en": spec.w_en,
+               "w_sig": spec.w_sig, "w_ho": spec.w_ho}
+        name = series_name(row, nw)
+        if name not in names:
+            names[name] = (ALGORITHMS.index(spec.algorithm), len(names))
+    return sorted(names, key=lambda n: names[n])
+
+
+def series_colors(names: list[str]) -> dict[str, str]:
+    """One colour per series, fixed for the paper's labels, deterministic for the others."""
+    colors, extra, opt = {}, iter(_EXTRA_COLORS), iter(_OPTIMAL_COLORS)
+    for n in names:
+        if n in FIXED_COLORS:
+            colors[n] = FIXED_COLORS[n]
+        elif n.startswith("Optimal"):
+            colors[n] = next(opt, "#000000")
+        else:
+            colors[n] = next(extra, "#777777")
+    return colors
+
+
+def _style(name: str) -> dict:
+    if name.startswith("Optimal"):
+        return {"linestyle": (0, (3, 1.5)), "linewidth": 1.0, "zorder": 4}
+    if name.startswith(("Prop.", "w=")):
+        return {"linestyle": "-", "linewidth": 1.6, "zorder": 3}
+    return {"linestyle": "-", "linewidth": 1.1, "zorder": 2}
+
+
+def _dedupe_baselines(sweep: Sweep, rows: list[dict]) -> list[dict]:
+    """Sh. Path and RSRP do not depend on the weights but are recorded once per weight set (their
+    objective does); for their trajectory metrics keep only the first weight set's copy."""
+    first = tuple(float(x) for x in sweep.config.weights[0])
+    return [r for r in rows if r["algorithm"] not in ("shortest", "rsrp") or _wkey(r) == first]
+
+
+def _pick_threshold(sweep: Sweep, threshold_dbm: float | None) -> float:
+    ths = [float(t) for t in sweep.config.thresholds_dbm]
+    if threshold_dbm is None:
+        return DEFAULT_THRESHOLD_DBM if DEFAULT_THRESHOLD_DBM in ths else ths[0]
+    if float(threshold_dbm) not in ths:
+        raise ConfigError(f"--threshold {threshold_dbm:g} is not in this sweep: choose from "
+                          f"{', '.join(f'{t:g}' for t in ths)}")
+    return float(threshold_dbm)
+
+
+def _pick_altitude(sweep: Sweep, altitude_m: float) -> float:
+    hs = [float(h) for h in sweep.config.altitudes_m]
+    return min(hs, key=lambda h: (abs(h - altitude_m), h))
+
+
+@dataclass
+class _Groups:
+    """Rows of one threshold grouped by (series, altitude)."""
+
+    series: list[str]
+    altitudes: list[float]
+    rows: dict[tuple[str, float], list[dict]] = field(default_factory=dict)
+
+
+def _groups(sweep: Sweep, threshold: float, *, dedupe: bool = True) -> _Groups:
+    nw = len(sweep.config.weights)
+    rows = [r for r in sweep.rows if float(r["threshold_dbm"]) == threshold]
+    if dedupe:
+        rows = _dedupe_baselines(sweep, rows)
+    g = _Groups(series=series_order(sweep),
+                altitudes=sorted({float(h) for h in sweep.config.altitudes_m}))
+    for r in rows:
+        g.rows.setdefault((series_name(r, nw), float(r["altitude_m"])), []).append(r)
+    return g
+
+
+def _optimum(sweep: Sweep, altitude: float, threshold: float, w: tuple) -> float | None:
+    for r in sweep.rows:
+        if (r["algorithm"] == "optimal" and float(r["altitude_m"]) == altitude
+                and float(r["threshold_dbm"]) == threshold and _wkey(r) == w
+                and r.get("objective") is not None):
+            return float(r["objective"])
+    return None
+
+
+# =========================================================================== figure helpers
+
+
+def _mpl():
+    """matplotlib, imported on first use (never pyplot: figures are drawn by Agg, headless)."""
+    import matplotlib
+    from matplotlib.figure import Figure
+    return matplotlib, Figure
+
+
+def _figure(height_in: float, width_in: float = COLUMN_WIDTH_IN, **kw):
+    matplotlib, Figure = _mpl()
+    with matplotlib.rc_context(_RC):
+        return Figure(figsize=(width_in, height_in), layout="constrained", **kw)
+
+
+def _rc():
+    matplotlib, _ = _mpl()
+    return matplotlib.rc_context(_RC)
+
+
+def _grid(n: int) -> tuple[int, int]:
+    if n <= 1:
+        return 1, 1
+    if n <= 2:
+        return 1, 2
+    if n <= 4:
+        return 2, 2
+    cols = 3 if n <= 9 else 4
+    return math.ceil(n / cols), cols
+
+
+def _legend_below(fig, axes, extra=(), ncols: int = 4):
+    from matplotlib.lines import Line2D
+    handles, labels = [], []
+    for ax in np.ravel(axes):
+        for hnd, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in labels and not lab.startswith("_"):
+                handles.append(hnd)
+                labels.append(lab)
+    for lab, kw in extra:
+        handles.append(Line2D([], [], **kw))
+        labels.append(lab)
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncols=min(ncols, len(labels)),
+                   handlelength=1.8, columnspacing=1.0)

@@ -1,0 +1,120 @@
+"""Grouped bars per altitude: Fig. 3 (handoffs, disconnectivity, battery) and the optimality gap."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..config import Weights
+from ..sweep import mean_ci95, reached_only, weights_label
+from .common import (
+    _figure,
+    _Groups,
+    _groups,
+    _legend_below,
+    _pick_threshold,
+    _rc,
+    _wkey,
+    series_colors,
+    series_name,
+    series_order,
+)
+from .loading import Sweep
+
+COMPARISON_METRICS = (("handoffs", "handoffs"), ("disconnectivity_pct", "disconnectivity [%]"),
+                      ("battery_pct", "battery [%]"))
+
+
+def _bars(ax, g: _Groups, series: list[str], metric: str, colors: dict, *,
+          label_below: float | None = None):
+    """Grouped bars: x groups = altitudes, one bar per series, 95 % interval whiskers; bars lower
+    than ``label_below`` get their value written above them (they would be invisible)."""
+    n = max(1, len(series))
+    width = 0.8 / n
+    x = np.arange(len(g.altitudes))
+    for k, s in enumerate(series):
+        means, cis = [], []
+        for h in g.altitudes:
+            rows = reached_only(g.rows.get((s, h), []))  # a run that went nowhere has no bar
+            m, ci = mean_ci95([None if r[metric] is None else float(r[metric]) for r in rows])
+            means.append(m)
+            cis.append(ci)
+        pos = x - 0.4 + width * (k + 0.5)
+        cont = ax.bar(pos, np.nan_to_num(means, nan=0.0), width, color=colors[s], label=s,
+                      linewidth=0, gid=f"bars:{s}")
+        cont.set_label(s)
+        for rect, m in zip(cont.patches, means):
+            rect.set_gid(f"bar:{s}")
+            xc = rect.get_x() + rect.get_width() / 2
+            if math.isnan(m):
+                ax.text(xc, 0, "n/r", rotation=90, ha="center", va="bottom", fontsize=5,
+                        gid=f"nr:{s}")
+            elif label_below is not None and abs(m) < label_below:
+                shown = m if abs(m) >= 0.05 else 0.0  # no "-0.0" for a rounding residue
+                ax.text(xc, max(m, 0.0), f"{shown:.1f}", rotation=90, ha="center",
+                        va="bottom", fontsize=5, gid=f"value:{s}")
+        ci = np.nan_to_num(cis, nan=0.0)
+        if np.any(ci > 0):
+            ax.errorbar(pos, np.nan_to_num(means, nan=0.0), yerr=ci, fmt="none", ecolor="black",
+                        elinewidth=0.6, capsize=1.2, capthick=0.6, gid=f"ci:{s}")
+    ax.set_xticks(x, [f"{h:g}" for h in g.altitudes])
+    ax.tick_params(length=2)
+    ax.grid(True, axis="y", linewidth=0.3, alpha=0.5)
+    ax.set_axisbelow(True)
+
+
+def comparison_figure(sweep: Sweep, threshold_dbm: float | None = None):
+    """Handoffs, disconnectivity % and battery % per altitude for every algorithm (the paper's
+    Fig. 3): grouped bars, mean over seeds with 95 % Student-t intervals (uavho.sweep.mean_ci95).
+    """
+    th = _pick_threshold(sweep, threshold_dbm)
+    g = _groups(sweep, th)
+    series = [s for s in g.series if any((s, h) in g.rows for h in g.altitudes)]
+    colors = series_colors(g.series)
+    with _rc():
+        fig = _figure(height_in=4.6)
+        axes = fig.subplots(len(COMPARISON_METRICS), 1, sharex=True, squeeze=False)[:, 0]
+        for ax, (metric, ylabel) in zip(axes, COMPARISON_METRICS):
+            _bars(ax, g, series, metric, colors)
+            ax.set_ylabel(ylabel)
+        axes[-1].set_xlabel("altitude h [m]")
+        _legend_below(fig, axes[:1])
+    return fig
+
+
+# =========================================================================== optimality gap
+
+
+def gap_figure(sweep: Sweep, threshold_dbm: float | None = None):
+    """Optimality gap 100 (J − J_opt) / J_opt per altitude for every non-optimal algorithm, one
+    panel per weight set (the baselines' objective depends on the weights too). Symmetric-log y
+    (linear within ±1 %), so that gaps of a few per cent and of hundreds are both readable; runs
+    that did not reach the drop-off have no gap and are marked "n/r"."""
+    th = _pick_threshold(sweep, threshold_dbm)
+    cfg = sweep.config
+    nw = len(cfg.weights)
+    allseries = series_order(sweep)
+    colors = series_colors(allseries)
+    with _rc():
+        fig = _figure(height_in=0.8 + 1.35 * nw)
+        axes = fig.subplots(nw, 1, sharex=True, squeeze=False)[:, 0]
+        for ax, w in zip(axes, cfg.weights):
+            w = tuple(float(x) for x in w)
+            g = _Groups(series=allseries, altitudes=sorted(float(h) for h in cfg.altitudes_m))
+            for r in sweep.rows:
+                if (float(r["threshold_dbm"]) == th and _wkey(r) == w
+                        and r["algorithm"] != "optimal"):
+                    g.rows.setdefault((series_name(r, nw), float(r["altitude_m"])), []).append(r)
+            series = [s for s in allseries if any((s, h) in g.rows for h in g.altitudes)]
+            _bars(ax, g, series, "optimality_gap_pct", colors, label_below=1.0)
+            ax.set_yscale("symlog", linthresh=1.0)
+            top = max([float(r["optimality_gap_pct"]) for rs in g.rows.values() for r in rs
+                       if r["optimality_gap_pct"] is not None] + [1.0])
+            ax.set_ylim(0, top * 2.5)
+            ax.set_ylabel("gap to optimum [%]")
+            ax.set_title(f"weights {weights_label(Weights(*w))}: "
+                         f"w = ({w[0]:g}, {w[1]:g}, {w[2]:g})", pad=2)
+        axes[-1].set_xlabel("altitude h [m]")
+        _legend_below(fig, axes)
+    return fig

@@ -1,0 +1,67 @@
+"""Fig. 1: the best-RSRP map of every altitude."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .common import _figure, _grid, _rc
+
+
+def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
+    """Best-RSRP map per altitude (the paper's Fig. 1).
+
+    Parameters
+    ----------
+    heatmaps : {altitude_m: Heatmap}; each map's ``rsrp`` is ndarray(float32, (J, J, M)), dBm,
+        indexed [i, j] = [x, y] (drawn transposed, origin lower left).
+    threshold_dbm : T_th, drawn as a white contour.
+
+    The colour scale (dBm) is shared by all panels; sites are white triangles; each panel's title
+    gives the altitude and the share of grid points with best RSRP >= T_th.
+    """
+    hs = sorted(heatmaps)
+    best = {h: heatmaps[h].best_rsrp().astype(np.float64) for h in hs}
+    allv = np.concatenate([b.ravel() for b in best.values()])
+    vmin = math.floor(np.percentile(allv, 1) / 5) * 5
+    vmax = math.ceil(np.percentile(allv, 99.5) / 5) * 5
+    nr, nc = _grid(len(hs))
+    with _rc():
+        fig = _figure(height_in=0.55 + 1.35 * nr if nc > 1 else 3.0)
+        axes = fig.subplots(nr, nc, squeeze=False, sharex=True, sharey=True)
+        im = None
+        for ax, h in zip(axes.flat, hs):
+            hm, b = heatmaps[h], best[h]
+            half = hm.step_m / 2
+            extent = (hm.x[0] - half, hm.x[-1] + half, hm.y[0] - half, hm.y[-1] + half)
+            im = ax.imshow(b.T, origin="lower", extent=extent, cmap="viridis", vmin=vmin,
+                           vmax=vmax, interpolation="nearest")
+            if b.min() < threshold_dbm < b.max():
+                cs = ax.contour(hm.x, hm.y, b.T, levels=[threshold_dbm], colors="white",
+                                linewidths=0.35, linestyles="solid")
+                cs.set_gid("threshold")
+            sx, sy = _site_positions(hm)
+            ax.plot(sx, sy, linestyle="none", marker="^", markersize=3.2, markerfacecolor="white",
+                    markeredgecolor="black", markeredgewidth=0.4, gid="sites")
+            cov = 100 * float((b >= threshold_dbm).mean())
+            ax.set_title(f"{h:g} m: {cov:.0f} % covered", pad=2)
+            ax.set_aspect("equal")
+            ax.tick_params(length=2)
+        for ax in axes.flat[len(hs):]:
+            ax.set_visible(False)
+        for ax in axes[-1, :]:
+            ax.set_xlabel("x [m]")
+        for ax in axes[:, 0]:
+            ax.set_ylabel("y [m]")
+        cb = fig.colorbar(im, ax=axes, shrink=0.95, pad=0.02, aspect=35)
+        cb.set_label(f"best RSRP [dBm] (white: T_th = {threshold_dbm:g} dBm)")
+        cb.ax.axhline(threshold_dbm, color="white", linewidth=1.0)
+    return fig
+
+
+def _site_positions(hm) -> tuple[np.ndarray, np.ndarray]:
+    """x, y (m) of each site (the cells of a site share a mast)."""
+    site = np.asarray(hm.cells["site"])
+    _, first = np.unique(site, return_index=True)
+    return np.asarray(hm.cells["x"])[first], np.asarray(hm.cells["y"])[first]

@@ -1,0 +1,212 @@
+"""The report: every figure drawn into ``figures/`` and ``report.md`` with its captions."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .. import __version__
+from ..config import Weights
+from ..errors import ConfigError, DataError
+from ..store import atomic_path, write_text
+from ..sweep import summarize, summary_markdown, weights_label
+from .cdf import cdf_figure
+from .common import _pick_altitude, _pick_threshold
+from .comparison import comparison_figure, gap_figure
+from .coverage import coverage_figure
+from .learning import learning_figure, smoothing_window
+from .loading import Sweep, load_heatmaps, load_sweep
+from .pareto import pareto_figure
+from .trajectories import trajectories_figure
+
+FORMATS = ("png", "pdf", "svg")
+FIGURES = ("coverage", "learning", "comparison", "trajectories", "rsrp_cdf", "optimality_gap",
+           "pareto")
+_PNG_DPI = 300
+
+
+@dataclass
+class ReportResult:
+    """What :func:`write_report` wrote."""
+
+    path: Path                      #: the sweep folder
+    report: Path                    #: report.md
+    figures: dict[str, Path]        #: figure name -> file
+    captions: dict[str, str]
+    altitude_m: float               #: the altitude of Figs. 4 and 5
+    threshold_dbm: float
+    runs: int
+    expected: int
+    notes: list[str] = field(default_factory=list)
+
+
+def _save(fig, path: Path, fmt: str) -> None:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=fmt, dpi=_PNG_DPI if fmt == "png" else None,
+                    metadata=_metadata(fmt))
+
+
+def _metadata(fmt: str) -> dict:
+    if fmt == "png":
+        return {"Software": f"uavho {__version__}"}
+    if fmt == "pdf":
+        return {"Creator": f"uavho {__version__}", "CreationDate": None}
+    return {"Creator": f"uavho {__version__}", "Date": None}
+
+
+def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 80.0,
+                 threshold_dbm: float | None = None, cache_dir=None,
+                 on_warning: Callable[[str], None] | None = None,
+                 progress: Callable[[str], None] | None = None) -> ReportResult:
+    """Draw every figure of the sweep in ``path`` into ``path/figures`` and write ``report.md``.
+
+    Parameters
+    ----------
+    fmt : "png" (300 dpi), "pdf" or "svg".
+    altitude_m : the altitude of the trajectory and CDF figures (the nearest in the sweep).
+    threshold_dbm : the T_th of the figures (default −65 dBm if swept, else the first threshold).
+    cache_dir : heatmap cache (default ``$UAVHO_CACHE_DIR`` or the user cache); maps missing there
+        are rebuilt from the sweep's scenario.
+    progress : called with the name of each figure before it is drawn.
+    """
+    if fmt not in FORMATS:
+        raise ConfigError(f"--format {fmt!r} is not allowed: choose {', '.join(FORMATS)}")
+    if not (isinstance(altitude_m, (int, float)) and math.isfinite(altitude_m)):
+        raise ConfigError(f"--altitude {altitude_m!r} is not allowed: give a number of metres")
+    sweep = load_sweep(path)
+    th = _pick_threshold(sweep, threshold_dbm)
+    h = _pick_altitude(sweep, float(altitude_m))
+    notes = []
+    if not sweep.complete:
+        notes.append(f"partial sweep: {len(sweep.records)} of {sweep.expected} runs are recorded; "
+                     "the figures show those (finish it with uavho sweep --out DIR --resume)")
+    if h != float(altitude_m):
+        notes.append(f"altitude {altitude_m:g} m is not in the sweep; Figs. 4 and 5 use the "
+                     f"nearest, {h:g} m")
+    if progress:
+        progress("heatmaps")
+    heatmaps = load_heatmaps(sweep, cache_dir=cache_dir, on_warning=on_warning)
+    captions = _captions(sweep, heatmaps, th, h)
+    makers = {
+        "coverage": lambda: coverage_figure(heatmaps, th),
+        "learning": lambda: learning_figure(sweep, th),
+        "comparison": lambda: comparison_figure(sweep, th),
+        "trajectories": lambda: trajectories_figure(sweep, heatmaps[h], h, th),
+        "rsrp_cdf": lambda: cdf_figure(sweep, h, th),
+        "optimality_gap": lambda: gap_figure(sweep, th),
+        "pareto": lambda: pareto_figure(sweep, th),
+    }
+    has_q = any(r["algorithm"] == "qlearning" for r in sweep.rows)
+    has_opt = any(r["algorithm"] == "optimal" for r in sweep.rows)
+    skip = set()
+    if not has_q:
+        skip.add("learning")
+        notes.append("no Q-learning runs: no learning curves")
+    if not has_opt:
+        skip.add("optimality_gap")
+        notes.append("no optimal runs: no optimality gaps")
+    fig_dir = sweep.path / "figures"
+    report = sweep.path / "report.md"
+    written: dict[str, Path] = {}
+    try:
+        fig_dir.mkdir(exist_ok=True)
+        for name in FIGURES:
+            if name in skip:
+                continue
+            if progress:
+                progress(name)
+            fig = makers[name]()
+            target = fig_dir / f"{name}.{fmt}"
+            _save(fig, target, fmt)
+            written[name] = target
+        write_text(report, _markdown(sweep, written, captions, notes, fmt))
+    except OSError as exc:
+        raise DataError(f"cannot write the report into {sweep.path}: {exc}") from None
+    return ReportResult(path=sweep.path, report=report, figures=written,
+                        captions={k: captions[k] for k in written}, altitude_m=h,
+                        threshold_dbm=th, runs=len(sweep.records), expected=sweep.expected,
+                        notes=notes)
+
+
+def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, str]:
+    cfg = sweep.config
+    alts = ", ".join(f"{a:g}" for a in sorted(heatmaps))
+    cov = ", ".join(f"{100 * heatmaps[a].coverage(th):.0f} %" for a in sorted(heatmaps))
+    seeds = len(cfg.seeds)
+    q_rows = [r for r in sweep.rows if r["algorithm"] == "qlearning"]
+    eps = sorted({int(r.get("episodes") or 0) for r in q_rows})
+    eps_txt = "/".join(str(e) for e in eps) if eps else "–"
+    presets = ", ".join(cfg.presets)
+    weights = "; ".join(f"{weights_label(Weights(*w))} = ({w[0]:g}, {w[1]:g}, {w[2]:g})"
+                        for w in cfg.weights)
+    first_w = cfg.weights[0]
+    n_lc = sweep.rows and len(q_rows) and min(
+        len(r["learning_curve"]["episode_return"]) for r in sweep.records
+        if r["row"]["algorithm"] == "qlearning")
+    window = smoothing_window(int(n_lc or 1))
+    return {
+        "coverage": f"Fig. 1 — best RSRP over all cells at h = {alts} m (scenario "
+                    f"{Path(cfg.scenario).stem}, LoS mode {cfg.los_mode}); white contour: T_th = "
+                    f"{th:g} dBm; triangles: sites. Covered share: {cov}.",
+        "learning": f"Fig. 2 — episode return of Q-learning ({presets} preset, {eps_txt} "
+                    f"episodes) per weight set and altitude: mean over {seeds} seed(s) of a "
+                    f"{window}-episode moving mean, band from the lowest to the highest seed; "
+                    f"dashed: the optimum's return −J_opt. Symmetric-log y axis.",
+        "comparison": f"Fig. 3 — handoffs, disconnectivity (% of distance with RSRP < {th:g} dBm)"
+                      f" and battery use per altitude; Q-learning: mean over {seeds} seed(s) with "
+                      f"95 % Student-t intervals; weights {weights}. Sh. Path and RSRP do not "
+                      "depend on the weights.",
+        "trajectories": f"Fig. 4 — trajectories at h = {h:g} m over the best-server map (dark: "
+                        f"best RSRP < {th:g} dBm; white lines: borders between best-server "
+                        "regions); dots: handoffs; legend: number of handoffs (HO). Q-learning: "
+                        "greedy rollout of the lowest seed.",
+        "rsrp_cdf": f"Fig. 5 — CDF of the serving RSRP along each trajectory at h = {h:g} m "
+                    f"(Q-learning: all seeds pooled); dotted line: T_th = {th:g} dBm.",
+        "optimality_gap": f"Optimality gap (J − J_opt) / J_opt in % per altitude and algorithm, "
+                          f"one panel per weight set (J in the reward's units, T_th = {th:g} dBm,"
+                          f" K = {cfg.top_k}); n/r: did not reach the drop-off.",
+        "pareto": f"Handoffs against disconnectivity per altitude (T_th = {th:g} dBm) for every "
+                  f"algorithm and weight set ({weights}); open diamonds: the exact optimum of "
+                  "each weight set; grey staircase: non-dominated points. Baselines use the "
+                  f"first weight set's runs ({weights_label(Weights(*first_w))}).",
+    }
+
+
+def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: list[str],
+              fmt: str) -> str:
+    cfg = sweep.config
+    lines = [f"# uavho sweep report: {sweep.path.name}", ""]
+    lines.append(f"Scenario `{cfg.scenario}`, LoS mode `{cfg.los_mode}`; altitudes "
+                 f"{', '.join(f'{h:g}' for h in cfg.altitudes_m)} m; thresholds "
+                 f"{', '.join(f'{t:g}' for t in cfg.thresholds_dbm)} dBm; weights "
+                 + "; ".join(f"({w[0]:g}, {w[1]:g}, {w[2]:g})" for w in cfg.weights)
+                 + f"; algorithms {', '.join(cfg.algorithms)}; {len(cfg.seeds)} seed(s); "
+                 f"preset(s) {', '.join(cfg.presets)}; K = {cfg.top_k}"
+                 + (f"; {cfg.episodes} episodes" if cfg.episodes else "") + ". "
+                 f"{len(sweep.records)} of {sweep.expected} runs recorded. "
+                 f"Drawn by uavho {__version__} from `records/` (`uavho report {sweep.path}`).")
+    lines.append("")
+    for n in notes:
+        lines.append(f"> **Note:** {n}")
+        lines.append("")
+    lines += ["## Summary", "", summary_markdown(summarize(sweep.rows)).rstrip(), ""]
+    lines += ["## Figures", ""]
+    titles = {"coverage": "Coverage (Fig. 1)", "learning": "Learning (Fig. 2)",
+              "comparison": "Comparison (Fig. 3)", "trajectories": "Trajectories (Fig. 4)",
+              "rsrp_cdf": "RSRP CDF (Fig. 5)", "optimality_gap": "Optimality gap",
+              "pareto": "Handoffs vs disconnectivity"}
+    for name, p in figures.items():
+        rel = p.relative_to(sweep.path).as_posix()
+        lines.append(f"### {titles[name]}")
+        lines.append("")
+        if fmt == "pdf":  # Markdown viewers do not inline PDF
+            lines.append(f"[{name}.pdf]({rel})")
+        else:
+            lines.append(f"![{titles[name]}]({rel})")
+        lines.append("")
+        lines.append(f"*{captions[name]}*")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,91 @@
+"""Fig. 2: the learning curves of Q-learning."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .common import (
+    _figure,
+    _grid,
+    _groups,
+    _legend_below,
+    _optimum,
+    _pick_threshold,
+    _rc,
+    _wkey,
+    series_colors,
+)
+from .loading import Sweep
+
+
+def moving_mean(v: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving mean (the first ``window - 1`` values average what exists so far)."""
+    v = np.asarray(v, dtype=np.float64)
+    c = np.concatenate([[0.0], np.cumsum(v)])
+    n = np.arange(1, v.size + 1)
+    lo = np.maximum(0, n - window)
+    return (c[n] - c[lo]) / (n - lo)
+
+
+def smoothing_window(n_episodes: int) -> int:
+    """The moving-mean window of the learning curves: 1 % of the episodes (at least 1)."""
+    return max(1, n_episodes // 100)
+
+
+def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points: int = 400):
+    """Episode return against episode (the paper's Fig. 2): one panel per altitude, one line per
+    Q-learning label (the mean over seeds of the moving mean), the band from the lowest to the
+    highest seed, and the optimum's return −J_opt as a dashed line in the same colour.
+
+    The y axis is symmetric-log (linear within ±10) so that both the early random walks (returns
+    of −10³) and the approach to −J_opt (a few units) are visible.
+    """
+    th = _pick_threshold(sweep, threshold_dbm)
+    g = _groups(sweep, th)
+    colors = series_colors(g.series)
+    q_series = [s for s in g.series if any(r["algorithm"] == "qlearning"
+                                           for (n, _), rs in g.rows.items() if n == s
+                                           for r in rs)]
+    recs = {r["run_id"]: r for r in sweep.records}
+    nr, nc = _grid(len(g.altitudes))
+    with _rc():
+        fig = _figure(height_in=0.9 + 1.35 * nr if nc > 1 else 2.4)
+        axes = fig.subplots(nr, nc, squeeze=False, sharex=True, sharey=True)
+        ymin = -10.0
+        for ax, h in zip(axes.flat, g.altitudes):
+            for s in q_series:
+                rows = [r for r in g.rows.get((s, h), []) if r["algorithm"] == "qlearning"]
+                curves = [np.asarray(recs[r["run_id"]]["learning_curve"]["episode_return"],
+                                     dtype=np.float64) for r in rows]
+                curves = [c for c in curves if c.size]
+                if not curves:
+                    continue
+                n = min(c.size for c in curves)
+                w = smoothing_window(n)
+                sm = np.array([moving_mean(c[:n], w) for c in curves])
+                idx = np.unique(np.linspace(0, n - 1, min(n, max_points)).round().astype(int))
+                ep = idx + 1
+                mean = sm.mean(axis=0)[idx]
+                ax.fill_between(ep, sm.min(axis=0)[idx], sm.max(axis=0)[idx], color=colors[s],
+                                alpha=0.25, linewidth=0, gid=f"band:{s}")
+                ax.plot(ep, mean, color=colors[s], linewidth=1.1, label=s, gid=f"return:{s}")
+                ymin = min(ymin, float(sm.min()))
+                opt = _optimum(sweep, h, th, _wkey(rows[0]))
+                if opt is not None:
+                    ax.axhline(-opt, color=colors[s], linestyle=(0, (3, 1.5)), linewidth=0.8,
+                               gid=f"optimum:{s}")
+            ax.set_yscale("symlog", linthresh=10)
+            ax.set_title(f"h = {h:g} m", pad=2)
+            ax.tick_params(length=2)
+            ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
+        for ax in axes.flat[len(g.altitudes):]:
+            ax.set_visible(False)
+        axes.flat[0].set_ylim(ymin * 1.3, 2)
+        for ax in axes[-1, :]:
+            ax.set_xlabel("episode")
+        for ax in axes[:, 0]:
+            ax.set_ylabel("episode return")
+        _legend_below(fig, axes, extra=[("optimum −J_opt", {"color": "0.3",
+                                                            "linestyle": (0, (3, 1.5)),
+                                                            "linewidth": 0.8})])
+    return fig

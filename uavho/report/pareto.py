@@ -1,0 +1,76 @@
+"""Beyond the paper: handoffs against disconnectivity, and the non-dominated points."""
+
+from __future__ import annotations
+
+from ..sweep import mean_ci95, reached_only
+from .common import (
+    _figure,
+    _grid,
+    _groups,
+    _legend_below,
+    _pick_threshold,
+    _rc,
+    series_colors,
+)
+from .loading import Sweep
+
+
+def pareto_front(points: list[tuple[float, float]]) -> list[int]:
+    """Indices of the points not dominated in (x, y), both minimised, sorted by x."""
+    idx = []
+    for i, (x, y) in enumerate(points):
+        if any((x2 <= x and y2 <= y) and (x2 < x or y2 < y) for x2, y2 in points):
+            continue
+        idx.append(i)
+    return sorted(idx, key=lambda i: points[i])
+
+
+def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
+    """Handoffs against disconnectivity % (mean over seeds) per altitude: one marker per series
+    (filled: trajectories of an algorithm; open: the optimum of a weight set), 95 % whiskers, and
+    the non-dominated points joined by a grey staircase (gid "front")."""
+    th = _pick_threshold(sweep, threshold_dbm)
+    g = _groups(sweep, th)
+    colors = series_colors(g.series)
+    nr, nc = _grid(len(g.altitudes))
+    markers = {}
+    for s in g.series:
+        markers[s] = "D" if s.startswith("Optimal") else ("o" if s.startswith(("Prop.", "w="))
+                                                          else "s")
+    with _rc():
+        fig = _figure(height_in=0.9 + 1.4 * nr if nc > 1 else 2.6)
+        axes = fig.subplots(nr, nc, squeeze=False)
+        for ax, h in zip(axes.flat, g.altitudes):
+            pts, names = [], []
+            for s in g.series:
+                rows = reached_only(g.rows.get((s, h), []))  # only runs that delivered
+                if not rows:
+                    continue
+                mx, cx = mean_ci95([float(r["handoffs"]) for r in rows])
+                my, cy = mean_ci95([float(r["disconnectivity_pct"]) for r in rows])
+                pts.append((mx, my))
+                names.append(s)
+                opt = s.startswith("Optimal")
+                ax.errorbar([mx], [my], xerr=[cx] if cx > 0 else None,
+                            yerr=[cy] if cy > 0 else None, linestyle="none", marker=markers[s],
+                            markersize=5 if opt else 3.6, color=colors[s],
+                            markerfacecolor="none" if opt else colors[s],
+                            markeredgewidth=0.9, elinewidth=0.6, label=s, zorder=4 if opt else 3,
+                            gid=f"point:{s}")
+            front = pareto_front(pts)
+            if len(front) >= 1:
+                fx = [pts[i][0] for i in front]
+                fy = [pts[i][1] for i in front]
+                ax.step(fx, fy, where="post", color="0.6", linewidth=0.7, zorder=1, gid="front")
+            ax.set_title(f"h = {h:g} m", pad=2)
+            ax.tick_params(length=2)
+            ax.grid(True, linewidth=0.3, alpha=0.5)
+            ax.margins(0.12)
+        for ax in axes.flat[len(g.altitudes):]:
+            ax.set_visible(False)
+        for ax in axes[-1, :]:
+            ax.set_xlabel("handoffs")
+        for ax in axes[:, 0]:
+            ax.set_ylabel("disconnectivity [%]")
+        _legend_below(fig, axes, extra=[("non-dominated", {"color": "0.6", "linewidth": 0.7})])
+    return fig

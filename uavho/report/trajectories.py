@@ -1,0 +1,159 @@
+"""Fig. 4: every algorithm's trajectory at one altitude over the best-server map."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import load_scenario
+from ..errors import ConfigError
+from .common import (
+    _figure,
+    _groups,
+    _legend_below,
+    _pick_altitude,
+    _pick_threshold,
+    _rc,
+    _style,
+    series_colors,
+)
+from .loading import Sweep
+
+
+def best_server(hm) -> np.ndarray:
+    """ndarray(int64, (J, J)): the id of the strongest cell at every grid point."""
+    return np.argmax(hm.rsrp, axis=2)
+
+
+def best_server_borders(bs: np.ndarray, x: np.ndarray, y: np.ndarray, step_m: float) -> np.ndarray:
+    """ndarray(float64, (n, 2, 2)), m: the grid-cell edges that separate two best-server regions
+    (vertical segments where bs[i, j] != bs[i + 1, j], horizontal where bs[i, j] != bs[i, j + 1]),
+    collinear neighbours merged."""
+    half = step_m / 2
+    segs = []
+    vi, vj = np.nonzero(bs[:-1, :] != bs[1:, :])  # edge between columns i and i+1 at row j
+    for i in np.unique(vi):
+        segs += [((x[i] + half, y[a] - half), (x[i] + half, y[b] + half))
+                 for a, b in _runs(np.sort(vj[vi == i]))]
+    hi, hj = np.nonzero(bs[:, :-1] != bs[:, 1:])
+    for j in np.unique(hj):
+        segs += [((x[a] - half, y[j] + half), (x[b] + half, y[j] + half))
+                 for a, b in _runs(np.sort(hi[hj == j]))]
+    return np.asarray(segs, dtype=np.float64).reshape(-1, 2, 2)
+
+
+def _runs(idx: np.ndarray) -> list[tuple[int, int]]:
+    """Consecutive runs [(first, last), ...] of sorted integers."""
+    if idx.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(idx) != 1)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [idx.size - 1]])
+    return [(int(idx[a]), int(idx[b])) for a, b in zip(starts, ends)]
+
+
+def _representative(rows: list[dict]) -> dict | None:
+    """The run drawn for a series: the lowest seed (deterministic algorithms have one run)."""
+    if not rows:
+        return None
+    return min(rows, key=lambda r: (r["seed"] is not None, r["seed"] or 0))
+
+
+def handoff_indices(cells) -> np.ndarray:
+    """Indices t with c_t != c_{t-1}: the waypoints where a handoff takes effect."""
+    c = np.asarray(cells)
+    return np.flatnonzero(c[1:] != c[:-1]) + 1
+
+
+def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = 80.0,
+                        threshold_dbm: float | None = None):
+    """Every algorithm's trajectory at one altitude (the paper's Fig. 4) over the best-server map.
+
+    Background: the best RSRP in grey (dark where below T_th), with white lines at the borders of
+    the best-server regions; each path in its series colour with its handoff points marked by
+    dots; warehouse (W, square) and drop-off (D, star) labelled. For Q-learning the lowest seed's
+    greedy rollout is drawn.
+    """
+    th = _pick_threshold(sweep, threshold_dbm)
+    h = _pick_altitude(sweep, altitude_m)
+    g = _groups(sweep, th)
+    colors = series_colors(g.series)
+    recs = {r["run_id"]: r for r in sweep.records}
+    hm = heatmap
+    best = hm.best_rsrp().astype(np.float64)
+    bs = best_server(hm)
+    half = hm.step_m / 2
+    extent = (hm.x[0] - half, hm.x[-1] + half, hm.y[0] - half, hm.y[-1] + half)
+    with _rc():
+        fig = _figure(height_in=3.9)
+        ax = fig.subplots()
+        shade = np.where(best >= th, 0.86, 0.5)
+        ax.imshow(shade.T, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1,
+                  interpolation="nearest", gid="background")
+        from matplotlib.collections import LineCollection
+        ax.add_collection(LineCollection(best_server_borders(bs, hm.x, hm.y, hm.step_m),
+                                         colors="white", linewidths=0.45, gid="best-server"))
+        start = goal = None
+        n_q = 0
+        for s in g.series:
+            rec_row = _representative(g.rows.get((s, h), []))
+            if rec_row is None:
+                continue
+            rec = recs[rec_row["run_id"]]
+            traj = np.asarray(rec["trajectory"], dtype=np.int64)
+            if traj.size == 0:
+                continue
+            px, py = hm.x[traj[:, 0]], hm.y[traj[:, 1]]
+            st = _style(s)
+            if rec_row["algorithm"] == "qlearning":  # shared stretches: the later, thinner line
+                st["linewidth"] = max(1.0, 2.2 - 0.6 * n_q)  # drawn on top, both stay visible
+                n_q += 1
+            n_ho = int(rec_row["handoffs"])
+            ax.plot(px, py, color=colors[s], label=f"{s} ({n_ho} HO)", gid=f"path:{s}",
+                    solid_capstyle="round", **st)
+            ho = handoff_indices(rec["cells"])
+            ax.plot(px[ho], py[ho], linestyle="none", marker="o", markersize=2.2,
+                    markerfacecolor=colors[s], markeredgecolor="white", markeredgewidth=0.3,
+                    zorder=st["zorder"] + 0.5, gid=f"handoffs:{s}")
+            start = (px[0], py[0])
+            if rec_row["reached"]:
+                goal = (px[-1], py[-1])
+        sc = _scenario_points(sweep, hm)
+        start = sc[0] if sc else start
+        goal = sc[1] if sc else goal
+        for pt, mk, txt in ((start, "s", "W"), (goal, "*", "D")):
+            if pt is None:
+                continue
+            ax.plot(*pt, marker=mk, markersize=6 if mk == "*" else 4.5, color="white",
+                    markeredgecolor="black", markeredgewidth=0.6, zorder=6, linestyle="none",
+                    gid="warehouse" if txt == "W" else "dropoff")
+            ax.annotate({"W": "warehouse", "D": "drop-off"}[txt], pt, xytext=(4, -8),
+                        textcoords="offset points", fontsize=6.5, zorder=7,
+                        bbox={"boxstyle": "round,pad=0.15", "facecolor": "white",
+                              "edgecolor": "none", "alpha": 0.8})
+        ax.set_xlim(extent[:2])
+        ax.set_ylim(extent[2:])
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title(f"h = {h:g} m, T_th = {th:g} dBm", pad=2)
+        ax.tick_params(length=2)
+        _legend_below(fig, [ax], ncols=2)
+    return fig
+
+
+def _scenario_points(sweep: Sweep, hm):
+    """Warehouse and drop-off in metres snapped to the grid (sweep overrides, else scenario's)."""
+    cfg = sweep.config
+    pts = [cfg.start_m, cfg.goal_m]
+    if pts[0] is None or pts[1] is None:
+        try:
+            sc = load_scenario(cfg.scenario)
+        except ConfigError:
+            return None
+        pts = [pts[0] or sc.warehouse_m, pts[1] or sc.dropoff_m]
+
+    def snap(p):
+        i = int(np.argmin(np.abs(hm.x - p[0])))
+        j = int(np.argmin(np.abs(hm.y - p[1])))
+        return float(hm.x[i]), float(hm.y[j])
+    return snap(pts[0]), snap(pts[1])
