@@ -1,5 +1,5 @@
-"""What a sweep runs: its configuration (:class:`SweepConfig`) expanded into runs (:class:`RunSpec`),
-and the columns of the records and tables those runs fill."""
+"""What a sweep runs: its configuration (:class:`SweepConfig`) expanded into runs
+(:class:`RunSpec`), and the columns of the records and tables those runs fill."""
 
 from __future__ import annotations
 
