@@ -374,7 +374,7 @@ def test_damaged_sweep_json(made, tmp_path, cli):
     d = _copy(made, tmp_path)
     (d / "sweep.json").write_text('{"format": "something.else"}')
     msg = _one_line_error(cli, d)
-    assert "sweep.json" in msg and "damaged" in msg
+    assert "sweep.json" in msg and "damaged" in msg and "'something.else'" in msg
 
 
 @pytest.mark.parametrize("damage,needle", [

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import signal
@@ -14,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from uavho.config import PAPER_ALTITUDES_M, PAPER_WEIGHTS
-from uavho.errors import ConfigError
+from uavho.errors import ConfigError, DataError
 from uavho.sweep import RUN_COLUMNS, TIMING_COLUMNS, SweepConfig, SweepDir, run_sweep
 from conftest import small_scenario_dict, write_scenario_toml
 
@@ -172,7 +173,6 @@ def test_resume_refuses_runs_recorded_on_another_map(tmp_path, cache):
 
 
 def test_a_damaged_record_stops_the_resume_and_is_kept(tiny, tmp_path, cache):
-    from uavho.errors import DataError
     cfg = tiny_config(tiny, algorithms=("shortest", "optimal"))
     out = tmp_path / "s"
     run_sweep(cfg, out, jobs=1)
@@ -185,6 +185,33 @@ def test_a_damaged_record_stops_the_resume_and_is_kept(tiny, tmp_path, cache):
     victim.unlink()  # the user moves it away, as the message says
     again = run_sweep(cfg, out, jobs=1, resume=True)
     assert again.ran == 1 and len(_rows(out)) == len(cfg.expand())
+
+
+def test_resume_checks_the_folder_as_the_report_does(tiny, tmp_path, cache):
+    """A resume reads the folder with the report's checks (uavho.sweep.folder): a record that is
+    valid JSON but damaged, a file of no run of the sweep, a foreign sweep.json; one line each."""
+    cfg = tiny_config(tiny, algorithms=("shortest",), altitudes_m=(40.0,))
+    out = tmp_path / "s"
+    run_sweep(cfg, out, jobs=1)
+    victim = sorted((out / "records").glob("*.json"))[0]
+    good = json.loads(victim.read_text())
+    for damaged, needle in [({k: v for k, v in good.items() if k != "row"}, "no 'row'"),
+                            ({**good, "cells": good["cells"][:-1]}, "different lengths"),
+                            ({**good, "run_id": "0" * 16}, "does not match its file name")]:
+        victim.write_text(json.dumps(damaged))
+        with pytest.raises(DataError, match=needle) as err:
+            run_sweep(cfg, out, jobs=1, resume=True)
+        assert victim.name in str(err.value) and "\n" not in str(err.value)
+    victim.write_text(json.dumps(good))
+    stray = out / "records" / "0123456789abcdef.json"
+    stray.write_text("{}")
+    with pytest.raises(DataError, match=r"no run of this sweep \(0123456789abcdef\.json\)"):
+        run_sweep(cfg, out, jobs=1, resume=True)
+    stray.unlink()
+    assert run_sweep(cfg, out, jobs=1, resume=True).ran == 0
+    (out / "sweep.json").write_text('{"format": "something.else"}')
+    with pytest.raises(DataError, match="sweep.json is damaged.*'something.else'.*another --out"):
+        run_sweep(cfg, out, jobs=1, resume=True)
 
 
 def test_out_holding_another_sweep_is_refused(tiny, tmp_path, cache):

@@ -21,12 +21,15 @@ package, and only when a figure is made: ``import uavho`` stays light.
 Every algorithm label ("Sh. Path", "RSRP", "Prop. 1", …) keeps one colour of the Okabe–Ito
 colour-blind-safe palette across all figures (:func:`series_colors`).
 
-Modules: :mod:`.loading` (the sweep folder and its heatmaps), :mod:`.common` (series, colours,
-matplotlib setup), one module per kind of figure (:mod:`.coverage`, :mod:`.learning`,
-:mod:`.comparison` with the optimality gap, :mod:`.trajectories`, :mod:`.cdf`, :mod:`.pareto`)
-and :mod:`.document` (:func:`write_report`, captions, ``report.md``).
+The sweep folder is read and checked by :func:`uavho.sweep.load_sweep` (re-exported here), the
+same code that ``uavho sweep --resume`` uses. Modules: :mod:`.loading` (the heatmaps of a sweep),
+:mod:`.common` (series, colours, matplotlib setup, legend), one module per kind of figure
+(:mod:`.coverage`, :mod:`.learning`, :mod:`.comparison` with the optimality gap,
+:mod:`.trajectories`, :mod:`.cdf`, :mod:`.pareto`) and :mod:`.document` (:func:`write_report`,
+captions, ``report.md``).
 """
 
+from ..sweep import Sweep, load_sweep
 from .cdf import cdf_figure, ecdf
 from .common import (
     COLUMN_WIDTH_IN,
@@ -40,7 +43,7 @@ from .comparison import COMPARISON_METRICS, comparison_figure, gap_figure
 from .coverage import coverage_figure
 from .document import FIGURES, FORMATS, ReportResult, write_report
 from .learning import learning_figure, moving_mean, smoothing_window
-from .loading import Sweep, load_heatmaps, load_sweep
+from .loading import load_heatmaps
 from .pareto import pareto_figure, pareto_front
 from .trajectories import (
     best_server,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..sweep import Sweep
 from .common import (
     _figure,
     _groups,
@@ -14,7 +15,6 @@ from .common import (
     _style,
     series_colors,
 )
-from .loading import Sweep
 
 
 def ecdf(samples) -> tuple[np.ndarray, np.ndarray]:

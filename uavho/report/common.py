@@ -10,8 +10,7 @@ import numpy as np
 
 from ..config import DEFAULT_THRESHOLD_DBM, Weights
 from ..errors import ConfigError
-from ..sweep import ALGORITHMS, weights_label
-from .loading import Sweep
+from ..sweep import ALGORITHMS, Sweep, weights_label
 
 #: Okabe & Ito (2008) colour-blind-safe palette; the paper draws the proposed method in green and
 #: purple, so Prop. 1 / Prop. 2 keep those.

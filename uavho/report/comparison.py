@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ..config import Weights
-from ..sweep import mean_ci95, reached_only, weights_label
+from ..sweep import Sweep, mean_ci95, reached_only, weights_label
 from .common import (
     _figure,
     _Groups,
@@ -20,7 +20,6 @@ from .common import (
     series_name,
     series_order,
 )
-from .loading import Sweep
 
 COMPARISON_METRICS = (("handoffs", "handoffs"), ("disconnectivity_pct", "disconnectivity [%]"),
                       ("battery_pct", "battery [%]"))

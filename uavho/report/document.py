@@ -12,13 +12,13 @@ from .. import __version__
 from ..config import Weights
 from ..errors import ConfigError, DataError
 from ..store import atomic_path, write_text
-from ..sweep import summarize, summary_markdown, weights_label
+from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
 from .cdf import cdf_figure
 from .common import _pick_altitude, _pick_threshold
 from .comparison import comparison_figure, gap_figure
 from .coverage import coverage_figure
 from .learning import learning_figure, smoothing_window
-from .loading import Sweep, load_heatmaps, load_sweep
+from .loading import load_heatmaps
 from .pareto import pareto_figure
 from .trajectories import trajectories_figure
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..sweep import Sweep
 from .common import (
     _figure,
     _grid,
@@ -15,7 +16,6 @@ from .common import (
     _wkey,
     series_colors,
 )
-from .loading import Sweep
 
 
 def moving_mean(v: np.ndarray, window: int) -> np.ndarray:

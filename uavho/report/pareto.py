@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..sweep import mean_ci95, reached_only
+from ..sweep import Sweep, mean_ci95, reached_only
 from .common import (
     _figure,
     _grid,
@@ -12,7 +12,6 @@ from .common import (
     _rc,
     series_colors,
 )
-from .loading import Sweep
 
 
 def pareto_front(points: list[tuple[float, float]]) -> list[int]:

@@ -6,6 +6,7 @@ import numpy as np
 
 from ..config import load_scenario
 from ..errors import ConfigError
+from ..sweep import Sweep
 from .common import (
     _figure,
     _groups,
@@ -16,7 +17,6 @@ from .common import (
     _style,
     series_colors,
 )
-from .loading import Sweep
 
 
 def best_server(hm) -> np.ndarray:

@@ -16,11 +16,20 @@ The package is split by concern:
 
 - :mod:`.spec`: what a sweep runs (:class:`SweepConfig`, :class:`RunSpec`, the record columns);
 - :mod:`.runner`: running it (:func:`execute` one run, the executors, :func:`run_sweep`);
-- :mod:`.folder`: the sweep folder (:class:`SweepDir`: configuration, records, lock);
+- :mod:`.folder`: the sweep folder (:class:`SweepDir`: configuration, records, lock), read and
+  checked in one place for both the sweep and the report (:func:`load_sweep`);
 - :mod:`.stats`: statistics and tables (:func:`summarize`, :func:`mean_ci95`, :func:`write_tables`).
 """
 
-from .folder import SWEEP_FORMAT, SWEEP_FORMAT_VERSION, SweepDir
+from .folder import (
+    RUN_FORMAT,
+    SWEEP_FORMAT,
+    SWEEP_FORMAT_VERSION,
+    Sweep,
+    SweepDir,
+    check_record,
+    load_sweep,
+)
 from .runner import SweepResult, Task, execute, make_executor, prepare, run_sweep
 from .spec import (
     ALGORITHMS,
@@ -47,8 +56,9 @@ from .stats import (
 
 __all__ = [
     "ALGORITHMS", "BASELINE_LABELS", "CONFIG_COLUMNS", "METRIC_COLUMNS", "RUN_COLUMNS",
-    "SUMMARY_KEYS", "SUMMARY_METRICS", "SWEEP_FORMAT", "SWEEP_FORMAT_VERSION", "TAIL_COLUMNS",
-    "TIMING_COLUMNS", "RunSpec", "SweepConfig", "SweepDir", "SweepResult", "Task", "execute",
-    "format_mean_ci", "make_executor", "mean_ci95", "prepare", "reached_only", "run_sweep",
-    "summarize", "summary_markdown", "weights_label", "write_tables",
+    "RUN_FORMAT", "SUMMARY_KEYS", "SUMMARY_METRICS", "SWEEP_FORMAT", "SWEEP_FORMAT_VERSION",
+    "TAIL_COLUMNS", "TIMING_COLUMNS", "RunSpec", "Sweep", "SweepConfig", "SweepDir",
+    "SweepResult", "Task", "check_record", "execute", "format_mean_ci", "load_sweep",
+    "make_executor", "mean_ci95", "prepare", "reached_only", "run_sweep", "summarize",
+    "summary_markdown", "weights_label", "write_tables",
 ]

@@ -15,10 +15,10 @@ from pathlib import Path
 
 from .. import __version__
 from ..config import Scenario, load_scenario
-from ..errors import ConfigError
+from ..errors import ConfigError, DataError
 from ..mission import mission_from_heatmap
 from ..store import load_or_build, read_heatmap
-from .folder import SweepDir
+from .folder import RUN_FORMAT, SweepDir
 from .spec import CONFIG_COLUMNS, RunSpec, SweepConfig
 from .stats import write_tables
 
@@ -77,7 +77,7 @@ def execute(task: Task) -> dict:
            "episodes": episodes, "total_steps": total_steps, "train_seconds": seconds,
            "heatmap_key": mission.heatmap_key, "uavho_version": __version__,
            "preset": spec.preset, "run_id": spec.run_id}
-    return {"format": "uavho.run", "run_id": spec.run_id, "spec": asdict(spec), "row": row,
+    return {"format": RUN_FORMAT, "run_id": spec.run_id, "spec": asdict(spec), "row": row,
             "trajectory": ev.trajectory.tolist(), "cells": ev.cells.tolist(),
             "rsrp_dbm": [float(r) for r in ev.rsrp_dbm], **extra}
 
@@ -146,7 +146,10 @@ def prepare(cfg: SweepConfig, out: str | os.PathLike, resume: bool) -> tuple[Swe
     sdir = SweepDir(out)
     if sdir.path.exists() and not sdir.path.is_dir():
         raise ConfigError(f"--out {str(sdir.path)!r} is a file; give a folder")
-    existing = sdir.read_config()
+    try:
+        existing = sdir.read_config()
+    except DataError as exc:
+        raise DataError(f"{exc}; use another --out") from None
     if existing is None:
         if sdir.path.is_dir() and any(p.name != ".lock" for p in sdir.path.iterdir()):
             raise ConfigError(f"--out {str(sdir.path)!r} holds other files and no sweep; give an "
