@@ -10,7 +10,7 @@ import os
 import time
 from collections.abc import Callable
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from .. import __version__
@@ -160,7 +160,6 @@ def prepare(cfg: SweepConfig, out: str | os.PathLike, resume: bool) -> tuple[Swe
         if diff:
             raise ConfigError(f"--out {str(sdir.path)!r} holds a different sweep (" +
                               "; ".join(diff) + "); give the same options or another --out")
-        from dataclasses import replace
         return sdir, replace(existing, heatmap_file=cfg.heatmap_file)
     if diff:
         raise ConfigError(f"--out {str(sdir.path)!r} holds another sweep (" + "; ".join(diff) +
