@@ -1,0 +1,61 @@
+"""The heatmaps a sweep's runs used, for the report (the sweep folder itself is read and checked
+by :func:`uavho.sweep.load_sweep`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from ..config import load_scenario
+from ..errors import ConfigError, DataError
+from ..store import find_heatmap, load_or_build, read_heatmap, resolve_cache_dir
+from ..sweep import Sweep
+
+
+def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None] | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> dict[float, object]:
+    """The heatmap of every altitude of the sweep, the very ones its runs used.
+
+    A sweep over a given heatmap file (``uavho sweep --heatmap FILE``) reads that file (or, if it
+    moved, the cache's copy with the same key). Otherwise looks first in the cache for the file
+    whose key the records carry; when it is not there, rebuilds it from the sweep's scenario (the
+    key must then match, else the scenario changed since the sweep and the maps would not be the
+    ones the runs saw: DataError).
+    """
+    cfg = sweep.config
+    keys: dict[float, str] = {}
+    for r in sweep.rows:
+        keys.setdefault(float(r["altitude_m"]), r.get("heatmap_key"))
+    folder = resolve_cache_dir(cache_dir)
+    out: dict[float, object] = {}
+    file = getattr(cfg, "heatmap_file", None)
+    if file is not None:  # a sweep over one given (built or imported) heatmap file
+        key = cfg.heatmap_key
+        try:
+            return {float(cfg.altitudes_m[0]): read_heatmap(file, expect_key=key)}
+        except DataError as exc:
+            copy = find_heatmap(folder, key)
+            if copy is not None:
+                return {float(cfg.altitudes_m[0]): copy}
+            raise DataError(f"the sweep ran over the heatmap file {file!r}, which cannot be used "
+                            f"now ({exc}); put it back, or give with --cache-dir a cache that "
+                            f"holds the map of key {key[:16]}") from None
+    scenario = None
+    for h in sorted(float(x) for x in cfg.altitudes_m):
+        key = keys.get(h)
+        hit = find_heatmap(folder, key, on_warning) if key else None
+        if hit is None:
+            if scenario is None:
+                try:
+                    scenario = load_scenario(cfg.scenario)
+                except ConfigError as exc:
+                    raise DataError(f"the heatmap of h = {h:g} m is not in the cache "
+                                    f"{folder} and cannot be rebuilt: {exc}") from None
+            hit, _ = load_or_build(scenario, h, cfg.los_mode, cache_dir=cache_dir,
+                                   on_warning=on_warning, progress=progress)
+            if key and hit.key != key:
+                raise DataError(f"the heatmap of h = {h:g} m rebuilt from {cfg.scenario} has key "
+                                f"{hit.key[:16]}, but the sweep's runs used {key[:16]}: the "
+                                "scenario changed since the sweep; give the cache that holds the "
+                                "original maps with --cache-dir")
+        out[h] = hit
+    return out
