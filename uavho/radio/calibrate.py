@@ -8,21 +8,19 @@ reports the covered share per altitude at the threshold and whether SPEC §3's c
 - every altitude between 50 % and 95 % covered;
 - the default shortest path crosses at least one coverage hole at every altitude.
 
-Run (prints a table; the chosen pair goes into the scenario file)::
-
-    python -m uavho.radio.calibrate --tilts 6,8,10 --powers 24:31:0.5
+Run it as ``uavho calibrate --tilts 6,8,10 --powers 24:31:0.5`` (a table; the chosen pair goes
+into the scenario file).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import PAPER_ALTITUDES_M, Scenario, load_scenario
-from ..errors import UavhoError
+from ..config import PAPER_ALTITUDES_M, Scenario
 from ..mission import snap_to_grid
 from .builder import build_heatmap
 from .city import city_raster
@@ -46,8 +44,11 @@ def criteria_hold(coverage: dict, holes: dict) -> bool:
 
 
 def scan(scenario: Scenario, tilts, powers, threshold_dbm: float = -65.0,
-         altitudes=PAPER_ALTITUDES_M) -> list[CalibrationRow]:
-    """Coverage and criteria for every (tilt, P_T) pair (see the module docstring)."""
+         altitudes=PAPER_ALTITUDES_M,
+         progress: Callable[[int, int], None] | None = None) -> list[CalibrationRow]:
+    """Coverage and criteria for every (tilt, P_T) pair (see the module docstring), in the order
+    tilts × powers. ``progress(done, total)`` is called after each of the tilts × altitudes
+    builds."""
     from ..planners import shortest_path
 
     raster = city_raster(scenario.area_m, scenario.city)
@@ -55,7 +56,7 @@ def scan(scenario: Scenario, tilts, powers, threshold_dbm: float = -65.0,
     goal = snap_to_grid(scenario.dropoff_m, scenario.step_m, scenario.grid_size, "dropoff")
     path = shortest_path(start, goal)
     rows = []
-    for tilt in tilts:
+    for i, tilt in enumerate(tilts):
         sc = dataclasses.replace(scenario, radio=dataclasses.replace(
             scenario.radio, antenna=dataclasses.replace(scenario.radio.antenna,
                                                         tilt_deg=float(tilt))))
@@ -63,6 +64,8 @@ def scan(scenario: Scenario, tilts, powers, threshold_dbm: float = -65.0,
         for h in altitudes:
             hm = build_heatmap(sc, h, raster=raster)
             best[float(h)] = hm.best_rsrp() - np.float32(sc.radio.tx_power_dbm)  # at P_T = 0
+            if progress is not None:
+                progress(i * len(altitudes) + len(best), len(tilts) * len(altitudes))
         for p in powers:
             cov = {h: float((b + np.float32(p) >= threshold_dbm).mean()) for h, b in best.items()}
             holes = {h: int((b[path[:, 0], path[:, 1]] + np.float32(p) < threshold_dbm).sum())
@@ -70,44 +73,3 @@ def scan(scenario: Scenario, tilts, powers, threshold_dbm: float = -65.0,
             rows.append(CalibrationRow(float(tilt), float(p), cov, holes,
                                        criteria_hold(cov, holes)))
     return rows
-
-
-def _range(text: str) -> list[float]:
-    if ":" in text:
-        lo, hi, step = (float(v) for v in text.split(":"))
-        if not step > 0:
-            raise ValueError(text)
-        return list(np.round(np.arange(lo, hi + step / 2, step), 6))
-    return [float(v) for v in text.split(",")]
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(prog="python -m uavho.radio.calibrate",
-                                 description="Scan P_T and tilt against SPEC §3's criteria.")
-    ap.add_argument("--scenario", default="leuven", help="preset name or .toml file")
-    ap.add_argument("--tilts", default="8", help="comma-separated tilts in degrees, in [-90, 90]")
-    ap.add_argument("--powers", default="24:30:0.5", help="lo:hi:step or a list, dBm")
-    ap.add_argument("--threshold", type=float, default=-65.0, help="T_th in dBm")
-    args = ap.parse_args()
-    try:
-        tilts, powers = _range(args.tilts), _range(args.powers)
-    except ValueError:
-        ap.error("--tilts and --powers take a comma-separated list or lo:hi:step of numbers")
-    if not tilts or not powers or any(not -90 <= t <= 90 for t in tilts):
-        ap.error("give at least one tilt in [-90, 90] degrees and one power (lo <= hi)")
-    try:
-        sc = load_scenario(args.scenario)
-    except UavhoError as exc:
-        ap.error(str(exc))
-    rows = scan(sc, tilts, powers, args.threshold)
-    alts = list(rows[0].coverage)
-    print("tilt  P_T   " + "  ".join(f"{h:>5g}m" for h in alts) + "   holes on Sh. Path   ok")
-    for r in rows:
-        cov = "  ".join(f"{100 * r.coverage[h]:5.1f}%" for h in alts)
-        holes = ",".join(str(r.holes_on_shortest[h]) for h in alts)
-        print(f"{r.tilt_deg:4g}  {r.tx_power_dbm:4g}  {cov}   {holes:>17}   "
-              f"{'yes' if r.ok else 'no'}")
-
-
-if __name__ == "__main__":
-    main()
