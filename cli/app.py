@@ -47,6 +47,9 @@ def _register() -> None:
     app.command("import-heatmap")(interop.import_heatmap)
     from uavho.cli import report
     app.command("report")(report.report)
+    from uavho.cli import network
+    app.command("layout")(network.layout)
+    app.command("calibrate")(network.calibrate)
 
 
 _register()
