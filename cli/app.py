@@ -14,7 +14,7 @@ import sys
 import typer
 
 from uavho import __version__
-from uavho.cli import heatmap, interop, plan, report, sweep, train
+from uavho.cli import heatmap, interop, network, plan, report, sweep, train
 from uavho.cli.options import OPTION_OF
 from uavho.errors import UavhoError
 
@@ -46,6 +46,8 @@ COMMANDS = [
     ("sweep", sweep.sweep, "Run a grid of altitudes, thresholds and weights."),
     ("report", report.report, "Draw the figures and report.md of a sweep."),
     ("import-heatmap", interop.import_heatmap, "Import your own RSRP data as a heatmap."),
+    ("layout", network.layout, "Write a scenario of N sites at a given inter-site distance."),
+    ("calibrate", network.calibrate, "Scan transmit power and tilt against coverage targets."),
 ]
 for _name, _fn, _short in COMMANDS:
     app.command(_name, short_help=_short)(_fn)
