@@ -9,7 +9,8 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from uavho.cli._common import check_writable_file, out, parse_floats, progress_bar
+from uavho.cli import options as o
+from uavho.cli._common import check_writable_file, out, parse_floats, progress_bar, set_quiet
 from uavho.config import check_threshold, load_scenario
 from uavho.errors import ConfigError
 from uavho.radio import calibrate as cal
@@ -22,7 +23,8 @@ MAX_VALUES = 1000  # tilts or powers in one scan
 def layout(
     sites: int = typer.Option(22, "--sites", help=f"Number of sites N (1 to {lay.MAX_SITES})."),
     isd: float = typer.Option(650.0, "--isd", help="Inter-site distance M in m (200 to 100000)."),
-    seed: int = typer.Option(2023, "--seed", help="Seed of the jitter and the sector draws."),
+    seed: int = typer.Option(2023, "--layout-seed", help="Seed of the jitter and the sector "
+                             "draws."),
     area: float = typer.Option(None, "--area", help="Side of the square area in m, a whole number "
                                "of --step [default: 3000, grown until every site fits]."),
     step: float = typer.Option(20.0, "--step", help="Grid step D in m (5 to 1000)."),
@@ -58,22 +60,22 @@ def _toml_path(text: str) -> Path:
 
 
 def calibrate(
-    scenario: str = typer.Option("leuven", "--scenario", help="Scenario preset name or a .toml "
-                                 "file."),
+    scenario: o.Scenario = o.DEFAULTS["scenario"],
     tilts: str = typer.Option("8", "--tilts", help="Tilts in degrees (-90 to 90): a comma-"
                               "separated list or lo:hi:step."),
     powers: str = typer.Option("24:30:0.5", "--powers", help="P_T values in dBm (-50 to 80): a "
                                "comma-separated list or lo:hi:step."),
-    threshold: float = typer.Option(-65.0, "--threshold", help="RSRP threshold T_th in dBm."),
+    threshold: o.Threshold = o.DEFAULTS["threshold"], quiet: o.Quiet = False,
 ) -> None:
-    """Scan P_T and tilt against SPEC §3's criteria: one map build per tilt and paper altitude.
+    """Scan P_T and tilt against the calibration targets: one map build per tilt and altitude.
 
     Coverage is the share of grid points whose best RSRP >= T_th; ok means: highest at 40 m,
     lower at 20 m, lowest at 120 m, all in [50 %, 95 %], holes on the shortest path everywhere.
     """
+    set_quiet(quiet)
     tilt_values = _values(tilts, "--tilts", -90.0, 90.0, "degrees")
     power_values = _values(powers, "--powers", -50.0, 80.0, "dBm")
-    t_th = check_threshold(threshold)
+    t_th = check_threshold(threshold, "--threshold")
     sc = load_scenario(scenario)
     with progress_bar("map builds") as update:
         rows = cal.scan(sc, tilt_values, power_values, t_th, progress=lambda d, n: update(d, n))

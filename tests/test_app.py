@@ -121,7 +121,9 @@ def test_version_and_completion(capsys):
 #: Options whose name is shared but whose object differs, on purpose: the sweep writes a folder
 #: and import-heatmap a heatmap file (not a run record); report's --threshold picks one of a
 #: sweep's thresholds for its figures; a sweep's --seed replaces its --seeds (so no default).
+#: layout's grid step is a new scenario's (with a default), import-heatmap's the data's.
 _DIFFERENT_ON_PURPOSE = {("sweep", "--out"), ("import-heatmap", "--out"), ("sweep", "--seed"),
+                         ("layout", "--out"), ("layout", "--step"), ("layout", "--name"),
                          ("report", "--threshold"), ("import-heatmap", "--h")}
 
 

@@ -27,7 +27,7 @@ def tiny_toml(tmp_path):
     (["--two-sector", "23"], "--two-sector"),
     (["--tilt", "91"], "--tilt"),
     (["--tx-power", "81"], "--tx-power"),
-    (["--seed", "-1"], "--seed"),
+    (["--layout-seed", "-1"], "--layout-seed"),
     (["--name", 'a"b'], "--name"),
     (["--out", "city.txt"], ".toml"),
 ])

@@ -150,7 +150,7 @@ def test_ctrl_c_inside_training_does_not_record_a_half_trained_run(tiny, tmp_pat
 @pytest.mark.parametrize("kw,needle", [
     (dict(start_m=(5000.0, 10.0)), "start_m"),
     (dict(start_m=(30.0, 30.0), goal_m=(35.0, 35.0)), "same grid point"),
-    (dict(top_k=9), "--top-k 9"),
+    (dict(top_k=9), "top_k = 9"),
 ])
 def test_mission_mistakes_are_caught_before_anything_is_written(tiny, tmp_path, cache, kw, needle):
     out = tmp_path / "s"

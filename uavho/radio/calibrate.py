@@ -20,8 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import PAPER_ALTITUDES_M, Scenario
+from ..config import DEFAULT_THRESHOLD_DBM, PAPER_ALTITUDES_M, Scenario
 from ..mission import snap_to_grid
+from ..planners import shortest_path
 from .builder import build_heatmap
 from .city import city_raster
 
@@ -43,14 +44,12 @@ def criteria_hold(coverage: dict, holes: dict) -> bool:
             and all(0.5 <= v <= 0.95 for v in c.values()) and all(n > 0 for n in holes.values()))
 
 
-def scan(scenario: Scenario, tilts, powers, threshold_dbm: float = -65.0,
+def scan(scenario: Scenario, tilts, powers, threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
          altitudes=PAPER_ALTITUDES_M,
          progress: Callable[[int, int], None] | None = None) -> list[CalibrationRow]:
     """Coverage and criteria for every (tilt, P_T) pair (see the module docstring), in the order
     tilts × powers. ``progress(done, total)`` is called after each of the tilts × altitudes
     builds."""
-    from ..planners import shortest_path
-
     raster = city_raster(scenario.area_m, scenario.city)
     start = snap_to_grid(scenario.warehouse_m, scenario.step_m, scenario.grid_size, "warehouse")
     goal = snap_to_grid(scenario.dropoff_m, scenario.step_m, scenario.grid_size, "dropoff")

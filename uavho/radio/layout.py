@@ -23,7 +23,7 @@ from ..errors import ConfigError
 #: The defaults: the plan of the ``leuven`` preset.
 DEFAULTS = {"sites": 22, "isd_m": 650.0, "seed": 2023, "area_m": 3000.0, "step_m": 20.0,
             "two_sector": 2, "tx_power_dbm": 27.0, "tilt_deg": 8.0}
-FLAGS = {"sites": "--sites", "isd_m": "--isd", "seed": "--seed", "area_m": "--area",
+FLAGS = {"sites": "--sites", "isd_m": "--isd", "seed": "--layout-seed", "area_m": "--area",
          "step_m": "--step", "two_sector": "--two-sector", "tx_power_dbm": "--tx-power",
          "tilt_deg": "--tilt"}
 JITTER = 0.15  # each site moves by up to ±15 % of the ISD in x and y
@@ -107,7 +107,7 @@ def check_plan(sites: int, isd_m: float, seed: int, area_m: float | None, step_m
     what is allowed) and return the side of the area in m."""
     _number("", "--sites", sites, 1, MAX_SITES, integer=True)
     _number("", "--isd", isd_m, 200.0, 1e5)
-    _number("", "--seed", seed, 0, 2**63 - 1, integer=True)
+    _number("", "--layout-seed", seed, 0, 2**63 - 1, integer=True)
     _number("", "--step", step_m, 5.0, 1000.0)
     _number("", "--two-sector", two_sector, 0, sites, integer=True)
     _number("", "--tx-power", tx_power_dbm, -50.0, 80.0)

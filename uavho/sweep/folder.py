@@ -20,14 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..app import RUN_FORMAT
 from ..errors import ConfigError, DataError
 from ..store import write_json, write_text
 from .spec import CONFIG_COLUMNS, METRIC_COLUMNS, RunSpec, SweepConfig
 
 SWEEP_FORMAT = "uavho.sweep"
 SWEEP_FORMAT_VERSION = 1
-#: the ``format`` of a run record
-RUN_FORMAT = "uavho.run"
 
 
 class SweepDir:

@@ -5,7 +5,7 @@ at once and rebuilds the tables at the end (also of an interrupted sweep)."""
 from __future__ import annotations
 
 import concurrent.futures as cf
-import json
+import importlib
 import os
 import time
 from collections.abc import Callable
@@ -13,14 +13,16 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from .. import __version__
+from .. import app, planners
+from .._version import __version__
 from ..config import Scenario, load_scenario
 from ..errors import ConfigError, DataError
-from ..mission import mission_from_heatmap
-from ..store import load_or_build, read_heatmap
-from .folder import RUN_FORMAT, SweepDir
+from .folder import SweepDir
 from .spec import CONFIG_COLUMNS, RunSpec, SweepConfig
 from .stats import write_tables
+
+#: The training module (``uavho.rl`` exports a function of the same name), looked up at call time.
+rl_train = importlib.import_module("uavho.rl.train")
 
 
 @dataclass(frozen=True)
@@ -29,66 +31,52 @@ class Task:
 
     spec: RunSpec
     scenario: Scenario
-    heatmap_path: str
+    heatmap_path: str  # the map to read (a cache file, or the sweep's given heatmap file)
     optimum: float | None
     start_m: tuple[float, float] | None
     goal_m: tuple[float, float] | None
+    heatmap_file: str | None = None  # the file the sweep was given (--heatmap), if any
 
 
-def _mission(task: Task, top_k: int):
-    from ..mission import mission_from_heatmap
-    from ..store import read_heatmap
-    hm = read_heatmap(task.heatmap_path)
+def _problem(task: Task) -> app.Problem:
     spec = task.spec
-    return mission_from_heatmap(hm, task.scenario, top_k_cells=top_k,
-                                threshold_dbm=spec.threshold_dbm, weights=spec.weights,
-                                start_m=task.start_m, goal_m=task.goal_m)
+    hm, _ = app.open_map(task.scenario, heatmap_file=task.heatmap_path)
+    mission = app.make_mission(hm, task.scenario, top_k=spec.top_k,
+                               threshold_dbm=spec.threshold_dbm, weights=spec.weights,
+                               start_m=task.start_m, goal_m=task.goal_m)
+    return app.Problem(scenario=task.scenario, heatmap=hm, mission=mission, built=False,
+                       heatmap_file=task.heatmap_file)
 
 
 def execute(task: Task) -> dict:
-    """Run one sweep point and return its record (a JSON-ready dict)."""
+    """Run one sweep point and return its record: :func:`uavho.app.run_record` plus the run's
+    id, its spec and its table row."""
     spec = task.spec
-    mission = _mission(task, spec.top_k)
-    extra: dict = {}
-    episodes = total_steps = 0
-    seconds = 0.0
+    problem = _problem(task)
     if spec.algorithm == "qlearning":
-        from ..rl.train import preset as agent_preset
-        from ..rl.train import train
-        cfg = agent_preset(spec.preset or "default").replace(top_k=spec.top_k)
-        if spec.episodes is not None:
-            cfg = cfg.replace(episodes=spec.episodes)
-        res = train(mission, cfg, seed=spec.seed, optimum=task.optimum)
+        cfg = rl_train.preset(spec.preset or "default").replace(top_k=spec.top_k,
+                                                                 episodes=spec.episodes)
+        res = rl_train.train(problem.mission, cfg, seed=spec.seed, optimum=task.optimum)
         if res.interrupted:  # Ctrl-C / SIGTERM inside training: this run did not finish
             raise KeyboardInterrupt
+        config = app.problem_config(problem, algorithm=spec.algorithm, seed=spec.seed,
+                                    preset=spec.preset, agent=cfg.to_dict())
         ev = res.greedy.evaluation
+        record = app.run_record(config, ev, optimum=task.optimum, training=res,
+                                status=res.greedy.status)
         episodes, total_steps, seconds = res.episodes_done, res.total_steps, res.train_seconds
-        extra = {"agent": cfg.to_dict(), "rollout_status": res.greedy.status,
-                 "learning_curve": {"episode_return": res.curve.episode_return.tolist(),
-                                    "episode_steps": res.curve.episode_steps.tolist()},
-                 "best_episode": None if res.best is None else res.best.to_dict()}
     else:
-        from ..planners import plan
         t0 = time.perf_counter()
-        ev = plan(mission, spec.algorithm, optimum=task.optimum)
+        ev = planners.plan(problem.mission, spec.algorithm, optimum=task.optimum)
         seconds = time.perf_counter() - t0
-        extra = {k: v for k, v in ev.extra.items() if _jsonable(v)}
+        config = app.problem_config(problem, algorithm=spec.algorithm)
+        record = app.run_record(config, ev, optimum=task.optimum, extra=ev.extra)
+        episodes = total_steps = 0
     row = {**{k: getattr(spec, k) for k in CONFIG_COLUMNS}, **ev.metrics.to_dict(),
            "episodes": episodes, "total_steps": total_steps, "train_seconds": seconds,
-           "heatmap_key": mission.heatmap_key, "uavho_version": __version__,
+           "heatmap_key": problem.mission.heatmap_key, "uavho_version": __version__,
            "preset": spec.preset, "run_id": spec.run_id}
-    return {"format": RUN_FORMAT, "run_id": spec.run_id, "spec": asdict(spec), "row": row,
-            "trajectory": ev.trajectory.tolist(), "cells": ev.cells.tolist(),
-            "rsrp_dbm": [float(r) for r in ev.rsrp_dbm], **extra}
-
-
-def _jsonable(v) -> bool:
-    try:
-        json.dumps(v)
-        return True
-    except TypeError:
-        return False
-
+    return {**record, "run_id": spec.run_id, "spec": asdict(spec), "row": row}
 
 
 @dataclass
@@ -196,29 +184,20 @@ def run_sweep(cfg: SweepConfig, out: str | os.PathLike, *, resume: bool = False,
 def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
     """The sweep's maps by altitude (built through the cache if needed), checked against the
     sweep's start, goal and K — before anything is written to the sweep folder."""
-    heatmaps = {}
     if cfg.heatmap_file is not None:
-        hm = read_heatmap(cfg.heatmap_file, expect_key=cfg.heatmap_key)
-        if float(cfg.altitudes_m[0]) != hm.altitude_m:
-            raise ConfigError(f"the sweep's altitude {cfg.altitudes_m[0]:g} m is not the "
-                              f"altitude of {cfg.heatmap_file!r} ({hm.altitude_m:g} m)")
-        heatmaps[hm.altitude_m] = hm
-    for h in cfg.altitudes_m if cfg.heatmap_file is None else ():
-        hm, _ = load_or_build(scenario, h, cfg.los_mode, cache_dir=cache_dir,
-                              on_warning=on_warning)
-        heatmaps[float(h)] = hm
-    for hm in heatmaps.values():
-        if cfg.top_k > hm.n_cells:
-            raise ConfigError(f"--top-k {cfg.top_k} is not allowed: the map has only "
-                              f"{hm.n_cells} cells")
-        # snaps and checks --start / --goal (inside the map, distinct points)
-        mission_from_heatmap(hm, scenario, top_k_cells=1, start_m=cfg.start_m, goal_m=cfg.goal_m)
+        hm, _ = app.open_map(scenario, cfg.altitudes_m[0], heatmap_file=cfg.heatmap_file,
+                             expect_key=cfg.heatmap_key)
+        heatmaps = {hm.altitude_m: hm}
+    else:
+        heatmaps = {float(h): app.open_map(scenario, h, los_mode=cfg.los_mode,
+                                           cache_dir=cache_dir, on_warning=on_warning)[0]
+                    for h in cfg.altitudes_m}
+    for hm in heatmaps.values():  # K, and --start / --goal inside the map on distinct points
+        app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m, goal_m=cfg.goal_m)
     return heatmaps
 
 
 def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning, t_start):
-    from ..planners import optimal_objective
-
     heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning)
     with sdir.lock():
         records = sdir.read_records(specs)  # a damaged record stops us here
@@ -237,12 +216,13 @@ def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_war
         optima: dict[tuple, float | None] = {}
         for s in todo:
             if s.problem not in optima:
-                m = mission_from_heatmap(heatmaps[s.altitude_m], scenario, top_k_cells=cfg.top_k,
-                                         threshold_dbm=s.threshold_dbm, weights=s.weights,
-                                         start_m=cfg.start_m, goal_m=cfg.goal_m)
-                optima[s.problem] = optimal_objective(m)
+                m = app.make_mission(heatmaps[s.altitude_m], scenario, top_k=cfg.top_k,
+                                     threshold_dbm=s.threshold_dbm, weights=s.weights,
+                                     start_m=cfg.start_m, goal_m=cfg.goal_m)
+                optima[s.problem] = planners.optimal_objective(m)
         tasks = [Task(spec=s, scenario=scenario, heatmap_path=heatmaps[s.altitude_m].path,
-                      optimum=optima[s.problem], start_m=cfg.start_m, goal_m=cfg.goal_m)
+                      optimum=optima[s.problem], start_m=cfg.start_m, goal_m=cfg.goal_m,
+                      heatmap_file=cfg.heatmap_file)
                  for s in todo]
         n_done = len(specs) - len(todo)
         if progress:
