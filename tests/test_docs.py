@@ -25,7 +25,7 @@ DOCS = ROOT / "docs"
 SNIPPET_TIMEOUT_S = 600
 
 _FENCE = re.compile(r"^(?P<indent>[ \t]*)```python[^\n]*\n(?P<body>.*?)^(?P=indent)```[ \t]*$",
-                    re.M | re.S)
+                    re.MULTILINE | re.DOTALL)
 _MARKER = re.compile(r"^#\s*docs-test:\s*(?P<kind>\w+)\s*(?P<reason>.*)$")
 
 
@@ -41,7 +41,7 @@ def snippets() -> list[tuple[str, str]]:
         for m in _FENCE.finditer(text):
             line = text.count("\n", 0, m.start()) + 1
             indent = m.group("indent")
-            body = "".join(ln[len(indent):] if ln.startswith(indent) else ln
+            body = "".join(ln.removeprefix(indent)
                            for ln in m.group("body").splitlines(keepends=True))
             out.append((f"{path.relative_to(ROOT)}:{line}", body))
     return out
@@ -65,7 +65,7 @@ def _params():
 def test_cli_reference_is_current():
     """docs/cli.md is what docs/gen_cli.py renders from the Typer app today."""
     r = subprocess.run([sys.executable, str(DOCS / "gen_cli.py"), "--check"], cwd=ROOT,
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0, r.stderr.strip() or r.stdout.strip()
 
 
@@ -148,7 +148,7 @@ def test_mkdocs_build_strict(tmp_path):
     """The site builds with every warning an error (broken links and anchors included)."""
     r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--quiet",
                         "-f", str(ROOT / "mkdocs.yml"), "-d", str(tmp_path / "site")],
-                       cwd=ROOT, capture_output=True, text=True, timeout=300,
+                       cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
                        env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
     assert r.returncode == 0, (r.stderr or r.stdout)[-3000:]
     assert (tmp_path / "site" / "cli" / "index.html").is_file()
@@ -187,7 +187,7 @@ def test_snippet_runs(code, tmp_path, snippet_cache):
     env = {**os.environ, "UAVHO_CACHE_DIR": snippet_cache, "MPLBACKEND": "Agg",
            "PYTHONDONTWRITEBYTECODE": "1"}
     r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env,
-                       capture_output=True, text=True, timeout=SNIPPET_TIMEOUT_S)
+                       capture_output=True, text=True, timeout=SNIPPET_TIMEOUT_S, check=False)
     assert r.returncode == 0, f"the snippet failed:\n{code}\n--- stderr ---\n{r.stderr[-3000:]}"
 
 
