@@ -17,7 +17,7 @@ from uavho import settings
 from uavho.errors import ConfigError
 from uavho.files import json_safe, write_json
 
-#: Results go to stdout; progress and diagnostics to stderr (STYLE.md rule 7). Piped output gets a
+#: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped output gets a
 #: wide page so that tables stay one row per line in files and logs.
 _piped_width = None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160
 out = Console(highlight=False, width=_piped_width)

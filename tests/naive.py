@@ -1,6 +1,6 @@
 """Slow, obvious reference versions of uavho's kernels, for the tests to compare against.
 
-Each function is written straight from the formula it implements (SPEC, models.md), in plain
+Each function is written straight from the formula it implements (docs/), in plain
 Python, without any of the kernels' shortcuts.
 """
 
@@ -10,7 +10,7 @@ import heapq
 import itertools
 import math
 
-# =========================================================================== radio (models.md §1)
+# =========================================================================== radio (docs/radio.md)
 
 
 def element_gain(zenith, az, g_max=8.0, th3=65.0, ph3=65.0, sla=30.0, amax=30.0):
@@ -100,15 +100,15 @@ def blocked(p0, p1, raster, res):
     return False
 
 
-# ================================================ mission metrics and planners (SPEC §6, §7)
+# ================================================ mission metrics and planners (docs/planners.md, docs/metrics.md)
 
-#: The moves of SPEC §5 in uavho's order E, W, N, S, NE, NW, SE, SW, restated here on purpose.
+#: The moves of docs/qlearning.md#mdp in uavho's order E, W, N, S, NE, NW, SE, SW, restated here on purpose.
 NAIVE_MOVES = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1)]
 SQ2 = math.sqrt(2.0)
 
 
 def naive_metrics(mission, trajectory, ranks) -> dict:
-    """SPEC §7 metrics of a trajectory with plain Python loops."""
+    """docs/metrics.md#definitions metrics of a trajectory with plain Python loops."""
     traj = [tuple(int(v) for v in p) for p in trajectory]
     ranks = [int(k) for k in ranks]
     thr = mission.threshold_dbm
@@ -387,7 +387,7 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
 
 
 def naive_optimal_objective(mission) -> float:
-    """J_opt by Dijkstra on the product graph (i, j, k), edge cost −W ≥ 0 (SPEC §6 'optimal')."""
+    """J_opt by Dijkstra on the product graph (i, j, k), edge cost −W ≥ 0 (docs/planners.md#optimal)."""
     grid, kk = mission.grid_size, mission.top_k
     w = mission.weights
     below = mission.top_rsrp.astype(np.float64) < mission.threshold_dbm
@@ -414,7 +414,7 @@ def naive_optimal_objective(mission) -> float:
     return math.inf
 
 
-# =========================================================================== top-K view (SPEC §3)
+# =========================================================================== top-K view (docs/radio.md)
 
 
 def top_k(rsrp, k):

@@ -1,4 +1,4 @@
-"""The default scenario's calibration (SPEC §3): the paper's Fig. 1 ordering at T_th = -65 dBm."""
+"""The default scenario's calibration (docs/radio.md): the paper's Fig. 1 ordering at T_th = -65 dBm."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def test_coverage_is_highest_at_40m_and_lowest_at_120m(coverage):
 
 def test_calibration_scan_agrees_with_the_built_maps_and_holds(coverage):
     """The scan's shifted coverage at the scenario's own P_T equals the built maps', the committed
-    P_T lies inside the window that meets every criterion of SPEC §3, and the default shortest
+    P_T lies inside the window that meets every criterion of docs/radio.md, and the default shortest
     path crosses holes at every paper altitude."""
     from uavho.radio.calibrate import scan
     sc = load_scenario("leuven")

@@ -222,9 +222,6 @@ def test_readme_is_a_front_door():
 FORBIDDEN = ("SPEC" + " §", "SPEC" + ".md", "models" + ".md", "STYLE" + ".md", "shared" + "/")
 
 
-@pytest.mark.xfail(strict=True, reason="uavho/, cli/, tests/ and benchmarks/ still cite the "
-                   "project's internal design notes; those references are replaced by links to "
-                   "docs/ after this branch is merged (then drop this marker)")
 def test_no_tracked_file_cites_notes_outside_the_repository():
     git = shutil.which("git")
     if git is None or not (ROOT / ".git").exists():
@@ -245,3 +242,15 @@ def test_no_tracked_file_cites_notes_outside_the_repository():
                 if form in line:
                     hits.append(f"{name}:{n}: {form}")
     assert not hits, f"{len(hits)} references, e.g.\n" + "\n".join(hits[:20])
+
+
+def test_examples_use_placeholder_hosts_not_routable_addresses():
+    git = shutil.which("git")
+    if git is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    files = subprocess.run([git, "ls-files"], cwd=ROOT, capture_output=True, check=True, text=True,
+                           timeout=60).stdout.split()
+    address = re.compile(r"(?:tcp|tls|ws|http|https)://(?!127\.)\d{1,3}(?:\.\d{1,3}){3}")
+    hits = [f"{name}: {m.group(0)}" for name in files if name.endswith((".py", ".md", ".toml"))
+            for m in address.finditer((ROOT / name).read_text(encoding="utf-8", errors="replace"))]
+    assert not hits, hits

@@ -1,4 +1,4 @@
-"""Energy model (SPEC §4, models.md §2): spot values and a hand-computed mission."""
+"""Energy model (docs/energy.md#mission, docs/energy.md#power): spot values and a hand-computed mission."""
 
 import dataclasses
 
@@ -9,7 +9,7 @@ from uavho.energy import EnergyModel, leg_energy_j, propulsion_power_w, vertical
 
 
 def test_hover_power_is_p0_plus_pi():
-    # models.md §2.3: P(0) = P_0 + P_i = 79.86 + 88.63 = 168.49 W
+    # docs/energy.md#power: P(0) = P_0 + P_i = 79.86 + 88.63 = 168.49 W
     assert propulsion_power_w(0.0) == pytest.approx(168.49, abs=0.01)
 
 
@@ -57,6 +57,6 @@ def test_budget_binds_with_a_small_battery():
 
 
 def test_momentum_climb_model():
-    # models.md §2.4: P_climb(5) = 239 W, P_desc(5) = 129 W; 120 m at 5 m/s, mean of both.
+    # docs/energy.md#climb: P_climb(5) = 239 W, P_desc(5) = 129 W; 120 m at 5 m/s, mean of both.
     uav = dataclasses.replace(UavConfig(), climb_model="momentum", climb_speed_mps=5.0)
     assert vertical_energy_j(120.0, uav) == pytest.approx(0.5 * (239 + 129) * 120 / 5, rel=0.01)

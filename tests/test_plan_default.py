@@ -41,7 +41,7 @@ def test_all_reach_and_optimal_is_never_beaten(missions, h, label):
         assert runs[a].metrics.optimality_gap_pct >= 0.0
     sh, rs = runs["shortest"].metrics, runs["rsrp"].metrics
     assert rs.disconnectivity_pct * rs.path_length_m <= sh.disconnectivity_pct * sh.path_length_m
-    # SPEC §3 calibration: the default shortest path crosses at least one hole
+    # docs/radio.md calibration: the default shortest path crosses at least one hole
     assert sh.disconnectivity_pct > 0.0
 
 

@@ -18,7 +18,7 @@ from conftest import small_scenario_dict
 
 
 def test_pathloss_spot_values_tr36777():
-    # ns-3 toolkit spot checks (models.md §1.5)
+    # ns-3 toolkit spot checks (docs/radio.md#pathloss)
     assert K.pathloss_nlos_db(200.0, 200.0, 50.0, 25.0, 2.0) == pytest.approx(99.45, abs=0.01)
     assert K.pathloss_los_db(500.0, 500.0, 100.0, 25.0, 2.0) == pytest.approx(93.40, abs=0.01)
 
@@ -98,7 +98,7 @@ def test_parallel_and_serial_builders_agree(small_scenario, mode):
 @pytest.mark.parametrize("mode", ["geometric", "expected", "sampled"])
 @pytest.mark.parametrize("h", [20.0, 80.0])
 def test_rsrp_identity_from_the_map_alone(small_scenario, mode, h):
-    """SPEC §9: rsrp == tx_power + gain - pathloss(los) - shadow, re-derived with tests/naive.py."""
+    """docs/formats.md: rsrp == tx_power + gain - pathloss(los) - shadow, re-derived with tests/naive.py."""
     hm = build_heatmap(small_scenario, h, mode)
     cells = hm.cells
     ant = small_scenario.radio.antenna

@@ -1,4 +1,4 @@
-"""The Q-learning kernels against the slow reference, and the MDP's rules (SPEC §5)."""
+"""The Q-learning kernels against the slow reference, and the MDP's rules (docs/qlearning.md#mdp)."""
 
 from __future__ import annotations
 

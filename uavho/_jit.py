@@ -1,7 +1,7 @@
 """The one place where Numba options are defined.
 
 Every kernel in uavho is decorated with one of the decorators below, so that caching and the
-fastmath policy are decided here and nowhere else (STYLE.md rule 2).
+fastmath policy are decided here and nowhere else (docs/development.md#layout).
 
 - ``jit``: exact IEEE arithmetic; used by the planning and Q-learning kernels, whose results must be
   bit-identical run after run and between serial and parallel builds.

@@ -3,7 +3,7 @@
 A scenario (``data/scenarios/*.toml``) holds everything that is *data* about a city and its network:
 the area and grid, the radio settings, the sites and their sectors, the city model, the UAV and
 the default warehouse / drop-off. Every wrong field is reported as one :class:`ConfigError` naming
-the field, the value given and what is allowed (STYLE.md rule 6).
+the field, the value given and what is allowed (docs/reliability.md#errors).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def preset_names() -> list[str]:
     """The names of the shipped scenario presets, e.g. ``['leuven']``."""
     return sorted(p.stem for p in scenario_dir().glob("*.toml"))
 
-#: ITU-R P.1410 built-up parameters (models.md §5.1): alpha (built-up ratio), beta (buildings/km²),
+#: ITU-R P.1410 built-up parameters (docs/radio.md#city): alpha (built-up ratio), beta (buildings/km²),
 #: gamma (Rayleigh height scale, m).
 ENVIRONMENTS: dict[str, tuple[float, float, float]] = {
     "suburban": (0.1, 750.0, 8.0),
@@ -152,7 +152,7 @@ class AntennaConfig:
 
 @dataclass(frozen=True)
 class ShadowingConfig:
-    """Spatially correlated log-normal shadowing, one Gaussian field per site (models.md §5.3)."""
+    """Spatially correlated log-normal shadowing, one Gaussian field per site (docs/radio.md#shadowing)."""
 
     enabled: bool = True
     corr_m: float = 50.0

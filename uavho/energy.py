@@ -1,4 +1,4 @@
-"""Propulsion power and mission energy of a rotary-wing UAV (SPEC §4, models.md §2).
+"""Propulsion power and mission energy of a rotary-wing UAV (docs/energy.md#mission, docs/energy.md#power).
 
 The power model is Zeng, Xu, Zhang, "Energy Minimization for Wireless Communication with Rotary-Wing
 UAV", IEEE TWC 18(4), 2019, eq. (12), with the parameters of its Table I (``UavConfig``).
@@ -45,8 +45,8 @@ def leg_energy_j(v_mps: float, d_m: float, uav: UavConfig = UavConfig()) -> floa
 def vertical_energy_j(h_m: float, uav: UavConfig = UavConfig()) -> float:
     """Energy [J] of one take-off (or one landing) to/from altitude ``h_m``.
 
-    ``climb_model = 'level'`` (default, SPEC §4): E(v, h) = P(v) h / v at the cruise speed.
-    ``climb_model = 'momentum'``: axial momentum theory at ``climb_speed_mps`` (models.md §2.4),
+    ``climb_model = 'level'`` (default, docs/energy.md#mission): E(v, h) = P(v) h / v at the cruise speed.
+    ``climb_model = 'momentum'``: axial momentum theory at ``climb_speed_mps`` (docs/energy.md#climb),
     the mean of the climb and the descent energy, so take-off + landing stays 2 E.
     """
     if uav.climb_model == "level":
@@ -61,7 +61,7 @@ def vertical_energy_j(h_m: float, uav: UavConfig = UavConfig()) -> float:
 
 @dataclass(frozen=True)
 class EnergyModel:
-    """The energy bookkeeping of one mission at altitude ``altitude_m`` (SPEC §4).
+    """The energy bookkeeping of one mission at altitude ``altitude_m`` (docs/energy.md#mission).
 
     Attributes are in J unless the name says otherwise.
     """

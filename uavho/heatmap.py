@@ -29,7 +29,7 @@ def heatmap_filename(scenario: str, altitude_m: float, los_mode: str, key: str) 
 
 @dataclass(frozen=True, eq=False)
 class Heatmap:
-    """One altitude's radio map of a scenario (the HDF5 file of SPEC §9, in memory).
+    """One altitude's radio map of a scenario (the HDF5 file of docs/formats.md, in memory).
 
     Attributes
     ----------

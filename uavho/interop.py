@@ -9,7 +9,7 @@
   which are grid-point centres; the step and origin are inferred unless given.
 
 and returns a :class:`~uavho.radio.builder.Heatmap` that :func:`uavho.store.write_heatmap` writes as
-a file of SPEC §9, which ``plan``, ``sweep``, ``train`` (``--heatmap FILE``) and
+a file of docs/formats.md, which ``plan``, ``sweep``, ``train`` (``--heatmap FILE``) and
 :class:`uavho.gym.CargoUavEnv` then use exactly like a built one.
 
 Files are data, never code: NumPy files are read with ``allow_pickle=False``.
@@ -23,7 +23,7 @@ What an imported file holds where a built one holds physics (recorded in its att
 - ``los``: 255 everywhere, meaning "unknown" (built maps use 0/1 or round(255 P_LoS)); attribute
   ``los_mode = "unknown"``;
 - ``shadow_db``: zeros, meaning "not known", not "no shadowing": the identity
-  ``rsrp = P_T + G - PL - SF`` of SPEC §9 does not hold for imported maps (``source = "imported"``);
+  ``rsrp = P_T + G - PL - SF`` of docs/formats.md does not hold for imported maps (``source = "imported"``);
 - cell metadata (``cells/...``): from ``cells`` (a CSV with a ``cell`` column and any of ``x_m,
   y_m, height_m, azimuth_deg, tilt_deg, site, tx_power_dbm``) when given, else NaN (``site`` = -1);
   attribute ``cells_metadata`` says which;
@@ -88,7 +88,7 @@ def import_heatmap(source: str | Path, *, altitude_m: float, step_m: float | Non
     Returns
     -------
     Heatmap: rsrp ndarray(float32, (J, J, M)) dBm (NaN = no signal), los uint8 255 (unknown),
-    shadow_db float32 zeros, x, y ndarray(float64, (J,)) m, cells (M,), attrs of SPEC §9 plus
+    shadow_db float32 zeros, x, y ndarray(float64, (J,)) m, cells (M,), attrs of docs/formats.md plus
     ``source = "imported"``.
 
     Raises
@@ -482,7 +482,7 @@ def _wrap(rsrp, meta, labels, *, altitude_m, step_m, origin_m, name, fc_hz, sour
                             "the top-K view, never covers the point)",
              "los_encoding": f"{LOS_UNKNOWN} = unknown (imported map: the LoS state is not known)",
              "shadow_encoding": "zeros = not known (imported map); the identity rsrp = P_T + G - "
-                                "PL - SF of SPEC §9 does not hold for imported maps",
+                                "PL - SF of docs/formats.md does not hold for imported maps",
              "cells_metadata": meta_note}
     xs = origin_m[0] + (np.arange(n) + 0.5) * step_m
     ys = origin_m[1] + (np.arange(n) + 0.5) * step_m

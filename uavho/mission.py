@@ -1,9 +1,9 @@
-"""The mission on the grid: top-K tables, the 8 moves, and the metrics of SPEC §7.
+"""The mission on the grid: top-K tables, the 8 moves, and the metrics of docs/metrics.md#definitions.
 
 Every algorithm (shortest, rsrp, optimal, qlearning) works on one :class:`Mission` and reports its
 result through :func:`evaluate`, so that all of them are measured by the same function.
 
-Conventions (SPEC §2, §5):
+Conventions (docs/radio.md#grid, docs/qlearning.md#mdp):
 - arrays are indexed ``[i, j]`` = ``[x, y]``; grid point (i, j) is at ((i + ½)Δ, (j + ½)Δ);
 - the moves are, in this order, E, W, N, S, NE, NW, SE, SW (move index m = 0..7);
 - a move that would leave the grid keeps the UAV in place (it still pays its cost);
@@ -155,12 +155,12 @@ def build_mission(rsrp: np.ndarray, *, step_m: float, altitude_m: float, top_k_c
                    energy=EnergyModel(uav, float(altitude_m)), heatmap_key=heatmap_key)
 
 
-# --------------------------------------------------------------------------- metrics (SPEC §7)
+# --------------------------------------------------------------------------- metrics (docs/metrics.md#definitions)
 
 
 @dataclass(frozen=True)
 class Metrics:
-    """The metrics of one trajectory (SPEC §7). Units are in the names."""
+    """The metrics of one trajectory (docs/metrics.md#definitions). Units are in the names."""
 
     reached: bool
     feasible: bool
@@ -196,7 +196,7 @@ class Evaluation:
 
 
 def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) -> Evaluation:
-    """Measure a trajectory and its association with the metrics of SPEC §7.
+    """Measure a trajectory and its association with the metrics of docs/metrics.md#definitions.
 
     Parameters
     ----------

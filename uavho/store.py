@@ -1,4 +1,4 @@
-"""The HDF5 heatmap cache (SPEC §9): keys, atomic writes, validation on read.
+"""The HDF5 heatmap cache (docs/formats.md): keys, atomic writes, validation on read.
 
 - The key is the sha256 of the canonical JSON of every input that changes the tensor, plus the
   format version (:func:`heatmap_key`); the file name carries the scenario, altitude, LoS mode and
@@ -76,7 +76,7 @@ def _digest(arr: np.ndarray) -> str:
 
 
 def write_heatmap(hm, path: Path) -> Path:
-    """Write heatmap ``hm`` to ``path`` atomically (SPEC §9 layout)."""
+    """Write heatmap ``hm`` to ``path`` atomically (docs/formats.md layout)."""
     path = Path(path)
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:

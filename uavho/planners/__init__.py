@@ -1,13 +1,13 @@
-"""The baseline planners and the exact optimum of problem P1 (SPEC §6).
+"""The baseline planners and the exact optimum of problem P1 (docs/planners.md).
 
 - ``shortest`` ("Sh. Path"): the shortest 8-connected path q_w -> q_d closest to the straight
   segment; the strongest cell (rank 0) at every point.
 - ``rsrp`` ("RSRP"): exact graph search minimising the disconnected distance first and the path
   length second; rank 0 everywhere; handoffs ignored.
-- ``optimal``: the exact minimum of the objective J (SPEC §5, in the reward's units) over every
+- ``optimal``: the exact minimum of the objective J (docs/qlearning.md#mdp, in the reward's units) over every
   path and every top-K association, with the energy budget of P1.a.
 
-Every planner reports through :func:`uavho.mission.evaluate` (SPEC §7).
+Every planner reports through :func:`uavho.mission.evaluate` (docs/metrics.md#definitions).
 
 Tie-breaking (deterministic)
 ----------------------------
@@ -83,7 +83,7 @@ def rsrp_path(mission: Mission) -> np.ndarray:
     """The path minimising (disconnected distance, length) lexicographically, rank 0 everywhere.
 
     A step is disconnected when the strongest cell is below T_th at both of its endpoints
-    (SPEC §7). Exact: Dijkstra on the J x J grid with lexicographic keys.
+    (docs/metrics.md#definitions). Exact: Dijkstra on the J x J grid with lexicographic keys.
 
     Returns
     -------
@@ -165,7 +165,7 @@ def optimal_objective(mission: Mission) -> float | None:
 
 
 def plan(mission: Mission, algorithm: str, optimum: float | None = None) -> Evaluation:
-    """Plan a trajectory and association with ``algorithm`` and measure it (SPEC §7).
+    """Plan a trajectory and association with ``algorithm`` and measure it (docs/metrics.md#definitions).
 
     Parameters
     ----------

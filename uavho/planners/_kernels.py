@@ -1,4 +1,4 @@
-"""Jitted graph-search kernels of the planners (STYLE.md rule 1: no validation here).
+"""Jitted graph-search kernels of the planners (docs/development.md#layout: no validation here).
 
 The public functions in :mod:`uavho.planners` validate, coerce and allocate; the drivers below run a
 label-setting search; their jitted callees (the binary heap, array growth, the octile heuristic)
@@ -118,7 +118,7 @@ def _octile(i, j, gi, gj):
     return dx - dy, dy
 
 
-# --------------------------------------------------------------------------- optimal (SPEC §6)
+# --------------------------------------------------------------------------- optimal (docs/planners.md)
 
 
 @jit
@@ -285,7 +285,7 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, w_en, w_sig, w_ho, move_di,
     return path, ranks, counts, n_lab
 
 
-# --------------------------------------------------------------------------- rsrp (SPEC §6)
+# --------------------------------------------------------------------------- rsrp (docs/planners.md)
 
 
 @jit
@@ -298,7 +298,7 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj):
     si, sj, gi, gj : int, start and goal grid points.
     move_di, move_dj : ndarray(int64, (8,)), the moves (0-3 straight, 4-7 diagonal).
 
-    A step is disconnected when both its endpoints are ``below`` (SPEC §7 D). Dijkstra on the
+    A step is disconnected when both its endpoints are ``below`` (docs/metrics.md#definitions D). Dijkstra on the
     J x J position graph with the key (D, L + octile): the octile bound on the remaining length is
     consistent in the second key and adds nothing to the first. Moves leaving the grid are never
     useful here (they add no length and cannot lower D) and are not generated. Ties in (D, L) go

@@ -1,4 +1,4 @@
-"""Radio maps: antenna, pathloss, city and the heatmap builder (SPEC §3, models.md §1, §5)."""
+"""Radio maps: antenna, pathloss, city and the heatmap builder (docs/radio.md, docs/radio.md)."""
 
 from ..config import check_los_mode
 from ..heatmap import Heatmap

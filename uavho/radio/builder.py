@@ -1,4 +1,4 @@
-"""The precompute stage: the per-altitude RSRP tensor H[i, j, c] of a scenario (SPEC §3).
+"""The precompute stage: the per-altitude RSRP tensor H[i, j, c] of a scenario (docs/radio.md).
 
 Public layer of the radio kernels: it validates and prepares the inputs (sites, cells, building
 raster, shadowing fields), calls the jitted kernels in row blocks (so that progress can be
@@ -33,7 +33,7 @@ _ROW_BLOCK = 10  # rows per kernel call: progress granularity
 def cell_table(scenario: Scenario, raster: np.ndarray | None = None) -> dict:
     """Per-cell arrays (M,) of the scenario: position, effective antenna height, azimuth, tilt,
     site index and transmit power. A mast lower than the roof under it is raised to roof + 3 m
-    (models.md §5.2, step 4)."""
+    (docs/radio.md#city)."""
     res = scenario.city.resolution_m
     xs, ys, hs, az, tilt, site, ptx = [], [], [], [], [], [], []
     for s_idx, s in enumerate(scenario.sites):
@@ -60,7 +60,7 @@ def gaussian_field(n: int, step_m: float, corr_m: float, rng: np.random.Generato
     """A unit-variance Gaussian field on an n × n grid with ACF exp(-r / corr_m) (Gudmundson).
 
     Circulant embedding on a 2n × 2n torus: white noise filtered by the square root of the
-    exponential ACF's spectrum (models.md §5.3). Returns ndarray(float64, (n, n)).
+    exponential ACF's spectrum (docs/radio.md#shadowing). Returns ndarray(float64, (n, n)).
     """
     m = 2 * n
     k = np.arange(m)
@@ -124,7 +124,7 @@ def heatmap_identity(scenario: Scenario, altitude_m: float, los_mode: str) -> tu
 def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geometric",
                   progress: Progress | None = None, raster: np.ndarray | None = None,
                   parallel: bool = True, identity: tuple[str, str] | None = None) -> Heatmap:
-    """Compute the RSRP tensor of ``scenario`` at ``altitude_m`` (SPEC §3).
+    """Compute the RSRP tensor of ``scenario`` at ``altitude_m`` (docs/radio.md).
 
     RSRP_c(x, y, h) = P_T,c + G_UE + G_c(θ, φ) - PL_c - SF_c [dBm], with the TR 38.901 element ×
     vertical-ULA gain, TR 36.777 UMa-AV (h > 22.5 m) / TR 38.901 UMa pathloss, the LoS state from

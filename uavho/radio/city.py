@@ -1,4 +1,4 @@
-"""Building-height rasters: ITU-R P.1410 statistical cities, or a user's own raster (models.md §5).
+"""Building-height rasters: ITU-R P.1410 statistical cities, or a user's own raster (docs/radio.md#city).
 
 A raster is ``ndarray(float32, (N, N))`` of roof heights in metres (0 = street or open ground),
 indexed ``[i, j]`` = ``[x, y]`` like every uavho grid, pixel (i, j) covering
@@ -21,7 +21,7 @@ CITY_SALT = 1410
 
 
 def p1410_city(area_m: float, cfg: CityConfig) -> np.ndarray:
-    """A Manhattan-like city with ITU-R P.1410 statistics (models.md §5.1, §5.2).
+    """A Manhattan-like city with ITU-R P.1410 statistics (docs/radio.md#city).
 
     The area is tiled with lots of pitch P = 1000/√β m; each lot holds one square building of width
     W = 1000·√(α/β) m (so the built-up fraction is α), shifted at random inside its lot, with a

@@ -1,6 +1,6 @@
 """Synthetic network layouts: a jittered hexagonal plan of sites in a square city, as scenario TOML.
 
-The paper's Leuven data (Colpaert et al. 2018) is not public. SPEC §3 fixes a stand-in: 22 sites in
+The paper's Leuven data (Colpaert et al. 2018) is not public. docs/radio.md fixes a stand-in: 22 sites in
 the 3 × 3 km area, 20 three-sector and 2 two-sector, about 650 m apart. :func:`city_toml` with its
 defaults is the text of ``data/scenarios/leuven.toml``; any other number of sites, inter-site
 distance, seed or area gives another city. Re-create the committed file with::
@@ -132,13 +132,13 @@ def _header(name: str, plan: dict) -> list[str]:
     """The comment lines on top of the file, with the command that re-creates it."""
     if plan == DEFAULTS and name == "leuven":
         first = ("# uavho default scenario 'leuven': a synthetic stand-in for the paper's Leuven "
-                 "data (SPEC §3).")
-        radio = "# Radio: P_T and tilt calibrated with `uavho calibrate` (see README)."
+                 "data (docs/radio.md).")
+        radio = "# Radio: P_T and tilt calibrated with `uavho calibrate` (see docs/radio.md#calibration)."
     else:
         first = (f"# uavho scenario {name!r}: a synthetic {_num(plan['area_m'])} m square city "
-                 "(SPEC §3).")
+                 "(docs/radio.md).")
         radio = ("# Radio: P_T and tilt as given; scan them with `uavho calibrate --scenario "
-                 "FILE.toml` (see README).")
+                 "FILE.toml` (see docs/radio.md#calibration).")
     opts = "".join(f" {FLAGS[k]} {_num(v)}" for k, v in plan.items() if v != DEFAULTS[k])
     if name != default_name(plan):
         opts += f" --name {shlex.quote(name)}"

@@ -1,4 +1,4 @@
-"""Jitted kernels of the Q-learning core (SPEC §5, the paper's Algorithm 1). No validation here.
+"""Jitted kernels of the Q-learning core (docs/qlearning.md#mdp, the paper's Algorithm 1). No validation here.
 
 Everything is passed in as flat tables prepared by :mod:`uavho.rl.train`:
 
@@ -20,7 +20,7 @@ is below A / 2³², i.e. < 10⁻⁸ for A = 24).
 Ties among equal Q-values go to the **lowest action index** (the first maximum, like
 ``np.argmax``): E before W before N ... and, within a move, the strongest cell first.
 
-No fastmath (STYLE.md rule 2): the Bellman update is evaluated exactly as eq. (5),
+No fastmath (docs/development.md#layout): the Bellman update is evaluated exactly as eq. (5),
 ``Q ← (1 − α) Q + α (W + β max Q(s', ·))``, in float64 and rounded to float32 on store, so a
 pure-Python reference with the same operation order reproduces the table bit for bit.
 """
@@ -195,7 +195,7 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
     best_info : ndarray(float64, (3,)) [its return, its number of waypoints, its episode index];
         return -inf while no episode has reached the goal.
 
-    Episode end (SPEC §5): reaching ``goal_p`` terminates (target = W, terminal value 0); the step
+    Episode end (docs/qlearning.md#mdp): reaching ``goal_p`` terminates (target = W, terminal value 0); the step
     limit, or a path length above ``max_len_m``, truncates (the last update still bootstraps).
     """
     one_minus_alpha = 1.0 - alpha

@@ -1,4 +1,4 @@
-"""Q-learning for joint trajectory planning and cell association (SPEC §5, the paper's §IV).
+"""Q-learning for joint trajectory planning and cell association (docs/qlearning.md#mdp, the paper's §IV).
 
 Environment (Gymnasium-style description of the MDP the kernels implement):
 
@@ -51,7 +51,7 @@ from . import _kernels as K_
 
 @dataclass(frozen=True)
 class AgentConfig:
-    """Every hyperparameter of the Q-learning agent (SPEC §5).
+    """Every hyperparameter of the Q-learning agent (docs/qlearning.md#mdp).
 
     Attributes
     ----------
@@ -127,7 +127,7 @@ PAPER = AgentConfig(episodes=10_000, alpha=0.01, discount=0.9, epsilon=0.99, eps
                     epsilon_decay=1.4e-7, max_steps=2000, top_k=3, state="position-cell",
                     q_init="zero")
 
-#: Settings that converge (SPEC §5); see ``docs/qlearning.md`` for every choice.
+#: Settings that converge (docs/qlearning.md#mdp); see ``docs/qlearning.md`` for every choice.
 DEFAULT = AgentConfig()
 
 

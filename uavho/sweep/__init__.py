@@ -1,5 +1,5 @@
 """Sweeps: expand a grid of configurations, run every point (local processes or a Dask cluster),
-record each finished run durably, and regenerate the result tables (SPEC §9).
+record each finished run durably, and regenerate the result tables (docs/formats.md).
 
 A sweep directory holds:
 
