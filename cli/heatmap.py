@@ -10,8 +10,15 @@ from rich.table import Table
 
 from uavho import app, settings
 from uavho.cli import options as o
-from uavho.cli._common import (out, parse_floats, print_json, progress_bar, set_quiet,
-                               table_console, warn)
+from uavho.cli._common import (
+    out,
+    parse_floats,
+    print_json,
+    progress_bar,
+    set_quiet,
+    table_console,
+    warn,
+)
 from uavho.config import check_altitude, check_threshold
 from uavho.radio import city_raster
 

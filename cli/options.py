@@ -35,7 +35,7 @@ OPTION_OF = {
     "start_m": "--start", "goal_m": "--goal", "epsilon_min": "--epsilon-min",
     "epsilon_decay": "--epsilon-decay", "max_steps": "--max-steps", "q_init": "--q-init",
     "algorithm": "--algorithm", "algorithms": "--algorithms", "preset": "--preset",
-    "presets": "--preset", "episodes": "--episodes", "seed": "--seed", "seeds": "--seeds",
+    "presets": "--presets", "episodes": "--episodes", "seed": "--seed", "seeds": "--seeds",
     "alpha": "--alpha", "discount": "--discount", "epsilon": "--epsilon", "state": "--state",
     "weights": "--weights", "jobs": "--jobs", "heatmap_file": "--heatmap",
     "fc_hz": "--fc-hz", "step_m": "--step", "origin_m": "--origin", "dataset": "--dataset",

@@ -9,8 +9,17 @@ from rich.table import Table
 
 from uavho import app, settings
 from uavho.cli import options as o
-from uavho.cli._common import (check_writable_file, note, parse_point, print_json, progress_bar,
-                               set_quiet, table_console, warn, write_output)
+from uavho.cli._common import (
+    check_writable_file,
+    note,
+    parse_point,
+    print_json,
+    progress_bar,
+    set_quiet,
+    table_console,
+    warn,
+    write_output,
+)
 from uavho.planners import optimal_objective
 from uavho.planners import plan as run_planner
 

@@ -10,7 +10,7 @@ import typer
 from uavho.cli import options as o
 from uavho.cli._common import note, out, set_quiet, warn
 from uavho.errors import ConfigError
-from uavho.report import FORMATS, write_report
+from uavho.report import FIGURE_ALTITUDE_M, FORMATS, write_report
 
 
 def report(
@@ -21,7 +21,7 @@ def report(
         "--format", help="Figure file format: png (300 dpi), pdf or svg.")] = "png",
     h: Annotated[float, typer.Option(
         "--h", "--altitude", help="Altitude in m of the trajectory and RSRP-CDF figures (the "
-                                  "nearest one in the sweep).")] = 80.0,
+                                  "nearest one in the sweep).")] = FIGURE_ALTITUDE_M,
     threshold: Annotated[Optional[float], typer.Option(
         "--threshold", show_default=False,
         help="T_th in dBm of the figures, one of the sweep's thresholds [default: -65 if swept, "

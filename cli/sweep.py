@@ -15,10 +15,19 @@ from rich.table import Table
 
 from uavho import settings
 from uavho.cli import options as o
-from uavho.cli._common import (note, out, parse_floats, parse_point, parse_seeds, print_json,
-                               progress_bar, set_quiet, table_console, warn)
-from uavho.config import Weights
+from uavho.cli._common import (
+    note,
+    parse_floats,
+    parse_point,
+    parse_seeds,
+    print_json,
+    progress_bar,
+    set_quiet,
+    table_console,
+    warn,
+)
 from uavho.cli.report import render
+from uavho.config import Weights
 from uavho.errors import ConfigError
 from uavho.report import write_report
 from uavho.store import read_heatmap

@@ -12,8 +12,16 @@ from rich.table import Table
 
 from uavho import app
 from uavho.cli import options as o
-from uavho.cli._common import (check_writable_file, err, note, print_json, progress_bar,
-                               set_quiet, table_console, write_output)
+from uavho.cli._common import (
+    check_writable_file,
+    err,
+    note,
+    print_json,
+    progress_bar,
+    set_quiet,
+    table_console,
+    write_output,
+)
 from uavho.cli.plan import open_problem, summary, title
 from uavho.errors import ConfigError
 from uavho.planners import optimal_objective

@@ -299,7 +299,6 @@ def distance_to_segment(p, a, b) -> float:
 
 # =========================================================================== Q-learning (uavho.rl)
 
-import heapq  # noqa: E402
 
 import numpy as np  # noqa: E402
 

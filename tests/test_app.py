@@ -7,8 +7,8 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import small_scenario_dict, write_scenario_toml
+
 from uavho import app, settings, store
 from uavho.cli.app import main, user_message
 from uavho.errors import ConfigError

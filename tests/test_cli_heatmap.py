@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-
 from conftest import small_scenario_dict, write_scenario_toml
 
 

@@ -6,8 +6,8 @@ import runpy
 import sys
 
 import pytest
-
 from conftest import small_scenario_dict, write_scenario_toml
+
 from uavho.config import load_scenario, scenario_from_dict
 
 

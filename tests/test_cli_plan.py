@@ -6,8 +6,8 @@ import json
 import types
 
 import pytest
-
 from conftest import synthetic_rsrp
+
 from uavho import store
 from uavho.config import Weights, load_scenario
 from uavho.mission import build_mission

@@ -5,11 +5,10 @@ from __future__ import annotations
 import copy
 
 import pytest
-
-from uavho.config import (PAPER_WEIGHTS, Weights, check_altitude, load_scenario,
-                          scenario_from_dict)
-from uavho.errors import ConfigError
 from conftest import small_scenario_dict
+
+from uavho.config import PAPER_WEIGHTS, Weights, check_altitude, load_scenario, scenario_from_dict
+from uavho.errors import ConfigError
 
 
 def test_default_scenario_matches_spec():

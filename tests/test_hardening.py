@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import small_scenario_dict, write_scenario_toml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import small_scenario_dict, write_scenario_toml
 from uavho.config import UavConfig, scenario_from_dict
-from uavho.errors import ConfigError, DataError, UavhoError
+from uavho.errors import ConfigError
 from uavho.mission import build_mission
 from uavho.planners import optimal_objective, plan
 from uavho.rl.train import preset, train

@@ -10,8 +10,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-
 from conftest import small_scenario_dict, write_scenario_toml
+
 from uavho import interop, store
 from uavho.config import UavConfig, Weights, scenario_from_dict
 from uavho.energy import EnergyModel
@@ -326,6 +326,7 @@ def _core_random_episodes(mission, state, episodes, max_steps, seed):
 def test_env_and_jitted_core_give_the_same_returns_on_the_same_actions(state, seed, budget_m):
     pytest.importorskip("gymnasium")
     from naive import XorShift64Star
+
     from uavho.gym import CargoUavEnv
 
     mission = _mission(seed, budget_m=budget_m)

@@ -4,11 +4,10 @@ import math
 
 import numpy as np
 import pytest
-
-from uavho.mission import MOVE_DI, MOVE_DJ, evaluate
-
 from conftest import make_mission
 from naive import naive_metrics
+
+from uavho.mission import MOVE_DI, MOVE_DJ, evaluate
 
 
 def hand_mission():
@@ -89,6 +88,7 @@ def test_evaluate_matches_naive(seed):
 def test_top_k_kernel_matches_a_stable_sort(k):
     """Ties (rounded values), NaN (no signal) and K > M against tests/naive.py's stable argsort."""
     import naive
+
     from uavho.mission import top_k
     rng = np.random.default_rng(k)
     rsrp = np.round(rng.normal(-65, 6, (9, 11, 7))).astype(np.float32)  # many exact ties

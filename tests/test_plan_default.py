@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import json
 
+import naive
 import pytest
 
-import naive
 from uavho.config import PAPER_ALTITUDES_M, PAPER_WEIGHTS, load_scenario
 from uavho.mission import build_mission
 from uavho.planners import optimal_objective, plan

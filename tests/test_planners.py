@@ -5,16 +5,20 @@ import math
 
 import numpy as np
 import pytest
+from conftest import make_mission, synthetic_rsrp
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from naive import (
+    all_shortest_paths,
+    brute_force_optimum,
+    dijkstra_optimum,
+    dijkstra_rsrp,
+    distance_to_segment,
+)
 
 from uavho.config import UavConfig, Weights
 from uavho.errors import ConfigError
 from uavho.planners import optimal_objective, optimal_path, plan, shortest_path
-
-from conftest import make_mission, synthetic_rsrp
-from naive import (all_shortest_paths, brute_force_optimum, dijkstra_optimum, dijkstra_rsrp,
-                    distance_to_segment)
 
 SQ2 = math.sqrt(2.0)
 WEIGHT_SETS = [Weights(0.025, 0.9, 0.075), Weights(0.04, 0.8, 0.16), Weights(0.5, 0.2, 0.3),

@@ -5,14 +5,14 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import naive
 import numpy as np
 import pytest
+from conftest import small_scenario_dict
 
-import naive
 from uavho.config import ENVIRONMENTS, CityConfig, scenario_from_dict
 from uavho.radio import _kernels as K
 from uavho.radio import build_heatmap, cell_table, gaussian_field, p1410_city
-from conftest import small_scenario_dict
 
 # --------------------------------------------------------------------------- spot values
 

@@ -12,13 +12,28 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from uavho.report import (FIGURES, best_server_borders, cdf_figure, comparison_figure,
-                          coverage_figure, ecdf, gap_figure, learning_figure, load_heatmaps,
-                          load_sweep, moving_mean, pareto_figure, pareto_front, series_colors,
-                          series_order, trajectories_figure, write_report)
-from uavho.sweep import SweepConfig, run_sweep
 from conftest import small_scenario_dict, write_scenario_toml
+
+from uavho.report import (
+    FIGURES,
+    best_server_borders,
+    cdf_figure,
+    comparison_figure,
+    coverage_figure,
+    ecdf,
+    gap_figure,
+    learning_figure,
+    load_heatmaps,
+    load_sweep,
+    moving_mean,
+    pareto_figure,
+    pareto_front,
+    series_colors,
+    series_order,
+    trajectories_figure,
+    write_report,
+)
+from uavho.sweep import SweepConfig, run_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 ALTITUDES = (40.0, 80.0)

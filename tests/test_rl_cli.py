@@ -7,11 +7,10 @@ import json
 import h5py
 import numpy as np
 import pytest
-
-from test_app import RUN_KEYS
-
 from conftest import small_scenario_dict, write_scenario_toml
 from rl_maps import random_mission
+from test_app import RUN_KEYS
+
 from uavho.errors import ConfigError
 from uavho.rl.train import DEFAULT, PAPER, AgentConfig, preset, train
 

@@ -6,14 +6,21 @@ import math
 
 import numpy as np
 import pytest
-
 from naive import XorShift64Star, naive_optimal_objective, naive_q_learning
 from rl_maps import at, random_mission
+
 from uavho.config import Weights
 from uavho.mission import MOVE_COST, build_mission
 from uavho.rl import _kernels as K_
-from uavho.rl.train import (AgentConfig, build_tables, initial_q, next_positions, rollout,
-                            seed_rng, train)
+from uavho.rl.train import (
+    AgentConfig,
+    build_tables,
+    initial_q,
+    next_positions,
+    rollout,
+    seed_rng,
+    train,
+)
 
 
 def test_rng_matches_reference_stream():
@@ -159,6 +166,7 @@ def test_energy_budget_truncates():
     cfg = AgentConfig(episodes=5, epsilon=1.0, epsilon_min=1.0, epsilon_decay=0.0,
                       max_steps=1000, q_init="zero")
     import dataclasses
+
     from uavho.config import UavConfig
     from uavho.energy import EnergyModel
     # a budget of about 3 straight moves of 20 m: E_A / (J/m) = 60 m

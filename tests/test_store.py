@@ -12,11 +12,11 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import small_scenario_dict
 
 from uavho.config import scenario_from_dict
 from uavho.errors import CacheError, DataError
 from uavho.store import FORMAT_VERSION, load_or_build, read_heatmap, write_heatmap
-from conftest import small_scenario_dict
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -173,6 +173,7 @@ def test_a_read_only_cache_still_serves_its_hits(small_scenario, cache):
 
 def test_run_files_are_strict_json(tmp_path):
     import json
+
     from uavho.store import write_json
     p = write_json(tmp_path / "run.json", {"rsrp_dbm": [-60.0, float("-inf")], "gap": float("inf"),
                                            "nested": [{"x": float("nan")}], "n": 3})

@@ -13,11 +13,11 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import small_scenario_dict, write_scenario_toml
 
 from uavho.config import PAPER_ALTITUDES_M, PAPER_WEIGHTS
 from uavho.errors import ConfigError, DataError
 from uavho.sweep import RUN_COLUMNS, TIMING_COLUMNS, SweepConfig, SweepDir, run_sweep
-from conftest import small_scenario_dict, write_scenario_toml
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -78,12 +78,15 @@ def test_expansion_counts():
 
 @pytest.mark.parametrize("kw,needle", [
     (dict(altitudes_m=(40.0, 40.0)), "twice"),
-    (dict(altitudes_m=(0.5,)), "--altitudes"),
+    (dict(altitudes_m=(0.5,)), "altitudes_m = 0.5 is out of range"),
     (dict(altitudes_m=()), "empty"),
     (dict(weights=((0.5, 0.5, 0.5),)), "sum"),
-    (dict(algorithms=("dijkstra",)), "--algorithms"),
-    (dict(seeds=(-1,)), "--seeds"),
-    (dict(presets=("fast",)), "--preset"),
+    (dict(algorithms=("dijkstra",)), "algorithms = 'dijkstra' is not allowed"),
+    (dict(seeds=(-1,)), "seeds = -1 is out of range"),
+    (dict(seeds=(1.0,)), "seeds = 1.0 is not allowed: it must be an integer"),
+    (dict(presets=("fast",)), "presets = 'fast' is not allowed"),
+    (dict(top_k=0), "top_k = 0 is out of range"),
+    (dict(episodes=10**9), "episodes = 1000000000 is out of range: allowed is \\[1, 100000000\\]"),
 ])
 def test_bad_sweep_configs(kw, needle):
     with pytest.raises(ConfigError, match=needle):

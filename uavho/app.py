@@ -11,18 +11,26 @@ check the same things with the same messages and write records of one schema
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
+from . import store
 from ._version import __version__
-from .config import DEFAULT_THRESHOLD_DBM, PAPER_WEIGHTS, Scenario, Weights, check_altitude
-from .config import check_los_mode, check_threshold, load_scenario
+from .config import (
+    DEFAULT_THRESHOLD_DBM,
+    PAPER_WEIGHTS,
+    Scenario,
+    Weights,
+    check_altitude,
+    check_los_mode,
+    check_threshold,
+    load_scenario,
+)
 from .errors import ConfigError
 from .heatmap import Heatmap
 from .mission import Evaluation, Mission, heatmap_origin, mission_from_heatmap, snap_to_grid
 from .settings import DEFAULT_LOS_MODE, DEFAULT_SCENARIO, DEFAULT_TOP_K, TOP_K
-from . import store
 
 #: The weights of the paper's first proposal, the default of every command.
 DEFAULT_WEIGHTS = PAPER_WEIGHTS["Prop. 1"]

@@ -21,7 +21,6 @@ from .errors import ConfigError
 from .settings import LOS_MODES
 
 
-
 def scenario_dir() -> Path:
     """The folder of the shipped scenario presets: ``uavho.scenarios`` when installed (a wheel or
     an editable install), else ``data/scenarios`` of the source tree."""
@@ -412,7 +411,7 @@ class Weights:
         return (float(self.w_en), float(self.w_sig), float(self.w_ho))
 
     @classmethod
-    def parse(cls, text: str) -> "Weights":
+    def parse(cls, text: str) -> Weights:
         """Parse ``'w_en,w_sig,w_ho'``, e.g. ``'0.025,0.9,0.075'``."""
         parts = [p.strip() for p in str(text).split(",")]
         if len(parts) != 3:

@@ -21,11 +21,11 @@ import numpy as np
 from gymnasium import spaces
 
 from . import app
+from .app import DEFAULT_WEIGHTS
+from .config import DEFAULT_THRESHOLD_DBM
 from .errors import ConfigError
 from .mission import MOVE_NAMES, N_MOVES, Mission
 from .rl.train import build_tables
-from .app import DEFAULT_WEIGHTS
-from .config import DEFAULT_THRESHOLD_DBM
 from .settings import DEFAULT_ALTITUDE_M, DEFAULT_LOS_MODE, DEFAULT_TOP_K, STATES, check_choice
 
 ENV_ID = "uavho/CargoUav-v0"

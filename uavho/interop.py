@@ -41,9 +41,8 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
-
 import h5py
+import numpy as np
 
 from ._version import __version__
 from .config import check_altitude

@@ -18,9 +18,9 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from ._topk import top_k_kernel
 from .config import DEFAULT_THRESHOLD_DBM, PAPER_WEIGHTS, UavConfig, Weights, check_threshold
 from .energy import EnergyModel
-from ._topk import top_k_kernel
 from .errors import ConfigError
 
 MOVE_NAMES = ("E", "W", "N", "S", "NE", "NW", "SE", "SW")

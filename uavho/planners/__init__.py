@@ -28,10 +28,9 @@ import math
 import numpy as np
 
 from ..mission import MOVE_DI, MOVE_DJ, Evaluation, Mission, evaluate
-from . import _kernels
-
 from ..settings import PLANNERS as ALGORITHMS
 from ..settings import check_choice
+from . import _kernels
 
 __all__ = ["ALGORITHMS", "plan", "optimal_objective", "shortest_path", "rsrp_path",
            "optimal_path"]

@@ -15,7 +15,6 @@ import numpy as np
 from ..config import CityConfig
 from ..errors import ConfigError, DataError
 
-
 #: Salt of the city generator's seed (the number of the ITU-R recommendation, P.1410).
 CITY_SALT = 1410
 

@@ -33,6 +33,7 @@ from ..sweep import Sweep, load_sweep
 from .cdf import cdf_figure, ecdf
 from .common import (
     COLUMN_WIDTH_IN,
+    FIGURE_ALTITUDE_M,
     FIXED_COLORS,
     OKABE_ITO,
     series_colors,
@@ -53,6 +54,7 @@ from .trajectories import (
 )
 
 __all__ = [
+    "FIGURE_ALTITUDE_M",
     "COLUMN_WIDTH_IN", "COMPARISON_METRICS", "FIGURES", "FIXED_COLORS", "FORMATS", "OKABE_ITO",
     "ReportResult", "Sweep", "best_server", "best_server_borders", "cdf_figure",
     "comparison_figure", "coverage_figure", "ecdf", "gap_figure", "handoff_indices",

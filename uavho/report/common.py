@@ -25,6 +25,8 @@ _OPTIMAL_COLORS = ("#000000", "#6E6E6E", "#A8A8A8", "#444444", "#8C8C8C")
 
 #: single-column width of a two-column paper, inches
 COLUMN_WIDTH_IN = 3.5
+#: The altitude of the trajectory and RSRP-CDF figures: the paper's Figs. 4 and 5 are at 80 m.
+FIGURE_ALTITUDE_M = 80.0
 _RC = {"font.size": 7.5, "axes.titlesize": 7.5, "axes.labelsize": 7.5, "xtick.labelsize": 6.5,
        "ytick.labelsize": 6.5, "legend.fontsize": 6.5, "lines.linewidth": 1.2,
        "axes.linewidth": 0.6, "xtick.major.width": 0.6, "ytick.major.width": 0.6,

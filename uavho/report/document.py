@@ -14,7 +14,7 @@ from ..errors import ConfigError, DataError
 from ..store import atomic_path, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
 from .cdf import cdf_figure
-from .common import _pick_altitude, _pick_threshold
+from .common import FIGURE_ALTITUDE_M, _pick_altitude, _pick_threshold
 from .comparison import comparison_figure, gap_figure
 from .coverage import coverage_figure
 from .learning import learning_figure, smoothing_window
@@ -57,7 +57,7 @@ def _metadata(fmt: str) -> dict:
     return {"Creator": f"uavho {__version__}", "Date": None}
 
 
-def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 80.0,
+def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = FIGURE_ALTITUDE_M,
                  threshold_dbm: float | None = None, cache_dir=None,
                  on_warning: Callable[[str], None] | None = None,
                  progress: Callable[[str], None] | None = None) -> ReportResult:

@@ -5,9 +5,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from .. import app
 from ..config import load_scenario
 from ..errors import ConfigError, DataError
-from ..store import find_heatmap, load_or_build, read_heatmap, resolve_cache_dir
+from ..store import find_heatmap, resolve_cache_dir
 from ..sweep import Sweep
 
 
@@ -31,7 +32,8 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
     if file is not None:  # a sweep over one given (built or imported) heatmap file
         key = cfg.heatmap_key
         try:
-            return {float(cfg.altitudes_m[0]): read_heatmap(file, expect_key=key)}
+            hm, _ = app.open_map(None, heatmap_file=file, expect_key=key)
+            return {hm.altitude_m: hm}
         except DataError as exc:
             copy = find_heatmap(folder, key)
             if copy is not None:
@@ -50,8 +52,8 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
                 except ConfigError as exc:
                     raise DataError(f"the heatmap of h = {h:g} m is not in the cache "
                                     f"{folder} and cannot be rebuilt: {exc}") from None
-            hit, _ = load_or_build(scenario, h, cfg.los_mode, cache_dir=cache_dir,
-                                   on_warning=on_warning, progress=progress)
+            hit, _ = app.open_map(scenario, h, los_mode=cfg.los_mode, cache_dir=cache_dir,
+                                  on_warning=on_warning, progress=progress)
             if key and hit.key != key:
                 raise DataError(f"the heatmap of h = {h:g} m rebuilt from {cfg.scenario} has key "
                                 f"{hit.key[:16]}, but the sweep's runs used {key[:16]}: the "

@@ -8,6 +8,7 @@ from ..config import load_scenario
 from ..errors import ConfigError
 from ..sweep import Sweep
 from .common import (
+    FIGURE_ALTITUDE_M,
     _figure,
     _groups,
     _legend_below,
@@ -64,7 +65,7 @@ def handoff_indices(cells) -> np.ndarray:
     return np.flatnonzero(c[1:] != c[:-1]) + 1
 
 
-def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = 80.0,
+def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = FIGURE_ALTITUDE_M,
                         threshold_dbm: float | None = None):
     """Every algorithm's trajectory at one altitude (the paper's Fig. 4) over the best-server map.
 

@@ -10,19 +10,18 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
-import numpy as np
-
 import h5py
+import numpy as np
 
 from .. import app
 from .._version import __version__
 from ..config import Weights
 from ..errors import DataError
-from ..mission import heatmap_origin
 from ..files import atomic_path
+from ..mission import heatmap_origin
 from .train import AgentConfig
 
 FORMAT = "uavho.qtable"
@@ -41,7 +40,7 @@ def save_q(path: str | os.PathLike, q: np.ndarray, config: dict) -> Path:
             f.attrs["config_json"] = json.dumps(config, sort_keys=True)
             f.attrs["heatmap_key"] = str(config.get("heatmap_key", ""))
             f.attrs["uavho_version"] = __version__
-            f.attrs["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+            f.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")
     return path
 
 

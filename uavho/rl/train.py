@@ -31,20 +31,27 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from dataclasses import dataclass, field
-from typing import Callable
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
+from .. import settings as S
 from .._version import __version__
 from ..errors import ConfigError
-from ..mission import MOVE_COST, MOVE_DI, MOVE_DJ, MOVE_STEPS, N_MOVES, Evaluation, Mission, evaluate
+from ..mission import (
+    MOVE_COST,
+    MOVE_DI,
+    MOVE_DJ,
+    MOVE_STEPS,
+    N_MOVES,
+    Evaluation,
+    Mission,
+    evaluate,
+)
 from ..resources import check_memory
-from .. import settings as S
 from ..settings import PRESETS, Q_INITS, STATES, check_choice
 from . import _kernels as K_
-
-
 
 # --------------------------------------------------------------------------- configuration
 
@@ -95,7 +102,7 @@ class AgentConfig:
         check_choice("state", self.state, STATES)
         check_choice("q_init", self.q_init, Q_INITS)
 
-    def replace(self, **changes) -> "AgentConfig":
+    def replace(self, **changes) -> AgentConfig:
         """A copy with some fields changed (``None`` values are ignored), validated again."""
         changes = {k: v for k, v in changes.items() if v is not None}
         names = {f.name for f in dataclasses.fields(self)}

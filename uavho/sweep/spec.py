@@ -7,6 +7,7 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass
 
+from .. import settings as S
 from ..config import (
     DEFAULT_THRESHOLD_DBM,
     PAPER_ALTITUDES_M,
@@ -16,8 +17,8 @@ from ..config import (
     check_threshold,
 )
 from ..errors import ConfigError
+from ..settings import ALGORITHMS, check_choice
 
-ALGORITHMS = ("shortest", "rsrp", "qlearning", "optimal")
 BASELINE_LABELS = {"shortest": "Sh. Path", "rsrp": "RSRP", "optimal": "Optimal"}
 
 CONFIG_COLUMNS = ["algorithm", "label", "altitude_m", "threshold_dbm", "w_en", "w_sig", "w_ho",
@@ -30,6 +31,13 @@ TAIL_COLUMNS = ["episodes", "total_steps", "train_seconds", "heatmap_key", "uavh
 RUN_COLUMNS = CONFIG_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
 #: columns that hold wall-clock measurements (the only ones allowed to differ between executors)
 TIMING_COLUMNS = ("train_seconds",)
+
+
+def _integer(name: str, value, rng: S.Range) -> None:
+    """An integer setting (given as an int, not 3.0) within its range."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{name} = {value!r} is not allowed: it must be an integer")
+    rng.check(name, value)
 
 
 def weights_label(w: Weights) -> str:
@@ -101,39 +109,32 @@ class SweepConfig:
             if len(set(values)) != len(values):
                 raise ConfigError(f"{name} lists a value twice: {', '.join(map(str, values))}")
 
-        distinct("--altitudes", self.altitudes_m)
+        distinct("altitudes_m", self.altitudes_m)
         if (self.heatmap_file is None) != (self.heatmap_key is None):
             raise ConfigError("heatmap_file and heatmap_key go together: give both or neither")
         if self.heatmap_file is not None and len(self.altitudes_m) != 1:
-            raise ConfigError("a sweep over --heatmap FILE has one altitude, the file's; drop "
-                              "--altitudes")
+            raise ConfigError("a sweep over a heatmap_file has one altitude, the file's; leave "
+                              "altitudes_m out")
         for h in self.altitudes_m:
-            check_altitude(h, "--altitudes")
-        distinct("--thresholds", self.thresholds_dbm)
+            check_altitude(h, "altitudes_m")
+        distinct("thresholds_dbm", self.thresholds_dbm)
         for t in self.thresholds_dbm:
-            check_threshold(t, "--thresholds")
-        distinct("--weights", self.weights)
+            check_threshold(t, "thresholds_dbm")
+        distinct("weights", self.weights)
         for w in self.weights:
             Weights(*w)
-        distinct("--algorithms", self.algorithms)
+        distinct("algorithms", self.algorithms)
         for a in self.algorithms:
-            if a not in ALGORITHMS:
-                raise ConfigError(f"--algorithms: {a!r} is not allowed: choose from "
-                                  f"{', '.join(ALGORITHMS)}")
-        distinct("--seeds", self.seeds)
-        for s in self.seeds:
-            if isinstance(s, bool) or not isinstance(s, int) or s < 0:
-                raise ConfigError(f"--seeds: {s!r} is not allowed: seeds are integers >= 0")
-        distinct("--preset", self.presets)
+            check_choice("algorithms", a, ALGORITHMS)
+        distinct("seeds", self.seeds)
+        for seed in self.seeds:
+            _integer("seeds", seed, S.SEED)
+        distinct("presets", self.presets)
         for p in self.presets:
-            if p not in ("default", "paper"):
-                raise ConfigError(f"--preset {p!r} is not allowed: choose default, paper or both")
-        if not isinstance(self.top_k, int) or not 1 <= self.top_k <= 64:
-            raise ConfigError(f"--top-k {self.top_k!r} is not allowed: give an integer in [1, 64]")
-        if self.episodes is not None and (not isinstance(self.episodes, int)
-                                          or not 1 <= self.episodes <= 10**8):
-            raise ConfigError(f"--episodes {self.episodes!r} is not allowed: give an integer in "
-                              "[1, 100000000]")
+            check_choice("presets", p, S.PRESETS)
+        _integer("top_k", self.top_k, S.TOP_K)
+        if self.episodes is not None:
+            _integer("episodes", self.episodes, S.EPISODES)
 
     def expand(self) -> list[RunSpec]:
         """Every run of the sweep, in a stable order."""
