@@ -136,10 +136,14 @@ def progress_bar(description: str, total: float | None = None, extra: str = ""):
         yield update
 
 
-def check_writable_file(path: Path, option: str = "--out") -> Path:
-    """Fail early (before any work) if ``path`` cannot be written."""
-    if path is None or is_stdout(path):
+def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = True) -> Path:
+    """Fail early (before any work) if ``path`` cannot be written (``-``: stdout, for the JSON
+    outputs that allow it)."""
+    if path is None or (stdout_ok and is_stdout(path)):
         return path
+    if is_stdout(path):
+        raise ConfigError(f"{option} - is not allowed: this output is an HDF5 file, not text for "
+                          "stdout; give a file name")
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
     if path.is_dir():

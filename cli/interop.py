@@ -44,7 +44,7 @@ def import_heatmap(
     check_altitude(h, "--h")
     thr = check_threshold(threshold, "--threshold")
     origin_m = parse_point(origin, "--origin") if origin is not None else None
-    check_writable_file(out_path)
+    check_writable_file(out_path, stdout_ok=False)
     if out_path.exists() and out_path.resolve() == source.resolve():
         raise ConfigError(f"--out {str(out_path)!r} is the input file; give another name")
     hm = interop.import_heatmap(source, altitude_m=h, step_m=step, origin_m=origin_m,

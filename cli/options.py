@@ -15,6 +15,7 @@ import typer
 
 from uavho import settings
 from uavho.config import DEFAULT_THRESHOLD_DBM
+from uavho.report import FORMATS
 
 
 def _choices(name: str, values: tuple[str, ...]) -> type[enum.Enum]:
@@ -27,6 +28,7 @@ Preset = _choices("Preset", settings.PRESETS)
 SweepPreset = _choices("SweepPreset", (*settings.PRESETS, "both"))
 State = _choices("State", settings.STATES)
 QInit = _choices("QInit", settings.Q_INITS)
+FigureFormat = _choices("FigureFormat", FORMATS)
 
 #: The library's setting names and the options that set them (for error messages).
 OPTION_OF = {

@@ -9,16 +9,15 @@ import typer
 
 from uavho.cli import options as o
 from uavho.cli._common import note, out, set_quiet, warn
-from uavho.errors import ConfigError
-from uavho.report import FIGURE_ALTITUDE_M, FORMATS, write_report
+from uavho.report import FIGURE_ALTITUDE_M, write_report
 
 
 def report(
     sweep_dir: Annotated[Path, typer.Argument(
         help="A sweep folder (made by uavho sweep --out DIR).", show_default=False,
         metavar="DIR")],
-    fmt: Annotated[str, typer.Option(
-        "--format", help="Figure file format: png (300 dpi), pdf or svg.")] = "png",
+    fmt: Annotated[o.FigureFormat, typer.Option(
+        "--format", help="Figure file format: png (300 dpi), pdf or svg.")] = o.FigureFormat.png,
     h: Annotated[float, typer.Option(
         "--h", "--altitude", help="Altitude in m of the trajectory and RSRP-CDF figures (the "
                                   "nearest one in the sweep).")] = FIGURE_ALTITUDE_M,
@@ -30,10 +29,7 @@ def report(
 ) -> None:
     """Draw the paper's Figs. 1 to 5 (and more) from a sweep's records; write DIR/report.md."""
     set_quiet(quiet)
-    fmt = fmt.lower()
-    if fmt not in FORMATS:
-        raise ConfigError(f"--format {fmt!r} is not allowed: choose {', '.join(FORMATS)}")
-    res = write_report(sweep_dir, fmt=fmt, altitude_m=h, threshold_dbm=threshold,
+    res = write_report(sweep_dir, fmt=fmt.value, altitude_m=h, threshold_dbm=threshold,
                        cache_dir=cache_dir, on_warning=warn)
     render(res, to_stdout=True)
 

@@ -98,7 +98,7 @@ def train(
 def _check_outputs(out_file, save_q) -> None:
     check_writable_file(out_file, "--out")
     if save_q is not None:
-        check_writable_file(save_q, "--save-q")
+        check_writable_file(save_q, "--save-q", stdout_ok=False)
         if out_file is not None and Path(save_q).resolve() == Path(out_file).resolve():
             raise ConfigError(f"--out and --save-q name the same file {str(out_file)!r}; give "
                               "two files (run record and Q-table)")

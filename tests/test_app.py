@@ -169,3 +169,14 @@ def test_sweep_takes_one_seed(cli, tiny, cache, tmp_path):
     assert code == 0, err
     doc = json.loads(out)
     assert doc["runs"] == 1 and [s["runs"] for s in doc["summary"]] == [1]
+
+
+@pytest.mark.parametrize("argv", [
+    ["import-heatmap", "x.npy", "--h", "40", "--step", "20", "--out", "-"],
+    ["train", "--episodes", "5", "--save-q", "-"],
+])
+def test_binary_outputs_refuse_stdout(cli, argv, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = cli(*argv)
+    assert code == 1 and err.count("\n") == 1 and "- is not allowed" in err and out == ""
+    assert list(tmp_path.iterdir()) == []  # no file named '-' (nor anything else)
