@@ -23,8 +23,8 @@ from uavho import settings
 from uavho.errors import ConfigError
 from uavho.files import json_safe, write_json
 
-#: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped output gets a
-#: wide page so that tables stay one row per line in files and logs.
+#: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped
+#: output gets a wide page so that tables stay one row per line in files and logs.
 _piped_width = None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160
 out = Console(highlight=False, width=_piped_width)
 err = Console(stderr=True, highlight=False, soft_wrap=True)  # no hard wraps in logs
@@ -118,7 +118,8 @@ def parse_point(text: str, option: str) -> tuple[float, float]:
 
 @contextlib.contextmanager
 def progress_bar(description: str, total: float | None = None, extra: str = ""):
-    """A Rich progress bar on stderr, shown only on a terminal. Yields ``update(done, total, info)``."""
+    """A Rich progress bar on stderr, shown only on a terminal. Yields
+    ``update(done, total, info)``."""
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn(), TimeRemainingColumn(), TextColumn("{task.fields[info]}")]
     with Progress(*columns, console=err, disable=_quiet or not err.is_terminal,

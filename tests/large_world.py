@@ -44,7 +44,8 @@ def main() -> None:
                                              else 3000), seed=0)
     t_train = time.perf_counter() - t0
     peak = peak_rss_bytes()
-    print(json.dumps({"grid": sc.grid_size, "cells": sc.n_cells, "tensor_bytes": 600 * 600 * 128 * 4,
+    print(json.dumps({"grid": sc.grid_size, "cells": sc.n_cells,
+                      "tensor_bytes": 600 * 600 * 128 * 4,
                       "build_s": t_build, "train_s": t_train, "steps": res.total_steps,
                       "build_peak_increment": after_build - base, "peak_increment": peak - base,
                       "status": res.greedy.status}))

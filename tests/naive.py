@@ -100,9 +100,10 @@ def blocked(p0, p1, raster, res):
     return False
 
 
-# ================================================ mission metrics and planners (docs/planners.md, docs/metrics.md)
+# ================================= mission metrics and planners (docs/planners.md, docs/metrics.md)
 
-#: The moves of docs/qlearning.md#mdp in uavho's order E, W, N, S, NE, NW, SE, SW, restated here on purpose.
+#: The moves of docs/qlearning.md#mdp in uavho's order E, W, N, S, NE, NW, SE, SW, restated here
+#: on purpose.
 NAIVE_MOVES = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1)]
 SQ2 = math.sqrt(2.0)
 
@@ -386,7 +387,8 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
 
 
 def naive_optimal_objective(mission) -> float:
-    """J_opt by Dijkstra on the product graph (i, j, k), edge cost −W ≥ 0 (docs/planners.md#optimal)."""
+    """J_opt by Dijkstra on the product graph (i, j, k), edge cost −W ≥ 0
+    (docs/planners.md#optimal)."""
     grid, kk = mission.grid_size, mission.top_k
     w = mission.weights
     below = mission.top_rsrp.astype(np.float64) < mission.threshold_dbm
@@ -413,7 +415,7 @@ def naive_optimal_objective(mission) -> float:
     return math.inf
 
 
-# =========================================================================== top-K view (docs/radio.md)
+# ====================================================================== top-K view (docs/radio.md)
 
 
 def top_k(rsrp, k):

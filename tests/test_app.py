@@ -53,7 +53,8 @@ def test_prepare_and_open_map_agree_on_a_built_and_a_given_file(tiny, cache):
     again = app.prepare(tiny, 40.0, top_k=2)
     assert not again.built and again.heatmap.key == built.heatmap.key
     given = app.prepare(tiny, heatmap_file=built.heatmap.path, top_k=2)
-    assert given.heatmap_file == built.heatmap.path and given.mission.heatmap_key == built.heatmap.key
+    assert (given.heatmap_file == built.heatmap.path
+            and given.mission.heatmap_key == built.heatmap.key)
     assert (given.mission.top_ids == built.mission.top_ids).all()
     with pytest.raises(ConfigError, match="differs from the altitude of heatmap file"):
         app.open_map(built.scenario, 80.0, heatmap_file=built.heatmap.path)
@@ -95,7 +96,8 @@ def test_library_setting_names_become_option_names():
     assert user_message(ConfigError("seed = -1 is out of range")) == "--seed = -1 is out of range"
     # plain words are only replaced as the subject: prose keeps them
     msg = "weights 0.5,0.5,0.5 sum to 1.5; weights must sum to 1"
-    assert user_message(ConfigError(msg)) == "--weights 0.5,0.5,0.5 sum to 1.5; weights must sum to 1"
+    assert user_message(ConfigError(msg)) == ("--weights 0.5,0.5,0.5 sum to 1.5; "
+                                              "weights must sum to 1")
 
 
 @pytest.mark.parametrize("argv, near", [

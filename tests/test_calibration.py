@@ -1,4 +1,5 @@
-"""The default scenario's calibration (docs/radio.md): the paper's Fig. 1 ordering at T_th = -65 dBm."""
+"""The default scenario's calibration (docs/radio.md): the paper's Fig. 1 ordering at
+T_th = -65 dBm."""
 
 from __future__ import annotations
 

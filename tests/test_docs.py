@@ -101,7 +101,7 @@ def test_cli_generator_lists_every_option_and_is_width_independent():
     assert "| `--threshold` | float | -65.0 |" in narrow  # plan's type and default
 
 
-class _ToyFormat(str, enum.Enum):  # at module level: Typer resolves the string annotations here
+class _ToyFormat(enum.StrEnum):  # at module level: Typer resolves the string annotations here
     png = "png"
     pdf = "pdf"
 
@@ -121,7 +121,8 @@ def test_cli_generator_renders_choices_flags_and_arguments():
 
     @toy.command("draw")
     def draw(folder: Path = typer.Argument(..., help="A folder."),
-             fmt: _ToyFormat = typer.Option(_ToyFormat.png, "--format", help="File format | kind <x>."),
+             fmt: _ToyFormat = typer.Option(_ToyFormat.png, "--format",
+                                            help="File format | kind <x>."),
              force: bool = typer.Option(False, "--force", help="Redo it."),
              tag: list[str] = typer.Option(None, "--tag", help="A tag (repeat).")) -> None:
         """Draw things.
@@ -172,7 +173,8 @@ def test_there_are_snippets_and_markers_are_known():
 
 @pytest.fixture(scope="session")
 def snippet_cache(tmp_path_factory) -> str:
-    """The heatmap cache the snippets use: $UAVHO_CACHE_DIR if set (CI sets it), else a fresh one."""
+    """The heatmap cache the snippets use: $UAVHO_CACHE_DIR if set (CI sets it), else a fresh
+    one."""
     return os.environ.get("UAVHO_CACHE_DIR") or str(tmp_path_factory.mktemp("heatmaps"))
 
 

@@ -1,4 +1,5 @@
-"""Energy model (docs/energy.md#mission, docs/energy.md#power): spot values and a hand-computed mission."""
+"""Energy model (docs/energy.md#mission, docs/energy.md#power): spot values and a hand-computed
+mission."""
 
 import dataclasses
 

@@ -42,7 +42,8 @@ def _one_clean_line(code, err):
     assert "Traceback" not in err and err.startswith("uavho: error:")
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(option=st.sampled_from(["--h", "--threshold", "--top-k", "--weights", "--start", "--goal"]),
        value=st.sampled_from(HOSTILE_NUMBERS) | st.floats(allow_nan=True, allow_infinity=True)
        .filter(lambda v: not (1.5 < v <= 300)).map(repr))

@@ -218,7 +218,7 @@ def test_importing_a_uavho_heatmap_is_refused(cli, tmp_path, built):
     assert code == 1 and "already a uavho heatmap" in err and not (tmp_path / "o.h5").exists()
 
 
-# =========================================================================== --heatmap on plan / sweep
+# ======================================================================== --heatmap on plan / sweep
 
 
 def test_plan_on_an_imported_map_equals_plan_on_the_built_one(cli, tmp_path, built, tiny_toml):
@@ -262,7 +262,7 @@ def test_sweep_on_a_heatmap_records_its_key_and_resume_compares_it(cli, tmp_path
     assert code == 1 and "drop --altitudes" in err
 
 
-# =========================================================================== the Gymnasium environment
+# ======================================================================== the Gymnasium environment
 
 
 def test_import_uavho_does_not_import_gymnasium():
@@ -359,7 +359,8 @@ def test_env_and_jitted_core_give_the_same_returns_on_the_same_actions(state, se
         assert (steps[~reached] == max_steps).all()
     nb, eb = int(best[1]), int(best[2])
     grid = mission.grid_size
-    core_path = [((int(p) // grid, int(p) % grid), int(k)) for p, k in zip(best_p[:nb], best_k[:nb])]
+    core_path = [((int(p) // grid, int(p) % grid), int(k))
+                 for p, k in zip(best_p[:nb], best_k[:nb])]
     assert paths[eb] == core_path  # and the very same trajectory
 
 

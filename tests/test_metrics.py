@@ -1,4 +1,5 @@
-"""The one metrics function (docs/metrics.md#definitions): a hand-worked trajectory and a naive reference."""
+"""The one metrics function (docs/metrics.md#definitions): a hand-worked trajectory and a naive
+reference."""
 
 import math
 
@@ -54,7 +55,8 @@ def test_not_reached_has_no_gap():
 
 
 def random_walk(rng, n, k, steps, start):
-    """A walk under the boundary rule of docs/qlearning.md#mdp (a move off the grid stays in place)."""
+    """A walk under the boundary rule of docs/qlearning.md#mdp (a move off the grid stays in
+    place)."""
     p = list(start)
     traj, ranks = [tuple(p)], [0]
     for _ in range(steps):

@@ -1,4 +1,5 @@
-"""Planners (docs/planners.md): shortest, rsrp and optimal against naive references and brute force."""
+"""Planners (docs/planners.md): shortest, rsrp and optimal against naive references and brute
+force."""
 
 import dataclasses
 import math

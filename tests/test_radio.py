@@ -1,4 +1,5 @@
-"""The channel model and the heatmap builder against the standards' spot values and tests/naive.py."""
+"""The channel model and the heatmap builder against the standards' spot values and
+tests/naive.py."""
 
 from __future__ import annotations
 
@@ -98,7 +99,8 @@ def test_parallel_and_serial_builders_agree(small_scenario, mode):
 @pytest.mark.parametrize("mode", ["geometric", "expected", "sampled"])
 @pytest.mark.parametrize("h", [20.0, 80.0])
 def test_rsrp_identity_from_the_map_alone(small_scenario, mode, h):
-    """docs/formats.md: rsrp == tx_power + gain - pathloss(los) - shadow, re-derived with tests/naive.py."""
+    """docs/formats.md: rsrp == tx_power + gain - pathloss(los) - shadow, re-derived with
+    tests/naive.py."""
     hm = build_heatmap(small_scenario, h, mode)
     cells = hm.cells
     ant = small_scenario.radio.antenna

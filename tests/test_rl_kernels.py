@@ -1,4 +1,5 @@
-"""The Q-learning kernels against the slow reference, and the MDP's rules (docs/qlearning.md#mdp)."""
+"""The Q-learning kernels against the slow reference, and the MDP's rules
+(docs/qlearning.md#mdp)."""
 
 from __future__ import annotations
 

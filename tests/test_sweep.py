@@ -130,7 +130,8 @@ def test_resume_runs_only_what_is_missing(tiny, tmp_path, cache):
 def test_ctrl_c_inside_training_does_not_record_a_half_trained_run(tiny, tmp_path, cache,
                                                                    monkeypatch):
     import importlib
-    rl_train = importlib.import_module("uavho.rl.train")  # the module (uavho.rl.train is also a function)
+    # the module (uavho.rl.train is also a function)
+    rl_train = importlib.import_module("uavho.rl.train")
     real = rl_train.train
 
     def interrupted_train(mission, config, seed=0, progress=None, **kw):
@@ -236,10 +237,10 @@ def test_a_running_sweep_holds_the_folder(tiny, tmp_path, cache):
                 pass
     # a sweep killed while holding the lock does not hold it forever
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; sys.path.insert(0, %r)\n"
+        [sys.executable, "-c", "import sys, time; sys.path.insert(0, {!r})\n"
          "from uavho.sweep import SweepDir\n"
-         "with SweepDir(%r).lock():\n    print('locked', flush=True); time.sleep(60)"
-         % (str(ROOT), str(tmp_path / "locked"))], stdout=subprocess.PIPE, text=True)
+         "with SweepDir({!r}).lock():\n    print('locked', flush=True); time.sleep(60)"
+         .format(str(ROOT), str(tmp_path / "locked"))], stdout=subprocess.PIPE, text=True)
     assert holder.stdout.readline().strip() == "locked"
     with pytest.raises(ConfigError, match=f"pid {holder.pid}"):
         with sdir.lock():
@@ -265,7 +266,8 @@ def test_sigkill_then_resume_gives_the_uninterrupted_tables(tiny, tmp_path, cach
                             env={**os.environ, "UAVHO_CACHE_DIR": str(cache)})
     records = out / "records"
     deadline = time.time() + 120
-    while time.time() < deadline and (not records.is_dir() or len(list(records.glob("*.json"))) < 4):
+    while time.time() < deadline and (not records.is_dir()
+                                      or len(list(records.glob("*.json"))) < 4):
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()

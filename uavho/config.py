@@ -38,8 +38,8 @@ def preset_names() -> list[str]:
     """The names of the shipped scenario presets, e.g. ``['leuven']``."""
     return sorted(p.stem for p in scenario_dir().glob("*.toml"))
 
-#: ITU-R P.1410 built-up parameters (docs/radio.md#city): alpha (built-up ratio), beta (buildings/km²),
-#: gamma (Rayleigh height scale, m).
+#: ITU-R P.1410 built-up parameters (docs/radio.md#city): alpha (built-up ratio), beta
+#: (buildings/km²), gamma (Rayleigh height scale, m).
 ENVIRONMENTS: dict[str, tuple[float, float, float]] = {
     "suburban": (0.1, 750.0, 8.0),
     "urban": (0.3, 500.0, 15.0),
@@ -84,7 +84,8 @@ def _check_keys(section: str, raw: dict, allowed) -> None:
     unknown = sorted(set(raw) - set(allowed))
     if unknown:
         raise ConfigError(
-            f"unknown key {unknown[0]!r} in [{section}]; allowed keys: {', '.join(sorted(allowed))}")
+            f"unknown key {unknown[0]!r} in [{section}]; allowed keys: "
+            f"{', '.join(sorted(allowed))}")
 
 
 def _from_table(cls, section: str, raw: Any, **checks):
@@ -137,7 +138,8 @@ def _point(section, key, value):
 
 @dataclass(frozen=True)
 class AntennaConfig:
-    """BS antenna: 3GPP TR 38.901 element (Table 7.3-1) times a vertical ULA with electrical tilt."""
+    """BS antenna: 3GPP TR 38.901 element (Table 7.3-1) times a vertical ULA with electrical
+    tilt."""
 
     n_elements: int = 8
     spacing_wavelengths: float = 0.5
@@ -151,7 +153,8 @@ class AntennaConfig:
 
 @dataclass(frozen=True)
 class ShadowingConfig:
-    """Spatially correlated log-normal shadowing, one Gaussian field per site (docs/radio.md#shadowing)."""
+    """Spatially correlated log-normal shadowing, one Gaussian field per site
+    (docs/radio.md#shadowing)."""
 
     enabled: bool = True
     corr_m: float = 50.0
@@ -266,13 +269,14 @@ def _site(i: int, raw: Any, area: float) -> Site:
             raise ConfigError(f"[{sec}] is missing required key {key!r}")
     az = raw["azimuths_deg"]
     if not isinstance(az, list) or not 1 <= len(az) <= 12:
-        raise ConfigError(f"{sec}.azimuths_deg = {az!r} is not allowed: it must be a list of 1 to 12"
-                          " sector azimuths in degrees")
+        raise ConfigError(f"{sec}.azimuths_deg = {az!r} is not allowed: it must be a list of "
+                          "1 to 12 sector azimuths in degrees")
     return Site(
         name=str(raw.get("name", f"site{i}")),
         x_m=float(_number(sec, "x_m", raw["x_m"], 0.0, area)),
         y_m=float(_number(sec, "y_m", raw["y_m"], 0.0, area)),
-        height_m=float(_number(sec, "height_m", raw.get("height_m", 25.0), 0.0, 300.0, lo_open=True)),
+        height_m=float(_number(sec, "height_m", raw.get("height_m", 25.0), 0.0, 300.0,
+                               lo_open=True)),
         azimuths_deg=tuple(float(_number(sec, "azimuths_deg", a, -360.0, 360.0)) for a in az),
         tilt_deg=None if raw.get("tilt_deg") is None else float(
             _number(sec, "tilt_deg", raw["tilt_deg"], -90.0, 90.0)),
@@ -332,7 +336,8 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                       energy_budget_kj=_rng(0.0, 1e9, lo_open=True),
                       climb_model=_str_choice(("level", "momentum")),
                       climb_speed_mps=_rng(0.0, 100.0, lo_open=True),
-                      weight_n=_rng(0.0, 1e6, lo_open=True), air_density=_rng(0.0, 10.0, lo_open=True),
+                      weight_n=_rng(0.0, 1e6, lo_open=True),
+                      air_density=_rng(0.0, 10.0, lo_open=True),
                       rotor_radius_m=_rng(0.0, 100.0, lo_open=True),
                       rotor_area_m2=_rng(0.0, 1e4, lo_open=True),
                       blade_angular_velocity=_rng(0.0, 1e5, lo_open=True),
@@ -396,7 +401,8 @@ class Weights:
     def __post_init__(self):
         vals = (self.w_en, self.w_sig, self.w_ho)
         for name, v in zip(("w_en", "w_sig", "w_ho"), vals):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                    or v < 0):
                 raise ConfigError(f"weights: {name} = {v!r} is not allowed: weights must be "
                                   "non-negative finite numbers")
         if abs(sum(vals) - 1.0) > 1e-6:

@@ -1,4 +1,5 @@
-"""Propulsion power and mission energy of a rotary-wing UAV (docs/energy.md#mission, docs/energy.md#power).
+"""Propulsion power and mission energy of a rotary-wing UAV (docs/energy.md#mission,
+docs/energy.md#power).
 
 The power model is Zeng, Xu, Zhang, "Energy Minimization for Wireless Communication with Rotary-Wing
 UAV", IEEE TWC 18(4), 2019, eq. (12), with the parameters of its Table I (``UavConfig``).
@@ -28,7 +29,8 @@ def propulsion_power_w(v_mps: float, uav: UavConfig = UavConfig()) -> float:
 
 
 def _hover_terms(uav: UavConfig) -> tuple[float, float, float]:
-    """(P0 [W], P_i [W], v0 [m/s]): blade-profile and induced power in hover, mean induced velocity."""
+    """(P0 [W], P_i [W], v0 [m/s]): blade-profile and induced power in hover, mean induced
+    velocity."""
     rho, a = uav.air_density, uav.rotor_area_m2
     p0 = uav.profile_drag_coefficient / 8.0 * rho * uav.rotor_solidity * a \
         * uav.blade_angular_velocity**3 * uav.rotor_radius_m**3
@@ -45,9 +47,10 @@ def leg_energy_j(v_mps: float, d_m: float, uav: UavConfig = UavConfig()) -> floa
 def vertical_energy_j(h_m: float, uav: UavConfig = UavConfig()) -> float:
     """Energy [J] of one take-off (or one landing) to/from altitude ``h_m``.
 
-    ``climb_model = 'level'`` (default, docs/energy.md#mission): E(v, h) = P(v) h / v at the cruise speed.
-    ``climb_model = 'momentum'``: axial momentum theory at ``climb_speed_mps`` (docs/energy.md#climb),
-    the mean of the climb and the descent energy, so take-off + landing stays 2 E.
+    ``climb_model = 'level'`` (default, docs/energy.md#mission): E(v, h) = P(v) h / v at the cruise
+    speed. ``climb_model = 'momentum'``: axial momentum theory at ``climb_speed_mps``
+    (docs/energy.md#climb), the mean of the climb and the descent energy, so take-off + landing
+    stays 2 E.
     """
     if uav.climb_model == "level":
         return leg_energy_j(uav.speed_mps, h_m, uav)

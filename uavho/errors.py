@@ -1,7 +1,7 @@
 """The errors uavho raises for user mistakes and bad data.
 
-The CLI turns a :class:`UavhoError` into one line on stderr and exit code 1; any other exception is a
-bug and keeps its traceback.
+The CLI turns a :class:`UavhoError` into one line on stderr and exit code 1; any other exception is
+a bug and keeps its traceback.
 """
 
 

@@ -1,4 +1,5 @@
-"""A Gymnasium environment of uavho's MDP (docs/qlearning.md#mdp), for RL algorithms beyond tabular Q-learning.
+"""A Gymnasium environment of uavho's MDP (docs/qlearning.md#mdp), for RL algorithms beyond
+tabular Q-learning.
 
 Importing this module needs ``gymnasium`` (``pip install uavho[gym]``) and registers the id
 ``uavho/CargoUav-v0``; ``import uavho`` alone never imports gymnasium::
@@ -41,8 +42,8 @@ class CargoUavEnv(gymnasium.Env):
     :func:`uavho.mission.build_mission`. Every grid point offers its K strongest cells (the top-K
     view, K = M'). The UAV starts at the warehouse q_w served by the strongest cell (rank 0) and
     must reach the drop-off q_d with few handoffs, little disconnected flight and little energy:
-    problem P1 of Cherif et al., as the MDP of docs/qlearning.md#mdp — the one uavho's jitted Q-learning core
-    (:mod:`uavho.rl`) trains on.
+    problem P1 of Cherif et al., as the MDP of docs/qlearning.md#mdp — the one uavho's jitted
+    Q-learning core (:mod:`uavho.rl`) trains on.
 
     ## Action Space
     ``Discrete(8 K)``: action ``a = m * K + k'`` is move ``m`` in (E, W, N, S, NE, NW, SE, SW)

@@ -23,7 +23,8 @@ What an imported file holds where a built one holds physics (recorded in its att
 - ``los``: 255 everywhere, meaning "unknown" (built maps use 0/1 or round(255 P_LoS)); attribute
   ``los_mode = "unknown"``;
 - ``shadow_db``: zeros, meaning "not known", not "no shadowing": the identity
-  ``rsrp = P_T + G - PL - SF`` of docs/formats.md does not hold for imported maps (``source = "imported"``);
+  ``rsrp = P_T + G - PL - SF`` of docs/formats.md does not hold for imported maps
+  (``source = "imported"``);
 - cell metadata (``cells/...``): from ``cells`` (a CSV with a ``cell`` column and any of ``x_m,
   y_m, height_m, azimuth_deg, tilt_deg, site, tx_power_dbm``) when given, else NaN (``site`` = -1);
   attribute ``cells_metadata`` says which;
@@ -87,8 +88,8 @@ def import_heatmap(source: str | Path, *, altitude_m: float, step_m: float | Non
     Returns
     -------
     Heatmap: rsrp ndarray(float32, (J, J, M)) dBm (NaN = no signal), los uint8 255 (unknown),
-    shadow_db float32 zeros, x, y ndarray(float64, (J,)) m, cells (M,), attrs of docs/formats.md plus
-    ``source = "imported"``.
+    shadow_db float32 zeros, x, y ndarray(float64, (J,)) m, cells (M,), attrs of docs/formats.md
+    plus ``source = "imported"``.
 
     Raises
     ------
@@ -234,7 +235,8 @@ def _read_numpy(path: Path, dataset: str | None) -> np.ndarray:
         except ValueError as exc:
             if "pickle" in str(exc).lower():
                 raise DataError(f"{where}: array {dataset!r} holds Python objects; uavho reads "
-                                "plain numeric arrays only (pickled data is never loaded)") from None
+                                "plain numeric arrays only (pickled data is never "
+                                "loaded)") from None
             raise DataError(f"{where}: array {dataset!r} cannot be read: {exc}") from None
 
 

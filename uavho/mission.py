@@ -1,4 +1,5 @@
-"""The mission on the grid: top-K tables, the 8 moves, and the metrics of docs/metrics.md#definitions.
+"""The mission on the grid: top-K tables, the 8 moves, and the metrics of
+docs/metrics.md#definitions.
 
 Every algorithm (shortest, rsrp, optimal, qlearning) works on one :class:`Mission` and reports its
 result through :func:`evaluate`, so that all of them are measured by the same function.
@@ -155,7 +156,7 @@ def build_mission(rsrp: np.ndarray, *, step_m: float, altitude_m: float, top_k_c
                    energy=EnergyModel(uav, float(altitude_m)), heatmap_key=heatmap_key)
 
 
-# --------------------------------------------------------------------------- metrics (docs/metrics.md#definitions)
+# ------------------------------------------------------------ metrics (docs/metrics.md#definitions)
 
 
 @dataclass(frozen=True)
@@ -201,8 +202,8 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) 
     Parameters
     ----------
     mission : the mission it was planned on.
-    trajectory : array-like(int, (T, 2)), grid points p_1..p_T, consecutive ones 8-adjacent (or equal,
-        for a move blocked at the border).
+    trajectory : array-like(int, (T, 2)), grid points p_1..p_T, consecutive ones 8-adjacent (or
+        equal, for a move blocked at the border).
     ranks : array-like(int, (T,)), rank k_t of the serving cell at p_t among its top-K.
     optimum : the exact optimum J_opt of the same mission, for ``optimality_gap_pct``.
 

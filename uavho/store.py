@@ -102,7 +102,8 @@ def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
     path = Path(path)
     where = f"heatmap file {str(path)!r}"
     if not path.is_file():
-        raise DataError(f"{where} does not exist" if not path.exists() else f"{where} is not a file")
+        raise DataError(f"{where} does not exist" if not path.exists()
+                        else f"{where} is not a file")
     if not h5py.is_hdf5(path):
         raise DataError(f"{where} is not an HDF5 file; to use your own RSRP data, convert it with "
                         "uavho import-heatmap")

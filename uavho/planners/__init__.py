@@ -4,8 +4,8 @@
   segment; the strongest cell (rank 0) at every point.
 - ``rsrp`` ("RSRP"): exact graph search minimising the disconnected distance first and the path
   length second; rank 0 everywhere; handoffs ignored.
-- ``optimal``: the exact minimum of the objective J (docs/qlearning.md#mdp, in the reward's units) over every
-  path and every top-K association, with the energy budget of P1.a.
+- ``optimal``: the exact minimum of the objective J (docs/qlearning.md#mdp, in the reward's units)
+  over every path and every top-K association, with the energy budget of P1.a.
 
 Every planner reports through :func:`uavho.mission.evaluate` (docs/metrics.md#definitions).
 
@@ -164,7 +164,8 @@ def optimal_objective(mission: Mission) -> float | None:
 
 
 def plan(mission: Mission, algorithm: str, optimum: float | None = None) -> Evaluation:
-    """Plan a trajectory and association with ``algorithm`` and measure it (docs/metrics.md#definitions).
+    """Plan a trajectory and association with ``algorithm`` and measure it
+    (docs/metrics.md#definitions).
 
     Parameters
     ----------

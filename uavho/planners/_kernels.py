@@ -118,7 +118,7 @@ def _octile(i, j, gi, gj):
     return dx - dy, dy
 
 
-# --------------------------------------------------------------------------- optimal (docs/planners.md)
+# ----------------------------------------------------------------------- optimal (docs/planners.md)
 
 
 @jit
@@ -285,7 +285,7 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, w_en, w_sig, w_ho, move_di,
     return path, ranks, counts, n_lab
 
 
-# --------------------------------------------------------------------------- rsrp (docs/planners.md)
+# -------------------------------------------------------------------------- rsrp (docs/planners.md)
 
 
 @jit
@@ -298,11 +298,11 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj):
     si, sj, gi, gj : int, start and goal grid points.
     move_di, move_dj : ndarray(int64, (8,)), the moves (0-3 straight, 4-7 diagonal).
 
-    A step is disconnected when both its endpoints are ``below`` (docs/metrics.md#definitions D). Dijkstra on the
-    J x J position graph with the key (D, L + octile): the octile bound on the remaining length is
-    consistent in the second key and adds nothing to the first. Moves leaving the grid are never
-    useful here (they add no length and cannot lower D) and are not generated. Ties in (D, L) go
-    to the first path created (moves in the order E, W, N, S, NE, NW, SE, SW).
+    A step is disconnected when both its endpoints are ``below`` (docs/metrics.md#definitions D).
+    Dijkstra on the J x J position graph with the key (D, L + octile): the octile bound on the
+    remaining length is consistent in the second key and adds nothing to the first. Moves leaving
+    the grid are never useful here (they add no length and cannot lower D) and are not generated.
+    Ties in (D, L) go to the first path created (moves in the order E, W, N, S, NE, NW, SE, SW).
 
     Returns
     -------

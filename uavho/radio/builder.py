@@ -165,7 +165,8 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     shadow = np.zeros((n, n, m), np.float32)  # unit fields in, shadowing [dB] out (see kernel)
     if sh.enabled:
         for s in range(n_sites):
-            shadow[:, :, cells["site"] == s] = _site_field(scenario, s, h, SHADOW_SALT, sh.corr_m)[:, :, None]
+            field = _site_field(scenario, s, h, SHADOW_SALT, sh.corr_m)
+            shadow[:, :, cells["site"] == s] = field[:, :, None]
     u_site = np.zeros((n_sites, 1, 1), np.float32)
     if mode == K.LOS_SAMPLED:
         u_site = np.stack([_site_field(scenario, s, h, LOS_FIELD_SALT,

@@ -2,7 +2,8 @@
 
 RSRP is linear in P_T, so one build per (tilt, altitude) at the scenario's P_T gives the coverage
 at every other P_T: the best-server RSRP shifts by ΔP_T. For each candidate (tilt, P_T) the scan
-reports the covered share per altitude at the threshold and whether the calibration targets of docs/radio.md#calibration hold:
+reports the covered share per altitude at the threshold and whether the calibration targets of
+docs/radio.md#calibration hold:
 
 - coverage highest at 40 m, lower at 20 m, lowest at 120 m;
 - every altitude between 50 % and 95 % covered;
@@ -37,8 +38,8 @@ class CalibrationRow:
 
 
 def criteria_hold(coverage: dict, holes: dict) -> bool:
-    """docs/radio.md: highest at 40 m, lower at 20 m, lowest at 120 m, all in [0.5, 0.95], holes on the
-    shortest path at every altitude."""
+    """docs/radio.md: highest at 40 m, lower at 20 m, lowest at 120 m, all in [0.5, 0.95], holes on
+    the shortest path at every altitude."""
     c = coverage
     return (c[40.0] > c[20.0] > c[120.0] and c[40.0] > c[80.0] > c[120.0]
             and all(0.5 <= v <= 0.95 for v in c.values()) and all(n > 0 for n in holes.values()))

@@ -1,4 +1,5 @@
-"""Building-height rasters: ITU-R P.1410 statistical cities, or a user's own raster (docs/radio.md#city).
+"""Building-height rasters: ITU-R P.1410 statistical cities, or a user's own raster
+(docs/radio.md#city).
 
 A raster is ``ndarray(float32, (N, N))`` of roof heights in metres (0 = street or open ground),
 indexed ``[i, j]`` = ``[x, y]`` like every uavho grid, pixel (i, j) covering

@@ -1,9 +1,9 @@
 """Synthetic network layouts: a jittered hexagonal plan of sites in a square city, as scenario TOML.
 
-The paper's Leuven data (Colpaert et al. 2018) is not public. docs/radio.md fixes a stand-in: 22 sites in
-the 3 × 3 km area, 20 three-sector and 2 two-sector, about 650 m apart. :func:`city_toml` with its
-defaults is the text of ``data/scenarios/leuven.toml``; any other number of sites, inter-site
-distance, seed or area gives another city. Re-create the committed file with::
+The paper's Leuven data (Colpaert et al. 2018) is not public. docs/radio.md fixes a stand-in: 22
+sites in the 3 × 3 km area, 20 three-sector and 2 two-sector, about 650 m apart. :func:`city_toml`
+with its defaults is the text of ``data/scenarios/leuven.toml``; any other number of sites,
+inter-site distance, seed or area gives another city. Re-create the committed file with::
 
     uavho layout --out data/scenarios/leuven.toml
 
@@ -133,7 +133,8 @@ def _header(name: str, plan: dict) -> list[str]:
     if plan == DEFAULTS and name == "leuven":
         first = ("# uavho default scenario 'leuven': a synthetic stand-in for the paper's Leuven "
                  "data (docs/radio.md).")
-        radio = "# Radio: P_T and tilt calibrated with `uavho calibrate` (see docs/radio.md#calibration)."
+        radio = ("# Radio: P_T and tilt calibrated with `uavho calibrate` (see "
+                 "docs/radio.md#calibration).")
     else:
         first = (f"# uavho scenario {name!r}: a synthetic {_num(plan['area_m'])} m square city "
                  "(docs/radio.md).")

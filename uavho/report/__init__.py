@@ -1,4 +1,5 @@
-"""Figures and a Markdown report from a sweep directory (docs/sweeps.md#report, docs/formats.md#sweep; the paper's Figs. 1–5).
+"""Figures and a Markdown report from a sweep directory (docs/sweeps.md#report,
+docs/formats.md#sweep; the paper's Figs. 1–5).
 
 ``write_report(DIR)`` reads ``DIR/sweep.json`` and ``DIR/records/*.json`` (never re-running
 anything), checks them, and writes ``DIR/figures/<name>.<fmt>`` and ``DIR/report.md``:

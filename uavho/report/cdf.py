@@ -24,7 +24,8 @@ def ecdf(samples) -> tuple[np.ndarray, np.ndarray]:
     return v, np.arange(1, v.size + 1) / max(1, v.size)
 
 
-def cdf_figure(sweep: Sweep, altitude_m: float = FIGURE_ALTITUDE_M, threshold_dbm: float | None = None):
+def cdf_figure(sweep: Sweep, altitude_m: float = FIGURE_ALTITUDE_M,
+               threshold_dbm: float | None = None):
     """CDF of the serving RSRP along each trajectory (the paper's Fig. 5), one line per series
     (Q-learning: samples of all seeds pooled), with T_th as a vertical line (gid "threshold")."""
     th = _pick_threshold(sweep, threshold_dbm)

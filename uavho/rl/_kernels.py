@@ -1,4 +1,5 @@
-"""Jitted kernels of the Q-learning core (docs/qlearning.md#mdp, the paper's Algorithm 1). No validation here.
+"""Jitted kernels of the Q-learning core (docs/qlearning.md#mdp, the paper's Algorithm 1). No
+validation here.
 
 Everything is passed in as flat tables prepared by :mod:`uavho.rl.train`:
 
@@ -183,8 +184,8 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
     pos_stride, rank_stride, n_ranks : state index s = p * pos_stride + k * rank_stride; K.
     start_p, start_k, goal_p : start position and rank, goal position.
     alpha, beta : learning rate and discount of eq. (5).
-    eps_state : ndarray(float64, (1,)) ε, carried across calls; ``eps_min``, ``eps_dec``: ε schedule,
-        ε ← max(ε_min, ε − ε_dec) after every action.
+    eps_state : ndarray(float64, (1,)) ε, carried across calls; ``eps_min``, ``eps_dec``: ε
+        schedule, ε ← max(ε_min, ε − ε_dec) after every action.
     max_steps, max_len_m : truncation by step count and by path length (the energy budget).
     rng : ndarray(uint64, (1,)) xorshift64* state, carried across calls.
     ep_return, ep_steps, ep_reached : per-episode learning curve (float64, int64, bool), written at
@@ -195,8 +196,9 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
     best_info : ndarray(float64, (3,)) [its return, its number of waypoints, its episode index];
         return -inf while no episode has reached the goal.
 
-    Episode end (docs/qlearning.md#mdp): reaching ``goal_p`` terminates (target = W, terminal value 0); the step
-    limit, or a path length above ``max_len_m``, truncates (the last update still bootstraps).
+    Episode end (docs/qlearning.md#mdp): reaching ``goal_p`` terminates (target = W, terminal value
+    0); the step limit, or a path length above ``max_len_m``, truncates (the last update still
+    bootstraps).
     """
     one_minus_alpha = 1.0 - alpha
     eps = eps_state[0]

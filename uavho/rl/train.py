@@ -1,4 +1,5 @@
-"""Q-learning for joint trajectory planning and cell association (docs/qlearning.md#mdp, the paper's §IV).
+"""Q-learning for joint trajectory planning and cell association (docs/qlearning.md#mdp, the
+paper's §IV).
 
 Environment (Gymnasium-style description of the MDP the kernels implement):
 
@@ -108,7 +109,8 @@ class AgentConfig:
         names = {f.name for f in dataclasses.fields(self)}
         unknown = sorted(set(changes) - names)
         if unknown:
-            raise ConfigError(f"unknown agent setting {unknown[0]!r}; known: {', '.join(sorted(names))}")
+            raise ConfigError(f"unknown agent setting {unknown[0]!r}; known: "
+                              f"{', '.join(sorted(names))}")
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:

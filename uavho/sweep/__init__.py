@@ -5,8 +5,8 @@ A sweep directory holds:
 
 - ``sweep.json``: the sweep's configuration (what ``--resume`` compares against);
 - ``records/<run_id>.json``: one file per finished run, written atomically the moment it finishes;
-- ``runs.csv``, ``summary.csv``, ``summary.md``, ``runs.h5``: derived from the records, rebuilt at the
-  end of every (also interrupted) sweep;
+- ``runs.csv``, ``summary.csv``, ``summary.md``, ``runs.h5``: derived from the records, rebuilt at
+  the end of every (also interrupted) sweep;
 - ``.lock``: flock-ed by the sweep that is running (the kernel releases it if that process dies).
 
 Results never depend on the executor or the number of workers: every run is a pure function of its

@@ -206,9 +206,9 @@ def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_war
             hm = heatmaps.get(float(row["altitude_m"]))
             if hm is not None and row["heatmap_key"] != hm.key:
                 raise ConfigError(
-                    f"the radio map at h = {row['altitude_m']:g} m is not the one the recorded runs "
-                    f"used (key {hm.key[:16]}, recorded {row['heatmap_key'][:16]}): the scenario "
-                    "changed since; use another --out")
+                    f"the radio map at h = {row['altitude_m']:g} m is not the one the recorded "
+                    f"runs used (key {hm.key[:16]}, recorded {row['heatmap_key'][:16]}): the "
+                    "scenario changed since; use another --out")
         sdir.write_config(cfg)
         done = {r["run_id"] for r in records}
         todo = [s for s in specs if s.run_id not in done]

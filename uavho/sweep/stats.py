@@ -95,7 +95,8 @@ def format_mean_ci(s: dict, metric: str, digits: int) -> str:
 
 def summary_markdown(summary: list[dict]) -> str:
     cols = [("algorithm", "label", "{}"), ("h [m]", "altitude_m", "{:g}"),
-            ("T_th [dBm]", "threshold_dbm", "{:g}"), ("weights", None, None), ("runs", "runs", "{}")]
+            ("T_th [dBm]", "threshold_dbm", "{:g}"), ("weights", None, None),
+            ("runs", "runs", "{}")]
     mets = [("reached", "reached", 2), ("handoffs", "handoffs", 1),
             ("disconn. %", "disconnectivity_pct", 1), ("battery %", "battery_pct", 2),
             ("path [m]", "path_length_m", 0), ("objective J", "objective", 3),
