@@ -14,7 +14,7 @@ from typing import Annotated, Optional
 import typer
 
 from uavho import settings
-from uavho.config import DEFAULT_THRESHOLD_DBM
+from uavho.config import DEFAULT_THRESHOLD_DBM, PAPER_WEIGHTS
 from uavho.report import FORMATS
 
 
@@ -95,5 +95,5 @@ Quiet = Annotated[bool, typer.Option(
     "--quiet", "-q", help="No progress bars or notes on stderr (errors are still shown).")]
 
 DEFAULTS = {"scenario": settings.DEFAULT_SCENARIO, "los": LosMode(settings.DEFAULT_LOS_MODE),
-            "threshold": DEFAULT_THRESHOLD_DBM, "weights": "0.025,0.9,0.075",
+            "threshold": DEFAULT_THRESHOLD_DBM, "weights": PAPER_WEIGHTS["Prop. 1"].text,
             "top_k": settings.DEFAULT_TOP_K, "seed": 0}
