@@ -28,6 +28,7 @@ Preset = _choices("Preset", settings.PRESETS)
 SweepPreset = _choices("SweepPreset", (*settings.PRESETS, "both"))
 State = _choices("State", settings.STATES)
 QInit = _choices("QInit", settings.Q_INITS)
+Replay = _choices("Replay", settings.REPLAYS)
 FigureFormat = _choices("FigureFormat", FORMATS)
 
 #: The library's setting names and the options that set them (for error messages).
@@ -38,7 +39,8 @@ OPTION_OF = {
     "epsilon_decay": "--epsilon-decay", "max_steps": "--max-steps", "q_init": "--q-init",
     "algorithm": "--algorithm", "algorithms": "--algorithms", "preset": "--preset",
     "presets": "--presets", "episodes": "--episodes", "seed": "--seed", "seeds": "--seeds",
-    "alpha": "--alpha", "discount": "--discount", "epsilon": "--epsilon", "state": "--state",
+    "alpha": "--alpha", "replay": "--replay", "discount": "--discount", "epsilon": "--epsilon",
+    "state": "--state",
     "weights": "--weights", "jobs": "--jobs", "heatmap_file": "--heatmap",
     "fc_hz": "--fc-hz", "step_m": "--step", "origin_m": "--origin", "dataset": "--dataset",
     "cells": "--cells", "cache_dir": "--cache-dir",

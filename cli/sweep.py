@@ -16,6 +16,7 @@ from rich.table import Table
 from uavho import settings
 from uavho.cli import options as o
 from uavho.cli._common import (
+    err,
     note,
     parse_floats,
     parse_point,
@@ -82,6 +83,7 @@ def sweep(
     res = _run(cfg, out_dir or default_folder(cfg), resume, jobs or os.cpu_count() or 1,
                scheduler, cache_dir)
     table_console(json_out=json_out).print(*_summary_tables(res.summary))
+    _say_unreached(res.summary)
     note(f"{res.ran} runs this time, {res.done_before} already recorded, {res.total} in all; "
          f"{res.seconds:.1f} s; tables in {res.path}")
     if json_out:
@@ -149,6 +151,19 @@ def _run(cfg, folder, resume, jobs, scheduler, cache_dir):
         signal.signal(signal.SIGTERM, old)
 
 
+def _say_unreached(summary: list[dict]) -> None:
+    """One line on stderr when some runs did not reach the drop-off, and what to change."""
+    bad = [s for s in summary if s["reached_runs"] < s["runs"]]
+    if not bad:
+        return
+    n = sum(s["runs"] - s["reached_runs"] for s in bad)
+    where = "; ".join(f"{s['label']} at h = {s['altitude_m']:g} m, T_th = {s['threshold_dbm']:g}"
+                      for s in bad[:3]) + ("; ..." if len(bad) > 3 else "")
+    err.print(f"warning: {n} runs did not reach the drop-off ({where}); their path metrics are "
+              "left out of the means. Q-learning: give more --episodes (or the default preset).",
+              markup=False)
+
+
 def _summary_tables(summary: list[dict]) -> list[Table]:
     """One table per (threshold, weight set), a section per altitude (fits 80 columns)."""
     groups: dict[tuple, list[dict]] = {}
@@ -173,7 +188,7 @@ def _summary_table(thr: float, weights: Weights, rows: list[dict]) -> Table:
                 table.add_section()
             table.add_row(f"h = {s['altitude_m']:g} m", *[""] * 7, style="bold")
             last = s["altitude_m"]
-        table.add_row(s["label"], str(s["runs"]), format_mean_ci(s, "reached", 2),
+        table.add_row(s["label"], str(s["runs"]), f"{s['reached_runs']}/{s['runs']}",
                       *[format_mean_ci(s, k, d) for k, d in (
                           ("handoffs", 1), ("disconnectivity_pct", 1), ("battery_pct", 2),
                           ("objective", 3), ("optimality_gap_pct", 1))])

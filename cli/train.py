@@ -58,8 +58,13 @@ def train(
     state: Annotated[Optional[o.State], _opt("--state", "Agent state: position-cell (i, j, "
                                              "serving rank; Markov) or position (the paper's "
                                              "table) [preset: position-cell].")] = None,
-    q_init: Annotated[Optional[o.QInit], _opt("--q-init", "Initial Q-table: zero (the paper's) "
-                                              "or octile (admissible heuristic) [preset].")] = None,
+    q_init: Annotated[Optional[o.QInit], _opt(
+        "--q-init", "Initial Q-table: zero (the paper's), octile (the octile distance) or relaxed "
+                    "(the mission without handoffs); both heuristics are admissible [preset: "
+                    "relaxed].")] = None,
+    replay: Annotated[Optional[o.Replay], _opt(
+        "--replay", "After an episode that reached the drop-off: none (the paper's) or backward "
+                    "(replay its transitions last to first) [preset: backward].")] = None,
     scenario: o.Scenario = o.DEFAULTS["scenario"], los: o.Los = o.DEFAULTS["los"],
     start: o.Start = None, goal: o.Goal = None, cache_dir: o.CacheDir = None,
     heatmap: o.HeatmapFile = None, out_file: o.Out = None,
@@ -73,7 +78,8 @@ def train(
     config = get_preset(preset.value).replace(
         episodes=episodes, alpha=alpha, discount=discount, epsilon=epsilon,
         epsilon_min=epsilon_min, epsilon_decay=epsilon_decay, max_steps=max_steps, top_k=top_k,
-        state=state and state.value, q_init=q_init and q_init.value)
+        state=state and state.value, q_init=q_init and q_init.value,
+        replay=replay and replay.value)
     seed_rng(seed)
     _check_outputs(out_file, save_q)
     problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
@@ -113,6 +119,12 @@ def _train(mission, config, seed, optimum):
     if result.interrupted:
         err.print(f"interrupted after {result.episodes_done} of {config.episodes} episodes; "
                   "reporting what was learned")
+    if not result.greedy.reached:
+        err.print(f"warning: the learned policy does not reach the drop-off (its greedy rollout "
+                  f"ends in a {result.greedy.status}) after {result.episodes_done} episodes; "
+                  f"train longer (e.g. --episodes {2 * result.episodes_done})"
+                  + ("" if config.replay == "backward" else " or use --preset default"),
+                  markup=False)
     return result
 
 

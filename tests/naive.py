@@ -330,8 +330,11 @@ class XorShift64Star:
 
 
 def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min, epsilon_decay,
-                     max_steps, state, rng_state):
+                     max_steps, state, rng_state, replay="none"):
     """Algorithm 1 of the paper written out over the mission's 3-D tables, one step at a time.
+
+    ``replay="backward"``: after an episode that reached the goal, eq. (5) once more on each of
+    its transitions, last to first.
 
     ``q`` is an (S, A) float32 table updated in place; returns (q, returns, steps, reached, eps).
     The state of ``state="position-cell"`` is (i, j, k) flattened as (i J + j) K + k; of
@@ -351,6 +354,7 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
         i, j = mission.start
         k = 0
         ret, length, t, done = 0.0, 0.0, 0, False
+        transitions = []  # (s, a, r, s'), s' None at the goal
         while t < max_steps:
             s = sidx(i, j, k)
             if rng.uniform() < eps:
@@ -373,13 +377,19 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
             old = float(q[s, a])
             if (i2, j2) == (gi, gj):
                 q[s, a] = np.float32((1.0 - alpha) * old + alpha * r)
+                transitions.append((s, a, r, None))
                 done = True
                 break
             s2 = sidx(i2, j2, k2)
+            transitions.append((s, a, r, s2))
             q[s, a] = np.float32((1.0 - alpha) * old + alpha * (r + beta * float(q[s2].max())))
             i, j, k = i2, j2, k2
             if length > mission.energy.max_path_m:
                 break
+        if replay == "backward" and done:
+            for s, a, r, s2 in reversed(transitions):
+                target = r if s2 is None else r + beta * float(q[s2].max())
+                q[s, a] = np.float32((1.0 - alpha) * float(q[s, a]) + alpha * target)
         returns.append(ret)
         steps.append(t)
         reached.append(done)
@@ -423,3 +433,59 @@ def top_k(rsrp, k):
     vals = np.where(np.isnan(rsrp), -np.inf, rsrp).astype(np.float32)
     order = np.argsort(-vals, axis=2, kind="stable")[:, :, :min(k, rsrp.shape[2])]
     return order.astype(np.int32), np.take_along_axis(vals, order, axis=2)
+
+
+def naive_q_star(mission) -> np.ndarray:
+    """Q* of the position-cell MDP, (J² K, 8 K), by value iteration until nothing changes
+    (deterministic, undiscounted, every reward < 0: the iteration converges to the optimum)."""
+    grid, kk = mission.grid_size, mission.top_k
+    w = mission.weights
+    below = mission.top_rsrp.astype(np.float64) < mission.threshold_dbm
+    goal = tuple(mission.goal)
+    v = np.zeros((grid, grid, kk))
+    v[:] = -np.inf
+    v[goal] = 0.0
+    q = np.full((grid * grid * kk, 8 * kk), -np.inf)
+    while True:
+        old = v.copy()
+        for i in range(grid):
+            for j in range(grid):
+                for k in range(kk):
+                    for m in range(8):
+                        i2, j2 = i + int(MOVE_DI[m]), j + int(MOVE_DJ[m])
+                        if not (0 <= i2 < grid and 0 <= j2 < grid):
+                            i2, j2 = i, j
+                        for k2 in range(kk):
+                            r = -(w.w_en * MOVE_COST[m] + w.w_sig * below[i2, j2, k2]
+                                  + w.w_ho * (mission.top_ids[i2, j2, k2]
+                                              != mission.top_ids[i, j, k]))
+                            future = 0.0 if (i2, j2) == goal else old[i2, j2, k2]
+                            q[(i * grid + j) * kk + k, m * kk + k2] = r + future
+                    if (i, j) != goal:
+                        v[i, j, k] = q[(i * grid + j) * kk + k].max()
+        if np.array_equal(v, old):
+            return q
+
+
+def naive_relaxed_cost_to_go(mission) -> np.ndarray:
+    """Dijkstra from the drop-off on the 8-connected grid without handoffs, the best rank at
+    every point: the cost of a move into p2 is w_en |W_mo| + w_sig [all ranks at p2 below]."""
+    grid = mission.grid_size
+    w = mission.weights
+    below_all = (mission.top_rsrp.astype(np.float64) < mission.threshold_dbm).all(axis=2)
+    dist = np.full((grid, grid), math.inf)
+    gi, gj = mission.goal
+    dist[gi, gj] = 0.0
+    heap = [(0.0, gi, gj)]
+    while heap:
+        d, i2, j2 = heapq.heappop(heap)
+        if d > dist[i2, j2]:
+            continue
+        for m in range(8):  # moves that lead into (i2, j2): from (i2 - di, j2 - dj)
+            i, j = i2 - int(MOVE_DI[m]), j2 - int(MOVE_DJ[m])
+            if 0 <= i < grid and 0 <= j < grid:
+                nd = d + w.w_en * MOVE_COST[m] + w.w_sig * below_all[i2, j2]
+                if nd < dist[i, j]:
+                    dist[i, j] = nd
+                    heapq.heappush(heap, (nd, i, j))
+    return dist.reshape(-1)

@@ -316,7 +316,7 @@ def _core_random_episodes(mission, state, episodes, max_steps, seed):
                       t.r_move, t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks,
                       t.start_p, 0, t.goal_p, 0.5, 1.0, np.array([1.0]), 1.0, 0.0, max_steps,
                       t.max_len_m, episodes, rng, ret, steps, reached, np.zeros(2, np.int64),
-                      *scratch, best)
+                      *scratch, best, False, np.zeros(m1, np.int64), np.zeros(m1))
     return ret, steps, reached, s0, (scratch[2], scratch[3], best)
 
 

@@ -112,9 +112,11 @@ def test_ctrl_c_between_chunks_keeps_what_was_learned():
 
 def test_presets_are_the_documented_values():
     assert (PAPER.alpha, PAPER.discount, PAPER.epsilon, PAPER.epsilon_min, PAPER.episodes,
-            PAPER.top_k, PAPER.q_init) == (0.01, 0.9, 0.99, 0.01, 10_000, 3, "zero")
-    assert (DEFAULT.alpha, DEFAULT.discount, DEFAULT.q_init, DEFAULT.epsilon_decay,
-            DEFAULT.episodes, DEFAULT.max_steps) == (1.0, 1.0, "octile", 2e-7, 30_000, 2000)
+            PAPER.top_k, PAPER.q_init, PAPER.replay) == (0.01, 0.9, 0.99, 0.01, 10_000, 3, "zero",
+                                                         "none")
+    assert (DEFAULT.alpha, DEFAULT.discount, DEFAULT.q_init, DEFAULT.replay, DEFAULT.epsilon_decay,
+            DEFAULT.episodes, DEFAULT.max_steps) == (1.0, 1.0, "relaxed", "backward", 2e-7,
+                                                     30_000, 2000)
     assert preset("paper") is PAPER and preset("default") is DEFAULT
     with pytest.raises(ConfigError, match="paper"):
         preset("fastest")
@@ -126,3 +128,20 @@ def test_mission_and_agent_must_agree_on_k():
     mission = random_mission(grid=6, k=2)
     with pytest.raises(ConfigError, match="top_k"):
         train(mission, AgentConfig(top_k=3), seed=0)
+
+
+def test_a_policy_that_does_not_reach_says_what_to_change(cli, tiny_toml, cache):
+    code, out, err = cli("train", "--scenario", tiny_toml, "--episodes", "1", "--max-steps", "3")
+    assert code == 0, err
+    assert "does not reach the drop-off" in err and "--episodes 2" in err
+    assert err.count("warning:") == 1
+
+
+def test_sweep_counts_runs_that_did_not_reach(cli, tiny_toml, cache, tmp_path):
+    code, out, err = cli("sweep", "--scenario", tiny_toml, "--altitudes", "40", "--algorithms",
+                         "qlearning", "--seeds", "2", "--episodes", "1", "--jobs", "1",
+                         "--presets", "paper",
+                         "--weights", W, "--no-report", "--out", tmp_path / "s")
+    assert code == 0, err
+    assert "0/2" in out  # the reached column counts runs
+    assert "2 runs did not reach the drop-off" in err and "--episodes" in err

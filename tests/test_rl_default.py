@@ -34,6 +34,28 @@ def test_default_preset_reaches_the_optimum(heatmaps, h, label):
     assert res.best is not None and res.best.metrics.objective >= j_opt - 1e-9
 
 
+#: Off the calibrated case: the cells where the agent of the first round looped on every seed
+#: (20 m at -70 dBm; 120 m at -60 dBm, where most of the map is below the threshold), and other
+#: weights and K. The whole grid (160 runs) is a documented benchmark command (docs/qlearning.md).
+HARD = [(20.0, -70.0, PAPER_WEIGHTS["Prop. 1"].as_tuple(), 3, 1),
+        (120.0, -60.0, PAPER_WEIGHTS["Prop. 2"].as_tuple(), 3, 2),
+        (120.0, -75.0, PAPER_WEIGHTS["Prop. 2"].as_tuple(), 3, 3),
+        (60.0, -70.0, (0.1, 0.5, 0.4), 5, 4),
+        (100.0, -65.0, (0.5, 0.4, 0.1), 1, 5)]
+
+
+@pytest.mark.parametrize("h, threshold, weights, k, seed", HARD)
+def test_default_preset_holds_off_the_calibrated_case(shared_cache, h, threshold, weights, k,
+                                                      seed):
+    from uavho import app
+    problem = app.prepare("leuven", h, threshold_dbm=threshold, weights=weights, top_k=k,
+                          cache_dir=shared_cache)
+    j_opt = optimal_objective(problem.mission)
+    res = train(problem.mission, DEFAULT.replace(top_k=k), seed=seed, optimum=j_opt)
+    m = res.greedy.evaluation.metrics
+    assert res.greedy.status == "reached" and m.optimality_gap_pct <= 1.0
+
+
 def test_paper_preset_runs_end_to_end(heatmaps):
     sc, hms = heatmaps
     mission = mission_from_heatmap(hms[80.0], sc, weights=PAPER_WEIGHTS["Prop. 1"])

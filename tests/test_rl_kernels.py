@@ -47,18 +47,19 @@ def test_row_argmax_is_first_maximum(n):
 
 
 @pytest.mark.parametrize("state", ["position-cell", "position"])
-@pytest.mark.parametrize("q_init", ["zero", "octile"])
-def test_kernel_matches_naive_reference(state, q_init):
+@pytest.mark.parametrize("q_init", ["zero", "octile", "relaxed"])
+@pytest.mark.parametrize("replay", ["none", "backward"])
+def test_kernel_matches_naive_reference(state, q_init, replay):
     mission = random_mission(grid=6, cells=4, seed=3, k=2)
     cfg = AgentConfig(episodes=25, alpha=0.5, discount=0.9, epsilon=0.9, epsilon_min=0.05,
                       epsilon_decay=1e-3, max_steps=14, top_k=2, state=state, q_init=q_init,
-                      chunk_episodes=7)
+                      chunk_episodes=7, replay=replay)
     res = train(mission, cfg, seed=11)
     q_ref = initial_q(mission, cfg)
     _, ret, steps, reached, eps = naive_q_learning(
         mission, q_ref, episodes=cfg.episodes, alpha=cfg.alpha, beta=cfg.discount,
         epsilon=cfg.epsilon, epsilon_min=cfg.epsilon_min, epsilon_decay=cfg.epsilon_decay,
-        max_steps=cfg.max_steps, state=state, rng_state=int(seed_rng(11)[0]))
+        max_steps=cfg.max_steps, state=state, rng_state=int(seed_rng(11)[0]), replay=replay)
     assert reached.any() and not reached.all()  # the comparison covers both episode ends
     np.testing.assert_array_equal(res.q, q_ref)
     np.testing.assert_array_equal(res.curve.episode_steps, steps)
@@ -260,3 +261,27 @@ def test_paper_preset_runs_and_reports_what_it_gets():
     assert res.greedy.evaluation.metrics.reached == (res.greedy.status == "reached")
     if res.greedy.status != "reached":
         assert tuple(res.greedy.evaluation.trajectory[-1]) != mission.goal
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_relaxed_cost_to_go_is_the_naive_dijkstra(seed):
+    from naive import naive_relaxed_cost_to_go
+
+    from uavho.rl.train import relaxed_cost_to_go
+    mission = random_mission(grid=9, cells=4, seed=seed, k=2)
+    got = relaxed_cost_to_go(mission, build_tables(mission))
+    np.testing.assert_allclose(got, naive_relaxed_cost_to_go(mission), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_relaxed_initial_table_is_admissible_and_tight_without_handoffs(seed):
+    """Q₀ ≥ Q* everywhere (optimism keeps the optimal policy), and the bound is tighter than the
+    octile table's (it knows the coverage holes)."""
+    from naive import naive_q_star
+    mission = random_mission(grid=5, cells=3, seed=seed, k=2)
+    cfg = AgentConfig(top_k=2, q_init="relaxed")
+    q0 = initial_q(mission, cfg).astype(np.float64)
+    q_star = naive_q_star(mission)
+    assert (q0 >= q_star - 1e-5).all()
+    octile = initial_q(mission, cfg.replace(q_init="octile")).astype(np.float64)
+    assert (q0 <= octile + 1e-5).all() and (q0 < octile - 1e-3).any()  # tighter than octile

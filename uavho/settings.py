@@ -79,7 +79,10 @@ LOS_MODES = ("geometric", "expected", "sampled")
 #: Agent state: (i, j, serving rank) or the paper's (i, j).
 STATES = ("position-cell", "position")
 #: Initial Q-table.
-Q_INITS = ("zero", "octile")
+Q_INITS = ("zero", "octile", "relaxed")
+#: What the agent does after an episode that reached the drop-off: nothing (the paper), or replay
+#: its transitions backwards (episodic backward update).
+REPLAYS = ("none", "backward")
 
 #: Defaults shared by every command and the Python API.
 DEFAULT_ALTITUDE_M = 40.0

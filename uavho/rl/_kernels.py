@@ -168,7 +168,7 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
                    step_len, pos_stride, rank_stride, n_ranks, start_p, start_k, goal_p,
                    alpha, beta, eps_state, eps_min, eps_dec, max_steps, max_len_m, n_episodes,
                    rng, ep_return, ep_steps, ep_reached, counters, cur_p, cur_k, best_p, best_k,
-                   best_info):
+                   best_info, replay, cur_a, cur_r):
     """Run ``n_episodes`` whole Q-learning episodes in place (Algorithm 1, eqs. (5), (6)).
 
     Parameters
@@ -195,6 +195,11 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
     best_p, best_k : ndarray(int64, (max_steps + 1,)) the best reaching episode's positions, ranks.
     best_info : ndarray(float64, (3,)) [its return, its number of waypoints, its episode index];
         return -inf while no episode has reached the goal.
+    replay : bool. After an episode that reached the goal, apply eq. (5) once more to each of its
+        transitions, last to first (episodic backward update): with α = β = 1 the episode's
+        return reaches the start state in one pass.
+    cur_a, cur_r : ndarray(int64 / float64, (max_steps + 1,)) scratch: the running episode's
+        actions and rewards (read only when ``replay``).
 
     Episode end (docs/qlearning.md#mdp): reaching ``goal_p`` terminates (target = W, terminal value
     0); the step limit, or a path length above ``max_len_m``, truncates (the last update still
@@ -233,6 +238,8 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             # the handoff term without a branch: r_ho * 0 adds -0.0, which leaves r unchanged
             r = r_move[um] + r_sig[pk2] + r_ho * (c2 != c)
             idx = np.uint64(s * n_actions + a)
+            cur_a[np.uint64(t)] = a
+            cur_r[np.uint64(t)] = r
             t += 1
             ret += r
             length += step_len[um]
@@ -254,6 +261,9 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             c = c2
             s = s2
             am = am2
+        if replay and reached:
+            backward_update(q, n_actions, cur_p, cur_k, cur_a, cur_r, t, pos_stride,
+                            rank_stride, alpha, beta)
         ep_return[e] = ret
         ep_steps[e] = t
         ep_reached[e] = reached
@@ -269,6 +279,79 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
         counters[1] = total
         eps_state[0] = eps
     return total
+
+
+@jit
+def relaxed_cost_to_go(next_pos, step_cost, goal_p, n_pos, out):
+    """Cheapest cost from every position to ``goal_p`` on the 8-connected grid (Bellman-Ford
+    sweeps, alternating in direction, until nothing changes).
+
+    ``next_pos`` (J² · 8,) gives the position after move m (itself when blocked, such moves are
+    skipped); ``step_cost`` (J² · 8,) the cost ≥ 0 of moving from p with move m. ``out`` (J²,)
+    float64 receives the costs (inf where the goal cannot be reached).
+    """
+    for p in range(n_pos):
+        out[p] = np.inf
+    out[goal_p] = 0.0
+    changed = True
+    forward = True
+    while changed:
+        changed = False
+        for u in range(n_pos):
+            p = u if forward else n_pos - 1 - u
+            if p == goal_p:
+                continue
+            best = out[p]
+            for m in range(8):
+                p2 = next_pos[p * 8 + m]
+                if p2 != p:
+                    c = step_cost[p * 8 + m] + out[p2]
+                    if c < best:
+                        best = c
+            if best < out[p]:
+                out[p] = best
+                changed = True
+        forward = not forward
+
+
+@jit
+def relaxed_q(q, next_pos, cell, r_sig, r_move, r_ho, h, goal_p, n_pos, n_ranks, with_rank):
+    """Fill ``q`` (S, 8K) float32 with Q₀(s, a) = W(s, a) − H(p'): the move's reward (eq. (6);
+    without the handoff term when the state has no rank, ``with_rank`` False) plus the relaxed
+    cost-to-go ``h`` of the point p' it leads to (0 at the goal)."""
+    n_actions = 8 * n_ranks
+    for p in range(n_pos):
+        for m in range(8):
+            p2 = next_pos[p * 8 + m]
+            future = 0.0 if p2 == goal_p else -h[p2]
+            for k2 in range(n_ranks):
+                a = m * n_ranks + k2
+                base = r_move[m] + r_sig[p2 * n_ranks + k2] + future
+                if with_rank:
+                    c2 = cell[p2 * n_ranks + k2]
+                    for k in range(n_ranks):
+                        ho = r_ho if cell[p * n_ranks + k] != c2 else 0.0
+                        q[(p * n_ranks + k) * n_actions + a] = np.float32(base + ho)
+                else:
+                    q[p * n_actions + a] = np.float32(base)
+
+
+@jit
+def backward_update(q, n_actions, cur_p, cur_k, cur_a, cur_r, t, pos_stride, rank_stride, alpha,
+                    beta):
+    """Eq. (5) on the transitions of an episode that reached the goal, from the last (terminal:
+    target = W) back to the first, each bootstrapping on the row its successor just updated."""
+    one_minus_alpha = 1.0 - alpha
+    for u in range(t - 1, -1, -1):
+        s = cur_p[u] * pos_stride + cur_k[u] * rank_stride
+        idx = np.uint64(s * n_actions + cur_a[u])
+        if u == t - 1:
+            target = cur_r[u]
+        else:
+            s2 = cur_p[u + 1] * pos_stride + cur_k[u + 1] * rank_stride
+            mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
+            target = cur_r[u] + beta * mx2
+        q[idx] = np.float32(one_minus_alpha * q[idx] + alpha * target)
 
 
 @jit

@@ -51,7 +51,7 @@ from ..mission import (
     evaluate,
 )
 from ..resources import check_memory
-from ..settings import PRESETS, Q_INITS, STATES, check_choice
+from ..settings import PRESETS, Q_INITS, REPLAYS, STATES, check_choice
 from . import _kernels as K_
 
 # --------------------------------------------------------------------------- configuration
@@ -72,9 +72,15 @@ class AgentConfig:
     max_steps : step limit per episode (truncation), ≥ 1.
     top_k : K = M', the number of candidate cells per point (actions = 8 K).
     state : "position-cell" (s = (i, j, k), Markov) or "position" (the paper's J × J × 8 M' table).
-    q_init : "zero" (the paper's empty table) or "octile" (the admissible heuristic
+    q_init : "zero" (the paper's empty table), "octile" (the admissible heuristic
         Q₀(s, a) = −w_en (|W_mo(m)| + octile distance from the next point to the drop-off, in move
-        units); an optimistic initialisation, equivalent to potential-based shaping).
+        units)) or "relaxed" (the default: the move's exact reward plus the cost-to-go of the
+        mission without handoffs, see :func:`initial_q`); optimistic initialisations, equivalent
+        to potential-based shaping.
+    replay : "none" (the paper's Algorithm 1) or "backward": after every episode that reached the
+        drop-off, eq. (5) is applied once more to its transitions from the last to the first
+        (episodic backward update), so that with α = β = 1 the episode's return reaches the start
+        in one pass instead of one step per later episode.
     chunk_episodes : episodes per jitted call (only the progress granularity; results do not
         depend on it).
     """
@@ -88,7 +94,8 @@ class AgentConfig:
     max_steps: int = 2000
     top_k: int = 3
     state: str = "position-cell"
-    q_init: str = "octile"
+    q_init: str = "relaxed"
+    replay: str = "backward"
     chunk_episodes: int = 500
 
     def __post_init__(self):
@@ -102,6 +109,7 @@ class AgentConfig:
                               f"exceed epsilon = {self.epsilon!r}")
         check_choice("state", self.state, STATES)
         check_choice("q_init", self.q_init, Q_INITS)
+        check_choice("replay", self.replay, REPLAYS)
 
     def replace(self, **changes) -> AgentConfig:
         """A copy with some fields changed (``None`` values are ignored), validated again."""
@@ -134,7 +142,7 @@ def _check(name, value, rng: S.Range) -> None:
 #: paper's Fig. 2 says its agent converged.
 PAPER = AgentConfig(episodes=10_000, alpha=0.01, discount=0.9, epsilon=0.99, epsilon_min=0.01,
                     epsilon_decay=1.4e-7, max_steps=2000, top_k=3, state="position-cell",
-                    q_init="zero")
+                    q_init="zero", replay="none")
 
 #: Settings that converge (docs/qlearning.md#mdp); see ``docs/qlearning.md`` for every choice.
 DEFAULT = AgentConfig()
@@ -223,18 +231,47 @@ def octile_moves(mission: Mission) -> np.ndarray:
     return lo * 1.0 + (hi - lo) * (1.0 / math.sqrt(2.0))
 
 
+def relaxed_cost_to_go(mission: Mission, tables: Tables) -> np.ndarray:
+    """ndarray(float64, (J², )): the cheapest cost-to-go of the *relaxed* mission, without the
+    handoff term and with the best rank at every point: moving from p by m costs
+    w_en |W_mo(m)| + w_sig [every rank at the next point is below T_th]. A lower bound on the
+    true cost-to-go from (p, k) for every k (0 at the drop-off)."""
+    t = tables
+    n_pos = mission.grid_size ** 2
+    below_all = (t.r_sig.reshape(n_pos, t.n_ranks) < 0).all(axis=1)
+    nxt = t.next_pos
+    step_cost = (float(mission.weights.w_en) * np.tile(MOVE_COST, n_pos)
+                 + float(mission.weights.w_sig) * below_all[nxt])
+    out = np.empty(n_pos, dtype=np.float64)
+    K_.relaxed_cost_to_go(nxt, step_cost, t.goal_p, n_pos, out)
+    return out
+
+
+def _relaxed_q(mission: Mission, config: AgentConfig, t: Tables) -> np.ndarray:
+    q = np.empty((t.n_states, t.n_actions), dtype=np.float32)
+    K_.relaxed_q(q.reshape(-1), t.next_pos, t.cell, t.r_sig, t.r_move, t.r_ho,
+                 relaxed_cost_to_go(mission, t), t.goal_p, mission.grid_size ** 2, t.n_ranks,
+                 config.state == "position-cell")
+    return q
+
+
 def initial_q(mission: Mission, config: AgentConfig, tables: Tables | None = None) -> np.ndarray:
     """The initial Q-table, ndarray(float32, (S, A)), C-contiguous.
 
     ``zero``: the paper's empty table. ``octile``: Q₀(s, a) = −w_en (|W_mo(m)| + h(p')) with p' the
-    point move m leads to and h the octile distance of :func:`octile_moves`. Since every reward
-    term is ≤ 0 and h is a lower bound on the remaining move cost, Q₀ ≥ Q* (optimistic and
+    point move m leads to and h the octile distance of :func:`octile_moves`. ``relaxed``: Q₀(s, a)
+    = W(s, a) − H(p'), the exact reward of the move (eq. (6)) plus the cost-to-go H of the relaxed
+    mission (:func:`relaxed_cost_to_go`: no handoff term, the best rank everywhere). Every reward
+    term is ≤ 0 and h, H are lower bounds on the remaining cost, so Q₀ ≥ Q* (optimistic and
     admissible), which keeps the optimal policy (Wiewiora 2003: equivalent to potential-based
-    shaping) and makes the untrained greedy policy head for the drop-off.
+    shaping) and makes the untrained greedy policy head for the drop-off — around coverage holes
+    with ``relaxed``.
     """
     t = tables if tables is not None else build_tables(mission, config.state)
     if config.q_init == "zero":
         return np.zeros((t.n_states, t.n_actions), dtype=np.float32)
+    if config.q_init == "relaxed":
+        return _relaxed_q(mission, config, t)
     h = octile_moves(mission).reshape(-1)
     w_en = float(mission.weights.w_en)
     per_pm = -w_en * (MOVE_COST[None, :] + h[t.next_pos.reshape(-1, N_MOVES)])  # (J², 8)
@@ -385,6 +422,7 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
     m1 = config.max_steps + 1
     cur_p, cur_k = np.zeros(m1, np.int64), np.zeros(m1, np.int64)
     best_p, best_k = np.zeros(m1, np.int64), np.zeros(m1, np.int64)
+    cur_a, cur_r = np.zeros(m1, np.int64), np.zeros(m1, np.float64)
     best_info = np.array([-np.inf, 0.0, -1.0])
     qf = q.reshape(-1)
 
@@ -400,7 +438,7 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
                 t.goal_p, float(config.alpha), float(config.discount), eps_state,
                 float(config.epsilon_min), float(config.epsilon_decay), int(config.max_steps),
                 t.max_len_m, chunk, rng, ep_return, ep_steps, ep_reached, counters, cur_p, cur_k,
-                best_p, best_k, best_info)
+                best_p, best_k, best_info, config.replay == "backward", cur_a, cur_r)
             if progress is not None:
                 e1 = int(counters[0])
                 progress({"episodes": e1, "total": n, "epsilon": float(eps_state[0]),

@@ -5,6 +5,7 @@ at once and rebuilds the tables at the end (also of an interrupted sweep)."""
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import importlib
 import os
 import time
@@ -38,9 +39,17 @@ class Task:
     heatmap_file: str | None = None  # the file the sweep was given (--heatmap), if any
 
 
+@functools.lru_cache(maxsize=4)
+def _read_map(path: str, mtime_ns: int, size: int):
+    """A worker reads each map once, not once per run (keyed by the file's identity, so a file
+    replaced since is read again)."""
+    return app.open_map(None, heatmap_file=path)[0]
+
+
 def _problem(task: Task) -> app.Problem:
     spec = task.spec
-    hm, _ = app.open_map(task.scenario, heatmap_file=task.heatmap_path)
+    st = os.stat(task.heatmap_path)
+    hm = _read_map(task.heatmap_path, st.st_mtime_ns, st.st_size)
     mission = app.make_mission(hm, task.scenario, top_k=spec.top_k,
                                threshold_dbm=spec.threshold_dbm, weights=spec.weights,
                                start_m=task.start_m, goal_m=task.goal_m)
