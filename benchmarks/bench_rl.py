@@ -60,8 +60,8 @@ class _Chunk:
             cfg.max_steps, t.max_len_m, episodes, seed_rng(0), np.zeros(episodes),
             np.zeros(episodes, np.int64), np.zeros(episodes, np.bool_), counters,
             np.zeros(n1, np.int64), np.zeros(n1, np.int64), np.zeros(n1, np.int64),
-            np.zeros(n1, np.int64), np.array([-np.inf, 0.0, -1.0]), cfg.replay == "backward",
-            np.zeros(n1, np.int64), np.zeros(n1))
+            np.zeros(n1, np.int64), np.array([-np.inf, 0.0, -1.0]), False,  # the step alone:
+            np.zeros(n1, np.int64), np.zeros(n1))  # TrainDefaultPreset times the replay too
         return int(counters[1])
 
 

@@ -219,6 +219,7 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
         ret = 0.0
         length = 0.0
         reached = False
+        changed = False
         cur_p[0] = p
         cur_k[0] = k
         t = 0
@@ -246,12 +247,16 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             cur_p[np.uint64(t)] = p2
             cur_k[np.uint64(t)] = k2
             if p2 == goal_p:
-                q[idx] = np.float32(one_minus_alpha * q[idx] + alpha * r)
+                new = np.float32(one_minus_alpha * q[idx] + alpha * r)
+                changed |= new != q[idx]
+                q[idx] = new
                 reached = True
                 break
             s2 = p2 * pos_stride + k2 * rank_stride
             mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
-            q[idx] = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * mx2))
+            new = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * mx2))
+            changed |= new != q[idx]
+            q[idx] = new
             if s2 == s:  # the row we just changed is the next state's row
                 mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
             if length > max_len_m:
@@ -261,7 +266,9 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             c = c2
             s = s2
             am = am2
-        if replay and reached:
+        # a pass over an episode none of whose updates changed a value would change nothing
+        # either (the same targets from the same rows): skipping it is exact
+        if replay and reached and changed:
             backward_update(q, n_actions, cur_p, cur_k, cur_a, cur_r, t, pos_stride,
                             rank_stride, alpha, beta)
         ep_return[e] = ret
