@@ -14,10 +14,13 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
+
 from .. import app, planners
 from .._version import __version__
 from ..config import Scenario, load_scenario
 from ..errors import ConfigError, DataError
+from ..mission import build_mission
 from .folder import SweepDir
 from .spec import CONFIG_COLUMNS, RunSpec, SweepConfig
 from .stats import write_tables
@@ -86,6 +89,15 @@ def execute(task: Task) -> dict:
            "heatmap_key": problem.mission.heatmap_key, "uavho_version": __version__,
            "preset": spec.preset, "run_id": spec.run_id}
     return {**record, "run_id": spec.run_id, "spec": asdict(spec), "row": row}
+
+
+def _compile_learner(top_k: int) -> None:
+    """Compile (or load from Numba's cache) the Q-learning kernels in this process, on a 3 x 3
+    mission, so that worker processes started next find them in the cache."""
+    rsrp = np.full((3, 3, top_k), -60.0, np.float32)
+    mission = build_mission(rsrp, step_m=1.0, altitude_m=40.0, top_k_cells=top_k,
+                            start_m=(0.5, 0.5), goal_m=(2.5, 2.5))
+    rl_train.train(mission, rl_train.DEFAULT.replace(episodes=2, top_k=top_k, max_steps=20))
 
 
 @dataclass
@@ -240,6 +252,8 @@ def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_war
         ran = 0
         close = lambda: None
         if executor is None and jobs > 1 and len(tasks) > 1:
+            if any(t.spec.algorithm == "qlearning" for t in tasks):
+                _compile_learner(cfg.top_k)  # once here, not in every worker at the same time
             executor, close = make_executor(min(jobs, len(tasks)), None)
         try:
             for task, rec in _results(tasks, executor):
