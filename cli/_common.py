@@ -7,6 +7,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 from rich.console import Console
@@ -20,7 +21,7 @@ from rich.progress import (
 )
 
 from uavho import settings
-from uavho.errors import ConfigError
+from uavho.errors import ConfigError, DataError
 from uavho.files import json_safe, write_json
 
 #: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped
@@ -52,9 +53,23 @@ def is_stdout(path) -> bool:
     return path is not None and str(path) == "-"
 
 
-def table_console(*, json_out: bool, out_path=None) -> Console:
-    """Where a command's table goes: stdout, unless stdout carries JSON (--json, --out -)."""
-    return err if json_out or is_stdout(out_path) else out
+class _Nowhere:
+    def print(self, *args, **kwargs) -> None:
+        pass
+
+
+def table_console(*, json_out: bool, out_path=None):
+    """Where a command's table goes: stdout; with ``--json`` nowhere (the JSON replaces it); with
+    ``--out -`` stderr, unless ``--quiet``. Refuses ``--json`` with ``--out -`` (two documents
+    on one stdout)."""
+    if json_out and is_stdout(out_path):
+        raise ConfigError("--json and --out - both write to stdout; give one of them (or --out "
+                          "FILE with --json)")
+    if json_out:
+        return _Nowhere()
+    if is_stdout(out_path):
+        return _Nowhere() if _quiet else err
+    return out
 
 
 def print_json(doc) -> None:
@@ -70,16 +85,20 @@ def write_output(path, doc, what: str = "run record") -> None:
     if is_stdout(path):
         print_json(doc)
         return
-    write_json(path, doc)
+    try:
+        write_json(path, doc)
+    except OSError as exc:
+        raise DataError(f"cannot write {what} {str(path)!r}: {exc.strerror or exc}") from None
     note(f"wrote {what} {path}")
 
 
-def parse_floats(text: str, option: str, *, allow_duplicates: bool = False) -> list[float]:
+def parse_floats(text: str, option: str, *, allow_duplicates: bool = False,
+                 example: str = "20,40,80,120") -> list[float]:
     """Parse a comma-separated list of finite numbers, e.g. ``'20,40,80,120'``."""
     parts = [p.strip() for p in str(text).split(",")]
     if not parts or any(p == "" for p in parts):
         raise ConfigError(f"{option} {text!r} is not allowed: give a comma-separated list of "
-                          "numbers, e.g. 20,40,80,120")
+                          f"numbers, e.g. {example}")
     vals = []
     for p in parts:
         try:
@@ -99,7 +118,7 @@ def parse_seeds(text: str, option: str = "--seeds") -> tuple[int, ...]:
     """``--seeds``: a count N (seeds 0..N-1) or a list of seeds ``0,3,7``; ``5,`` is seed 5."""
     text = str(text).strip()
     as_list = "," in text
-    vals = parse_floats(text[:-1] if text.endswith(",") else text, option)
+    vals = parse_floats(text[:-1] if text.endswith(",") else text, option, example="5 or 0,3,7")
     if any(not v.is_integer() or v < 0 for v in vals):
         raise ConfigError(f"{option} {text!r} is not allowed: give a count N (seeds 0..N-1) or a "
                           "list of integers >= 0 such as 0,3,7 (one seed: 5, or --seed 5)")
@@ -110,7 +129,7 @@ def parse_seeds(text: str, option: str = "--seeds") -> tuple[int, ...]:
 
 
 def parse_point(text: str, option: str) -> tuple[float, float]:
-    vals = parse_floats(text, option, allow_duplicates=True)
+    vals = parse_floats(text, option, allow_duplicates=True, example="300,500")
     if len(vals) != 2:
         raise ConfigError(f"{option} {text!r} is not allowed: give x,y in metres, e.g. 300,500")
     return vals[0], vals[1]
@@ -147,10 +166,18 @@ def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = Tru
                           "stdout; give a file name")
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
-    if path.is_dir():
-        raise ConfigError(f"{option} {str(path)!r} is a directory; give a file name")
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        kind = "a directory" if path.is_dir() and not path.is_symlink() else (
+            "a symbolic link" if path.is_symlink() else "not a regular file")
+        raise ConfigError(f"{option} {str(path)!r} is {kind}; give the name of a regular file "
+                          "(it is replaced as a whole)")
     if not parent.is_dir():
-        raise ConfigError(f"{option} {str(path)!r}: folder {str(parent)!r} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ConfigError(f"{option} {str(path)!r}: folder {str(parent)!r} is not writable")
+        what = "is a file, not a folder" if parent.exists() else "does not exist"
+        raise ConfigError(f"{option} {str(path)!r}: {str(parent)!r} {what}")
+    try:  # the file is written next to itself, then renamed: the folder must take new files
+        with tempfile.NamedTemporaryFile(dir=parent, prefix=".uavho-probe-"):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"{option} {str(path)!r}: cannot write in folder {str(parent)!r} "
+                          f"({exc.strerror or exc})") from None
     return path

@@ -16,7 +16,7 @@ import typer
 from uavho import __version__
 from uavho.cli import heatmap, interop, network, plan, report, sweep, train
 from uavho.cli.options import OPTION_OF
-from uavho.errors import UavhoError
+from uavho.errors import ScenarioError, UavhoError
 
 app = typer.Typer(
     name="uavho",
@@ -56,9 +56,11 @@ for _name, _fn, _short in COMMANDS:
 def user_message(exc: UavhoError) -> str:
     """The library's message with its setting names shown as the CLI's options."""
     msg = str(exc)
+    if isinstance(exc, ScenarioError):  # names TOML keys (scenario.step_m), not options
+        return msg
     for setting, option in OPTION_OF.items():
         if "_" in setting:  # top_k, altitude_m: unambiguous anywhere in the text
-            msg = re.sub(rf"(?<![\w-]){setting}(?![\w-])", option, msg)
+            msg = re.sub(rf"(?<![\w.-]){setting}(?![\w-])", option, msg)
         else:  # plain words (seed, weights): only as the subject of the message
             msg = re.sub(rf"^{setting}(?= =|:| )", option, msg)
     return msg
@@ -71,8 +73,10 @@ def usage_message(exc: typer.TyperException) -> str:
     if type(exc).__name__ == "NoSuchOption" and ctx is not None:
         names = [n for p in ctx.command.params for n in getattr(p, "opts", [])
                  if n.startswith("--") and n != "--help"]
-        near = difflib.get_close_matches(exc.option_name, names, n=3, cutoff=0.5)
-        near += [n for n in names if n.startswith(exc.option_name) and n not in near]
+        given = exc.option_name.lstrip("-")
+        bare = {n[2:]: n for n in names}  # compare without the dashes every option shares
+        near = [bare[b] for b in difflib.get_close_matches(given, list(bare), n=3, cutoff=0.6)]
+        near += [n for n in names if n[2:].startswith(given) and n not in near]
         hint = f"; did you mean {', '.join(near[:3])}?" if near else ""
         return f"no such option: {exc.option_name}{hint} (see {where} --help)"
     msg = " ".join(exc.format_message().split()).replace("Value error, ", "")

@@ -21,6 +21,7 @@ from uavho.cli._common import (
 )
 from uavho.config import check_altitude, check_threshold
 from uavho.radio import city_raster
+from uavho.radio.builder import check_fits
 
 
 def build_heatmap(
@@ -38,6 +39,7 @@ def build_heatmap(
     altitudes = [check_altitude(v, "--h") for v in parse_floats(text, "--h")]
     thresholds = [check_threshold(t, "--threshold") for t in parse_floats(threshold, "--threshold")]
     sc = app.scenario_of(scenario)
+    check_fits(sc)  # before the city raster, which is as large as the area
     raster = city_raster(sc.area_m, sc.city) if los.value == "geometric" else None
     rows = []
     for alt in altitudes:

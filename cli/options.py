@@ -62,7 +62,7 @@ HeatmapFile = Annotated[Optional[Path], typer.Option(
          "scenario's map; the altitude is the file's. The scenario still gives the UAV and the "
          "default --start/--goal.")]
 Altitude = Annotated[Optional[float], typer.Option(
-    "--h", show_default=False,
+    "--h", "--altitude", show_default=False,
     help=f"UAV altitude in m, 1.5 < h <= 300 [default: {_DEFAULT_H}; with --heatmap: the "
          "file's].")]
 Altitudes = Annotated[Optional[str], typer.Option(

@@ -38,6 +38,7 @@ def plan(
 ) -> None:
     """Plan a trajectory and its serving cells; print its metrics and the gap to the optimum."""
     set_quiet(quiet)
+    console = table_console(json_out=json_out, out_path=out_path)
     check_writable_file(out_path)
     problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
                            weights, start, goal)
@@ -49,7 +50,7 @@ def plan(
         optimum = ev.metrics.objective
     config = app.problem_config(problem, algorithm=algorithm.value)
     record = app.run_record(config, ev, optimum=optimum, extra=ev.extra)
-    table_console(json_out=json_out, out_path=out_path).print(_table(record))
+    console.print(_table(record))
     write_output(out_path, record)
     if json_out:
         print_json(summary(record))

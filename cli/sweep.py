@@ -72,16 +72,21 @@ def sweep(
     no_report: Annotated[bool, typer.Option(
         "--no-report", help="Do not draw the figures and report.md at the end (uavho report DIR "
                             "does it later).")] = False,
-    json_out: o.Json = False, quiet: o.Quiet = False,
+    json_out: o.Json = False, quiet: o.Quiet = False, ctx: typer.Context = None,
 ) -> None:
-    """Sweep altitude x threshold x weights x algorithm (x seeds): Fig. 3 of the paper."""
+    """Sweep altitude x threshold x weights x algorithm (x seeds): Fig. 3 of the paper.
+
+    uavho sweep --out DIR --resume finishes the sweep recorded in DIR."""
     set_quiet(quiet)
-    cfg = sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset.value,
-                       top_k, episodes, scenario, los.value, start, goal, heatmap)
+    if resume and out_dir is not None and _only_defaults(ctx):
+        cfg = None  # finish the sweep recorded in --out
+    else:
+        cfg = sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset.value,
+                           top_k, episodes, scenario, los.value, start, goal, heatmap)
     if jobs is not None:
         settings.JOBS.check("--jobs", jobs)
-    res = _run(cfg, out_dir or default_folder(cfg), resume, jobs or os.cpu_count() or 1,
-               scheduler, cache_dir)
+    folder = check_folder(out_dir or default_folder(cfg))
+    res = _run(cfg, folder, resume, jobs or os.cpu_count() or 1, scheduler, cache_dir)
     table_console(json_out=json_out).print(*_summary_tables(res.summary))
     _say_unreached(res.summary)
     note(f"{res.ran} runs this time, {res.done_before} already recorded, {res.total} in all; "
@@ -95,6 +100,32 @@ def sweep(
         raise typer.Exit(130)
     if not no_report:
         render(write_report(res.path, cache_dir=cache_dir, on_warning=warn))
+
+
+#: The options that define a sweep (what --resume compares); the others only say how to run it.
+_DEFINING = ("altitudes", "thresholds", "weights", "algorithms", "seeds", "seed", "preset",
+             "top_k", "episodes", "scenario", "los", "start", "goal", "heatmap")
+
+
+def _only_defaults(ctx) -> bool:
+    """True when none of the sweep-defining options was given on the command line."""
+    sources = [ctx.get_parameter_source(name) for name in _DEFINING]
+    return all(src is None or src.name in ("DEFAULT", "DEFAULT_MAP") for src in sources)
+
+
+def check_folder(path: Path) -> Path:
+    """The sweep folder: not stdout, inside folders that exist and can be written."""
+    if str(path) == "-":
+        raise ConfigError("--out - is not allowed: a sweep writes a folder of tables and records; "
+                          "give a folder name")
+    parent = Path(path).absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"--out {str(path)!r}: {str(parent)!r} is a file, not a folder")
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(f"--out {str(path)!r}: folder {str(parent)!r} is not writable")
+    return Path(path)
 
 
 def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset, top_k,
@@ -160,7 +191,7 @@ def _say_unreached(summary: list[dict]) -> None:
     where = "; ".join(f"{s['label']} at h = {s['altitude_m']:g} m, T_th = {s['threshold_dbm']:g}"
                       for s in bad[:3]) + ("; ..." if len(bad) > 3 else "")
     err.print(f"warning: {n} runs did not reach the drop-off ({where}); their path metrics are "
-              "left out of the means. Q-learning: give more --episodes (or the default preset).",
+              "left out of the means; for Q-learning give more --episodes.",
               markup=False)
 
 

@@ -23,7 +23,7 @@ from uavho.cli._common import (
     write_output,
 )
 from uavho.cli.plan import open_problem, summary, title
-from uavho.errors import ConfigError
+from uavho.errors import ConfigError, DataError
 from uavho.planners import optimal_objective
 from uavho.rl import qfile
 from uavho.rl.train import preset as get_preset
@@ -75,6 +75,7 @@ def train(
 ) -> None:
     """Train the Q-learning agent (trajectory + cell association) and report its policy."""
     set_quiet(quiet)
+    console = table_console(json_out=json_out, out_path=out_file)
     config = get_preset(preset.value).replace(
         episodes=episodes, alpha=alpha, discount=discount, epsilon=epsilon,
         epsilon_min=epsilon_min, epsilon_decay=epsilon_decay, max_steps=max_steps, top_k=top_k,
@@ -90,15 +91,20 @@ def train(
                                     preset=preset.value, agent=config.to_dict())
     record = app.run_record(run_config, result.greedy.evaluation, optimum=optimum,
                             training=result, status=result.greedy.status)
-    console = table_console(json_out=json_out, out_path=out_file)
     console.print(_table(record, best=result.best))
     console.print(_speed(result), soft_wrap=True)
     write_output(out_file, record)
     if save_q is not None:
-        qfile.save_q(save_q, result.q, run_config)
+        try:
+            qfile.save_q(save_q, result.q, run_config)
+        except OSError as exc:
+            raise DataError(f"cannot write Q-table {str(save_q)!r}: "
+                            f"{exc.strerror or exc}") from None
         note(f"wrote Q-table {save_q}")
     if json_out:
         print_json(summary(record))
+    if result.interrupted:
+        raise typer.Exit(130)  # what was learned is reported and saved, but training was cut
 
 
 def _check_outputs(out_file, save_q) -> None:
@@ -120,11 +126,13 @@ def _train(mission, config, seed, optimum):
         err.print(f"interrupted after {result.episodes_done} of {config.episodes} episodes; "
                   "reporting what was learned")
     if not result.greedy.reached:
+        fix = (f"raise --max-steps (now {config.max_steps}) or train longer"
+               if result.greedy.status == "step-limit" else "train longer")
+        other = "" if config == get_preset("default").replace(
+            episodes=config.episodes, top_k=config.top_k) else ", or use the default preset"
         err.print(f"warning: the learned policy does not reach the drop-off (its greedy rollout "
                   f"ends in a {result.greedy.status}) after {result.episodes_done} episodes; "
-                  f"train longer (e.g. --episodes {2 * result.episodes_done})"
-                  + ("" if config.replay == "backward" else " or use --preset default"),
-                  markup=False)
+                  f"{fix} (e.g. --episodes {2 * result.episodes_done}){other}", markup=False)
     return result
 
 
@@ -144,6 +152,7 @@ def rollout(
 ) -> None:
     """Replay a saved policy greedily (no training) and print its metrics."""
     set_quiet(quiet)
+    console = table_console(json_out=json_out, out_path=out_file)
     check_writable_file(out_file, "--out")
     q, agent, cfg = qfile.load_q(qtable)
     problem = qfile.problem_of(cfg, qtable, cache_dir=cache_dir)
@@ -151,7 +160,7 @@ def rollout(
     r = greedy_rollout(problem.mission, q, agent, optimum)
     record = app.run_record({**cfg, "algorithm": "qlearning"}, r.evaluation, optimum=optimum,
                             status=r.status, extra={"qtable": str(Path(qtable).resolve())})
-    table_console(json_out=json_out, out_path=out_file).print(_table(record, best=None))
+    console.print(_table(record, best=None))
     write_output(out_file, record)
     if json_out:
         print_json(summary(record))

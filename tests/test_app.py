@@ -80,15 +80,14 @@ def test_records_of_plan_train_and_rollout_share_one_schema(cli, tiny, cache, tm
 
 
 def test_out_dash_json_and_quiet(cli, tiny, cache):
-    code, out, err = cli("plan", "--algorithm", "shortest", "--scenario", tiny, "--out", "-",
-                         "--quiet")
-    assert code == 0 and "objective J" in err and "wrote" not in err  # table: stderr
+    code, out, err = cli("plan", "--algorithm", "shortest", "--scenario", tiny, "--out", "-")
+    assert code == 0 and "objective J" in err and "wrote" not in err  # the table: stderr
     doc = json.loads(out)
     assert tuple(doc) == RUN_KEYS
     code, out, err = cli("plan", "--algorithm", "rsrp", "--scenario", tiny, "--json")
     summary = json.loads(out)
     assert code == 0 and summary["algorithm"] == "rsrp" and "trajectory" not in summary
-    assert "objective J" in err  # the table went to stderr, stdout is JSON only
+    assert "objective J" not in err  # the JSON replaces the table
 
 
 def test_library_setting_names_become_option_names():
@@ -126,6 +125,7 @@ def test_version_and_completion(capsys):
 #: layout's grid step is a new scenario's (with a default), import-heatmap's the data's.
 _DIFFERENT_ON_PURPOSE = {("sweep", "--out"), ("import-heatmap", "--out"), ("sweep", "--seed"),
                          ("layout", "--out"), ("layout", "--step"), ("layout", "--name"),
+                         ("report", "--h"),  # the figures' altitude: 80 m, the paper's Figs. 4-5
                          ("report", "--threshold"), ("import-heatmap", "--h")}
 
 
@@ -147,7 +147,7 @@ def test_shared_options_agree_across_commands():
             else:
                 seen[opts] = (name, fact)
     # the altitude, scenario and weights options are shared by several commands
-    assert {("--h",), ("--scenario",), ("--weights",), ("--top-k",)} <= set(seen)
+    assert {("--h", "--altitude"), ("--scenario",), ("--weights",), ("--top-k",)} <= set(seen)
 
 
 @pytest.mark.parametrize("text, seeds", [("3", (0, 1, 2)), ("5,", (5,)), ("0,3,7", (0, 3, 7))])
@@ -182,3 +182,88 @@ def test_binary_outputs_refuse_stdout(cli, argv, tmp_path, monkeypatch):
     code, out, err = cli(*argv)
     assert code == 1 and err.count("\n") == 1 and "- is not allowed" in err and out == ""
     assert list(tmp_path.iterdir()) == []  # no file named '-' (nor anything else)
+
+
+def test_scenario_errors_name_the_toml_keys_not_options(cli, tmp_path):
+    d = small_scenario_dict()
+    d["radio"]["tx_powr_dbm"] = 27.0
+    bad = write_scenario_toml(tmp_path / "typo.toml", d)
+    code, _, err = cli("plan", "--algorithm", "shortest", "--scenario", bad)
+    assert code == 1 and "tx_powr_dbm" in err and "fc_hz" in err and "--fc-hz" not in err
+    d = small_scenario_dict()
+    d["scenario"]["step_m"] = 0.1
+    code, _, err = cli("plan", "--algorithm", "shortest",
+                       "--scenario", write_scenario_toml(tmp_path / "s.toml", d))
+    assert code == 1 and "scenario.step_m" in err and "--step" not in err
+
+
+def test_json_replaces_the_table_and_out_dash_keeps_stdout_clean(cli, tiny, cache):
+    code, out, err = cli("plan", "--algorithm", "shortest", "--scenario", tiny, "--json", "-q")
+    assert code == 0 and json.loads(out)["algorithm"] == "shortest" and err == ""
+    code, out, err = cli("plan", "--algorithm", "shortest", "--scenario", tiny, "--out", "-",
+                         "-q")
+    assert code == 0 and tuple(json.loads(out)) == RUN_KEYS and err == ""
+    code, out, err = cli("plan", "--algorithm", "shortest", "--scenario", tiny, "--out", "-",
+                         "--json")
+    assert code == 1 and out == "" and "both write to stdout" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("kind", ["fifo", "symlink", "directory", "unwritable-folder"])
+def test_outputs_never_replace_what_is_not_a_regular_file(cli, tiny, cache, tmp_path, kind):
+    import os
+    target = tmp_path / "target.json"
+    target.write_text("keep me")
+    out = tmp_path / "out.json"
+    if kind == "fifo":
+        os.mkfifo(out)
+    elif kind == "symlink":
+        out.symlink_to(target)
+    elif kind == "directory":
+        out.mkdir()
+    else:
+        out = "/proc/uavho-test/out.json"
+    code, _, err = cli("plan", "--algorithm", "shortest", "--scenario", tiny, "--out", out)
+    assert code == 1 and err.count("\n") == 1 and "--out" in err
+    assert target.read_text() == "keep me"
+    if kind == "fifo":
+        import stat
+        assert stat.S_ISFIFO(os.stat(out).st_mode)
+
+
+def test_sweep_out_is_a_folder_and_resume_needs_only_the_folder(cli, tiny, cache, tmp_path):
+    assert cli("sweep", "--out", "-")[0] == 1
+    (tmp_path / "f").write_text("")
+    code, _, err = cli("sweep", "--out", tmp_path / "f" / "sw")
+    assert code == 1 and "is a file, not a folder" in err
+    folder = tmp_path / "sw"
+    args = ["sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms", "shortest,optimal",
+            "--weight-sets", "0.025,0.9,0.075", "--jobs", "1", "--no-report", "--out", folder]
+    assert cli(*args)[0] == 0
+    records = sorted((folder / "records").glob("*.json"))
+    records[0].unlink()
+    code, _, err = cli("sweep", "--out", folder, "--resume", "--no-report")
+    assert code == 0, err
+    assert "1 runs this time, 1 already recorded" in err and records[0].exists()
+    code, _, err = cli("sweep", "--out", tmp_path / "empty", "--resume")
+    assert code == 1 and "holds no sweep to resume" in err
+
+
+def test_an_interrupted_training_reports_then_exits_130(cli, tiny, cache, monkeypatch):
+    import dataclasses
+
+    from uavho.cli import train as cli_train
+    real = cli_train.run_training
+    monkeypatch.setattr(cli_train, "run_training", lambda *a, **k: dataclasses.replace(
+        real(*a, **k), interrupted=True))
+    code, out, err = cli("train", "--scenario", tiny, "--episodes", "50")
+    assert code == 130 and "interrupted after" in err and "greedy rollout" in out
+
+
+def test_a_city_too_large_for_memory_is_refused_before_any_allocation(cli, tmp_path):
+    d = small_scenario_dict()
+    d["scenario"].update(area_m=1_000_000.0, step_m=1000.0)
+    d["sites"] = [{"name": "A", "x_m": 500.0, "y_m": 500.0, "azimuths_deg": [0.0]}]
+    d["scenario"].update(warehouse_m=[100.0, 100.0], dropoff_m=[900.0, 900.0])
+    code, _, err = cli("build-heatmap", "--scenario",
+                       write_scenario_toml(tmp_path / "huge.toml", d), "--h", "40")
+    assert code == 1 and "city raster" in err and "GiB" in err and err.count("\n") == 1

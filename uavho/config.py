@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from . import settings
-from .errors import ConfigError
+from .errors import ConfigError, ScenarioError
 from .settings import LOS_MODES
 
 
@@ -58,32 +58,32 @@ def _number(section: str, key: str, value: Any, lo: float | None = None, hi: flo
     name = f"{section}.{key}" if section else key
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         kind = "an integer" if integer else "a number"
-        raise ConfigError(f"{name} = {value!r} is not allowed: it must be {kind}")
+        raise ScenarioError(f"{name} = {value!r} is not allowed: it must be {kind}")
     if integer and not isinstance(value, int):
         if not float(value).is_integer():
-            raise ConfigError(f"{name} = {value!r} is not allowed: it must be an integer")
+            raise ScenarioError(f"{name} = {value!r} is not allowed: it must be an integer")
         value = int(value)
     if not math.isfinite(value):
-        raise ConfigError(f"{name} = {value!r} is not allowed: it must be finite")
+        raise ScenarioError(f"{name} = {value!r} is not allowed: it must be finite")
     bad_lo = lo is not None and (value <= lo if lo_open else value < lo)
     bad_hi = hi is not None and value > hi
     if bad_lo or bad_hi:
         left = "(" if lo_open else "["
         rng = f"{left}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}]"
-        raise ConfigError(f"{name} = {value!r} is out of range: allowed is {rng}")
+        raise ScenarioError(f"{name} = {value!r} is out of range: allowed is {rng}")
     return value
 
 
 def _table(section: str, raw: Any) -> dict:
     if not isinstance(raw, dict):
-        raise ConfigError(f"[{section}] must be a table, got {type(raw).__name__}")
+        raise ScenarioError(f"[{section}] must be a table, got {type(raw).__name__}")
     return raw
 
 
 def _check_keys(section: str, raw: dict, allowed) -> None:
     unknown = sorted(set(raw) - set(allowed))
     if unknown:
-        raise ConfigError(
+        raise ScenarioError(
             f"unknown key {unknown[0]!r} in [{section}]; allowed keys: "
             f"{', '.join(sorted(allowed))}")
 
@@ -105,7 +105,7 @@ def _from_table(cls, section: str, raw: Any, **checks):
         missing = [f.name for f in dataclasses.fields(cls)
                    if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
                    and f.name not in raw]
-        raise ConfigError(f"[{section}] is missing required key {missing[0]!r}") from exc
+        raise ScenarioError(f"[{section}] is missing required key {missing[0]!r}") from exc
 
 
 def _rng(lo=None, hi=None, lo_open=False, integer=False):
@@ -114,14 +114,14 @@ def _rng(lo=None, hi=None, lo_open=False, integer=False):
 
 def _bool(section, key, value):
     if not isinstance(value, bool):
-        raise ConfigError(f"{section}.{key} = {value!r} is not allowed: it must be true or false")
+        raise ScenarioError(f"{section}.{key} = {value!r} is not allowed: it must be true or false")
     return value
 
 
 def _str_choice(choices):
     def check(section, key, value):
         if value not in choices:
-            raise ConfigError(f"{section}.{key} = {value!r} is not allowed: choose one of "
+            raise ScenarioError(f"{section}.{key} = {value!r} is not allowed: choose one of "
                               f"{', '.join(choices)}")
         return value
     return check
@@ -129,7 +129,7 @@ def _str_choice(choices):
 
 def _point(section, key, value):
     if (not isinstance(value, (list, tuple)) or len(value) != 2):
-        raise ConfigError(f"{section}.{key} = {value!r} is not allowed: it must be [x_m, y_m]")
+        raise ScenarioError(f"{section}.{key} = {value!r} is not allowed: it must be [x_m, y_m]")
     return (float(_number(section, key, value[0])), float(_number(section, key, value[1])))
 
 
@@ -266,10 +266,10 @@ def _site(i: int, raw: Any, area: float) -> Site:
     _check_keys(sec, raw, names)
     for key in ("x_m", "y_m", "azimuths_deg"):
         if key not in raw:
-            raise ConfigError(f"[{sec}] is missing required key {key!r}")
+            raise ScenarioError(f"[{sec}] is missing required key {key!r}")
     az = raw["azimuths_deg"]
     if not isinstance(az, list) or not 1 <= len(az) <= 12:
-        raise ConfigError(f"{sec}.azimuths_deg = {az!r} is not allowed: it must be a list of "
+        raise ScenarioError(f"{sec}.azimuths_deg = {az!r} is not allowed: it must be a list of "
                           "1 to 12 sector azimuths in degrees")
     return Site(
         name=str(raw.get("name", f"site{i}")),
@@ -293,12 +293,12 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
     _check_keys("scenario", top, ["name", "description", "area_m", "step_m", "warehouse_m",
                                   "dropoff_m"])
     if "name" not in top or not isinstance(top["name"], str) or not top["name"]:
-        raise ConfigError("[scenario] needs a non-empty string key 'name'")
+        raise ScenarioError("[scenario] needs a non-empty string key 'name'")
     area = float(_number("scenario", "area_m", top.get("area_m", 3000.0), 0.0, 1e6, lo_open=True))
     step = float(_number("scenario", "step_m", top.get("step_m", 20.0), 0.5, area))
     ratio = area / step
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
-        raise ConfigError(f"scenario.area_m / scenario.step_m = {ratio:g} must be a whole number")
+        raise ScenarioError(f"scenario.area_m / scenario.step_m = {ratio:g} must be a whole number")
 
     rraw = dict(_table("radio", raw.get("radio", {})))
     antenna = _from_table(AntennaConfig, "radio.antenna", rraw.pop("antenna", {}),
@@ -323,12 +323,12 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                        resolution_m=_rng(0.5, step))
     if city.raster is not None:
         if not isinstance(city.raster, str):
-            raise ConfigError(f"city.raster = {city.raster!r} must be a path string")
+            raise ScenarioError(f"city.raster = {city.raster!r} must be a path string")
         path = Path(city.raster)
         if not path.is_absolute() and base_dir is not None:
             path = base_dir / path
         if not path.is_file():
-            raise ConfigError(f"city.raster = {city.raster!r}: no such file ({path})")
+            raise ScenarioError(f"city.raster = {city.raster!r}: no such file ({path})")
         city = dataclasses.replace(city, raster=str(path.resolve()))
 
     uav = _from_table(UavConfig, "uav", raw.get("uav", {}),
@@ -349,13 +349,13 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
 
     sites_raw = raw.get("sites", [])
     if not isinstance(sites_raw, list) or not sites_raw:
-        raise ConfigError("the scenario needs at least one [[sites]] entry")
+        raise ScenarioError("the scenario needs at least one [[sites]] entry")
     sites = tuple(_site(i, s, area) for i, s in enumerate(sites_raw))
 
     def inside(key, default):
         p = _point("scenario", key, top.get(key, list(default)))
         if not (0.0 <= p[0] <= area and 0.0 <= p[1] <= area):
-            raise ConfigError(f"scenario.{key} = {list(p)} is outside the area [0, {area:g}] m")
+            raise ScenarioError(f"scenario.{key} = {list(p)} is outside the area [0, {area:g}] m")
         return p
 
     return Scenario(name=top["name"], description=str(top.get("description", "")), area_m=area,
@@ -371,19 +371,19 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if not text.endswith(".toml"):
         known = preset_names()
         if text not in known:
-            raise ConfigError(f"unknown scenario {text!r}: give a preset "
+            raise ScenarioError(f"unknown scenario {text!r}: give a preset "
                               f"({', '.join(known) or 'none installed'}) or a path to a .toml "
                               "file")
         preset = scenario_dir() / f"{text}.toml"
         path = preset
     if not path.is_file():
-        raise ConfigError(f"scenario file {text!r} does not exist")
+        raise ScenarioError(f"scenario file {text!r} does not exist")
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"scenario file {text!r} is not valid TOML: {exc}") from None
+        raise ScenarioError(f"scenario file {text!r} is not valid TOML: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"scenario file {text!r} cannot be read: {exc}") from None
+        raise ScenarioError(f"scenario file {text!r} cannot be read: {exc}") from None
     return scenario_from_dict(raw, source=str(path), base_dir=path.parent)
 
 

@@ -13,6 +13,10 @@ class ConfigError(UavhoError, ValueError):
     """A setting, option or scenario field has a value that is not allowed."""
 
 
+class ScenarioError(ConfigError):
+    """A scenario file or dict has a field that is not allowed (the message names the TOML key)."""
+
+
 class DataError(UavhoError):
     """A file (cache, heatmap, sweep record) is missing, corrupt or of the wrong kind."""
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..config import CityConfig
 from ..errors import ConfigError, DataError
+from ..resources import check_memory
 
 #: Salt of the city generator's seed (the number of the ITU-R recommendation, P.1410).
 CITY_SALT = 1410
@@ -37,6 +38,8 @@ def p1410_city(area_m: float, cfg: CityConfig) -> np.ndarray:
     pitch = 1000.0 / math.sqrt(beta)
     width = 1000.0 * math.sqrt(alpha / beta)
     lots = int(math.ceil(area_m / pitch))
+    check_memory(4 * n * n + 40 * lots * lots, f"the city raster ({n}x{n} pixels of "
+                 f"{res:g} m)", "use a coarser city.resolution_m or a smaller area")
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, CITY_SALT]))
     heights = rng.rayleigh(gamma, size=(lots, lots))
     slack = pitch - width

@@ -150,8 +150,10 @@ def _results(tasks: list[Task], executor):
         yield futures[fut], fut.result()
 
 
-def prepare(cfg: SweepConfig, out: str | os.PathLike, resume: bool) -> tuple[SweepDir, SweepConfig]:
-    """Check ``out`` against ``cfg`` (before any work) and return the sweep to run."""
+def prepare(cfg: SweepConfig | None, out: str | os.PathLike,
+            resume: bool) -> tuple[SweepDir, SweepConfig]:
+    """Check ``out`` against ``cfg`` (before any work) and return the sweep to run; with
+    ``resume`` and no ``cfg``, the sweep recorded in ``out``."""
     sdir = SweepDir(out)
     if sdir.path.exists() and not sdir.path.is_dir():
         raise ConfigError(f"--out {str(sdir.path)!r} is a file; give a folder")
@@ -159,6 +161,11 @@ def prepare(cfg: SweepConfig, out: str | os.PathLike, resume: bool) -> tuple[Swe
         existing = sdir.read_config()
     except DataError as exc:
         raise DataError(f"{exc}; use another --out") from None
+    if cfg is None:
+        if not resume or existing is None:
+            raise ConfigError(f"--out {str(sdir.path)!r} holds no sweep to resume; give the "
+                              "sweep's options")
+        return sdir, existing
     if existing is None:
         if sdir.path.is_dir() and any(p.name != ".lock" for p in sdir.path.iterdir()):
             raise ConfigError(f"--out {str(sdir.path)!r} holds other files and no sweep; give an "
@@ -177,11 +184,13 @@ def prepare(cfg: SweepConfig, out: str | os.PathLike, resume: bool) -> tuple[Swe
                       "it, or use another --out")
 
 
-def run_sweep(cfg: SweepConfig, out: str | os.PathLike, *, resume: bool = False, jobs: int = 1,
+def run_sweep(cfg: SweepConfig | None, out: str | os.PathLike, *, resume: bool = False,
+              jobs: int = 1,
               scheduler: str | None = None, cache_dir=None,
               progress: Callable[[int, int, str], None] | None = None,
               on_warning: Callable[[str], None] | None = None) -> SweepResult:
-    """Run (or finish, with ``resume``) the sweep ``cfg`` into folder ``out``.
+    """Run (or finish, with ``resume``) the sweep ``cfg`` into folder ``out``; ``cfg=None`` with
+    ``resume`` finishes the sweep recorded there.
 
     Heatmaps are built once per altitude through the cache before any run starts; the optimum of
     every planning problem is computed once, here, and handed to the runs for their gaps. Each
