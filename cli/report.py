@@ -9,6 +9,7 @@ import typer
 
 from uavho.cli import options as o
 from uavho.cli._common import note, out, set_quiet, warn
+from uavho.config import check_altitude
 from uavho.report import FIGURE_ALTITUDE_M, write_report
 
 
@@ -29,8 +30,8 @@ def report(
 ) -> None:
     """Draw the paper's Figs. 1 to 5 (and more) from a sweep's records; write DIR/report.md."""
     set_quiet(quiet)
-    res = write_report(sweep_dir, fmt=fmt.value, altitude_m=h, threshold_dbm=threshold,
-                       cache_dir=cache_dir, on_warning=warn)
+    res = write_report(sweep_dir, fmt=fmt.value, altitude_m=check_altitude(h, "--h"),
+                       threshold_dbm=threshold, cache_dir=cache_dir, on_warning=warn)
     render(res, to_stdout=True)
 
 

@@ -40,7 +40,7 @@ _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "p
 def sweep(
     altitudes: o.Altitudes = None, thresholds: o.Thresholds = f"{o.DEFAULTS['threshold']:g}",
     weights: Annotated[Optional[list[str]], typer.Option(
-        "--weight-sets", "--weights", show_default=False,
+        "--weight-sets", "--weights", show_default=False, metavar="W_EN,W_SIG,W_HO",
         help="One or several weight sets w_en,w_sig,w_ho (repeat the option for several) "
              "[default: the paper's Prop. 1 0.025,0.9,0.075 and Prop. 2 0.04,0.8,0.16].")] = None,
     algorithms: Annotated[str, typer.Option(
@@ -78,6 +78,8 @@ def sweep(
 
     uavho sweep --out DIR --resume finishes the sweep recorded in DIR."""
     set_quiet(quiet)
+    if seed is not None and not _only_defaults(ctx, ("seeds",)):
+        raise ConfigError("--seed and --seeds both choose the seeds; give one of them")
     if resume and out_dir is not None and _only_defaults(ctx):
         cfg = None  # finish the sweep recorded in --out
     else:
@@ -107,9 +109,9 @@ _DEFINING = ("altitudes", "thresholds", "weights", "algorithms", "seeds", "seed"
              "top_k", "episodes", "scenario", "los", "start", "goal", "heatmap")
 
 
-def _only_defaults(ctx) -> bool:
-    """True when none of the sweep-defining options was given on the command line."""
-    sources = [ctx.get_parameter_source(name) for name in _DEFINING]
+def _only_defaults(ctx, names=_DEFINING) -> bool:
+    """True when none of the options ``names`` (default: the sweep-defining ones) was given."""
+    sources = [ctx.get_parameter_source(name) for name in names]
     return all(src is None or src.name in ("DEFAULT", "DEFAULT_MAP") for src in sources)
 
 

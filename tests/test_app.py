@@ -267,3 +267,20 @@ def test_a_city_too_large_for_memory_is_refused_before_any_allocation(cli, tmp_p
     code, _, err = cli("build-heatmap", "--scenario",
                        write_scenario_toml(tmp_path / "huge.toml", d), "--h", "40")
     assert code == 1 and "city raster" in err and "GiB" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["sweep", "--seeds", "2", "--seed", "3"], "--seed and --seeds"),
+    (["report", "nowhere", "--h", "-1"], "--h = -1.0 is out of range"),
+    (["plan", "--algorithm", "shortest", "--weights", "0.5,0.5,0.1"], "sum to"),
+])
+def test_conflicting_or_invalid_options_are_one_line(cli, argv, words):
+    code, out, err = cli(*argv)
+    assert code == 1 and words in err and err.count("\n") == 1
+
+
+def test_weights_sum_to_one_within_a_tolerance():
+    from uavho.config import Weights
+    assert Weights.parse("0.333333,0.333333,0.333333").w_en == 0.333333
+    with pytest.raises(ConfigError, match="sum to"):
+        Weights.parse("0.3,0.3,0.3")

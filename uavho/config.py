@@ -390,6 +390,10 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 # --------------------------------------------------------------------------- mission settings
 
 
+#: How far from 1 the three weights may sum (0.333333 three times is fine).
+WEIGHT_SUM_TOLERANCE = 1e-4
+
+
 @dataclass(frozen=True)
 class Weights:
     """The reward weights (w_en, w_sig, w_ho) of eq. (6): non-negative, summing to 1."""
@@ -405,7 +409,7 @@ class Weights:
                     or v < 0):
                 raise ConfigError(f"weights: {name} = {v!r} is not allowed: weights must be "
                                   "non-negative finite numbers")
-        if abs(sum(vals) - 1.0) > 1e-6:
+        if abs(sum(vals) - 1.0) > WEIGHT_SUM_TOLERANCE:
             raise ConfigError(f"weights {self.text} sum to {sum(vals):g}; they must sum to 1 "
                               "(e.g. 0.025,0.9,0.075)")
 
