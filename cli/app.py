@@ -8,20 +8,66 @@ traceback.
 from __future__ import annotations
 
 import difflib
+import importlib
 import re
 import sys
 
 import typer
+from typer.core import TyperGroup
 
 from uavho import __version__
-from uavho.cli import heatmap, interop, network, plan, report, sweep, train
 from uavho.cli.options import OPTION_OF
 from uavho.errors import ScenarioError, UavhoError
+
+#: (name, "module:function" of uavho.cli, one-line summary for the command list: whole
+#: sentences, never cut). A command's module is imported only when that command runs or shows its
+#: help, so ``uavho --help`` does not load Numba and the kernels.
+COMMANDS = [
+    ("build-heatmap", "heatmap:build_heatmap", "Build and cache the radio maps of a scenario."),
+    ("plan", "plan:plan", "Plan with a baseline or the exact optimum on one map."),
+    ("train", "train:train", "Train the Q-learning agent on one map."),
+    ("rollout", "train:rollout", "Replay a saved Q-table greedily."),
+    ("sweep", "sweep:sweep", "Run a grid of altitudes, thresholds and weights."),
+    ("report", "report:report", "Draw the figures and report.md of a sweep."),
+    ("import-heatmap", "interop:import_heatmap", "Import your own RSRP data as a heatmap."),
+    ("layout", "network:layout", "Write a scenario of N sites at a given inter-site distance."),
+    ("calibrate", "network:calibrate", "Scan transmit power and tilt against coverage targets."),
+]
+
+
+class LazyGroup(TyperGroup):
+    """The command group: lists the commands from :data:`COMMANDS` and builds each one (importing
+    its module) only when it is needed."""
+
+    _loaded: dict = {}
+
+    def list_commands(self, ctx) -> list[str]:
+        return [name for name, _, _ in COMMANDS]
+
+    def get_command(self, ctx, name: str):
+        if name not in self._loaded:
+            target = {n: t for n, t, _ in COMMANDS}.get(name)
+            if target is None:
+                return None
+            module, function = target.split(":")
+            one = typer.Typer(add_completion=False, pretty_exceptions_enable=False,
+                              rich_markup_mode=None)
+            short = {n: h for n, _, h in COMMANDS}[name]
+            fn = getattr(importlib.import_module(f"uavho.cli.{module}"), function)
+            one.command(name, short_help=short)(fn)
+            self._loaded[name] = typer.main.get_command(one)
+        return self._loaded[name]
+
+    def format_commands(self, ctx, formatter) -> None:
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, short) for name, _, short in COMMANDS])
+
 
 app = typer.Typer(
     name="uavho",
     help="Cargo-UAV trajectory planning and cell association over LTE: radio maps, Q-learning, "
          "baselines and the exact optimum.",
+    cls=LazyGroup,
     no_args_is_help=True,
     add_completion=True,
     pretty_exceptions_enable=False,
@@ -35,22 +81,6 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
     if version:
         typer.echo(__version__)
         raise typer.Exit(0)
-
-
-#: (name, function, one-line summary for the command list: whole sentences, never cut).
-COMMANDS = [
-    ("build-heatmap", heatmap.build_heatmap, "Build and cache the radio maps of a scenario."),
-    ("plan", plan.plan, "Plan with a baseline or the exact optimum on one map."),
-    ("train", train.train, "Train the Q-learning agent on one map."),
-    ("rollout", train.rollout, "Replay a saved Q-table greedily."),
-    ("sweep", sweep.sweep, "Run a grid of altitudes, thresholds and weights."),
-    ("report", report.report, "Draw the figures and report.md of a sweep."),
-    ("import-heatmap", interop.import_heatmap, "Import your own RSRP data as a heatmap."),
-    ("layout", network.layout, "Write a scenario of N sites at a given inter-site distance."),
-    ("calibrate", network.calibrate, "Scan transmit power and tilt against coverage targets."),
-]
-for _name, _fn, _short in COMMANDS:
-    app.command(_name, short_help=_short)(_fn)
 
 
 def user_message(exc: UavhoError) -> str:

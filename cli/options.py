@@ -15,7 +15,6 @@ import typer
 
 from uavho import settings
 from uavho.config import DEFAULT_THRESHOLD_DBM, PAPER_WEIGHTS
-from uavho.report import FORMATS
 
 
 def _choices(name: str, values: tuple[str, ...]) -> type[enum.Enum]:
@@ -29,7 +28,7 @@ SweepPreset = _choices("SweepPreset", (*settings.PRESETS, "both"))
 State = _choices("State", settings.STATES)
 QInit = _choices("QInit", settings.Q_INITS)
 Replay = _choices("Replay", settings.REPLAYS)
-FigureFormat = _choices("FigureFormat", FORMATS)
+FigureFormat = _choices("FigureFormat", settings.FIGURE_FORMATS)
 
 #: The library's setting names and the options that set them (for error messages).
 OPTION_OF = {

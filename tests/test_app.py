@@ -111,6 +111,16 @@ def test_unknown_options_suggest_the_near_option_of_that_command(capsys, argv, n
     assert f"uavho {argv[0]} --help" in err
 
 
+def test_top_level_help_loads_no_kernels():
+    """``uavho --help`` lists every command without importing Numba (it is fast)."""
+    code = ("import sys; from uavho.cli.app import main; rc = main(['--help']); "
+            "assert rc == 0; print('numba' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().endswith("False") and "calibrate" in done.stdout
+
+
 def test_version_and_completion(capsys):
     assert main(["--version"]) == 0
     assert capsys.readouterr().out.strip() == app.__version__
@@ -134,8 +144,10 @@ def test_shared_options_agree_across_commands():
 
     from uavho.cli.app import app as cli_app
     group = typer.main.get_command(cli_app)
+    ctx = typer.Context(group)
     seen: dict[tuple, tuple] = {}
-    for name, command in group.commands.items():
+    for name in group.list_commands(ctx):
+        command = group.get_command(ctx, name)
         for p in command.params:
             opts = tuple(getattr(p, "opts", ()))
             if not opts or (name, opts[0]) in _DIFFERENT_ON_PURPOSE or opts[0] == "--help":

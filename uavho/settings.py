@@ -84,6 +84,9 @@ Q_INITS = ("zero", "octile", "relaxed")
 #: its transitions backwards (episodic backward update).
 REPLAYS = ("none", "backward")
 
+#: File formats of the report's figures.
+FIGURE_FORMATS = ("png", "pdf", "svg")
+
 #: Defaults shared by every command and the Python API.
 DEFAULT_ALTITUDE_M = 40.0
 DEFAULT_TOP_K = 3

@@ -11,6 +11,7 @@ from pathlib import Path
 from .. import __version__
 from ..config import Weights
 from ..errors import ConfigError, DataError
+from ..settings import FIGURE_FORMATS
 from ..store import atomic_path, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
 from .cdf import cdf_figure
@@ -22,7 +23,7 @@ from .loading import load_heatmaps
 from .pareto import pareto_figure
 from .trajectories import trajectories_figure
 
-FORMATS = ("png", "pdf", "svg")
+FORMATS = FIGURE_FORMATS
 FIGURES = ("coverage", "learning", "comparison", "trajectories", "rsrp_cdf", "optimality_gap",
            "pareto")
 _PNG_DPI = 300
