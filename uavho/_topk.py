@@ -1,4 +1,8 @@
-"""Jitted top-K selection for :func:`uavho.mission.top_k` (no validation here)."""
+"""Jitted top-K selection for :func:`uavho.mission.top_k` (no validation here).
+
+Serial on purpose: one 150 x 150 x 64 map takes a few milliseconds, less than starting Numba's
+thread pool, which would also make every mission (a command, a sweep run, a Gymnasium env) start
+OpenMP threads in its process."""
 
 from __future__ import annotations
 
@@ -6,15 +10,15 @@ import math
 
 import numpy as np
 
-from ._jit import jit_parallel, prange
+from ._jit import jit
 
 
-@jit_parallel
+@jit
 def top_k_kernel(rsrp, k, ids, vals):
     """For every (i, j), the k largest rsrp[i, j, :] in descending order (NaN as -inf; ties to the
     lower cell id), written to ids[i, j, :] (int32) and vals[i, j, :] (float32)."""
     n0, n1, m = rsrp.shape
-    for i in prange(n0):
+    for i in range(n0):
         for j in range(n1):
             count = 0
             for c in range(m):
