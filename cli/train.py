@@ -147,15 +147,18 @@ def _speed(result) -> str:
 def rollout(
     qtable: Annotated[Path, typer.Argument(help="A Q-table written by uavho train --save-q.",
                                            metavar="QTABLE", show_default=False)],
-    cache_dir: o.CacheDir = None, out_file: o.Out = None, json_out: o.Json = False,
-    quiet: o.Quiet = False,
+    cache_dir: o.CacheDir = None,
+    heatmap: Annotated[Optional[Path], _opt(
+        "--heatmap", "The heatmap file the table was trained on, if it moved (its key must be "
+                     "the recorded one).")] = None,
+    out_file: o.Out = None, json_out: o.Json = False, quiet: o.Quiet = False,
 ) -> None:
     """Replay a saved policy greedily (no training) and print its metrics."""
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_file)
     check_writable_file(out_file, "--out")
     q, agent, cfg = qfile.load_q(qtable)
-    problem = qfile.problem_of(cfg, qtable, cache_dir=cache_dir)
+    problem = qfile.problem_of(cfg, qtable, cache_dir=cache_dir, heatmap_file=heatmap)
     optimum = optimal_objective(problem.mission)
     r = greedy_rollout(problem.mission, q, agent, optimum)
     record = app.run_record({**cfg, "algorithm": "qlearning"}, r.evaluation, optimum=optimum,

@@ -136,6 +136,7 @@ def test_version_and_completion(capsys):
 _DIFFERENT_ON_PURPOSE = {("sweep", "--out"), ("import-heatmap", "--out"), ("sweep", "--seed"),
                          ("layout", "--out"), ("layout", "--step"), ("layout", "--name"),
                          ("report", "--h"),  # the figures' altitude: 80 m, the paper's Figs. 4-5
+                         ("rollout", "--heatmap"),  # where the table's map file is now
                          ("report", "--threshold"), ("import-heatmap", "--h")}
 
 

@@ -421,6 +421,15 @@ def test_train_and_rollout_on_an_imported_map_with_an_origin(cli, tmp_path, buil
     code, _, err = cli("rollout", tmp_path / "q.h5", "--out", tmp_path / "ro.json")
     assert code == 0, err
     assert json.loads((tmp_path / "ro.json").read_text())["trajectory"] == run["trajectory"]
+    # the map moved: rollout says so, and --heatmap points it at the new place (same key)
+    (tmp_path / "imp.h5").rename(tmp_path / "moved.h5")
+    code, _, err = cli("rollout", tmp_path / "q.h5")
+    assert code == 1 and "does not exist" in err
+    code, _, err = cli("rollout", tmp_path / "q.h5", "--heatmap", tmp_path / "moved.h5",
+                       "--out", tmp_path / "ro2.json")
+    assert code == 0, err
+    assert json.loads((tmp_path / "ro2.json").read_text())["trajectory"] == run["trajectory"]
+    (tmp_path / "moved.h5").rename(tmp_path / "imp.h5")
     code, _, err = cli(*args, "--h", "40")
     assert code == 1 and "leave it out" in err
 

@@ -74,16 +74,21 @@ REQUIRED = ("scenario", "los_mode", "altitude_m", "threshold_dbm", "w_en", "w_si
             "top_k", "start", "goal", "step_m", "heatmap_key")
 
 
-def problem_of(config: dict, path: str | os.PathLike, cache_dir=None) -> app.Problem:
+def problem_of(config: dict, path: str | os.PathLike, cache_dir=None,
+               heatmap_file: str | os.PathLike | None = None) -> app.Problem:
     """The problem a Q-table was trained on, rebuilt from its config (the same map: the key must
-    match, else the scenario or the heatmap file changed since training)."""
+    match, else the scenario or the heatmap file changed since training). ``heatmap_file``
+    replaces the recorded file of a table trained on one (e.g. after the file moved)."""
     where = f"Q-table file {str(path)!r}"
     missing = [k for k in REQUIRED if k not in config]
     if missing:
         raise DataError(f"{where} lacks the setting {missing[0]!r}; train it again with "
                         "uavho train --save-q")
     sc = app.scenario_of(config.get("scenario_file") or config["scenario"])
-    file = config.get("heatmap_file")
+    file = str(heatmap_file) if heatmap_file is not None else config.get("heatmap_file")
+    if heatmap_file is not None and not config.get("heatmap_file"):
+        raise DataError(f"{where} was trained on the scenario's own map, not on a heatmap file; "
+                        "leave heatmap_file out")
     hm, _ = app.open_map(sc, None if file else config["altitude_m"], los_mode=config["los_mode"],
                          heatmap_file=file, cache_dir=cache_dir)
     if hm.key != config["heatmap_key"]:
