@@ -60,6 +60,8 @@ def test_prepare_and_open_map_agree_on_a_built_and_a_given_file(tiny, cache):
         app.open_map(built.scenario, 80.0, heatmap_file=built.heatmap.path)
     with pytest.raises(ConfigError, match="only 5 cells"):
         app.prepare(tiny, heatmap_file=built.heatmap.path, top_k=7)
+    with pytest.raises(ConfigError, match="differs from the LoS mode of heatmap file"):
+        app.prepare(tiny, heatmap_file=built.heatmap.path, los_mode="sampled")
 
 
 def test_records_of_plan_train_and_rollout_share_one_schema(cli, tiny, cache, tmp_path):

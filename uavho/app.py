@@ -74,6 +74,10 @@ def open_map(scenario: Scenario, altitude_m: float | None = None, *,
         if altitude_m is not None and abs(check_altitude(altitude_m) - hm.altitude_m) > 1e-9:
             raise ConfigError(f"altitude_m = {altitude_m:g} differs from the altitude of heatmap "
                               f"file {str(heatmap_file)!r} ({hm.altitude_m:g} m); leave it out")
+        file_mode = hm.attrs.get("los_mode")
+        if los_mode != DEFAULT_LOS_MODE and file_mode is not None and los_mode != file_mode:
+            raise ConfigError(f"los_mode = {los_mode!r} differs from the LoS mode of heatmap file "
+                              f"{str(heatmap_file)!r} ({file_mode!r}); leave it out")
         return hm, False
     if altitude_m is None:
         raise ConfigError("altitude_m is required (the UAV altitude in m), unless a heatmap file "
