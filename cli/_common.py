@@ -7,7 +7,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 from rich.console import Console
@@ -22,7 +21,7 @@ from rich.progress import (
 
 from uavho import settings
 from uavho.errors import ConfigError, DataError
-from uavho.files import json_safe, write_json
+from uavho.files import json_safe, probe_folder, write_json
 
 #: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped
 #: output gets a wide page so that tables stay one row per line in files and logs.
@@ -175,8 +174,7 @@ def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = Tru
         what = "is a file, not a folder" if parent.exists() else "does not exist"
         raise ConfigError(f"{option} {str(path)!r}: {str(parent)!r} {what}")
     try:  # the file is written next to itself, then renamed: the folder must take new files
-        with tempfile.NamedTemporaryFile(dir=parent, prefix=".uavho-probe-"):
-            pass
+        probe_folder(parent)
     except OSError as exc:
         raise ConfigError(f"{option} {str(path)!r}: cannot write in folder {str(parent)!r} "
                           f"({exc.strerror or exc})") from None

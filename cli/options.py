@@ -75,8 +75,7 @@ Thresholds = Annotated[str, typer.Option(
     help="One or several RSRP thresholds T_th in dBm, comma-separated, e.g. -60,-65,-70.")]
 Weights = Annotated[str, typer.Option(
     "--weights", help="Reward weights w_en,w_sig,w_ho: non-negative, summing to 1 (within 1e-4), "
-                      "e.g. "
-                      "0.025,0.9,0.075 (the paper's Prop. 1) or 0.04,0.8,0.16 (Prop. 2).")]
+                      "e.g. 0.025,0.9,0.075 (the paper's Prop. 1) or 0.04,0.8,0.16 (Prop. 2).")]
 TopK = Annotated[int, typer.Option(
     "--top-k", help="K, the candidate serving cells per point (1 <= K <= the map's cells).")]
 Start = Annotated[Optional[str], typer.Option(

@@ -58,11 +58,10 @@ def plan(
 
 def open_problem(scenario, h, los, heatmap, cache_dir, top_k, threshold, weights, start, goal):
     """Parse the map options and open the problem, with a progress bar for a build."""
-    if heatmap is None and h is None:
-        h = settings.DEFAULT_ALTITUDE_M
     start_m = parse_point(start, "--start") if start is not None else None
     goal_m = parse_point(goal, "--goal") if goal is not None else None
-    label = f"radio map h = {h:g} m" if h is not None else "radio map"
+    shown = settings.DEFAULT_ALTITUDE_M if h is None and heatmap is None else h
+    label = "radio map" if shown is None else f"radio map h = {shown:g} m"
     with progress_bar(label) as update:
         problem = app.prepare(scenario, h, los_mode=los, heatmap_file=heatmap,
                               cache_dir=cache_dir, top_k=top_k, threshold_dbm=threshold,

@@ -86,7 +86,7 @@ def train(
     problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
                            weights, start, goal)
     optimum = optimal_objective(problem.mission)
-    result = _train(problem.mission, config, seed, optimum)
+    result = _train(problem.mission, config, seed, optimum, preset.value)
     run_config = app.problem_config(problem, algorithm="qlearning", seed=seed,
                                     preset=preset.value, agent=config.to_dict())
     record = app.run_record(run_config, result.greedy.evaluation, optimum=optimum,
@@ -116,7 +116,7 @@ def _check_outputs(out_file, save_q) -> None:
                               "two files (run record and Q-table)")
 
 
-def _train(mission, config, seed, optimum):
+def _train(mission, config, seed, optimum, preset: str):
     with progress_bar("training", total=config.episodes) as update:
         def progress(p):
             update(p["episodes"], info=f"eps {p['epsilon']:.3f}  return {p['mean_return']:.2f}  "
@@ -128,8 +128,7 @@ def _train(mission, config, seed, optimum):
     if not result.greedy.reached:
         fix = (f"raise --max-steps (now {config.max_steps}) or train longer"
                if result.greedy.status == "step-limit" else "train longer")
-        other = "" if config == get_preset("default").replace(
-            episodes=config.episodes, top_k=config.top_k) else ", or use the default preset"
+        other = "" if preset == "default" else ", or use --preset default"
         err.print(f"warning: the learned policy does not reach the drop-off (its greedy rollout "
                   f"ends in a {result.greedy.status}) after {result.episodes_done} episodes; "
                   f"{fix} (e.g. --episodes {2 * result.episodes_done}){other}", markup=False)

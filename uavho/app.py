@@ -29,8 +29,15 @@ from .config import (
 )
 from .errors import ConfigError
 from .heatmap import Heatmap
-from .mission import Evaluation, Mission, heatmap_origin, mission_from_heatmap, snap_to_grid
-from .settings import DEFAULT_LOS_MODE, DEFAULT_SCENARIO, DEFAULT_TOP_K, TOP_K
+from .mission import (
+    Evaluation,
+    Mission,
+    grid_centre_m,
+    heatmap_origin,
+    mission_from_heatmap,
+    snap_endpoints,
+)
+from .settings import DEFAULT_ALTITUDE_M, DEFAULT_LOS_MODE, DEFAULT_SCENARIO, DEFAULT_TOP_K, TOP_K
 
 #: The weights of the paper's first proposal, the default of every command.
 DEFAULT_WEIGHTS = PAPER_WEIGHTS["Prop. 1"]
@@ -126,7 +133,8 @@ def prepare(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO,
             top_k: int = DEFAULT_TOP_K, threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
             weights=DEFAULT_WEIGHTS, start_m=None, goal_m=None,
             progress: Progress | None = None, on_warning: Warn | None = None) -> Problem:
-    """Scenario (or heatmap file) + altitude -> radio map -> mission, in one call.
+    """Scenario (or heatmap file) + altitude -> radio map -> mission, in one call. Without a file
+    the altitude defaults to :data:`uavho.settings.DEFAULT_ALTITUDE_M`; with one it is the file's.
 
     Everything cheap is checked before a map is built: the settings, and when no file is given,
     K against the scenario's cells and the start and goal against its grid."""
@@ -135,24 +143,16 @@ def prepare(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO,
     check_threshold(threshold_dbm)
     check_los_mode(los_mode)
     if heatmap_file is None:
+        altitude_m = DEFAULT_ALTITUDE_M if altitude_m is None else altitude_m
         check_top_k(top_k, sc.n_cells)
-        _check_points(sc, start_m, goal_m)
+        snap_endpoints(sc.warehouse_m if start_m is None else start_m,
+                       sc.dropoff_m if goal_m is None else goal_m, sc.step_m, sc.grid_size)
     hm, built = open_map(sc, altitude_m, los_mode=los_mode, heatmap_file=heatmap_file,
                          cache_dir=cache_dir, progress=progress, on_warning=on_warning)
     mission = make_mission(hm, sc, top_k=top_k, threshold_dbm=threshold_dbm, weights=w,
                            start_m=start_m, goal_m=goal_m)
     return Problem(scenario=sc, heatmap=hm, mission=mission, built=built,
                    heatmap_file=None if heatmap_file is None else str(Path(heatmap_file).resolve()))
-
-
-def _check_points(sc: Scenario, start_m, goal_m) -> None:
-    """Start and goal inside the scenario's grid and on distinct points (before any map)."""
-    a = snap_to_grid(sc.warehouse_m if start_m is None else start_m, sc.step_m, sc.grid_size,
-                     "start_m")
-    b = snap_to_grid(sc.dropoff_m if goal_m is None else goal_m, sc.step_m, sc.grid_size,
-                     "goal_m")
-    if a == b:
-        raise ConfigError(f"start_m and goal_m snap to the same grid point {a}: they must differ")
 
 
 # --------------------------------------------------------------------------- run records
@@ -165,15 +165,12 @@ def problem_config(problem: Problem, *, algorithm: str, seed: int | None = None,
     return {"algorithm": algorithm, "scenario": sc.name,
             "scenario_file": sc.source or None, "heatmap_file": problem.heatmap_file,
             "los_mode": str(hm.attrs.get("los_mode", DEFAULT_LOS_MODE)),
-            **mission.config(), "start_m": _centre(hm, mission.start),
-            "goal_m": _centre(hm, mission.goal), "seed": seed, "preset": preset, "agent": agent,
+            **mission.config(),
+            "start_m": grid_centre_m(mission.start, hm.step_m, heatmap_origin(hm)),
+            "goal_m": grid_centre_m(mission.goal, hm.step_m, heatmap_origin(hm)),
+            "seed": seed, "preset": preset, "agent": agent,
             "speed_mps": sc.uav.speed_mps, "energy_budget_kj": sc.uav.energy_budget_kj,
             "uavho_version": __version__}
-
-
-def _centre(hm: Heatmap, p: tuple[int, int]) -> list[float]:
-    ox, oy = heatmap_origin(hm)
-    return [ox + (p[0] + 0.5) * hm.step_m, oy + (p[1] + 0.5) * hm.step_m]
 
 
 def run_record(config: dict, evaluation: Evaluation, *, optimum: float | None,

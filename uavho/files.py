@@ -14,6 +14,12 @@ import tempfile
 from pathlib import Path
 
 
+def probe_folder(folder: Path) -> None:
+    """Raise OSError unless a new file can be created in ``folder`` (which must exist)."""
+    with tempfile.NamedTemporaryFile(dir=folder, prefix=".uavho-probe-"):
+        pass
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)

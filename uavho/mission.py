@@ -134,6 +134,23 @@ class Mission:
                 "heatmap_key": self.heatmap_key}
 
 
+def snap_endpoints(start_m, goal_m, step_m: float, grid_size: int,
+                   origin_m=(0.0, 0.0)) -> tuple[tuple[int, int], tuple[int, int]]:
+    """The grid points of the warehouse and the drop-off; validated inside the grid and distinct."""
+    start = snap_to_grid(start_m, step_m, grid_size, "start_m", origin_m)
+    goal = snap_to_grid(goal_m, step_m, grid_size, "goal_m", origin_m)
+    if start == goal:
+        raise ConfigError(f"start_m and goal_m snap to the same grid point {start}: they must "
+                          "differ")
+    return start, goal
+
+
+def grid_centre_m(point: tuple[int, int], step_m: float, origin_m=(0.0, 0.0)) -> list[float]:
+    """The centre (x, y) in m of grid point ``point`` = (i, j): origin + ((i + ½)Δ, (j + ½)Δ)."""
+    return [float(origin_m[0]) + (point[0] + 0.5) * step_m,
+            float(origin_m[1]) + (point[1] + 0.5) * step_m]
+
+
 def build_mission(rsrp: np.ndarray, *, step_m: float, altitude_m: float, top_k_cells: int = 3,
                   threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
                   weights: Weights = PAPER_WEIGHTS["Prop. 1"],
@@ -144,12 +161,7 @@ def build_mission(rsrp: np.ndarray, *, step_m: float, altitude_m: float, top_k_c
     ``start_m`` and ``goal_m`` are in the map's frame, whose south-west corner is ``origin_m``."""
     if rsrp.ndim != 3 or rsrp.shape[0] != rsrp.shape[1]:
         raise ConfigError(f"the RSRP tensor must have shape (J, J, M), got {rsrp.shape}")
-    grid = rsrp.shape[0]
-    start = snap_to_grid(start_m, step_m, grid, "start_m", origin_m)
-    goal = snap_to_grid(goal_m, step_m, grid, "goal_m", origin_m)
-    if start == goal:
-        raise ConfigError(f"start_m and goal_m snap to the same grid point {start}: they must "
-                          "differ")
+    start, goal = snap_endpoints(start_m, goal_m, step_m, rsrp.shape[0], origin_m)
     ids, vals = top_k(rsrp, top_k_cells)
     return Mission(top_ids=ids, top_rsrp=vals, step_m=float(step_m), start=start, goal=goal,
                    threshold_dbm=check_threshold(threshold_dbm), weights=weights,

@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -25,7 +24,7 @@ import platformdirs
 
 from .config import check_altitude, check_los_mode
 from .errors import CacheError, DataError
-from .files import atomic_path, json_safe, write_json, write_text
+from .files import atomic_path, json_safe, probe_folder, write_json, write_text
 from .heatmap import CELL_FIELDS, FORMAT, FORMAT_VERSION, Heatmap, heatmap_filename, heatmap_key
 from .radio.builder import build_heatmap, heatmap_identity
 
@@ -48,8 +47,7 @@ def ensure_writable(folder: Path) -> Path:
     """Create ``folder`` if needed and check that files can be written there."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
-            pass
+        probe_folder(folder)
     except OSError as exc:
         raise CacheError(f"cache folder {str(folder)!r} is not writable ({exc.strerror or exc}); "
                          "choose another with cache_dir or UAVHO_CACHE_DIR") from None

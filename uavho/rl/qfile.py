@@ -21,7 +21,7 @@ from .._version import __version__
 from ..config import Weights
 from ..errors import DataError
 from ..files import atomic_path
-from ..mission import heatmap_origin
+from ..mission import grid_centre_m, heatmap_origin
 from .train import AgentConfig
 
 FORMAT = "uavho.qtable"
@@ -95,8 +95,7 @@ def problem_of(config: dict, path: str | os.PathLike, cache_dir=None,
         raise DataError(f"the radio map of {where} is no longer the one it was trained on (the "
                         "scenario or heatmap file changed); train it again")
     origin, step = heatmap_origin(hm), float(config["step_m"])
-    start_m, goal_m = ([o + (v + 0.5) * step for o, v in zip(origin, config[key])]
-                       for key in ("start", "goal"))
+    start_m, goal_m = (grid_centre_m(config[key], step, origin) for key in ("start", "goal"))
     mission = app.make_mission(hm, sc, top_k=config["top_k"],
                                threshold_dbm=config["threshold_dbm"],
                                weights=Weights(config["w_en"], config["w_sig"], config["w_ho"]),
