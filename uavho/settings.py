@@ -9,6 +9,7 @@ Errors name the setting as the library calls it (``top_k``); the CLI shows its o
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 from .errors import ConfigError
@@ -43,6 +44,16 @@ class Range:
         if (v <= self.lo if self.lo_open else v < self.lo) or v > self.hi:
             raise ConfigError(f"{name} = {value!r} is out of range: allowed is {self.text()}")
         return int(v) if self.integer else v
+
+    def check_typed(self, name: str, value) -> float | int:
+        """As :meth:`check`, for values from Python code rather than text: an integer setting must
+        be given as an integer (3, not 3.0), a number as a number (not a string)."""
+        number = isinstance(value, numbers.Real)  # numpy's scalars are registered too
+        whole = isinstance(value, numbers.Integral)
+        if isinstance(value, bool) or not (whole if self.integer else number):
+            kind = "an integer" if self.integer else "a number"
+            raise ConfigError(f"{name} = {value!r} is not allowed: it must be {kind}")
+        return self.check(name, value)
 
 
 #: UAV altitude (m): the range of the 3GPP aerial models, 1.5 m < h <= 300 m.

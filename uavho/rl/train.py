@@ -103,7 +103,7 @@ class AgentConfig:
                           ("epsilon", S.EPSILON), ("epsilon_min", S.EPSILON),
                           ("epsilon_decay", S.EPSILON_DECAY), ("max_steps", S.MAX_STEPS),
                           ("top_k", S.TOP_K), ("chunk_episodes", S.CHUNK_EPISODES)):
-            _check(name, getattr(self, name), rng)
+            rng.check_typed(name, getattr(self, name))
         if self.epsilon_min > self.epsilon:
             raise ConfigError(f"epsilon_min = {self.epsilon_min!r} is not allowed: it must not "
                               f"exceed epsilon = {self.epsilon!r}")
@@ -123,16 +123,6 @@ class AgentConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
-
-
-def _check(name, value, rng: S.Range) -> None:
-    """Validate a number; integers must be given as integers (not 3.0), as in Python code."""
-    if rng.integer and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
-        raise ConfigError(f"{name} = {value!r} is not allowed: it must be an integer")
-    if not rng.integer and (isinstance(value, bool) or not isinstance(
-            value, (int, float, np.integer, np.floating))):
-        raise ConfigError(f"{name} = {value!r} is not allowed: it must be a number")
-    rng.check(name, value)
 
 
 #: The paper's literal values (Sec. V): α = 0.01, β = 0.9, ε₀ = 0.99, ε_min = 0.01, 10⁴ episodes,
@@ -358,7 +348,7 @@ ProgressFn = Callable[[dict], None]
 
 def seed_rng(seed: int) -> np.ndarray:
     """ndarray(uint64, (1,)): the xorshift64* state derived from ``seed`` by ``SeedSequence``."""
-    _check("seed", seed, S.SEED)
+    S.SEED.check_typed("seed", seed)
     state = np.random.SeedSequence(int(seed)).generate_state(1, dtype=np.uint64)
     if state[0] == 0:  # xorshift must not start at 0 (probability 2⁻⁶⁴)
         state[0] = np.uint64(0x9E3779B97F4A7C15)

@@ -33,13 +33,6 @@ RUN_COLUMNS = CONFIG_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
 TIMING_COLUMNS = ("train_seconds",)
 
 
-def _integer(name: str, value, rng: S.Range) -> None:
-    """An integer setting (given as an int, not 3.0) within its range."""
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{name} = {value!r} is not allowed: it must be an integer")
-    rng.check(name, value)
-
-
 def weights_label(w: Weights) -> str:
     """'Prop. 1' / 'Prop. 2' for the paper's weight sets, else 'w=(w_en,w_sig,w_ho)'."""
     for name, pw in PAPER_WEIGHTS.items():
@@ -128,13 +121,13 @@ class SweepConfig:
             check_choice("algorithms", a, ALGORITHMS)
         distinct("seeds", self.seeds)
         for seed in self.seeds:
-            _integer("seeds", seed, S.SEED)
+            S.SEED.check_typed("seeds", seed)
         distinct("presets", self.presets)
         for p in self.presets:
             check_choice("presets", p, S.PRESETS)
-        _integer("top_k", self.top_k, S.TOP_K)
+        S.TOP_K.check_typed("top_k", self.top_k)
         if self.episodes is not None:
-            _integer("episodes", self.episodes, S.EPISODES)
+            S.EPISODES.check_typed("episodes", self.episodes)
 
     def expand(self) -> list[RunSpec]:
         """Every run of the sweep, in a stable order."""
