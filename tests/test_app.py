@@ -236,7 +236,7 @@ def test_outputs_never_replace_what_is_not_a_regular_file(cli, tiny, cache, tmp_
     elif kind == "directory":
         out.mkdir()
     else:
-        out = "/proc/uavho-test/out.json"
+        out = "/proc/out.json"  # /proc takes no new files, even from root
     code, _, err = cli("plan", "--algorithm", "shortest", "--scenario", tiny, "--out", out)
     assert code == 1 and err.count("\n") == 1 and "--out" in err
     assert target.read_text() == "keep me"
