@@ -14,7 +14,7 @@ import numpy as np
 from uavho.config import Weights
 from uavho.mission import MOVE_COST, MOVE_DI, MOVE_DJ, build_mission
 from uavho.rl import _kernels as K_
-from uavho.rl.train import DEFAULT, build_tables, initial_q, seed_rng
+from uavho.rl.train import DEFAULT, build_tables, initial_q, model_arrays, seed_rng
 
 
 def synthetic_mission(grid=150, cells=64, seed=0, top_k=3):
@@ -42,7 +42,7 @@ class _Chunk:
 
     def _prepare(self, state, epsilon):
         self.m = synthetic_mission()
-        self.cfg = DEFAULT.replace(state=state)
+        self.cfg = DEFAULT.replace(state=state, replay="none")  # the step alone
         self.t = build_tables(self.m, state)
         self.q0 = initial_q(self.m, self.cfg, self.t)
         self.epsilon = epsilon
@@ -61,7 +61,8 @@ class _Chunk:
             np.zeros(episodes, np.int64), np.zeros(episodes, np.bool_), counters,
             np.zeros(n1, np.int64), np.zeros(n1, np.int64), np.zeros(n1, np.int64),
             np.zeros(n1, np.int64), np.array([-np.inf, 0.0, -1.0]), False,  # the step alone:
-            np.zeros(n1, np.int64), np.zeros(n1))  # TrainDefaultPreset times the replay too
+            np.zeros(n1, np.int64), np.zeros(n1), False,  # TrainDefaultPreset times the sweeps
+            *model_arrays(self.q0, t, False))
         return int(counters[1])
 
 
@@ -95,7 +96,8 @@ class TrainChunk(_Chunk):
 
 
 class TrainDefaultPreset:
-    """A whole `default`-preset training run (30 000 episodes) on the synthetic map."""
+    """A whole `default`-preset training run (until the greedy rollout settles) on the
+    synthetic map."""
 
     timeout = 300
     number = 1

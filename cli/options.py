@@ -85,9 +85,11 @@ Goal = Annotated[Optional[str], typer.Option(
     "--goal", show_default=False, help="Drop-off q_d as x,y in m [default: the scenario's].")]
 Seed = Annotated[int, typer.Option(
     "--seed", help="Master seed (same seed, same result, bit for bit).")]
-Episodes = Annotated[Optional[int], typer.Option(
+Episodes = Annotated[Optional[str], typer.Option(
     "--episodes", show_default=False,
-    help="Training episodes [default: the preset's, 30000 default, 10000 paper].")]
+    help="Training episodes: a number, or auto (until the greedy rollout settles, checked every "
+         "100 episodes, at most the preset's number) [default: auto with at most 30000 for "
+         "the default preset, 10000 for paper].")]
 Out = Annotated[Optional[Path], typer.Option(
     "--out", show_default=False, help="Write the run record (JSON) to this file; - for stdout.")]
 Json = Annotated[bool, typer.Option(

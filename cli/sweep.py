@@ -152,7 +152,7 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
                        thresholds_dbm=tuple(parse_floats(thresholds, "--thresholds")),
                        algorithms=tuple(p.strip() for p in algorithms.split(",")),
                        seeds=parse_seeds(seeds), presets=_PRESETS[preset], top_k=top_k,
-                       episodes=episodes,
+                       episodes=settings.episodes_of(episodes),
                        start_m=parse_point(start, "--start") if start else None,
                        goal_m=parse_point(goal, "--goal") if goal else None, **kw)
 

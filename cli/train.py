@@ -10,7 +10,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from uavho import app
+from uavho import app, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
     check_writable_file,
@@ -47,9 +47,9 @@ def train(
     discount: Annotated[Optional[float], _opt("--discount", "Discount beta in [0, 1] [preset].")
                         ] = None,
     epsilon: Annotated[Optional[float], _opt("--epsilon", "Initial exploration rate in [0, 1] "
-                                             "[preset: 0.99].")] = None,
+                                             "[preset: 0.02 default, 0.99 paper].")] = None,
     epsilon_min: Annotated[Optional[float], _opt("--epsilon-min", "Floor of epsilon [preset: "
-                                                 "0.01].")] = None,
+                                                 "0 default, 0.01 paper].")] = None,
     epsilon_decay: Annotated[Optional[float], _opt("--epsilon-decay", "Subtracted from epsilon "
                                                    "after every action [preset].")] = None,
     max_steps: Annotated[Optional[int], _opt("--max-steps", "Step limit per episode [preset: "
@@ -63,8 +63,10 @@ def train(
                     "(the mission without handoffs); both heuristics are admissible [preset: "
                     "relaxed].")] = None,
     replay: Annotated[Optional[o.Replay], _opt(
-        "--replay", "After an episode that reached the drop-off: none (the paper's) or backward "
-                    "(replay its transitions last to first) [preset: backward].")] = None,
+        "--replay", "After an episode: none (the paper's), backward (replay a reaching "
+                    "episode's transitions last to first) or sweep (propagate the changed values "
+                    "over every transition tried so far; needs --state position-cell) [preset: "
+                    "sweep].")] = None,
     scenario: o.Scenario = o.DEFAULTS["scenario"], los: o.Los = o.DEFAULTS["los"],
     start: o.Start = None, goal: o.Goal = None, cache_dir: o.CacheDir = None,
     heatmap: o.HeatmapFile = None, out_file: o.Out = None,
@@ -77,7 +79,7 @@ def train(
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_file)
     config = get_preset(preset.value).replace(
-        episodes=episodes, alpha=alpha, discount=discount, epsilon=epsilon,
+        **settings.episodes_changes(episodes), alpha=alpha, discount=discount, epsilon=epsilon,
         epsilon_min=epsilon_min, epsilon_decay=epsilon_decay, max_steps=max_steps, top_k=top_k,
         state=state and state.value, q_init=q_init and q_init.value,
         replay=replay and replay.value)
@@ -132,13 +134,21 @@ def _train(mission, config, seed, optimum, preset: str):
         err.print(f"warning: the learned policy does not reach the drop-off (its greedy rollout "
                   f"ends in a {result.greedy.status}) after {result.episodes_done} episodes; "
                   f"{fix} (e.g. --episodes {2 * result.episodes_done}){other}", markup=False)
+    elif config.stop == "converged" and result.converged_episode is None \
+            and not result.interrupted:
+        err.print(f"warning: the greedy rollout reaches the drop-off but had not settled after "
+                  f"the {config.episodes} episodes allowed, so it may not be optimal; allow more "
+                  f"(e.g. --episodes {2 * config.episodes})", markup=False)
     return result
 
 
 def _speed(result) -> str:
     ns = 1e9 * result.train_seconds / result.total_steps if result.total_steps else math.nan
     best = "-" if result.best_episode is None else result.best_episode
-    return (f"{result.episodes_done} episodes, {result.total_steps:,} steps in "
+    stop = (" (the greedy rollout settled)" if result.converged_episode is not None else "")
+    sweeps = (f", {result.planning_updates:,} model-sweep updates" if result.planning_updates
+              else "")
+    return (f"{result.episodes_done} episodes{stop}, {result.total_steps:,} steps{sweeps} in "
             f"{result.train_seconds:.2f} s ({ns:.1f} ns/step); final epsilon "
             f"{result.epsilon_final:.3f}; best episode {best}")
 

@@ -6,6 +6,7 @@ Python, without any of the kernels' shortcuts.
 
 from __future__ import annotations
 
+import collections
 import heapq
 import itertools
 import math
@@ -334,7 +335,11 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
     """Algorithm 1 of the paper written out over the mission's 3-D tables, one step at a time.
 
     ``replay="backward"``: after an episode that reached the goal, eq. (5) once more on each of
-    its transitions, last to first.
+    its transitions, last to first. ``replay="sweep"``: every transition taken is remembered as
+    (s, a) -> (s', r); after every episode, the states whose Q changed are processed first in,
+    first out, and each whose row maximum differs from the one it last passed on updates every
+    remembered transition into it (in the order: move, the point it comes from then a blocked
+    move at the state itself, rank), queueing the states that changed.
 
     ``q`` is an (S, A) float32 table updated in place; returns (q, returns, steps, reached, eps).
     The state of ``state="position-cell"`` is (i, j, k) flattened as (i J + j) K + k; of
@@ -349,6 +354,18 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
 
     def sidx(i, j, k):
         return (i * grid + j) * kk + k if state == "position-cell" else i * grid + j
+
+    model = {}  # (s, a) -> (r, s'); the predecessors of s' in the kernel's enumeration order
+    into = collections.defaultdict(list)
+    passed = q.max(axis=1).astype(np.float32)  # the value each state last passed on
+    queue = collections.deque()
+
+    def queue_state(s):
+        if s not in queue:
+            queue.append(s)
+
+    def pred_order(s, a, s2):  # the kernel's order: move, from-point (moved, blocked), rank
+        return (a // kk, s // kk == s2 // kk, s % kk)
 
     for _ in range(episodes):
         i, j = mission.start
@@ -378,11 +395,20 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
             if (i2, j2) == (gi, gj):
                 q[s, a] = np.float32((1.0 - alpha) * old + alpha * r)
                 transitions.append((s, a, r, None))
+                if replay == "sweep" and q[s, a] != np.float32(old):
+                    queue_state(s)
                 done = True
                 break
             s2 = sidx(i2, j2, k2)
             transitions.append((s, a, r, s2))
             q[s, a] = np.float32((1.0 - alpha) * old + alpha * (r + beta * float(q[s2].max())))
+            if replay == "sweep":
+                if (s, a) not in model:
+                    model[s, a] = (r, s2)
+                    into[s2].append((s, a))
+                    into[s2].sort(key=lambda sa, s2=s2: pred_order(*sa, s2))
+                if q[s, a] != np.float32(old):
+                    queue_state(s)
             i, j, k = i2, j2, k2
             if length > mission.energy.max_path_m:
                 break
@@ -390,6 +416,18 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
             for s, a, r, s2 in reversed(transitions):
                 target = r if s2 is None else r + beta * float(q[s2].max())
                 q[s, a] = np.float32((1.0 - alpha) * float(q[s, a]) + alpha * target)
+        while queue:
+            s2 = queue.popleft()
+            v = q[s2].max()
+            if v == passed[s2]:
+                continue
+            passed[s2] = v
+            for s, a in into[s2]:
+                r, _ = model[s, a]
+                new = np.float32((1.0 - alpha) * float(q[s, a]) + alpha * (r + beta * float(v)))
+                if new != q[s, a]:
+                    q[s, a] = new
+                    queue_state(s)
         returns.append(ret)
         steps.append(t)
         reached.append(done)

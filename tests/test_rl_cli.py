@@ -60,6 +60,8 @@ def test_train_writes_run_json_and_q_table_and_rollout_replays_it(cli, tiny_toml
     (["--weights", W, "--discount", "1.5"], "discount"),
     (["--weights", W, "--epsilon", "0.1", "--epsilon-min", "0.2"], "--epsilon-min"),
     (["--weights", W, "--episodes", "0"], "episodes"),
+    (["--weights", W, "--episodes", "many"], "auto"),
+    (["--weights", W, "--state", "position"], "--replay"),
     (["--weights", W, "--max-steps", "-3"], "--max-steps"),
     (["--weights", W, "--state", "cell"], "position-cell"),
     (["--weights", W, "--preset", "fast"], "--preset"),
@@ -112,11 +114,12 @@ def test_ctrl_c_between_chunks_keeps_what_was_learned():
 
 def test_presets_are_the_documented_values():
     assert (PAPER.alpha, PAPER.discount, PAPER.epsilon, PAPER.epsilon_min, PAPER.episodes,
-            PAPER.top_k, PAPER.q_init, PAPER.replay) == (0.01, 0.9, 0.99, 0.01, 10_000, 3, "zero",
-                                                         "none")
-    assert (DEFAULT.alpha, DEFAULT.discount, DEFAULT.q_init, DEFAULT.replay, DEFAULT.epsilon_decay,
-            DEFAULT.episodes, DEFAULT.max_steps) == (1.0, 1.0, "relaxed", "backward", 2e-7,
-                                                     30_000, 2000)
+            PAPER.top_k, PAPER.q_init, PAPER.replay, PAPER.stop) == (
+        0.01, 0.9, 0.99, 0.01, 10_000, 3, "zero", "none", "episodes")
+    assert (DEFAULT.alpha, DEFAULT.discount, DEFAULT.q_init, DEFAULT.replay, DEFAULT.epsilon,
+            DEFAULT.epsilon_min, DEFAULT.epsilon_decay, DEFAULT.episodes, DEFAULT.max_steps,
+            DEFAULT.stop) == (1.0, 1.0, "relaxed", "sweep", 0.02, 0.0, 1e-7, 30_000, 2000,
+                              "converged")
     assert preset("paper") is PAPER and preset("default") is DEFAULT
     with pytest.raises(ConfigError, match="paper"):
         preset("fastest")
@@ -128,6 +131,26 @@ def test_mission_and_agent_must_agree_on_k():
     mission = random_mission(grid=6, k=2)
     with pytest.raises(ConfigError, match="top_k"):
         train(mission, AgentConfig(top_k=3), seed=0)
+
+
+def test_episodes_auto_stops_when_the_rollout_settles(cli, tiny_toml, cache, tmp_path):
+    run = tmp_path / "run.json"
+    code, out, err = cli("train", "--scenario", tiny_toml, "--episodes", "auto", "--out", run)
+    assert code == 0, err
+    assert "the greedy rollout settled" in out and "warning" not in err
+    doc = json.loads(run.read_text())
+    tr = doc["training"]
+    assert tr["settled"] and tr["converged_episode"] == tr["episodes"] < 30_000
+    assert tr["converged_episode"] % 100 == 0 and tr["planning_updates"] > 0
+    assert doc["metrics"]["optimality_gap_pct"] == 0.0
+    assert len(doc["learning_curve"]["episode_return"]) == tr["episodes"]
+    # the paper preset with auto: with α = 0.01 nothing settles; it runs to its cap and says so
+    code, out, err = cli("train", "--scenario", tiny_toml, "--preset", "paper", "--episodes",
+                         "auto", "--max-steps", "50", "--out", run)
+    assert code == 0, err
+    tr = json.loads(run.read_text())["training"]
+    assert tr["converged_episode"] is None and tr["episodes"] == 10_000
+    assert err.count("warning:") == 1 and ("not settled" in err or "does not reach" in err)
 
 
 def test_a_policy_that_does_not_reach_says_what_to_change(cli, tiny_toml, cache):

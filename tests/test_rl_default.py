@@ -1,5 +1,7 @@
-"""The `default` preset on the full default scenario: the greedy rollout is within 1 % of the exact
-optimum at the paper's four altitudes for both weight sets (seed 0), and the `paper` preset runs."""
+"""The `default` preset on the full default scenario: at the paper's four altitudes for both weight
+sets (seed 0) the greedy rollout settles on the exact optimum, a training episode reaches that
+return by episode 3 500 and the run takes at most 2 M environment steps; off the calibrated case
+the rollout is within 1 % of the optimum; and the `paper` preset runs."""
 
 from __future__ import annotations
 
@@ -30,8 +32,11 @@ def test_default_preset_reaches_the_optimum(heatmaps, h, label):
     m = res.greedy.evaluation.metrics
     assert res.greedy.status == "reached" and m.feasible
     assert m.objective >= j_opt - 1e-9  # nothing beats the optimum
-    assert m.optimality_gap_pct <= 1.0
+    assert m.optimality_gap_pct <= 1e-4 and res.settled and res.converged_episode is not None
     assert res.best is not None and res.best.metrics.objective >= j_opt - 1e-9
+    # the sample-efficiency targets (docs/benchmarks.md): the paper's "from episode 3 500"
+    assert res.first_final_episode is not None and res.first_final_episode <= 3500
+    assert res.total_steps <= 2_000_000
 
 
 #: Off the calibrated case: the cells where the agent of the first round looped on every seed

@@ -11,6 +11,7 @@ from naive import XorShift64Star, naive_optimal_objective, naive_q_learning
 from rl_maps import at, random_mission
 
 from uavho.config import Weights
+from uavho.errors import ConfigError
 from uavho.mission import MOVE_COST, build_mission
 from uavho.rl import _kernels as K_
 from uavho.rl.train import (
@@ -46,14 +47,15 @@ def test_row_argmax_is_first_maximum(n):
         assert a == int(np.argmax(row)) and mx == row.max()
 
 
-@pytest.mark.parametrize("state", ["position-cell", "position"])
+@pytest.mark.parametrize("state,replay", [("position-cell", "none"), ("position", "none"),
+                                          ("position-cell", "backward"), ("position", "backward"),
+                                          ("position-cell", "sweep")])
 @pytest.mark.parametrize("q_init", ["zero", "octile", "relaxed"])
-@pytest.mark.parametrize("replay", ["none", "backward"])
 def test_kernel_matches_naive_reference(state, q_init, replay):
     mission = random_mission(grid=6, cells=4, seed=3, k=2)
     cfg = AgentConfig(episodes=25, alpha=0.5, discount=0.9, epsilon=0.9, epsilon_min=0.05,
                       epsilon_decay=1e-3, max_steps=14, top_k=2, state=state, q_init=q_init,
-                      chunk_episodes=7, replay=replay)
+                      chunk_episodes=7, replay=replay, stop="episodes")
     res = train(mission, cfg, seed=11)
     q_ref = initial_q(mission, cfg)
     _, ret, steps, reached, eps = naive_q_learning(
@@ -113,7 +115,7 @@ def test_corridor_learns_the_known_optimal_policy():
     for state in ("position-cell", "position"):
         cfg = AgentConfig(episodes=400, alpha=1.0, discount=1.0, epsilon=0.5, epsilon_min=0.0,
                           epsilon_decay=1e-4, max_steps=100, top_k=2, state=state,
-                          q_init="octile")
+                          q_init="octile", replay="backward", stop="episodes")
         res = train(mission, cfg, seed=0, optimum=opt)
         m = res.greedy.evaluation.metrics
         assert res.greedy.status == "reached", state
@@ -147,7 +149,7 @@ def test_step_limit_truncates_but_bootstraps():
     mission = random_mission(grid=6, seed=2, k=2)
     t = build_tables(mission)
     cfg = AgentConfig(episodes=1, alpha=1.0, discount=0.5, epsilon=0.0, epsilon_min=0.0,
-                      epsilon_decay=0.0, max_steps=1, top_k=2, q_init="zero")
+                      epsilon_decay=0.0, max_steps=1, top_k=2, q_init="zero", replay="none")
     q0 = np.zeros((t.n_states, t.n_actions), np.float32)
     s0 = t.start_p * 2
     q0[s0, 2 * 2 + 1] = 5.0  # greedy: N, second cell
@@ -190,7 +192,7 @@ def test_boundary_moves_stay_in_place_and_pay():
     mission = random_mission(grid=5, seed=4, k=2, start=(0, 0), goal=(4, 4))
     t = build_tables(mission)
     cfg = AgentConfig(episodes=1, alpha=1.0, discount=1.0, epsilon=0.0, epsilon_min=0.0,
-                      epsilon_decay=0.0, max_steps=1, top_k=2, q_init="zero")
+                      epsilon_decay=0.0, max_steps=1, top_k=2, q_init="zero", replay="none")
     q0 = np.zeros((t.n_states, t.n_actions), np.float32)
     q0[0, 7 * 2 + 0] = 1.0  # SW from the corner, strongest cell: blocked, same state
     res = train(mission, cfg, seed=0, q0=q0)
@@ -204,14 +206,15 @@ def test_boundary_moves_stay_in_place_and_pay():
 def test_position_state_has_the_papers_table_size():
     mission = random_mission(grid=6, seed=0, k=3)
     for state, rows in (("position-cell", 6 * 6 * 3), ("position", 6 * 6)):
-        res = train(mission, AgentConfig(episodes=5, max_steps=50, state=state), seed=0)
+        res = train(mission, AgentConfig(episodes=5, max_steps=50, state=state,
+                                         replay="backward"), seed=0)
         assert res.q.shape == (rows, 24) and res.q.dtype == np.float32
         assert res.q.flags.c_contiguous
 
 
 def test_same_seed_same_everything_and_chunking_does_not_matter():
     mission = random_mission(grid=8, seed=5)
-    cfg = AgentConfig(episodes=60, epsilon_decay=1e-3, max_steps=200)
+    cfg = AgentConfig(episodes=60, epsilon=0.5, epsilon_decay=1e-3, max_steps=200)
     a = train(mission, cfg.replace(chunk_episodes=60), seed=3)
     b = train(mission, cfg.replace(chunk_episodes=7), seed=3)
     c = train(mission, cfg, seed=4)
@@ -285,3 +288,66 @@ def test_relaxed_initial_table_is_admissible_and_tight_without_handoffs(seed):
     assert (q0 >= q_star - 1e-5).all()
     octile = initial_q(mission, cfg.replace(q_init="octile")).astype(np.float64)
     assert (q0 <= octile + 1e-5).all() and (q0 < octile - 1e-3).any()  # tighter than octile
+
+
+def test_prev_positions_inverts_next_positions():
+    from uavho.rl.train import prev_positions
+    nxt = next_positions(5)
+    prev = prev_positions(nxt)
+    for p in range(25):
+        for m in range(8):
+            src = [q for q in range(25) if q != p and nxt[q * 8 + m] == p]
+            assert ([int(prev[p * 8 + m])] if prev[p * 8 + m] >= 0 else []) == src
+
+
+@pytest.mark.parametrize("grid, k, seed, weights", [(6, 1, 0, (0.025, 0.9, 0.075)),
+                                                     (7, 2, 1, (0.04, 0.8, 0.16)),
+                                                     (8, 3, 2, (0.3, 0.3, 0.4)),
+                                                     (6, 5, 3, (0.5, 0.1, 0.4)),
+                                                     (9, 4, 4, (0.1, 0.8, 0.1))])
+def test_default_stops_when_settled_and_settled_means_optimal(grid, k, seed, weights):
+    """A settled rollout (β = 1, optimistic table) is the exact optimum, on maps of any K."""
+    mission = random_mission(grid=grid, cells=6, seed=seed, k=k, weights=weights)
+    opt = naive_optimal_objective(mission)
+    res = train(mission, AgentConfig(top_k=k, max_steps=400), seed=seed, optimum=opt)
+    assert res.converged_episode is not None and res.converged_episode % 100 == 0
+    assert res.episodes_done == res.converged_episode < 30_000
+    assert res.settled and res.greedy.status == "reached"
+    assert res.greedy.evaluation.metrics.objective == pytest.approx(opt, rel=1e-6, abs=1e-9)
+    assert res.planning_updates > 0
+    f = res.first_final_episode
+    if f is not None:  # the first training episode with the final return, and its steps
+        assert res.curve.episode_return[f] == pytest.approx(-opt, rel=1e-6)
+        assert res.steps_to_first_final == res.curve.episode_steps[:f + 1].sum()
+
+
+def test_an_unsettled_table_is_not_taken_for_converged():
+    # the relaxed table ignores handoffs: before any learning its greedy rollout is not settled
+    # wherever a handoff is on the way; a table trained exactly N episodes reports no convergence
+    mission = random_mission(grid=8, cells=6, seed=7, k=3, weights=(0.1, 0.4, 0.5))
+    cfg = AgentConfig(top_k=3, max_steps=400)
+    t = build_tables(mission)
+    q0 = initial_q(mission, cfg, t)
+    visited = np.zeros(t.n_states, np.bool_)
+    assert not K_.rollout_settled(q0.reshape(-1), t.n_actions, t.act_move, t.act_rank,
+                                  t.next_pos, t.cell, t.r_sig, t.r_move, t.r_ho, t.step_len,
+                                  t.pos_stride, t.rank_stride, t.n_ranks, t.start_p, 0, t.goal_p,
+                                  1.0, 400, t.max_len_m, visited)
+    res = train(mission, cfg.replace(episodes=3, stop="episodes"), seed=0)
+    assert res.episodes_done == 3 and res.converged_episode is None
+
+
+def test_converged_stop_does_not_depend_on_the_chunk_size():
+    mission = random_mission(grid=8, seed=5)
+    cfg = AgentConfig(epsilon=0.3, epsilon_decay=1e-4, max_steps=200)
+    a = train(mission, cfg.replace(chunk_episodes=500), seed=4)
+    b = train(mission, cfg.replace(chunk_episodes=30), seed=4)
+    assert a.converged_episode == b.converged_episode is not None
+    np.testing.assert_array_equal(a.q, b.q)
+    assert a.planning_updates == b.planning_updates
+
+
+def test_sweep_replay_needs_the_markov_state():
+    with pytest.raises(ConfigError, match="position-cell"):
+        AgentConfig(state="position")
+    assert AgentConfig(state="position", replay="backward").replay == "backward"

@@ -203,6 +203,10 @@ def run_record(config: dict, evaluation: Evaluation, *, optimum: float | None,
             "episodes": r.episodes_done, "interrupted": r.interrupted,
             "total_steps": r.total_steps, "train_seconds": r.train_seconds,
             "steps_per_second": r.steps_per_second, "epsilon_final": r.epsilon_final,
+            "settled": r.settled, "converged_episode": r.converged_episode,
+            "first_final_episode": r.first_final_episode,
+            "steps_to_first_final": r.steps_to_first_final,
+            "planning_updates": r.planning_updates,
             "best_episode": None if r.best is None else {
                 **r.best.to_dict(), "episode": r.best_episode}}
         rec["learning_curve"] = r.curve.to_dict()

@@ -91,9 +91,13 @@ LOS_MODES = ("geometric", "expected", "sampled")
 STATES = ("position-cell", "position")
 #: Initial Q-table.
 Q_INITS = ("zero", "octile", "relaxed")
-#: What the agent does after an episode that reached the drop-off: nothing (the paper), or replay
-#: its transitions backwards (episodic backward update).
-REPLAYS = ("none", "backward")
+#: What the agent does after an episode: nothing (the paper), replay a reaching episode's
+#: transitions backwards (episodic backward update), or sweep every transition tried so far
+#: (Dyna-style planning over the learned deterministic model).
+REPLAYS = ("none", "backward", "sweep")
+#: When training stops: once the greedy rollout has settled (checked every 100 episodes, at most
+#: ``episodes``), or after exactly ``episodes`` episodes.
+STOPS = ("converged", "episodes")
 
 #: File formats of the report's figures.
 FIGURE_FORMATS = ("png", "pdf", "svg")
@@ -110,3 +114,27 @@ def check_choice(name: str, value, choices: tuple[str, ...]) -> str:
     if value not in choices:
         raise ConfigError(f"{name} = {value!r} is not allowed: choose one of {', '.join(choices)}")
     return value
+
+
+def episodes_of(value) -> int | str | None:
+    """An ``episodes`` setting as given by a user: ``None`` (the preset's), ``"auto"`` (until the
+    greedy rollout settles, at most the preset's number) or a whole number of episodes."""
+    if value is None or (isinstance(value, str) and value.strip().lower() == "auto"):
+        return None if value is None else "auto"
+    if isinstance(value, str):
+        try:
+            value = int(value.strip())
+        except ValueError:
+            raise ConfigError(f"episodes = {value!r} is not allowed: give a whole number of "
+                              f"episodes in {EPISODES.text()} or auto") from None
+    return EPISODES.check_typed("episodes", value)
+
+
+def episodes_changes(value) -> dict:
+    """The agent settings an ``episodes`` setting (:func:`episodes_of`) stands for."""
+    value = episodes_of(value)
+    if value is None:
+        return {}
+    if value == "auto":
+        return {"stop": "converged"}
+    return {"episodes": value, "stop": "episodes"}

@@ -168,7 +168,8 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
                    step_len, pos_stride, rank_stride, n_ranks, start_p, start_k, goal_p,
                    alpha, beta, eps_state, eps_min, eps_dec, max_steps, max_len_m, n_episodes,
                    rng, ep_return, ep_steps, ep_reached, counters, cur_p, cur_k, best_p, best_k,
-                   best_info, replay, cur_a, cur_r):
+                   best_info, replay, cur_a, cur_r, sweep, seen, vprop, queue, in_q, qinfo,
+                   prev_pos):
     """Run ``n_episodes`` whole Q-learning episodes in place (Algorithm 1, eqs. (5), (6)).
 
     Parameters
@@ -200,12 +201,20 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
         return reaches the start state in one pass.
     cur_a, cur_r : ndarray(int64 / float64, (max_steps + 1,)) scratch: the running episode's
         actions and rewards (read only when ``replay``).
+    sweep : bool. Remember every transition taken (``seen``) and, after every episode, propagate
+        the changed values backwards over all of them (:func:`sweep_model`). Only for the Markov
+        state (``rank_stride`` = 1, ``pos_stride`` = K), where the model is deterministic.
+    seen, vprop, queue, in_q, qinfo, prev_pos : the model of :func:`sweep_model`: uint8 (S A,)
+        tried flags; float32 (S,) the value each state last propagated; int64 (S,) FIFO ring of
+        states to propagate, uint8 (S,) its membership flags, int64 (3,) [head, length, states
+        popped so far]; int64 (J² 8,) the position from which move m leads to p (-1: none).
 
     Episode end (docs/qlearning.md#mdp): reaching ``goal_p`` terminates (target = W, terminal value
     0); the step limit, or a path length above ``max_len_m``, truncates (the last update still
     bootstraps).
     """
     one_minus_alpha = 1.0 - alpha
+    n_states = vprop.shape[0]
     eps = eps_state[0]
     e0 = counters[0]
     total = counters[1]
@@ -248,6 +257,10 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             cur_k[np.uint64(t)] = k2
             if p2 == goal_p:
                 new = np.float32(one_minus_alpha * q[idx] + alpha * r)
+                if sweep:
+                    seen[idx] = 1
+                    if new != q[idx]:
+                        push(queue, in_q, qinfo, s, n_states)
                 changed |= new != q[idx]
                 q[idx] = new
                 reached = True
@@ -255,6 +268,10 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             s2 = p2 * pos_stride + k2 * rank_stride
             mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
             new = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * mx2))
+            if sweep:
+                seen[idx] = 1
+                if new != q[idx]:
+                    push(queue, in_q, qinfo, s, n_states)
             changed |= new != q[idx]
             q[idx] = new
             if s2 == s:  # the row we just changed is the next state's row
@@ -271,6 +288,9 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
         if replay and reached and changed:
             backward_update(q, n_actions, cur_p, cur_k, cur_a, cur_r, t, pos_stride,
                             rank_stride, alpha, beta)
+        if sweep and qinfo[1] > 0:
+            sweep_model(q, n_actions, n_ranks, next_pos, prev_pos, cell, r_sig, r_move, r_ho,
+                        alpha, beta, seen, vprop, queue, in_q, qinfo)
         ep_return[e] = ret
         ep_steps[e] = t
         ep_reached[e] = reached
@@ -392,3 +412,115 @@ def greedy_rollout(q, n_actions, act_move, act_rank, next_pos, pos_stride, rank_
         out_k[t] = k
         if p == goal_p:
             return t + 1, REACHED
+
+
+@jit
+def push(queue, in_q, qinfo, s, n_states):
+    """Append state ``s`` to the FIFO ring ``queue`` unless it is queued already."""
+    if in_q[s] == 0:
+        in_q[s] = 1
+        tail = qinfo[0] + qinfo[1]
+        if tail >= n_states:
+            tail -= n_states
+        queue[tail] = s
+        qinfo[1] += 1
+
+
+@jit
+def sweep_model(q, n_actions, n_ranks, next_pos, prev_pos, cell, r_sig, r_move, r_ho, alpha,
+                beta, seen, vprop, queue, in_q, qinfo):
+    """Dyna-style planning over the transitions tried so far (Sutton 1990; the queue of changed
+    states as in prioritized sweeping, Moore & Atkeson 1993, here in FIFO order).
+
+    The environment is deterministic in the state (p, k), so a tried transition (s, a) is its own
+    model: its next state and reward are those it gave. States whose row may have changed wait in
+    ``queue``; popping s', its value V = max Q(s', ·) is compared with the value it propagated
+    last (``vprop``) and, when it differs, eq. (5) is applied to every tried (s, a) that leads to
+    s', target W(s, a) + β V; each s whose Q changed is queued in turn. Runs until the queue is
+    empty: with α = 1 the tried transitions are then Bellman-consistent (every Q(s, a) equals its
+    target). Goal states never enter the queue (no transition starts there), so nothing
+    bootstraps from them. Predecessors are enumerated move by move (the point reached backwards,
+    then a blocked move at s' itself) and, for each, rank by rank.
+    """
+    n_states = vprop.shape[0]
+    one_minus_alpha = 1.0 - alpha
+    done = 0
+    while qinfo[1] > 0:
+        s2 = queue[qinfo[0]]
+        qinfo[0] += 1
+        if qinfo[0] >= n_states:
+            qinfo[0] = 0
+        qinfo[1] -= 1
+        in_q[s2] = 0
+        done += 1
+        v, am = row_argmax(q, s2 * n_actions, n_actions)
+        if v == vprop[s2]:
+            continue
+        vprop[s2] = v
+        p2 = s2 // n_ranks
+        k2 = s2 - p2 * n_ranks
+        pk2 = p2 * n_ranks + k2
+        c2 = cell[pk2]
+        for m in range(8):
+            a = m * n_ranks + k2
+            r0 = r_move[m] + r_sig[pk2]
+            for w in range(2):
+                if w == 0:
+                    p = prev_pos[p2 * 8 + m]
+                else:
+                    p = p2 if next_pos[p2 * 8 + m] == p2 else -1
+                if p < 0:
+                    continue
+                for k in range(n_ranks):
+                    s = p * n_ranks + k
+                    idx = s * n_actions + a
+                    if seen[idx] == 0:
+                        continue
+                    r = r0 + r_ho * (cell[p * n_ranks + k] != c2)
+                    new = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * v))
+                    if new != q[idx]:
+                        q[idx] = new
+                        push(queue, in_q, qinfo, s, n_states)
+    qinfo[2] += done
+
+
+@jit
+def rollout_settled(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_move, r_ho,
+                    step_len, pos_stride, rank_stride, n_ranks, start_p, start_k, goal_p, beta,
+                    max_steps, max_len_m, visited):
+    """True when the greedy rollout from (start_p, start_k) reaches the goal within ``max_steps``
+    moves and a path length of ``max_len_m``, and every Q-value on it equals, in float32, its
+    one-step target: W at the goal, W + β max Q(s', ·) before it.
+
+    With β = 1 and a table that never fell below Q* (every initial table here is optimistic), the
+    rollout's return then equals max Q(start, ·) ≥ V*(start): the rollout is optimal."""
+    visited[:] = False
+    p = start_p
+    k = start_k
+    c = cell[p * n_ranks + k]
+    length = 0.0
+    for _ in range(max_steps):
+        s = p * pos_stride + k * rank_stride
+        if visited[s]:
+            return False
+        visited[s] = True
+        mx, a = row_argmax(q, s * n_actions, n_actions)
+        m = act_move[a]
+        k2 = act_rank[a]
+        p2 = next_pos[p * 8 + m]
+        pk2 = p2 * n_ranks + k2
+        c2 = cell[pk2]
+        r = r_move[m] + r_sig[pk2] + r_ho * (c2 != c)
+        length += step_len[m]
+        if length > max_len_m:
+            return False
+        if p2 == goal_p:
+            return mx == np.float32(r)
+        s2 = p2 * pos_stride + k2 * rank_stride
+        mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
+        if mx != np.float32(r + beta * mx2):
+            return False
+        p = p2
+        k = k2
+        c = c2
+    return False

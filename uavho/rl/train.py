@@ -51,7 +51,7 @@ from ..mission import (
     evaluate,
 )
 from ..resources import check_memory
-from ..settings import PRESETS, Q_INITS, REPLAYS, STATES, check_choice
+from ..settings import PRESETS, Q_INITS, REPLAYS, STATES, STOPS, check_choice
 from . import _kernels as K_
 
 # --------------------------------------------------------------------------- configuration
@@ -63,7 +63,7 @@ class AgentConfig:
 
     Attributes
     ----------
-    episodes : number of training episodes.
+    episodes : number of training episodes; with ``stop = "converged"`` the most it may run.
     alpha : learning rate α of eq. (5), in (0, 1].
     discount : discount factor β of eq. (5), in [0, 1].
     epsilon : initial exploration rate ε₀, in [0, 1].
@@ -77,10 +77,18 @@ class AgentConfig:
         units)) or "relaxed" (the default: the move's exact reward plus the cost-to-go of the
         mission without handoffs, see :func:`initial_q`); optimistic initialisations, equivalent
         to potential-based shaping.
-    replay : "none" (the paper's Algorithm 1) or "backward": after every episode that reached the
+    replay : "none" (the paper's Algorithm 1); "backward": after every episode that reached the
         drop-off, eq. (5) is applied once more to its transitions from the last to the first
         (episodic backward update), so that with α = β = 1 the episode's return reaches the start
-        in one pass instead of one step per later episode.
+        in one pass instead of one step per later episode; "sweep" (the default): after every
+        episode, the changed values are propagated backwards over *every* transition tried so far
+        until nothing changes (Dyna-style planning over the learned model, which is exact because
+        the environment is deterministic in (i, j, k); needs ``state = "position-cell"``).
+    stop : "converged" (the default): stop at the first check, every :data:`CHECK_EVERY`
+        episodes, where the greedy rollout reaches the drop-off within the energy budget and is
+        *settled* — each of its Q-values equals its one-step target — but after ``episodes`` at
+        most. With β = 1 a settled rollout is optimal (every initial table is optimistic, so
+        max Q(start) ≥ V*). "episodes": run exactly ``episodes`` episodes.
     chunk_episodes : episodes per jitted call (only the progress granularity; results do not
         depend on it).
     """
@@ -88,14 +96,15 @@ class AgentConfig:
     episodes: int = 30_000
     alpha: float = 1.0
     discount: float = 1.0
-    epsilon: float = 0.99
-    epsilon_min: float = 0.01
-    epsilon_decay: float = 2e-7
+    epsilon: float = 0.02
+    epsilon_min: float = 0.0
+    epsilon_decay: float = 1e-7
     max_steps: int = 2000
     top_k: int = 3
     state: str = "position-cell"
     q_init: str = "relaxed"
-    replay: str = "backward"
+    replay: str = "sweep"
+    stop: str = "converged"
     chunk_episodes: int = 500
 
     def __post_init__(self):
@@ -110,6 +119,11 @@ class AgentConfig:
         check_choice("state", self.state, STATES)
         check_choice("q_init", self.q_init, Q_INITS)
         check_choice("replay", self.replay, REPLAYS)
+        check_choice("stop", self.stop, STOPS)
+        if self.replay == "sweep" and self.state != "position-cell":
+            raise ConfigError("replay = sweep needs state = position-cell: only in the Markov "
+                              "state (i, j, k) is a tried transition its own model; use replay = "
+                              "backward or none with state = position")
 
     def replace(self, **changes) -> AgentConfig:
         """A copy with some fields changed (``None`` values are ignored), validated again."""
@@ -132,7 +146,7 @@ class AgentConfig:
 #: paper's Fig. 2 says its agent converged.
 PAPER = AgentConfig(episodes=10_000, alpha=0.01, discount=0.9, epsilon=0.99, epsilon_min=0.01,
                     epsilon_decay=1.4e-7, max_steps=2000, top_k=3, state="position-cell",
-                    q_init="zero", replay="none")
+                    q_init="zero", replay="none", stop="episodes")
 
 #: Settings that converge (docs/qlearning.md#mdp); see ``docs/qlearning.md`` for every choice.
 DEFAULT = AgentConfig()
@@ -176,6 +190,17 @@ def next_positions(grid: int) -> np.ndarray:
     inside = (i2 >= 0) & (i2 < grid) & (j2 >= 0) & (j2 < grid)
     here = (i * grid + j)[:, :, None]
     return np.where(inside, i2 * grid + j2, here).reshape(-1).astype(np.int64)
+
+
+def prev_positions(next_pos: np.ndarray) -> np.ndarray:
+    """ndarray(int64, (J² 8,)): the position p != p' from which move m leads to p' (-1: none)."""
+    n = next_pos.size // N_MOVES
+    out = np.full(next_pos.size, -1, np.int64)
+    src = np.repeat(np.arange(n), N_MOVES)
+    m = np.tile(np.arange(N_MOVES), n)
+    moved = next_pos != src
+    out[next_pos[moved] * N_MOVES + m[moved]] = src[moved]
+    return out
 
 
 def build_tables(mission: Mission, state: str = "position-cell") -> Tables:
@@ -319,6 +344,14 @@ class TrainResult:
     greedy : the greedy rollout from the start state.
     best : the best training episode that reached the drop-off (lowest objective), or None;
         ``best_episode`` is its index (or None).
+    settled : the greedy rollout reaches the drop-off within the budget and each of its Q-values
+        equals its one-step target (with β = 1: the rollout is optimal).
+    converged_episode : with ``stop = "converged"``, the episodes run when the check found the
+        rollout settled (None when it never did).
+    first_final_episode, steps_to_first_final : the first training episode whose return equals
+        the greedy rollout's (None when none did, or the rollout does not reach), and the
+        environment steps up to and including it.
+    planning_updates : states popped by the model sweeps (``replay = "sweep"``), 0 otherwise.
     """
 
     q: np.ndarray
@@ -334,11 +367,19 @@ class TrainResult:
     greedy: Rollout
     best: Evaluation | None
     best_episode: int | None
+    settled: bool = False
+    converged_episode: int | None = None
+    first_final_episode: int | None = None
+    steps_to_first_final: int | None = None
+    planning_updates: int = 0
 
     def config_dict(self, mission: Mission) -> dict:
         return {"agent": self.config.to_dict(), "seed": self.seed, **mission.config(),
                 "uavho_version": __version__}
 
+
+#: With ``stop = "converged"``, the greedy rollout is checked after every CHECK_EVERY episodes.
+CHECK_EVERY = 100
 
 ProgressFn = Callable[[dict], None]
 
@@ -362,7 +403,10 @@ def training_bytes(mission: Mission, config: AgentConfig) -> int:
     states = points * (config.top_k if config.state == "position-cell" else 1)
     q = states * N_MOVES * config.top_k * (4 + 8)
     tables = points * (N_MOVES * 8 + config.top_k * (4 + 8))
-    return q + tables + config.episodes * 17
+    model = 0
+    if config.replay == "sweep":  # tried flags, prev_pos, vprop/queue/in_q
+        model = states * N_MOVES * config.top_k + points * N_MOVES * 8 + states * 13
+    return q + tables + model + config.episodes * 17
 
 
 def check_mission(mission: Mission, config: AgentConfig) -> None:
@@ -415,26 +459,35 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
     cur_a, cur_r = np.zeros(m1, np.int64), np.zeros(m1, np.float64)
     best_info = np.array([-np.inf, 0.0, -1.0])
     qf = q.reshape(-1)
+    sweep = config.replay == "sweep"
+    model = _Model(q, t, sweep)
+    visited = np.zeros(t.n_states, dtype=np.bool_)
 
     interrupted = False
+    converged_at = None
     start = time.perf_counter()
     try:
         while counters[0] < n:
-            chunk = int(min(config.chunk_episodes, n - counters[0]))
             e0 = int(counters[0])
+            chunk = min(config.chunk_episodes, n - e0, CHECK_EVERY - e0 % CHECK_EVERY)
             K_.train_episodes(
                 qf, t.n_actions, t.act_move, t.act_rank, t.next_pos, t.cell, t.r_sig, t.r_move,
                 t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks, t.start_p, 0,
                 t.goal_p, float(config.alpha), float(config.discount), eps_state,
                 float(config.epsilon_min), float(config.epsilon_decay), int(config.max_steps),
-                t.max_len_m, chunk, rng, ep_return, ep_steps, ep_reached, counters, cur_p, cur_k,
-                best_p, best_k, best_info, config.replay == "backward", cur_a, cur_r)
+                t.max_len_m, int(chunk), rng, ep_return, ep_steps, ep_reached, counters, cur_p,
+                cur_k, best_p, best_k, best_info, config.replay == "backward", cur_a, cur_r,
+                sweep, *model.arrays())
+            e1 = int(counters[0])
             if progress is not None:
-                e1 = int(counters[0])
                 progress({"episodes": e1, "total": n, "epsilon": float(eps_state[0]),
                           "mean_return": float(ep_return[e0:e1].mean()),
                           "reached_share": float(ep_reached[e0:e1].mean()),
                           "steps": int(counters[1])})
+            if (config.stop == "converged" and e1 % CHECK_EVERY == 0
+                    and _settled(qf, t, config, visited)):
+                converged_at = e1
+                break
     except KeyboardInterrupt:
         interrupted = True
     seconds = time.perf_counter() - start
@@ -447,12 +500,59 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
         nb = int(best_info[1])
         best = evaluate(mission, _points(best_p[:nb], mission.grid_size), best_k[:nb], optimum)
         best_ep = int(best_info[2])
+    greedy = rollout(mission, q, config, optimum)
+    first = _first_final(curve, greedy)
     return TrainResult(q=q, config=config, seed=int(seed), curve=curve, episodes_done=done,
                        total_steps=total_steps, train_seconds=seconds,
                        steps_per_second=total_steps / seconds if seconds > 0 else 0.0,
                        interrupted=interrupted, epsilon_final=float(eps_state[0]),
-                       greedy=rollout(mission, q, config, optimum), best=best,
-                       best_episode=best_ep)
+                       greedy=greedy, best=best, best_episode=best_ep,
+                       settled=converged_at is not None or _settled(qf, t, config, visited),
+                       converged_episode=converged_at, first_final_episode=first,
+                       steps_to_first_final=None if first is None
+                       else int(curve.episode_steps[:first + 1].sum()),
+                       planning_updates=int(model.info[2]))
+
+
+class _Model:
+    """The arrays of the model sweeps (:func:`uavho.rl._kernels.sweep_model`); 1-element
+    placeholders when ``replay`` is not ``"sweep"``."""
+
+    def __init__(self, q: np.ndarray, t: Tables, sweep: bool):
+        n_states = t.n_states if sweep else 1
+        self.seen = np.zeros(q.size if sweep else 1, np.uint8)
+        self.vprop = (q.max(axis=1) if sweep else np.zeros(1)).astype(np.float32)
+        self.queue = np.zeros(n_states, np.int64)
+        self.in_q = np.zeros(n_states, np.uint8)
+        self.info = np.zeros(3, np.int64)
+        self.prev_pos = prev_positions(t.next_pos) if sweep else np.zeros(1, np.int64)
+
+    def arrays(self) -> tuple:
+        """The kernel's ``seen, vprop, queue, in_q, qinfo, prev_pos`` arguments."""
+        return self.seen, self.vprop, self.queue, self.in_q, self.info, self.prev_pos
+
+
+def model_arrays(q: np.ndarray, tables: Tables, sweep: bool) -> tuple:
+    """The model arguments of :func:`uavho.rl._kernels.train_episodes` for the (S, A) table ``q``
+    (placeholders when ``sweep`` is False)."""
+    return _Model(q, tables, sweep).arrays()
+
+
+def _settled(qf: np.ndarray, t: Tables, config: AgentConfig, visited: np.ndarray) -> bool:
+    return bool(K_.rollout_settled(
+        qf, t.n_actions, t.act_move, t.act_rank, t.next_pos, t.cell, t.r_sig, t.r_move, t.r_ho,
+        t.step_len, t.pos_stride, t.rank_stride, t.n_ranks, t.start_p, 0, t.goal_p,
+        float(config.discount), int(config.max_steps), t.max_len_m, visited))
+
+
+def _first_final(curve: LearningCurve, greedy: Rollout) -> int | None:
+    """The first episode whose return equals the greedy rollout's (to float64 summation order)."""
+    if not greedy.reached:
+        return None
+    target = -greedy.evaluation.metrics.objective
+    hit = curve.episode_reached & np.isclose(curve.episode_return, target, rtol=1e-9,
+                                             atol=1e-12)
+    return int(np.argmax(hit)) if hit.any() else None
 
 
 def rollout(mission: Mission, q: np.ndarray, config: AgentConfig,

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import app, planners
+from .. import settings as S
 from .._version import __version__
 from ..config import Scenario, load_scenario
 from ..errors import ConfigError, DataError
@@ -66,8 +67,8 @@ def execute(task: Task) -> dict:
     spec = task.spec
     problem = _problem(task)
     if spec.algorithm == "qlearning":
-        cfg = rl_train.preset(spec.preset or "default").replace(top_k=spec.top_k,
-                                                                 episodes=spec.episodes)
+        cfg = rl_train.preset(spec.preset or "default").replace(
+            top_k=spec.top_k, **S.episodes_changes(spec.episodes))
         res = rl_train.train(problem.mission, cfg, seed=spec.seed, optimum=task.optimum)
         if res.interrupted:  # Ctrl-C / SIGTERM inside training: this run did not finish
             raise KeyboardInterrupt
@@ -77,6 +78,9 @@ def execute(task: Task) -> dict:
         record = app.run_record(config, ev, optimum=task.optimum, training=res,
                                 status=res.greedy.status)
         episodes, total_steps, seconds = res.episodes_done, res.total_steps, res.train_seconds
+        learning = {"status": res.greedy.status, "settled": res.settled,
+                    "first_final_episode": res.first_final_episode,
+                    "steps_to_first_final": res.steps_to_first_final}
     else:
         t0 = time.perf_counter()
         ev = planners.plan(problem.mission, spec.algorithm, optimum=task.optimum)
@@ -84,8 +88,11 @@ def execute(task: Task) -> dict:
         config = app.problem_config(problem, algorithm=spec.algorithm)
         record = app.run_record(config, ev, optimum=task.optimum, extra=ev.extra)
         episodes = total_steps = 0
+        learning = {"status": record["status"], "settled": None, "first_final_episode": None,
+                    "steps_to_first_final": None}
     row = {**{k: getattr(spec, k) for k in CONFIG_COLUMNS}, **ev.metrics.to_dict(),
-           "episodes": episodes, "total_steps": total_steps, "train_seconds": seconds,
+           "episodes": episodes, "total_steps": total_steps, **learning,
+           "train_seconds": seconds,
            "heatmap_key": problem.mission.heatmap_key, "uavho_version": __version__,
            "preset": spec.preset, "run_id": spec.run_id}
     return {**record, "run_id": spec.run_id, "spec": asdict(spec), "row": row}

@@ -26,8 +26,9 @@ CONFIG_COLUMNS = ["algorithm", "label", "altitude_m", "threshold_dbm", "w_en", "
 METRIC_COLUMNS = ["reached", "feasible", "waypoints", "handoffs", "disconnectivity_pct",
                   "outage_waypoints_pct", "path_length_m", "flight_time_s", "energy_kj",
                   "battery_pct", "objective", "optimality_gap_pct"]
-TAIL_COLUMNS = ["episodes", "total_steps", "train_seconds", "heatmap_key", "uavho_version",
-                "preset", "run_id"]
+TAIL_COLUMNS = ["status", "episodes", "total_steps", "settled", "first_final_episode",
+                "steps_to_first_final", "train_seconds", "heatmap_key", "uavho_version", "preset",
+                "run_id"]
 RUN_COLUMNS = CONFIG_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
 #: columns that hold wall-clock measurements (the only ones allowed to differ between executors)
 TIMING_COLUMNS = ("train_seconds",)
@@ -55,7 +56,7 @@ class RunSpec:
     top_k: int
     seed: int | None = None
     preset: str | None = None
-    episodes: int | None = None
+    episodes: int | str | None = None  # a number, "auto" or None (the preset's)
 
     @property
     def weights(self) -> Weights:
@@ -87,7 +88,7 @@ class SweepConfig:
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     presets: tuple[str, ...] = ("default",)
     top_k: int = 3
-    episodes: int | None = None
+    episodes: int | str | None = None  # a number, "auto" or None (the preset's)
     start_m: tuple[float, float] | None = None
     goal_m: tuple[float, float] | None = None
     #: a heatmap file (built or imported) used instead of building the scenario's maps; its key is
@@ -127,7 +128,7 @@ class SweepConfig:
             check_choice("presets", p, S.PRESETS)
         S.TOP_K.check_typed("top_k", self.top_k)
         if self.episodes is not None:
-            S.EPISODES.check_typed("episodes", self.episodes)
+            S.episodes_of(self.episodes)
 
     def expand(self) -> list[RunSpec]:
         """Every run of the sweep, in a stable order."""

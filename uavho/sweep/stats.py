@@ -34,7 +34,8 @@ def mean_ci95(values) -> tuple[float, float]:
 SUMMARY_KEYS = ["algorithm", "label", "altitude_m", "threshold_dbm", "w_en", "w_sig", "w_ho",
                 "top_k"]
 SUMMARY_METRICS = ["reached", "handoffs", "disconnectivity_pct", "outage_waypoints_pct",
-                   "path_length_m", "energy_kj", "battery_pct", "objective", "optimality_gap_pct"]
+                   "path_length_m", "energy_kj", "battery_pct", "objective", "optimality_gap_pct",
+                   "episodes", "total_steps", "first_final_episode"]
 
 
 def reached_only(rows: list[dict]) -> list[dict]:
@@ -56,7 +57,7 @@ def summarize(rows: list[dict]) -> list[dict]:
         ok = reached_only(rs)
         s["reached_runs"] = len(ok)
         for m in SUMMARY_METRICS:
-            vals = [float(r[m]) if r[m] is not None else None for r in (rs if m == "reached"
+            vals = [float(r[m]) if r.get(m) is not None else None for r in (rs if m == "reached"
                                                                        else ok)]
             s[f"{m}_mean"], s[f"{m}_ci95"] = mean_ci95(vals)
         out.append(s)
