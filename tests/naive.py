@@ -360,8 +360,8 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
     passed = q.max(axis=1).astype(np.float32)  # the value each state last passed on
     queue = collections.deque()
 
-    def queue_state(s):
-        if s not in queue:
+    def queue_state(s, old, new):  # only if the row maximum may move (not queued: max = passed)
+        if s not in queue and new != old and (old == passed[s] or new > passed[s]):
             queue.append(s)
 
     def pred_order(s, a, s2):  # the kernel's order: move, from-point (moved, blocked), rank
@@ -395,8 +395,8 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
             if (i2, j2) == (gi, gj):
                 q[s, a] = np.float32((1.0 - alpha) * old + alpha * r)
                 transitions.append((s, a, r, None))
-                if replay == "sweep" and q[s, a] != np.float32(old):
-                    queue_state(s)
+                if replay == "sweep":
+                    queue_state(s, np.float32(old), q[s, a])
                 done = True
                 break
             s2 = sidx(i2, j2, k2)
@@ -407,8 +407,7 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
                     model[s, a] = (r, s2)
                     into[s2].append((s, a))
                     into[s2].sort(key=lambda sa, s2=s2: pred_order(*sa, s2))
-                if q[s, a] != np.float32(old):
-                    queue_state(s)
+                queue_state(s, np.float32(old), q[s, a])
             i, j, k = i2, j2, k2
             if length > mission.energy.max_path_m:
                 break
@@ -426,8 +425,8 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
                 r, _ = model[s, a]
                 new = np.float32((1.0 - alpha) * float(q[s, a]) + alpha * (r + beta * float(v)))
                 if new != q[s, a]:
+                    queue_state(s, q[s, a], new)
                     q[s, a] = new
-                    queue_state(s)
         returns.append(ret)
         steps.append(t)
         reached.append(done)

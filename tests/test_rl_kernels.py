@@ -351,3 +351,20 @@ def test_sweep_replay_needs_the_markov_state():
     with pytest.raises(ConfigError, match="position-cell"):
         AgentConfig(state="position")
     assert AgentConfig(state="position", replay="backward").replay == "backward"
+
+
+@pytest.mark.parametrize("k", [1, 9])  # 9 ranks: 72 transition bits per state, two words
+def test_model_sweeps_match_the_reference_for_any_k(k):
+    mission = random_mission(grid=5, cells=10, seed=8, k=k)
+    cfg = AgentConfig(episodes=12, alpha=1.0, discount=1.0, epsilon=0.7, epsilon_min=0.1,
+                      epsilon_decay=1e-3, max_steps=30, top_k=k, stop="episodes")
+    res = train(mission, cfg, seed=5)
+    q_ref = initial_q(mission, cfg)
+    _, ret, steps, reached, _ = naive_q_learning(
+        mission, q_ref, episodes=cfg.episodes, alpha=cfg.alpha, beta=cfg.discount,
+        epsilon=cfg.epsilon, epsilon_min=cfg.epsilon_min, epsilon_decay=cfg.epsilon_decay,
+        max_steps=cfg.max_steps, state="position-cell", rng_state=int(seed_rng(5)[0]),
+        replay="sweep")
+    assert res.planning_updates > 0
+    np.testing.assert_array_equal(res.q, q_ref)
+    np.testing.assert_array_equal(res.curve.episode_steps, steps)

@@ -17,6 +17,9 @@ import numba
 RADIO_FASTMATH = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
 
 jit = numba.njit(cache=True, nogil=True)
+#: ``jit`` for the small helpers of the hot loops, inlined into their callers at Numba-IR level:
+#: a call that is not inlined passes every array as a 7-field struct.
+jit_inline = numba.njit(cache=True, nogil=True, inline="always")
 jit_radio = numba.njit(cache=True, nogil=True, fastmath=set(RADIO_FASTMATH))
 jit_radio_parallel = numba.njit(cache=True, nogil=True, parallel=True, fastmath=set(RADIO_FASTMATH))
 jit_parallel = numba.njit(cache=True, nogil=True, parallel=True)

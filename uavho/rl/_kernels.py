@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_inline
 
 _XS_MULT = np.uint64(0x2545F4914F6CDD1D)
 _S12 = np.uint64(12)
@@ -69,7 +69,7 @@ def rng_below(rng, n):
     return np.int64(((rng_next(rng) >> _S32) * np.uint64(n)) >> _S32)
 
 
-@jit
+@jit_inline
 def row_argmax(q, base, n):
     """(max, first index of the max) of ``q[base : base + n]``; lowest index wins ties.
 
@@ -204,17 +204,21 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
     sweep : bool. Remember every transition taken (``seen``) and, after every episode, propagate
         the changed values backwards over all of them (:func:`sweep_model`). Only for the Markov
         state (``rank_stride`` = 1, ``pos_stride`` = K), where the model is deterministic.
-    seen, vprop, queue, in_q, qinfo, prev_pos : the model of :func:`sweep_model`: uint8 (S A,)
-        tried flags; float32 (S,) the value each state last propagated; int64 (S,) FIFO ring of
-        states to propagate, uint8 (S,) its membership flags, int64 (3,) [head, length, states
-        popped so far]; int64 (J² 8,) the position from which move m leads to p (-1: none).
+    seen, vprop, queue, in_q, qinfo, prev_pos : the model of :func:`sweep_model`. ``seen``:
+        uint64 (S · 2 · W,), W = ⌈8 K / 64⌉ words per (state s', how): bit m K + k of the words
+        of (s', 0) is set once (p, k) → s' by move m from another point was tried, of (s', 1)
+        once the blocked move m at s' itself was (the transitions into the goal are not kept:
+        nothing bootstraps from the goal). ``vprop``: float32 (S,) the value each state last
+        propagated; ``queue``: int64 (S,) FIFO ring of states to propagate, ``in_q`` uint8 (S,)
+        its membership flags; ``qinfo``: int64 (3,) [head, length, states popped so far];
+        ``prev_pos``: int64 (J² 8,) the position from which move m leads to p (-1: none).
 
     Episode end (docs/qlearning.md#mdp): reaching ``goal_p`` terminates (target = W, terminal value
     0); the step limit, or a path length above ``max_len_m``, truncates (the last update still
     bootstraps).
     """
     one_minus_alpha = 1.0 - alpha
-    n_states = vprop.shape[0]
+    n_words = (8 * n_ranks + 63) >> 6
     eps = eps_state[0]
     e0 = counters[0]
     total = counters[1]
@@ -257,23 +261,25 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             cur_k[np.uint64(t)] = k2
             if p2 == goal_p:
                 new = np.float32(one_minus_alpha * q[idx] + alpha * r)
-                if sweep:
-                    seen[idx] = 1
-                    if new != q[idx]:
-                        push(queue, in_q, qinfo, s, n_states)
-                changed |= new != q[idx]
+                old = q[idx]
+                changed |= new != old
                 q[idx] = new
+                if sweep:
+                    note_change(queue, in_q, qinfo, vprop, s, old, new)
                 reached = True
                 break
             s2 = p2 * pos_stride + k2 * rank_stride
             mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
             new = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * mx2))
-            if sweep:
-                seen[idx] = 1
-                if new != q[idx]:
-                    push(queue, in_q, qinfo, s, n_states)
-            changed |= new != q[idx]
+            old = q[idx]
+            changed |= new != old
             q[idx] = new
+            if sweep:
+                # remember the transition: bit m K + k of the word of (s2, moved or blocked)
+                b = m * n_ranks + k
+                wi = (s2 * 2 + (p2 == p)) * n_words + (b >> 6)
+                seen[wi] |= np.uint64(1) << np.uint64(b & 63)
+                note_change(queue, in_q, qinfo, vprop, s, old, new)
             if s2 == s:  # the row we just changed is the next state's row
                 mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
             if length > max_len_m:
@@ -414,11 +420,15 @@ def greedy_rollout(q, n_actions, act_move, act_rank, next_pos, pos_stride, rank_
             return t + 1, REACHED
 
 
-@jit
-def push(queue, in_q, qinfo, s, n_states):
-    """Append state ``s`` to the FIFO ring ``queue`` unless it is queued already."""
-    if in_q[s] == 0:
+@jit_inline
+def note_change(queue, in_q, qinfo, vprop, s, old, new):
+    """One Q-value of state ``s`` went from ``old`` to ``new``: append ``s`` to the FIFO ring
+    ``queue`` (at most once) if that can change its row maximum. A state that is not queued has
+    the maximum it last propagated, ``vprop[s]``; the maximum moves only if ``old`` was it or
+    ``new`` exceeds it."""
+    if new != old and in_q[s] == 0 and (old == vprop[s] or new > vprop[s]):
         in_q[s] = 1
+        n_states = vprop.shape[0]
         tail = qinfo[0] + qinfo[1]
         if tail >= n_states:
             tail -= n_states
@@ -436,19 +446,20 @@ def sweep_model(q, n_actions, n_ranks, next_pos, prev_pos, cell, r_sig, r_move, 
     model: its next state and reward are those it gave. States whose row may have changed wait in
     ``queue``; popping s', its value V = max Q(s', ·) is compared with the value it propagated
     last (``vprop``) and, when it differs, eq. (5) is applied to every tried (s, a) that leads to
-    s', target W(s, a) + β V; each s whose Q changed is queued in turn. Runs until the queue is
+    s', target W(s, a) + β V; each s whose row maximum may have changed is queued in turn
+    (:func:`note_change`). Runs until the queue is
     empty: with α = 1 the tried transitions are then Bellman-consistent (every Q(s, a) equals its
     target). Goal states never enter the queue (no transition starts there), so nothing
     bootstraps from them. Predecessors are enumerated move by move (the point reached backwards,
     then a blocked move at s' itself) and, for each, rank by rank.
     """
-    n_states = vprop.shape[0]
+    n_words = (8 * n_ranks + 63) >> 6
     one_minus_alpha = 1.0 - alpha
     done = 0
     while qinfo[1] > 0:
         s2 = queue[qinfo[0]]
         qinfo[0] += 1
-        if qinfo[0] >= n_states:
+        if qinfo[0] >= vprop.shape[0]:
             qinfo[0] = 0
         qinfo[1] -= 1
         in_q[s2] = 0
@@ -461,26 +472,30 @@ def sweep_model(q, n_actions, n_ranks, next_pos, prev_pos, cell, r_sig, r_move, 
         k2 = s2 - p2 * n_ranks
         pk2 = p2 * n_ranks + k2
         c2 = cell[pk2]
+        w0 = s2 * 2 * n_words
+        w1 = w0 + n_words
         for m in range(8):
             a = m * n_ranks + k2
             r0 = r_move[m] + r_sig[pk2]
             for w in range(2):
                 if w == 0:
                     p = prev_pos[p2 * 8 + m]
+                    base = w0
                 else:
-                    p = p2 if next_pos[p2 * 8 + m] == p2 else -1
-                if p < 0:
-                    continue
+                    p = p2
+                    base = w1
                 for k in range(n_ranks):
+                    b = m * n_ranks + k
+                    if (seen[base + (b >> 6)] >> np.uint64(b & 63)) & np.uint64(1) == 0:
+                        continue
                     s = p * n_ranks + k
                     idx = s * n_actions + a
-                    if seen[idx] == 0:
-                        continue
                     r = r0 + r_ho * (cell[p * n_ranks + k] != c2)
                     new = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * v))
-                    if new != q[idx]:
+                    old = q[idx]
+                    if new != old:
                         q[idx] = new
-                        push(queue, in_q, qinfo, s, n_states)
+                        note_change(queue, in_q, qinfo, vprop, s, old, new)
     qinfo[2] += done
 
 

@@ -404,8 +404,9 @@ def training_bytes(mission: Mission, config: AgentConfig) -> int:
     q = states * N_MOVES * config.top_k * (4 + 8)
     tables = points * (N_MOVES * 8 + config.top_k * (4 + 8))
     model = 0
-    if config.replay == "sweep":  # tried flags, prev_pos, vprop/queue/in_q
-        model = states * N_MOVES * config.top_k + points * N_MOVES * 8 + states * 13
+    if config.replay == "sweep":  # tried-transition bits, prev_pos, vprop/queue/in_q
+        words = (N_MOVES * config.top_k + 63) // 64
+        model = states * 2 * words * 8 + points * N_MOVES * 8 + states * 13
     return q + tables + model + config.episodes * 17
 
 
@@ -520,7 +521,8 @@ class _Model:
 
     def __init__(self, q: np.ndarray, t: Tables, sweep: bool):
         n_states = t.n_states if sweep else 1
-        self.seen = np.zeros(q.size if sweep else 1, np.uint8)
+        n_words = (N_MOVES * t.n_ranks + 63) // 64
+        self.seen = np.zeros(n_states * 2 * n_words if sweep else 1, np.uint64)
         self.vprop = (q.max(axis=1) if sweep else np.zeros(1)).astype(np.float32)
         self.queue = np.zeros(n_states, np.int64)
         self.in_q = np.zeros(n_states, np.uint8)
