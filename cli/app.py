@@ -91,8 +91,8 @@ def user_message(exc: UavhoError) -> str:
     for setting, option in OPTION_OF.items():
         if "_" in setting:  # top_k, altitude_m: unambiguous anywhere in the text
             msg = re.sub(rf"(?<![\w.-]){setting}(?![\w-])", option, msg)
-        else:  # plain words (seed, weights): only as the subject of the message
-            msg = re.sub(rf"^{setting}(?= =|:| )", option, msg)
+        else:  # plain words (seed, weights): only as the subject or after "set" / "use"
+            msg = re.sub(rf"(?:^|(?<=set )|(?<=use )){setting}(?= =|:| )", option, msg)
     return msg
 
 

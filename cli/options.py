@@ -87,9 +87,10 @@ Seed = Annotated[int, typer.Option(
     "--seed", help="Master seed (same seed, same result, bit for bit).")]
 Episodes = Annotated[Optional[str], typer.Option(
     "--episodes", show_default=False,
-    help="Training episodes: a number, or auto (until the greedy rollout settles, checked every "
-         "100 episodes, at most the preset's number) [default: auto with at most 30000 for "
-         "the default preset, 10000 for paper].")]
+    help="Training episodes: a number (exactly that many), or auto (until the greedy rollout "
+         "settles, checked every 100 episodes, at most the preset's number; needs --discount 1 "
+         "and --state position-cell to stop early) [default preset: auto, at most 30000; paper: "
+         "10000].")]
 Out = Annotated[Optional[Path], typer.Option(
     "--out", show_default=False, help="Write the run record (JSON) to this file; - for stdout.")]
 Json = Annotated[bool, typer.Option(

@@ -26,9 +26,9 @@ from uavho.cli.plan import open_problem, summary, title
 from uavho.errors import ConfigError, DataError
 from uavho.planners import optimal_objective
 from uavho.rl import qfile
+from uavho.rl.train import check_step_limit, proves_optimality, seed_rng
 from uavho.rl.train import preset as get_preset
 from uavho.rl.train import rollout as greedy_rollout
-from uavho.rl.train import seed_rng
 from uavho.rl.train import train as run_training
 
 
@@ -87,6 +87,7 @@ def train(
     _check_outputs(out_file, save_q)
     problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
                            weights, start, goal)
+    check_step_limit(problem.mission, config)
     optimum = optimal_objective(problem.mission)
     result = _train(problem.mission, config, seed, optimum, preset.value)
     run_config = app.problem_config(problem, algorithm="qlearning", seed=seed,
@@ -127,25 +128,58 @@ def _train(mission, config, seed, optimum, preset: str):
     if result.interrupted:
         err.print(f"interrupted after {result.episodes_done} of {config.episodes} episodes; "
                   "reporting what was learned")
+    for line in _warnings(config, result, preset):
+        err.print(f"warning: {line}", markup=False)
+    return result
+
+
+def _warnings(config, result, preset: str) -> list[str]:
+    """What the user should know about a run that did not end on a proven optimum, and what to
+    change."""
+    provable = proves_optimality(config)
+    why, fixes = [], []
+    if result.greedy.status == "step-limit":
+        fixes.append(f"raise --max-steps (now {config.max_steps})")
+    if config.discount < 1.0:
+        why.append(f"--discount {config.discount:g} < 1 optimises a discounted return, not J")
+    if config.state != "position-cell":
+        why.append("--state position is not Markov (the serving cell is hidden)")
+    if config.alpha < 1.0:
+        why.append(f"with --alpha {config.alpha:g} < 1 values never settle exactly")
+    if preset != "default":
+        fixes.append("--preset default")
+    else:
+        fixes += [f for bad, f in ((config.discount < 1.0, "--discount 1"),
+                                   (config.state != "position-cell", "--state position-cell"),
+                                   (config.alpha < 1.0, "--alpha 1")) if bad]
+    if config.stop == "episodes" and provable:
+        fixes.append("--episodes auto (train until the greedy rollout settles)")
+    else:
+        fixes.append(f"more --episodes (e.g. {2 * result.episodes_done})")
+    caveat = f" ({'; '.join(why)})" if why else ""
+    lines = []
     if not result.greedy.reached:
-        fix = (f"raise --max-steps (now {config.max_steps}) or train longer"
-               if result.greedy.status == "step-limit" else "train longer")
-        other = "" if preset == "default" else ", or use --preset default"
-        err.print(f"warning: the learned policy does not reach the drop-off (its greedy rollout "
-                  f"ends in a {result.greedy.status}) after {result.episodes_done} episodes; "
-                  f"{fix} (e.g. --episodes {2 * result.episodes_done}){other}", markup=False)
+        lines.append(f"the learned policy does not reach the drop-off (its greedy rollout ends "
+                     f"in a {result.greedy.status}) after {result.episodes_done} episodes"
+                     f"{caveat}; try {', or '.join(fixes)}")
+    elif config.stop == "converged" and not provable and not result.interrupted:
+        lines.append(f"--episodes auto stops early only when it can prove the rollout optimal, "
+                     f"which needs --discount 1 and --state position-cell; here "
+                     f"{'; '.join(why)}, so all {result.episodes_done} episodes ran and the "
+                     f"rollout may not be optimal")
     elif config.stop == "converged" and result.converged_episode is None \
             and not result.interrupted:
-        err.print(f"warning: the greedy rollout reaches the drop-off but had not settled after "
-                  f"the {config.episodes} episodes allowed, so it may not be optimal; allow more "
-                  f"(e.g. --episodes {2 * config.episodes})", markup=False)
-    return result
+        lines.append(f"the greedy rollout reaches the drop-off but had not settled after the "
+                     f"{config.episodes} episodes allowed, so it may not be optimal{caveat}; "
+                     f"allow more (e.g. --episodes {2 * config.episodes})")
+    return lines
 
 
 def _speed(result) -> str:
     ns = 1e9 * result.train_seconds / result.total_steps if result.total_steps else math.nan
     best = "-" if result.best_episode is None else result.best_episode
-    stop = (" (the greedy rollout settled)" if result.converged_episode is not None else "")
+    stop = (" (stopped: the greedy rollout settled)" if result.converged_episode is not None
+            else " (the greedy rollout is settled)" if result.settled else "")
     sweeps = (f", {result.planning_updates:,} model-sweep updates" if result.planning_updates
               else "")
     return (f"{result.episodes_done} episodes{stop}, {result.total_steps:,} steps{sweeps} in "

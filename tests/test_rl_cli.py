@@ -154,10 +154,23 @@ def test_episodes_auto_stops_when_the_rollout_settles(cli, tiny_toml, cache, tmp
 
 
 def test_a_policy_that_does_not_reach_says_what_to_change(cli, tiny_toml, cache):
-    code, out, err = cli("train", "--scenario", tiny_toml, "--episodes", "1", "--max-steps", "3")
+    code, out, err = cli("train", "--scenario", tiny_toml, "--episodes", "1", "--q-init", "zero")
     assert code == 0, err
-    assert "does not reach the drop-off" in err and "--episodes 2" in err
+    assert "does not reach the drop-off" in err and "--episodes auto" in err
     assert err.count("warning:") == 1
+    # a setting that more episodes cannot fix is named, with its fix
+    code, out, err = cli("train", "--scenario", tiny_toml, "--episodes", "2", "--q-init", "zero",
+                         "--discount", "0.5")
+    assert code == 0, err
+    assert "--discount 0.5 < 1" in err and "try --discount 1" in err
+    # auto cannot stop early without a proof: it says so instead of claiming convergence
+    code, out, err = cli("train", "--scenario", tiny_toml, "--episodes", "auto",
+                         "--discount", "0.999", "--max-steps", "200")
+    assert code == 0, err
+    assert "settled" not in out and "may not be optimal" in err
+    # a step limit below the shortest path is refused before training
+    code, out, err = cli("train", "--scenario", tiny_toml, "--max-steps", "3")
+    assert code == 1 and "--max-steps = 3 is too small" in err and err.count("\n") == 1
 
 
 def test_sweep_counts_runs_that_did_not_reach(cli, tiny_toml, cache, tmp_path):

@@ -348,7 +348,7 @@ def test_converged_stop_does_not_depend_on_the_chunk_size():
 
 
 def test_sweep_replay_needs_the_markov_state():
-    with pytest.raises(ConfigError, match="position-cell"):
+    with pytest.raises(ConfigError, match="replay = backward"):
         AgentConfig(state="position")
     assert AgentConfig(state="position", replay="backward").replay == "backward"
 

@@ -339,15 +339,21 @@ def test_summary_averages_path_metrics_over_the_runs_that_reached_only():
                 w_en=0.025, w_sig=0.9, w_ho=0.075, top_k=3)
     rows = [dict(base, reached=True, objective=3.0, battery_pct=1.7, handoffs=4,
                  disconnectivity_pct=0.0, outage_waypoints_pct=0.0, path_length_m=3500.0,
-                 energy_kj=42.0, optimality_gap_pct=0.0),
+                 energy_kj=42.0, optimality_gap_pct=0.0, episodes=400, total_steps=1000,
+                 first_final_episode=350),
             dict(base, reached=True, objective=5.0, battery_pct=1.9, handoffs=6,
                  disconnectivity_pct=1.0, outage_waypoints_pct=1.0, path_length_m=3700.0,
-                 energy_kj=45.0, optimality_gap_pct=10.0),
+                 energy_kj=45.0, optimality_gap_pct=10.0, episodes=600, total_steps=2000,
+                 first_final_episode=None),
             dict(base, reached=False, objective=0.1, battery_pct=0.1, handoffs=0,
                  disconnectivity_pct=0.0, outage_waypoints_pct=0.0, path_length_m=60.0,
-                 energy_kj=3.0, optimality_gap_pct=None)]
+                 energy_kj=3.0, optimality_gap_pct=None, episodes=800, total_steps=6000,
+                 first_final_episode=None)]
     (s,) = summarize(rows)
     assert s["runs"] == 3 and s["reached_runs"] == 2
+    # what training cost is averaged over every run, a failed one included
+    assert s["episodes_mean"] == pytest.approx(600) and s["total_steps_mean"] == pytest.approx(3000)
+    assert s["first_final_episode_mean"] == pytest.approx(350)
     assert s["reached_mean"] == pytest.approx(2 / 3)
     assert s["objective_mean"] == pytest.approx(4.0) and s["battery_pct_mean"] == pytest.approx(1.8)
     (none,) = summarize([rows[2]])

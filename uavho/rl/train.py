@@ -87,8 +87,10 @@ class AgentConfig:
     stop : "converged" (the default): stop at the first check, every :data:`CHECK_EVERY`
         episodes, where the greedy rollout reaches the drop-off within the energy budget and is
         *settled* — each of its Q-values equals its one-step target — but after ``episodes`` at
-        most. With β = 1 a settled rollout is optimal (every initial table is optimistic, so
-        max Q(start) ≥ V*). "episodes": run exactly ``episodes`` episodes.
+        most. With β = 1 and the Markov state a settled rollout is optimal (every initial table
+        is optimistic, so max Q(start) ≥ V*); otherwise nothing proves it and the check is not
+        made (:func:`proves_optimality`). It needs α = 1 in practice: with α < 1 values approach
+        their targets without reaching them. "episodes": run exactly ``episodes`` episodes.
     chunk_episodes : episodes per jitted call (only the progress granularity; results do not
         depend on it).
     """
@@ -121,9 +123,9 @@ class AgentConfig:
         check_choice("replay", self.replay, REPLAYS)
         check_choice("stop", self.stop, STOPS)
         if self.replay == "sweep" and self.state != "position-cell":
-            raise ConfigError("replay = sweep needs state = position-cell: only in the Markov "
-                              "state (i, j, k) is a tried transition its own model; use replay = "
-                              "backward or none with state = position")
+            raise ConfigError("state = position cannot use replay = sweep (the default preset's): "
+                              "only in the Markov state (i, j, k) is a tried transition its own "
+                              "model; set replay = backward (or none)")
 
     def replace(self, **changes) -> AgentConfig:
         """A copy with some fields changed (``None`` values are ignored), validated again."""
@@ -344,8 +346,9 @@ class TrainResult:
     greedy : the greedy rollout from the start state.
     best : the best training episode that reached the drop-off (lowest objective), or None;
         ``best_episode`` is its index (or None).
-    settled : the greedy rollout reaches the drop-off within the budget and each of its Q-values
-        equals its one-step target (with β = 1: the rollout is optimal).
+    settled : the greedy rollout is proven optimal: β = 1 and the Markov state
+        (:func:`proves_optimality`), and it reaches the drop-off within the budget with each of
+        its Q-values equal to its one-step target.
     converged_episode : with ``stop = "converged"``, the episodes run when the check found the
         rollout settled (None when it never did).
     first_final_episode, steps_to_first_final : the first training episode whose return equals
@@ -417,6 +420,22 @@ def check_mission(mission: Mission, config: AgentConfig) -> None:
                           "ranks; build the mission with the same top_k")
 
 
+def check_step_limit(mission: Mission, config: AgentConfig) -> None:
+    """The step limit must allow the shortest path, or no episode can reach the drop-off (the
+    CLI refuses such a run; the library runs it, e.g. to study truncation)."""
+    moves = max(abs(mission.goal[0] - mission.start[0]), abs(mission.goal[1] - mission.start[1]))
+    if config.max_steps < moves:
+        raise ConfigError(f"max_steps = {config.max_steps} is too small: the drop-off is "
+                          f"{moves} moves from the warehouse, so no episode could reach it; "
+                          f"allow at least {moves} (a few times more to explore)")
+
+
+def proves_optimality(config: AgentConfig) -> bool:
+    """Whether a settled greedy rollout is provably optimal under ``config``: β = 1 (the return
+    is −J) and the Markov state (i, j, k); the stop rule ``converged`` checks only then."""
+    return config.discount == 1.0 and config.state == "position-cell"
+
+
 def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
           progress: ProgressFn | None = None, optimum: float | None = None,
           q0: np.ndarray | None = None) -> TrainResult:
@@ -466,26 +485,27 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
 
     interrupted = False
     converged_at = None
+    provable = proves_optimality(config)
+    args = (t.n_actions, t.act_move, t.act_rank, t.next_pos, t.cell, t.r_sig, t.r_move, t.r_ho,
+            t.step_len, t.pos_stride, t.rank_stride, t.n_ranks, t.start_p, 0, t.goal_p,
+            float(config.alpha), float(config.discount), eps_state, float(config.epsilon_min),
+            float(config.epsilon_decay), int(config.max_steps), t.max_len_m)
+    tail = (rng, ep_return, ep_steps, ep_reached, counters, cur_p, cur_k, best_p, best_k,
+            best_info, config.replay == "backward", cur_a, cur_r, sweep, *model.arrays())
+    K_.train_episodes(qf, *args, 0, *tail)  # compile (or load) now, not inside the timing
     start = time.perf_counter()
     try:
         while counters[0] < n:
             e0 = int(counters[0])
             chunk = min(config.chunk_episodes, n - e0, CHECK_EVERY - e0 % CHECK_EVERY)
-            K_.train_episodes(
-                qf, t.n_actions, t.act_move, t.act_rank, t.next_pos, t.cell, t.r_sig, t.r_move,
-                t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks, t.start_p, 0,
-                t.goal_p, float(config.alpha), float(config.discount), eps_state,
-                float(config.epsilon_min), float(config.epsilon_decay), int(config.max_steps),
-                t.max_len_m, int(chunk), rng, ep_return, ep_steps, ep_reached, counters, cur_p,
-                cur_k, best_p, best_k, best_info, config.replay == "backward", cur_a, cur_r,
-                sweep, *model.arrays())
+            K_.train_episodes(qf, *args, int(chunk), *tail)
             e1 = int(counters[0])
             if progress is not None:
                 progress({"episodes": e1, "total": n, "epsilon": float(eps_state[0]),
                           "mean_return": float(ep_return[e0:e1].mean()),
                           "reached_share": float(ep_reached[e0:e1].mean()),
                           "steps": int(counters[1])})
-            if (config.stop == "converged" and e1 % CHECK_EVERY == 0
+            if (config.stop == "converged" and provable and e1 % CHECK_EVERY == 0
                     and _settled(qf, t, config, visited)):
                 converged_at = e1
                 break
@@ -508,7 +528,8 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
                        steps_per_second=total_steps / seconds if seconds > 0 else 0.0,
                        interrupted=interrupted, epsilon_final=float(eps_state[0]),
                        greedy=greedy, best=best, best_episode=best_ep,
-                       settled=converged_at is not None or _settled(qf, t, config, visited),
+                       settled=converged_at is not None
+                       or (provable and _settled(qf, t, config, visited)),
                        converged_episode=converged_at, first_final_episode=first,
                        steps_to_first_final=None if first is None
                        else int(curve.episode_steps[:first + 1].sum()),

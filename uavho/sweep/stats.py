@@ -38,6 +38,10 @@ SUMMARY_METRICS = ["reached", "handoffs", "disconnectivity_pct", "outage_waypoin
                    "episodes", "total_steps", "first_final_episode"]
 
 
+#: averaged over every run, reached or not (what the runs cost, and how many reached)
+ALL_RUN_METRICS = ("reached", "episodes", "total_steps")
+
+
 def reached_only(rows: list[dict]) -> list[dict]:
     """The runs whose trajectory ended at the drop-off: the only ones whose path metrics mean
     anything (a loop cut short has a small J and battery use because it went nowhere)."""
@@ -45,8 +49,9 @@ def reached_only(rows: list[dict]) -> list[dict]:
 
 
 def summarize(rows: list[dict]) -> list[dict]:
-    """Per configuration: the share of runs that reached the drop-off, and the mean and 95 %
-    interval over those runs of every other metric (NaN when none reached)."""
+    """Per configuration: the share of runs that reached the drop-off, the mean and 95 % interval
+    of the training cost (episodes, steps) over all runs, and of every other metric over the
+    runs that reached (NaN when none reached)."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault(tuple(r[k] for k in SUMMARY_KEYS), []).append(r)
@@ -57,8 +62,8 @@ def summarize(rows: list[dict]) -> list[dict]:
         ok = reached_only(rs)
         s["reached_runs"] = len(ok)
         for m in SUMMARY_METRICS:
-            vals = [float(r[m]) if r.get(m) is not None else None for r in (rs if m == "reached"
-                                                                       else ok)]
+            over = rs if m in ALL_RUN_METRICS else ok
+            vals = [float(r[m]) if r.get(m) is not None else None for r in over]
             s[f"{m}_mean"], s[f"{m}_ci95"] = mean_ci95(vals)
         out.append(s)
     return out
