@@ -40,9 +40,9 @@ def synthetic_mission(grid=150, cells=64, seed=0, top_k=3):
 class _Chunk:
     """A fixed chunk of training steps from a fixed starting point (table, ε, RNG)."""
 
-    def _prepare(self, state, epsilon):
-        self.m = synthetic_mission()
-        self.cfg = DEFAULT.replace(state=state, replay="none")  # the step alone
+    def _prepare(self, state, epsilon, grid=150, top_k=3):
+        self.m = synthetic_mission(grid=grid, top_k=top_k)
+        self.cfg = DEFAULT.replace(state=state, replay="none", top_k=top_k)  # the step alone
         self.t = build_tables(self.m, state)
         self.q0 = initial_q(self.m, self.cfg, self.t)
         self.epsilon = epsilon
@@ -91,6 +91,28 @@ class TrainChunk(_Chunk):
 
     def track_ns_per_step(self, state, epsilon):
         return 1e9 / self.track_steps_per_second(state, epsilon)
+
+    track_ns_per_step.unit = "ns"
+
+
+class StepCost(_Chunk):
+    """The cost curve of the step: ns per step at J = 75 ... 600 and K = 1, 3, 5 (ε = 0.3,
+    position-cell, no replay). The table leaves the last-level cache between J = 150 and 300."""
+
+    params = [[75, 150, 300, 600], [1, 3, 5]]
+    param_names = ["grid", "top_k"]
+    timeout = 300
+
+    def setup(self, grid, top_k):
+        self._prepare("position-cell", 0.3, grid=grid, top_k=top_k)
+
+    def track_ns_per_step(self, grid, top_k):
+        best = 0.0
+        for _ in range(3):
+            t0 = time.perf_counter()
+            n = self._run(100)
+            best = max(best, n / (time.perf_counter() - t0))
+        return 1e9 / best
 
     track_ns_per_step.unit = "ns"
 
