@@ -45,7 +45,8 @@ def sweep(
              "[default: the paper's Prop. 1 0.025,0.9,0.075 and Prop. 2 0.04,0.8,0.16].")] = None,
     algorithms: Annotated[str, typer.Option(
         "--algorithms", help="Algorithms to compare, comma-separated, from: "
-                             f"{', '.join(settings.ALGORITHMS)}.")] = ",".join(settings.ALGORITHMS),
+                             f"{', '.join(settings.ALGORITHMS)}.")] = ",".join(
+                                 settings.PAPER_ALGORITHMS),
     seeds: Annotated[str, typer.Option(
         "--seeds", help="Q-learning seeds: a count N (seeds 0..N-1) or a list such as 0,3,7; one "
                         "seed: 5, (or --seed 5).")] = "5",

@@ -236,28 +236,32 @@ def dijkstra_optimum(mission) -> float:
     raise AssertionError("goal unreachable")
 
 
-def dijkstra_rsrp(mission) -> tuple[float, float]:
-    """(disconnected distance, length) in grid steps, lexicographic minimum, by heapq Dijkstra."""
+def dijkstra_rsrp(mission, outage_first=False) -> tuple[float, float] | tuple[int, float, float]:
+    """(disconnected distance, length) in grid steps, lexicographic minimum, by heapq Dijkstra;
+    with ``outage_first`` (outage waypoints after the start, disconnected distance, length)."""
     n = mission.grid_size
     below = mission.top_rsrp[:, :, 0] < mission.threshold_dbm
     start, goal = tuple(mission.start), tuple(mission.goal)
-    dist = {start: (0.0, 0.0)}
-    heap = [((0.0, 0.0), start)]
+    zero = (0, 0.0, 0.0)
+    dist = {start: zero}
+    heap = [(zero, start)]
     done = set()
     while heap:
-        (d, length), p = heapq.heappop(heap)
+        cost, p = heapq.heappop(heap)
         if p in done:
             continue
         done.add(p)
         if p == goal:
-            return d, length
+            return cost if outage_first else cost[1:]
         for di, dj in NAIVE_MOVES:
             q = (p[0] + di, p[1] + dj)
             if not (0 <= q[0] < n and 0 <= q[1] < n):
                 continue
             step = SQ2 if di and dj else 1.0
-            nd = (d + (step if below[p] and below[q] else 0.0), length + step)
-            if nd < dist.get(q, (math.inf, math.inf)):
+            o, d, length = cost
+            nd = (o + int(below[q]) if outage_first else 0,
+                  d + (step if below[p] and below[q] else 0.0), length + step)
+            if nd < dist.get(q, (math.inf, math.inf, math.inf)):
                 dist[q] = nd
                 heapq.heappush(heap, (nd, q))
     raise AssertionError("goal unreachable")

@@ -111,7 +111,7 @@ def test_plan_prints_metrics_and_writes_the_run(cli, tmp_path, scenario_file, fa
     (["--goal", "-1,10"], "outside the area"),
     (["--start", "30,30", "--goal", "35,39"], "same grid point"),
     (["--start", "30"], "--start"),
-    (["--algorithm", "dijkstra"], "'shortest', 'rsrp', 'optimal'"),
+    (["--algorithm", "dijkstra"], "'shortest', 'rsrp', 'rsrp-distance', 'optimal'"),
     (["--h", "0"], "--h"),
     (["--h", "400"], "--h"),
     (["--top-k", "0"], "--top-k"),

@@ -72,12 +72,34 @@ def test_shortest_on_a_mission_uses_the_strongest_cell():
 @pytest.mark.parametrize("seed", range(5))
 def test_rsrp_matches_naive_lexicographic_dijkstra(seed):
     m = make_mission(synthetic_rsrp(10, 4, seed), (1, 0), (8, 9), k=2)
+    below = m.top_rsrp[:, :, 0] < m.threshold_dbm
+    # the paper's benchmark: outage waypoints (time below T_th) first, then D, then length
     ev = plan(m, "rsrp")
-    d_ref, l_ref = dijkstra_rsrp(m)
+    o_ref, d_ref, l_ref = dijkstra_rsrp(m, outage_first=True)
     assert ev.metrics.reached
+    assert int(below[tuple(ev.trajectory[1:].T)].sum()) == o_ref
     assert disconnected_m(ev) == pytest.approx(20 * d_ref, abs=1e-9)
     assert ev.metrics.path_length_m == pytest.approx(20 * l_ref)
     assert ev.ranks.tolist() == [0] * len(ev.ranks)
+    # the first reading: disconnected distance first
+    ev_d = plan(m, "rsrp-distance")
+    d_ref, l_ref = dijkstra_rsrp(m)
+    assert disconnected_m(ev_d) == pytest.approx(20 * d_ref, abs=1e-9)
+    assert ev_d.metrics.path_length_m == pytest.approx(20 * l_ref)
+    assert int(below[tuple(ev_d.trajectory[1:].T)].sum()) >= o_ref
+
+
+def test_rsrp_avoids_an_isolated_outage_point_that_costs_no_disconnected_distance():
+    # one weak point on the straight row: crossing it costs no disconnected distance (its
+    # neighbours are covered) but one outage waypoint; the paper's RSRP goes around it
+    rsrp = np.full((7, 7, 2), -50.0, dtype=np.float32)
+    rsrp[3, 1, :] = -90.0
+    m = make_mission(rsrp, (0, 1), (6, 1), k=1)
+    by_d, by_time = plan(m, "rsrp-distance"), plan(m, "rsrp")
+    assert (3, 1) in map(tuple, by_d.trajectory) and disconnected_m(by_d) == 0.0
+    assert (3, 1) not in map(tuple, by_time.trajectory)
+    assert by_time.metrics.outage_waypoints_pct == 0.0 < by_d.metrics.outage_waypoints_pct
+    assert by_time.metrics.path_length_m > by_d.metrics.path_length_m
 
 
 def test_rsrp_detours_around_a_hole():
@@ -217,7 +239,7 @@ def test_optimal_breaks_ties_towards_the_shorter_path():
 
 def test_unknown_algorithm():
     m = make_mission(synthetic_rsrp(3, 2, 0), k=1)
-    with pytest.raises(ConfigError, match="shortest, rsrp, optimal"):
+    with pytest.raises(ConfigError, match="shortest, rsrp, rsrp-distance, optimal"):
         plan(m, "dijkstra")
 
 

@@ -80,9 +80,14 @@ EPSILON_DECAY = Range(0.0, 1.0)
 JOBS = Range(1, 256, integer=True)
 
 #: The planners of :mod:`uavho.planners`.
-PLANNERS = ("shortest", "rsrp", "optimal")
-#: Every algorithm a sweep compares (the planners and Q-learning), in table order.
-ALGORITHMS = ("shortest", "rsrp", "qlearning", "optimal")
+PLANNERS = ("shortest", "rsrp", "rsrp-distance", "optimal")
+#: Every algorithm a sweep can compare (the planners and Q-learning), in table order.
+ALGORITHMS = ("shortest", "rsrp", "rsrp-distance", "qlearning", "optimal")
+#: The algorithms of the paper's comparison, a sweep's default.
+PAPER_ALGORITHMS = ("shortest", "rsrp", "qlearning", "optimal")
+#: The planners that ignore the weights (and the serving ranks): one run per map, whatever the
+#: weight set.
+WEIGHT_FREE = ("shortest", "rsrp", "rsrp-distance")
 #: Q-learning hyperparameter presets.
 PRESETS = ("default", "paper")
 #: LoS/NLoS decision of a radio map.

@@ -2,8 +2,13 @@
 
 - ``shortest`` ("Sh. Path"): the shortest 8-connected path q_w -> q_d closest to the straight
   segment; the strongest cell (rank 0) at every point.
-- ``rsrp`` ("RSRP"): exact graph search minimising the disconnected distance first and the path
-  length second; rank 0 everywhere; handoffs ignored.
+- ``rsrp`` ("RSRP", the paper's benchmark: "the lowest cellular disconnectivity time while
+  ignoring handoff events"): exact graph search minimising the outage waypoints (the time below
+  T_th) first, the disconnected distance second and the path length third; rank 0 everywhere;
+  handoffs ignored.
+- ``rsrp-distance`` ("RSRP (D)", uavho's first reading of it): the disconnected distance first and
+  the path length second; it may thread isolated outage waypoints that cost no disconnected
+  distance.
 - ``optimal``: the exact minimum of the objective J (docs/qlearning.md#mdp, in the reward's units)
   over every path and every top-K association, with the energy budget of P1.a.
 
@@ -13,8 +18,8 @@ Tie-breaking (deterministic)
 ----------------------------
 - ``shortest``: the waypoint t of the minor axis is the straight segment's coordinate rounded to the
   nearest integer, halves away from the start's side (``floor(x + 1/2)`` on |offset|).
-- ``rsrp``: among paths of equal disconnected distance, the shortest; among those, the first one the
-  search creates, with moves tried in the order E, W, N, S, NE, NW, SE, SW.
+- ``rsrp``, ``rsrp-distance``: among paths equal in their first keys, the shortest; among those,
+  the first one the search creates, with moves tried in the order E, W, N, S, NE, NW, SE, SW.
 - ``optimal``: among paths of equal J, the shortest; then the first created, with moves in the
   order above and, for each move, the serving ranks k' = 0, 1, ..., K - 1.
 Costs and lengths are recomputed from integer move and event counts, so two paths with the same
@@ -78,10 +83,12 @@ def shortest_path(start: tuple[int, int], goal: tuple[int, int]) -> np.ndarray:
 # --------------------------------------------------------------------------- rsrp
 
 
-def rsrp_path(mission: Mission) -> np.ndarray:
-    """The path minimising (disconnected distance, length) lexicographically, rank 0 everywhere.
+def rsrp_path(mission: Mission, outage_first: bool = True) -> np.ndarray:
+    """The path minimising (outage waypoints, disconnected distance, length) lexicographically —
+    without ``outage_first`` (disconnected distance, length) — with rank 0 everywhere.
 
-    A step is disconnected when the strongest cell is below T_th at both of its endpoints
+    An outage waypoint is a waypoint after the start where the strongest cell is below T_th; a
+    step is disconnected when it is below T_th at both of its endpoints
     (docs/metrics.md#definitions). Exact: Dijkstra on the J x J grid with lexicographic keys.
 
     Returns
@@ -90,7 +97,7 @@ def rsrp_path(mission: Mission) -> np.ndarray:
     """
     below = np.ascontiguousarray(~mission.covered()[:, :, 0])
     (si, sj), (gi, gj) = mission.start, mission.goal
-    path, _ = _kernels.rsrp_search(below, si, sj, gi, gj, MOVE_DI, MOVE_DJ)
+    path, _ = _kernels.rsrp_search(below, si, sj, gi, gj, MOVE_DI, MOVE_DJ, bool(outage_first))
     return path
 
 
@@ -170,7 +177,7 @@ def plan(mission: Mission, algorithm: str, optimum: float | None = None) -> Eval
     Parameters
     ----------
     mission : the planning problem.
-    algorithm : 'shortest', 'rsrp' or 'optimal'.
+    algorithm : 'shortest', 'rsrp', 'rsrp-distance' or 'optimal'.
     optimum : J_opt of the same mission (from :func:`optimal_objective`), for the optimality gap.
         Ignored for 'optimal', whose gap is 0 (or None when no path fits the budget).
 
@@ -183,8 +190,8 @@ def plan(mission: Mission, algorithm: str, optimum: float | None = None) -> Eval
     if algorithm == "shortest":
         path = shortest_path(mission.start, mission.goal)
         ranks = np.zeros(len(path), dtype=np.int64)
-    elif algorithm == "rsrp":
-        path = rsrp_path(mission)
+    elif algorithm in ("rsrp", "rsrp-distance"):
+        path = rsrp_path(mission, outage_first=algorithm == "rsrp")
         ranks = np.zeros(len(path), dtype=np.int64)
     else:
         path, ranks, extra = optimal_path(mission)

@@ -8,9 +8,10 @@ Labels
 ------
 Every search stores *labels* (partial paths) in flat arrays: one int64 row per label in ``lab``
 (the state, the parent label, and integer move / event counts) and one float64 row in ``key``
-(the two heap keys). A label is pushed once, so its index doubles as the FIFO sequence number
-of the heap's last tie-break. Costs and lengths are recomputed from the integer counts, never
-accumulated, so two partial paths with the same counts have bitwise-equal keys.
+(the heap keys, compared column by column). A label is pushed once, so its index doubles as
+the FIFO sequence number of the heap's last tie-break. Costs and lengths are recomputed from the
+integer counts, never accumulated, so two partial paths with the same counts have bitwise-equal
+keys.
 
 Moves are passed in as ``move_di, move_dj`` (E, W, N, S, NE, NW, SE, SW: indices 0-3 straight,
 4-7 diagonal); the state of the product graph is ``s = (i * J + j) * K + k``.
@@ -27,7 +28,7 @@ SQRT2 = np.sqrt(2.0)
 # columns of the integer label table of the optimal search
 _S, _P, _NSTR, _NDIAG, _NLOOP, _NDISC, _NHO = 0, 1, 2, 3, 4, 5, 6
 # columns of the integer label table of the rsrp search (position graph)
-_RS, _RP, _RNSTR, _RNDIAG, _RDSTR, _RDDIAG = 0, 1, 2, 3, 4, 5
+_RS, _RP, _RNSTR, _RNDIAG, _RDSTR, _RDDIAG, _ROUT = 0, 1, 2, 3, 4, 5, 6
 
 
 # --------------------------------------------------------------------------- heap and storage
@@ -35,11 +36,11 @@ _RS, _RP, _RNSTR, _RNDIAG, _RDSTR, _RDDIAG = 0, 1, 2, 3, 4, 5
 
 @jit
 def _less(key, a, b):
-    """Heap order: key[:, 0], then key[:, 1], then the label index (first created first)."""
-    if key[a, 0] != key[b, 0]:
-        return key[a, 0] < key[b, 0]
-    if key[a, 1] != key[b, 1]:
-        return key[a, 1] < key[b, 1]
+    """Heap order: key[:, 0], key[:, 1], ... in turn, then the label index (first created
+    first)."""
+    for c in range(key.shape[1]):
+        if key[a, c] != key[b, c]:
+            return key[a, c] < key[b, c]
     return a < b
 
 
@@ -289,35 +290,40 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, w_en, w_sig, w_ho, move_di,
 
 
 @jit
-def rsrp_search(below, si, sj, gi, gj, move_di, move_dj):
-    """Lexicographic shortest path: disconnected distance first, path length second.
+def rsrp_search(below, si, sj, gi, gj, move_di, move_dj, outage_first):
+    """Lexicographic shortest path on the position graph: with ``outage_first`` the number of
+    outage waypoints first, then the disconnected distance, then the path length; without it the
+    disconnected distance, then the length.
 
     Parameters
     ----------
     below : ndarray(bool, (J, J)), the strongest cell at (i, j) is below T_th.
     si, sj, gi, gj : int, start and goal grid points.
     move_di, move_dj : ndarray(int64, (8,)), the moves (0-3 straight, 4-7 diagonal).
+    outage_first : bool, minimise the waypoints after the start that are ``below`` first.
 
     A step is disconnected when both its endpoints are ``below`` (docs/metrics.md#definitions D).
-    Dijkstra on the J x J position graph with the key (D, L + octile): the octile bound on the
-    remaining length is consistent in the second key and adds nothing to the first. Moves leaving
-    the grid are never useful here (they add no length and cannot lower D) and are not generated.
-    Ties in (D, L) go to the first path created (moves in the order E, W, N, S, NE, NW, SE, SW).
+    Dijkstra on the J x J position graph with the key (O, D, L + octile) (O = 0 throughout
+    without ``outage_first``): every term is non-negative, and the octile bound on the remaining
+    length is consistent in the last key and adds nothing to the others. Moves leaving the grid
+    are never useful here (they add no length and cannot lower O or D) and are not generated.
+    Ties go to the first path created (moves in the order E, W, N, S, NE, NW, SE, SW).
 
     Returns
     -------
     path : ndarray(int64, (T, 2)), grid points from start to goal.
-    counts : ndarray(int64, (4,)), straight moves, diagonal moves, disconnected straight moves,
-        disconnected diagonal moves.
+    counts : ndarray(int64, (5,)), straight moves, diagonal moves, disconnected straight moves,
+        disconnected diagonal moves, outage waypoints after the start.
     """
     n = below.shape[0]
     n_states = n * n
     settled = np.zeros(n_states, dtype=np.bool_)
+    best_o = np.full(n_states, np.inf)
     best_d = np.full(n_states, np.inf)
     best_l = np.full(n_states, np.inf)
     cap = 2 * n_states
-    lab = np.empty((cap, 6), dtype=np.int64)
-    key = np.empty((cap, 2), dtype=np.float64)
+    lab = np.empty((cap, 7), dtype=np.int64)
+    key = np.empty((cap, 3), dtype=np.float64)
     heap = np.empty(cap, dtype=np.int64)
 
     s0 = si * n + sj
@@ -326,7 +332,9 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj):
     lab[0, _RP] = -1
     hs, hd = _octile(si, sj, gi, gj)
     key[0, 0] = 0.0
-    key[0, 1] = hs + SQRT2 * hd
+    key[0, 1] = 0.0
+    key[0, 2] = hs + SQRT2 * hd
+    best_o[s0] = 0.0
     best_d[s0] = 0.0
     best_l[s0] = 0.0
     n_lab = 1
@@ -357,10 +365,16 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj):
             a_diag = lab[cur, _RNDIAG] + (1 if diag else 0)
             d_str = lab[cur, _RDSTR] + (1 if (disc and not diag) else 0)
             d_diag = lab[cur, _RDDIAG] + (1 if (disc and diag) else 0)
+            n_out = lab[cur, _ROUT] + (1 if below[ni, nj] else 0)
+            o = float(n_out) if outage_first else 0.0
             d = d_str + SQRT2 * d_diag
             length = a_str + SQRT2 * a_diag
-            if d > best_d[t] or (d == best_d[t] and length >= best_l[t]):
+            if o != best_o[t]:
+                if o > best_o[t]:
+                    continue
+            elif d > best_d[t] or (d == best_d[t] and length >= best_l[t]):
                 continue
+            best_o[t] = o
             best_d[t] = d
             best_l[t] = length
             if n_lab == lab.shape[0]:
@@ -373,16 +387,18 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj):
             lab[n_lab, _RNDIAG] = a_diag
             lab[n_lab, _RDSTR] = d_str
             lab[n_lab, _RDDIAG] = d_diag
+            lab[n_lab, _ROUT] = n_out
             hs, hd = _octile(ni, nj, gi, gj)
-            key[n_lab, 0] = d
-            key[n_lab, 1] = length + hs + SQRT2 * hd
+            key[n_lab, 0] = o
+            key[n_lab, 1] = d
+            key[n_lab, 2] = length + hs + SQRT2 * hd
             size = _heap_push(heap, size, key, n_lab)
             n_lab += 1
 
-    counts = np.zeros(4, dtype=np.int64)
+    counts = np.zeros(5, dtype=np.int64)
     if found < 0:
         return np.empty((0, 2), dtype=np.int64), counts
-    for c in range(4):
+    for c in range(5):
         counts[c] = lab[found, _RNSTR + c]
     steps = 0
     cur = found

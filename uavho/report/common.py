@@ -10,6 +10,7 @@ import numpy as np
 
 from ..config import DEFAULT_THRESHOLD_DBM, Weights
 from ..errors import ConfigError
+from ..settings import WEIGHT_FREE
 from ..sweep import ALGORITHMS, Sweep, weights_label
 
 #: Okabe & Ito (2008) colour-blind-safe palette; the paper draws the proposed method in green and
@@ -88,7 +89,7 @@ def _dedupe_baselines(sweep: Sweep, rows: list[dict]) -> list[dict]:
     """Sh. Path and RSRP do not depend on the weights but are recorded once per weight set (their
     objective does); for their trajectory metrics keep only the first weight set's copy."""
     first = tuple(float(x) for x in sweep.config.weights[0])
-    return [r for r in rows if r["algorithm"] not in ("shortest", "rsrp") or _wkey(r) == first]
+    return [r for r in rows if r["algorithm"] not in WEIGHT_FREE or _wkey(r) == first]
 
 
 def _pick_threshold(sweep: Sweep, threshold_dbm: float | None) -> float:

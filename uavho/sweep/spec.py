@@ -17,9 +17,10 @@ from ..config import (
     check_threshold,
 )
 from ..errors import ConfigError
-from ..settings import ALGORITHMS, check_choice
+from ..settings import ALGORITHMS, PAPER_ALGORITHMS, WEIGHT_FREE, check_choice
 
-BASELINE_LABELS = {"shortest": "Sh. Path", "rsrp": "RSRP", "optimal": "Optimal"}
+BASELINE_LABELS = {"shortest": "Sh. Path", "rsrp": "RSRP", "rsrp-distance": "RSRP (D)",
+                   "optimal": "Optimal"}
 
 CONFIG_COLUMNS = ["algorithm", "label", "altitude_m", "threshold_dbm", "w_en", "w_sig", "w_ho",
                   "top_k", "seed"]
@@ -84,7 +85,7 @@ class SweepConfig:
     thresholds_dbm: tuple[float, ...] = (DEFAULT_THRESHOLD_DBM,)
     weights: tuple[tuple[float, float, float], ...] = tuple(
         w.as_tuple() for w in PAPER_WEIGHTS.values())
-    algorithms: tuple[str, ...] = ALGORITHMS
+    algorithms: tuple[str, ...] = PAPER_ALGORITHMS
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     presets: tuple[str, ...] = ("default",)
     top_k: int = 3
@@ -142,7 +143,7 @@ class SweepConfig:
                                 "threshold_dbm": float(t), "w_en": w[0], "w_sig": w[1],
                                 "w_ho": w[2], "top_k": self.top_k}
                         if algo != "qlearning":
-                            k_base = 1 if algo != "optimal" else self.top_k
+                            k_base = 1 if algo in WEIGHT_FREE else self.top_k
                             runs.append(RunSpec(label=BASELINE_LABELS[algo],
                                                 **{**base, "top_k": k_base}))
                             continue
