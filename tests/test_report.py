@@ -442,3 +442,82 @@ def test_import_uavho_does_not_import_matplotlib():
                          env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def _all_figures(sweep, heatmaps):
+    from uavho.report import gap_figure, pareto_figure
+    h = sorted(heatmaps)[-1]
+    return {"coverage": coverage_figure(heatmaps, THRESHOLD), "learning": learning_figure(sweep),
+            "comparison": comparison_figure(sweep), "trajectories": trajectories_figure(
+                sweep, heatmaps[h], h), "rsrp_cdf": cdf_figure(sweep, h),
+            "optimality_gap": gap_figure(sweep), "pareto": pareto_figure(sweep)}
+
+
+def test_figure_text_is_typeset_and_inside_the_figure(sweep, heatmaps):
+    """Symbols are typeset as math (no literal T_th), and nothing runs far outside the figure's
+    nominal size (the saved, tight box may only add a margin: a legend running off an edge or a
+    colour-bar label longer than its bar would widen it)."""
+    import re
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.text import Text
+    for name, fig in _all_figures(sweep, heatmaps).items():
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        renderer = canvas.get_renderer()
+        for t in fig.findobj(Text):
+            s = t.get_text()
+            if s and t.get_visible():
+                outside_math = re.sub(r"\$[^$]*\$", "", s)
+                assert not re.search(r"\b[A-Za-z]_[A-Za-z]", outside_math), (name, s)
+        w, h = fig.get_size_inches()
+        tight = fig.get_tightbbox(renderer)
+        assert tight.width <= 1.1 * w and tight.height <= 1.15 * h, (name, tight, (w, h))
+        assert tight.x0 >= -0.06 and tight.y0 >= -0.06, (name, tight)  # inches
+
+
+@pytest.fixture(scope="module")
+def odd_sweep(tmp_path_factory):
+    """A layout the default sweep does not have: one altitude, both presets, a custom weight set
+    next to Prop. 1, one seed."""
+    base = tmp_path_factory.mktemp("odd")
+    scenario = write_scenario_toml(base / "tiny.toml", small_scenario_dict())
+    cfg = SweepConfig(scenario=str(scenario), altitudes_m=(80.0,), seeds=(0,), episodes=300,
+                      presets=("default", "paper"), thresholds_dbm=(-65.0, -70.0),
+                      weights=((0.025, 0.9, 0.075), (0.3, 0.3, 0.4)))
+    run_sweep(cfg, base / "sweep", jobs=1, cache_dir=base / "cache")
+    sw = load_sweep(base / "sweep")
+    return sw, load_heatmaps(sw, cache_dir=base / "cache"), base
+
+
+def test_figures_hold_in_other_layouts(odd_sweep):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    sweep, heatmaps, _ = odd_sweep
+    for name, fig in _all_figures(sweep, heatmaps).items():
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        w, h = fig.get_size_inches()
+        tight = fig.get_tightbbox(canvas.get_renderer())
+        assert tight.width <= 1.1 * w and tight.height <= 1.15 * h, (name, tight, (w, h))
+        assert tight.x0 >= -0.06 and tight.y0 >= -0.06, (name, tight)
+
+
+def test_both_presets_share_one_optimum_line_per_weight_set(odd_sweep):
+    sweep, _, _ = odd_sweep
+    (ax,) = learning_figure(sweep).axes
+    gids = {ln.get_gid(): ln for ln in ax.lines if ln.get_gid()}
+    opt = sorted(g for g in gids if g.startswith("optimum:"))
+    assert opt == ["optimum:Prop. 1", "optimum:w=(0.3,0.3,0.4)"]
+    for g in opt:  # drawn in the colour of the weight set's default-preset curve
+        assert gids[g].get_color() == gids["return:" + g.split(":", 1)[1]].get_color()
+
+
+def test_a_report_at_another_threshold_does_not_overwrite_the_main_one(odd_sweep):
+    _, _, base = odd_sweep
+    main = write_report(base / "sweep", cache_dir=base / "cache")
+    other = write_report(base / "sweep", threshold_dbm=-70.0, cache_dir=base / "cache")
+    assert main.report.name == "report.md" and other.report.name == "report_T-70dBm.md"
+    assert set(main.figures.values()).isdisjoint(other.figures.values())
+    for f in list(main.figures.values()) + list(other.figures.values()):
+        assert f.exists()
+    assert "-70 dBm" in other.report.read_text() and "_T-70dBm.png" in other.report.read_text()

@@ -358,3 +358,15 @@ def test_summary_averages_path_metrics_over_the_runs_that_reached_only():
     assert s["objective_mean"] == pytest.approx(4.0) and s["battery_pct_mean"] == pytest.approx(1.8)
     (none,) = summarize([rows[2]])
     assert none["reached_mean"] == 0.0 and math.isnan(none["objective_mean"])
+
+
+@pytest.mark.parametrize("n, t", [(2, 12.7062047361747), (5, 2.7764451051977987),
+                                  (31, 2.0422724563012373), (101, 1.9839715184496334)])
+def test_intervals_use_the_exact_student_t_quantile(n, t):
+    # values 0, 1, ..., n - 1: sample standard deviation sqrt(n (n + 1) / 12)
+    from uavho.sweep import mean_ci95
+    vals = [float(v) for v in range(n)]
+    mean, half = mean_ci95(vals)
+    sd = math.sqrt(n * (n + 1) / 12.0)
+    assert mean == pytest.approx((n - 1) / 2)
+    assert half == pytest.approx(t * sd / math.sqrt(n), rel=1e-9)

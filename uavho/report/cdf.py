@@ -48,8 +48,8 @@ def cdf_figure(sweep: Sweep, altitude_m: float = FIGURE_ALTITUDE_M,
             st = _style(s)
             ax.step(x, y, where="post", color=colors[s], label=s, gid=f"cdf:{s}", **st)
         ax.axvline(th, color="0.35", linewidth=0.8, linestyle=":", gid="threshold", zorder=1)
-        ax.annotate(f"T_th = {th:g} dBm", (th, 0.98), xytext=(3, 0), textcoords="offset points",
-                    va="top", fontsize=6.5)
+        ax.annotate(f"$T_\\mathrm{{th}}$ = {th:g} dBm", (th, 0.98), xytext=(3, 0),
+                    textcoords="offset points", va="top", fontsize=6.5)
         ax.set_xlabel(f"serving RSRP [dBm] (h = {h:g} m)")
         ax.set_ylabel("CDF")
         ax.set_ylim(0, 1.0)

@@ -181,5 +181,9 @@ def _legend_below(fig, axes, extra=(), ncols: int = 4):
         handles.append(Line2D([], [], **kw))
         labels.append(lab)
     if handles:
-        fig.legend(handles, labels, loc="outside lower center", ncols=min(ncols, len(labels)),
-                   handlelength=1.8, columnspacing=1.0)
+        # as many columns as fit the figure's width: a 6.5 pt character is about 0.05 in wide,
+        # a handle with its padding and the column spacing about 0.35 in
+        longest = max(len(lab.replace("$", "").replace("\\mathrm", "")) for lab in labels)
+        fit = max(1, int(fig.get_figwidth() // (0.05 * longest + 0.35)))
+        fig.legend(handles, labels, loc="outside lower center",
+                   ncols=min(ncols, fit, len(labels)), handlelength=1.8, columnspacing=1.0)

@@ -55,7 +55,9 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
         for ax in axes[:, 0]:
             ax.set_ylabel("y [m]")
         cb = fig.colorbar(im, ax=axes, shrink=0.95, pad=0.02, aspect=35)
-        cb.set_label(f"best RSRP [dBm] (white: T_th = {threshold_dbm:g} dBm)")
+        # two lines: one row of panels (one or two altitudes) leaves a short colour bar
+        cb.set_label(f"best RSRP [dBm]\n(white: $T_\\mathrm{{th}}$ = {threshold_dbm:g} dBm)",
+                     linespacing=1.0)
         cb.ax.axhline(threshold_dbm, color="white", linewidth=1.0)
     return fig
 

@@ -62,7 +62,9 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
                  threshold_dbm: float | None = None, cache_dir=None,
                  on_warning: Callable[[str], None] | None = None,
                  progress: Callable[[str], None] | None = None) -> ReportResult:
-    """Draw every figure of the sweep in ``path`` into ``path/figures`` and write ``report.md``.
+    """Draw every figure of the sweep in ``path`` into ``path/figures`` and write ``report.md``
+    (for a threshold other than the sweep's main one, ``figures/<name>_T<T_th>dBm.<fmt>`` and
+    ``report_T<T_th>dBm.md``, so that one threshold's report never overwrites another's).
 
     Parameters
     ----------
@@ -109,8 +111,11 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
     if not has_opt:
         skip.add("optimality_gap")
         notes.append("no optimal runs: no optimality gaps")
+    # the figures of the sweep's main threshold keep their plain names; those of another
+    # threshold (report --threshold) get it in their names, so that neither overwrites the other
+    tag = "" if th == _pick_threshold(sweep, None) else f"_T{th:g}dBm"
     fig_dir = sweep.path / "figures"
-    report = sweep.path / "report.md"
+    report = sweep.path / f"report{tag}.md"
     written: dict[str, Path] = {}
     try:
         fig_dir.mkdir(exist_ok=True)
@@ -120,7 +125,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
             if progress:
                 progress(name)
             fig = makers[name]()
-            target = fig_dir / f"{name}.{fmt}"
+            target = fig_dir / f"{name}{tag}.{fmt}"
             _save(fig, target, fmt)
             written[name] = target
         write_text(report, _markdown(sweep, written, captions, notes, fmt))

@@ -53,6 +53,7 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
         axes = fig.subplots(nr, nc, squeeze=False, sharex=True, sharey=True)
         ymin = -10.0
         for ax, h in zip(axes.flat, g.altitudes):
+            drawn = set()  # one optimum per weight set, in the colour of its first series
             for s in q_series:
                 rows = [r for r in g.rows.get((s, h), []) if r["algorithm"] == "qlearning"]
                 curves = [np.asarray(recs[r["run_id"]]["learning_curve"]["episode_return"],
@@ -71,7 +72,8 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
                 ax.plot(ep, mean, color=colors[s], linewidth=1.1, label=s, gid=f"return:{s}")
                 ymin = min(ymin, float(sm.min()))
                 opt = _optimum(sweep, h, th, _wkey(rows[0]))
-                if opt is not None:
+                if opt is not None and _wkey(rows[0]) not in drawn:
+                    drawn.add(_wkey(rows[0]))
                     ax.axhline(-opt, color=colors[s], linestyle=(0, (3, 1.5)), linewidth=0.8,
                                gid=f"optimum:{s}")
             ax.set_yscale("symlog", linthresh=10)
@@ -85,7 +87,7 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
             ax.set_xlabel("episode")
         for ax in axes[:, 0]:
             ax.set_ylabel("episode return")
-        _legend_below(fig, axes, extra=[("optimum −J_opt", {"color": "0.3",
+        _legend_below(fig, axes, extra=[("optimum $-J_\\mathrm{opt}$", {"color": "0.3",
                                                             "linestyle": (0, (3, 1.5)),
                                                             "linewidth": 0.8})])
     return fig

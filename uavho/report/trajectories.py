@@ -136,7 +136,7 @@ def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = FIGURE_ALTITU
         ax.set_aspect("equal")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
-        ax.set_title(f"h = {h:g} m, T_th = {th:g} dBm", pad=2)
+        ax.set_title(f"h = {h:g} m, $T_\\mathrm{{th}}$ = {th:g} dBm", pad=2)
         ax.tick_params(length=2)
         _legend_below(fig, [ax], ncols=2)
     return fig

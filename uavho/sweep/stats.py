@@ -9,14 +9,11 @@ import json
 import math
 
 import numpy as np
+from scipy.special import stdtrit
 
 from ..store import atomic_path, write_text
 from .folder import SweepDir
 from .spec import ALGORITHMS, RUN_COLUMNS, RunSpec
-
-_T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
-         2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
-         2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
 
 
 def mean_ci95(values) -> tuple[float, float]:
@@ -27,7 +24,7 @@ def mean_ci95(values) -> tuple[float, float]:
         return math.nan, math.nan
     if v.size == 1:
         return float(v[0]), 0.0
-    t = _T975[v.size - 2] if v.size - 2 < len(_T975) else 1.960
+    t = float(stdtrit(v.size - 1, 0.975))  # the exact 97.5 % quantile, n - 1 degrees of freedom
     return float(v.mean()), float(t * v.std(ddof=1) / math.sqrt(v.size))
 
 
