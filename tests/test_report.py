@@ -521,3 +521,28 @@ def test_a_report_at_another_threshold_does_not_overwrite_the_main_one(odd_sweep
     for f in list(main.figures.values()) + list(other.figures.values()):
         assert f.exists()
     assert "-70 dBm" in other.report.read_text() and "_T-70dBm.png" in other.report.read_text()
+
+
+def test_learning_figure_marks_where_each_curve_settles(sweep, csv_rows):
+    fig = learning_figure(sweep)
+    ax = fig.axes[0]
+    h = min(ALTITUDES)
+    (mark,) = [ln for ln in ax.lines if ln.get_gid() == "stable:Prop. 1"]
+    stable = [int(r["stable_episode"]) for r in csv_rows if r["label"] == "Prop. 1"
+              and float(r["altitude_m"]) == h]
+    assert mark.get_xdata()[0] == pytest.approx(float(np.median(stable)) + 1)
+
+
+def test_runs_csv_carries_the_best_training_episode(sweep, csv_rows):
+    recs = {r["run_id"]: r for r in sweep.records}
+    q = [r for r in csv_rows if r["algorithm"] == "qlearning"]
+    assert q
+    for r in q:
+        best = recs[r["run_id"]]["training"]["best_episode"]
+        assert int(r["best_episode"]) == best["episode"]
+        assert float(r["best_objective"]) == pytest.approx(best["metrics"]["objective"])
+        assert int(r["best_handoffs"]) == best["metrics"]["handoffs"]
+        assert int(r["stable_episode"]) == recs[r["run_id"]]["training"]["stable_episode"]
+    for r in csv_rows:
+        if r["algorithm"] != "qlearning":
+            assert r["best_objective"] == "" and r["stable_episode"] == ""

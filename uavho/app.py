@@ -207,6 +207,7 @@ def run_record(config: dict, evaluation: Evaluation, *, optimum: float | None,
             "first_final_episode": r.first_final_episode,
             "steps_to_first_final": r.steps_to_first_final,
             "planning_updates": r.planning_updates,
+            "stable_episode": r.curve.stable_episode(),
             "best_episode": None if r.best is None else {
                 **r.best.to_dict(), "episode": r.best_episode}}
         rec["learning_curve"] = r.curve.to_dict()

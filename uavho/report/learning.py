@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..rl.train import LearningCurve, moving_mean, smoothing_window
 from ..sweep import Sweep
 from .common import (
     _figure,
@@ -18,24 +19,18 @@ from .common import (
 )
 
 
-def moving_mean(v: np.ndarray, window: int) -> np.ndarray:
-    """Trailing moving mean (the first ``window - 1`` values average what exists so far)."""
-    v = np.asarray(v, dtype=np.float64)
-    c = np.concatenate([[0.0], np.cumsum(v)])
-    n = np.arange(1, v.size + 1)
-    lo = np.maximum(0, n - window)
-    return (c[n] - c[lo]) / (n - lo)
-
-
-def smoothing_window(n_episodes: int) -> int:
-    """The moving-mean window of the learning curves: 1 % of the episodes (at least 1)."""
-    return max(1, n_episodes // 100)
+def stable_episode(curve: np.ndarray) -> int:
+    """:meth:`uavho.rl.train.LearningCurve.stable_episode` of a return curve."""
+    n = curve.size
+    return LearningCurve(curve, np.zeros(n, np.int64), np.ones(n, np.bool_)).stable_episode()
 
 
 def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points: int = 400):
     """Episode return against episode (the paper's Fig. 2): one panel per altitude, one line per
     Q-learning label (the mean over seeds of the moving mean), the band from the lowest to the
-    highest seed, and the optimum's return −J_opt as a dashed line in the same colour.
+    highest seed, and the optimum's return −J_opt as a dashed line in the same colour; a triangle
+    on the top edge marks the median episode from which the moving mean stays within 1 % of its
+    final value.
 
     The y axis is symmetric-log (linear within ±10) so that both the early random walks (returns
     of −10³) and the approach to −J_opt (a few units) are visible.
@@ -70,6 +65,12 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
                 ax.fill_between(ep, sm.min(axis=0)[idx], sm.max(axis=0)[idx], color=colors[s],
                                 alpha=0.25, linewidth=0, gid=f"band:{s}")
                 ax.plot(ep, mean, color=colors[s], linewidth=1.1, label=s, gid=f"return:{s}")
+                # convergence: the median over seeds of the episode from which the moving mean
+                # stays within 1 % of its final value (the paper: "from episode 3 500")
+                stable = [stable_episode(c) for c in curves]
+                ax.plot([float(np.median(stable)) + 1], [1.0], marker="v", markersize=3.5,
+                        color=colors[s], linestyle="none", transform=ax.get_xaxis_transform(),
+                        clip_on=False, gid=f"stable:{s}")
                 ymin = min(ymin, float(sm.min()))
                 opt = _optimum(sweep, h, th, _wkey(rows[0]))
                 if opt is not None and _wkey(rows[0]) not in drawn:

@@ -304,6 +304,20 @@ def initial_q(mission: Mission, config: AgentConfig, tables: Tables | None = Non
 # --------------------------------------------------------------------------- results
 
 
+def moving_mean(v: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving mean (the first ``window - 1`` values average what exists so far)."""
+    v = np.asarray(v, dtype=np.float64)
+    c = np.concatenate([[0.0], np.cumsum(v)])
+    n = np.arange(1, v.size + 1)
+    lo = np.maximum(0, n - window)
+    return (c[n] - c[lo]) / (n - lo)
+
+
+def smoothing_window(n_episodes: int) -> int:
+    """The moving-mean window of the learning curves: 1 % of the episodes (at least 1)."""
+    return max(1, n_episodes // 100)
+
+
 @dataclass(frozen=True)
 class LearningCurve:
     """Per-episode record: undiscounted return (float64), steps (int64), reached (bool)."""
@@ -311,6 +325,17 @@ class LearningCurve:
     episode_return: np.ndarray
     episode_steps: np.ndarray
     episode_reached: np.ndarray
+
+    def stable_episode(self, tolerance: float = 0.01) -> int | None:
+        """The first episode from which the moving-mean return (window :func:`smoothing_window`)
+        stays within ``tolerance`` (relative) of its final value; None for an empty curve."""
+        n = self.episode_return.size
+        if n == 0:
+            return None
+        ma = moving_mean(self.episode_return, smoothing_window(n))
+        final = ma[-1]
+        off = np.abs(ma - final) > tolerance * max(abs(final), 1e-12)
+        return int(np.flatnonzero(off)[-1] + 1) if off.any() else 0
 
     def to_dict(self) -> dict:
         return {"episode_return": [float(v) for v in self.episode_return],

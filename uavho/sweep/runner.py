@@ -23,7 +23,7 @@ from ..config import Scenario, load_scenario
 from ..errors import ConfigError, DataError
 from ..mission import build_mission
 from .folder import SweepDir
-from .spec import CONFIG_COLUMNS, RunSpec, SweepConfig
+from .spec import CONFIG_COLUMNS, LEARNING_COLUMNS, RunSpec, SweepConfig
 from .stats import write_tables
 
 #: The training module (``uavho.rl`` exports a function of the same name), looked up at call time.
@@ -78,9 +78,13 @@ def execute(task: Task) -> dict:
         record = app.run_record(config, ev, optimum=task.optimum, training=res,
                                 status=res.greedy.status)
         episodes, total_steps, seconds = res.episodes_done, res.total_steps, res.train_seconds
+        best = res.best.metrics if res.best is not None else None
         learning = {"status": res.greedy.status, "settled": res.settled,
                     "first_final_episode": res.first_final_episode,
-                    "steps_to_first_final": res.steps_to_first_final}
+                    "steps_to_first_final": res.steps_to_first_final,
+                    "stable_episode": res.curve.stable_episode(), "best_episode": res.best_episode,
+                    **{f"best_{m}": None if best is None else getattr(best, m)
+                       for m in ("objective", "handoffs", "disconnectivity_pct", "battery_pct")}}
     else:
         t0 = time.perf_counter()
         ev = planners.plan(problem.mission, spec.algorithm, optimum=task.optimum)
@@ -88,8 +92,7 @@ def execute(task: Task) -> dict:
         config = app.problem_config(problem, algorithm=spec.algorithm)
         record = app.run_record(config, ev, optimum=task.optimum, extra=ev.extra)
         episodes = total_steps = 0
-        learning = {"status": record["status"], "settled": None, "first_final_episode": None,
-                    "steps_to_first_final": None}
+        learning = {"status": record["status"], **dict.fromkeys(LEARNING_COLUMNS)}
     row = {**{k: getattr(spec, k) for k in CONFIG_COLUMNS}, **ev.metrics.to_dict(),
            "episodes": episodes, "total_steps": total_steps, **learning,
            "train_seconds": seconds,

@@ -28,8 +28,13 @@ METRIC_COLUMNS = ["reached", "feasible", "waypoints", "handoffs", "disconnectivi
                   "outage_waypoints_pct", "path_length_m", "flight_time_s", "energy_kj",
                   "battery_pct", "objective", "optimality_gap_pct"]
 TAIL_COLUMNS = ["status", "episodes", "total_steps", "settled", "first_final_episode",
-                "steps_to_first_final", "train_seconds", "heatmap_key", "uavho_version", "preset",
-                "run_id"]
+                "steps_to_first_final", "stable_episode", "best_episode", "best_objective",
+                "best_handoffs", "best_disconnectivity_pct", "best_battery_pct", "train_seconds",
+                "heatmap_key", "uavho_version", "preset", "run_id"]
+#: the Q-learning columns of runs.csv that planners leave empty
+LEARNING_COLUMNS = ("settled", "first_final_episode", "steps_to_first_final", "stable_episode",
+                    "best_episode", "best_objective", "best_handoffs",
+                    "best_disconnectivity_pct", "best_battery_pct")
 RUN_COLUMNS = CONFIG_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
 #: columns that hold wall-clock measurements (the only ones allowed to differ between executors)
 TIMING_COLUMNS = ("train_seconds",)

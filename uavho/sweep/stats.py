@@ -32,11 +32,14 @@ SUMMARY_KEYS = ["algorithm", "label", "altitude_m", "threshold_dbm", "w_en", "w_
                 "top_k"]
 SUMMARY_METRICS = ["reached", "handoffs", "disconnectivity_pct", "outage_waypoints_pct",
                    "path_length_m", "energy_kj", "battery_pct", "objective", "optimality_gap_pct",
-                   "episodes", "total_steps", "first_final_episode"]
+                   "episodes", "total_steps", "first_final_episode", "stable_episode",
+                   "best_objective", "best_handoffs"]
 
 
-#: averaged over every run, reached or not (what the runs cost, and how many reached)
-ALL_RUN_METRICS = ("reached", "episodes", "total_steps")
+#: averaged over every run, whether its greedy rollout reached or not (what the runs cost, how many
+#: reached, when they converged, their best training episode); runs without a value drop out
+ALL_RUN_METRICS = ("reached", "episodes", "total_steps", "first_final_episode", "stable_episode",
+                   "best_objective", "best_handoffs")
 
 
 def reached_only(rows: list[dict]) -> list[dict]:
