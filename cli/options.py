@@ -101,3 +101,40 @@ Quiet = Annotated[bool, typer.Option(
 DEFAULTS = {"scenario": settings.DEFAULT_SCENARIO, "los": LosMode(settings.DEFAULT_LOS_MODE),
             "threshold": DEFAULT_THRESHOLD_DBM, "weights": PAPER_WEIGHTS["Prop. 1"].text,
             "top_k": settings.DEFAULT_TOP_K, "seed": 0}
+
+
+def _agent(flag: str, help: str):
+    return typer.Option(flag, help=help, show_default=False)
+
+
+# Q-learning hyperparameters on top of the preset (train, sweep)
+Alpha = Annotated[Optional[float], _agent("--alpha", "Learning rate in (0, 1] [preset].")]
+Discount = Annotated[Optional[float], _agent("--discount", "Discount beta in [0, 1] [preset].")]
+Epsilon = Annotated[Optional[float], _agent("--epsilon", "Initial exploration rate in [0, 1] "
+                                            "[preset: 0.02 default, 0.99 paper].")]
+EpsilonMin = Annotated[Optional[float], _agent("--epsilon-min", "Floor of epsilon [preset: "
+                                               "0 default, 0.01 paper].")]
+EpsilonDecay = Annotated[Optional[float], _agent("--epsilon-decay", "Subtracted from epsilon "
+                                                 "after every action [preset].")]
+MaxSteps = Annotated[Optional[int], _agent("--max-steps", "Step limit per episode [preset: "
+                                           "2000].")]
+StateOpt = Annotated[Optional[State], _agent("--state", "Agent state: position-cell (i, j, "
+                                             "serving rank; Markov) or position (the paper's "
+                                             "table) [preset: position-cell].")]
+QInitOpt = Annotated[Optional[QInit], _agent(
+    "--q-init", "Initial Q-table: zero (the paper's), octile (the octile distance) or relaxed "
+                "(the mission without handoffs); both heuristics are admissible [preset: "
+                "relaxed].")]
+ReplayOpt = Annotated[Optional[Replay], _agent(
+    "--replay", "After an episode: none (the paper's), backward (replay a reaching episode's "
+                "transitions last to first) or sweep (propagate the changed values over every "
+                "transition tried so far; needs --state position-cell) [preset: sweep].")]
+
+
+def agent_changes(alpha=None, discount=None, epsilon=None, epsilon_min=None, epsilon_decay=None,
+                  max_steps=None, state=None, q_init=None, replay=None) -> dict:
+    """The agent settings given on the command line (``None``: the preset's)."""
+    given = {"alpha": alpha, "discount": discount, "epsilon": epsilon,
+             "epsilon_min": epsilon_min, "epsilon_decay": epsilon_decay, "max_steps": max_steps,
+             "state": state, "q_init": q_init, "replay": replay}
+    return {k: getattr(v, "value", v) for k, v in given.items() if v is not None}

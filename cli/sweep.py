@@ -56,6 +56,10 @@ def sweep(
         "--presets", "--preset", help="Q-learning hyperparameter presets: default, paper, or "
                                       "both (two labelled variants).")] = o.SweepPreset("default"),
     top_k: o.TopK = o.DEFAULTS["top_k"], episodes: o.Episodes = None,
+    alpha: o.Alpha = None, discount: o.Discount = None, epsilon: o.Epsilon = None,
+    epsilon_min: o.EpsilonMin = None, epsilon_decay: o.EpsilonDecay = None,
+    max_steps: o.MaxSteps = None, state: o.StateOpt = None, q_init: o.QInitOpt = None,
+    replay: o.ReplayOpt = None,
     jobs: Annotated[Optional[int], typer.Option(
         "--jobs", show_default=False, help="Local worker processes [default: all cores].")] = None,
     scheduler: Annotated[Optional[str], typer.Option(
@@ -84,8 +88,10 @@ def sweep(
     if resume and out_dir is not None and _only_defaults(ctx):
         cfg = None  # finish the sweep recorded in --out
     else:
+        agent = o.agent_changes(alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps,
+                                state, q_init, replay)
         cfg = sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset.value,
-                           top_k, episodes, scenario, los.value, start, goal, heatmap)
+                           top_k, episodes, scenario, los.value, start, goal, heatmap, agent)
     if jobs is not None:
         settings.JOBS.check("--jobs", jobs)
     folder = check_folder(out_dir or default_folder(cfg))
@@ -107,7 +113,9 @@ def sweep(
 
 #: The options that define a sweep (what --resume compares); the others only say how to run it.
 _DEFINING = ("altitudes", "thresholds", "weights", "algorithms", "seeds", "seed", "preset",
-             "top_k", "episodes", "scenario", "los", "start", "goal", "heatmap")
+             "top_k", "episodes", "scenario", "los", "start", "goal", "heatmap", "alpha",
+             "discount", "epsilon", "epsilon_min", "epsilon_decay", "max_steps", "state",
+             "q_init", "replay")
 
 
 def _only_defaults(ctx, names=_DEFINING) -> bool:
@@ -132,7 +140,7 @@ def check_folder(path: Path) -> Path:
 
 
 def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset, top_k,
-                 episodes, scenario, los, start, goal, heatmap) -> SweepConfig:
+                 episodes, scenario, los, start, goal, heatmap, agent=None) -> SweepConfig:
     """The :class:`SweepConfig` of the command's options (validated by the library)."""
     kw = {}
     if weights:
@@ -154,6 +162,7 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
                        algorithms=tuple(p.strip() for p in algorithms.split(",")),
                        seeds=parse_seeds(seeds), presets=_PRESETS[preset], top_k=top_k,
                        episodes=settings.episodes_of(episodes),
+                       agent=tuple(sorted((agent or {}).items())),
                        start_m=parse_point(start, "--start") if start else None,
                        goal_m=parse_point(goal, "--goal") if goal else None, **kw)
 

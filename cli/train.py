@@ -43,30 +43,10 @@ def train(
         "--preset", help="Hyperparameters: default (converges) or paper (the paper's literal "
                          "values).")] = o.Preset("default"),
     episodes: o.Episodes = None, seed: o.Seed = o.DEFAULTS["seed"],
-    alpha: Annotated[Optional[float], _opt("--alpha", "Learning rate in (0, 1] [preset].")] = None,
-    discount: Annotated[Optional[float], _opt("--discount", "Discount beta in [0, 1] [preset].")
-                        ] = None,
-    epsilon: Annotated[Optional[float], _opt("--epsilon", "Initial exploration rate in [0, 1] "
-                                             "[preset: 0.02 default, 0.99 paper].")] = None,
-    epsilon_min: Annotated[Optional[float], _opt("--epsilon-min", "Floor of epsilon [preset: "
-                                                 "0 default, 0.01 paper].")] = None,
-    epsilon_decay: Annotated[Optional[float], _opt("--epsilon-decay", "Subtracted from epsilon "
-                                                   "after every action [preset].")] = None,
-    max_steps: Annotated[Optional[int], _opt("--max-steps", "Step limit per episode [preset: "
-                                             "2000].")] = None,
-    top_k: o.TopK = o.DEFAULTS["top_k"],
-    state: Annotated[Optional[o.State], _opt("--state", "Agent state: position-cell (i, j, "
-                                             "serving rank; Markov) or position (the paper's "
-                                             "table) [preset: position-cell].")] = None,
-    q_init: Annotated[Optional[o.QInit], _opt(
-        "--q-init", "Initial Q-table: zero (the paper's), octile (the octile distance) or relaxed "
-                    "(the mission without handoffs); both heuristics are admissible [preset: "
-                    "relaxed].")] = None,
-    replay: Annotated[Optional[o.Replay], _opt(
-        "--replay", "After an episode: none (the paper's), backward (replay a reaching "
-                    "episode's transitions last to first) or sweep (propagate the changed values "
-                    "over every transition tried so far; needs --state position-cell) [preset: "
-                    "sweep].")] = None,
+    alpha: o.Alpha = None, discount: o.Discount = None, epsilon: o.Epsilon = None,
+    epsilon_min: o.EpsilonMin = None, epsilon_decay: o.EpsilonDecay = None,
+    max_steps: o.MaxSteps = None, top_k: o.TopK = o.DEFAULTS["top_k"], state: o.StateOpt = None,
+    q_init: o.QInitOpt = None, replay: o.ReplayOpt = None,
     scenario: o.Scenario = o.DEFAULTS["scenario"], los: o.Los = o.DEFAULTS["los"],
     start: o.Start = None, goal: o.Goal = None, cache_dir: o.CacheDir = None,
     heatmap: o.HeatmapFile = None, out_file: o.Out = None,
@@ -79,10 +59,9 @@ def train(
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_file)
     config = get_preset(preset.value).replace(
-        **settings.episodes_changes(episodes), alpha=alpha, discount=discount, epsilon=epsilon,
-        epsilon_min=epsilon_min, epsilon_decay=epsilon_decay, max_steps=max_steps, top_k=top_k,
-        state=state and state.value, q_init=q_init and q_init.value,
-        replay=replay and replay.value)
+        **settings.episodes_changes(episodes), top_k=top_k, **o.agent_changes(
+            alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps, state, q_init,
+            replay))
     seed_rng(seed)
     _check_outputs(out_file, save_q)
     problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,

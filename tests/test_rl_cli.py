@@ -181,3 +181,14 @@ def test_sweep_counts_runs_that_did_not_reach(cli, tiny_toml, cache, tmp_path):
     assert code == 0, err
     assert "0/2" in out  # the reached column counts runs
     assert "2 runs did not reach the drop-off" in err and "--episodes" in err
+
+
+def test_sweep_takes_the_agent_options_of_train(cli, tiny_toml, cache, tmp_path):
+    out = tmp_path / "s"
+    code, _, err = cli("sweep", "--scenario", tiny_toml, "--state", "position", "--out", out)
+    assert code == 1 and err.count("\n") == 1 and "--replay" in err and not out.exists()
+    code, o, err = cli("sweep", "--scenario", tiny_toml, "--altitudes", "40", "--algorithms",
+                       "qlearning", "--seeds", "1", "--weights", W, "--episodes", "20",
+                       "--discount", "0.9", "--no-report", "--out", out)
+    assert code == 0, err
+    assert "Prop. 1 (discount=0.9)" in o

@@ -370,3 +370,36 @@ def test_intervals_use_the_exact_student_t_quantile(n, t):
     sd = math.sqrt(n * (n + 1) / 12.0)
     assert mean == pytest.approx((n - 1) / 2)
     assert half == pytest.approx(t * sd / math.sqrt(n), rel=1e-9)
+
+
+def test_agent_settings_are_labelled_variants_with_their_own_runs():
+    base = SweepConfig(altitudes_m=(40.0,), algorithms=("qlearning",), seeds=(0,),
+                       weights=((0.025, 0.9, 0.075),))
+    changed = SweepConfig(altitudes_m=(40.0,), algorithms=("qlearning",), seeds=(0,),
+                          weights=((0.025, 0.9, 0.075),), presets=("default", "paper"),
+                          agent=(("replay", "backward"), ("state", "position")))
+    (plain,) = base.expand()
+    runs = changed.expand()
+    assert plain.label == "Prop. 1" and plain.agent == ()
+    assert [r.label for r in runs] == ["Prop. 1 (replay=backward, state=position)",
+                                       "Prop. 1 (paper, replay=backward, state=position)"]
+    assert len({plain.run_id} | {r.run_id for r in runs}) == 3
+    # the config survives its JSON round trip (what --resume compares)
+    assert SweepConfig.from_dict(changed.to_dict()) == changed
+    assert not SweepConfig.from_dict(changed.to_dict()).differences(changed)
+    # an impossible agent is refused before anything runs
+    with pytest.raises(ConfigError, match="replay = backward"):
+        SweepConfig(agent=(("state", "position"),))
+    with pytest.raises(ConfigError, match="episodes"):
+        SweepConfig(agent=(("episodes", 10),))
+
+
+def test_sweep_trains_with_the_given_agent_settings(tmp_path, tiny):
+    cfg = SweepConfig(scenario=tiny, altitudes_m=(40.0,), algorithms=("qlearning",),
+                      seeds=(0,), weights=((0.025, 0.9, 0.075),), episodes=50,
+                      agent=(("alpha", 0.5), ("replay", "none")))
+    run_sweep(cfg, tmp_path / "s", jobs=1, cache_dir=tmp_path / "cache")
+    (rec,) = [json.loads(p.read_text()) for p in (tmp_path / "s" / "records").glob("*.json")]
+    agent = rec["config"]["agent"]
+    assert agent["alpha"] == 0.5 and agent["replay"] == "none" and agent["episodes"] == 50
+    assert rec["row"]["label"] == "Prop. 1 (alpha=0.5, replay=none)"

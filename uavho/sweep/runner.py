@@ -68,7 +68,7 @@ def execute(task: Task) -> dict:
     problem = _problem(task)
     if spec.algorithm == "qlearning":
         cfg = rl_train.preset(spec.preset or "default").replace(
-            top_k=spec.top_k, **S.episodes_changes(spec.episodes))
+            top_k=spec.top_k, **S.episodes_changes(spec.episodes), **dict(spec.agent))
         res = rl_train.train(problem.mission, cfg, seed=spec.seed, optimum=task.optimum)
         if res.interrupted:  # Ctrl-C / SIGTERM inside training: this run did not finish
             raise KeyboardInterrupt

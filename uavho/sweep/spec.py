@@ -17,6 +17,7 @@ from ..config import (
     check_threshold,
 )
 from ..errors import ConfigError
+from ..rl.train import preset as agent_preset
 from ..settings import ALGORITHMS, PAPER_ALGORITHMS, WEIGHT_FREE, check_choice
 
 BASELINE_LABELS = {"shortest": "Sh. Path", "rsrp": "RSRP", "rsrp-distance": "RSRP (D)",
@@ -63,6 +64,8 @@ class RunSpec:
     seed: int | None = None
     preset: str | None = None
     episodes: int | str | None = None  # a number, "auto" or None (the preset's)
+    #: Q-learning settings changed on top of the preset, ((name, value), ...) sorted by name
+    agent: tuple[tuple[str, object], ...] = ()
 
     @property
     def weights(self) -> Weights:
@@ -70,7 +73,10 @@ class RunSpec:
 
     @property
     def run_id(self) -> str:
-        text = json.dumps(asdict(self), sort_keys=True, separators=(",", ":"))
+        d = asdict(self)
+        if not d["agent"]:  # runs without changes keep the ids they had before the field
+            del d["agent"]
+        text = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     @property
@@ -95,6 +101,9 @@ class SweepConfig:
     presets: tuple[str, ...] = ("default",)
     top_k: int = 3
     episodes: int | str | None = None  # a number, "auto" or None (the preset's)
+    #: Q-learning settings changed on top of every preset (as ``uavho train`` takes them), e.g.
+    #: (("replay", "backward"), ("state", "position")); the runs are labelled with them
+    agent: tuple[tuple[str, object], ...] = ()
     start_m: tuple[float, float] | None = None
     goal_m: tuple[float, float] | None = None
     #: a heatmap file (built or imported) used instead of building the scenario's maps; its key is
@@ -135,6 +144,15 @@ class SweepConfig:
         S.TOP_K.check_typed("top_k", self.top_k)
         if self.episodes is not None:
             S.episodes_of(self.episodes)
+        if self.agent:
+            names = [k for k, _ in self.agent]
+            distinct("agent", names)
+            if "top_k" in names or "episodes" in names or "stop" in names:
+                raise ConfigError("agent sets the Q-learning hyperparameters; give top_k and "
+                                  "episodes as the sweep's own settings")
+            for p in self.presets:  # every variant must be a valid agent
+                agent_preset(p).replace(top_k=self.top_k, **S.episodes_changes(self.episodes),
+                                        **dict(self.agent))
 
     def expand(self) -> list[RunSpec]:
         """Every run of the sweep, in a stable order."""
@@ -153,11 +171,15 @@ class SweepConfig:
                                                 **{**base, "top_k": k_base}))
                             continue
                         for preset in self.presets:
-                            label = wl if len(self.presets) == 1 or preset == "default" \
-                                else f"{wl} (paper)"
+                            tags = [] if len(self.presets) == 1 or preset == "default" \
+                                else ["paper"]
+                            tags += [f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                                     for k, v in self.agent]
+                            label = f"{wl} ({', '.join(tags)})" if tags else wl
                             for seed in self.seeds:
                                 runs.append(RunSpec(label=label, seed=seed, preset=preset,
-                                                    episodes=self.episodes, **base))
+                                                    episodes=self.episodes, agent=self.agent,
+                                                    **base))
         return runs
 
     def to_dict(self) -> dict:
@@ -171,6 +193,7 @@ class SweepConfig:
         kw = dict(d)
         for key in ("altitudes_m", "thresholds_dbm", "weights", "algorithms", "seeds", "presets"):
             kw[key] = tup(kw[key])
+        kw["agent"] = tup(kw.get("agent", ()))
         for key in ("start_m", "goal_m"):
             if kw.get(key) is not None:
                 kw[key] = tuple(kw[key])
@@ -181,5 +204,7 @@ class SweepConfig:
 
     def differences(self, other: SweepConfig) -> list[str]:
         a, b = self.to_dict(), other.to_dict()
+        for d in (a, b):  # a sweep made before the field existed had no changes
+            d.setdefault("agent", [])
         return [f"{k}: {a.get(k)} vs {b.get(k)}" for k in a
                 if k not in self._NOT_COMPARED and a.get(k) != b.get(k)]
