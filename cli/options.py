@@ -28,6 +28,7 @@ SweepPreset = _choices("SweepPreset", (*settings.PRESETS, "both"))
 State = _choices("State", settings.STATES)
 QInit = _choices("QInit", settings.Q_INITS)
 Replay = _choices("Replay", settings.REPLAYS)
+Association = _choices("Association", settings.ASSOCIATIONS)
 FigureFormat = _choices("FigureFormat", settings.FIGURE_FORMATS)
 
 #: The library's setting names and the options that set them (for error messages).
@@ -39,7 +40,7 @@ OPTION_OF = {
     "algorithm": "--algorithm", "algorithms": "--algorithms", "preset": "--preset",
     "presets": "--presets", "episodes": "--episodes", "seed": "--seed", "seeds": "--seeds",
     "alpha": "--alpha", "replay": "--replay", "discount": "--discount", "epsilon": "--epsilon",
-    "state": "--state",
+    "state": "--state", "association": "--association", "associations": "--associations",
     "weights": "--weights", "jobs": "--jobs", "heatmap_file": "--heatmap",
     "fc_hz": "--fc-hz", "step_m": "--step", "origin_m": "--origin", "dataset": "--dataset",
     "cells": "--cells", "cache_dir": "--cache-dir",

@@ -26,9 +26,14 @@ from uavho.planners import plan as run_planner
 
 def plan(
     algorithm: o.Annotated[o.Planner, o.typer.Option(
-        "--algorithm", help="shortest: shortest path, strongest cell; rsrp: least disconnected "
-                            "distance, then shortest, strongest cell; optimal: the exact minimum "
+        "--algorithm", help="shortest: shortest path; rsrp: least time below T_th, then least "
+                            "disconnected distance, then shortest; rsrp-distance: least "
+                            "disconnected distance, then shortest; optimal: the exact minimum "
                             "of J over paths and top-K associations.")],
+    association: o.Annotated[o.Association, o.typer.Option(
+        "--association", help="Serving cells of a baseline along its path: strongest (the "
+                              "paper's) or a3 (the LTE A3 event: 3 dB margin, 160 ms "
+                              "time-to-trigger).")] = o.Association("strongest"),
     h: o.Altitude = None, threshold: o.Threshold = o.DEFAULTS["threshold"],
     weights: o.Weights = o.DEFAULTS["weights"], top_k: o.TopK = o.DEFAULTS["top_k"],
     start: o.Start = None, goal: o.Goal = None, scenario: o.Scenario = o.DEFAULTS["scenario"],
@@ -45,10 +50,13 @@ def plan(
     mission = problem.mission
     exact = algorithm.value == "optimal"
     optimum = None if exact else optimal_objective(mission)
-    ev = run_planner(mission, algorithm.value, optimum=optimum)
+    ev = run_planner(mission, algorithm.value, optimum=optimum, association=association.value,
+                     rsrp=problem.heatmap.rsrp if association.value != "strongest" else None)
     if exact and ev.extra.get("budget") != "infeasible":
         optimum = ev.metrics.objective
     config = app.problem_config(problem, algorithm=algorithm.value)
+    if association.value != "strongest":
+        config["association"] = association.value
     record = app.run_record(config, ev, optimum=optimum, extra=ev.extra)
     console.print(_table(record))
     write_output(out_path, record)
@@ -105,6 +113,7 @@ def _table(record: dict) -> Table:
     table.add_column("value", justify="right")
     rows = [("reached", m["reached"]), ("feasible (energy <= E_A)", m["feasible"]),
             ("waypoints", m["waypoints"]), ("handoffs", m["handoffs"]),
+            ("ping-pongs (back within 1 s)", m["ping_pongs"]),
             ("disconnectivity [% of distance]", m["disconnectivity_pct"]),
             ("outage [% of waypoints]", m["outage_waypoints_pct"]),
             ("path length [m]", m["path_length_m"]), ("flight time [s]", m["flight_time_s"]),

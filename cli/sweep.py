@@ -56,6 +56,10 @@ def sweep(
         "--presets", "--preset", help="Q-learning hyperparameter presets: default, paper, or "
                                       "both (two labelled variants).")] = o.SweepPreset("default"),
     top_k: o.TopK = o.DEFAULTS["top_k"], episodes: o.Episodes = None,
+    associations: Annotated[str, typer.Option(
+        "--associations", help="Serving cells of the baselines along their paths, comma-"
+                               "separated: strongest (the paper's) and/or a3 (the LTE A3 "
+                               "event; labelled variants such as RSRP (A3)).")] = "strongest",
     alpha: o.Alpha = None, discount: o.Discount = None, epsilon: o.Epsilon = None,
     epsilon_min: o.EpsilonMin = None, epsilon_decay: o.EpsilonDecay = None,
     max_steps: o.MaxSteps = None, state: o.StateOpt = None, q_init: o.QInitOpt = None,
@@ -91,7 +95,8 @@ def sweep(
         agent = o.agent_changes(alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps,
                                 state, q_init, replay)
         cfg = sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset.value,
-                           top_k, episodes, scenario, los.value, start, goal, heatmap, agent)
+                           top_k, episodes, scenario, los.value, start, goal, heatmap, agent,
+                           associations)
     if jobs is not None:
         settings.JOBS.check("--jobs", jobs)
     folder = check_folder(out_dir or default_folder(cfg))
@@ -115,7 +120,7 @@ def sweep(
 _DEFINING = ("altitudes", "thresholds", "weights", "algorithms", "seeds", "seed", "preset",
              "top_k", "episodes", "scenario", "los", "start", "goal", "heatmap", "alpha",
              "discount", "epsilon", "epsilon_min", "epsilon_decay", "max_steps", "state",
-             "q_init", "replay")
+             "q_init", "replay", "associations")
 
 
 def _only_defaults(ctx, names=_DEFINING) -> bool:
@@ -140,7 +145,8 @@ def check_folder(path: Path) -> Path:
 
 
 def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset, top_k,
-                 episodes, scenario, los, start, goal, heatmap, agent=None) -> SweepConfig:
+                 episodes, scenario, los, start, goal, heatmap, agent=None,
+                 associations="strongest") -> SweepConfig:
     """The :class:`SweepConfig` of the command's options (validated by the library)."""
     kw = {}
     if weights:
@@ -163,6 +169,7 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
                        seeds=parse_seeds(seeds), presets=_PRESETS[preset], top_k=top_k,
                        episodes=settings.episodes_of(episodes),
                        agent=tuple(sorted((agent or {}).items())),
+                       associations=tuple(p.strip() for p in associations.split(",")),
                        start_m=parse_point(start, "--start") if start else None,
                        goal_m=parse_point(goal, "--goal") if goal else None, **kw)
 

@@ -217,6 +217,7 @@ def _gap(v) -> str:
 
 
 _ROWS = [("waypoints", "waypoints", str), ("handoffs", "handoffs", str),
+         ("ping-pongs", "ping_pongs", str),
          ("disconnectivity [% of distance]", "disconnectivity_pct", lambda v: f"{v:.2f}"),
          ("outage [% of waypoints]", "outage_waypoints_pct", lambda v: f"{v:.2f}"),
          ("path length [m]", "path_length_m", lambda v: f"{v:.0f}"),

@@ -403,3 +403,22 @@ def test_sweep_trains_with_the_given_agent_settings(tmp_path, tiny):
     agent = rec["config"]["agent"]
     assert agent["alpha"] == 0.5 and agent["replay"] == "none" and agent["episodes"] == 50
     assert rec["row"]["label"] == "Prop. 1 (alpha=0.5, replay=none)"
+
+
+def test_associations_are_labelled_variants_of_the_baselines(tmp_path, tiny):
+    cfg = SweepConfig(scenario=tiny, altitudes_m=(80.0,), algorithms=("shortest", "rsrp",
+                                                                      "optimal"),
+                      weights=((0.025, 0.9, 0.075),), associations=("strongest", "a3"))
+    specs = cfg.expand()
+    assert [s.label for s in specs] == ["Sh. Path", "Sh. Path (A3)", "RSRP", "RSRP (A3)",
+                                        "Optimal"]
+    assert [s.association for s in specs] == [None, "a3", None, "a3", None]
+    assert SweepConfig.from_dict(cfg.to_dict()) == cfg
+    run_sweep(cfg, tmp_path / "s", jobs=1, cache_dir=tmp_path / "cache")
+    rows = {r["label"]: r for r in _rows(tmp_path / "s")}
+    for base in ("Sh. Path", "RSRP"):  # same path, other serving cells
+        assert rows[base]["path_length_m"] == rows[f"{base} (A3)"]["path_length_m"]
+        assert int(rows[f"{base} (A3)"]["handoffs"]) <= int(rows[base]["handoffs"])
+        assert "ping_pongs" in rows[base]
+    with pytest.raises(ConfigError, match="associations"):
+        SweepConfig(associations=("nearest",))

@@ -23,6 +23,8 @@ from ._topk import top_k_kernel
 from .config import DEFAULT_THRESHOLD_DBM, PAPER_WEIGHTS, UavConfig, Weights, check_threshold
 from .energy import EnergyModel
 from .errors import ConfigError
+from .handover import ping_pongs as count_ping_pongs
+from .settings import MIN_STAY_S
 
 MOVE_NAMES = ("E", "W", "N", "S", "NE", "NW", "SE", "SW")
 #: x (i) and y (j) displacement of each move, in grid steps.
@@ -179,6 +181,7 @@ class Metrics:
     feasible: bool
     waypoints: int
     handoffs: int
+    ping_pongs: int
     disconnectivity_pct: float
     outage_waypoints_pct: float
     path_length_m: float
@@ -208,7 +211,8 @@ class Evaluation:
                 "rsrp_dbm": [float(r) for r in self.rsrp_dbm], "metrics": self.metrics.to_dict()}
 
 
-def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) -> Evaluation:
+def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, *,
+             cells=None, rsrp_dbm=None, min_stay_s: float = MIN_STAY_S) -> Evaluation:
     """Measure a trajectory and its association with the metrics of docs/metrics.md#definitions.
 
     Parameters
@@ -216,26 +220,44 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) 
     mission : the mission it was planned on.
     trajectory : array-like(int, (T, 2)), grid points p_1..p_T, consecutive ones 8-adjacent (or
         equal, for a move blocked at the border).
-    ranks : array-like(int, (T,)), rank k_t of the serving cell at p_t among its top-K.
+    ranks : array-like(int, (T,)), rank k_t of the serving cell at p_t among its top-K; None when
+        ``cells`` are given.
     optimum : the exact optimum J_opt of the same mission, for ``optimality_gap_pct``.
+    cells, rsrp_dbm : array-like (T,), the serving cell ids and their RSRP, for an association
+        that may leave the top K (the A3 event of :mod:`uavho.handover`); ``ranks`` then holds
+        each cell's rank among the top K, or -1.
+    min_stay_s : the minimum time of stay of the ping-pong count.
 
     The objective is J = Σ_t [w_en |W_mo,t| + w_sig [r_{t+1} < T_th] + w_ho [c_{t+1} ≠ c_t]]
     over the T - 1 steps, the negated undiscounted return of eq. (6); a blocked move (p_{t+1} = p_t)
     is charged as a straight move, the cheapest way to stay in place.
     """
     path = np.asarray(trajectory, dtype=np.int64).reshape(-1, 2)
-    ranks = np.asarray(ranks, dtype=np.int64).reshape(-1)
-    if len(path) == 0 or len(path) != len(ranks):
-        raise ValueError("trajectory and ranks must be non-empty and of the same length")
     grid, k = mission.grid_size, mission.top_k
-    if path.min() < 0 or path.max() >= grid or ranks.min() < 0 or ranks.max() >= k:
-        raise ValueError("trajectory or ranks outside the mission's grid or top-K")
+    if cells is not None:
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1)
+        rsrp32 = np.asarray(rsrp_dbm, dtype=np.float32).reshape(-1)
+        if len(cells) != len(path) or len(rsrp32) != len(path):
+            raise ValueError("trajectory, cells and rsrp_dbm must be of the same length")
+        top = mission.top_ids[path[:, 0], path[:, 1], :] if len(path) and path.min() >= 0 \
+            and path.max() < grid else None
+        if top is None:
+            raise ValueError("trajectory outside the mission's grid")
+        hit = top == cells[:, None]
+        ranks = np.where(hit.any(axis=1), hit.argmax(axis=1), -1).astype(np.int64)
+    else:
+        ranks = np.asarray(ranks, dtype=np.int64).reshape(-1)
+        if len(path) == 0 or len(path) != len(ranks):
+            raise ValueError("trajectory and ranks must be non-empty and of the same length")
+        if path.min() < 0 or path.max() >= grid or ranks.min() < 0 or ranks.max() >= k:
+            raise ValueError("trajectory or ranks outside the mission's grid or top-K")
+        cells = mission.top_ids[path[:, 0], path[:, 1], ranks].astype(np.int64)
+        rsrp32 = mission.top_rsrp[path[:, 0], path[:, 1], ranks]
     steps = np.diff(path, axis=0)
     if len(steps) and np.abs(steps).max() > 1:
         raise ValueError("consecutive waypoints must be 8-adjacent")
-    cells = mission.top_ids[path[:, 0], path[:, 1], ranks].astype(np.int64)
-    rsrp = mission.top_rsrp[path[:, 0], path[:, 1], ranks].astype(np.float64)
-    below = ~mission.covered()[path[:, 0], path[:, 1], ranks]
+    rsrp = rsrp32.astype(np.float64)
+    below = ~(rsrp32 >= np.float32(mission.threshold_dbm))  # as Mission.covered
 
     n_axes = np.abs(steps).sum(axis=1) if len(steps) else np.zeros(0, dtype=np.int64)
     d = np.where(n_axes == 2, math.sqrt(2.0), np.where(n_axes == 1, 1.0, 0.0)) * mission.step_m
@@ -255,9 +277,10 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None) 
             gap = 100.0 * (objective - optimum) / optimum
         else:
             gap = 0.0 if objective <= optimum else math.inf
+    times = np.concatenate([[0.0], np.cumsum(d)]) / en.uav.speed_mps
     metrics = Metrics(
         reached=reached, feasible=bool(en.feasible(total)), waypoints=int(len(path)),
-        handoffs=int(handoff.sum()),
+        handoffs=int(handoff.sum()), ping_pongs=count_ping_pongs(cells, times, min_stay_s),
         disconnectivity_pct=100.0 * disc / total if total > 0 else 0.0,
         outage_waypoints_pct=100.0 * float(below.mean()),
         path_length_m=total, flight_time_s=total / en.uav.speed_mps,

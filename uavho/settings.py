@@ -104,6 +104,17 @@ REPLAYS = ("none", "backward", "sweep")
 #: ``episodes``), or after exactly ``episodes`` episodes.
 STOPS = ("converged", "episodes")
 
+#: Serving-cell association of the baselines along their trajectory (uavho.handover).
+ASSOCIATIONS = ("strongest", "a3")
+#: The A3 event's defaults: the entering margin Off + Hys = 3 dB and a 160 ms time-to-trigger,
+#: within the handover parameter ranges of the 3GPP mobility studies (TR 36.839: A3 offsets of
+#: −1 to 5 dB, TTT 40 to 480 ms); chosen, not one of its sets.
+A3_OFFSET_DB = 3.0
+A3_HYSTERESIS_DB = 0.0
+A3_TTT_S = 0.16
+#: Minimum time of stay in a cell below which a handoff back is a ping-pong (TR 36.839: 1 s).
+MIN_STAY_S = 1.0
+
 #: File formats of the report's figures.
 FIGURE_FORMATS = ("png", "pdf", "svg")
 

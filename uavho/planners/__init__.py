@@ -32,9 +32,11 @@ import math
 
 import numpy as np
 
+from ..errors import ConfigError
+from ..handover import A3, a3_cells, check_association
 from ..mission import MOVE_DI, MOVE_DJ, Evaluation, Mission, evaluate
 from ..settings import PLANNERS as ALGORITHMS
-from ..settings import check_choice
+from ..settings import WEIGHT_FREE, check_choice
 from . import _kernels
 
 __all__ = ["ALGORITHMS", "plan", "optimal_objective", "shortest_path", "rsrp_path",
@@ -170,7 +172,9 @@ def optimal_objective(mission: Mission) -> float | None:
 # --------------------------------------------------------------------------- public entry point
 
 
-def plan(mission: Mission, algorithm: str, optimum: float | None = None) -> Evaluation:
+def plan(mission: Mission, algorithm: str, optimum: float | None = None,
+         association: str = "strongest", rsrp: np.ndarray | None = None,
+         a3: A3 | None = None) -> Evaluation:
     """Plan a trajectory and association with ``algorithm`` and measure it
     (docs/metrics.md#definitions).
 
@@ -180,12 +184,24 @@ def plan(mission: Mission, algorithm: str, optimum: float | None = None) -> Eval
     algorithm : 'shortest', 'rsrp', 'rsrp-distance' or 'optimal'.
     optimum : J_opt of the same mission (from :func:`optimal_objective`), for the optimality gap.
         Ignored for 'optimal', whose gap is 0 (or None when no path fits the budget).
+    association : how a baseline's serving cells follow its trajectory: 'strongest' (the
+        paper's) or 'a3' (the LTE A3 event, :mod:`uavho.handover`; needs ``rsrp``, the map's
+        (J, J, M) tensor, since every cell is a candidate). 'optimal' chooses its own.
+    a3 : the A3 event's settings (default :class:`uavho.handover.A3`).
 
     Returns
     -------
-    Evaluation, with planner facts in ``extra`` (``budget`` etc. for 'optimal').
+    Evaluation, with planner facts in ``extra`` (``budget`` etc. for 'optimal', ``association``).
     """
     check_algorithm(algorithm)
+    check_association(association)
+    if association != "strongest":
+        if algorithm not in WEIGHT_FREE:
+            raise ConfigError(f"association = {association} applies to the baselines "
+                              f"({', '.join(WEIGHT_FREE)}); {algorithm} chooses its own cells")
+        if rsrp is None or np.shape(rsrp)[:2] != mission.top_ids.shape[:2]:
+            raise ConfigError(f"association = {association} needs every cell's RSRP on the "
+                              "mission's grid (the heatmap's rsrp tensor)")
     extra: dict = {}
     if algorithm == "shortest":
         path = shortest_path(mission.start, mission.goal)
@@ -198,6 +214,16 @@ def plan(mission: Mission, algorithm: str, optimum: float | None = None) -> Eval
         optimum = None
         if extra["budget"] != "infeasible":
             optimum = evaluate(mission, path, ranks).metrics.objective
-    ev = evaluate(mission, path, ranks, optimum=optimum)
+    if association == "a3":
+        n_axes = np.abs(np.diff(path, axis=0)).sum(axis=1)
+        step_s = np.where(n_axes == 2, math.sqrt(2.0), 1.0) * mission.step_m \
+            / mission.energy.uav.speed_mps
+        cells = a3_cells(rsrp, path, step_s, a3 if a3 is not None else A3())
+        ev = evaluate(mission, path, None, optimum=optimum, cells=cells,
+                      rsrp_dbm=np.asarray(rsrp)[path[:, 0], path[:, 1], cells])
+    else:
+        ev = evaluate(mission, path, ranks, optimum=optimum)
     ev.extra.update(extra)
+    if algorithm in WEIGHT_FREE:
+        ev.extra["association"] = association
     return ev

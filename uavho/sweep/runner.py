@@ -87,9 +87,14 @@ def execute(task: Task) -> dict:
                        for m in ("objective", "handoffs", "disconnectivity_pct", "battery_pct")}}
     else:
         t0 = time.perf_counter()
-        ev = planners.plan(problem.mission, spec.algorithm, optimum=task.optimum)
+        assoc = spec.association or "strongest"
+        ev = planners.plan(problem.mission, spec.algorithm, optimum=task.optimum,
+                           association=assoc,
+                           rsrp=None if assoc == "strongest" else problem.heatmap.rsrp)
         seconds = time.perf_counter() - t0
         config = app.problem_config(problem, algorithm=spec.algorithm)
+        if spec.association is not None:
+            config["association"] = spec.association
         record = app.run_record(config, ev, optimum=task.optimum, extra=ev.extra)
         episodes = total_steps = 0
         learning = {"status": record["status"], **dict.fromkeys(LEARNING_COLUMNS)}

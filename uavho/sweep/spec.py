@@ -18,14 +18,15 @@ from ..config import (
 )
 from ..errors import ConfigError
 from ..rl.train import preset as agent_preset
-from ..settings import ALGORITHMS, PAPER_ALGORITHMS, WEIGHT_FREE, check_choice
+from ..settings import ALGORITHMS, ASSOCIATIONS, PAPER_ALGORITHMS, WEIGHT_FREE, check_choice
 
 BASELINE_LABELS = {"shortest": "Sh. Path", "rsrp": "RSRP", "rsrp-distance": "RSRP (D)",
                    "optimal": "Optimal"}
 
 CONFIG_COLUMNS = ["algorithm", "label", "altitude_m", "threshold_dbm", "w_en", "w_sig", "w_ho",
                   "top_k", "seed"]
-METRIC_COLUMNS = ["reached", "feasible", "waypoints", "handoffs", "disconnectivity_pct",
+METRIC_COLUMNS = ["reached", "feasible", "waypoints", "handoffs", "ping_pongs",
+                  "disconnectivity_pct",
                   "outage_waypoints_pct", "path_length_m", "flight_time_s", "energy_kj",
                   "battery_pct", "objective", "optimality_gap_pct"]
 TAIL_COLUMNS = ["status", "episodes", "total_steps", "settled", "first_final_episode",
@@ -66,6 +67,8 @@ class RunSpec:
     episodes: int | str | None = None  # a number, "auto" or None (the preset's)
     #: Q-learning settings changed on top of the preset, ((name, value), ...) sorted by name
     agent: tuple[tuple[str, object], ...] = ()
+    #: a baseline's serving-cell policy when not the paper's strongest cell (uavho.handover)
+    association: str | None = None
 
     @property
     def weights(self) -> Weights:
@@ -74,8 +77,9 @@ class RunSpec:
     @property
     def run_id(self) -> str:
         d = asdict(self)
-        if not d["agent"]:  # runs without changes keep the ids they had before the field
-            del d["agent"]
+        for key, unset in (("agent", ()), ("association", None)):
+            if d[key] == unset:  # runs without them keep the ids they had before the fields
+                del d[key]
         text = json.dumps(d, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -104,6 +108,9 @@ class SweepConfig:
     #: Q-learning settings changed on top of every preset (as ``uavho train`` takes them), e.g.
     #: (("replay", "backward"), ("state", "position")); the runs are labelled with them
     agent: tuple[tuple[str, object], ...] = ()
+    #: the serving-cell policies of the baselines (shortest, rsrp, rsrp-distance): strongest (the
+    #: paper's) and/or a3; each one other than strongest is a labelled variant, e.g. "RSRP (A3)"
+    associations: tuple[str, ...] = ("strongest",)
     start_m: tuple[float, float] | None = None
     goal_m: tuple[float, float] | None = None
     #: a heatmap file (built or imported) used instead of building the scenario's maps; its key is
@@ -144,6 +151,9 @@ class SweepConfig:
         S.TOP_K.check_typed("top_k", self.top_k)
         if self.episodes is not None:
             S.episodes_of(self.episodes)
+        distinct("associations", self.associations)
+        for a in self.associations:
+            check_choice("associations", a, ASSOCIATIONS)
         if self.agent:
             names = [k for k, _ in self.agent]
             distinct("agent", names)
@@ -165,10 +175,16 @@ class SweepConfig:
                         base = {"algorithm": algo, "altitude_m": float(h),
                                 "threshold_dbm": float(t), "w_en": w[0], "w_sig": w[1],
                                 "w_ho": w[2], "top_k": self.top_k}
-                        if algo != "qlearning":
-                            k_base = 1 if algo in WEIGHT_FREE else self.top_k
-                            runs.append(RunSpec(label=BASELINE_LABELS[algo],
-                                                **{**base, "top_k": k_base}))
+                        if algo in WEIGHT_FREE:
+                            for assoc in self.associations:
+                                plain = assoc == "strongest"
+                                label = BASELINE_LABELS[algo] + ("" if plain
+                                                                 else f" ({assoc.upper()})")
+                                runs.append(RunSpec(label=label, association=None if plain
+                                                    else assoc, **{**base, "top_k": 1}))
+                            continue
+                        if algo == "optimal":
+                            runs.append(RunSpec(label=BASELINE_LABELS[algo], **base))
                             continue
                         for preset in self.presets:
                             tags = [] if len(self.presets) == 1 or preset == "default" \
@@ -194,6 +210,7 @@ class SweepConfig:
         for key in ("altitudes_m", "thresholds_dbm", "weights", "algorithms", "seeds", "presets"):
             kw[key] = tup(kw[key])
         kw["agent"] = tup(kw.get("agent", ()))
+        kw["associations"] = tup(kw.get("associations", ("strongest",)))
         for key in ("start_m", "goal_m"):
             if kw.get(key) is not None:
                 kw[key] = tuple(kw[key])
@@ -204,7 +221,8 @@ class SweepConfig:
 
     def differences(self, other: SweepConfig) -> list[str]:
         a, b = self.to_dict(), other.to_dict()
-        for d in (a, b):  # a sweep made before the field existed had no changes
+        for d in (a, b):  # a sweep made before the fields existed had the defaults
             d.setdefault("agent", [])
+            d.setdefault("associations", ["strongest"])
         return [f"{k}: {a.get(k)} vs {b.get(k)}" for k in a
                 if k not in self._NOT_COMPARED and a.get(k) != b.get(k)]

@@ -30,7 +30,8 @@ def mean_ci95(values) -> tuple[float, float]:
 
 SUMMARY_KEYS = ["algorithm", "label", "altitude_m", "threshold_dbm", "w_en", "w_sig", "w_ho",
                 "top_k"]
-SUMMARY_METRICS = ["reached", "handoffs", "disconnectivity_pct", "outage_waypoints_pct",
+SUMMARY_METRICS = ["reached", "handoffs", "ping_pongs", "disconnectivity_pct",
+                   "outage_waypoints_pct",
                    "path_length_m", "energy_kj", "battery_pct", "objective", "optimality_gap_pct",
                    "episodes", "total_steps", "first_final_episode", "stable_episode",
                    "best_objective", "best_handoffs"]
