@@ -50,6 +50,7 @@ nav:
       - Planners: planners.md
       - The MDP and Q-learning: qlearning.md
       - Metrics: metrics.md
+      - The paper's claims: fidelity.md
       - Interoperability: interop.md
   - Models:
       - Radio maps: radio.md
