@@ -13,7 +13,7 @@ from typing import Annotated, Optional
 import typer
 from rich.table import Table
 
-from uavho import settings
+from uavho import app, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
     err,
@@ -30,9 +30,11 @@ from uavho.cli._common import (
 from uavho.cli.report import render
 from uavho.config import Weights
 from uavho.errors import ConfigError
+from uavho.mission import heatmap_origin
 from uavho.report import write_report
 from uavho.store import read_heatmap
 from uavho.sweep import SweepConfig, format_mean_ci, run_sweep, weights_label
+from uavho.sweep.missions import MIN_SEPARATION_M, MISSIONS, draw_missions, read_missions
 
 _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
 
@@ -56,6 +58,14 @@ def sweep(
         "--presets", "--preset", help="Q-learning hyperparameter presets: default, paper, or "
                                       "both (two labelled variants).")] = o.SweepPreset("default"),
     top_k: o.TopK = o.DEFAULTS["top_k"], episodes: o.Episodes = None,
+    missions: Annotated[Optional[str], typer.Option(
+        "--missions", show_default=False,
+        help="Many missions: a count N (N seeded warehouse/drop-off pairs inside the area, at "
+             "least --min-separation apart) or a CSV file with the columns start_x, start_y, "
+             "goal_x, goal_y (m) [default: the one mission of --start/--goal].")] = None,
+    min_separation: Annotated[float, typer.Option(
+        "--min-separation", help="Least distance between a drawn mission's warehouse and "
+                                 "drop-off, m.")] = 1500.0,
     associations: Annotated[str, typer.Option(
         "--associations", help="Serving cells of the baselines along their paths, comma-"
                                "separated: strongest (the paper's) and/or a3 (the LTE A3 "
@@ -96,7 +106,7 @@ def sweep(
                                 state, q_init, replay)
         cfg = sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset.value,
                            top_k, episodes, scenario, los.value, start, goal, heatmap, agent,
-                           associations)
+                           associations, missions, min_separation)
     if jobs is not None:
         settings.JOBS.check("--jobs", jobs)
     folder = check_folder(out_dir or default_folder(cfg))
@@ -120,7 +130,7 @@ def sweep(
 _DEFINING = ("altitudes", "thresholds", "weights", "algorithms", "seeds", "seed", "preset",
              "top_k", "episodes", "scenario", "los", "start", "goal", "heatmap", "alpha",
              "discount", "epsilon", "epsilon_min", "epsilon_decay", "max_steps", "state",
-             "q_init", "replay", "associations")
+             "q_init", "replay", "associations", "missions", "min_separation")
 
 
 def _only_defaults(ctx, names=_DEFINING) -> bool:
@@ -146,7 +156,8 @@ def check_folder(path: Path) -> Path:
 
 def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset, top_k,
                  episodes, scenario, los, start, goal, heatmap, agent=None,
-                 associations="strongest") -> SweepConfig:
+                 associations="strongest", missions=None,
+                 min_separation=MIN_SEPARATION_M) -> SweepConfig:
     """The :class:`SweepConfig` of the command's options (validated by the library)."""
     kw = {}
     if weights:
@@ -161,6 +172,10 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
         kw.update(heatmap_file=str(Path(heatmap).resolve()), heatmap_key=hm.key)
     if alts is not None:
         kw["altitudes_m"] = alts
+    if missions is not None:
+        if start or goal:
+            raise ConfigError("--missions and --start/--goal both choose the missions; give one")
+        kw["missions"] = _missions(missions, min_separation, scenario, heatmap)
     if seed is not None:
         seeds = f"{settings.SEED.check('--seed', seed)},"
     return SweepConfig(scenario=scenario, los_mode=los,
@@ -172,6 +187,22 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
                        associations=tuple(p.strip() for p in associations.split(",")),
                        start_m=parse_point(start, "--start") if start else None,
                        goal_m=parse_point(goal, "--goal") if goal else None, **kw)
+
+
+def _missions(text: str, min_separation: float, scenario, heatmap) -> tuple:
+    """--missions N (drawn inside the map) or --missions FILE.csv."""
+    if text.strip().isdigit():
+        if heatmap is not None:
+            hm = read_heatmap(heatmap)
+            area, step, origin = hm.rsrp.shape[0] * hm.step_m, hm.step_m, heatmap_origin(hm)
+        else:
+            sc = app.scenario_of(scenario)
+            area, step, origin = sc.area_m, sc.step_m, (0.0, 0.0)
+        return draw_missions(MISSIONS.check("--missions", text.strip()), area, step,
+                             min_separation_m=min_separation, origin_m=origin)
+    if not Path(text).is_file():
+        raise ConfigError(f"--missions {text!r} is neither a count nor a CSV file")
+    return read_missions(text)
 
 
 def default_folder(cfg: SweepConfig) -> Path:

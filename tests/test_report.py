@@ -95,10 +95,11 @@ def test_every_figure_is_a_valid_png_and_report_md_embeds_them(made, tmp_path):
     import matplotlib.image
     d = _copy(made, tmp_path)
     res = write_report(d, cache_dir=made["cache"])
-    assert list(res.figures) == list(FIGURES)
+    one_mission = [f for f in FIGURES if f != "missions"]  # the distributions need missions
+    assert list(res.figures) == one_mission
     md = res.report.read_text()
     assert "| algorithm | h [m] |" in md and "| Prop. 2 | 80 |" in md  # the summary table
-    for name in FIGURES:
+    for name in one_mission:
         p = d / "figures" / f"{name}.png"
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         img = matplotlib.image.imread(p)
@@ -116,7 +117,7 @@ def test_pdf_through_the_cli_and_svg(made, tmp_path, cli):
     d = _copy(made, tmp_path)
     code, out, err = cli("report", d, "--format", "pdf", "--cache-dir", made["cache"])
     assert code == 0, err
-    for name in FIGURES:
+    for name in (f for f in FIGURES if f != "missions"):
         p = d / "figures" / f"{name}.pdf"
         assert p.read_bytes()[:5] == b"%PDF-"
         assert str(p) in out
@@ -330,7 +331,8 @@ def test_sweep_ends_by_writing_the_report_unless_told_not_to(made, tmp_path, cli
     assert code == 0, err
     figs = sorted(p.name for p in (tmp_path / "a" / "figures").iterdir())
     # no Q-learning and no optimum in this sweep: no learning curves, no gaps
-    assert figs == sorted(f"{n}.png" for n in FIGURES if n not in ("learning", "optimality_gap"))
+    assert figs == sorted(f"{n}.png" for n in FIGURES if n not in ("learning", "optimality_gap",
+                                                                       "missions"))
     assert "report.md" in err and (tmp_path / "a" / "report.md").exists()
     code, out, err = cli(*args, "--out", tmp_path / "b", "--no-report")
     assert code == 0, err

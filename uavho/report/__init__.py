@@ -46,6 +46,7 @@ from .coverage import coverage_figure
 from .document import FIGURES, FORMATS, ReportResult, write_report
 from .learning import learning_figure, moving_mean, smoothing_window
 from .loading import load_heatmaps
+from .missions import beats_shortest, missions_figure
 from .pareto import pareto_figure, pareto_front
 from .trajectories import (
     best_server,
@@ -59,7 +60,8 @@ __all__ = [
     "COLUMN_WIDTH_IN", "COMPARISON_METRICS", "FIGURES", "FIXED_COLORS", "FORMATS", "OKABE_ITO",
     "ReportResult", "Sweep", "best_server", "best_server_borders", "cdf_figure",
     "comparison_figure", "coverage_figure", "ecdf", "gap_figure", "handoff_indices",
-    "learning_figure", "load_heatmaps", "load_sweep", "moving_mean", "pareto_figure",
+    "learning_figure", "load_heatmaps", "load_sweep", "missions_figure", "beats_shortest",
+    "moving_mean", "pareto_figure",
     "pareto_front", "series_colors", "series_name", "series_order", "smoothing_window",
     "trajectories_figure", "write_report",
 ]

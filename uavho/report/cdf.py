@@ -30,7 +30,7 @@ def cdf_figure(sweep: Sweep, altitude_m: float = FIGURE_ALTITUDE_M,
     (Q-learning: samples of all seeds pooled), with T_th as a vertical line (gid "threshold")."""
     th = _pick_threshold(sweep, threshold_dbm)
     h = _pick_altitude(sweep, altitude_m)
-    g = _groups(sweep, th)
+    g = _groups(sweep, th, one_mission=True)
     colors = series_colors(g.series)
     recs = {r["run_id"]: r for r in sweep.records}
     with _rc():

@@ -116,9 +116,21 @@ class _Groups:
     rows: dict[tuple[str, float], list[dict]] = field(default_factory=dict)
 
 
-def _groups(sweep: Sweep, threshold: float, *, dedupe: bool = True) -> _Groups:
+def first_mission(sweep: Sweep) -> tuple | None:
+    """The mission the one-mission figures (trajectories, RSRP CDF) show when the sweep runs many:
+    its first; None for a one-mission sweep."""
+    return tuple(sweep.config.missions[0]) if sweep.config.missions else None
+
+
+def _groups(sweep: Sweep, threshold: float, *, dedupe: bool = True,
+            one_mission: bool = False) -> _Groups:
     nw = len(sweep.config.weights)
     rows = [r for r in sweep.rows if float(r["threshold_dbm"]) == threshold]
+    first = first_mission(sweep) if one_mission else None
+    if first is not None:
+        spec = {r["run_id"]: r.get("spec", {}).get("mission") for r in sweep.records}
+        rows = [r for r in rows if spec.get(r["run_id"]) is not None
+                and tuple(spec[r["run_id"]]) == first]
     if dedupe:
         rows = _dedupe_baselines(sweep, rows)
     g = _Groups(series=series_order(sweep),

@@ -20,12 +20,13 @@ from .comparison import comparison_figure, gap_figure
 from .coverage import coverage_figure
 from .learning import learning_figure, smoothing_window
 from .loading import load_heatmaps
+from .missions import beats_shortest, missions_figure
 from .pareto import pareto_figure
 from .trajectories import trajectories_figure
 
 FORMATS = FIGURE_FORMATS
 FIGURES = ("coverage", "learning", "comparison", "trajectories", "rsrp_cdf", "optimality_gap",
-           "pareto")
+           "pareto", "missions")
 _PNG_DPI = 300
 
 
@@ -101,6 +102,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
         "rsrp_cdf": lambda: cdf_figure(sweep, h, th),
         "optimality_gap": lambda: gap_figure(sweep, th),
         "pareto": lambda: pareto_figure(sweep, th),
+        "missions": lambda: missions_figure(sweep, th),
     }
     has_q = any(r["algorithm"] == "qlearning" for r in sweep.rows)
     has_opt = any(r["algorithm"] == "optimal" for r in sweep.rows)
@@ -111,6 +113,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
     if not has_opt:
         skip.add("optimality_gap")
         notes.append("no optimal runs: no optimality gaps")
+    if len(sweep.config.missions) < 2:
+        skip.add("missions")  # one mission: nothing to distribute
     # the figures of the sweep's main threshold keep their plain names; those of another
     # threshold (report --threshold) get it in their names, so that neither overwrites the other
     tag = "" if th == _pick_threshold(sweep, None) else f"_T{th:g}dBm"
@@ -128,7 +132,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
             target = fig_dir / f"{name}{tag}.{fmt}"
             _save(fig, target, fmt)
             written[name] = target
-        write_text(report, _markdown(sweep, written, captions, notes, fmt))
+        write_text(report, _markdown(sweep, written, captions, notes, fmt, th))
     except OSError as exc:
         raise DataError(f"cannot write the report into {sweep.path}: {exc}") from None
     return ReportResult(path=sweep.path, report=report, figures=written,
@@ -178,11 +182,15 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                   f"algorithm and weight set ({weights}); open diamonds: the exact optimum of "
                   "each weight set; grey staircase: non-dominated points. Baselines use the "
                   f"first weight set's runs ({weights_label(Weights(*first_w))}).",
+        "missions": f"Across the {len(cfg.missions)} missions (T_th = {th:g} dBm): handoffs, "
+                    "disconnectivity and battery use per altitude and algorithm, one value per "
+                    "mission (its mean over seeds); boxes: quartiles, whiskers: 1.5 IQR, white "
+                    "dots: means. Figs. 4 and 5 show the first mission.",
     }
 
 
 def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: list[str],
-              fmt: str) -> str:
+              fmt: str, th: float) -> str:
     cfg = sweep.config
     lines = [f"# uavho sweep report: {sweep.path.name}", ""]
     lines.append(f"Scenario `{cfg.scenario}`, LoS mode `{cfg.los_mode}`; altitudes "
@@ -199,11 +207,13 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
         lines.append(f"> **Note:** {n}")
         lines.append("")
     lines += ["## Summary", "", summary_markdown(summarize(sweep.rows)).rstrip(), ""]
+    if len(cfg.missions) > 1:
+        lines += _beats_markdown(sweep, th)
     lines += ["## Figures", ""]
     titles = {"coverage": "Coverage (Fig. 1)", "learning": "Learning (Fig. 2)",
               "comparison": "Comparison (Fig. 3)", "trajectories": "Trajectories (Fig. 4)",
               "rsrp_cdf": "RSRP CDF (Fig. 5)", "optimality_gap": "Optimality gap",
-              "pareto": "Handoffs vs disconnectivity"}
+              "pareto": "Handoffs vs disconnectivity", "missions": "Across missions"}
     for name, p in figures.items():
         rel = p.relative_to(sweep.path).as_posix()
         lines.append(f"### {titles[name]}")
@@ -216,3 +226,19 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
         lines.append(f"*{captions[name]}*")
         lines.append("")
     return "\n".join(lines)
+
+
+def _beats_markdown(sweep: Sweep, th: float) -> list[str]:
+    shares = beats_shortest(sweep, th)
+    alts = sorted({h for _, h in shares})
+    series = [s for s in dict.fromkeys(s for s, _ in shares)]
+    lines = ["## Against the shortest path, mission by mission", "",
+             f"Share of the {len(sweep.config.missions)} missions on which each algorithm's "
+             f"objective J (mean over seeds) is lower than Sh. Path's on the same mission and "
+             f"weights (T_th = {th:g} dBm; missions both reached).", "",
+             "| algorithm | " + " | ".join(f"h = {h:g} m" for h in alts) + " |",
+             "|---|" + "---|" * len(alts)]
+    for s in series:
+        cells = [f"{100 * shares[(s, h)]:.0f} %" if (s, h) in shares else "–" for h in alts]
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    return lines + [""]

@@ -72,11 +72,11 @@ def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = FIGURE_ALTITU
     Background: the best RSRP in grey (dark where below T_th), with white lines at the borders of
     the best-server regions; each path in its series colour with its handoff points marked by
     dots; warehouse (W, square) and drop-off (D, star) labelled. For Q-learning the lowest seed's
-    greedy rollout is drawn.
+    greedy rollout is drawn; a sweep of many missions shows its first.
     """
     th = _pick_threshold(sweep, threshold_dbm)
     h = _pick_altitude(sweep, altitude_m)
-    g = _groups(sweep, th)
+    g = _groups(sweep, th, one_mission=True)
     colors = series_colors(g.series)
     recs = {r["run_id"]: r for r in sweep.records}
     hm = heatmap
@@ -146,6 +146,8 @@ def _scenario_points(sweep: Sweep, hm):
     """Warehouse and drop-off in metres snapped to the grid (sweep overrides, else scenario's)."""
     cfg = sweep.config
     pts = [cfg.start_m, cfg.goal_m]
+    if cfg.missions:  # many missions: the first one's, as drawn
+        pts = [cfg.missions[0][:2], cfg.missions[0][2:]]
     if pts[0] is None or pts[1] is None:
         try:
             sc = load_scenario(cfg.scenario)

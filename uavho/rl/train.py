@@ -24,7 +24,9 @@ Episode end
     still bootstraps from the next state.
 
 Learning: eq. (5) with ε-greedy exploration, ε ← max(ε_min, ε − ε_dec) after every action; ties
-between equal Q-values go to the lowest action index. See ``docs/qlearning.md``.
+between equal Q-values go to the lowest action index. The default preset adds model sweeps after
+every episode (``replay = "sweep"``) and stops once its greedy rollout has settled
+(``stop = "converged"``). See ``docs/qlearning.md``.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from .. import settings as S
 from .._version import __version__
 from ..config import Scenario, load_scenario
 from ..errors import ConfigError, DataError
-from ..mission import build_mission
+from ..mission import build_mission, heatmap_origin, snap_endpoints
 from .folder import SweepDir
 from .spec import CONFIG_COLUMNS, LEARNING_COLUMNS, RunSpec, SweepConfig
 from .stats import write_tables
@@ -98,7 +98,9 @@ def execute(task: Task) -> dict:
         record = app.run_record(config, ev, optimum=task.optimum, extra=ev.extra)
         episodes = total_steps = 0
         learning = {"status": record["status"], **dict.fromkeys(LEARNING_COLUMNS)}
-    row = {**{k: getattr(spec, k) for k in CONFIG_COLUMNS}, **ev.metrics.to_dict(),
+    (sx, sy), (gx, gy) = config["start_m"], config["goal_m"]
+    row = {**{k: getattr(spec, k) for k in CONFIG_COLUMNS},
+           "start_x": sx, "start_y": sy, "goal_x": gx, "goal_y": gy, **ev.metrics.to_dict(),
            "episodes": episodes, "total_steps": total_steps, **learning,
            "train_seconds": seconds,
            "heatmap_key": problem.mission.heatmap_key, "uavho_version": __version__,
@@ -239,7 +241,16 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
                     for h in cfg.altitudes_m}
     for hm in heatmaps.values():  # K, and --start / --goal inside the map on distinct points
         app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m, goal_m=cfg.goal_m)
+        for m in cfg.missions:
+            snap_endpoints(m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm))
     return heatmaps
+
+
+def _endpoints(cfg: SweepConfig, spec: RunSpec):
+    """The warehouse and drop-off of a run (m): its mission's, or the sweep's."""
+    if spec.mission is not None:
+        return tuple(spec.mission[:2]), tuple(spec.mission[2:])
+    return cfg.start_m, cfg.goal_m
 
 
 def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning, t_start):
@@ -261,13 +272,14 @@ def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_war
         optima: dict[tuple, float | None] = {}
         for s in todo:
             if s.problem not in optima:
+                start_m, goal_m = _endpoints(cfg, s)
                 m = app.make_mission(heatmaps[s.altitude_m], scenario, top_k=cfg.top_k,
                                      threshold_dbm=s.threshold_dbm, weights=s.weights,
-                                     start_m=cfg.start_m, goal_m=cfg.goal_m)
+                                     start_m=start_m, goal_m=goal_m)
                 optima[s.problem] = planners.optimal_objective(m)
         tasks = [Task(spec=s, scenario=scenario, heatmap_path=heatmaps[s.altitude_m].path,
-                      optimum=optima[s.problem], start_m=cfg.start_m, goal_m=cfg.goal_m,
-                      heatmap_file=cfg.heatmap_file)
+                      optimum=optima[s.problem], start_m=_endpoints(cfg, s)[0],
+                      goal_m=_endpoints(cfg, s)[1], heatmap_file=cfg.heatmap_file)
                  for s in todo]
         n_done = len(specs) - len(todo)
         if progress:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 from .. import settings as S
 from ..config import (
@@ -37,7 +37,9 @@ TAIL_COLUMNS = ["status", "episodes", "total_steps", "settled", "first_final_epi
 LEARNING_COLUMNS = ("settled", "first_final_episode", "steps_to_first_final", "stable_episode",
                     "best_episode", "best_objective", "best_handoffs",
                     "best_disconnectivity_pct", "best_battery_pct")
-RUN_COLUMNS = CONFIG_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
+#: the mission of a run: the centres of its warehouse and drop-off grid points (m)
+MISSION_COLUMNS = ["start_x", "start_y", "goal_x", "goal_y"]
+RUN_COLUMNS = CONFIG_COLUMNS + MISSION_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
 #: columns that hold wall-clock measurements (the only ones allowed to differ between executors)
 TIMING_COLUMNS = ("train_seconds",)
 
@@ -69,6 +71,8 @@ class RunSpec:
     agent: tuple[tuple[str, object], ...] = ()
     #: a baseline's serving-cell policy when not the paper's strongest cell (uavho.handover)
     association: str | None = None
+    #: (start_x, start_y, goal_x, goal_y) in m when the sweep runs many missions
+    mission: tuple[float, float, float, float] | None = None
 
     @property
     def weights(self) -> Weights:
@@ -77,7 +81,7 @@ class RunSpec:
     @property
     def run_id(self) -> str:
         d = asdict(self)
-        for key, unset in (("agent", ()), ("association", None)):
+        for key, unset in (("agent", ()), ("association", None), ("mission", None)):
             if d[key] == unset:  # runs without them keep the ids they had before the fields
                 del d[key]
         text = json.dumps(d, sort_keys=True, separators=(",", ":"))
@@ -85,8 +89,10 @@ class RunSpec:
 
     @property
     def problem(self) -> tuple:
-        """The planning problem (altitude, threshold, weights): its optimum is computed once."""
-        return (self.altitude_m, self.threshold_dbm, self.w_en, self.w_sig, self.w_ho)
+        """The planning problem (altitude, threshold, weights, mission): its optimum is computed
+        once."""
+        return (self.altitude_m, self.threshold_dbm, self.w_en, self.w_sig, self.w_ho,
+                self.mission)
 
 
 @dataclass(frozen=True)
@@ -111,6 +117,9 @@ class SweepConfig:
     #: the serving-cell policies of the baselines (shortest, rsrp, rsrp-distance): strongest (the
     #: paper's) and/or a3; each one other than strongest is a labelled variant, e.g. "RSRP (A3)"
     associations: tuple[str, ...] = ("strongest",)
+    #: many missions: (start_x, start_y, goal_x, goal_y) in m each (uavho.sweep.missions); empty
+    #: for the one mission of start_m / goal_m (or the scenario's)
+    missions: tuple[tuple[float, float, float, float], ...] = ()
     start_m: tuple[float, float] | None = None
     goal_m: tuple[float, float] | None = None
     #: a heatmap file (built or imported) used instead of building the scenario's maps; its key is
@@ -152,6 +161,11 @@ class SweepConfig:
         if self.episodes is not None:
             S.episodes_of(self.episodes)
         distinct("associations", self.associations)
+        if self.missions and (self.start_m is not None or self.goal_m is not None):
+            raise ConfigError("missions and start_m / goal_m both choose the missions; give one")
+        for m in self.missions:
+            if len(m) != 4:
+                raise ConfigError("each of missions is (start_x, start_y, goal_x, goal_y) in m")
         for a in self.associations:
             check_choice("associations", a, ASSOCIATIONS)
         if self.agent:
@@ -165,7 +179,12 @@ class SweepConfig:
                                         **dict(self.agent))
 
     def expand(self) -> list[RunSpec]:
-        """Every run of the sweep, in a stable order."""
+        """Every run of the sweep, in a stable order (missions innermost)."""
+        runs = [replace(r, mission=m) for r in self._expand_one()
+                for m in (self.missions or (None,))]
+        return runs
+
+    def _expand_one(self) -> list[RunSpec]:
         runs = []
         for h in self.altitudes_m:
             for t in self.thresholds_dbm:
@@ -211,6 +230,7 @@ class SweepConfig:
             kw[key] = tup(kw[key])
         kw["agent"] = tup(kw.get("agent", ()))
         kw["associations"] = tup(kw.get("associations", ("strongest",)))
+        kw["missions"] = tup(kw.get("missions", ()))
         for key in ("start_m", "goal_m"):
             if kw.get(key) is not None:
                 kw[key] = tuple(kw[key])
@@ -224,5 +244,6 @@ class SweepConfig:
         for d in (a, b):  # a sweep made before the fields existed had the defaults
             d.setdefault("agent", [])
             d.setdefault("associations", ["strongest"])
+            d.setdefault("missions", [])
         return [f"{k}: {a.get(k)} vs {b.get(k)}" for k in a
                 if k not in self._NOT_COMPARED and a.get(k) != b.get(k)]

@@ -1,0 +1,128 @@
+"""Sweeps over many missions: drawing and reading the pairs, one row per mission, aggregates
+across missions, the report's distributions (docs/sweeps.md#missions)."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+from conftest import small_scenario_dict, write_scenario_toml
+
+from uavho.errors import ConfigError, DataError
+from uavho.report import beats_shortest, load_sweep, missions_figure, write_report
+from uavho.sweep import SweepConfig, run_sweep
+from uavho.sweep.missions import draw_missions, read_missions
+
+
+def test_drawn_missions_are_seeded_separated_grid_centres_inside_the_area():
+    a = draw_missions(40, 3000.0, 20.0, min_separation_m=1500.0, seed=4)
+    assert a == draw_missions(40, 3000.0, 20.0, min_separation_m=1500.0, seed=4)
+    assert a != draw_missions(40, 3000.0, 20.0, min_separation_m=1500.0, seed=5)
+    pts = np.array(a)
+    assert pts.shape == (40, 4) and pts.min() > 0 and pts.max() < 3000
+    assert np.allclose((pts - 10.0) % 20.0, 0.0)  # centres of 20 m grid squares
+    assert (np.hypot(pts[:, 2] - pts[:, 0], pts[:, 3] - pts[:, 1]) >= 1500.0).all()
+    shifted = draw_missions(3, 400.0, 20.0, min_separation_m=100.0, origin_m=(1000.0, -50.0))
+    assert all(1000 < m[0] < 1400 and -50 < m[1] < 350 for m in shifted)
+    with pytest.raises(ConfigError, match="that far apart"):
+        draw_missions(2, 400.0, 20.0, min_separation_m=600.0)
+    with pytest.raises(ConfigError, match="missions"):
+        draw_missions(0, 400.0, 20.0)
+
+
+def test_missions_csv(tmp_path):
+    f = tmp_path / "m.csv"
+    f.write_text("start_x,start_y,goal_x,goal_y\n30,30,370,350\n50,350,350,50\n")
+    assert read_missions(f) == ((30.0, 30.0, 370.0, 350.0), (50.0, 350.0, 350.0, 50.0))
+    bad = tmp_path / "bad.csv"
+    for text, needle in (("x,y\n1,2\n", "lacks the column"), ("", "no missions"),
+                         ("start_x,start_y,goal_x,goal_y\n1,2,three,4\n", "line 2"),
+                         ("start_x,start_y,goal_x,goal_y\n1,2,nan,4\n", "finite")):
+        bad.write_text(text)
+        with pytest.raises(DataError, match=needle):
+            read_missions(bad)
+    with pytest.raises(DataError, match="cannot read"):
+        read_missions(tmp_path / "none.csv")
+
+
+@pytest.fixture(scope="module")
+def many(tmp_path_factory):
+    base = tmp_path_factory.mktemp("missions")
+    scenario = write_scenario_toml(base / "tiny.toml", small_scenario_dict())
+    missions = draw_missions(3, 400.0, 20.0, min_separation_m=250.0, seed=1)
+    cfg = SweepConfig(scenario=str(scenario), altitudes_m=(40.0,), seeds=(0, 1),
+                      weights=((0.025, 0.9, 0.075),), missions=missions, episodes=400)
+    res = run_sweep(cfg, base / "sweep", jobs=1, cache_dir=base / "cache")
+    return cfg, res, base
+
+
+def test_a_sweep_runs_every_configuration_on_every_mission(many):
+    cfg, res, base = many
+    assert res.total == 3 * (3 + 2)  # three missions x (three planners + two seeds)
+    rows = list(csv.DictReader(open(base / "sweep" / "runs.csv")))
+    got = {(float(r["start_x"]), float(r["start_y"]), float(r["goal_x"]), float(r["goal_y"]))
+           for r in rows}
+    assert got == set(cfg.missions)
+    # the summary aggregates over missions (and seeds): one row per algorithm
+    summary = list(csv.DictReader(open(base / "sweep" / "summary.csv")))
+    runs = {s["label"]: int(s["runs"]) for s in summary}
+    assert runs == {"Sh. Path": 3, "RSRP": 3, "Prop. 1": 6, "Optimal": 3}
+    sh = [float(r["handoffs"]) for r in rows if r["label"] == "Sh. Path"]
+    mean = [float(s["handoffs_mean"]) for s in summary if s["label"] == "Sh. Path"][0]
+    assert mean == pytest.approx(np.mean(sh))
+    # nothing beats the exact optimum, mission by mission
+    opt = {(r["start_x"], r["goal_x"]): float(r["objective"]) for r in rows
+           if r["algorithm"] == "optimal"}
+    for r in rows:
+        if r["reached"] == "True":
+            assert float(r["objective"]) >= opt[(r["start_x"], r["goal_x"])] - 1e-9
+
+
+def test_the_report_shows_the_distributions_and_the_share_beating_the_shortest_path(many):
+    cfg, _, base = many
+    sweep = load_sweep(base / "sweep")
+    fig = missions_figure(sweep)
+    boxes = {p.get_gid() for ax in fig.axes for p in ax.patches if p.get_gid()}
+    assert "box:Sh. Path:40:handoffs" in boxes and "box:Prop. 1:40:battery_pct" in boxes
+    shares = beats_shortest(sweep)
+    assert set(shares) >= {("RSRP", 40.0), ("Optimal", 40.0)}
+    assert all(0.0 <= v <= 1.0 for v in shares.values())
+    def where(r):
+        return (r["start_x"], r["start_y"], r["goal_x"], r["goal_y"])
+    rows = {(r["label"], where(r)): float(r["objective"]) for r in sweep.rows}
+    places = {where(r) for r in sweep.rows}
+    assert len(places) == 3
+    wins = sum(rows[("Optimal", x)] < rows[("Sh. Path", x)] for x in places)
+    assert shares[("Optimal", 40.0)] == pytest.approx(wins / 3)
+    res = write_report(base / "sweep", cache_dir=base / "cache")
+    assert "missions" in res.figures and res.figures["missions"].exists()
+    text = res.report.read_text()
+    assert "Against the shortest path" in text and "3 missions" in text
+    # Figs. 4 and 5 show the first mission: its warehouse is where the paths start
+    from uavho.report import load_heatmaps, trajectories_figure
+    traj = trajectories_figure(sweep, load_heatmaps(sweep, cache_dir=base / "cache")[40.0], 40.0)
+    (w,) = [ln for ln in traj.axes[0].lines if ln.get_gid() == "warehouse"]
+    assert w.get_xdata()[0] == pytest.approx(cfg.missions[0][0])
+    assert w.get_ydata()[0] == pytest.approx(cfg.missions[0][1])
+
+
+def test_missions_through_the_cli(cli, tmp_path):
+    scenario = write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
+    code, _, err = cli("sweep", "--scenario", scenario, "--missions", "2", "--out", tmp_path / "a")
+    assert code == 1 and "far apart" in err and err.count("\n") == 1
+    code, _, err = cli("sweep", "--scenario", scenario, "--missions", "2", "--start", "30,30",
+                       "--out", tmp_path / "b")
+    assert code == 1 and "--missions" in err
+    code, _, err = cli("sweep", "--scenario", scenario, "--missions", "no.csv", "--out",
+                       tmp_path / "c")
+    assert code == 1 and "neither a count nor a CSV file" in err
+    code, out, err = cli("sweep", "--scenario", scenario, "--missions", "2", "--min-separation",
+                         "200", "--algorithms", "shortest,optimal", "--altitudes", "40",
+                         "--no-report", "--out", tmp_path / "d")
+    assert code == 0, err
+    rows = list(csv.DictReader(open(tmp_path / "d" / "runs.csv")))
+    assert len(rows) == 2 * 2 * 2  # 2 missions x 2 weight sets x 2 algorithms
+    assert all(math.hypot(float(r["goal_x"]) - float(r["start_x"]),
+                          float(r["goal_y"]) - float(r["start_y"])) >= 200 for r in rows)

@@ -1,0 +1,77 @@
+"""Many missions: warehouse/drop-off pairs for a sweep, drawn at random or read from a CSV file
+(docs/sweeps.md#missions)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError, DataError
+from ..settings import Range
+
+#: Number of missions of a sweep.
+MISSIONS = Range(1, 100_000, integer=True)
+#: Default minimum distance between a mission's warehouse and drop-off (m).
+MIN_SEPARATION_M = 1500.0
+CSV_COLUMNS = ("start_x", "start_y", "goal_x", "goal_y")
+
+Mission4 = tuple[float, float, float, float]
+
+
+def draw_missions(n: int, area_m: float, step_m: float, *, min_separation_m: float =
+                  MIN_SEPARATION_M, seed: int = 0,
+                  origin_m: tuple[float, float] = (0.0, 0.0)) -> tuple[Mission4, ...]:
+    """``n`` (start_x, start_y, goal_x, goal_y) pairs of grid-point centres in the square of side
+    ``area_m`` from ``origin_m``, each pair at least ``min_separation_m`` apart, seeded (the same
+    arguments give the same missions)."""
+    MISSIONS.check_typed("missions", n)
+    grid = int(round(area_m / step_m))
+    if not (isinstance(min_separation_m, (int, float)) and 0 <= min_separation_m
+            and math.isfinite(min_separation_m)):
+        raise ConfigError(f"min_separation_m = {min_separation_m!r} is not allowed: give a "
+                          "distance >= 0 in m")
+    if min_separation_m >= (grid - 1) * step_m * math.sqrt(2.0):
+        raise ConfigError(f"min_separation_m = {min_separation_m:g} is not allowed: no two grid "
+                          f"points of the {area_m:g} m area are that far apart")
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x6D697373]))
+    out: list[Mission4] = []
+    while len(out) < n:
+        ij = rng.integers(0, grid, size=4)
+        xy = (ij + 0.5) * step_m + np.tile(np.asarray(origin_m, dtype=float), 2)
+        if math.hypot(xy[2] - xy[0], xy[3] - xy[1]) >= max(min_separation_m, step_m):
+            out.append(tuple(float(v) for v in xy))
+    return tuple(out)
+
+
+def read_missions(path: str | os.PathLike) -> tuple[Mission4, ...]:
+    """The missions of a CSV file with the columns start_x, start_y, goal_x, goal_y (m)."""
+    p = Path(path)
+    try:
+        with open(p, newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataError(f"cannot read missions file {str(p)!r}: "
+                        f"{getattr(exc, 'strerror', None) or exc}") from None
+    if not rows:
+        raise DataError(f"missions file {str(p)!r} has no missions: give a header "
+                        f"{','.join(CSV_COLUMNS)} and one row per mission")
+    missing = [c for c in CSV_COLUMNS if c not in rows[0]]
+    if missing:
+        raise DataError(f"missions file {str(p)!r} lacks the column(s) {', '.join(missing)}; "
+                        f"it needs {','.join(CSV_COLUMNS)} (m)")
+    out = []
+    for n, row in enumerate(rows, start=2):
+        try:
+            vals = tuple(float(row[c]) for c in CSV_COLUMNS)
+        except (TypeError, ValueError):
+            raise DataError(f"missions file {str(p)!r}, line {n}: the four coordinates must be "
+                            "numbers (m)") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise DataError(f"missions file {str(p)!r}, line {n}: the coordinates must be "
+                            "finite")
+        out.append(vals)
+    return tuple(out)
