@@ -69,7 +69,7 @@ def rng_below(rng, n):
     return np.int64(((rng_next(rng) >> _S32) * np.uint64(n)) >> _S32)
 
 
-@jit_inline
+@jit
 def row_argmax(q, base, n):
     """(max, first index of the max) of ``q[base : base + n]``; lowest index wins ties.
 
