@@ -65,6 +65,15 @@ class _Chunk:
             *model_arrays(self.q0, t, False))
         return int(counters[1])
 
+    def _best_rate(self, episodes):
+        """The best of three runs of ``episodes`` episodes, in steps per second."""
+        best = 0.0
+        for _ in range(3):
+            t0 = time.perf_counter()
+            n = self._run(episodes)
+            best = max(best, n / (time.perf_counter() - t0))
+        return best
+
 
 class TrainChunk(_Chunk):
     """200 episodes at a fixed ε (0.99: exploring; 0.3: mixed), default-preset settings."""
@@ -80,12 +89,7 @@ class TrainChunk(_Chunk):
         self._run(200)
 
     def track_steps_per_second(self, state, epsilon):
-        best = 0.0
-        for _ in range(3):
-            t0 = time.perf_counter()
-            n = self._run(200)
-            best = max(best, n / (time.perf_counter() - t0))
-        return best
+        return self._best_rate(200)
 
     track_steps_per_second.unit = "steps/s"
 
@@ -97,7 +101,8 @@ class TrainChunk(_Chunk):
 
 class StepCost(_Chunk):
     """The cost curve of the step: ns per step at J = 75 ... 600 and K = 1, 3, 5 (ε = 0.3,
-    position-cell, no replay). The table leaves the last-level cache between J = 150 and 300."""
+    position-cell, no replay); measured, the step slows sharply from J = 300 at K >= 3, where
+    the Q-table no longer fits the last-level cache."""
 
     params = [[75, 150, 300, 600], [1, 3, 5]]
     param_names = ["grid", "top_k"]
@@ -107,12 +112,7 @@ class StepCost(_Chunk):
         self._prepare("position-cell", 0.3, grid=grid, top_k=top_k)
 
     def track_ns_per_step(self, grid, top_k):
-        best = 0.0
-        for _ in range(3):
-            t0 = time.perf_counter()
-            n = self._run(100)
-            best = max(best, n / (time.perf_counter() - t0))
-        return 1e9 / best
+        return 1e9 / self._best_rate(100)
 
     track_ns_per_step.unit = "ns"
 
