@@ -33,7 +33,7 @@ from uavho.errors import ConfigError
 from uavho.mission import heatmap_origin
 from uavho.report import write_report
 from uavho.store import read_heatmap
-from uavho.sweep import SweepConfig, format_mean_ci, run_sweep, weights_label
+from uavho.sweep import SweepConfig, display_label, format_mean_ci, run_sweep, weights_label
 from uavho.sweep.missions import MIN_SEPARATION_M, MISSIONS, draw_missions, read_missions
 
 _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
@@ -269,7 +269,8 @@ def _summary_table(thr: float, weights: Weights, rows: list[dict]) -> Table:
                 table.add_section()
             table.add_row(f"h = {s['altitude_m']:g} m", *[""] * 7, style="bold")
             last = s["altitude_m"]
-        table.add_row(s["label"], str(s["runs"]), f"{s['reached_runs']}/{s['runs']}",
+        table.add_row(display_label(s["algorithm"], s["label"]), str(s["runs"]),
+                      f"{s['reached_runs']}/{s['runs']}",
                       *[format_mean_ci(s, k, d) for k, d in (
                           ("handoffs", 1), ("disconnectivity_pct", 1), ("battery_pct", 2),
                           ("objective", 3), ("optimality_gap_pct", 1))])

@@ -121,3 +121,15 @@ def make_mission(rsrp: np.ndarray, start=(0, 0), goal=None, *, k: int = 2,
     return build_mission(rsrp, step_m=STEP_M, altitude_m=altitude_m, top_k_cells=k,
                          threshold_dbm=threshold_dbm, weights=weights, start_m=centre_m(start),
                          goal_m=centre_m(goal), uav=uav)
+
+
+def assert_laid_out(fig, name: str = "") -> None:
+    """The figure's drawn content stays inside its nominal size (the saved, tight box may only add
+    a margin: a legend running off an edge or a colour-bar label longer than its bar widens it)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    w, h = fig.get_size_inches()
+    tight = fig.get_tightbbox(canvas.get_renderer())
+    assert tight.width <= 1.1 * w and tight.height <= 1.15 * h, (name, tight, (w, h))
+    assert tight.x0 >= -0.06 and tight.y0 >= -0.06, (name, tight)  # inches

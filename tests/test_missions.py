@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import small_scenario_dict, write_scenario_toml
+from conftest import assert_laid_out, small_scenario_dict, write_scenario_toml
 
 from uavho.errors import ConfigError, DataError
 from uavho.report import beats_shortest, load_sweep, missions_figure, write_report
@@ -84,6 +84,7 @@ def test_the_report_shows_the_distributions_and_the_share_beating_the_shortest_p
     cfg, _, base = many
     sweep = load_sweep(base / "sweep")
     fig = missions_figure(sweep)
+    assert_laid_out(fig, "missions")
     boxes = {p.get_gid() for ax in fig.axes for p in ax.patches if p.get_gid()}
     assert "box:Sh. Path:40:handoffs" in boxes and "box:Prop. 1:40:battery_pct" in boxes
     shares = beats_shortest(sweep)

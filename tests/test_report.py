@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import small_scenario_dict, write_scenario_toml
+from conftest import assert_laid_out, small_scenario_dict, write_scenario_toml
 
 from uavho.report import (
     FIGURES,
@@ -222,8 +222,11 @@ def test_trajectories_follow_the_records_and_mark_handoffs(sweep, heatmaps):
                "Optimal · Prop. 2": ("Optimal", 0.16, None)}[s]
         rec = rows[key]
         traj = np.asarray(rec["trajectory"])
-        np.testing.assert_allclose(p.get_xdata(), hm.x[traj[:, 0]])
-        np.testing.assert_allclose(p.get_ydata(), hm.y[traj[:, 1]])
+        # drawn where it flies, up to the side-by-side offset of shared stretches (at most
+        # 2.5 line spacings for 6 series, the mitre at most twice that; a spacing is ~1.1 pt,
+        # under one 20 m grid cell at this size)
+        off = np.hypot(p.get_xdata() - hm.x[traj[:, 0]], p.get_ydata() - hm.y[traj[:, 1]])
+        assert off.max() <= 5 * hm.step_m, s
         ho = _by_gid(ax.lines, f"handoffs:{s}")[0]
         assert len(ho.get_xdata()) == rec["row"]["handoffs"]
         assert f"({rec['row']['handoffs']} HO)" in p.get_label()
@@ -233,6 +236,9 @@ def test_trajectories_follow_the_records_and_mark_handoffs(sweep, heatmaps):
     assert (d.get_xdata()[0], d.get_ydata()[0]) == (370.0, 350.0)
     texts = [t.get_text() for t in ax.texts]
     assert "warehouse" in texts and "drop-off" in texts
+    key = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert {"best RSRP $\\geq T_\\mathrm{th}$", "best RSRP $< T_\\mathrm{th}$",
+            "best-server border"} <= set(key)
     assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
 
 
@@ -461,21 +467,14 @@ def test_figure_text_is_typeset_and_inside_the_figure(sweep, heatmaps):
     colour-bar label longer than its bar would widen it)."""
     import re
 
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.text import Text
     for name, fig in _all_figures(sweep, heatmaps).items():
-        canvas = FigureCanvasAgg(fig)
-        canvas.draw()
-        renderer = canvas.get_renderer()
         for t in fig.findobj(Text):
             s = t.get_text()
             if s and t.get_visible():
                 outside_math = re.sub(r"\$[^$]*\$", "", s)
                 assert not re.search(r"\b[A-Za-z]_[A-Za-z]", outside_math), (name, s)
-        w, h = fig.get_size_inches()
-        tight = fig.get_tightbbox(renderer)
-        assert tight.width <= 1.1 * w and tight.height <= 1.15 * h, (name, tight, (w, h))
-        assert tight.x0 >= -0.06 and tight.y0 >= -0.06, (name, tight)  # inches
+        assert_laid_out(fig, name)
 
 
 @pytest.fixture(scope="module")
@@ -493,15 +492,9 @@ def odd_sweep(tmp_path_factory):
 
 
 def test_figures_hold_in_other_layouts(odd_sweep):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
     sweep, heatmaps, _ = odd_sweep
     for name, fig in _all_figures(sweep, heatmaps).items():
-        canvas = FigureCanvasAgg(fig)
-        canvas.draw()
-        w, h = fig.get_size_inches()
-        tight = fig.get_tightbbox(canvas.get_renderer())
-        assert tight.width <= 1.1 * w and tight.height <= 1.15 * h, (name, tight, (w, h))
-        assert tight.x0 >= -0.06 and tight.y0 >= -0.06, (name, tight)
+        assert_laid_out(fig, name)
 
 
 def test_both_presets_share_one_optimum_line_per_weight_set(odd_sweep):
@@ -509,7 +502,7 @@ def test_both_presets_share_one_optimum_line_per_weight_set(odd_sweep):
     (ax,) = learning_figure(sweep).axes
     gids = {ln.get_gid(): ln for ln in ax.lines if ln.get_gid()}
     opt = sorted(g for g in gids if g.startswith("optimum:"))
-    assert opt == ["optimum:Prop. 1", "optimum:w=(0.3,0.3,0.4)"]
+    assert opt == ["optimum:Prop. 1", "optimum:Q-learning w=(0.3,0.3,0.4)"]
     for g in opt:  # drawn in the colour of the weight set's default-preset curve
         assert gids[g].get_color() == gids["return:" + g.split(":", 1)[1]].get_color()
 
@@ -548,3 +541,96 @@ def test_runs_csv_carries_the_best_training_episode(sweep, csv_rows):
     for r in csv_rows:
         if r["algorithm"] != "qlearning":
             assert r["best_objective"] == "" and r["stable_episode"] == ""
+
+
+def test_shared_stretches_are_drawn_side_by_side():
+    from uavho.report.trajectories import side_by_side
+    a = np.array([[0, 0], [1, 0], [2, 0], [2, 1]], dtype=float)
+    b = np.array([[0, 0], [1, 0], [2, 0], [3, 0]], dtype=float)  # shares (0,0)-(2,0) with a
+    c = b[::-1].copy()  # flies b's segments the other way
+    ma, mb = side_by_side([a, b], 0.1)
+    # the shared stretch: two parallel lines 0.1 apart, centred on the true one
+    np.testing.assert_allclose(ma[:2, 1] - mb[:2, 1], [-0.1, -0.1])
+    np.testing.assert_allclose((ma[:2] + mb[:2]) / 2, a[:2])
+    np.testing.assert_allclose(ma[3], a[3])  # a's own last segment ends where it flies
+    np.testing.assert_allclose(mb[3], b[3])
+    mb2, mc = side_by_side([b, c], 0.1)
+    assert np.all(np.abs(mb2[:, 1] - mc[::-1, 1]) == pytest.approx(0.1))
+    (alone,) = side_by_side([a], 0.1)
+    np.testing.assert_array_equal(alone, a)
+    # a diagonal shared with a turn: the mitre stays within twice the offset
+    d = np.array([[0, 0], [1, 1], [2, 1]], dtype=float)
+    md, _ = side_by_side([d, d.copy()], 0.2)
+    assert np.all(np.hypot(*(md - d).T) <= 2 * 0.1 + 1e-12)
+
+
+def test_figure_of_coinciding_paths_tells_them_apart(sweep, heatmaps):
+    """Prop. 1 and its optimum share stretches in the module's sweep: on those the two lines
+    are drawn apart, while each still starts and ends at its true points' neighbourhood."""
+    hm = heatmaps[80.0]
+    ax = trajectories_figure(sweep, hm, 80.0).axes[0]
+    lines = {ln.get_gid()[5:]: np.column_stack([ln.get_xdata(), ln.get_ydata()])
+             for ln in _by_gid(ax.lines, "path:")}
+    recs = {(r["row"]["label"], r["row"]["w_ho"], r["row"]["seed"]): np.asarray(r["trajectory"])
+            for r in sweep.records if r["row"]["altitude_m"] == 80.0}
+    true = {"Prop. 1": recs[("Prop. 1", 0.075, 0)], "Optimal · Prop. 1": recs[("Optimal", 0.075,
+                                                                                None)]}
+    seg = {k: {tuple(map(tuple, t[i:i + 2])) for i in range(len(t) - 1)} for k, t in true.items()}
+    shared = seg["Prop. 1"] & seg["Optimal · Prop. 1"]
+    assert shared, "the fixture's Prop. 1 should share a stretch with its optimum"
+    for (i0, j0), (i1, j1) in shared:
+        pos = []
+        for k, t in true.items():
+            idx = [n for n in range(len(t) - 1) if (tuple(t[n]), tuple(t[n + 1])) ==
+                   ((i0, j0), (i1, j1))][0]
+            pos.append((lines[k][idx] + lines[k][idx + 1]) / 2)
+        assert np.hypot(*(pos[0] - pos[1])) > 0.1 * hm.step_m
+
+
+def test_pareto_optima_sit_under_the_points_and_nest(sweep):
+    from matplotlib.colors import to_rgba
+    ax = pareto_figure(sweep).axes[0]
+    pts = {ln.get_gid()[6:]: ln for ln in _by_gid(ax.lines, "point:")}
+    opt = [pts[s] for s in ("Optimal · Prop. 1", "Optimal · Prop. 2")]
+    others = [ln for s, ln in pts.items() if not s.startswith("Optimal")]
+    assert max(o.get_zorder() for o in opt) < min(o.get_zorder() for o in others)
+    assert all(to_rgba(o.get_markerfacecolor())[3] == 0 for o in opt)  # open
+    assert opt[0].get_markersize() < opt[1].get_markersize()  # coinciding optima nest
+    assert min(o.get_markersize() for o in opt) > max(o.get_markersize() for o in others)
+    assert pts["Prop. 2"].get_markersize() < pts["Prop. 1"].get_markersize()  # nest too
+
+
+def test_axes_of_counts_and_percentages_never_go_negative():
+    from matplotlib.figure import Figure
+
+    from uavho.report.common import _nonnegative_axis
+    ax = Figure().subplots()
+    ax.bar([0, 1], [0.0, 0.0])
+    _nonnegative_axis(ax, bars=True)
+    assert ax.get_ylim() == (0.0, 1.0)  # not matplotlib's ±0.055
+    ax = Figure().subplots()
+    ax.plot([0, 1], [0.0, 0.0], "o")
+    _nonnegative_axis(ax, "y")
+    assert ax.get_ylim()[0] == pytest.approx(-0.04) and ax.get_ylim()[1] == 1.0
+    ax = Figure().subplots()
+    ax.bar([0, 1], [2.0, 5.0], yerr=[3.0, 0.0])  # a whisker below 0
+    _nonnegative_axis(ax, bars=True)
+    assert ax.get_ylim()[0] == 0.0 and ax.get_ylim()[1] >= 5.0
+    ax = Figure().subplots()
+    ax.plot([0, 1], [5.0, 7.0], "o")
+    before = ax.get_ylim()
+    _nonnegative_axis(ax, "y")
+    assert ax.get_ylim() == before  # data away from 0: left alone
+
+
+def test_a_custom_weight_set_is_shown_with_its_algorithm(odd_sweep):
+    sweep, heatmaps, _ = odd_sweep
+    fig = comparison_figure(sweep)
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "Q-learning w=(0.3,0.3,0.4)" in labels and "Q-learning w=(0.3,0.3,0.4) (paper)" in labels
+    assert not any(lab.startswith("w=") for lab in labels)
+    from uavho.sweep import summarize, summary_markdown
+    md = summary_markdown(summarize(sweep.rows))
+    assert "| Q-learning w=(0.3,0.3,0.4) |" in md
+    # the run ids (and runs.csv's label column) keep the label itself
+    assert any(r["label"] == "w=(0.3,0.3,0.4)" for r in sweep.rows)

@@ -11,7 +11,7 @@ import numpy as np
 from ..config import DEFAULT_THRESHOLD_DBM, Weights
 from ..errors import ConfigError
 from ..settings import WEIGHT_FREE
-from ..sweep import ALGORITHMS, Sweep, weights_label
+from ..sweep import ALGORITHMS, Sweep, display_label, weights_label
 
 #: Okabe & Ito (2008) colour-blind-safe palette; the paper draws the proposed method in green and
 #: purple, so Prop. 1 / Prop. 2 keep those.
@@ -47,7 +47,7 @@ def series_name(row: dict, n_weight_sets: int) -> str:
     weights) is told apart per weight set when the sweep has several."""
     if row["algorithm"] == "optimal" and n_weight_sets > 1:
         return f"Optimal · {weights_label(Weights(*_wkey(row)))}"
-    return row["label"]
+    return display_label(row["algorithm"], row["label"])
 
 
 def series_order(sweep: Sweep) -> list[str]:
@@ -77,10 +77,15 @@ def series_colors(names: list[str]) -> dict[str, str]:
     return colors
 
 
+def is_learned(name: str) -> bool:
+    """Whether a series is a Q-learning one (the paper's weight sets or a custom one)."""
+    return name.startswith(("Prop.", "Q-learning"))
+
+
 def _style(name: str) -> dict:
     if name.startswith("Optimal"):
         return {"linestyle": (0, (3, 1.5)), "linewidth": 1.0, "zorder": 4}
-    if name.startswith(("Prop.", "w=")):
+    if is_learned(name):
         return {"linestyle": "-", "linewidth": 1.6, "zorder": 3}
     return {"linestyle": "-", "linewidth": 1.1, "zorder": 2}
 
@@ -181,6 +186,18 @@ def _grid(n: int) -> tuple[int, int]:
     return math.ceil(n / cols), cols
 
 
+def _nonnegative_axis(ax, axis: str = "y", unit: float = 1.0, *, bars: bool = False):
+    """Limits for a quantity that cannot be negative (a count, a percentage): no negative ticks,
+    and an axis of only zeros spans [0, unit] instead of matplotlib's ±0.05. Bars start at 0;
+    markers keep a small margin below 0 so that a point at 0 is not cut in half."""
+    get, put = (ax.get_ylim, ax.set_ylim) if axis == "y" else (ax.get_xlim, ax.set_xlim)
+    lo, hi = get()
+    data_hi = (ax.dataLim.intervaly if axis == "y" else ax.dataLim.intervalx)[1]
+    top = unit if data_hi <= 1e-9 * unit else hi
+    if top != hi or lo < 0:
+        put(0.0 if bars else -0.04 * top, top)
+
+
 def _legend_below(fig, axes, extra=(), ncols: int = 4):
     from matplotlib.lines import Line2D
     handles, labels = [], []
@@ -189,8 +206,8 @@ def _legend_below(fig, axes, extra=(), ncols: int = 4):
             if lab not in labels and not lab.startswith("_"):
                 handles.append(hnd)
                 labels.append(lab)
-    for lab, kw in extra:
-        handles.append(Line2D([], [], **kw))
+    for lab, kw in extra:  # (label, Line2D keywords or a ready artist)
+        handles.append(Line2D([], [], **kw) if isinstance(kw, dict) else kw)
         labels.append(lab)
     if handles:
         # as many columns as fit the figure's width: a 6.5 pt character is about 0.05 in wide,

@@ -13,6 +13,7 @@ from .common import (
     _Groups,
     _groups,
     _legend_below,
+    _nonnegative_axis,
     _pick_threshold,
     _rc,
     _wkey,
@@ -76,6 +77,7 @@ def comparison_figure(sweep: Sweep, threshold_dbm: float | None = None):
         axes = fig.subplots(len(COMPARISON_METRICS), 1, sharex=True, squeeze=False)[:, 0]
         for ax, (metric, ylabel) in zip(axes, COMPARISON_METRICS):
             _bars(ax, g, series, metric, colors)
+            _nonnegative_axis(ax, unit=1.0, bars=True)
             ax.set_ylabel(ylabel)
         axes[-1].set_xlabel("altitude h [m]")
         _legend_below(fig, axes[:1])

@@ -10,6 +10,7 @@ from .common import (
     _figure,
     _groups,
     _legend_below,
+    _nonnegative_axis,
     _pick_threshold,
     _rc,
     series_colors,
@@ -63,6 +64,7 @@ def missions_figure(sweep: Sweep, threshold_dbm: float | None = None):
                         patch.set_gid(f"box:{s}:{h:g}:{metric}")
                     if xi == 0:
                         bp["boxes"][0].set_label(s)
+            _nonnegative_axis(ax, unit=1.0)
             ax.set_ylabel(ylabel)
             ax.tick_params(length=2)
             ax.grid(True, axis="y", linewidth=0.3, alpha=0.5)

@@ -8,8 +8,10 @@ from .common import (
     _grid,
     _groups,
     _legend_below,
+    _nonnegative_axis,
     _pick_threshold,
     _rc,
+    is_learned,
     series_colors,
 )
 
@@ -26,16 +28,19 @@ def pareto_front(points: list[tuple[float, float]]) -> list[int]:
 
 def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
     """Handoffs against disconnectivity % (mean over seeds) per altitude: one marker per series
-    (filled: trajectories of an algorithm; open: the optimum of a weight set), 95 % whiskers, and
-    the non-dominated points joined by a grey staircase (gid "front")."""
+    (filled: trajectories of an algorithm; open: the optimum of a weight set, drawn under the
+    points and nested by size where several coincide), 95 % whiskers, and the non-dominated
+    points joined by a grey staircase (gid "front"). Axes never show negative counts or
+    percentages."""
     th = _pick_threshold(sweep, threshold_dbm)
     g = _groups(sweep, th)
     colors = series_colors(g.series)
     nr, nc = _grid(len(g.altitudes))
     markers = {}
     for s in g.series:
-        markers[s] = "D" if s.startswith("Optimal") else ("o" if s.startswith(("Prop.", "w="))
-                                                          else "s")
+        markers[s] = "D" if s.startswith("Optimal") else ("o" if is_learned(s) else "s")
+    optima = [s for s in g.series if s.startswith("Optimal")]
+    learned = [s for s in g.series if is_learned(s)]
     with _rc():
         fig = _figure(height_in=0.9 + 1.4 * nr if nc > 1 else 2.6)
         axes = fig.subplots(nr, nc, squeeze=False)
@@ -50,12 +55,18 @@ def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
                 pts.append((mx, my))
                 names.append(s)
                 opt = s.startswith("Optimal")
+                # the optimum as an open marker *under* the points (a trajectory that is optimal
+                # sits inside it), one size larger per weight set so that coinciding optima nest;
+                # learned series one size smaller each (Prop. 1 and Prop. 2 often coincide)
+                size = (5.2 + 1.6 * optima.index(s) if opt else
+                        max(2.4, 4.4 - 1.0 * learned.index(s)) if s in learned else 3.6)
                 ax.errorbar([mx], [my], xerr=[cx] if cx > 0 else None,
                             yerr=[cy] if cy > 0 else None, linestyle="none", marker=markers[s],
-                            markersize=5 if opt else 3.6, color=colors[s],
+                            markersize=size, color=colors[s],
                             markerfacecolor="none" if opt else colors[s],
-                            markeredgewidth=0.9, elinewidth=0.6, label=s, zorder=4 if opt else 3,
-                            gid=f"point:{s}")
+                            markeredgecolor=colors[s] if opt else "white",
+                            markeredgewidth=0.9 if opt else 0.3, elinewidth=0.6, label=s,
+                            zorder=2 if opt else 3, gid=f"point:{s}")
             front = pareto_front(pts)
             if len(front) >= 1:
                 fx = [pts[i][0] for i in front]
@@ -65,6 +76,8 @@ def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
             ax.tick_params(length=2)
             ax.grid(True, linewidth=0.3, alpha=0.5)
             ax.margins(0.12)
+            _nonnegative_axis(ax, "x", unit=1.0)
+            _nonnegative_axis(ax, "y", unit=1.0)
         for ax in axes.flat[len(g.altitudes):]:
             ax.set_visible(False)
         for ax in axes[-1, :]:

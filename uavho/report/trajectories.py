@@ -65,13 +65,67 @@ def handoff_indices(cells) -> np.ndarray:
     return np.flatnonzero(c[1:] != c[:-1]) + 1
 
 
+#: distance between the lines of paths that share a stretch, points
+SIDE_BY_SIDE_PT = 1.1
+
+
+def side_by_side(paths: list[np.ndarray], spacing: float) -> list[np.ndarray]:
+    """Each path (ndarray (n, 2)) with its shared stretches moved apart: a segment that k paths
+    fly is drawn k times, ``spacing`` apart and centred on the true segment (in the order of
+    ``paths``); a segment only one path flies stays where it is. Vertices are moved to where the
+    offset segments on either side meet (mitre, at most twice the larger offset)."""
+    def key(a, b):
+        return (a, b) if a <= b else (b, a)
+
+    users: dict[tuple, list[int]] = {}
+    pts = [[tuple(map(float, p)) for p in np.asarray(path, dtype=np.float64)] for path in paths]
+    for k, path in enumerate(pts):
+        for a, b in zip(path[:-1], path[1:]):
+            u = users.setdefault(key(a, b), [])
+            if a != b and k not in u:
+                u.append(k)
+    out = []
+    for k, path in enumerate(pts):
+        segs = []  # (unit normal of the canonical direction, signed offset) per segment
+        for a, b in zip(path[:-1], path[1:]):
+            (ax_, ay), (bx, by) = key(a, b)
+            length = float(np.hypot(bx - ax_, by - ay))
+            u = users[key(a, b)]
+            if length == 0 or len(u) < 2:
+                segs.append((np.zeros(2), 0.0))
+                continue
+            n = np.array([-(by - ay), bx - ax_]) / length
+            segs.append((n, (u.index(k) - (len(u) - 1) / 2) * spacing))
+        moved = np.asarray(path, dtype=np.float64).reshape(-1, 2).copy()
+        for i in range(len(path)):
+            near = [segs[j] for j in (i - 1, i) if 0 <= j < len(segs) and segs[j][1] != 0]
+            if not near:
+                continue
+            if len(near) == 1:
+                moved[i] += near[0][0] * near[0][1]
+                continue
+            (n1, d1), (n2, d2) = near
+            m = np.array([n1, n2])
+            if abs(np.linalg.det(m)) > 1e-9:
+                q = np.linalg.solve(m, np.array([d1, d2]))
+                cap = 2 * max(abs(d1), abs(d2))
+                q *= min(1.0, cap / max(float(np.hypot(*q)), 1e-300))
+            else:  # straight on (or back): the mean of the two offsets
+                q = (n1 * d1 + n2 * d2) / 2
+            moved[i] += q
+        out.append(moved)
+    return out
+
+
 def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = FIGURE_ALTITUDE_M,
                         threshold_dbm: float | None = None):
     """Every algorithm's trajectory at one altitude (the paper's Fig. 4) over the best-server map.
 
     Background: the best RSRP in grey (dark where below T_th), with white lines at the borders of
-    the best-server regions; each path in its series colour with its handoff points marked by
-    dots; warehouse (W, square) and drop-off (D, star) labelled. For Q-learning the lowest seed's
+    the best-server regions, both in the legend; each path in its series colour with its handoff
+    points marked by dots, stretches that several paths share drawn side by side
+    (``side_by_side``, SIDE_BY_SIDE_PT apart); warehouse (W, square) and drop-off (D, star)
+    labelled. For Q-learning the lowest seed's
     greedy rollout is drawn; a sweep of many missions shows its first.
     """
     th = _pick_threshold(sweep, threshold_dbm)
@@ -94,7 +148,7 @@ def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = FIGURE_ALTITU
         ax.add_collection(LineCollection(best_server_borders(bs, hm.x, hm.y, hm.step_m),
                                          colors="white", linewidths=0.45, gid="best-server"))
         start = goal = None
-        n_q = 0
+        drawn = []  # (series, positions, handoff indices, path line, handoff line)
         for s in g.series:
             rec_row = _representative(g.rows.get((s, h), []))
             if rec_row is None:
@@ -105,16 +159,14 @@ def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = FIGURE_ALTITU
                 continue
             px, py = hm.x[traj[:, 0]], hm.y[traj[:, 1]]
             st = _style(s)
-            if rec_row["algorithm"] == "qlearning":  # shared stretches: the later, thinner line
-                st["linewidth"] = max(1.0, 2.2 - 0.6 * n_q)  # drawn on top, both stay visible
-                n_q += 1
             n_ho = int(rec_row["handoffs"])
-            ax.plot(px, py, color=colors[s], label=f"{s} ({n_ho} HO)", gid=f"path:{s}",
-                    solid_capstyle="round", **st)
+            line, = ax.plot(px, py, color=colors[s], label=f"{s} ({n_ho} HO)", gid=f"path:{s}",
+                            solid_capstyle="round", **st)
             ho = handoff_indices(rec["cells"])
-            ax.plot(px[ho], py[ho], linestyle="none", marker="o", markersize=2.2,
-                    markerfacecolor=colors[s], markeredgecolor="white", markeredgewidth=0.3,
-                    zorder=st["zorder"] + 0.5, gid=f"handoffs:{s}")
+            dots, = ax.plot(px[ho], py[ho], linestyle="none", marker="o", markersize=2.2,
+                            markerfacecolor=colors[s], markeredgecolor="white",
+                            markeredgewidth=0.3, zorder=st["zorder"] + 0.5, gid=f"handoffs:{s}")
+            drawn.append((np.column_stack([px, py]), ho, line, dots))
             start = (px[0], py[0])
             if rec_row["reached"]:
                 goal = (px[-1], py[-1])
@@ -138,7 +190,23 @@ def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = FIGURE_ALTITU
         ax.set_ylabel("y [m]")
         ax.set_title(f"h = {h:g} m, $T_\\mathrm{{th}}$ = {th:g} dBm", pad=2)
         ax.tick_params(length=2)
-        _legend_below(fig, [ax], ncols=2)
+        from matplotlib.patches import Patch
+        from matplotlib.patheffects import Normal, Stroke
+        _legend_below(fig, [ax], ncols=2, extra=[
+            ("best RSRP $\\geq T_\\mathrm{th}$", Patch(facecolor="0.86", edgecolor="0.6",
+                                                   linewidth=0.4)),
+            ("best RSRP $< T_\\mathrm{th}$", Patch(facecolor="0.5", edgecolor="0.6",
+                                                linewidth=0.4)),
+            ("best-server border", {"color": "white", "linewidth": 1.0, "path_effects": [
+                Stroke(linewidth=1.8, foreground="0.45"), Normal()]})])
+        # shared stretches side by side, a fixed number of points apart at the laid-out size
+        fig.draw_without_rendering()
+        width_pt = ax.get_window_extent().width * 72 / fig.dpi
+        m_per_pt = (extent[1] - extent[0]) / max(width_pt, 1e-9)
+        moved = side_by_side([d[0] for d in drawn], SIDE_BY_SIDE_PT * m_per_pt)
+        for (_, ho, line, dots), xy in zip(drawn, moved):
+            line.set_data(xy[:, 0], xy[:, 1])
+            dots.set_data(xy[ho, 0], xy[ho, 1])
     return fig
 
 

@@ -41,6 +41,7 @@ from .spec import (
     TIMING_COLUMNS,
     RunSpec,
     SweepConfig,
+    display_label,
     weights_label,
 )
 from .stats import (
@@ -58,7 +59,7 @@ __all__ = [
     "ALGORITHMS", "BASELINE_LABELS", "CONFIG_COLUMNS", "METRIC_COLUMNS", "RUN_COLUMNS",
     "RUN_FORMAT", "SUMMARY_KEYS", "SUMMARY_METRICS", "SWEEP_FORMAT", "SWEEP_FORMAT_VERSION",
     "TAIL_COLUMNS", "TIMING_COLUMNS", "RunSpec", "Sweep", "SweepConfig", "SweepDir",
-    "SweepResult", "Task", "check_record", "execute", "format_mean_ci", "load_sweep",
-    "make_executor", "mean_ci95", "prepare", "reached_only", "run_sweep", "summarize",
-    "summary_markdown", "weights_label", "write_tables",
+    "SweepResult", "Task", "check_record", "display_label", "execute", "format_mean_ci",
+    "load_sweep", "make_executor", "mean_ci95", "prepare", "reached_only", "run_sweep",
+    "summarize", "summary_markdown", "weights_label", "write_tables",
 ]

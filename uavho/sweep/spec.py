@@ -52,6 +52,15 @@ def weights_label(w: Weights) -> str:
     return f"w=({w.text})"
 
 
+def display_label(algorithm: str, label: str) -> str:
+    """The name a run is shown under in tables and figures: its label, with the algorithm in front
+    when the label alone would not say it (a custom weight set's Q-learning run is labelled
+    'w=(…)'; shown as 'Q-learning w=(…)'). Run ids keep the label itself."""
+    if algorithm == "qlearning" and label.startswith("w="):
+        return f"Q-learning {label}"
+    return label
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One run of a sweep: everything that determines its result."""

@@ -13,7 +13,7 @@ from scipy.special import stdtrit
 
 from ..store import atomic_path, write_text
 from .folder import SweepDir
-from .spec import ALGORITHMS, RUN_COLUMNS, RunSpec
+from .spec import ALGORITHMS, RUN_COLUMNS, RunSpec, display_label
 
 
 def mean_ci95(values) -> tuple[float, float]:
@@ -113,7 +113,8 @@ def summary_markdown(summary: list[dict]) -> str:
     for s in sorted(summary, key=lambda s: (s["altitude_m"], s["threshold_dbm"], s["w_en"],
                                             s["w_sig"], s["w_ho"],
                                             ALGORITHMS.index(s["algorithm"]), s["label"])):
-        cells = [s["label"], f"{s['altitude_m']:g}", f"{s['threshold_dbm']:g}",
+        cells = [display_label(s["algorithm"], s["label"]), f"{s['altitude_m']:g}",
+                 f"{s['threshold_dbm']:g}",
                  f"{s['w_en']:g}, {s['w_sig']:g}, {s['w_ho']:g}", str(s["runs"])]
         cells += [format_mean_ci(s, key, nd) for _, key, nd in mets]
         lines.append("| " + " | ".join(cells) + " |")
