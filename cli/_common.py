@@ -165,6 +165,9 @@ def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = Tru
                           "stdout; give a file name")
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
+    if len(path.name.encode()) > 255:
+        raise ConfigError(f"{option}: the file name is {len(path.name.encode())} bytes long; a "
+                          "file name may have at most 255")
     if path.is_symlink() or (path.exists() and not path.is_file()):
         kind = "a directory" if path.is_dir() and not path.is_symlink() else (
             "a symbolic link" if path.is_symlink() else "not a regular file")
@@ -179,3 +182,26 @@ def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = Tru
         raise ConfigError(f"{option} {str(path)!r}: cannot write in folder {str(parent)!r} "
                           f"({exc.strerror or exc})") from None
     return path
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:  # one of them does not exist (yet)
+        return False
+
+
+def check_not_input(path, option: str, inputs: dict) -> None:
+    """Refuse, before any work, an output ``path`` that is one of the command's inputs
+    (``inputs``: option -> path or None; compared by resolved path and by inode, so a hard link
+    or a symlink to an input is caught too). Scenario presets given by name are not files."""
+    if path is None or is_stdout(path):
+        return
+    for opt, given in inputs.items():
+        if given is None or (opt == "--scenario" and not str(given).endswith(".toml")):
+            continue
+        if _same_file(Path(path), Path(given)):
+            raise ConfigError(f"{option} {str(path)!r} is the command's input {opt}; writing it "
+                              "would destroy the input: give another name")

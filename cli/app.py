@@ -8,6 +8,7 @@ traceback.
 from __future__ import annotations
 
 import difflib
+import errno
 import importlib
 import re
 import sys
@@ -113,6 +114,11 @@ def usage_message(exc: typer.TyperException) -> str:
     return f"{msg} (see {where} --help)"
 
 
+#: OS errors that are the machine's state rather than a bug: one line, never a traceback.
+SYSTEM_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM,
+                           errno.ENAMETOOLONG, errno.EMFILE, errno.ENFILE, errno.EIO})
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (never raises for user mistakes)."""
     command = typer.main.get_command(app)
@@ -135,6 +141,13 @@ def main(argv: list[str] | None = None) -> int:
         raise
     except typer.Exit as exc:
         return exc.exit_code
+    except OSError as exc:  # the machine, not uavho: a full or read-only disk, a quota, ...
+        if exc.errno not in SYSTEM_ERRNOS:
+            raise
+        where = f" {exc.filename!r}" if exc.filename else ""
+        sys.stderr.write(f"uavho: error: cannot write or read{where}: "
+                         f"{exc.strerror or exc}; what was already written is kept\n")
+        return 1
     return rv if isinstance(rv, int) else 0
 
 

@@ -11,9 +11,16 @@ from rich.table import Table
 
 from uavho import interop, store
 from uavho.cli import options as o
-from uavho.cli._common import check_writable_file, note, out, parse_point, set_quiet
+from uavho.cli._common import (
+    check_not_input,
+    check_writable_file,
+    note,
+    out,
+    parse_point,
+    set_quiet,
+)
 from uavho.config import check_altitude, check_threshold
-from uavho.errors import ConfigError, DataError
+from uavho.errors import DataError
 
 
 def import_heatmap(
@@ -45,8 +52,7 @@ def import_heatmap(
     thr = check_threshold(threshold, "--threshold")
     origin_m = parse_point(origin, "--origin") if origin is not None else None
     check_writable_file(out_path, stdout_ok=False)
-    if out_path.exists() and out_path.resolve() == source.resolve():
-        raise ConfigError(f"--out {str(out_path)!r} is the input file; give another name")
+    check_not_input(out_path, "--out", {"INPUT": source, "--cells": cells})
     hm = interop.import_heatmap(source, altitude_m=h, step_m=step, origin_m=origin_m,
                                 dataset=dataset, cells=cells, name=name, fc_hz=fc_hz)
     try:

@@ -10,6 +10,7 @@ from rich.table import Table
 from uavho import app, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
+    check_not_input,
     check_writable_file,
     note,
     parse_point,
@@ -45,6 +46,7 @@ def plan(
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_path)
     check_writable_file(out_path)
+    check_not_input(out_path, "--out", {"--heatmap": heatmap, "--scenario": scenario})
     problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
                            weights, start, goal)
     mission = problem.mission

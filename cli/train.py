@@ -13,6 +13,7 @@ from rich.table import Table
 from uavho import app, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
+    check_not_input,
     check_writable_file,
     err,
     note,
@@ -63,7 +64,7 @@ def train(
             alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps, state, q_init,
             replay))
     seed_rng(seed)
-    _check_outputs(out_file, save_q)
+    _check_outputs(out_file, save_q, {"--heatmap": heatmap, "--scenario": scenario})
     problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
                            weights, start, goal)
     check_step_limit(problem.mission, config)
@@ -89,8 +90,10 @@ def train(
         raise typer.Exit(130)  # what was learned is reported and saved, but training was cut
 
 
-def _check_outputs(out_file, save_q) -> None:
+def _check_outputs(out_file, save_q, inputs: dict) -> None:
     check_writable_file(out_file, "--out")
+    check_not_input(out_file, "--out", inputs)
+    check_not_input(save_q, "--save-q", inputs)
     if save_q is not None:
         check_writable_file(save_q, "--save-q", stdout_ok=False)
         if out_file is not None and Path(save_q).resolve() == Path(out_file).resolve():
@@ -179,8 +182,10 @@ def rollout(
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_file)
     check_writable_file(out_file, "--out")
-    q, agent, cfg = qfile.load_q(qtable)
+    check_not_input(out_file, "--out", {"QTABLE": qtable, "--heatmap": heatmap})
+    agent, cfg, _ = qfile.read_q_config(qtable)  # the table itself once its size is known right
     problem = qfile.problem_of(cfg, qtable, cache_dir=cache_dir, heatmap_file=heatmap)
+    q, agent, cfg = qfile.load_q(qtable, expect_rows=qfile.table_rows(problem.mission, agent))
     optimum = optimal_objective(problem.mission)
     r = greedy_rollout(problem.mission, q, agent, optimum)
     record = app.run_record({**cfg, "algorithm": "qlearning"}, r.evaluation, optimum=optimum,

@@ -43,7 +43,7 @@ def test_missions_csv(tmp_path):
         bad.write_text(text)
         with pytest.raises(DataError, match=needle):
             read_missions(bad)
-    with pytest.raises(DataError, match="cannot read"):
+    with pytest.raises(DataError, match="does not exist"):
         read_missions(tmp_path / "none.csv")
 
 

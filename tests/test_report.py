@@ -634,3 +634,13 @@ def test_a_custom_weight_set_is_shown_with_its_algorithm(odd_sweep):
     assert "| Q-learning w=(0.3,0.3,0.4) |" in md
     # the run ids (and runs.csv's label column) keep the label itself
     assert any(r["label"] == "w=(0.3,0.3,0.4)" for r in sweep.rows)
+
+
+def test_a_symlinked_figures_folder_is_refused(made, tmp_path, cli):
+    d = _copy(made, tmp_path)
+    shutil.rmtree(d / "figures", ignore_errors=True)
+    (tmp_path / "elsewhere").mkdir()
+    (d / "figures").symlink_to(tmp_path / "elsewhere")
+    code, _, err = cli("report", d, "--cache-dir", made["cache"])
+    assert code == 1 and err.count("\n") == 1 and "symbolic link" in err
+    assert list((tmp_path / "elsewhere").iterdir()) == []

@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from . import settings
-from .errors import ConfigError, ScenarioError
+from .errors import ConfigError, DataError, ScenarioError
+from .inputs import brief, path_text, read_text
 from .settings import LOS_MODES
 
 
@@ -376,20 +377,25 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
                               "file")
         preset = scenario_dir() / f"{text}.toml"
         path = preset
-    if not path.is_file():
-        raise ScenarioError(f"scenario file {text!r} does not exist")
+    where = f"scenario file {path_text(text)}"
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        body = read_text(path, where, MAX_SCENARIO_BYTES)
+    except DataError as exc:
+        raise ScenarioError(str(exc)) from None
+    try:
+        raw = tomllib.loads(body)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"scenario file {text!r} is not valid TOML: {exc}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"scenario file {text!r} cannot be read: {exc}") from None
+        raise ScenarioError(f"{where} is not valid TOML: {brief(exc, 100)}") from None
+    except RecursionError:
+        raise ScenarioError(f"{where} nests its tables or arrays too deeply") from None
     return scenario_from_dict(raw, source=str(path), base_dir=path.parent)
 
 
 # --------------------------------------------------------------------------- mission settings
 
 
+#: The largest scenario file read (a scenario with thousands of sites is a few hundred KB).
+MAX_SCENARIO_BYTES = 4 << 20
 #: How far from 1 the three weights may sum (0.333333 three times is fine).
 WEIGHT_SUM_TOLERANCE = 1e-4
 

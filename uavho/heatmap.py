@@ -12,6 +12,8 @@ import numpy as np
 
 FORMAT = "uavho.heatmap"
 FORMAT_VERSION = 1
+#: Highest plausible RSRP [dBm]: no cell delivers more than its transmit power (< 50 dBm).
+MAX_PLAUSIBLE_DBM = 50.0
 #: The per-cell datasets of the ``cells/`` group, in file order.
 CELL_FIELDS = ("x", "y", "height_m", "azimuth_deg", "tilt_deg", "site", "tx_power_dbm")
 

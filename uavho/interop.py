@@ -40,17 +40,31 @@ import hashlib
 import json
 import math
 import time
+import zipfile
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from . import settings
 from ._version import __version__
 from .config import check_altitude
 from .errors import ConfigError, DataError
 from .files import atomic_path
-from .heatmap import FORMAT, FORMAT_VERSION, Heatmap, heatmap_key
+from .heatmap import FORMAT, FORMAT_VERSION, MAX_PLAUSIBLE_DBM, Heatmap, heatmap_key
+from .inputs import (
+    brief,
+    check_map_shape,
+    check_regular,
+    npy_header,
+    open_hdf5,
+    path_text,
+    read_npy,
+    shown,
+)
 
+#: The largest CSV read (long format, about 40 bytes a row: 27 M rows).
+MAX_CSV_BYTES = 2**30
 #: Suffixes of each input kind.
 NUMPY_SUFFIXES = (".npy", ".npz")
 HDF5_SUFFIXES = (".h5", ".hdf5", ".hdf")
@@ -59,8 +73,6 @@ CSV_COLUMNS = ("x_m", "y_m", "cell", "rsrp_dbm")
 CELL_COLUMNS = {"x_m": "x", "y_m": "y", "height_m": "height_m", "azimuth_deg": "azimuth_deg",
                 "tilt_deg": "tilt_deg", "site": "site", "tx_power_dbm": "tx_power_dbm"}
 LOS_UNKNOWN = 255
-#: Highest plausible RSRP [dBm]: no cell delivers more than its transmit power (< 50 dBm).
-MAX_PLAUSIBLE_DBM = 50.0
 IMPORT_VERSION = 1
 
 
@@ -104,8 +116,7 @@ def import_heatmap(source: str | Path, *, altitude_m: float, step_m: float | Non
         origin_m = _check_origin(origin_m)
     if fc_hz is not None and not (math.isfinite(fc_hz) and fc_hz > 0):
         raise ConfigError(f"fc_hz {fc_hz!r} is not allowed: give a positive frequency in Hz")
-    if not path.is_file():
-        raise DataError(f"input {str(path)!r} does not exist or is not a file")
+    check_regular(path, f"input {path_text(path)}")
     suffix = path.suffix.lower()
     labels = None
     if suffix in CSV_SUFFIXES:
@@ -121,12 +132,13 @@ def import_heatmap(source: str | Path, *, altitude_m: float, step_m: float | Non
             arr = _read_hdf5(path, dataset)
             fmt = "hdf5"
         else:
-            raise DataError(f"input {str(path)!r}: unknown file type {suffix or '(none)'!r}; give "
-                            "a .npy, .npz, .h5/.hdf5 or .csv file")
+            raise DataError(f"input {path_text(path)}: unknown file type "
+                            f"{shown(suffix or '(none)')}; give a .npy, .npz, .h5/.hdf5 or .csv "
+                            "file")
         if step_m is None:
             raise ConfigError(f"step_m is required for a {fmt} input: give the grid step in m, "
                               "e.g. step_m 20")
-        rsrp = check_rsrp(arr, f"input {str(path)!r}")
+        rsrp = check_rsrp(arr, f"input {path_text(path)}")
         origin_m = origin_m if origin_m is not None else (0.0, 0.0)
     m = rsrp.shape[2]
     if labels is None:
@@ -205,67 +217,74 @@ def check_rsrp(arr: np.ndarray, where: str) -> np.ndarray:
 
 
 def _read_numpy(path: Path, dataset: str | None) -> np.ndarray:
-    where = f"input {str(path)!r}"
+    """One array of a .npy or .npz file; its header (shape, dtype) is checked before its data
+    are read or decompressed (check_map_shape)."""
+    where = f"input {path_text(path)}"
+    check_regular(path, where)
+    if zipfile.is_zipfile(path):
+        return _read_npz(path, dataset, where)
+    if dataset is not None:
+        raise ConfigError(f"dataset {shown(dataset)}: a .npy file holds a single array; drop "
+                          "dataset")
+    return read_npy(path, where, lambda shape, dtype: check_map_shape(shape, dtype.itemsize,
+                                                                          where))
+
+
+def _read_npz(path: Path, dataset: str | None, where: str) -> np.ndarray:
     try:
-        obj = np.load(path, allow_pickle=False)
-    except ValueError as exc:
-        if "pickle" in str(exc).lower():
-            raise DataError(f"{where} holds Python objects; uavho reads plain numeric arrays "
-                            "only (pickled data is never loaded)") from None
-        raise DataError(f"{where} is not a readable NumPy file: {exc}") from None
-    except (OSError, EOFError) as exc:
-        raise DataError(f"{where} is not a readable NumPy file: {exc}") from None
-    if isinstance(obj, np.ndarray):
-        if dataset is not None:
-            raise ConfigError(f"dataset {dataset!r}: a .npy file holds a single array; drop "
-                              "dataset")
-        return obj
-    with obj as npz:
-        names = list(npz.files)
-        if dataset is None:
-            if len(names) != 1:
-                raise ConfigError(f"dataset: {where} holds {len(names)} arrays "
-                                  f"({', '.join(names) or 'none'}); choose one")
-            dataset = names[0]
-        if dataset not in names:
-            raise ConfigError(f"dataset {dataset!r} is not in {where}; it holds: "
-                              f"{', '.join(names) or 'nothing'}")
-        try:
-            return npz[dataset]
-        except ValueError as exc:
-            if "pickle" in str(exc).lower():
-                raise DataError(f"{where}: array {dataset!r} holds Python objects; uavho reads "
-                                "plain numeric arrays only (pickled data is never "
-                                "loaded)") from None
-            raise DataError(f"{where}: array {dataset!r} cannot be read: {exc}") from None
+        with zipfile.ZipFile(path) as z:
+            names = [n[:-4] if n.endswith(".npy") else n for n in z.namelist()]
+            listed = ", ".join(shown(n) for n in names[:8]) + (" …" if len(names) > 8 else "")
+            if dataset is None:
+                if len(names) != 1:
+                    raise ConfigError(f"dataset: {where} holds {len(names)} arrays "
+                                      f"({listed or 'none'}); choose one")
+                dataset = names[0]
+            if dataset not in names:
+                raise ConfigError(f"dataset {shown(dataset)} is not in {where}; it holds: "
+                                  f"{listed or 'nothing'}")
+            member = z.namelist()[names.index(dataset)]
+            with z.open(member) as f:
+                shape, dtype = npy_header(f, f"{where}: array {shown(dataset)}")
+            check_map_shape(shape, dtype.itemsize, f"{where}: array {shown(dataset)}")
+            # what the zip says it holds must be what the header says (no bomb behind a header)
+            declared = z.getinfo(member).file_size
+            if declared > math.prod(shape) * dtype.itemsize + 65536:
+                raise DataError(f"{where}: array {shown(dataset)} unpacks to more than its "
+                                "header declares")
+            with z.open(member) as f:
+                return np.lib.format.read_array(f, allow_pickle=False)
+    except (ConfigError, DataError):
+        raise
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
+        raise DataError(f"{where} is not a readable NumPy file ({brief(exc, 80)})") from None
 
 
 def _read_hdf5(path: Path, dataset: str | None) -> np.ndarray:
-
-    where = f"input {str(path)!r}"
-    try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("format") == FORMAT:
-                raise ConfigError(f"{where} is already a uavho heatmap; use it directly "
-                                  "(heatmap_file)")
-            if dataset is None:
-                found: list[tuple[str, int]] = []
-                f.visititems(lambda n, o: found.append((n, o.ndim))
-                             if isinstance(o, h5py.Dataset) else None)
-                three = [n for n, nd in found if nd == 3]
-                if len(three) != 1:
-                    listed = ", ".join(n for n, _ in found) or "none"
-                    raise ConfigError(f"dataset: {where} holds {len(three)} three-dimensional "
-                                      f"datasets ({listed}); choose one")
-                dataset = three[0]
-            obj = f.get(dataset)
-            if not isinstance(obj, h5py.Dataset):
-                raise ConfigError(f"dataset {dataset!r} is not a dataset of {where}")
-            return obj[()]
-    except (ConfigError, DataError):
-        raise
-    except (OSError, KeyError, ValueError, RuntimeError) as exc:
-        raise DataError(f"{where} is not a readable HDF5 file: {exc}") from None
+    where = f"input {path_text(path)}"
+    with open_hdf5(path, where) as f:
+        if f.attrs.get("format") == FORMAT:
+            raise ConfigError(f"{where} is already a uavho heatmap; use it directly "
+                              "(heatmap_file)")
+        if dataset is None:
+            found: list[tuple[str, int]] = []
+            f.visititems(lambda n, o: found.append((n, o.ndim))
+                         if isinstance(o, h5py.Dataset) else None)
+            three = [n for n, nd in found if nd == 3]
+            if len(three) != 1:
+                listed = ", ".join(shown(n, 60) for n, _ in found[:8]) + (
+                    " …" if len(found) > 8 else "")
+                raise ConfigError(f"dataset: {where} holds {len(three)} three-dimensional "
+                                  f"datasets ({listed or 'none'}); choose one")
+            dataset = three[0]
+        obj = f.get(dataset)
+        if not isinstance(obj, h5py.Dataset):
+            raise ConfigError(f"dataset {shown(dataset, 60)} is not a dataset of {where}")
+        if obj.dtype.kind not in "fiu" or obj.dtype == np.bool_:
+            raise DataError(f"{where}: dataset {shown(dataset, 60)} holds {obj.dtype} values; "
+                            "give RSRP as numbers in dBm")
+        check_map_shape(obj.shape, obj.dtype.itemsize, f"{where}: dataset {shown(dataset, 60)}")
+        return obj[()]
 
 
 def _float(text: str, where: str, column: str) -> float:
@@ -273,7 +292,7 @@ def _float(text: str, where: str, column: str) -> float:
     try:
         return float(t) if t else math.nan
     except ValueError:
-        raise DataError(f"{where}: {column} = {text!r} is not a number") from None
+        raise DataError(f"{where}: {column} = {shown(t)} is not a number") from None
 
 
 def read_long_csv(path: Path, *, step_m: float | None = None,
@@ -290,7 +309,8 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
     -------
     (rsrp float32 (J, J, M), cell labels list[str], step_m, origin_m)
     """
-    where = f"input {str(path)!r}"
+    where = f"input {path_text(path)}"
+    check_regular(path, where, MAX_CSV_BYTES)
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
             reader = csv.reader(f)
@@ -302,7 +322,8 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
             if missing:
                 raise DataError(f"{where} lacks column(s) {', '.join(missing)}; a long-format "
                                 f"CSV needs {', '.join(CSV_COLUMNS)} (header found: "
-                                f"{', '.join(cols)})")
+                                f"{', '.join(shown(c) for c in cols[:8])}"
+                                f"{' …' if len(cols) > 8 else ''})")
             ix, iy, ic, ir = (cols.index(c) for c in CSV_COLUMNS)
             xs, ys, cs, rs, lines = [], [], [], [], []
             for n, row in enumerate(reader, start=2):
@@ -314,8 +335,8 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
                 x = _float(row[ix], f"{where} line {n}", "x_m")
                 y = _float(row[iy], f"{where} line {n}", "y_m")
                 if not (math.isfinite(x) and math.isfinite(y)):
-                    raise DataError(f"{where} line {n}: coordinates x_m = {row[ix]!r}, y_m = "
-                                    f"{row[iy]!r} must be finite numbers")
+                    raise DataError(f"{where} line {n}: coordinates x_m = {shown(row[ix])}, "
+                                    f"y_m = {shown(row[iy])} must be finite numbers")
                 c = row[ic].strip()
                 if not c:
                     raise DataError(f"{where} line {n}: the cell is empty")
@@ -326,8 +347,11 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
                 lines.append(n)
     except UnicodeDecodeError:
         raise DataError(f"{where} is not a text CSV file (UTF-8)") from None
+    except csv.Error as exc:
+        raise DataError(f"{where} line {reader.line_num}: not a valid CSV row "
+                        f"({brief(exc, 80)})") from None
     except OSError as exc:
-        raise DataError(f"{where} cannot be read: {exc}") from None
+        raise DataError(f"{where} cannot be read ({exc.strerror or brief(exc)})") from None
     if not xs:
         raise DataError(f"{where} has a header but no data rows")
     x = np.array(xs)
@@ -362,6 +386,11 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
         raise DataError(f"{where} line {lines[r]}: point ({xs[r]:g}, {ys[r]:g}) lies west or "
                         f"south of origin_m {ox:g},{oy:g}")
     nx, ny = int(ii.max()) + 1, int(jj.max()) + 1
+    if max(nx, ny) > settings.GRID_SIZE.hi:
+        r = int(np.argmax(np.maximum(ii, jj)))
+        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:g}, {ys[r]:g}) makes the grid "
+                        f"{max(nx, ny)} points per side at step {step_m:g} m; at most "
+                        f"{int(settings.GRID_SIZE.hi)} are allowed (check step_m and origin_m)")
     if nx != ny:
         raise DataError(f"{where}: the grid is not square ({nx} x {ny} points of {step_m:g} m); "
                         "uavho needs a J x J grid (add rows with an empty rsrp_dbm to pad)")
@@ -373,11 +402,10 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
     dup = np.nonzero(np.diff(flat[order]) == 0)[0]
     if dup.size:
         a, b = order[dup[0]], order[dup[0] + 1]
-        raise DataError(f"{where}: lines {lines[a]} and {lines[b]} both give cell {cs[a]!r} at "
-                        f"({xs[a]:g}, {ys[a]:g}); keep one row per point and cell (average "
-                        "repeated measurements first)")
-    if nx * ny * len(labels) > 2**31:
-        raise DataError(f"{where}: a {nx} x {ny} x {len(labels)} grid is too large")
+        raise DataError(f"{where}: lines {lines[a]} and {lines[b]} both give cell "
+                        f"{shown(cs[a])} at ({xs[a]:g}, {ys[a]:g}); keep one row per point and "
+                        "cell (average repeated measurements first)")
+    check_map_shape((nx, ny, len(labels)), 8, where)
     rsrp = np.full((nx, ny, len(labels)), np.nan, dtype=np.float64)
     rsrp.reshape(-1)[flat] = rs
     return check_rsrp(rsrp, where), labels, float(step_m), (float(ox), float(oy))
@@ -397,9 +425,8 @@ def _cell_metadata(cells: str | Path | None, labels: list[str]) -> tuple[dict, s
     if cells is None:
         return meta, "missing: cells/* are NaN and cells/site is -1"
     path = Path(cells)
-    where = f"cells {str(path)!r}"
-    if not path.is_file():
-        raise DataError(f"{where} does not exist or is not a file")
+    where = f"cells {path_text(path)}"
+    check_regular(path, where, MAX_CSV_BYTES)
     index = {c: n for n, c in enumerate(labels)}
     seen: set[int] = set()
     given: set[str] = set()
@@ -420,25 +447,28 @@ def _cell_metadata(cells: str | Path | None, labels: list[str]) -> tuple[dict, s
                     raise DataError(f"{where} line {n}: no value in the 'cell' column")
                 label = row[pos_cell].strip()
                 if label not in index:
-                    raise DataError(f"{where} line {n}: cell {label!r} is not in the map (cells: "
-                                    f"{', '.join(labels[:8])}{' ...' if m > 8 else ''})")
+                    raise DataError(f"{where} line {n}: cell {shown(label)} is not in the map "
+                                    f"(cells: {', '.join(shown(c) for c in labels[:8])}"
+                                    f"{' ...' if m > 8 else ''})")
                 c = index[label]
                 if c in seen:
-                    raise DataError(f"{where} line {n}: cell {label!r} is listed twice")
+                    raise DataError(f"{where} line {n}: cell {shown(label)} is listed twice")
                 seen.add(c)
                 for col, pos in known.items():
                     v = _float(row[pos] if pos < len(row) else "", f"{where} line {n}", col)
                     if col == "site":
                         if not (math.isfinite(v) and v.is_integer() and v >= 0):
-                            raise DataError(f"{where} line {n}: site = {row[pos]!r} must be an "
-                                            "integer >= 0")
+                            raise DataError(f"{where} line {n}: site = {shown(row[pos])} must "
+                                            "be an integer >= 0")
                         meta["site"][c] = int(v)
                     else:
                         meta[CELL_COLUMNS[col]][c] = v
     except UnicodeDecodeError:
         raise DataError(f"{where} is not a text CSV file (UTF-8)") from None
+    except csv.Error as exc:
+        raise DataError(f"{where}: not a valid CSV ({brief(exc, 80)})") from None
     except OSError as exc:
-        raise DataError(f"{where} cannot be read: {exc}") from None
+        raise DataError(f"{where} cannot be read ({exc.strerror or brief(exc)})") from None
     note = (f"given for {len(seen)} of {m} cells ({', '.join(sorted(given)) or 'no columns'}); "
             "missing values are NaN, missing sites -1")
     return meta, note

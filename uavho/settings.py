@@ -78,6 +78,13 @@ EPSILON = Range(0.0, 1.0)
 EPSILON_DECAY = Range(0.0, 1.0)
 #: Local worker processes of a sweep.
 JOBS = Range(1, 256, integer=True)
+#: Grid points per side J of a map: the planners and the learner work on J²·K states, the map
+#: holds J²·M values; 4096² is 16.8 M points (a 41 km square at 10 m).
+GRID_SIZE = Range(2, 4096, integer=True)
+#: Cells M of a map (each one a J × J slice of the tensor).
+N_CELLS = Range(1, 4096, integer=True)
+#: Grid step of a map (m).
+STEP_M = Range(0.0, 10_000.0, lo_open=True)
 
 #: The planners of :mod:`uavho.planners`.
 PLANNERS = ("shortest", "rsrp", "rsrp-distance", "optimal")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -22,10 +23,27 @@ import h5py
 import numpy as np
 import platformdirs
 
+from . import settings
 from .config import check_altitude, check_los_mode
 from .errors import CacheError, DataError
-from .files import atomic_path, json_safe, probe_folder, write_json, write_text
-from .heatmap import CELL_FIELDS, FORMAT, FORMAT_VERSION, Heatmap, heatmap_filename, heatmap_key
+from .files import atomic_path, json_safe, probe_folder, write_hdf5, write_json, write_text
+from .heatmap import (
+    CELL_FIELDS,
+    FORMAT,
+    FORMAT_VERSION,
+    MAX_PLAUSIBLE_DBM,
+    Heatmap,
+    heatmap_filename,
+    heatmap_key,
+)
+from .inputs import (
+    brief,
+    check_map_shape,
+    check_regular,
+    open_hdf5,
+    path_text,
+    read_dataset,
+)
 from .radio.builder import build_heatmap, heatmap_identity
 
 __all__ = ["resolve_cache_dir", "ensure_writable", "find_heatmap", "read_heatmap",
@@ -75,71 +93,140 @@ def _digest(arr: np.ndarray) -> str:
 
 def write_heatmap(hm, path: Path) -> Path:
     """Write heatmap ``hm`` to ``path`` atomically (docs/formats.md layout)."""
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.create_dataset("rsrp", data=hm.rsrp, chunks=True, compression="lzf")
-            f.create_dataset("los", data=hm.los, chunks=True, compression="lzf")
-            f.create_dataset("shadow_db", data=hm.shadow_db, chunks=True, compression="lzf")
-            f.create_dataset("x", data=hm.x)
-            f.create_dataset("y", data=hm.y)
-            g = f.create_group("cells")
-            for name in CELL_FIELDS:
-                g.create_dataset(name, data=hm.cells[name])
-            for k, v in hm.attrs.items():
-                f.attrs[k] = v
-            f.attrs["rsrp_sha256"] = _digest(hm.rsrp)
-            f["rsrp"].attrs["units"] = "dBm"
-            f["shadow_db"].attrs["units"] = "dB"
-            f["los"].attrs["encoding"] = hm.attrs.get("los_encoding", "")
-    return path
+    def fill(f):
+        f.create_dataset("rsrp", data=hm.rsrp, chunks=True, compression="lzf")
+        f.create_dataset("los", data=hm.los, chunks=True, compression="lzf")
+        f.create_dataset("shadow_db", data=hm.shadow_db, chunks=True, compression="lzf")
+        f.create_dataset("x", data=hm.x)
+        f.create_dataset("y", data=hm.y)
+        g = f.create_group("cells")
+        for name in CELL_FIELDS:
+            g.create_dataset(name, data=hm.cells[name])
+        for k, v in hm.attrs.items():
+            f.attrs[k] = v
+        f.attrs["rsrp_sha256"] = _digest(hm.rsrp)
+        f["rsrp"].attrs["units"] = "dBm"
+        f["shadow_db"].attrs["units"] = "dB"
+        f["los"].attrs["encoding"] = hm.attrs.get("los_encoding", "")
+    return write_hdf5(Path(path), fill)
 
 
 def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
-    """Read and validate a heatmap file; raise :class:`DataError` saying what is wrong."""
+    """Read and validate a heatmap file; raise :class:`DataError` saying what is wrong.
+
+    The same checks for a cached, a built and an imported file, on every read: the file is a
+    regular file whose HDF5 tree refers to no other file (:func:`uavho.inputs.open_hdf5`); format,
+    version and key; every dataset's dtype and shape before it is read (J and M within
+    ``settings.GRID_SIZE`` / ``N_CELLS``, the tensors within free memory); the RSRP checksum; and
+    every field a computation uses (:func:`check_heatmap_fields`)."""
     path = Path(path)
-    where = f"heatmap file {str(path)!r}"
-    if not path.is_file():
-        raise DataError(f"{where} does not exist" if not path.exists()
-                        else f"{where} is not a file")
+    where = f"heatmap file {path_text(path)}"
+    check_regular(path, where)  # before is_hdf5, which would block on a FIFO
     if not h5py.is_hdf5(path):
         raise DataError(f"{where} is not an HDF5 file; to use your own RSRP data, convert it with "
                         "uavho import-heatmap")
-    try:
-        with h5py.File(path, "r") as f:
-            attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
-            if attrs.get("format") != FORMAT:
-                raise DataError(f"{where} is not a uavho heatmap (format={attrs.get('format')!r})")
-            if attrs.get("format_version") != FORMAT_VERSION:
-                raise DataError(f"{where} has format version {attrs.get('format_version')!r}; "
-                                f"this uavho reads version {FORMAT_VERSION}")
-            cfg = attrs.get("config_json", "")
-            if attrs.get("key") != heatmap_key(cfg):
-                raise DataError(f"{where} is damaged: its key does not match its configuration")
-            if expect_key is not None and attrs["key"] != expect_key:
-                raise DataError(f"{where} holds another configuration (key {attrs['key'][:16]}, "
-                                f"expected {expect_key[:16]})")
-            rsrp = f["rsrp"][()]
-            los = f["los"][()]
-            shadow = f["shadow_db"][()]
-            x = f["x"][()]
-            y = f["y"][()]
-            cells = {name: f["cells"][name][()] for name in CELL_FIELDS}
-    except DataError:
-        raise
-    except (OSError, KeyError, ValueError, RuntimeError) as exc:
-        raise DataError(f"{where} cannot be read (truncated or damaged?): {exc}") from None
-    n = len(x)
-    m = len(cells["site"])
-    if (rsrp.shape != (n, n, m) or los.shape != rsrp.shape or shadow.shape != rsrp.shape
-            or rsrp.dtype != np.float32 or los.dtype != np.uint8 or len(y) != n):
-        raise DataError(f"{where} has inconsistent shapes or dtypes (rsrp {rsrp.shape} "
-                        f"{rsrp.dtype}, {n} grid points, {m} cells)")
+    with open_hdf5(path, where) as f:
+        attrs = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in f.attrs.items()}
+        if not _equals(attrs.get("format"), FORMAT):
+            raise DataError(f"{where} is not a uavho heatmap (format "
+                            f"{brief(attrs.get('format'), 40)!r})")
+        if not _equals(attrs.get("format_version"), FORMAT_VERSION):
+            raise DataError(f"{where} has format version {brief(attrs.get('format_version'), 20)}"
+                            f"; this uavho reads version {FORMAT_VERSION}")
+        cfg = attrs.get("config_json", "")
+        if not isinstance(cfg, str) or not _equals(attrs.get("key"), heatmap_key(cfg)):
+            raise DataError(f"{where} is damaged: its key does not match its configuration")
+        if expect_key is not None and attrs["key"] != expect_key:
+            raise DataError(f"{where} holds another configuration (key {attrs['key'][:16]}, "
+                            f"expected {expect_key[:16]})")
+        for name in ("rsrp", "los", "shadow_db", "x", "y", "cells"):
+            if name not in f:
+                raise DataError(f"{where} lacks {name!r}")
+        x = read_dataset(f["x"], f"{where}: x", kinds="f", shape=(None,), max_bytes=1 << 20)
+        y = read_dataset(f["y"], f"{where}: y", kinds="f", shape=(None,), max_bytes=1 << 20)
+        n = len(x)
+        cells = {}
+        for name in CELL_FIELDS:
+            if name not in f["cells"]:
+                raise DataError(f"{where} lacks 'cells/{name}'")
+            cells[name] = read_dataset(f["cells"][name], f"{where}: cells/{name}",
+                                       kinds="iu" if name == "site" else "f", shape=(None,),
+                                       max_bytes=1 << 20)
+        m = len(cells["site"])
+        _check_count(settings.GRID_SIZE, "grid points per side", n, where)
+        _check_count(settings.N_CELLS, "cells", m, where)
+        if len(y) != n or any(len(v) != m for v in cells.values()):
+            raise DataError(f"{where} has inconsistent shapes ({n} x, {len(y)} y, cells of "
+                            f"{sorted({len(v) for v in cells.values()})} entries)")
+        check_map_shape((n, n, m), 9, where)  # rsrp, los and shadow_db together
+        rsrp = read_dataset(f["rsrp"], f"{where}: rsrp", kinds="f", shape=(n, n, m))
+        los = read_dataset(f["los"], f"{where}: los", kinds="u", shape=(n, n, m))
+        shadow = read_dataset(f["shadow_db"], f"{where}: shadow_db", kinds="f", shape=(n, n, m))
+    if rsrp.dtype != np.float32 or los.dtype != np.uint8 or shadow.dtype != np.float32:
+        raise DataError(f"{where} has the wrong dtypes (rsrp {rsrp.dtype}, los {los.dtype}, "
+                        f"shadow_db {shadow.dtype}; expected float32, uint8, float32)")
     if attrs.get("rsrp_sha256") != _digest(rsrp):
         raise DataError(f"{where} is damaged: the RSRP tensor does not match its checksum")
     attrs.pop("rsrp_sha256", None)
-    return Heatmap(rsrp=rsrp, los=los, shadow_db=shadow, x=x, y=y, cells=cells, attrs=attrs,
-                   path=str(path))
+    hm = Heatmap(rsrp=rsrp, los=los, shadow_db=shadow, x=x.astype(np.float64),
+                 y=y.astype(np.float64), cells=cells, attrs=attrs, path=str(path))
+    check_heatmap_fields(hm, where)
+    return hm
+
+
+def _equals(value, want) -> bool:
+    """``value == want`` for an attribute of any type (an array never compares equal)."""
+    return type(value) is type(want) and value == want
+
+
+def _check_count(rng, what: str, value: int, where: str) -> None:
+    if not rng.lo <= value <= rng.hi:
+        raise DataError(f"{where} has {value} {what}; uavho works with {int(rng.lo)} to "
+                        f"{int(rng.hi)}")
+
+
+def check_heatmap_fields(hm, where: str) -> None:
+    """Every field of a heatmap that a computation uses, checked: the altitude and step in range,
+    x and y finite and increasing by exactly the step, the RSRP finite or NaN (no signal) and at
+    most MAX_PLAUSIBLE_DBM, shadow_db finite, cell metadata finite or NaN (not ±inf), sites
+    integers >= -1, the LoS mode a known one (or ``unknown`` for an imported map)."""
+    a = hm.attrs
+    for name, rng in (("altitude_m", settings.ALTITUDE_M), ("step_m", settings.STEP_M)):
+        v = a.get(name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                math.isfinite(v) and (v > rng.lo if rng.lo_open else v >= rng.lo) and v <= rng.hi):
+            raise DataError(f"{where}: attribute {name} = {brief(v, 30)} is not allowed (allowed "
+                            f"{rng.text()})")
+    step = float(a["step_m"])
+    for name, c in (("x", hm.x), ("y", hm.y)):
+        d = np.diff(c)
+        if not np.all(np.isfinite(c)) or not np.allclose(d, step, rtol=1e-6, atol=0):
+            raise DataError(f"{where}: {name} must be finite grid-point centres increasing by "
+                            f"step_m = {step:g} m")
+    los_mode = a.get("los_mode")
+    if not isinstance(los_mode, str) or los_mode not in (*settings.LOS_MODES, "unknown"):
+        raise DataError(f"{where}: attribute los_mode = {brief(los_mode, 30)!r} is not one of "
+                        f"{', '.join((*settings.LOS_MODES, 'unknown'))}")
+    if not isinstance(a.get("scenario", ""), str):
+        raise DataError(f"{where}: attribute scenario is not a text")
+    r = hm.rsrp
+    if np.isinf(r).any():
+        raise DataError(f"{where}: rsrp holds infinite values; RSRP must be finite dBm or NaN "
+                        "(no signal)")
+    if np.isnan(r).all():
+        raise DataError(f"{where}: rsrp holds no finite value")
+    hi = float(np.nanmax(r))
+    if hi > MAX_PLAUSIBLE_DBM:
+        raise DataError(f"{where}: rsrp reaches {hi:.3g} dBm; at most {MAX_PLAUSIBLE_DBM:g} dBm "
+                        "is a plausible RSRP")
+    if not np.isfinite(hm.shadow_db).all():
+        raise DataError(f"{where}: shadow_db holds non-finite values")
+    for name, v in hm.cells.items():
+        if name == "site":
+            if (v < -1).any():
+                raise DataError(f"{where}: cells/site holds values below -1 (-1 = unknown)")
+        elif np.isinf(v).any():
+            raise DataError(f"{where}: cells/{name} holds infinite values (NaN = unknown)")
 
 
 def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",

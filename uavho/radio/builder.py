@@ -16,7 +16,9 @@ import numpy as np
 
 from .._version import __version__
 from ..config import Scenario, check_altitude, check_los_mode
+from ..errors import DataError
 from ..heatmap import FORMAT, FORMAT_VERSION, Heatmap, heatmap_key
+from ..inputs import check_regular, path_text
 from ..resources import check_memory
 from . import _kernels as K
 from .city import city_raster
@@ -90,8 +92,13 @@ def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
     for k in ("name", "description", "uav", "warehouse_m", "dropoff_m"):
         d.pop(k)
     if scenario.city.raster:
-        with open(scenario.city.raster, "rb") as f:
-            d["city"]["raster"] = "sha256:" + hashlib.sha256(f.read()).hexdigest()
+        where = f"building raster {path_text(scenario.city.raster)}"
+        check_regular(scenario.city.raster, where)
+        try:
+            with open(scenario.city.raster, "rb") as f:
+                d["city"]["raster"] = "sha256:" + hashlib.file_digest(f, "sha256").hexdigest()
+        except OSError as exc:
+            raise DataError(f"{where} cannot be read ({exc.strerror or exc})") from None
     d["altitude_m"] = float(altitude_m)
     d["los_mode"] = los_mode
     return d

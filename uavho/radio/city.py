@@ -15,6 +15,7 @@ import numpy as np
 
 from ..config import CityConfig
 from ..errors import ConfigError, DataError
+from ..inputs import check_size, open_hdf5, path_text, read_npy
 from ..resources import check_memory
 
 #: Salt of the city generator's seed (the number of the ITU-R recommendation, P.1410).
@@ -68,26 +69,30 @@ def load_raster(path: str | Path, area_m: float, resolution_m: float) -> np.ndar
     disabled.
     """
     path = Path(path)
-    try:
-        if path.suffix == ".npy":
-            arr = np.load(path, allow_pickle=False)
-        elif path.suffix in (".h5", ".hdf5"):
-            import h5py
-            with h5py.File(path, "r") as f:
-                if "buildings" not in f:
-                    raise DataError(f"building raster {str(path)!r} has no dataset 'buildings'")
-                arr = f["buildings"][()]
-        else:
-            raise ConfigError(f"building raster {str(path)!r}: use a .npy or .h5 file")
-    except (OSError, ValueError) as exc:
-        raise DataError(f"building raster {str(path)!r} cannot be read: {exc}") from None
+    where = f"building raster {path_text(path)}"
     n = int(round(area_m / resolution_m))
-    if arr.ndim != 2 or arr.shape != (n, n):
-        raise DataError(f"building raster {str(path)!r} has shape {arr.shape}; the area needs "
-                        f"({n}, {n}) pixels of {resolution_m:g} m")
+
+    def check(shape, dtype):
+        if dtype.kind not in "fiu" or dtype == np.bool_:
+            raise DataError(f"{where} holds {dtype} values; give heights in metres")
+        if tuple(shape) != (n, n):
+            raise DataError(f"{where} has shape {tuple(shape)}; the area needs ({n}, {n}) pixels "
+                            f"of {resolution_m:g} m")
+        check_size(shape, dtype.itemsize, where)
+
+    if path.suffix == ".npy":
+        arr = read_npy(path, where, check)
+    elif path.suffix in (".h5", ".hdf5"):
+        with open_hdf5(path, where) as f:
+            if "buildings" not in f or not hasattr(f["buildings"], "dtype"):
+                raise DataError(f"{where} has no dataset 'buildings'")
+            check(f["buildings"].shape, f["buildings"].dtype)
+            arr = f["buildings"][()]
+    else:
+        raise ConfigError(f"{where}: use a .npy or .h5 file")
     arr = np.asarray(arr, dtype=np.float32)
     if not np.all(np.isfinite(arr)) or arr.min() < 0:
-        raise DataError(f"building raster {str(path)!r} must hold finite heights >= 0 m")
+        raise DataError(f"{where} must hold finite heights >= 0 m")
     return np.ascontiguousarray(arr)
 
 

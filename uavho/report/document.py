@@ -121,6 +121,9 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
     fig_dir = sweep.path / "figures"
     report = sweep.path / f"report{tag}.md"
     written: dict[str, Path] = {}
+    if fig_dir.is_symlink():
+        raise DataError(f"{fig_dir} is a symbolic link; the report writes its figures only into "
+                        "a real folder inside the sweep folder: remove the link and run again")
     try:
         fig_dir.mkdir(exist_ok=True)
         for name in FIGURES:
@@ -134,7 +137,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
             written[name] = target
         write_text(report, _markdown(sweep, written, captions, notes, fmt, th))
     except OSError as exc:
-        raise DataError(f"cannot write the report into {sweep.path}: {exc}") from None
+        raise DataError(f"cannot write the report into {sweep.path}: "
+                        f"{exc.strerror or exc}") from None
     return ReportResult(path=sweep.path, report=report, figures=written,
                         captions={k: captions[k] for k in written}, altitude_m=h,
                         threshold_dbm=th, runs=len(sweep.records), expected=sweep.expected,

@@ -19,8 +19,9 @@ import numpy as np
 from .. import app
 from .._version import __version__
 from ..config import Weights
-from ..errors import DataError
-from ..files import atomic_path
+from ..errors import ConfigError, DataError
+from ..files import write_hdf5
+from ..inputs import brief, open_hdf5, path_text, read_dataset, shown
 from ..mission import grid_centre_m, heatmap_origin
 from .train import AgentConfig
 
@@ -30,43 +31,81 @@ FORMAT_VERSION = 1
 
 def save_q(path: str | os.PathLike, q: np.ndarray, config: dict) -> Path:
     """Write ``q`` and ``config`` (a JSON-able dict with an ``agent`` entry) to ``path``."""
-    path = Path(path)
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.create_dataset("q", data=np.ascontiguousarray(q, dtype=np.float32),
-                             compression="lzf", chunks=True)
-            f.attrs["format"] = FORMAT
-            f.attrs["format_version"] = FORMAT_VERSION
-            f.attrs["config_json"] = json.dumps(config, sort_keys=True)
-            f.attrs["heatmap_key"] = str(config.get("heatmap_key", ""))
-            f.attrs["uavho_version"] = __version__
-            f.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")
-    return path
+    def fill(f):
+        f.create_dataset("q", data=np.ascontiguousarray(q, dtype=np.float32),
+                         compression="lzf", chunks=True)
+        f.attrs["format"] = FORMAT
+        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["config_json"] = json.dumps(config, sort_keys=True)
+        f.attrs["heatmap_key"] = str(config.get("heatmap_key", ""))
+        f.attrs["uavho_version"] = __version__
+        f.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")
+    return write_hdf5(Path(path), fill)
 
 
-def load_q(path: str | os.PathLike) -> tuple[np.ndarray, AgentConfig, dict]:
-    """Read a file written by :func:`save_q`: (Q-table, agent settings, the whole config dict)."""
-    where = f"Q-table file {str(path)!r}"
-    if not Path(path).is_file():
-        raise DataError(f"{where} does not exist")
+#: The largest ``config_json`` read from a Q-table.
+MAX_CONFIG_BYTES = 1 << 20
+
+
+def read_q_config(path: str | os.PathLike) -> tuple[AgentConfig, dict, tuple[int, int]]:
+    """A Q-table file's agent settings, whole config and the table's shape, without reading the
+    table (the file is untrusted: :func:`uavho.inputs.open_hdf5`)."""
+    where = f"Q-table file {path_text(path)}"
+    with open_hdf5(path, where) as f:
+        if f.attrs.get("format") != FORMAT:
+            raise DataError(f"{where} is not a uavho Q-table (format "
+                            f"{shown(f.attrs.get('format'))}); write one with uavho train "
+                            "--save-q")
+        version = f.attrs.get("format_version", -1)
+        if not isinstance(version, (int, np.integer)) or int(version) != FORMAT_VERSION:
+            raise DataError(f"{where} has format version {shown(version)}; this uavho reads "
+                            f"version {FORMAT_VERSION}")
+        text = f.attrs.get("config_json")
+        if not isinstance(text, str) or len(text) > MAX_CONFIG_BYTES:
+            raise DataError(f"{where}: its config_json is missing, not a text or over "
+                            f"{MAX_CONFIG_BYTES >> 20} MiB")
+        if "q" not in f or not isinstance(f["q"], h5py.Dataset):
+            raise DataError(f"{where} lacks the dataset 'q'")
+        shape, dtype = f["q"].shape, f["q"].dtype
     try:
-        with h5py.File(path, "r") as f:
-            if f.attrs.get("format") != FORMAT:
-                raise DataError(f"{where} is not a uavho Q-table (format "
-                                f"{f.attrs.get('format')!r}); write one with uavho train --save-q")
-            if int(f.attrs.get("format_version", -1)) != FORMAT_VERSION:
-                raise DataError(f"{where} has format version {f.attrs.get('format_version')}; "
-                                f"this uavho reads version {FORMAT_VERSION}")
-            q = np.asarray(f["q"][...])
-            config = json.loads(f.attrs["config_json"])
-    except (OSError, KeyError, ValueError) as exc:
-        raise DataError(f"{where} cannot be read: {exc}") from None
+        config = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise DataError(f"{where}: its config_json is not valid JSON ({brief(exc, 80)})") \
+            from None
+    if not isinstance(config, dict) or not isinstance(config.get("agent", {}), dict):
+        raise DataError(f"{where}: its config_json is not a table of settings with an 'agent' "
+                        "table")
     names = {fl.name for fl in dataclasses.fields(AgentConfig)}
-    agent = AgentConfig(**{k: v for k, v in config.get("agent", {}).items() if k in names})
-    if q.dtype != np.float32 or q.ndim != 2 or q.shape[1] != 8 * agent.top_k:
-        raise DataError(f"{where} holds a Q-table of shape {q.shape} {q.dtype}, which does not "
+    try:
+        agent = AgentConfig(**{k: v for k, v in config.get("agent", {}).items() if k in names})
+    except ConfigError as exc:
+        raise DataError(f"{where}: its agent settings are not valid: {exc}") from None
+    if dtype != np.float32 or len(shape) != 2 or shape[1] != 8 * agent.top_k:
+        raise DataError(f"{where} holds a Q-table of shape {shape} {dtype}, which does not "
                         f"match its top_k = {agent.top_k}")
-    return q, agent, config
+    return agent, config, (int(shape[0]), int(shape[1]))
+
+
+def table_rows(mission, agent: AgentConfig) -> int:
+    """The rows a Q-table of ``agent`` has on ``mission``: J²·K in the state (i, j, k), J²
+    in the paper's (i, j)."""
+    n = mission.grid_size ** 2
+    return n * mission.top_k if agent.state == "position-cell" else n
+
+
+def load_q(path: str | os.PathLike, expect_rows: int | None = None
+           ) -> tuple[np.ndarray, AgentConfig, dict]:
+    """Read a file written by :func:`save_q`: (Q-table, agent settings, the whole config dict).
+    With ``expect_rows`` (:func:`table_rows` of the mission) a table of another size is refused
+    before it is read; its size is checked against free memory in any case."""
+    where = f"Q-table file {path_text(path)}"
+    agent, config, shape = read_q_config(path)
+    if expect_rows is not None and shape[0] != expect_rows:
+        raise DataError(f"{where} holds {shape[0]} states; its mission has {expect_rows} (J² · K "
+                        "for the state (i, j, k)): it was not trained on this map")
+    with open_hdf5(path, where) as f:
+        q = read_dataset(f["q"], f"{where}: q", kinds="f", shape=shape)
+    return np.asarray(q), agent, config
 
 
 #: The settings a Q-table's config must hold to replay it on its mission.
@@ -79,7 +118,15 @@ def problem_of(config: dict, path: str | os.PathLike, cache_dir=None,
     """The problem a Q-table was trained on, rebuilt from its config (the same map: the key must
     match, else the scenario or the heatmap file changed since training). ``heatmap_file``
     replaces the recorded file of a table trained on one (e.g. after the file moved)."""
-    where = f"Q-table file {str(path)!r}"
+    where = f"Q-table file {path_text(path)}"
+    try:
+        return _problem_of(config, where, cache_dir, heatmap_file)
+    except (TypeError, AttributeError, KeyError, IndexError) as exc:
+        raise DataError(f"{where}: its stored settings are malformed ({brief(exc, 80)}); train "
+                        "it again with uavho train --save-q") from None
+
+
+def _problem_of(config: dict, where: str, cache_dir, heatmap_file) -> app.Problem:
     missing = [k for k in REQUIRED if k not in config]
     if missing:
         raise DataError(f"{where} lacks the setting {missing[0]!r}; train it again with "

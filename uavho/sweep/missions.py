@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 from pathlib import Path
@@ -11,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, DataError
+from ..inputs import brief, path_text, read_text
 from ..settings import Range
 
 #: Number of missions of a sweep.
@@ -18,6 +20,8 @@ MISSIONS = Range(1, 100_000, integer=True)
 #: Default minimum distance between a mission's warehouse and drop-off (m).
 MIN_SEPARATION_M = 1500.0
 CSV_COLUMNS = ("start_x", "start_y", "goal_x", "goal_y")
+#: The largest missions file read (100 000 missions of four coordinates is about 4 MB).
+MAX_MISSIONS_BYTES = 16 << 20
 
 Mission4 = tuple[float, float, float, float]
 
@@ -50,28 +54,28 @@ def draw_missions(n: int, area_m: float, step_m: float, *, min_separation_m: flo
 def read_missions(path: str | os.PathLike) -> tuple[Mission4, ...]:
     """The missions of a CSV file with the columns start_x, start_y, goal_x, goal_y (m)."""
     p = Path(path)
+    text = read_text(p, f"missions file {path_text(p)}", MAX_MISSIONS_BYTES)
     try:
-        with open(p, newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f"cannot read missions file {str(p)!r}: "
-                        f"{getattr(exc, 'strerror', None) or exc}") from None
+        rows = list(csv.DictReader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
+        raise DataError(f"missions file {path_text(p)} is not a valid CSV "
+                        f"({brief(exc, 80)})") from None
     if not rows:
-        raise DataError(f"missions file {str(p)!r} has no missions: give a header "
+        raise DataError(f"missions file {path_text(p)} has no missions: give a header "
                         f"{','.join(CSV_COLUMNS)} and one row per mission")
     missing = [c for c in CSV_COLUMNS if c not in rows[0]]
     if missing:
-        raise DataError(f"missions file {str(p)!r} lacks the column(s) {', '.join(missing)}; "
+        raise DataError(f"missions file {path_text(p)} lacks the column(s) {', '.join(missing)}; "
                         f"it needs {','.join(CSV_COLUMNS)} (m)")
     out = []
     for n, row in enumerate(rows, start=2):
         try:
             vals = tuple(float(row[c]) for c in CSV_COLUMNS)
         except (TypeError, ValueError):
-            raise DataError(f"missions file {str(p)!r}, line {n}: the four coordinates must be "
+            raise DataError(f"missions file {path_text(p)}, line {n}: the four coordinates must be "
                             "numbers (m)") from None
         if not all(math.isfinite(v) for v in vals):
-            raise DataError(f"missions file {str(p)!r}, line {n}: the coordinates must be "
+            raise DataError(f"missions file {path_text(p)}, line {n}: the coordinates must be "
                             "finite")
         out.append(vals)
     return tuple(out)
