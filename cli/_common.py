@@ -6,6 +6,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -108,19 +109,25 @@ def parse_floats(text: str, option: str, *, allow_duplicates: bool = False,
         if not math.isfinite(v):
             raise ConfigError(f"{option}: {p!r} is not allowed: values must be finite")
         vals.append(v)
-    if not allow_duplicates and len(set(vals)) != len(vals):
+    if not allow_duplicates and any(math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+                                    for i, a in enumerate(vals) for b in vals[i + 1:]):
         raise ConfigError(f"{option} {text!r} lists a value twice; give each value once")
     return vals
 
 
 def parse_seeds(text: str, option: str = "--seeds") -> tuple[int, ...]:
-    """``--seeds``: a count N (seeds 0..N-1) or a list of seeds ``0,3,7``; ``5,`` is seed 5."""
+    """``--seeds``: a count N (seeds 0..N-1) or a list of seeds ``0,3,7``; ``5,`` is seed 5.
+    Seeds are read as exact integers (never through a float, which would turn
+    9007199254740993 into another seed)."""
     text = str(text).strip()
     as_list = "," in text
-    vals = parse_floats(text[:-1] if text.endswith(",") else text, option, example="5 or 0,3,7")
-    if any(not v.is_integer() or v < 0 for v in vals):
+    parts = [p.strip() for p in (text[:-1] if text.endswith(",") else text).split(",")]
+    if not parts or any(not re.fullmatch(r"\d+", p, flags=re.ASCII) for p in parts):
         raise ConfigError(f"{option} {text!r} is not allowed: give a count N (seeds 0..N-1) or a "
                           "list of integers >= 0 such as 0,3,7 (one seed: 5, or --seed 5)")
+    vals = [int(p) for p in parts]
+    if len(set(vals)) != len(vals):
+        raise ConfigError(f"{option} {text!r} lists a value twice; give each value once")
     if not as_list:
         n = settings.SEED_COUNT.check(f"{option} (a count)", vals[0])
         return tuple(range(n))

@@ -36,6 +36,26 @@ COMMANDS = [
 ]
 
 
+_FLOAT_TEXT = re.compile(r"[+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|inf|infinity|nan)",
+                         re.ASCII | re.IGNORECASE)
+
+
+def odd_number(argv: list[str]) -> str | None:
+    """The first argument that Python's ``float`` reads as a number but that is not one as written
+    in ASCII (``4_0``, Arabic-Indic or full-width digits): no user means those as numbers, and
+    the options would silently take them."""
+    for arg in argv:
+        value = arg.split("=", 1)[1] if arg.startswith("--") and "=" in arg else arg
+        for part in value.split(","):
+            try:
+                float(part)
+            except ValueError:
+                continue
+            if not _FLOAT_TEXT.fullmatch(part.strip()):
+                return part
+    return None
+
+
 class LazyGroup(TyperGroup):
     """The command group: lists the commands from :data:`COMMANDS` and builds each one (importing
     its module) only when it is needed."""
@@ -123,6 +143,11 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (never raises for user mistakes)."""
     command = typer.main.get_command(app)
     argv = sys.argv[1:] if argv is None else argv
+    odd = odd_number(argv)
+    if odd is not None:
+        sys.stderr.write(f"uavho: error: {odd!r} is not a number as uavho reads them: write "
+                         "numbers in ASCII digits, e.g. 40, -65.5 or 1e-7\n")
+        return 2
     try:
         rv = command.main(args=argv or ["--help"], prog_name="uavho", standalone_mode=False)
     except UavhoError as exc:

@@ -1,12 +1,17 @@
 """Energy model (docs/energy.md#mission, docs/energy.md#power): spot values and a hand-computed
 mission."""
 
+import copy
 import dataclasses
+import itertools
+import math
 
 import pytest
+from conftest import small_scenario_dict
 
-from uavho.config import UavConfig
+from uavho.config import UavConfig, scenario_from_dict
 from uavho.energy import EnergyModel, leg_energy_j, propulsion_power_w, vertical_energy_j
+from uavho.errors import ScenarioError
 
 
 def test_hover_power_is_p0_plus_pi():
@@ -61,3 +66,26 @@ def test_momentum_climb_model():
     # docs/energy.md#climb: P_climb(5) = 239 W, P_desc(5) = 129 W; 120 m at 5 m/s, mean of both.
     uav = dataclasses.replace(UavConfig(), climb_model="momentum", climb_speed_mps=5.0)
     assert vertical_energy_j(120.0, uav) == pytest.approx(0.5 * (239 + 129) * 120 / 5, rel=0.01)
+
+
+def test_every_corner_of_the_uav_bounds_gives_finite_energies():
+    """The scenario's UAV bounds are physical (0.1 kg to 10 t, air of 0.1 to 2 kg/m³, rotors of
+    1 cm to 20 m): at every corner of them the rotary-wing model stays finite and non-negative
+    (beyond them, e.g. weight_n = 1e-300, it divided by zero); a value outside is one line."""
+    bounds = {"weight_n": (1.0, 1e5), "air_density": (0.1, 2.0), "rotor_radius_m": (0.01, 20.0),
+              "rotor_area_m2": (1e-3, 1300.0), "blade_angular_velocity": (1.0, 1e4),
+              "tip_speed_mps": (1.0, 1000.0), "rotor_solidity": (1e-3, 1.0),
+              "speed_mps": (1e-3, 200.0), "climb_speed_mps": (1e-3, 100.0)}
+    base = small_scenario_dict()
+    for corner in itertools.product(*[[(k, v) for v in b] for k, b in bounds.items()]):
+        for climb in ("level", "momentum"):
+            d = copy.deepcopy(base)
+            d["uav"] = {**dict(corner), "climb_model": climb}
+            m = EnergyModel(scenario_from_dict(d).uav, 300.0)
+            for v in (m.power_w, m.j_per_m, m.vertical_j, m.budget_j):
+                assert math.isfinite(v) and v >= 0, (corner, climb)
+    for key, value in (("weight_n", 1e-300), ("rotor_area_m2", 1e4), ("air_density", 10.0)):
+        d = copy.deepcopy(base)
+        d["uav"] = {key: value}
+        with pytest.raises(ScenarioError, match=f"uav.{key}"):
+            scenario_from_dict(d)

@@ -18,7 +18,7 @@ from typing import Any
 
 from . import settings
 from .errors import ConfigError, DataError, ScenarioError
-from .inputs import brief, path_text, read_text
+from .inputs import MAX_MAP_VALUES, brief, path_text, read_text
 from .settings import LOS_MODES
 
 
@@ -295,11 +295,18 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                                   "dropoff_m"])
     if "name" not in top or not isinstance(top["name"], str) or not top["name"]:
         raise ScenarioError("[scenario] needs a non-empty string key 'name'")
+    if len(top["name"]) > MAX_NAME_CHARS or not top["name"].isprintable():
+        raise ScenarioError(f"scenario.name must be at most {MAX_NAME_CHARS} printable characters "
+                            "(it names the cache files)")
     area = float(_number("scenario", "area_m", top.get("area_m", 3000.0), 0.0, 1e6, lo_open=True))
     step = float(_number("scenario", "step_m", top.get("step_m", 20.0), 0.5, area))
     ratio = area / step
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
         raise ScenarioError(f"scenario.area_m / scenario.step_m = {ratio:g} must be a whole number")
+    if round(ratio) > settings.GRID_SIZE.hi:
+        raise ScenarioError(f"scenario.area_m / scenario.step_m = {ratio:g} grid points per side; "
+                            f"at most {int(settings.GRID_SIZE.hi)} are allowed (the planners and "
+                            "the learner work on J² states per serving cell): use a larger step")
 
     rraw = dict(_table("radio", raw.get("radio", {})))
     antenna = _from_table(AntennaConfig, "radio.antenna", rraw.pop("antenna", {}),
@@ -332,18 +339,20 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
             raise ScenarioError(f"city.raster = {city.raster!r}: no such file ({path})")
         city = dataclasses.replace(city, raster=str(path.resolve()))
 
+    # physical bounds (a 0.1 kg to 10 t craft, air from 0.1 to 2 kg/m³, rotors of 1 cm to 20 m):
+    # beyond them the rotary-wing model divides by zero or overflows
     uav = _from_table(UavConfig, "uav", raw.get("uav", {}),
                       speed_mps=_rng(0.0, 200.0, lo_open=True),
                       energy_budget_kj=_rng(0.0, 1e9, lo_open=True),
                       climb_model=_str_choice(("level", "momentum")),
                       climb_speed_mps=_rng(0.0, 100.0, lo_open=True),
-                      weight_n=_rng(0.0, 1e6, lo_open=True),
-                      air_density=_rng(0.0, 10.0, lo_open=True),
-                      rotor_radius_m=_rng(0.0, 100.0, lo_open=True),
-                      rotor_area_m2=_rng(0.0, 1e4, lo_open=True),
-                      blade_angular_velocity=_rng(0.0, 1e5, lo_open=True),
-                      tip_speed_mps=_rng(0.0, 1e4, lo_open=True),
-                      rotor_solidity=_rng(0.0, 1.0, lo_open=True),
+                      weight_n=_rng(1.0, 1e5),
+                      air_density=_rng(0.1, 2.0),
+                      rotor_radius_m=_rng(0.01, 20.0),
+                      rotor_area_m2=_rng(1e-3, 1300.0),
+                      blade_angular_velocity=_rng(1.0, 1e4),
+                      tip_speed_mps=_rng(1.0, 1000.0),
+                      rotor_solidity=_rng(1e-3, 1.0),
                       fuselage_drag_ratio=_rng(0.0, 100.0),
                       induced_power_correction=_rng(0.0, 10.0),
                       profile_drag_coefficient=_rng(0.0, 10.0))
@@ -351,7 +360,17 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
     sites_raw = raw.get("sites", [])
     if not isinstance(sites_raw, list) or not sites_raw:
         raise ScenarioError("the scenario needs at least one [[sites]] entry")
+    if len(sites_raw) > settings.N_SITES.hi:
+        raise ScenarioError(f"the scenario has {len(sites_raw)} [[sites]]; at most "
+                            f"{int(settings.N_SITES.hi)} are allowed")
     sites = tuple(_site(i, s, area) for i, s in enumerate(sites_raw))
+    n_cells = sum(len(s.azimuths_deg) for s in sites)
+    grid = int(round(ratio))
+    if n_cells > settings.N_CELLS.hi or grid * grid * n_cells > MAX_MAP_VALUES:
+        raise ScenarioError(f"the scenario's map would hold {grid}² points × {n_cells} cells = "
+                            f"{grid * grid * n_cells:.3g} values; at most "
+                            f"{int(settings.N_CELLS.hi)} cells and {MAX_MAP_VALUES:.3g} values "
+                            "are allowed (use a larger step or fewer sites)")
 
     def inside(key, default):
         p = _point("scenario", key, top.get(key, list(default)))
@@ -394,6 +413,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 # --------------------------------------------------------------------------- mission settings
 
 
+#: The longest scenario name (it is part of every cache file's name).
+MAX_NAME_CHARS = 100
 #: The largest scenario file read (a scenario with thousands of sites is a few hundred KB).
 MAX_SCENARIO_BYTES = 4 << 20
 #: How far from 1 the three weights may sum (0.333333 three times is fine).

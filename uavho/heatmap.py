@@ -14,6 +14,9 @@ FORMAT = "uavho.heatmap"
 FORMAT_VERSION = 1
 #: Highest plausible RSRP [dBm]: no cell delivers more than its transmit power (< 50 dBm).
 MAX_PLAUSIBLE_DBM = 50.0
+#: Lowest plausible RSRP [dBm] (a receiver hears nothing below about -140 dBm; computed maps stay
+#: far above this bound, which only catches values that are not dBm at all).
+MIN_PLAUSIBLE_DBM = -500.0
 #: The per-cell datasets of the ``cells/`` group, in file order.
 CELL_FIELDS = ("x", "y", "height_m", "azimuth_deg", "tilt_deg", "site", "tx_power_dbm")
 

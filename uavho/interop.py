@@ -51,7 +51,14 @@ from ._version import __version__
 from .config import check_altitude
 from .errors import ConfigError, DataError
 from .files import atomic_path
-from .heatmap import FORMAT, FORMAT_VERSION, MAX_PLAUSIBLE_DBM, Heatmap, heatmap_key
+from .heatmap import (
+    FORMAT,
+    FORMAT_VERSION,
+    MAX_PLAUSIBLE_DBM,
+    MIN_PLAUSIBLE_DBM,
+    Heatmap,
+    heatmap_key,
+)
 from .inputs import (
     brief,
     check_map_shape,
@@ -63,6 +70,9 @@ from .inputs import (
     shown,
 )
 
+#: The largest |x| or |y| of an imported map's origin (m): UTM eastings and northings are below
+#: 10⁷ m; beyond it the grid's coordinates lose the precision to tell points apart.
+MAX_ORIGIN_M = 1e7
 #: The largest CSV read (long format, about 40 bytes a row: 27 M rows).
 MAX_CSV_BYTES = 2**30
 #: Suffixes of each input kind.
@@ -163,8 +173,9 @@ def _check_step(step_m) -> float:
         v = float(step_m)
     except (TypeError, ValueError):
         v = math.nan
-    if not (math.isfinite(v) and v > 0):
-        raise ConfigError(f"step_m {step_m!r} is not allowed: give a positive grid step in m")
+    if not (math.isfinite(v) and 0 < v <= settings.STEP_M.hi):
+        raise ConfigError(f"step_m {step_m!r} is not allowed: give a grid step in m, "
+                          f"{settings.STEP_M.text()}")
     return v
 
 
@@ -173,8 +184,9 @@ def _check_origin(origin_m) -> tuple[float, float]:
         ox, oy = (float(v) for v in origin_m)
     except (TypeError, ValueError):
         raise ConfigError(f"origin_m {origin_m!r} is not allowed: give x,y in m") from None
-    if not (math.isfinite(ox) and math.isfinite(oy)):
-        raise ConfigError(f"origin_m {ox:g},{oy:g} is not allowed: x and y must be finite")
+    if not (math.isfinite(ox) and math.isfinite(oy)) or max(abs(ox), abs(oy)) > MAX_ORIGIN_M:
+        raise ConfigError(f"origin_m {ox:g},{oy:g} is not allowed: x and y must be finite and "
+                          f"within ±{MAX_ORIGIN_M:g} m (a projected coordinate system's range)")
     return ox, oy
 
 
@@ -210,6 +222,9 @@ def check_rsrp(arr: np.ndarray, where: str) -> np.ndarray:
     if hi > MAX_PLAUSIBLE_DBM:
         raise DataError(f"{where}: values up to {hi:.3g} are not a plausible RSRP in dBm (at most "
                         f"{MAX_PLAUSIBLE_DBM:g}); are they in mW, W or another unit?")
+    if lo < MIN_PLAUSIBLE_DBM:
+        raise DataError(f"{where}: values down to {lo:.3g} are not a plausible RSRP in dBm (at "
+                        f"least {MIN_PLAUSIBLE_DBM:g}; use NaN for no signal)")
     return a
 
 
@@ -334,9 +349,11 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
                                     f"{len(cols)}")
                 x = _float(row[ix], f"{where} line {n}", "x_m")
                 y = _float(row[iy], f"{where} line {n}", "y_m")
-                if not (math.isfinite(x) and math.isfinite(y)):
+                if not (math.isfinite(x) and math.isfinite(y)) or max(abs(x), abs(y)) > \
+                        MAX_ORIGIN_M:
                     raise DataError(f"{where} line {n}: coordinates x_m = {shown(row[ix])}, "
-                                    f"y_m = {shown(row[iy])} must be finite numbers")
+                                    f"y_m = {shown(row[iy])} must be finite numbers within "
+                                    f"±{MAX_ORIGIN_M:g} m")
                 c = row[ic].strip()
                 if not c:
                     raise DataError(f"{where} line {n}: the cell is empty")

@@ -33,6 +33,12 @@ class Range:
         kind = "an integer" if self.integer else "a number"
         if isinstance(value, bool):
             raise ConfigError(f"{name} = {value!r} is not allowed: it must be {kind}")
+        if self.integer and isinstance(value, numbers.Integral):  # exact, never via a float
+            n = int(value)
+            if (n <= self.lo if self.lo_open else n < self.lo) or n > self.hi:
+                raise ConfigError(f"{name} = {value!r} is out of range: allowed is "
+                                  f"{self.text()}")
+            return n
         try:
             v = float(value)
         except (TypeError, ValueError):
@@ -83,6 +89,8 @@ JOBS = Range(1, 256, integer=True)
 GRID_SIZE = Range(2, 4096, integer=True)
 #: Cells M of a map (each one a J × J slice of the tensor).
 N_CELLS = Range(1, 4096, integer=True)
+#: Cell sites of a scenario.
+N_SITES = Range(1, 5000, integer=True)
 #: Grid step of a map (m).
 STEP_M = Range(0.0, 10_000.0, lo_open=True)
 

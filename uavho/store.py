@@ -32,6 +32,7 @@ from .heatmap import (
     FORMAT,
     FORMAT_VERSION,
     MAX_PLAUSIBLE_DBM,
+    MIN_PLAUSIBLE_DBM,
     Heatmap,
     heatmap_filename,
     heatmap_key,
@@ -215,7 +216,10 @@ def check_heatmap_fields(hm, where: str) -> None:
                         "(no signal)")
     if np.isnan(r).all():
         raise DataError(f"{where}: rsrp holds no finite value")
-    hi = float(np.nanmax(r))
+    hi, lo = float(np.nanmax(r)), float(np.nanmin(r))
+    if lo < MIN_PLAUSIBLE_DBM:
+        raise DataError(f"{where}: rsrp goes down to {lo:.3g} dBm; at least "
+                        f"{MIN_PLAUSIBLE_DBM:g} dBm is a plausible RSRP (NaN = no signal)")
     if hi > MAX_PLAUSIBLE_DBM:
         raise DataError(f"{where}: rsrp reaches {hi:.3g} dBm; at most {MAX_PLAUSIBLE_DBM:g} dBm "
                         "is a plausible RSRP")

@@ -17,6 +17,7 @@ import shlex
 
 import numpy as np
 
+from .. import settings
 from ..config import _number
 from ..errors import ConfigError
 
@@ -28,7 +29,7 @@ FLAGS = {"sites": "--sites", "isd_m": "--isd", "seed": "--layout-seed", "area_m"
          "tilt_deg": "--tilt"}
 JITTER = 0.15  # each site moves by up to ±15 % of the ISD in x and y
 EDGE_M = 50.0  # sites are kept this far inside the area
-MAX_SITES = 5000
+MAX_SITES = int(settings.N_SITES.hi)
 MAX_AREA_M = 1e6  # what a scenario file allows (scenario.area_m)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import asdict, dataclass, replace
 
 from .. import settings as S
@@ -140,8 +141,12 @@ class SweepConfig:
         def distinct(name, values):
             if len(values) == 0:
                 raise ConfigError(f"{name} is empty: give at least one value")
-            if len(set(values)) != len(values):
-                raise ConfigError(f"{name} lists a value twice: {', '.join(map(str, values))}")
+            if len(set(values)) != len(values) or any(
+                    isinstance(a, float) and isinstance(b, float)
+                    and math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+                    for i, a in enumerate(values) for b in values[i + 1:]):
+                raise ConfigError(f"{name} lists a value twice (values within 1e-9 of each "
+                                  f"other are one): {', '.join(map(str, values))}")
 
         distinct("altitudes_m", self.altitudes_m)
         if (self.heatmap_file is None) != (self.heatmap_key is None):

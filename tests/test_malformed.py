@@ -1,0 +1,119 @@
+"""Malformed input, one clear line each: numbers as only ASCII writes them, exact seeds, values
+bounded by what they mean, scenarios whose size is refused before any work."""
+
+from __future__ import annotations
+
+import copy
+import time
+
+import numpy as np
+import pytest
+from conftest import small_scenario_dict, write_scenario_toml
+
+from uavho import interop
+from uavho.cli._common import parse_seeds
+from uavho.config import load_scenario, scenario_from_dict
+from uavho.errors import ConfigError, DataError, ScenarioError
+from uavho.sweep import SweepConfig
+
+
+@pytest.mark.parametrize("args", [
+    ("report", "x", "--altitude", "٤٠"),        # Arabic-Indic digits
+    ("report", "x", "--altitude", "４０"),       # full-width digits
+    ("report", "x", "--altitude", "4_0"),       # an underscore between digits
+    ("plan", "--algorithm", "shortest", "--h=4_0"),
+    ("sweep", "--altitudes", "40,٨٠"),
+    ("train", "--seed", "٣"),
+])
+def test_numbers_are_ascii_numbers(cli, args):
+    code, _, err = cli(*args)
+    assert code == 2 and err.count("\n") == 1 and "ASCII digits" in err, err
+
+
+def test_ordinary_numbers_are_still_numbers(cli, tmp_path):
+    code, _, err = cli("report", tmp_path / "none", "--altitude", "4e1")
+    assert "ASCII" not in err and "does not exist" in err
+
+
+def test_seeds_are_exact_integers():
+    assert parse_seeds("0,9007199254740993") == (0, 9007199254740993)  # not ...992
+    assert parse_seeds("3") == (0, 1, 2) and parse_seeds("5,") == (5,)
+    for bad in ("1.0", "-1", "1e3", "1,1", "", "٣"):
+        with pytest.raises(ConfigError):
+            parse_seeds(bad)
+
+
+def test_altitudes_closer_than_a_nanometre_are_one_value(cli):
+    with pytest.raises(ConfigError, match="twice"):
+        SweepConfig(scenario="leuven", altitudes_m=(40.0, 40.0000000000001))
+    code, _, err = cli("sweep", "--altitudes", "40,40.0000000000001", "--no-report")
+    assert code == 1 and "twice" in err
+
+
+@pytest.mark.parametrize("kw, needle", [
+    ({"step_m": 1e308}, "step_m"),
+    ({"step_m": 20.0, "origin_m": (1e308, 1e308)}, "origin_m"),
+    ({"step_m": 20.0, "origin_m": (2e7, 0.0)}, "origin_m"),
+])
+def test_import_options_are_bounded_by_what_they_mean(tmp_path, kw, needle):
+    np.save(tmp_path / "m.npy", np.full((4, 4, 1), -70.0, np.float32))
+    with pytest.raises(ConfigError, match=needle):
+        interop.import_heatmap(tmp_path / "m.npy", altitude_m=80.0, **kw)
+
+
+def test_implausible_dbm_values_are_refused(tmp_path):
+    a = np.full((4, 4, 1), -70, np.int64)
+    a[0, 0, 0] = -4_600_000_000_000_000_000
+    np.save(tmp_path / "m.npy", a)
+    with pytest.raises(DataError, match="not a plausible RSRP"):
+        interop.import_heatmap(tmp_path / "m.npy", altitude_m=80.0, step_m=20.0)
+    (tmp_path / "far.csv").write_text("x_m,y_m,cell,rsrp_dbm\n1e300,5,0,-70\n")
+    with pytest.raises(DataError, match="within"):
+        interop.import_heatmap(tmp_path / "far.csv", altitude_m=80.0)
+
+
+def test_a_csv_field_over_the_csv_modules_limit_is_one_line(tmp_path):
+    (tmp_path / "m.csv").write_text("x_m,y_m,cell,rsrp_dbm\n5,5,\"" + "a" * 200_000 + "\",-70\n")
+    with pytest.raises(DataError, match="not a valid CSV"):
+        interop.import_heatmap(tmp_path / "m.csv", altitude_m=80.0)
+
+
+def _changed(change):
+    d = copy.deepcopy(small_scenario_dict())
+    change(d)
+    return d
+
+
+@pytest.mark.parametrize("change, needle", [
+    (lambda d: d["scenario"].update(name="a\x00b"), "printable"),
+    (lambda d: d["scenario"].update(name="x" * 5000), "at most 100"),
+    (lambda d: d["scenario"].update(name={"a": 1}), "name"),
+    (lambda d: d["scenario"].update(area_m=1e6, step_m=10.0), "at most 4096"),
+    (lambda d: d.__setitem__("sites", d["sites"] * 20_000), "at most 5000"),
+    (lambda d: (d["scenario"].update(area_m=40_000.0, step_m=10.0),
+                d.__setitem__("sites", d["sites"] * 20)), "values"),
+])
+def test_scenarios_too_large_or_oddly_named_are_refused_at_once(change, needle):
+    t = time.perf_counter()
+    with pytest.raises(ScenarioError, match=needle):
+        scenario_from_dict(_changed(change))
+    assert time.perf_counter() - t < 5.0  # refused from the numbers, not after building
+
+
+def test_a_deeply_nested_scenario_file_is_one_line(tmp_path):
+    p = tmp_path / "deep.toml"
+    p.write_text("x = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(ScenarioError, match="deep|not valid TOML"):
+        load_scenario(str(p))
+    p.write_text("x = " + "{a = " * 5000 + "1" + "}" * 5000 + "\n")
+    with pytest.raises(ScenarioError, match="deep|not valid TOML"):
+        load_scenario(str(p))
+
+
+def test_the_cli_says_it_in_one_line(cli, tmp_path):
+    toml = write_scenario_toml(tmp_path / "big.toml", _changed(
+        lambda d: d["scenario"].update(area_m=1e6, step_m=10.0)))
+    code, _, err = cli("build-heatmap", "--scenario", toml, "--h", "40",
+                       "--cache-dir", tmp_path / "c")
+    assert code == 1 and err.count("\n") == 1 and "at most 4096" in err
+    assert not (tmp_path / "c").exists()
