@@ -11,7 +11,15 @@ from dataclasses import dataclass
 import numpy as np
 
 FORMAT = "uavho.heatmap"
-FORMAT_VERSION = 1
+#: The file layout written: 2 = gzip-compressed tensors with x, y and cell as HDF5 dimension
+#: scales and units on every dataset (1 = LZF, no scales; still read).
+FORMAT_VERSION = 2
+#: The layouts this uavho reads.
+READABLE_VERSIONS = (1, 2)
+#: The version of what a key identifies — the tensor's inputs and their meaning. A new file layout
+#: keeps it (the same inputs give the same tensor, so caches and sweep records stay valid); a
+#: change of the models' meaning bumps it.
+KEY_VERSION = 1
 #: Highest plausible RSRP [dBm]: no cell delivers more than its transmit power (< 50 dBm).
 MAX_PLAUSIBLE_DBM = 50.0
 #: Lowest plausible RSRP [dBm] (a receiver hears nothing below about -140 dBm; computed maps stay
@@ -19,11 +27,27 @@ MAX_PLAUSIBLE_DBM = 50.0
 MIN_PLAUSIBLE_DBM = -500.0
 #: The per-cell datasets of the ``cells/`` group, in file order.
 CELL_FIELDS = ("x", "y", "height_m", "azimuth_deg", "tilt_deg", "site", "tx_power_dbm")
+#: (units, description) of every dataset a heatmap file holds.
+DATASET_INFO = {
+    "rsrp": ("dBm", "RSRP of every cell at every grid point, [x, y, cell]; NaN = no signal"),
+    "los": ("1", "LoS state per point and cell (see the attribute encoding)"),
+    "shadow_db": ("dB", "shadow fading per point and cell (rsrp = P_T + G - PL - SF)"),
+    "x": ("m", "x of the grid-point centres (dimension 0)"),
+    "y": ("m", "y of the grid-point centres (dimension 1)"),
+    "cell": ("1", "cell index c (dimension 2; cells/* hold each cell's metadata)"),
+    "cells/x": ("m", "x of the cell's site"),
+    "cells/y": ("m", "y of the cell's site"),
+    "cells/height_m": ("m", "antenna height above ground"),
+    "cells/azimuth_deg": ("degree", "sector azimuth, clockwise from north"),
+    "cells/tilt_deg": ("degree", "electrical downtilt"),
+    "cells/site": ("1", "index of the cell's site (-1 = unknown)"),
+    "cells/tx_power_dbm": ("dBm", "transmit power P_T"),
+}
 
 
 def heatmap_key(config_json: str) -> str:
-    """sha256 of the canonical config JSON and the format version (hex)."""
-    return hashlib.sha256(f"{FORMAT}/{FORMAT_VERSION}\n{config_json}".encode()).hexdigest()
+    """sha256 of the canonical config JSON and the key version (hex)."""
+    return hashlib.sha256(f"{FORMAT}/{KEY_VERSION}\n{config_json}".encode()).hexdigest()
 
 
 def heatmap_filename(scenario: str, altitude_m: float, los_mode: str, key: str) -> str:

@@ -29,10 +29,12 @@ from .errors import CacheError, DataError
 from .files import atomic_path, json_safe, probe_folder, write_hdf5, write_json, write_text
 from .heatmap import (
     CELL_FIELDS,
+    DATASET_INFO,
     FORMAT,
     FORMAT_VERSION,
     MAX_PLAUSIBLE_DBM,
     MIN_PLAUSIBLE_DBM,
+    READABLE_VERSIONS,
     Heatmap,
     heatmap_filename,
     heatmap_key,
@@ -92,23 +94,39 @@ def _digest(arr: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest()
 
 
+#: The tensors' filter: gzip (deflate), which every HDF5 build has — MATLAB, R, Julia, netCDF-C
+#: and h5dump read it without a plugin (LZF, the version-1 filter, is h5py's own). Level 4 without
+#: shuffle: 7.1 MB for the default 150 × 150 × 64 map against 9.6 MB with LZF, read in about the
+#: same time (docs/formats.md#heatmap).
+COMPRESSION = {"compression": "gzip", "compression_opts": 4}
+
+
 def write_heatmap(hm, path: Path) -> Path:
     """Write heatmap ``hm`` to ``path`` atomically (docs/formats.md layout)."""
     def fill(f):
-        f.create_dataset("rsrp", data=hm.rsrp, chunks=True, compression="lzf")
-        f.create_dataset("los", data=hm.los, chunks=True, compression="lzf")
-        f.create_dataset("shadow_db", data=hm.shadow_db, chunks=True, compression="lzf")
+        for name in ("rsrp", "los", "shadow_db"):
+            f.create_dataset(name, data=getattr(hm, name), chunks=True, **COMPRESSION)
         f.create_dataset("x", data=hm.x)
         f.create_dataset("y", data=hm.y)
+        f.create_dataset("cell", data=np.arange(hm.rsrp.shape[2], dtype=np.int32))
         g = f.create_group("cells")
         for name in CELL_FIELDS:
             g.create_dataset(name, data=hm.cells[name])
         for k, v in hm.attrs.items():
             f.attrs[k] = v
+        f.attrs["format_version"] = FORMAT_VERSION
         f.attrs["rsrp_sha256"] = _digest(hm.rsrp)
-        f["rsrp"].attrs["units"] = "dBm"
-        f["shadow_db"].attrs["units"] = "dB"
+        for name, (units, text) in DATASET_INFO.items():
+            f[name].attrs["units"] = units
+            f[name].attrs["description"] = text
         f["los"].attrs["encoding"] = hm.attrs.get("los_encoding", "")
+        # x, y and cell as dimension scales: xarray / netCDF readers see rsrp(x, y, cell)
+        for axis, name in enumerate(("x", "y", "cell")):
+            f[name].make_scale(name)
+            for tensor in ("rsrp", "los", "shadow_db"):
+                f[tensor].dims[axis].attach_scale(f[name])
+        for name in CELL_FIELDS:
+            f["cells"][name].dims[0].attach_scale(f["cell"])
     return write_hdf5(Path(path), fill)
 
 
@@ -131,9 +149,11 @@ def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
         if not _equals(attrs.get("format"), FORMAT):
             raise DataError(f"{where} is not a uavho heatmap (format "
                             f"{brief(attrs.get('format'), 40)!r})")
-        if not _equals(attrs.get("format_version"), FORMAT_VERSION):
-            raise DataError(f"{where} has format version {brief(attrs.get('format_version'), 20)}"
-                            f"; this uavho reads version {FORMAT_VERSION}")
+        version = attrs.get("format_version")
+        if not any(_equals(version, v) for v in READABLE_VERSIONS):
+            raise DataError(f"{where} has format version {brief(version, 20)}; this uavho reads "
+                            f"versions {', '.join(map(str, READABLE_VERSIONS))} (a newer uavho "
+                            "wrote it: update uavho, or rebuild the map)")
         cfg = attrs.get("config_json", "")
         if not isinstance(cfg, str) or not _equals(attrs.get("key"), heatmap_key(cfg)):
             raise DataError(f"{where} is damaged: its key does not match its configuration")

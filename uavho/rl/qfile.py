@@ -26,14 +26,19 @@ from ..mission import grid_centre_m, heatmap_origin
 from .train import AgentConfig
 
 FORMAT = "uavho.qtable"
-FORMAT_VERSION = 1
+#: 2: gzip (readable by any HDF5 build); 1: LZF (still read).
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 
 def save_q(path: str | os.PathLike, q: np.ndarray, config: dict) -> Path:
     """Write ``q`` and ``config`` (a JSON-able dict with an ``agent`` entry) to ``path``."""
     def fill(f):
         f.create_dataset("q", data=np.ascontiguousarray(q, dtype=np.float32),
-                         compression="lzf", chunks=True)
+                         compression="gzip", compression_opts=4, chunks=True)
+        f["q"].attrs["description"] = ("Q(s, a): state s = (i·J + j)·K + k (or i·J + j for the "
+                                       "paper's state), action a = move·K + rank")
+        f["q"].attrs["units"] = "1"
         f.attrs["format"] = FORMAT
         f.attrs["format_version"] = FORMAT_VERSION
         f.attrs["config_json"] = json.dumps(config, sort_keys=True)
@@ -57,9 +62,9 @@ def read_q_config(path: str | os.PathLike) -> tuple[AgentConfig, dict, tuple[int
                             f"{shown(f.attrs.get('format'))}); write one with uavho train "
                             "--save-q")
         version = f.attrs.get("format_version", -1)
-        if not isinstance(version, (int, np.integer)) or int(version) != FORMAT_VERSION:
+        if not isinstance(version, (int, np.integer)) or int(version) not in READABLE_VERSIONS:
             raise DataError(f"{where} has format version {shown(version)}; this uavho reads "
-                            f"version {FORMAT_VERSION}")
+                            f"versions {', '.join(map(str, READABLE_VERSIONS))}")
         text = f.attrs.get("config_json")
         if not isinstance(text, str) or len(text) > MAX_CONFIG_BYTES:
             raise DataError(f"{where}: its config_json is missing, not a text or over "
