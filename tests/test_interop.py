@@ -442,3 +442,36 @@ def test_a_cells_file_with_a_short_row_is_one_clear_error(tmp_path):
     with pytest.raises(DataError, match="line 2: no value in the .cell. column"):
         interop.import_heatmap(tmp_path / "m.npy", altitude_m=120, step_m=20,
                                cells=tmp_path / "cells.csv")
+
+
+GYM_FORK_SCRIPT = r"""
+import sys, numba
+import uavho.gym
+from gymnasium.vector import AsyncVectorEnv
+toml, cache, context = sys.argv[1:4]
+def make():
+    return uavho.gym.CargoUavEnv(scenario=toml, altitude_m=80.0, cache_dir=cache, top_k=2)
+envs = AsyncVectorEnv([make, make], context=context)  # builds the map in this process first
+try:
+    numba.threading_layer()
+    print("thread pool started")
+except ValueError:
+    pass
+obs, _ = envs.reset(seed=0)
+for _ in range(5):
+    obs, rew, term, trunc, info = envs.step([1, 9])
+envs.close()
+print("ok", obs.tolist())
+"""
+
+
+@pytest.mark.parametrize("context", ["fork", "forkserver", "spawn"])
+def test_async_vector_envs_work_with_every_start_method(tmp_path, tiny_toml, context):
+    """Constructing the env (which builds a missing map) starts no OpenMP pool, so the vector
+    env's workers can be forked."""
+    out = subprocess.run([sys.executable, "-c", GYM_FORK_SCRIPT, str(tiny_toml),
+                          str(tmp_path / "cache"), context], capture_output=True, text=True,
+                         timeout=600, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.startswith("ok"), out.stdout
+    assert list((tmp_path / "cache").glob("*.h5")), "the map was built by the constructor"

@@ -69,10 +69,11 @@ def open_map(scenario: Scenario, altitude_m: float | None = None, *,
              los_mode: str = DEFAULT_LOS_MODE, heatmap_file: str | os.PathLike | None = None,
              expect_key: str | None = None, cache_dir: str | os.PathLike | None = None,
              progress: Progress | None = None, on_warning: Warn | None = None,
-             raster=None, force: bool = False) -> tuple[Heatmap, bool]:
+             raster=None, force: bool = False, parallel: bool = True) -> tuple[Heatmap, bool]:
     """The radio map: the given ``heatmap_file`` (built or imported; its altitude is the map's),
     else the scenario's map at ``altitude_m`` from the cache, built there if missing (or
-    rebuilt, with ``force``).
+    rebuilt, with ``force``); ``parallel = False`` builds with the serial kernels (the same
+    numbers, no thread pool: a process that will fork must not start GNU OpenMP's).
 
     Returns ``(heatmap, built)``; ``built`` is True when the map was computed now.
     """
@@ -91,7 +92,8 @@ def open_map(scenario: Scenario, altitude_m: float | None = None, *,
                           "gives the map")
     check_los_mode(los_mode)
     return store.load_or_build(scenario, check_altitude(altitude_m), los_mode, cache_dir=cache_dir,
-                               force=force, progress=progress, on_warning=on_warning, raster=raster)
+                               force=force, progress=progress, on_warning=on_warning, raster=raster,
+                               parallel=parallel)
 
 
 def check_top_k(top_k: int, n_cells: int) -> int:
@@ -132,7 +134,8 @@ def prepare(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO,
             heatmap_file: str | os.PathLike | None = None, cache_dir=None,
             top_k: int = DEFAULT_TOP_K, threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
             weights=DEFAULT_WEIGHTS, start_m=None, goal_m=None,
-            progress: Progress | None = None, on_warning: Warn | None = None) -> Problem:
+            progress: Progress | None = None, on_warning: Warn | None = None,
+            parallel: bool = True) -> Problem:
     """Scenario (or heatmap file) + altitude -> radio map -> mission, in one call. Without a file
     the altitude defaults to :data:`uavho.settings.DEFAULT_ALTITUDE_M`; with one it is the file's.
 
@@ -148,7 +151,8 @@ def prepare(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO,
         snap_endpoints(sc.warehouse_m if start_m is None else start_m,
                        sc.dropoff_m if goal_m is None else goal_m, sc.step_m, sc.grid_size)
     hm, built = open_map(sc, altitude_m, los_mode=los_mode, heatmap_file=heatmap_file,
-                         cache_dir=cache_dir, progress=progress, on_warning=on_warning)
+                         cache_dir=cache_dir, progress=progress, on_warning=on_warning,
+                         parallel=parallel)
     mission = make_mission(hm, sc, top_k=top_k, threshold_dbm=threshold_dbm, weights=w,
                            start_m=start_m, goal_m=goal_m)
     return Problem(scenario=sc, heatmap=hm, mission=mission, built=built,

@@ -230,12 +230,14 @@ class CargoUavEnv(gymnasium.Env):
 
 def _mission(*, heatmap, scenario, altitude_m, los_mode, threshold_dbm, weights, top_k, start_m,
              goal_m, cache_dir) -> Mission:
-    """The env's mission through the application layer (a Heatmap object is used as given)."""
+    """The env's mission through the application layer (a Heatmap object is used as given). A
+    missing map is built with the serial kernels: vector envs fork their workers, and a process
+    that has started GNU OpenMP's thread pool cannot fork safely."""
     if heatmap is None or isinstance(heatmap, (str, bytes)) or hasattr(heatmap, "__fspath__"):
         return app.prepare(scenario, None if heatmap is not None else altitude_m,
                            los_mode=los_mode, heatmap_file=heatmap, cache_dir=cache_dir,
                            top_k=top_k, threshold_dbm=threshold_dbm, weights=weights,
-                           start_m=start_m, goal_m=goal_m).mission
+                           start_m=start_m, goal_m=goal_m, parallel=False).mission
     return app.make_mission(heatmap, app.scenario_of(scenario), top_k=top_k,
                             threshold_dbm=threshold_dbm, weights=weights, start_m=start_m,
                             goal_m=goal_m)

@@ -256,7 +256,8 @@ def check_heatmap_fields(hm, where: str) -> None:
 def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
                   cache_dir: str | os.PathLike | None = None, force: bool = False,
                   progress: Callable[[int, int], None] | None = None,
-                  on_warning: Callable[[str], None] | None = None, raster=None):
+                  on_warning: Callable[[str], None] | None = None, raster=None,
+                  parallel: bool = True):
     """The heatmap of ``scenario`` at ``altitude_m``: from the cache, else built and cached.
 
     Returns
@@ -276,7 +277,7 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
                 on_warning(f"{exc}; rebuilding it")
     ensure_writable(folder)
     hm = build_heatmap(scenario, altitude_m, los_mode, progress=progress, raster=raster,
-                       identity=identity)
+                       identity=identity, parallel=parallel)
     try:
         write_heatmap(hm, path)
     except OSError as exc:
