@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import signal
 import subprocess
 import sys
 import textwrap
@@ -16,6 +17,7 @@ from conftest import small_scenario_dict
 
 from uavho.config import scenario_from_dict
 from uavho.errors import CacheError, DataError
+from uavho.files import _host, write_text
 from uavho.store import FORMAT_VERSION, load_or_build, read_heatmap, write_heatmap
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -118,6 +120,58 @@ def test_interrupted_write_leaves_no_file(small_scenario, cache, monkeypatch):
     assert calls["n"] == 2
     assert not target.exists()
     assert not [n for n in _files(cache) if n.endswith(".tmp")]
+
+
+def _dead_pid() -> int:
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_the_temporary_file_of_a_killed_writer_is_removed_by_the_next_writer(tmp_path):
+    """A writer SIGKILLed inside atomic_path leaves its temporary file; the next writer of the same
+    file removes it, but never the file of a writer that still runs."""
+    target = tmp_path / "out.txt"
+    writer = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(f"""
+            import sys, time
+            sys.path.insert(0, {str(ROOT)!r})
+            from uavho.files import atomic_path
+            with atomic_path({str(target)!r}) as tmp:
+                tmp.write_bytes(b"x" * 100_000)
+                print(tmp.name, flush=True)
+                time.sleep(60)
+        """)], stdout=subprocess.PIPE, text=True)
+    name = writer.stdout.readline().strip()
+    assert name.startswith(f".out.txt.{_host()}-{writer.pid}.") and name.endswith(".tmp")
+    write_text(target, "first\n")  # the writer runs: its file stays
+    assert (tmp_path / name).exists()
+    writer.send_signal(signal.SIGKILL)
+    writer.wait()
+    write_text(target, "second\n")
+    assert _files(tmp_path) == ["out.txt"] and target.read_text() == "second\n"
+
+
+def test_only_stale_temporary_files_of_this_host_and_target_are_removed(tmp_path):
+    dead, alive = _dead_pid(), os.getpid()
+    host = _host()
+    keep = [f".out.txt.{host}-{alive}.abcd1234.tmp",  # a running writer
+            f".out.txt.otherhost-{dead}.abcd1234.tmp",  # a writer on another host (shared folder)
+            f".other.txt.{host}-{dead}.abcd1234.tmp",  # another target's
+            ".out.txt.abcd1234.tmp",  # not named by a writer's pid (older uavho)
+            f".out.txt.{host}-{dead}.x.y.tmp"]  # not our pattern
+    for name in keep + [f".out.txt.{host}-{dead}.abcd1234.tmp"]:
+        (tmp_path / name).write_text("partial")
+    write_text(tmp_path / "out.txt", "whole\n")
+    assert _files(tmp_path) == sorted(keep + ["out.txt"])
+
+
+def test_a_heatmap_build_removes_what_a_killed_build_left(small_scenario, cache):
+    hm, _ = load_or_build(small_scenario, 40.0)
+    stale = Path(hm.path).parent / f".{Path(hm.path).name}.{_host()}-{_dead_pid()}.abcd1234.tmp"
+    stale.write_bytes(b"\x89HDF partial")
+    load_or_build(small_scenario, 40.0, force=True)
+    assert not stale.exists() and not [n for n in _files(cache) if n.endswith(".tmp")]
 
 
 def test_unwritable_cache_folder_is_one_clear_error(small_scenario, tmp_path):
