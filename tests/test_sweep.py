@@ -293,6 +293,24 @@ def test_dask_local_cluster_gives_the_same_table(tiny, tmp_path, cache):
     assert _without_timings(_rows(remote.path)) == _without_timings(_rows(local.path))
 
 
+# --------------------------------------------------------------------------- the lock file
+
+
+@pytest.mark.parametrize("dangling", [False, True])
+def test_a_symlinked_lock_file_is_refused_and_its_target_kept(cli, tiny, tmp_path, cache,
+                                                              dangling):
+    out, victim = tmp_path / "s", tmp_path / "precious.txt"
+    out.mkdir()
+    if not dangling:
+        victim.write_text("precious\n")
+    (out / ".lock").symlink_to(victim)
+    code, _, err = cli("sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms",
+                       "shortest", "--jobs", "1", "--no-report", "--out", out)
+    assert code == 1 and "symbolic link" in err and err.count("\n") == 1, err
+    assert victim.read_text() == "precious\n" if not dangling else not victim.exists()
+    assert sorted(p.name for p in out.iterdir()) == [".lock"]
+
+
 # --------------------------------------------------------------------------- the command line
 
 

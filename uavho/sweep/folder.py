@@ -12,8 +12,12 @@ foreign file is refused with the same line wherever it is met.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
+import re
+import stat
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -87,27 +91,90 @@ class SweepDir:
         found = {p.stem: p for p in files}
         return [check_record(found[s.run_id], s.run_id) for s in specs if s.run_id in found]
 
+    # -- what else is in the folder
+    def foreign_files(self) -> list[str]:
+        """The names in a folder without ``sweep.json`` that are not the leftovers of a uavho sweep
+        killed before it recorded its configuration (``.lock``, an empty ``records/``, a temporary
+        ``sweep.json``); empty when the folder may start a sweep."""
+        if not self.path.is_dir():
+            return []
+        tmp = re.compile(rf"\.{re.escape(self.config_file.name)}\..+\.tmp")
+        return sorted(p.name for p in self.path.iterdir()
+                      if not (p.name == self.lock_file.name or tmp.fullmatch(p.name)
+                              or (p == self.records and p.is_dir() and not p.is_symlink()
+                                  and not any(p.iterdir()))))
+
     # -- lock
+    def _open_lock(self, create: bool) -> int | None:
+        """A descriptor of ``.lock`` (None if absent and not ``create``), never through a symbolic
+        link (which would truncate its target) and only of a regular file."""
+        flags = os.O_NOFOLLOW | os.O_NONBLOCK | (os.O_RDWR | os.O_CREAT if create else os.O_RDONLY)
+        try:
+            fd = os.open(self.lock_file, flags, 0o644)
+        except FileNotFoundError:
+            if create:
+                raise
+            return None
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise DataError(f"{self.lock_file} is a symbolic link; uavho keeps its own lock "
+                                "file there: remove the link") from None
+            raise DataError(f"cannot open {self.lock_file} ({exc.strerror or exc})") from None
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise DataError(f"{self.lock_file} is not a regular file; uavho keeps its own lock "
+                            "file there: move it away")
+        return fd
+
+    def check_free(self) -> None:
+        """Raise ConfigError naming its pid when another sweep is writing this folder now (a probe
+        that creates nothing; :meth:`lock` is what holds the folder)."""
+        import fcntl
+        fd = self._open_lock(create=False)
+        if fd is None:
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ConfigError(_busy(self.path, fd)) from None
+        finally:
+            os.close(fd)  # releases the probe at once
+
     @contextlib.contextmanager
     def lock(self):
         """Hold the folder for this sweep: an exclusive ``flock`` on ``.lock`` (the kernel drops
         it when the process dies, so a crashed sweep never blocks the next one); the file holds
-        the owner's pid for the message a second sweep gets."""
+        the owner's pid for the message a second sweep gets. Creating the folder and taking its
+        lock are one step for the sweeps that race for it: one wins, the others are refused.
+
+        Raises ConfigError naming the pid of the sweep that holds it, DataError when ``.lock`` is
+        a symbolic link or not a regular file."""
         import fcntl
         self.path.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.lock_file, os.O_CREAT | os.O_RDWR, 0o644)
+        fd = self._open_lock(create=True)
         try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
-                raise ConfigError(f"another sweep (pid {owner}) is writing to {self.path}; wait "
-                                  "for it or use another --out") from None
+            for attempt in range(_LOCK_ATTEMPTS):  # check_free() holds it for a moment
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                    break
+                except BlockingIOError:
+                    if attempt == _LOCK_ATTEMPTS - 1:
+                        raise ConfigError(_busy(self.path, fd)) from None
+                    time.sleep(0.05)
             os.ftruncate(fd, 0)
             os.pwrite(fd, str(os.getpid()).encode(), 0)
             yield
         finally:
             os.close(fd)  # releases the lock
+
+
+_LOCK_ATTEMPTS = 10  #: 50 ms apart
+
+
+def _busy(path: Path, lock_fd: int) -> str:
+    owner = os.pread(lock_fd, 32, 0).decode(errors="replace").strip() or "?"
+    return (f"another sweep (pid {owner}) is writing to {path}; wait for it to end or use "
+            "another --out")
 
 
 def _damaged(path: Path, why: str) -> DataError:
