@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -33,7 +34,14 @@ from uavho.errors import ConfigError
 from uavho.mission import heatmap_origin
 from uavho.report import write_report
 from uavho.store import read_heatmap
-from uavho.sweep import SweepConfig, display_label, format_mean_ci, run_sweep, weights_label
+from uavho.sweep import (
+    SweepConfig,
+    SweepDir,
+    display_label,
+    format_mean_ci,
+    run_sweep,
+    weights_label,
+)
 from uavho.sweep.missions import MIN_SEPARATION_M, MISSIONS, draw_missions, read_missions
 
 _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
@@ -83,7 +91,8 @@ def sweep(
         "--out", show_default=False, help="Sweep folder [default: results/paper for the paper's "
                                           "sweep, else results/sweep-<id>].")] = None,
     resume: Annotated[bool, typer.Option(
-        "--resume", help="Finish an interrupted sweep in --out: run only what is missing.")
+        "--resume", help="Finish the sweep recorded in --out, running only what is missing: the "
+                         "options not given are the recorded ones, those given must agree.")
     ] = False,
     scenario: o.Scenario = o.DEFAULTS["scenario"], los: o.Los = o.DEFAULTS["los"],
     start: o.Start = None, goal: o.Goal = None, cache_dir: o.CacheDir = None,
@@ -95,13 +104,19 @@ def sweep(
 ) -> None:
     """Sweep altitude x threshold x weights x algorithm (x seeds): Fig. 3 of the paper.
 
-    uavho sweep --out DIR --resume finishes the sweep recorded in DIR."""
+    The same command again runs only what is missing (nothing, if the sweep is complete). uavho
+    sweep --out DIR --resume finishes the sweep recorded in DIR; options given with it must agree
+    with the recorded ones."""
     set_quiet(quiet)
     if seed is not None and not _only_defaults(ctx, ("seeds",)):
         raise ConfigError("--seed and --seeds both choose the seeds; give one of them")
-    if resume and out_dir is not None and _only_defaults(ctx):
+    given = [name for name in _FIELDS_OF if not _only_defaults(ctx, (name,))]
+    fields = {f for name in given for f in _FIELDS_OF[name]} if resume else None
+    if resume and out_dir is not None and not given:
         cfg = None  # finish the sweep recorded in --out
     else:
+        if resume and out_dir is not None:  # what was not given is the recorded sweep's
+            scenario, heatmap = _recorded_inputs(out_dir, given, scenario, heatmap)
         agent = o.agent_changes(alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps,
                                 state, q_init, replay)
         cfg = sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset.value,
@@ -110,33 +125,70 @@ def sweep(
     if jobs is not None:
         settings.JOBS.check("--jobs", jobs)
     folder = check_folder(out_dir or default_folder(cfg))
-    res = _run(cfg, folder, resume, jobs or os.cpu_count() or 1, scheduler, cache_dir)
-    table_console(json_out=json_out).print(*_summary_tables(res.summary))
-    _say_unreached(res.summary)
-    note(f"{res.ran} runs this time, {res.done_before} already recorded, {res.total} in all; "
-         f"{res.seconds:.1f} s; tables in {res.path}")
-    if json_out:
-        print_json({"folder": str(res.path), "runs": res.total, "ran": res.ran,
-                    "interrupted": res.interrupted, "summary": res.summary})
-    if res.interrupted:
-        note(f"interrupted: {res.done_before + res.ran} of {res.total} runs are recorded; "
-             f"finish with: uavho sweep --out {res.path} --resume")
-        raise typer.Exit(130)
-    if not no_report:
-        render(write_report(res.path, cache_dir=cache_dir, on_warning=warn))
+    with _sigterm_as_ctrl_c():
+        res = _run(cfg, folder, resume, fields, jobs or os.cpu_count() or 1, scheduler,
+                   cache_dir)
+        try:
+            table_console(json_out=json_out).print(*_summary_tables(res.summary))
+            _say_unreached(res.summary)
+            note(f"{res.ran} runs this time, {res.done_before} already recorded, {res.total} in "
+                 f"all; {res.seconds:.1f} s; tables in {res.path}")
+            if json_out:
+                print_json({"folder": str(res.path), "runs": res.total, "ran": res.ran,
+                            "interrupted": res.interrupted, "summary": res.summary})
+            if not res.interrupted and not no_report:
+                render(write_report(res.path, cache_dir=cache_dir, on_warning=warn))
+        except KeyboardInterrupt:  # the tables were written before: say so
+            res.interrupted = True
+        if res.interrupted:
+            note(_interrupted(res, no_report))
+            raise typer.Exit(130)
 
 
-#: The options that define a sweep (what --resume compares); the others only say how to run it.
-_DEFINING = ("altitudes", "thresholds", "weights", "algorithms", "seeds", "seed", "preset",
-             "top_k", "episodes", "scenario", "los", "start", "goal", "heatmap", "alpha",
-             "discount", "epsilon", "epsilon_min", "epsilon_decay", "max_steps", "state",
-             "q_init", "replay", "associations", "missions", "min_separation")
+#: The options that define a sweep and the SweepConfig fields each sets (what --resume compares);
+#: the other options only say how to run it.
+_FIELDS_OF = {
+    "altitudes": ("altitudes_m",), "thresholds": ("thresholds_dbm",), "weights": ("weights",),
+    "algorithms": ("algorithms",), "seeds": ("seeds",), "seed": ("seeds",),
+    "preset": ("presets",), "top_k": ("top_k",), "episodes": ("episodes",),
+    "scenario": ("scenario",), "los": ("los_mode",), "start": ("start_m",), "goal": ("goal_m",),
+    "heatmap": ("heatmap_file", "heatmap_key"), "associations": ("associations",),
+    "missions": ("missions",), "min_separation": (),  # it shapes --missions N only
+    **{name: ("agent",) for name in ("alpha", "discount", "epsilon", "epsilon_min",
+                                      "epsilon_decay", "max_steps", "state", "q_init", "replay")},
+}
 
 
-def _only_defaults(ctx, names=_DEFINING) -> bool:
-    """True when none of the options ``names`` (default: the sweep-defining ones) was given."""
+def _only_defaults(ctx, names=tuple(_FIELDS_OF)) -> bool:
+    """True when none of the options ``names`` (default: the sweep-defining ones) was given (on
+    the command line or through the environment)."""
     sources = [ctx.get_parameter_source(name) for name in names]
     return all(src is None or src.name in ("DEFAULT", "DEFAULT_MAP") for src in sources)
+
+
+def _recorded_inputs(folder: Path, given, scenario, heatmap):
+    """The scenario and heatmap file that options given with --resume are read against: the
+    recorded sweep's, unless given (--missions N is drawn over that map)."""
+    recorded = SweepDir(folder).read_config() if Path(folder).is_dir() else None
+    if recorded is None:
+        return scenario, heatmap
+    if "scenario" not in given:
+        scenario = recorded.scenario
+    if "heatmap" not in given and recorded.heatmap_file and Path(recorded.heatmap_file).is_file():
+        heatmap = Path(recorded.heatmap_file)
+    return scenario, heatmap
+
+
+def _interrupted(res, no_report: bool) -> str:
+    """The line an interrupted sweep ends with: what is recorded, that its tables are written,
+    and the command that finishes it."""
+    done = res.done_before + res.ran
+    if done < res.total:
+        return (f"interrupted: {done} of {res.total} runs are recorded and their tables written "
+                f"to {res.path}; finish with: uavho sweep --out {res.path} --resume")
+    tail = "" if no_report else f"; the report was not drawn: uavho report {res.path}"
+    return (f"interrupted: all {res.total} runs are recorded and their tables written to "
+            f"{res.path}{tail}")
 
 
 def check_folder(path: Path) -> Path:
@@ -213,23 +265,31 @@ def default_folder(cfg: SweepConfig) -> Path:
     return Path("results") / f"sweep-{digest.hexdigest()[:8]}"
 
 
-def _run(cfg, folder, resume, jobs, scheduler, cache_dir):
-    def on_term(signum, frame):  # SIGTERM: stop like Ctrl-C, keeping every finished run
+@contextlib.contextmanager
+def _sigterm_as_ctrl_c():
+    """SIGTERM stops the sweep as Ctrl-C does, keeping every finished run and writing the
+    tables."""
+    def on_term(signum, frame):
         raise KeyboardInterrupt
 
     old = signal.signal(signal.SIGTERM, on_term)
-    t0 = time.perf_counter()
     try:
-        with progress_bar("sweep") as update:
-            def progress(done, total, info):
-                minutes = (time.perf_counter() - t0) / 60
-                rate = f"{done / minutes:.0f} runs/min" if minutes > 0 and done else ""
-                update(done, total, f"{rate}  {info}")
-
-            return run_sweep(cfg, folder, resume=resume, jobs=jobs, scheduler=scheduler,
-                             cache_dir=cache_dir, progress=progress, on_warning=warn)
+        yield
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+def _run(cfg, folder, resume, fields, jobs, scheduler, cache_dir):
+    t0 = time.perf_counter()
+    with progress_bar("sweep") as update:
+        def progress(done, total, info):
+            minutes = (time.perf_counter() - t0) / 60
+            rate = f"{done / minutes:.0f} runs/min" if minutes > 0 and done else ""
+            update(done, total, f"{rate}  {info}")
+
+        return run_sweep(cfg, folder, resume=resume, fields=fields, jobs=jobs,
+                         scheduler=scheduler, cache_dir=cache_dir, progress=progress,
+                         on_warning=warn)
 
 
 def _say_unreached(summary: list[dict]) -> None:

@@ -61,6 +61,15 @@ def _toml(v):
     return repr(v)
 
 
+def dead_pid() -> int:
+    """The pid of a process that has exited (a writer that was killed, for the clean-up tests)."""
+    import subprocess
+    import sys
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
 @pytest.fixture
 def small_scenario():
     return scenario_from_dict(small_scenario_dict())

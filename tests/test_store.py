@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import small_scenario_dict
+from conftest import dead_pid, small_scenario_dict
 
 from uavho.config import scenario_from_dict
 from uavho.errors import CacheError, DataError
@@ -122,12 +122,6 @@ def test_interrupted_write_leaves_no_file(small_scenario, cache, monkeypatch):
     assert not [n for n in _files(cache) if n.endswith(".tmp")]
 
 
-def _dead_pid() -> int:
-    p = subprocess.Popen([sys.executable, "-c", "pass"])
-    p.wait()
-    return p.pid
-
-
 def test_the_temporary_file_of_a_killed_writer_is_removed_by_the_next_writer(tmp_path):
     """A writer SIGKILLed inside atomic_path leaves its temporary file; the next writer of the same
     file removes it, but never the file of a writer that still runs."""
@@ -153,7 +147,7 @@ def test_the_temporary_file_of_a_killed_writer_is_removed_by_the_next_writer(tmp
 
 
 def test_only_stale_temporary_files_of_this_host_and_target_are_removed(tmp_path):
-    dead, alive = _dead_pid(), os.getpid()
+    dead, alive = dead_pid(), os.getpid()
     host = _host()
     keep = [f".out.txt.{host}-{alive}.abcd1234.tmp",  # a running writer
             f".out.txt.otherhost-{dead}.abcd1234.tmp",  # a writer on another host (shared folder)
@@ -168,7 +162,7 @@ def test_only_stale_temporary_files_of_this_host_and_target_are_removed(tmp_path
 
 def test_a_heatmap_build_removes_what_a_killed_build_left(small_scenario, cache):
     hm, _ = load_or_build(small_scenario, 40.0)
-    stale = Path(hm.path).parent / f".{Path(hm.path).name}.{_host()}-{_dead_pid()}.abcd1234.tmp"
+    stale = Path(hm.path).parent / f".{Path(hm.path).name}.{_host()}-{dead_pid()}.abcd1234.tmp"
     stale.write_bytes(b"\x89HDF partial")
     load_or_build(small_scenario, 40.0, force=True)
     assert not stale.exists() and not [n for n in _files(cache) if n.endswith(".tmp")]

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -13,11 +15,14 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import small_scenario_dict, write_scenario_toml
+from conftest import dead_pid, small_scenario_dict, write_scenario_toml
 
-from uavho.config import PAPER_ALTITUDES_M, PAPER_WEIGHTS
+import uavho.sweep.runner as runner
+from uavho.config import PAPER_ALTITUDES_M, PAPER_WEIGHTS, load_scenario
 from uavho.errors import ConfigError, DataError
-from uavho.sweep import RUN_COLUMNS, TIMING_COLUMNS, SweepConfig, SweepDir, run_sweep
+from uavho.files import _host
+from uavho.store import load_or_build
+from uavho.sweep import RUN_COLUMNS, TIMING_COLUMNS, SweepConfig, SweepDir, load_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -112,7 +117,9 @@ def test_serial_and_two_workers_give_identical_tables(tiny, tmp_path, cache):
     assert all(r["optimality_gap_pct"] != "" for r in ra)
 
 
-def test_resume_runs_only_what_is_missing(tiny, tmp_path, cache):
+@pytest.mark.parametrize("resume", [True, False])
+def test_resume_runs_only_what_is_missing(tiny, tmp_path, cache, resume):
+    """--resume, or the same sweep again (as a build tool), runs only what is missing."""
     cfg = tiny_config(tiny)
     full = run_sweep(cfg, tmp_path / "full", jobs=1)
     part = tmp_path / "part"
@@ -120,10 +127,11 @@ def test_resume_runs_only_what_is_missing(tiny, tmp_path, cache):
     victims = sorted((part / "records").glob("*.json"))[:3]
     for v in victims:
         v.unlink()  # as if these three had been in flight when the sweep was killed
-    with pytest.raises(ConfigError, match="--resume"):
-        run_sweep(cfg, part, jobs=1)
-    again = run_sweep(cfg, part, jobs=1, resume=True)
-    assert again.ran == 3 and again.done_before == first.ran - 3
+    again = run_sweep(cfg, part, jobs=1, resume=resume)
+    assert again.ran == 3 and again.done_before == first.ran - 3 and not again.interrupted
+    assert _without_timings(_rows(part)) == _without_timings(_rows(full.path))
+    complete = run_sweep(cfg, part, jobs=1, resume=resume)
+    assert complete.ran == 0 and complete.done_before == first.ran
     assert _without_timings(_rows(part)) == _without_timings(_rows(full.path))
 
 
@@ -293,7 +301,29 @@ def test_dask_local_cluster_gives_the_same_table(tiny, tmp_path, cache):
     assert _without_timings(_rows(remote.path)) == _without_timings(_rows(local.path))
 
 
-# --------------------------------------------------------------------------- the lock file
+# --------------------------------------------------------------------------- sweep state
+# never mixed, lost or stuck: the folder and its lock, maps replaced mid-way, signals, kills
+
+
+def planners_config(scenario, **kw) -> SweepConfig:
+    """Planners only: 8 runs (4 with one altitude) in well under a second once the maps exist."""
+    return tiny_config(scenario, algorithms=("shortest", "optimal"), **kw)
+
+
+def _uavho(*args) -> list[str]:
+    return [sys.executable, "-m", "uavho", *map(str, args)]
+
+
+def _recorded(out) -> int:
+    records = Path(out) / "records"
+    return len(list(records.glob("*.json"))) if records.is_dir() else 0
+
+
+def _wait_for_records(proc, out, n, timeout=120.0) -> None:
+    deadline = time.time() + timeout
+    while _recorded(out) < n and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.002)
+    assert _recorded(out) >= n and proc.poll() is None, "the sweep should still be running"
 
 
 @pytest.mark.parametrize("dangling", [False, True])
@@ -309,6 +339,254 @@ def test_a_symlinked_lock_file_is_refused_and_its_target_kept(cli, tiny, tmp_pat
     assert code == 1 and "symbolic link" in err and err.count("\n") == 1, err
     assert victim.read_text() == "precious\n" if not dangling else not victim.exists()
     assert sorted(p.name for p in out.iterdir()) == [".lock"]
+
+
+@pytest.mark.parametrize("other", ["finished", "writing"])
+def test_two_sweeps_racing_for_one_new_folder_one_wins(tiny, tmp_path, cache, monkeypatch,
+                                                       other):
+    """Sweep B finds --out new, and while it builds its maps sweep A takes the folder (and
+    finishes, or still writes): B is refused with one line and A's sweep stays whole."""
+    out = tmp_path / "s"
+    a, b = planners_config(tiny, altitudes_m=(40.0,)), planners_config(tiny)
+    real, holding = runner._heatmaps, contextlib.ExitStack()
+
+    def a_meanwhile(cfg, *args):
+        if cfg == b and not (out / ".lock").exists():
+            if other == "finished":
+                run_sweep(a, out, jobs=1)
+            else:
+                holding.enter_context(SweepDir(out).lock())
+        return real(cfg, *args)
+
+    monkeypatch.setattr(runner, "_heatmaps", a_meanwhile)
+    needle = "holds another sweep" if other == "finished" else f"another sweep \\(pid {os.getpid()}"
+    with holding, pytest.raises(ConfigError, match=needle) as err:
+        run_sweep(b, out, jobs=1)
+    assert "\n" not in str(err.value)
+    if other == "finished":
+        won = load_sweep(out)
+        assert won.config == a and won.complete and len(_rows(out)) == len(a.expand())
+    else:
+        assert sorted(p.name for p in out.iterdir()) == [".lock"]
+
+
+@pytest.mark.parametrize("jobs, swap_after", [(1, 1), (2, 0)])
+def test_a_map_replaced_while_the_sweep_runs_fails_the_run_and_mixes_nothing(tiny, tmp_path,
+                                                                             cache, jobs,
+                                                                             swap_after):
+    """The 80 m cache file moved under the 40 m name mid-way (after one run, or before any on two
+    workers): the next run refuses its map, the sweep stops with one line, every recorded row
+    carries its own altitude's key, and a resume rebuilds the maps and finishes."""
+    cfg = planners_config(tiny)
+    sc = load_scenario(tiny)
+    maps = {h: load_or_build(sc, h)[0] for h in cfg.altitudes_m}
+
+    def swap(done, total, info):
+        if done == swap_after and Path(maps[80.0].path).exists():
+            os.replace(maps[80.0].path, maps[40.0].path)
+
+    out = tmp_path / "s"
+    with pytest.raises(DataError, match=r"failed: heatmap file .*(holds another configuration|"
+                                        r"moved or deleted).*--resume") as err:
+        run_sweep(cfg, out, jobs=jobs, progress=swap)
+    assert "\n" not in str(err.value)
+    rows = _rows(out)  # the tables of what was recorded
+    assert len(rows) == swap_after == _recorded(out)
+    warnings = []
+    again = run_sweep(cfg, out, jobs=1, on_warning=warnings.append)
+    assert again.ran == len(cfg.expand()) - swap_after
+    assert any("holds another configuration" in w for w in warnings)  # checked, then rebuilt
+    rows = _rows(out)
+    assert len(rows) == len(cfg.expand())
+    assert all(r["heatmap_key"] == maps[float(r["altitude_m"])].key for r in rows)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_tables_are_written_does_not_lose_them(cli, tiny, tmp_path, cache,
+                                                                  monkeypatch, sig):
+    real = runner.write_tables
+
+    def signalled(sdir, specs):  # Ctrl-C or SIGTERM right after the last run was recorded
+        os.kill(os.getpid(), sig)
+        return real(sdir, specs)
+
+    monkeypatch.setattr(runner, "write_tables", signalled)
+    out = tmp_path / "s"
+    code, _, err = cli("sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms",
+                       "shortest,optimal", "--jobs", "1", "--out", out)
+    assert code == 130, err
+    assert len(_rows(out)) == 4 and (out / "runs.h5").is_file() and (out / "summary.md").is_file()
+    assert (f"interrupted: all 4 runs are recorded and their tables written to {out}; the report "
+            f"was not drawn: uavho report {out}") in err
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_after_the_last_run_leaves_the_tables_and_says_so(tiny, tmp_path, cache, sig):
+    """The real thing: the signal lands right after the last record appears (while the tables
+    are written, or the report drawn)."""
+    out = tmp_path / "s"
+    proc = subprocess.Popen(_uavho("sweep", "--scenario", tiny, "--altitudes", "40",
+                                   "--algorithms", "shortest,optimal", "--jobs", "1", "--out",
+                                   out), cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    _wait_for_records(proc, out, 4)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert len(_rows(out)) == 4 and (out / "runs.h5").is_file()
+    assert f"interrupted: all 4 runs are recorded and their tables written to {out}" in err
+
+
+def test_ctrl_c_mid_way_then_the_printed_command_finishes_the_sweep(tiny, tmp_path, cache):
+    out = tmp_path / "s"
+    proc = subprocess.Popen(_uavho("sweep", "--scenario", tiny, "--altitudes", "40",
+                                   "--algorithms", "shortest,qlearning", "--seeds", "2",
+                                   "--episodes", "10000", "--jobs", "2", "--out", out),
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+    _wait_for_records(proc, out, 1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    n = _recorded(out)
+    assert proc.returncode == 130 and 0 < n < 6, err
+    assert len(_rows(out)) == n
+    assert f"interrupted: {n} of 6 runs are recorded and their tables written to {out}" in err
+    printed = re.search(r"finish with: uavho (.*)$", err, re.MULTILINE).group(1)
+    assert printed == f"sweep --out {out} --resume"
+    done = subprocess.run(_uavho(*printed.split(), "--no-report"), cwd=ROOT,
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert f"{6 - n} runs this time, {n} already recorded, 6 in all" in done.stderr
+    assert len(_rows(out)) == 6
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, IndexError, ValueError):
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                kids.append(int(stat.parent.name))
+    return kids
+
+
+def _running(pid: int) -> bool:  # a zombie nobody reaps has died
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_the_workers_die_with_a_killed_sweep(tiny, tmp_path, cache):
+    out = tmp_path / "s"
+    proc = subprocess.Popen(_uavho("sweep", "--scenario", tiny, "--altitudes", "40",
+                                   "--algorithms", "shortest,qlearning", "--seeds", "4",
+                                   "--episodes", "30000", "--jobs", "2", "--out", out),
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    kids = []
+    try:
+        _wait_for_records(proc, out, 1)
+        kids = _children(proc.pid)
+        assert len(kids) >= 2  # the two workers (and multiprocessing's resource tracker)
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=30)  # nothing holds the sweep's stderr open any more
+        deadline = time.time() + 10
+        while any(map(_running, kids)) and time.time() < deadline:
+            time.sleep(0.05)
+        assert not [k for k in kids if _running(k)]
+    finally:
+        for k in kids:  # whatever the outcome, leave no process behind
+            with contextlib.suppress(OSError):
+                os.kill(k, signal.SIGKILL)
+        proc.kill()
+        proc.wait()
+
+
+@pytest.mark.parametrize("with_tmp", [True, False])
+@pytest.mark.parametrize("resume", [False, True])
+def test_a_folder_holding_only_a_killed_sweeps_leftovers_is_recoverable(tiny, tmp_path, cache,
+                                                                        with_tmp, resume):
+    """Killed around the rename of its sweep.json, a sweep leaves .lock, an empty records/ and
+    perhaps the temporary sweep.json: the sweep runs there again, with --resume or without."""
+    out = tmp_path / "s"
+    (out / "records").mkdir(parents=True)
+    (out / ".lock").write_text("4242")
+    stale = out / f".sweep.json.{_host()}-{dead_pid()}.abcd1234.tmp"
+    if with_tmp:
+        stale.write_text('{"format": "uavho.sweep", "conf')
+    with pytest.raises(ConfigError, match="holds no sweep to resume; give the sweep's options"):
+        run_sweep(None, out, resume=True)
+    cfg = planners_config(tiny, altitudes_m=(40.0,))
+    res = run_sweep(cfg, out, jobs=1, resume=resume)
+    assert res.ran == 4 and len(_rows(out)) == 4 and not stale.exists()
+    assert load_sweep(out).config == cfg
+
+
+def test_a_folder_with_files_of_no_sweep_is_still_refused(tiny, tmp_path, cache):
+    out = tmp_path / "s"
+    (out / "records").mkdir(parents=True)
+    (out / "records" / "notes.txt").write_text("mine")
+    (out / "data.csv").write_text("mine")
+    (out / ".lock").write_text("")
+    for resume in (False, True):
+        with pytest.raises(ConfigError, match=r"holds other files \(data\.csv, records\) and no "
+                                              "sweep"):
+            run_sweep(planners_config(tiny), out, jobs=1, resume=resume)
+    assert (out / "records" / "notes.txt").read_text() == "mine"
+
+
+def test_resume_alone_finishes_the_recorded_sweep_and_given_options_must_agree(cli, tiny,
+                                                                               tmp_path, cache):
+    out = tmp_path / "s"
+    code, _, err = cli("sweep", "--scenario", tiny, "--altitudes", "40,80", "--algorithms",
+                       "shortest,optimal", "--weights", "0.025,0.9,0.075", "--jobs", "1",
+                       "--no-report", "--out", out)
+    assert code == 0, err
+    for given in ([], ["--altitudes", "40,80"], ["--algorithms", "shortest,optimal", "--scenario",
+                                                 tiny, "--seeds", "5", "--top-k", "3"]):
+        sorted((out / "records").glob("*.json"))[0].unlink()  # lost when the sweep was killed
+        code, stdout, err = cli("sweep", "--out", out, "--resume", "--no-report", *given)
+        assert code == 0, (given, err)
+        assert "1 runs this time, 3 already recorded, 4 in all" in err and "Sh. Path" in stdout
+    for given, needle in [(["--altitudes", "40"], "(--altitudes: [40.0, 80.0] vs [40.0]: "
+                                                  "recorded vs given); leave out the options"),
+                          (["--thresholds", "-70"], "--thresholds: [-65.0] vs [-70.0]"),
+                          (["--weights", "0.04,0.8,0.16"], "weights: [[0.025, 0.9, 0.075]] vs "
+                                                           "[[0.04, 0.8, 0.16]]"),
+                          (["--replay", "none"], "agent: [] vs [['replay', 'none']]")]:
+        code, _, err = cli("sweep", "--out", out, "--resume", *given)
+        assert code == 1 and needle in err and err.count("\n") == 1, (given, err)
+    assert len(_rows(out)) == 4
+
+
+def test_the_same_sweep_again_runs_what_is_missing_and_prints_the_tables(cli, tiny, tmp_path,
+                                                                         cache):
+    """As a build tool: the quick-start command again exits 0, running only what is missing."""
+    out = tmp_path / "s"
+    args = ["sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms", "shortest,optimal",
+            "--jobs", "1", "--no-report", "--out", out]
+    assert cli(*args)[0] == 0
+    code, stdout, err = cli(*args)
+    assert code == 0 and "0 runs this time, 4 already recorded, 4 in all" in err, err
+    assert "Sh. Path" in stdout and "Optimal" in stdout
+    sorted((out / "records").glob("*.json"))[0].unlink()
+    code, _, err = cli(*args)
+    assert code == 0 and "1 runs this time, 3 already recorded, 4 in all" in err, err
+    code, _, err = cli(*args[:-2], "--thresholds", "-70", "--out", out)  # another sweep
+    assert code == 1 and "--thresholds: [-65.0] vs [-70.0]: recorded vs given" in err, err
+
+
+@pytest.mark.parametrize("extra", [[], ["--resume"], ["--thresholds", "-70"]])
+def test_a_second_sweep_is_told_that_another_one_writes_the_folder(cli, tiny, tmp_path, cache,
+                                                                   extra):
+    out = tmp_path / "s"
+    args = ["sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms", "shortest",
+            "--jobs", "1", "--no-report", "--out", out]
+    assert cli(*args)[0] == 0
+    with SweepDir(out).lock():  # a sweep (this process) is writing the folder
+        code, _, err = cli(*args, *extra)
+    assert code == 1 and err.count("\n") == 1, err
+    assert f"another sweep (pid {os.getpid()}) is writing to {out}" in err
 
 
 # --------------------------------------------------------------------------- the command line

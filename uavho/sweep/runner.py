@@ -1,13 +1,19 @@
 """Running a sweep: one run (:func:`execute`, a pure function of its :class:`Task`), the executors
-(local worker processes or a Dask cluster) and :func:`run_sweep`, which records every finished run
-at once and rebuilds the tables at the end (also of an interrupted sweep)."""
+(local worker processes, which die with the sweep, or a Dask cluster) and :func:`run_sweep`, which
+records every finished run at once and rebuilds the tables at the end (also of an interrupted or
+failed sweep)."""
 
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import ctypes
 import functools
 import importlib
 import os
+import signal
+import sys
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures.process import BrokenProcessPool
@@ -20,7 +26,7 @@ from .. import app, planners
 from .. import settings as S
 from .._version import __version__
 from ..config import Scenario, load_scenario
-from ..errors import ConfigError, DataError
+from ..errors import ConfigError, DataError, UavhoError
 from ..mission import build_mission, heatmap_origin, snap_endpoints
 from .folder import SweepDir
 from .spec import CONFIG_COLUMNS, LEARNING_COLUMNS, RunSpec, SweepConfig
@@ -37,6 +43,7 @@ class Task:
     spec: RunSpec
     scenario: Scenario
     heatmap_path: str  # the map to read (a cache file, or the sweep's given heatmap file)
+    heatmap_key: str  # the key that map must have (a file replaced since is refused)
     optimum: float | None
     start_m: tuple[float, float] | None
     goal_m: tuple[float, float] | None
@@ -44,16 +51,20 @@ class Task:
 
 
 @functools.lru_cache(maxsize=4)
-def _read_map(path: str, mtime_ns: int, size: int):
+def _read_map(path: str, key: str, mtime_ns: int, size: int):
     """A worker reads each map once, not once per run (keyed by the file's identity, so a file
-    replaced since is read again)."""
-    return app.open_map(None, heatmap_file=path)[0]
+    replaced since is read again), and refuses one whose key is not ``key``."""
+    return app.open_map(None, heatmap_file=path, expect_key=key)[0]
 
 
 def _problem(task: Task) -> app.Problem:
     spec = task.spec
-    st = os.stat(task.heatmap_path)
-    hm = _read_map(task.heatmap_path, st.st_mtime_ns, st.st_size)
+    try:
+        st = os.stat(task.heatmap_path)
+    except OSError as exc:
+        raise DataError(f"heatmap file {task.heatmap_path!r} cannot be read "
+                        f"({exc.strerror or exc}); it was moved or deleted") from None
+    hm = _read_map(task.heatmap_path, task.heatmap_key, st.st_mtime_ns, st.st_size)
     mission = app.make_mission(hm, task.scenario, top_k=spec.top_k,
                                threshold_dbm=spec.threshold_dbm, weights=spec.weights,
                                start_m=task.start_m, goal_m=task.goal_m)
@@ -145,87 +156,182 @@ def make_executor(jobs: int, scheduler: str | None):
         return client.get_executor(), client.close
     import multiprocessing
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds Numba threads
-    ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init)
-    return ex, lambda: ex.shutdown(wait=True, cancel_futures=True)
+    ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
+                                initargs=(os.getpid(),))
+
+    def close(stop: bool = False) -> None:
+        if stop:  # Ctrl-C, SIGTERM or a failed run: the runs in flight are not waited for
+            for proc in list((ex._processes or {}).values()):  # no public way before 3.14
+                with contextlib.suppress(OSError):
+                    proc.terminate()
+        ex.shutdown(wait=True, cancel_futures=True)
+    return ex, close
 
 
-def _worker_init() -> None:
-    """Workers leave Ctrl-C to the sweep process, which stops them and keeps what finished."""
-    import signal
+def _worker_init(parent: int) -> None:
+    """Workers leave Ctrl-C to the sweep process, which stops them and keeps what finished, and
+    die with it: a sweep killed with SIGKILL leaves no worker behind (on Linux the kernel sends
+    SIGKILL when the parent dies, ``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watches it)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            if ctypes.CDLL(None).prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0:  # PR_SET_PDEATHSIG
+                if os.getppid() != parent:  # it died before the prctl
+                    os._exit(1)
+                return
+    threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(1)
+
+
+class _RunFailed(Exception):
+    """A run raised a :class:`UavhoError` (e.g. its map was replaced by another one)."""
+
+    def __init__(self, spec: RunSpec, error: UavhoError):
+        super().__init__(str(error))
+        self.spec, self.error = spec, error
 
 
 def _results(tasks: list[Task], executor):
     """Yield (task, record) as runs finish: in this process when ``executor`` is None, else
-    through the concurrent.futures executor (worker processes or Dask)."""
+    through the concurrent.futures executor (worker processes or Dask). A run that raises a
+    UavhoError raises :class:`_RunFailed`."""
     if executor is None:
         for t in tasks:
-            yield t, execute(t)
+            try:
+                rec = execute(t)
+            except UavhoError as exc:
+                raise _RunFailed(t.spec, exc) from None
+            yield t, rec
         return
     futures = {executor.submit(execute, t): t for t in tasks}
     for fut in cf.as_completed(futures):
-        yield futures[fut], fut.result()
+        try:
+            rec = fut.result()
+        except UavhoError as exc:
+            raise _RunFailed(futures[fut].spec, exc) from None
+        yield futures[fut], rec
 
 
-def prepare(cfg: SweepConfig | None, out: str | os.PathLike,
-            resume: bool) -> tuple[SweepDir, SweepConfig]:
-    """Check ``out`` against ``cfg`` (before any work) and return the sweep to run; with
-    ``resume`` and no ``cfg``, the sweep recorded in ``out``."""
+class _Held:
+    def __init__(self):
+        self.caught: list[int] = []
+
+    def note(self, signum, frame) -> None:
+        self.caught.append(signum)
+
+
+@contextlib.contextmanager
+def _interrupts_held():
+    """Within the block, Ctrl-C and SIGTERM only note that they came (``held.caught``): for what
+    must not be cut short (recording a run, writing the tables). Only signals handled by Python
+    code are held (SIGTERM's default action still ends the process), and only in the main
+    thread, the one Python runs signal handlers in."""
+    held = _Held()
+    if threading.current_thread() is not threading.main_thread():
+        yield held
+        return
+    old = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if callable(signal.getsignal(sig)):
+                old[sig] = signal.signal(sig, held.note)
+        yield held
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def prepare(cfg: SweepConfig | None, out: str | os.PathLike, resume: bool,
+            fields=None) -> tuple[SweepDir, SweepConfig]:
+    """Check ``out`` against ``cfg`` before any work and return the folder and the sweep to run.
+
+    - A new or empty folder, or one holding only the leftovers of a sweep killed before it
+      recorded its configuration: ``cfg``.
+    - A folder holding ``cfg`` already: the recorded sweep (what is missing runs; nothing, if it
+      is complete).
+    - ``cfg`` None: the sweep recorded in ``out``.
+    - With ``resume`` and ``fields`` (the names of the SweepConfig fields the caller set): the
+      recorded sweep, if ``cfg`` agrees with it on those fields (the others are the recorded
+      ones).
+
+    Raises ConfigError when another sweep is writing ``out`` (naming its pid), when ``out``
+    holds a different sweep (naming what differs) or files of no sweep; DataError when its
+    ``sweep.json`` is damaged. :func:`run_sweep` checks again once it holds the folder.
+    """
     sdir = SweepDir(out)
     if sdir.path.exists() and not sdir.path.is_dir():
         raise ConfigError(f"--out {str(sdir.path)!r} is a file; give a folder")
+    sdir.check_free()
+    return sdir, _check(sdir, cfg, resume, fields)
+
+
+def _check(sdir: SweepDir, cfg: SweepConfig | None, resume: bool, fields) -> SweepConfig:
+    where = f"--out {str(sdir.path)!r}"
     try:
         existing = sdir.read_config()
     except DataError as exc:
         raise DataError(f"{exc}; use another --out") from None
-    if cfg is None:
-        if not resume or existing is None:
-            raise ConfigError(f"--out {str(sdir.path)!r} holds no sweep to resume; give the "
-                              "sweep's options")
-        return sdir, existing
     if existing is None:
-        if sdir.path.is_dir() and any(p.name != ".lock" for p in sdir.path.iterdir()):
-            raise ConfigError(f"--out {str(sdir.path)!r} holds other files and no sweep; give an "
-                              "empty or new folder")
-        return sdir, cfg
-    diff = existing.differences(cfg)
-    if resume:
-        if diff:
-            raise ConfigError(f"--out {str(sdir.path)!r} holds a different sweep (" +
-                              "; ".join(diff) + "); give the same options or another --out")
-        return sdir, replace(existing, heatmap_file=cfg.heatmap_file)
+        foreign = sdir.foreign_files()
+        if foreign:
+            raise ConfigError(f"{where} holds other files ({', '.join(foreign[:3])}"
+                              f"{', …' if len(foreign) > 3 else ''}) and no sweep; give an empty "
+                              "or new folder")
+        if cfg is None:
+            raise ConfigError(f"{where} holds no sweep to resume; give the sweep's options")
+        return cfg
+    if cfg is None:
+        return existing
+    partial = resume and fields is not None
+    diff = existing.differences(cfg, fields if partial else None)
     if diff:
-        raise ConfigError(f"--out {str(sdir.path)!r} holds another sweep (" + "; ".join(diff) +
-                          "); use another --out")
-    raise ConfigError(f"--out {str(sdir.path)!r} already holds this sweep; add --resume to finish "
-                      "it, or use another --out")
+        hint = ("leave out the options that differ to finish it" if partial else
+                "give the same options to finish it")
+        raise ConfigError(f"{where} holds another sweep ({'; '.join(diff)}: recorded vs given); "
+                          f"{hint}, or use another --out")
+    if partial and "heatmap_file" not in fields:
+        return existing
+    return replace(existing, heatmap_file=cfg.heatmap_file)  # the file may have moved
 
 
 def run_sweep(cfg: SweepConfig | None, out: str | os.PathLike, *, resume: bool = False,
-              jobs: int = 1,
+              fields=None, jobs: int = 1,
               scheduler: str | None = None, cache_dir=None,
               progress: Callable[[int, int, str], None] | None = None,
               on_warning: Callable[[str], None] | None = None) -> SweepResult:
-    """Run (or finish, with ``resume``) the sweep ``cfg`` into folder ``out``; ``cfg=None`` with
-    ``resume`` finishes the sweep recorded there.
+    """Run the sweep ``cfg`` into folder ``out``, or finish it there: what is recorded is not run
+    again. ``cfg=None`` finishes the sweep recorded in ``out``; with ``resume``, ``fields`` names
+    the fields of ``cfg`` the caller set, and only those must agree with the recorded sweep (see
+    :func:`prepare`).
 
     Heatmaps are built once per altitude through the cache before any run starts; the optimum of
     every planning problem is computed once, here, and handed to the runs for their gaps. Each
     finished run is recorded at once; Ctrl-C or SIGTERM loses only the runs in flight, and the
-    tables are regenerated from the records either way.
+    tables are regenerated from the records either way (``interrupted`` is then True). A run
+    that fails (a UavhoError, e.g. its map was replaced while the sweep ran) stops the sweep the
+    same way, then raises that error's class naming the run.
     """
     t_start = time.perf_counter()
-    sdir, cfg = prepare(cfg, out, resume)
-    scenario = load_scenario(cfg.scenario)
-    specs = cfg.expand()
-    executor, close = None, (lambda: None)
+    sdir, planned = prepare(cfg, out, resume, fields)
+    scenario = load_scenario(planned.scenario)
+    specs = planned.expand()
+    executor, close = None, _no_close
     if scheduler:  # connect first: an unreachable cluster must not leave a half-made folder
         executor, close = make_executor(jobs, scheduler)
     try:
-        return _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning,
-                    t_start)
+        return _run(planned, (cfg, resume, fields), sdir, scenario, specs, executor, jobs,
+                    cache_dir, progress, on_warning, t_start)
     finally:
         close()
+
+
+def _no_close(stop: bool = False) -> None:
+    pass
 
 
 def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
@@ -253,9 +359,15 @@ def _endpoints(cfg: SweepConfig, spec: RunSpec):
     return cfg.start_m, cfg.goal_m
 
 
-def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning, t_start):
+def _run(cfg, asked, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning,
+         t_start):
     heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning)
     with sdir.lock():
+        # again, holding the folder: a sweep that took it since our first look wins
+        now = _check(sdir, *asked)
+        if now.differences(cfg):
+            raise ConfigError(f"--out {str(sdir.path)!r} changed while this sweep prepared "
+                              f"({'; '.join(now.differences(cfg))}); run the command again")
         records = sdir.read_records(specs)  # a damaged record stops us here
         for rec in records:  # resuming over another map would mix two worlds in one table
             row = rec["row"]
@@ -268,41 +380,69 @@ def _run(cfg, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_war
         sdir.write_config(cfg)
         done = {r["run_id"] for r in records}
         todo = [s for s in specs if s.run_id not in done]
-        # the optimum of each problem (altitude, threshold, weights), over the sweep's top-K
-        optima: dict[tuple, float | None] = {}
-        for s in todo:
-            if s.problem not in optima:
-                start_m, goal_m = _endpoints(cfg, s)
-                m = app.make_mission(heatmaps[s.altitude_m], scenario, top_k=cfg.top_k,
-                                     threshold_dbm=s.threshold_dbm, weights=s.weights,
-                                     start_m=start_m, goal_m=goal_m)
-                optima[s.problem] = planners.optimal_objective(m)
-        tasks = [Task(spec=s, scenario=scenario, heatmap_path=heatmaps[s.altitude_m].path,
-                      optimum=optima[s.problem], start_m=_endpoints(cfg, s)[0],
-                      goal_m=_endpoints(cfg, s)[1], heatmap_file=cfg.heatmap_file)
-                 for s in todo]
         n_done = len(specs) - len(todo)
-        if progress:
-            progress(n_done, len(specs), "")
-        interrupted = False
-        ran = 0
-        close = lambda: None
-        if executor is None and jobs > 1 and len(tasks) > 1:
-            if any(t.spec.algorithm == "qlearning" for t in tasks):
-                _compile_learner(cfg.top_k)  # once here, not in every worker at the same time
-            executor, close = make_executor(min(jobs, len(tasks)), None)
+        interrupted, failed, ran, close = False, None, 0, _no_close
         try:
+            tasks = _tasks(cfg, scenario, heatmaps, todo)
+            if progress:
+                progress(n_done, len(specs), "")
+            if executor is None and jobs > 1 and len(tasks) > 1:
+                if any(t.spec.algorithm == "qlearning" for t in tasks):
+                    _compile_learner(cfg.top_k)  # once here, not in every worker at the same time
+                executor, close = make_executor(min(jobs, len(tasks)), None)
             for task, rec in _results(tasks, executor):
-                sdir.write_record(rec)
+                with _interrupts_held() as held:  # a finished run is recorded whole
+                    sdir.write_record(rec)
                 ran += 1
                 if progress:
                     s = task.spec
                     progress(n_done + ran, len(specs), f"{s.label} h={s.altitude_m:g}")
+                if held.caught:
+                    raise KeyboardInterrupt
         except (KeyboardInterrupt, BrokenProcessPool):
             interrupted = True  # Ctrl-C, SIGTERM, or a worker killed: keep what finished
-        finally:
-            close()
-        rows, summary = write_tables(sdir, specs)
+        except _RunFailed as exc:
+            failed = exc
+        rows, summary, late = _wind_up(sdir, specs, close, stop=interrupted or failed is not None)
+    if failed is not None:
+        s = failed.spec
+        raise type(failed.error)(
+            f"run {s.label} at h = {s.altitude_m:g} m failed: {failed.error}; the sweep stopped "
+            f"with {n_done + ran} of {len(specs)} runs recorded and their tables written; uavho "
+            f"sweep --out {sdir.path} --resume checks the maps again and runs the rest")
     return SweepResult(path=sdir.path, total=len(specs), done_before=n_done, ran=ran,
-                       interrupted=interrupted, rows=rows, summary=summary,
+                       interrupted=interrupted or late, rows=rows, summary=summary,
                        seconds=time.perf_counter() - t_start)
+
+
+def _tasks(cfg, scenario, heatmaps, todo: list[RunSpec]) -> list[Task]:
+    """The tasks of the runs ``todo``, with the optimum of each of their problems (altitude,
+    threshold, weights, mission) over the sweep's top-K."""
+    optima: dict[tuple, float | None] = {}
+    for s in todo:
+        if s.problem not in optima:
+            start_m, goal_m = _endpoints(cfg, s)
+            m = app.make_mission(heatmaps[s.altitude_m], scenario, top_k=cfg.top_k,
+                                 threshold_dbm=s.threshold_dbm, weights=s.weights,
+                                 start_m=start_m, goal_m=goal_m)
+            optima[s.problem] = planners.optimal_objective(m)
+    return [Task(spec=s, scenario=scenario, heatmap_path=heatmaps[s.altitude_m].path,
+                 heatmap_key=heatmaps[s.altitude_m].key, optimum=optima[s.problem],
+                 start_m=_endpoints(cfg, s)[0], goal_m=_endpoints(cfg, s)[1],
+                 heatmap_file=cfg.heatmap_file)
+            for s in todo]
+
+
+def _wind_up(sdir: SweepDir, specs, close, stop: bool):
+    """Stop the workers (at once when ``stop``) and write the tables of what is recorded, however
+    many Ctrl-C or SIGTERM arrive meanwhile. Returns the rows, the summary and whether one
+    arrived."""
+    caught = False
+    while True:
+        try:
+            with _interrupts_held() as held:
+                close(stop or caught)
+                rows, summary = write_tables(sdir, specs)
+            return rows, summary, caught or bool(held.caught)
+        except KeyboardInterrupt:  # it came before the signals were held: once more, held
+            caught = True

@@ -248,11 +248,19 @@ class SweepConfig:
     #: fields that do not change a result (where the heatmap file is does not; its key does)
     _NOT_COMPARED = ("heatmap_file",)
 
-    def differences(self, other: SweepConfig) -> list[str]:
+    def differences(self, other: SweepConfig, fields=None) -> list[str]:
+        """What differs from ``other``, one 'field: this vs other' each (where a heatmap file lies
+        never counts; its key does). With ``fields``, only those fields are compared, and of
+        ``agent`` only the settings that ``other`` sets: what a resume given some options checks.
+        """
         a, b = self.to_dict(), other.to_dict()
         for d in (a, b):  # a sweep made before the fields existed had the defaults
             d.setdefault("agent", [])
             d.setdefault("associations", ["strongest"])
             d.setdefault("missions", [])
+        if fields is not None:
+            given = {name for name, _ in b["agent"]}
+            a["agent"] = [entry for entry in a["agent"] if entry[0] in given]
         return [f"{k}: {a.get(k)} vs {b.get(k)}" for k in a
-                if k not in self._NOT_COMPARED and a.get(k) != b.get(k)]
+                if k not in self._NOT_COMPARED and (fields is None or k in fields)
+                and a.get(k) != b.get(k)]
