@@ -18,7 +18,14 @@ from conftest import dead_pid, small_scenario_dict
 from uavho.config import scenario_from_dict
 from uavho.errors import CacheError, DataError
 from uavho.files import _host, write_text
-from uavho.store import FORMAT_VERSION, load_or_build, read_heatmap, write_heatmap
+from uavho.radio.builder import heatmap_identity
+from uavho.store import (
+    FORMAT_VERSION,
+    heatmap_filename,
+    load_or_build,
+    read_heatmap,
+    write_heatmap,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -122,9 +129,15 @@ def test_interrupted_write_leaves_no_file(small_scenario, cache, monkeypatch):
     assert not [n for n in _files(cache) if n.endswith(".tmp")]
 
 
+def _write_in_a_new_process(path, text):
+    subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {str(ROOT)!r}); "
+                    f"from uavho.files import write_text; write_text({str(path)!r}, {text!r})"],
+                   check=True)
+
+
 def test_the_temporary_file_of_a_killed_writer_is_removed_by_the_next_writer(tmp_path):
-    """A writer SIGKILLed inside atomic_path leaves its temporary file; the next writer of the same
-    file removes it, but never the file of a writer that still runs."""
+    """A writer SIGKILLed inside atomic_path leaves its temporary file; the next process that
+    writes into the folder removes it, but never the file of a writer that still runs."""
     target = tmp_path / "out.txt"
     writer = subprocess.Popen(
         [sys.executable, "-c", textwrap.dedent(f"""
@@ -136,36 +149,41 @@ def test_the_temporary_file_of_a_killed_writer_is_removed_by_the_next_writer(tmp
                 print(tmp.name, flush=True)
                 time.sleep(60)
         """)], stdout=subprocess.PIPE, text=True)
-    name = writer.stdout.readline().strip()
-    assert name.startswith(f".out.txt.{_host()}-{writer.pid}.") and name.endswith(".tmp")
-    write_text(target, "first\n")  # the writer runs: its file stays
-    assert (tmp_path / name).exists()
-    writer.send_signal(signal.SIGKILL)
-    writer.wait()
-    write_text(target, "second\n")
+    try:
+        name = writer.stdout.readline().strip()
+        assert name.startswith(f".out.txt.{_host()}-{writer.pid}.") and name.endswith(".tmp")
+        _write_in_a_new_process(target, "first\n")  # the writer runs: its file stays
+        assert (tmp_path / name).exists()
+    finally:
+        writer.send_signal(signal.SIGKILL)
+        writer.wait()
+    _write_in_a_new_process(target, "second\n")
     assert _files(tmp_path) == ["out.txt"] and target.read_text() == "second\n"
 
 
-def test_only_stale_temporary_files_of_this_host_and_target_are_removed(tmp_path):
+def test_only_temporary_files_of_writers_gone_from_this_host_are_removed(tmp_path):
     dead, alive = dead_pid(), os.getpid()
     host = _host()
     keep = [f".out.txt.{host}-{alive}.abcd1234.tmp",  # a running writer
             f".out.txt.otherhost-{dead}.abcd1234.tmp",  # a writer on another host (shared folder)
-            f".other.txt.{host}-{dead}.abcd1234.tmp",  # another target's
-            ".out.txt.abcd1234.tmp",  # not named by a writer's pid (older uavho)
-            f".out.txt.{host}-{dead}.x.y.tmp"]  # not our pattern
-    for name in keep + [f".out.txt.{host}-{dead}.abcd1234.tmp"]:
+            ".out.txt.abcd1234.tmp",  # not named after its writer (older uavho)
+            f".out.txt.{host}-{dead}.x.y.tmp"]  # not a name atomic_path gives
+    gone = [f".out.txt.{host}-{dead}.abcd1234.tmp", f".other.h5.{host}-{dead}.x_9.tmp"]
+    for name in keep + gone:
         (tmp_path / name).write_text("partial")
-    write_text(tmp_path / "out.txt", "whole\n")
+    write_text(tmp_path / "out.txt", "whole\n")  # this process's first write into the folder
     assert _files(tmp_path) == sorted(keep + ["out.txt"])
 
 
 def test_a_heatmap_build_removes_what_a_killed_build_left(small_scenario, cache):
-    hm, _ = load_or_build(small_scenario, 40.0)
-    stale = Path(hm.path).parent / f".{Path(hm.path).name}.{_host()}-{dead_pid()}.abcd1234.tmp"
+    name = heatmap_filename(small_scenario.name, 40.0, "geometric",
+                            heatmap_identity(small_scenario, 40.0, "geometric")[1])
+    cache.mkdir()
+    stale = cache / f".{name}.{_host()}-{dead_pid()}.abcd1234.tmp"
     stale.write_bytes(b"\x89HDF partial")
-    load_or_build(small_scenario, 40.0, force=True)
-    assert not stale.exists() and not [n for n in _files(cache) if n.endswith(".tmp")]
+    hm, built = load_or_build(small_scenario, 40.0)
+    assert built and Path(hm.path).name == name
+    assert _files(cache) == [name]
 
 
 def test_unwritable_cache_folder_is_one_clear_error(small_scenario, tmp_path):

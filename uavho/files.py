@@ -2,14 +2,17 @@
 
 A file is written to a temporary file in the same folder and ``os.replace``d into place, so a
 reader sees either no file or a whole one, never a half-written one. The temporary file is named
-``.<name>.<host>-<pid>.<random>.tmp`` after its writer; a writer killed before its rename (SIGKILL,
-a power cut) leaves it behind, and the next writer of the same file removes it once no process of
-that pid runs on this host (:func:`remove_stale_temps`).
+after its writer, ``.<name>.<host>-<pid>.<random>.tmp`` (``<host>`` also names the pid namespace,
+so that containers sharing a host name and a folder never take each other's pids for their own).
+A writer killed before its rename (SIGKILL, a power cut) leaves it behind; the first write of a
+process into a folder removes those left there by writers of this host that no longer run
+(:func:`remove_stale_temps`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import math
 import os
@@ -31,13 +34,18 @@ def _umask() -> int:
     return mask
 
 
+@functools.lru_cache(maxsize=1)
 def _host() -> str:
-    """This host's name as it appears in temporary file names (no dots: they separate fields)."""
-    return re.sub(r"[^A-Za-z0-9_-]", "_", socket.gethostname()) or "host"
+    """Where this process's pids mean something, as it appears in temporary file names: the host
+    name and, on Linux, the inode of the pid namespace (no dots: they separate fields)."""
+    name = re.sub(r"[^A-Za-z0-9_-]", "_", socket.gethostname()) or "host"
+    with contextlib.suppress(OSError):
+        name += f"-{os.stat('/proc/self/ns/pid').st_ino}"
+    return name
 
 
 def _running(pid: int) -> bool:
-    """True unless no process ``pid`` runs on this host (one of another user counts as running)."""
+    """True unless no process ``pid`` runs here (one of another user counts as running)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -47,37 +55,45 @@ def _running(pid: int) -> bool:
     return True
 
 
-def remove_stale_temps(path: Path) -> list[Path]:
-    """Remove the temporary files of ``path`` left by writers that are gone: named by
-    :func:`atomic_path` on this host, for a pid that no longer runs. Files of a running pid, of
-    another host (a shared folder) or named otherwise are left alone. Returns what was removed."""
-    path = Path(path)
+def remove_stale_temps(folder: Path) -> list[Path]:
+    """Remove the temporary files in ``folder`` that :func:`atomic_path` named for a writer of
+    this host (and pid namespace) whose pid no longer runs. The file of a running writer, of one
+    on another host (a folder shared over the network) or named otherwise is left alone. Returns
+    what was removed."""
+    folder = Path(folder)
     if os.name != "posix":  # os.kill(pid, 0) is no probe elsewhere
         return []
-    prefix = f".{path.name}.{_host()}-"
-    removed = []
+    ours = re.compile(rf"\..+\.{re.escape(_host())}-(\d+)\.[a-z0-9_]+\.tmp")
     try:
-        names = [e.name for e in os.scandir(path.parent)
-                 if e.name.startswith(prefix) and e.name.endswith(".tmp")]
+        names = os.listdir(folder)
     except OSError:
         return []
+    removed = []
     for name in names:
-        fields = name[len(prefix):].split(".")  # <pid>, <random>, tmp
-        if len(fields) != 3 or not fields[0].isdigit() or _running(int(fields[0])):
+        m = ours.fullmatch(name)
+        if m is None or _running(int(m.group(1))):
             continue
         with contextlib.suppress(OSError):
-            os.unlink(path.parent / name)
-            removed.append(path.parent / name)
+            os.unlink(folder / name)
+            removed.append(folder / name)
     return removed
+
+
+#: the folders this process has cleaned already (once each: a sweep writes thousands of records
+#: into one folder, and listing it each time would cost more than the writes)
+_cleaned: set[str] = set()
 
 
 @contextlib.contextmanager
 def atomic_path(path: Path):
     """Yield a temporary path next to ``path``; on success it is renamed over ``path`` with the
-    permissions a plain ``open`` would give (mkstemp's are owner-only). Stale temporary files of
-    ``path`` (their writer was killed) are removed first."""
+    permissions a plain ``open`` would give (mkstemp's are owner-only). The first write of this
+    process into a folder removes the stale temporary files there first."""
     path = Path(path)
-    remove_stale_temps(path)
+    folder = os.path.abspath(path.parent)
+    if folder not in _cleaned:
+        remove_stale_temps(path.parent)
+        _cleaned.add(folder)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{_host()}-{os.getpid()}.",
                                suffix=".tmp")
     os.close(fd)
