@@ -1,17 +1,25 @@
 """Atomic, durable file writes and strict JSON: the one way uavho writes a file (a leaf module).
 
 A file is written to a temporary file in the same folder and ``os.replace``d into place, so a
-reader sees either no file or a whole one, never a half-written one.
+reader sees either no file or a whole one, never a half-written one. The temporary file is named
+after its writer, ``.<name>.<host>-<pid>.<random>.tmp`` (``<host>`` also names the pid namespace,
+so that containers sharing a host name and a folder never take each other's pids for their own).
+A writer killed before its rename (SIGKILL, a power cut) leaves it behind; the first write of a
+process into a folder removes those left there by writers of this host that no longer run
+(:func:`remove_stale_temps`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import functools
 import io
 import json
 import math
 import os
+import re
+import socket
 import stat
 import tempfile
 from pathlib import Path
@@ -31,21 +39,77 @@ def _umask() -> int:
     return mask
 
 
+@functools.lru_cache(maxsize=1)
+def _host() -> str:
+    """Where this process's pids mean something, as it appears in temporary file names: the host
+    name and, on Linux, the inode of the pid namespace (no dots: they separate fields)."""
+    name = re.sub(r"[^A-Za-z0-9_-]", "_", socket.gethostname()) or "host"
+    with contextlib.suppress(OSError):
+        name += f"-{os.stat('/proc/self/ns/pid').st_ino}"
+    return name
+
+
+def _running(pid: int) -> bool:
+    """True unless no process ``pid`` runs here (one of another user counts as running)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (OSError, OverflowError):  # EPERM: it runs, under another user
+        return True
+    return True
+
+
+def remove_stale_temps(folder: Path) -> list[Path]:
+    """Remove the temporary files in ``folder`` that :func:`atomic_path` named for a writer of
+    this host (and pid namespace) whose pid no longer runs. The file of a running writer, of one
+    on another host (a folder shared over the network) or named otherwise is left alone. Returns
+    what was removed."""
+    folder = Path(folder)
+    if os.name != "posix":  # os.kill(pid, 0) is no probe elsewhere
+        return []
+    ours = re.compile(rf"\..+\.{re.escape(_host())}-(\d+)\.[a-z0-9_]+\.tmp")
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return []
+    removed = []
+    for name in names:
+        m = ours.fullmatch(name)
+        if m is None or _running(int(m.group(1))):
+            continue
+        with contextlib.suppress(OSError):
+            os.unlink(folder / name)
+            removed.append(folder / name)
+    return removed
+
+
+#: the folders this process has cleaned already (once each: a sweep writes thousands of records
+#: into one folder, and listing it each time would cost more than the writes)
+_cleaned: set[str] = set()
+
+
 @contextlib.contextmanager
 def atomic_path(path: Path):
     """Yield a temporary path next to ``path``; on success it is renamed over ``path`` with the
-    permissions a plain ``open`` would give (mkstemp's are owner-only). A ``path`` that exists and
-    is neither a regular file nor a symlink (a device, a FIFO, a folder) is never replaced
+    permissions a plain ``open`` would give (mkstemp's are owner-only). The first write of this
+    process into a folder removes the stale temporary files there first. A ``path`` that exists
+    and is neither a regular file nor a symlink (a device, a FIFO, a folder) is never replaced
     (FileExistsError); a symlink is replaced itself, its target left alone."""
     path = Path(path)
     with contextlib.suppress(FileNotFoundError):
         mode = os.lstat(path).st_mode
         if not (stat.S_ISREG(mode) or stat.S_ISLNK(mode)):  # never replace a device, FIFO, folder
             raise FileExistsError(errno.EEXIST, "exists and is not a regular file", str(path))
-    # the temporary name is the final one with a dot, 8 random characters and ".tmp": keep it
-    # within the 255 bytes a file name may have, whatever the final name's length
-    stem = path.name.encode()[:255 - 16].decode(errors="ignore")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{stem}.", suffix=".tmp")
+    folder = os.path.abspath(path.parent)
+    if folder not in _cleaned:
+        remove_stale_temps(path.parent)
+        _cleaned.add(folder)
+    # keep the temporary name within the 255 bytes a file name may have, whatever the final
+    # name's length: ".<stem>.<host>-<pid>." + 8 random characters + ".tmp"
+    writer = f"{_host()}-{os.getpid()}"
+    stem = path.name.encode()[:255 - len(writer) - 16].decode(errors="ignore")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{stem}.{writer}.", suffix=".tmp")
     os.close(fd)
     try:
         yield Path(tmp)
