@@ -10,7 +10,7 @@ import subprocess
 import h5py
 import numpy as np
 import pytest
-from conftest import small_scenario_dict
+from conftest import small_scenario_dict, write_scenario_toml
 
 from uavho import store
 from uavho.config import scenario_from_dict
@@ -18,6 +18,7 @@ from uavho.errors import DataError
 from uavho.heatmap import CELL_FIELDS, DATASET_INFO, FORMAT_VERSION
 from uavho.radio.builder import build_heatmap
 from uavho.rl import qfile
+from uavho.sweep import SweepConfig, run_sweep
 
 
 @pytest.fixture(scope="module")
@@ -111,3 +112,51 @@ def test_q_tables_use_gzip_and_version_1_still_reads(tmp_path):
     got, agent, _ = qfile.load_q(tmp_path / "q1.h5")
     np.testing.assert_array_equal(got, q)
     assert agent.top_k == 2
+
+
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory):
+    base = tmp_path_factory.mktemp("runs_h5")
+    toml = write_scenario_toml(base / "tiny.toml", small_scenario_dict())
+    cfg = SweepConfig(scenario=str(toml), altitudes_m=(80.0,), seeds=(0, 1), episodes=300,
+                      algorithms=("shortest", "qlearning"))
+    run_sweep(cfg, base / "sweep", jobs=1, cache_dir=base / "cache")
+    return base / "sweep"
+
+
+def test_runs_h5_is_three_tables_a_data_scientist_loads_in_one_line(tiny_sweep):
+    import csv
+    xr = pytest.importorskip("xarray")
+    path = tiny_sweep / "runs.h5"
+    runs = xr.open_dataset(path, group="runs", engine="h5netcdf").to_dataframe()
+    with open(tiny_sweep / "runs.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(runs) == len(rows) == 6  # Sh. Path and 2 seeds of Q-learning, 2 weight sets
+    by_id = {r["run_id"]: r for r in rows}
+    assert set(runs["run_id"]) == set(by_id)
+    assert runs["handoffs"].dtype == np.int64 and runs["altitude_m"].dtype == np.float64
+    for _, r in runs.iterrows():
+        c = by_id[r["run_id"]]
+        assert r["handoffs"] == int(c["handoffs"]) and r["label"] == c["label"]
+        assert r["reached"] == (c["reached"] == "True")
+        assert r["seed"] == (-1 if c["seed"] == "none" else int(c["seed"]))
+        assert r["energy_kj"] == pytest.approx(float(c["energy_kj"]))
+    assert {r["seed"] for r in rows} == {"none", "0", "1"}  # an integer column, "none" explicit
+    wp = xr.open_dataset(path, group="waypoints", engine="h5netcdf").to_dataframe()
+    recs = {json.loads(p.read_text())["run_id"]: json.loads(p.read_text())
+            for p in (tiny_sweep / "records").glob("*.json")}
+    for n, r in runs.iterrows():
+        mine = wp[wp["run"] == n].sort_values("t")
+        rec = recs[r["run_id"]]
+        np.testing.assert_array_equal(mine[["i", "j"]].to_numpy(), rec["trajectory"])
+        np.testing.assert_array_equal(mine["cell"].to_numpy(), rec["cells"])
+        assert (mine["x_m"].iloc[0], mine["y_m"].iloc[0]) == (r["start_x"], r["start_y"])
+    ep = xr.open_dataset(path, group="episodes", engine="h5netcdf").to_dataframe()
+    q = runs[runs["algorithm"] == "qlearning"]
+    assert set(ep["run"]) == set(q.index)
+    for n, r in q.iterrows():
+        assert (ep["run"] == n).sum() == r["episodes"]
+    with h5py.File(path) as f:
+        assert f.attrs["format"] == "uavho.sweep-runs" and f.attrs["format_version"] == 2
+        assert f["runs/energy_kj"].attrs["units"] == "kJ"
+        assert f["waypoints/x_m"].attrs["units"] == "m"

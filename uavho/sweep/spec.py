@@ -41,6 +41,29 @@ LEARNING_COLUMNS = ("settled", "first_final_episode", "steps_to_first_final", "s
 #: the mission of a run: the centres of its warehouse and drop-off grid points (m)
 MISSION_COLUMNS = ["start_x", "start_y", "goal_x", "goal_y"]
 RUN_COLUMNS = CONFIG_COLUMNS + MISSION_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
+#: The type of every column of runs.csv / runs.h5's run table: "str", "float" (None = NaN),
+#: "int" (never None), "int?" (None = -1 in runs.h5, empty in runs.csv; seed: "none"), "bool"
+#: (1/0 in runs.h5), "bool?" (None = -1).
+COLUMN_TYPES = {
+    "algorithm": "str", "label": "str", "altitude_m": "float", "threshold_dbm": "float",
+    "w_en": "float", "w_sig": "float", "w_ho": "float", "top_k": "int", "seed": "int?",
+    "start_x": "float", "start_y": "float", "goal_x": "float", "goal_y": "float",
+    "reached": "bool", "feasible": "bool", "waypoints": "int", "handoffs": "int",
+    "ping_pongs": "int", "disconnectivity_pct": "float", "outage_waypoints_pct": "float",
+    "path_length_m": "float", "flight_time_s": "float", "energy_kj": "float",
+    "battery_pct": "float", "objective": "float", "optimality_gap_pct": "float", "status": "str",
+    "episodes": "int", "total_steps": "int", "settled": "bool?", "first_final_episode": "int?",
+    "steps_to_first_final": "int?", "stable_episode": "int?", "best_episode": "int?",
+    "best_objective": "float", "best_handoffs": "int?", "best_disconnectivity_pct": "float",
+    "best_battery_pct": "float", "train_seconds": "float", "heatmap_key": "str",
+    "uavho_version": "str", "preset": "str", "run_id": "str",
+}
+#: units of the run table's columns (those not listed are counts or text: "1")
+COLUMN_UNITS = {"altitude_m": "m", "threshold_dbm": "dBm", "start_x": "m", "start_y": "m",
+                "goal_x": "m", "goal_y": "m", "disconnectivity_pct": "%",
+                "outage_waypoints_pct": "%", "path_length_m": "m", "flight_time_s": "s",
+                "energy_kj": "kJ", "battery_pct": "%", "optimality_gap_pct": "%",
+                "best_disconnectivity_pct": "%", "best_battery_pct": "%", "train_seconds": "s"}
 #: columns that hold wall-clock measurements (the only ones allowed to differ between executors)
 TIMING_COLUMNS = ("train_seconds",)
 

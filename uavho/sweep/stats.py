@@ -5,15 +5,23 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 
+import h5py
 import numpy as np
 from scipy.special import stdtrit
 
-from ..store import atomic_path, write_text
+from ..files import write_hdf5
+from ..store import write_text
 from .folder import SweepDir
-from .spec import ALGORITHMS, RUN_COLUMNS, RunSpec, display_label
+from .spec import (
+    ALGORITHMS,
+    COLUMN_TYPES,
+    COLUMN_UNITS,
+    RUN_COLUMNS,
+    RunSpec,
+    display_label,
+)
 
 
 def mean_ci95(values) -> tuple[float, float]:
@@ -70,9 +78,9 @@ def summarize(rows: list[dict]) -> list[dict]:
     return out
 
 
-def _fmt(v) -> str:
+def _fmt(v, column: str = "") -> str:
     if v is None:
-        return ""
+        return "none" if column == "seed" else ""
     if isinstance(v, float):
         return "nan" if math.isnan(v) else repr(v)
     return str(v)
@@ -83,7 +91,7 @@ def _csv_text(rows: list[dict], columns: list[str]) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(columns)
     for r in rows:
-        w.writerow([_fmt(r.get(c)) for c in columns])
+        w.writerow([_fmt(r.get(c), c) for c in columns])
     return buf.getvalue()
 
 
@@ -127,7 +135,6 @@ def summary_markdown(summary: list[dict]) -> str:
 
 def write_tables(sdir: SweepDir, specs: list[RunSpec]) -> tuple[list[dict], list[dict]]:
     """Regenerate ``runs.csv``, ``summary.csv``, ``summary.md`` and ``runs.h5`` from the records."""
-    import h5py
     records = sdir.read_records(specs)
     rows = [r["row"] for r in records]
     summary = summarize(rows)
@@ -136,17 +143,112 @@ def write_tables(sdir: SweepDir, specs: list[RunSpec]) -> tuple[list[dict], list
                                                        for s in ("mean", "ci95")]
     write_text(sdir.path / "summary.csv", _csv_text(summary, scols))
     write_text(sdir.path / "summary.md", summary_markdown(summary))
-    with atomic_path(sdir.path / "runs.h5") as tmp, h5py.File(tmp, "w") as f:
-        f.attrs["format"] = "uavho.sweep-runs"
-        for rec in records:
-            g = f.create_group(f"runs/{rec['run_id']}")
-            g.attrs["row_json"] = json.dumps(rec["row"])
-            g.create_dataset("trajectory", data=np.array(rec["trajectory"], np.int64))
-            g.create_dataset("cells", data=np.array(rec["cells"], np.int64))
-            g.create_dataset("rsrp_dbm", data=np.array(rec["rsrp_dbm"], np.float64))
-            lc = rec.get("learning_curve")
-            if lc:
-                g.create_dataset("episode_return",
-                                 data=np.array(lc["episode_return"], np.float64))
-                g.create_dataset("episode_steps", data=np.array(lc["episode_steps"], np.int64))
+    write_runs_h5(sdir.path / "runs.h5", records)
     return rows, summary
+
+
+# =========================================================================== runs.h5
+
+RUNS_H5_FORMAT = "uavho.sweep-runs"
+#: 2: three long tables (runs, waypoints, episodes) any netCDF reader loads; 1: a group per run
+#: with its row as a JSON string.
+RUNS_H5_VERSION = 2
+
+
+def _column(rows: list[dict], name: str) -> tuple[np.ndarray, dict]:
+    """One typed column of the run table and its attributes."""
+    kind = COLUMN_TYPES[name]
+    vals = [r.get(name) for r in rows]
+    attrs = {"units": COLUMN_UNITS.get(name, "1")}
+    if kind == "str":
+        return np.array(["" if v is None else str(v) for v in vals], dtype=object), attrs
+    if kind == "float":
+        return np.array([math.nan if v is None else float(v) for v in vals], np.float64), attrs
+    if kind in ("bool", "bool?"):
+        attrs["description"] = "1 = true, 0 = false" + (", -1 = none" if kind == "bool?" else "")
+        return np.array([-1 if v is None else int(v in (True, "True")) for v in vals],
+                        np.int8), attrs
+    if kind == "int?":
+        attrs["description"] = "-1 = none" + (" (a deterministic algorithm)" if name == "seed"
+                                              else " (not a Q-learning run)")
+    return np.array([-1 if v is None else int(v) for v in vals], np.int64), attrs
+
+
+def write_runs_h5(path, records: list[dict]) -> None:
+    """``runs.h5`` (docs/formats.md#runs-h5): three tables of one dimension each, linked by the
+    row number ``run`` of the run table —
+
+    - ``runs``: the columns of runs.csv, typed, one row per run (dimension ``run``);
+    - ``waypoints``: one row per waypoint of every run's trajectory (dimension ``waypoint``):
+      ``run``, ``t``, grid indices ``i``, ``j``, position ``x_m``, ``y_m``, serving ``cell``
+      (-1: none), ``rsrp_dbm`` (NaN: no signal);
+    - ``episodes``: one row per training episode of every Q-learning run (dimension ``episode``):
+      ``run``, ``episode``, ``episode_return``, ``episode_steps``.
+
+    Every variable carries ``units``; the three dimensions are HDF5 dimension scales, so
+    ``xarray.open_dataset(path, group="runs", engine="h5netcdf").to_dataframe()`` is the table."""
+    rows = [rec["row"] for rec in records]
+    wp = {k: [] for k in ("run", "t", "i", "j", "x_m", "y_m", "cell", "rsrp_dbm")}
+    ep = {k: [] for k in ("run", "episode", "episode_return", "episode_steps")}
+    for n, rec in enumerate(records):
+        traj = np.asarray(rec["trajectory"], np.int64).reshape(-1, 2)
+        cfg = rec.get("config", {})
+        step = float(cfg.get("step_m", math.nan))
+        start, start_m = cfg.get("start"), cfg.get("start_m")
+        if start is not None and start_m is not None:
+            origin = (start_m[0] - (start[0] + 0.5) * step, start_m[1] - (start[1] + 0.5) * step)
+        else:
+            origin = (math.nan, math.nan)
+        k = len(traj)
+        wp["run"] += [n] * k
+        wp["t"] += range(k)
+        wp["i"] += traj[:, 0].tolist()
+        wp["j"] += traj[:, 1].tolist()
+        wp["x_m"] += (origin[0] + (traj[:, 0] + 0.5) * step).tolist()
+        wp["y_m"] += (origin[1] + (traj[:, 1] + 0.5) * step).tolist()
+        cells = list(rec.get("cells") or [])
+        rsrp = list(rec.get("rsrp_dbm") or [])
+        wp["cell"] += [(-1 if c is None else int(c)) for c in (cells + [None] * k)[:k]]
+        wp["rsrp_dbm"] += [(math.nan if v is None else float(v)) for v in (rsrp + [None] * k)[:k]]
+        lc = rec.get("learning_curve") or {}
+        ret, steps = lc.get("episode_return") or [], lc.get("episode_steps") or []
+        ep["run"] += [n] * len(ret)
+        ep["episode"] += range(len(ret))
+        ep["episode_return"] += [float(v) for v in ret]
+        ep["episode_steps"] += [int(v) for v in steps]
+    wp_types = {"run": np.int64, "t": np.int64, "i": np.int64, "j": np.int64,
+                "x_m": np.float64, "y_m": np.float64, "cell": np.int64, "rsrp_dbm": np.float64}
+    wp_units = {"x_m": "m", "y_m": "m", "rsrp_dbm": "dBm"}
+    ep_types = {"run": np.int64, "episode": np.int64, "episode_return": np.float64,
+                "episode_steps": np.int64}
+
+    def table(f, group: str, dim: str, columns: dict, attrs: dict, n: int) -> None:
+        g = f.create_group(group)
+        g.create_dataset(dim, data=np.arange(n, dtype=np.int64))
+        g[dim].make_scale(dim)
+        g[dim].attrs["units"] = "1"
+        for name, data in columns.items():
+            if data.dtype == object:
+                g.create_dataset(name, data=data, dtype=h5py.string_dtype())
+            else:
+                g.create_dataset(name, data=data, **({"compression": "gzip"} if n > 1000
+                                                     else {}))
+            g[name].dims[0].attach_scale(g[dim])
+            for k, v in attrs.get(name, {}).items():
+                g[name].attrs[k] = v
+
+    def fill(f):
+        f.attrs["format"] = RUNS_H5_FORMAT
+        f.attrs["format_version"] = RUNS_H5_VERSION
+        cols, attrs = {}, {}
+        for name in RUN_COLUMNS:
+            cols[name], attrs[name] = _column(rows, name)
+        table(f, "runs", "run", cols, attrs, len(rows))
+        table(f, "waypoints", "waypoint", {k: np.array(v, wp_types[k]) for k, v in wp.items()},
+              {k: {"units": wp_units.get(k, "1")} for k in wp}, len(wp["run"]))
+        table(f, "episodes", "episode_row", {k: np.array(v, ep_types[k]) for k, v in ep.items()},
+              {k: {"units": "1"} for k in ep}, len(ep["run"]))
+        f["waypoints/cell"].attrs["description"] = "serving cell, -1 = none"
+        f["waypoints/rsrp_dbm"].attrs["description"] = "serving RSRP, NaN = no signal"
+
+    write_hdf5(path, fill)
