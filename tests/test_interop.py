@@ -475,3 +475,83 @@ def test_async_vector_envs_work_with_every_start_method(tmp_path, tiny_toml, con
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.startswith("ok"), out.stdout
     assert list((tmp_path / "cache").glob("*.h5")), "the map was built by the constructor"
+
+
+def test_the_registered_spec_states_the_step_limit():
+    gym = pytest.importorskip("gymnasium")
+    import uavho.gym
+    assert gym.spec(uavho.gym.ENV_ID).max_episode_steps == uavho.gym.DEFAULT_MAX_STEPS == 2000
+    env = gym.make(uavho.gym.ENV_ID, mission=_mission(0), max_steps=7, max_episode_steps=7)
+    env.reset(seed=0)
+    for n in range(1, 8):
+        *_, term, trunc, _ = env.step(0)  # east along the bottom row: never the goal
+        assert trunc == (n == 7) and not term
+
+
+@pytest.mark.parametrize("render_mode", ["rgb_array", None])
+def test_feature_observations_for_function_approximators(render_mode):
+    gym = pytest.importorskip("gymnasium")
+    from gymnasium.utils.env_checker import check_env
+
+    import uavho.gym
+    m = _mission(1)
+    env = gym.make(uavho.gym.ENV_ID, mission=m, observation="features", render_mode=render_mode)
+    check_env(env.unwrapped, skip_render_check=render_mode is None)
+    assert env.observation_space.shape == (5 + 9 * 3,)
+    obs, info = env.reset(seed=0)
+    assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+    i, j = info["position"]
+    span = m.grid_size - 1
+    np.testing.assert_allclose(obs[:5], [i / span, j / span, (m.goal[0] - i) / span,
+                                         (m.goal[1] - j) / span, 0.0], rtol=1e-6)
+    here = np.clip((m.top_rsrp[i, j].astype(np.float64) - m.threshold_dbm) / 20.0, -1, 1)
+    np.testing.assert_allclose(obs[5:8], here, rtol=1e-6)
+    east = np.clip((m.top_rsrp[i + 1, j].astype(np.float64) - m.threshold_dbm) / 20, -1, 1)
+    np.testing.assert_allclose(obs[8:11], east, rtol=1e-6)
+    # the same rewards as the tabular env on the same actions
+    tab = gym.make(uavho.gym.ENV_ID, mission=m)
+    tab.reset(seed=0)
+    for a in (12, 4, 0, 7, 23, 12):
+        r1 = env.step(a)[1]
+        r2 = tab.step(a)[1]
+        assert r1 == r2
+
+
+def test_rgb_array_draws_the_path_as_it_grows():
+    gym = pytest.importorskip("gymnasium")
+    import uavho.gym
+    env = gym.make(uavho.gym.ENV_ID, mission=_mission(2), render_mode="rgb_array")
+    env.reset(seed=0)
+    first = env.render()
+    assert first.dtype == np.uint8 and first.ndim == 3 and first.shape[2] == 3
+    for a in (12, 12, 9):
+        env.step(a)
+    later = env.render()
+    assert later.shape == first.shape and (later != first).any()
+    env.close()
+
+
+def test_human_mode_without_a_display_is_one_clear_error(monkeypatch):
+    pytest.importorskip("gymnasium")
+    import uavho.gym
+    from uavho.errors import ConfigError
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(ConfigError, match="needs a display"):
+        uavho.gym.CargoUavEnv(mission=_mission(0), render_mode="human")
+
+
+@pytest.mark.parametrize("action, ok", [(3, True), (np.int64(3), True), (np.array([3]), True),
+                                        (np.array(3), True), (3.0, False), (True, False),
+                                        ("3", False), (np.array([3.0]), False),
+                                        (np.array([1, 2]), False), (24, False), (-1, False)])
+def test_actions_are_integers_in_range(action, ok):
+    pytest.importorskip("gymnasium")
+    import uavho.gym
+    env = uavho.gym.CargoUavEnv(mission=_mission(0))
+    env.reset(seed=0)
+    if ok:
+        assert env.step(action)[4]["move"] == "W"  # a = m K + k with K = 3: move 1 (W), rank 0
+    else:
+        with pytest.raises(ValueError):
+            env.step(action)

@@ -15,6 +15,8 @@ through it and gets the same returns, step counts and terminations.
 
 from __future__ import annotations
 
+import os
+import sys
 from typing import Any
 
 import gymnasium
@@ -30,6 +32,13 @@ from .rl.train import build_tables
 from .settings import DEFAULT_ALTITUDE_M, DEFAULT_LOS_MODE, DEFAULT_TOP_K, STATES, check_choice
 
 ENV_ID = "uavho/CargoUav-v0"
+#: The env's step limit per episode (as the Q-learning presets').
+DEFAULT_MAX_STEPS = 2000
+
+
+def _has_display() -> bool:
+    return os.name == "nt" or sys.platform == "darwin" or bool(
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 class CargoUavEnv(gymnasium.Env):
@@ -58,6 +67,14 @@ class CargoUavEnv(gymnasium.Env):
       (i, j) is the grid point and k the serving cell's rank there;
     - ``state="position"`` (the paper's literal table): ``s = i J + j``, S = J². The environment
       still tracks the serving cell, so the reward is the same; only the observation differs.
+
+    With ``observation="features"`` (for function approximators: DQN, PPO), a
+    ``Box(-1, 1, (5 + 9 K,), float32)`` instead (see :data:`FEATURES`): the position
+    (i, j) / (J − 1); the goal offset (i_d − i, j_d − j) / (J − 1); the serving rank k / max(K − 1,
+    1); then for the UAV's point and its 8 neighbours (in ``MOVE_NAMES`` order; the point itself
+    where a move would leave the grid) the RSRP of the K candidate cells as
+    clip((RSRP − T_th) / 20 dB, −1, 1), −1 where there is no signal. The reward and the dynamics
+    do not change.
 
     ## Reward
     Eq. (6): ``W = w_en W_mo + w_sig W_sig + w_ho W_ho`` with W_mo = −1/√2 for E, W, N, S and −1
@@ -99,27 +116,38 @@ class CargoUavEnv(gymnasium.Env):
     state : ``"position-cell"`` (default) or ``"position"``: what the agent observes.
     max_steps : int. Step limit per episode (truncation). Default 2000, as the core's presets.
     cache_dir : heatmap cache folder (default ``$UAVHO_CACHE_DIR`` or the user cache).
-    render_mode : None or ``"ansi"`` (a text picture of the grid, for small maps).
+    observation : ``"index"`` (default, the tabular state above) or ``"features"`` (a Box).
+    render_mode : None, ``"ansi"`` (a text picture of the grid, for small maps), ``"rgb_array"``
+        (an RGB image: the covered map, the path so far coloured by serving cell, the UAV, the
+        warehouse and the drop-off; drawn by matplotlib) or ``"human"`` (the same picture in a
+        window; needs a display).
 
     ## Version History
     - v0: initial version.
     """
 
-    metadata = {"render_modes": ["ansi"], "render_fps": 4}
+    #: "human" only where there is a display to show it on
+    metadata = {"render_modes": ["ansi", "rgb_array"] + (["human"] if _has_display() else []),
+                "render_fps": 4}
 
     def __init__(self, mission: Mission | None = None, *, heatmap=None, scenario: str = "leuven",
                  altitude_m: float = DEFAULT_ALTITUDE_M, los_mode: str = DEFAULT_LOS_MODE,
                  threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
                  weights=DEFAULT_WEIGHTS.as_tuple(), top_k: int = DEFAULT_TOP_K,
-                 start_m=None, goal_m=None, state: str = "position-cell", max_steps: int = 2000,
-                 cache_dir=None, render_mode: str | None = None):
+                 start_m=None, goal_m=None, state: str = "position-cell",
+                 max_steps: int = DEFAULT_MAX_STEPS,
+                 cache_dir=None, render_mode: str | None = None, observation: str = "index"):
         check_choice("state", state, STATES)
+        check_choice("observation", observation, OBSERVATIONS)
         if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
                 or max_steps < 1:
             raise ConfigError(f"max_steps = {max_steps!r} is not allowed: give an integer >= 1")
+        if render_mode == "human" and not _has_display():
+            raise ConfigError("render_mode = 'human' needs a display (no DISPLAY or "
+                              "WAYLAND_DISPLAY here); use 'rgb_array' for images")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ConfigError(f"render_mode = {render_mode!r} is not allowed: choose None or "
-                              "'ansi'")
+            raise ConfigError(f"render_mode = {render_mode!r} is not allowed: choose None, "
+                              f"{', '.join(map(repr, self.metadata['render_modes']))}")
         if mission is None:
             mission = _mission(heatmap=heatmap, scenario=scenario, altitude_m=altitude_m,
                                los_mode=los_mode, threshold_dbm=threshold_dbm, weights=weights,
@@ -129,7 +157,13 @@ class CargoUavEnv(gymnasium.Env):
         self.max_steps = int(max_steps)
         self.render_mode = render_mode
         self.tables = t = build_tables(mission, state)
-        self.observation_space = spaces.Discrete(t.n_states)
+        self.observation_kind = observation
+        k = mission.top_k
+        if observation == "features":
+            self.observation_space = spaces.Box(-1.0, 1.0, (5 + 9 * k,), np.float32)
+            self._features = _neighbour_rsrp(mission, t.next_pos)
+        else:
+            self.observation_space = spaces.Discrete(t.n_states)
         self.action_space = spaces.Discrete(t.n_actions)
         # per-step lookups as plain Python lists: much faster than numpy scalars in a Python loop
         self._act_move = t.act_move.tolist()
@@ -145,12 +179,22 @@ class CargoUavEnv(gymnasium.Env):
         self._length = 0.0
         self._done = True
         self._started = False
+        self._path: list[tuple[int, int, int]] = []  # (i, j, serving cell) so far
+        self._window = None
 
     # ------------------------------------------------------------------ the MDP
 
-    def _obs(self, p: int, k: int) -> int:
+    def _obs(self, p: int, k: int):
         t = self.tables
-        return p * t.pos_stride + k * t.rank_stride
+        if self.observation_kind == "index":
+            return p * t.pos_stride + k * t.rank_stride
+        grid = self.mission.grid_size
+        i, j = divmod(p, grid)
+        gi, gj = self.mission.goal
+        span = max(grid - 1, 1)
+        head = np.array([i / span, j / span, (gi - i) / span, (gj - j) / span,
+                         k / max(t.n_ranks - 1, 1)], np.float32)
+        return np.concatenate([head, self._features[p]])
 
     def _info(self, p: int, k: int, move: str | None, handoff: bool, blocked: bool) -> dict:
         grid = self.mission.grid_size
@@ -172,6 +216,8 @@ class CargoUavEnv(gymnasium.Env):
         self._length = 0.0
         self._done = False
         self._started = True
+        grid = self.mission.grid_size
+        self._path = [(self._p // grid, self._p % grid, self._c)]
         return self._obs(self._p, 0), self._info(self._p, 0, None, False, False)
 
     def step(self, action):
@@ -179,9 +225,7 @@ class CargoUavEnv(gymnasium.Env):
         if self._done:
             raise RuntimeError("the episode has ended (or reset() was never called): call "
                                "reset() first")
-        a = int(action)
-        if a != action or not 0 <= a < self.tables.n_actions:
-            raise ValueError(f"action {action!r} is not in Discrete({self.tables.n_actions})")
+        a = _action(action, self.tables.n_actions)
         t = self.tables
         m = self._act_move[a]
         k2 = self._act_rank[a]
@@ -200,13 +244,20 @@ class CargoUavEnv(gymnasium.Env):
         truncated = (not terminated) and (self._t >= self.max_steps
                                           or self._length > t.max_len_m)
         self._p, self._k, self._c = p2, k2, c2
+        self._path.append((p2 // self.mission.grid_size, p2 % self.mission.grid_size, c2))
         self._done = terminated or truncated
+        if self.render_mode == "human":
+            self.render()
         return (self._obs(p2, k2), float(r), bool(terminated), bool(truncated),
                 self._info(p2, k2, MOVE_NAMES[m], bool(handoff), bool(blocked)))
 
     def render(self):
         """``"ansi"``: the grid, north up: U = UAV, W = warehouse, D = drop-off, # = no cell of
-        the top-K reaches T_th, . = covered."""
+        the top-K reaches T_th, . = covered. ``"rgb_array"``: an (H, W, 3) uint8 image of the same
+        (light = covered, dark = hole), the path so far coloured by serving cell, the UAV as a
+        ring. ``"human"``: that image in a window."""
+        if self.render_mode in ("rgb_array", "human"):
+            return self._render_image()
         if self.render_mode != "ansi":
             return None
         grid = self.mission.grid_size
@@ -228,6 +279,98 @@ class CargoUavEnv(gymnasium.Env):
         return "\n".join(rows) + "\n"
 
 
+    def _render_image(self):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        grid = self.mission.grid_size
+        covered = self.mission.covered().any(axis=2)
+        fig = Figure(figsize=(4, 4), dpi=80, layout="constrained")
+        canvas = FigureCanvasAgg(fig)
+        ax = fig.subplots()
+        ax.imshow(np.where(covered, 0.88, 0.45).T, origin="lower", cmap="gray", vmin=0, vmax=1,
+                  extent=(-0.5, grid - 0.5, -0.5, grid - 0.5), interpolation="nearest")
+        if self._path:
+            path = np.array(self._path)
+            ax.plot(path[:, 0], path[:, 1], color="black", linewidth=1.0)
+            ax.scatter(path[:, 0], path[:, 1], c=path[:, 2] % 10, cmap="tab10", vmin=0, vmax=9,
+                       s=10, zorder=3)
+        for (i, j), mk in ((self.mission.start, "s"), (self.mission.goal, "*")):
+            ax.plot(i, j, marker=mk, color="white", markeredgecolor="black", markersize=8,
+                    zorder=4)
+        if self._started:
+            i, j = divmod(self._p, grid)
+            ax.plot(i, j, marker="o", markerfacecolor="none", markeredgecolor="red",
+                    markersize=10, markeredgewidth=2, zorder=5)
+        ax.set_xlim(-0.5, grid - 0.5)
+        ax.set_ylim(-0.5, grid - 0.5)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_title(f"step {self._t}, cell {self._c if self._started else '-'}", fontsize=9)
+        canvas.draw()
+        image = np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
+        if self.render_mode == "human":
+            self._show(image)
+            return None
+        return image
+
+    def _show(self, image) -> None:
+        import matplotlib.pyplot as plt
+        if self._window is None:
+            plt.ion()
+            fig, ax = plt.subplots()
+            ax.set_axis_off()
+            self._window = (fig, ax.imshow(image))
+        else:
+            self._window[1].set_data(image)
+        self._window[0].canvas.draw_idle()
+        plt.pause(1.0 / self.metadata["render_fps"])
+
+    def close(self):
+        if self._window is not None:
+            import matplotlib.pyplot as plt
+            plt.close(self._window[0])
+            self._window = None
+        super().close()
+
+
+#: What ``observation`` may be: the tabular state index, or a feature vector (Box).
+OBSERVATIONS = ("index", "features")
+#: The layout of the ``"features"`` observation.
+FEATURES = ("i / (J-1)", "j / (J-1)", "(i_goal - i) / (J-1)", "(j_goal - j) / (J-1)",
+            "rank / max(K-1, 1)", "9 K values: clip((RSRP - T_th) / 20 dB, -1, 1) of the K "
+            "candidates at the point and its 8 neighbours (E, W, N, S, NE, NW, SE, SW)")
+
+
+def _neighbour_rsrp(mission: Mission, next_pos: np.ndarray) -> np.ndarray:
+    """float32 (J², 9 K): per grid point, the scaled RSRP of the K candidates at the point and
+    at its 8 neighbours (a move off the grid stays at the point)."""
+    grid, k = mission.grid_size, mission.top_k
+    rsrp = mission.top_rsrp.reshape(grid * grid, k).astype(np.float64)
+    scaled = np.clip((rsrp - mission.threshold_dbm) / 20.0, -1.0, 1.0)
+    scaled[~np.isfinite(rsrp)] = -1.0
+    nb = next_pos.reshape(grid * grid, N_MOVES)
+    here = np.arange(grid * grid)[:, None]
+    cols = np.concatenate([here, nb], axis=1)  # (J², 9)
+    return scaled[cols].reshape(grid * grid, 9 * k).astype(np.float32)
+
+
+def _action(action, n: int) -> int:
+    """An action as an integer in [0, n): Python or NumPy integers, or a one-element integer
+    array (what vectorised agents pass); a float such as 3.0, a bool or anything else is refused."""
+    a = action
+    if isinstance(a, np.ndarray):
+        if a.size != 1 or a.dtype.kind not in "iu":
+            raise ValueError(f"action {action!r} is not an integer action of Discrete({n})")
+        a = a.reshape(()).item()
+    if isinstance(a, (bool, np.bool_)) or not isinstance(a, (int, np.integer)):
+        raise ValueError(f"action {action!r} is not an integer action of Discrete({n}): give an "
+                         "int")
+    if not 0 <= int(a) < n:
+        raise ValueError(f"action {action!r} is not in Discrete({n})")
+    return int(a)
+
+
 def _mission(*, heatmap, scenario, altitude_m, los_mode, threshold_dbm, weights, top_k, start_m,
              goal_m, cache_dir) -> Mission:
     """The env's mission through the application layer (a Heatmap object is used as given). A
@@ -246,9 +389,12 @@ def _mission(*, heatmap, scenario, altitude_m, los_mode, threshold_dbm, weights,
 def register() -> None:
     """Register :class:`CargoUavEnv` as ``uavho/CargoUav-v0`` (idempotent; done on import)."""
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="uavho.gym:CargoUavEnv")
+        # the env truncates at its own max_steps (default 2000) too; the spec says so, and
+        # gym.make(ENV_ID, max_steps=N, max_episode_steps=N) changes both
+        gymnasium.register(id=ENV_ID, entry_point="uavho.gym:CargoUavEnv",
+                           max_episode_steps=DEFAULT_MAX_STEPS)
 
 
 register()
 
-__all__ = ["CargoUavEnv", "ENV_ID", "register"]
+__all__ = ["CargoUavEnv", "ENV_ID", "FEATURES", "OBSERVATIONS", "register"]
