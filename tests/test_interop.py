@@ -15,6 +15,7 @@ from conftest import small_scenario_dict, write_scenario_toml
 from uavho import interop, store
 from uavho.config import UavConfig, Weights, scenario_from_dict
 from uavho.energy import EnergyModel
+from uavho.errors import DataError
 from uavho.mission import build_mission, mission_from_heatmap, top_k
 from uavho.radio.builder import build_heatmap
 
@@ -555,3 +556,52 @@ def test_actions_are_integers_in_range(action, ok):
     else:
         with pytest.raises(ValueError):
             env.step(action)
+
+
+@pytest.mark.parametrize("case", ["plain", "holes", "labels", "spaces", "blank line", "short row",
+                                  "bad number", "duplicate", "off grid", "empty cell"])
+def test_the_fast_csv_path_gives_what_the_exact_one_gives(tmp_path, monkeypatch, case):
+    """With pandas installed a long CSV is parsed by its C parser; every file either gives the
+    very tensor the row-by-row path gives, or falls back to it for the exact message."""
+    pytest.importorskip("pandas")
+    rows = grid_rows(n=4, cells=(0, 1, 2))
+    text = "x_m,y_m,cell,rsrp_dbm\n" + "\n".join(",".join(map(str, r)) for r in rows) + "\n"
+    lines = text.splitlines()
+    if case == "holes":
+        lines = [ln if n % 5 else ln.rsplit(",", 1)[0] + "," for n, ln in enumerate(lines)]
+        lines[0] = "x_m,y_m,cell,rsrp_dbm"
+    elif case == "labels":
+        lines = [lines[0]] + [ln.replace(",0,", ",PCI-7,").replace(",2,", ",10,")
+                              for ln in lines[1:]]
+    elif case == "spaces":
+        lines = [" X_m , y_m,cell ,rsrp_dbm"] + [ln.replace(",1,", ", 1 ,") for ln in lines[1:]]
+    elif case == "blank line":
+        lines.insert(5, "")
+    elif case == "short row":
+        lines[7] = "10.0,10.0"
+    elif case == "bad number":
+        lines[9] = "10.0,abc,0,-70"
+    elif case == "duplicate":
+        lines.append(lines[3])
+    elif case == "off grid":
+        lines[4] = "13.0,10.0,1,-70"
+    elif case == "empty cell":
+        lines[6] = "10.0,30.0, ,-70"
+    path = tmp_path / "m.csv"
+    path.write_text("\n".join(lines) + "\n")
+
+    def read():
+        try:
+            return interop.read_long_csv(path)
+        except DataError as exc:
+            return str(exc)
+    fast = read()
+    monkeypatch.setattr(interop, "_parse_csv_fast", lambda *a: None)
+    exact = read()
+    if isinstance(exact, str):
+        assert fast == exact
+    else:
+        np.testing.assert_array_equal(fast[0], exact[0])
+        assert fast[1:] == exact[1:]
+    assert isinstance(exact, str) == (case in ("short row", "bad number", "duplicate",
+                                               "off grid", "empty cell"))

@@ -72,8 +72,12 @@ def test_implausible_dbm_values_are_refused(tmp_path):
         interop.import_heatmap(tmp_path / "far.csv", altitude_m=80.0)
 
 
-def test_a_csv_field_over_the_csv_modules_limit_is_one_line(tmp_path):
+def test_a_csv_field_over_the_csv_modules_limit_is_one_line(tmp_path, monkeypatch):
     (tmp_path / "m.csv").write_text("x_m,y_m,cell,rsrp_dbm\n5,5,\"" + "a" * 200_000 + "\",-70\n")
+    with pytest.raises(DataError) as fast:  # pandas' parser takes the field; the map is refused
+        interop.import_heatmap(tmp_path / "m.csv", altitude_m=80.0)
+    assert "aaaa" not in str(fast.value)
+    monkeypatch.setattr(interop, "_parse_csv_fast", lambda *a: None)  # the csv module's path
     with pytest.raises(DataError, match="not a valid CSV"):
         interop.import_heatmap(tmp_path / "m.csv", altitude_m=80.0)
 

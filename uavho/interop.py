@@ -310,22 +310,9 @@ def _float(text: str, where: str, column: str) -> float:
         raise DataError(f"{where}: {column} = {shown(t)} is not a number") from None
 
 
-def read_long_csv(path: Path, *, step_m: float | None = None,
-                  origin_m: tuple[float, float] | None = None):
-    """Read a long-format CSV (``x_m, y_m, cell, rsrp_dbm``) into a (J, J, M) tensor.
-
-    Coordinates are grid-point centres in m. The step, if not given, is the smallest spacing
-    between distinct coordinates (x and y must agree); the origin, if not given, is half a step
-    below the smallest x and y. Every coordinate must then sit on the lattice
-    origin + (n + ½)Δ; the grid spans as many points in x as in y. Grid points or cells without a
-    row are NaN. Cells are the distinct labels of ``cell`` (numeric labels in numeric order).
-
-    Returns
-    -------
-    (rsrp float32 (J, J, M), cell labels list[str], step_m, origin_m)
-    """
-    where = f"input {path_text(path)}"
-    check_regular(path, where, MAX_CSV_BYTES)
+def _parse_csv_rows(path: Path, where: str):
+    """The rows of a long-format CSV, one by one (the exact path: every error names its line).
+    Returns (x, y, cell codes, the labels the codes index, rsrp, line numbers)."""
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
             reader = csv.reader(f)
@@ -369,10 +356,80 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
                         f"({brief(exc, 80)})") from None
     except OSError as exc:
         raise DataError(f"{where} cannot be read ({exc.strerror or brief(exc)})") from None
-    if not xs:
+    index: dict[str, int] = {}
+    codes = np.array([index.setdefault(c, len(index)) for c in cs], dtype=np.int64)
+    return xs, ys, codes, list(index), rs, lines
+
+
+def _parse_csv_fast(path: Path, where: str):
+    """The same rows through pandas' C parser (when pandas is installed), or None when the file
+    needs the exact path: pandas missing, a parse or number error, blank or short rows, bad
+    coordinates, an empty cell — the exact path then finds and names the line."""
+    try:
+        import pandas as pd
+    except ImportError:
+        return None
+    with open(path, newline="", encoding="utf-8-sig") as f:
+        header = next(csv.reader(f), None)
+    if header is None:
+        return None
+    cols = [c.strip().lower() for c in header]
+    if any(c not in cols for c in CSV_COLUMNS):
+        return None
+    use = [cols.index(c) for c in CSV_COLUMNS]
+    try:
+        df = pd.read_csv(path, header=0, usecols=use, encoding="utf-8-sig", engine="c",
+                         dtype={header[use[2]]: str}, na_values=[""], keep_default_na=False,
+                         skip_blank_lines=False)
+    except (ValueError, UnicodeDecodeError, OSError, pd.errors.ParserError):
+        return None
+    with open(path, "rb") as f:
+        data = f.read()
+    n_lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
+    if len(df) == 0 or len(df) != n_lines - 1:  # blank lines, embedded newlines: exact path
+        return None
+    names = {u: df.columns[n] for n, u in enumerate(sorted(use))}  # usecols keep file order
+    x = df[names[use[0]]].to_numpy()
+    y = df[names[use[1]]].to_numpy()
+    cells = df[names[use[2]]]
+    r = df[names[use[3]]].to_numpy()
+    if not all(v.dtype.kind == "f" or v.dtype.kind in "iu" for v in (x, y, r)):
+        return None
+    x, y, r = (np.asarray(v, dtype=np.float64) for v in (x, y, r))
+    if (not np.isfinite(x).all() or not np.isfinite(y).all()
+            or np.abs(x).max() > MAX_ORIGIN_M or np.abs(y).max() > MAX_ORIGIN_M
+            or cells.isna().any()):
+        return None
+    codes, uniques = pd.factorize(cells, sort=False)  # few labels: strip those, not every row
+    index: dict[str, int] = {}
+    remap = np.array([index.setdefault(str(u).strip(), len(index)) for u in uniques], np.int64)
+    if "" in index:
+        return None
+    return x, y, remap[codes], list(index), r, np.arange(2, len(df) + 2)
+
+
+def read_long_csv(path: Path, *, step_m: float | None = None,
+                  origin_m: tuple[float, float] | None = None):
+    """Read a long-format CSV (``x_m, y_m, cell, rsrp_dbm``) into a (J, J, M) tensor.
+
+    Coordinates are grid-point centres in m. The step, if not given, is the smallest spacing
+    between distinct coordinates (x and y must agree); the origin, if not given, is half a step
+    below the smallest x and y. Every coordinate must then sit on the lattice
+    origin + (n + ½)Δ; the grid spans as many points in x as in y. Grid points or cells without a
+    row are NaN. Cells are the distinct labels of ``cell`` (numeric labels in numeric order).
+
+    Returns
+    -------
+    (rsrp float32 (J, J, M), cell labels list[str], step_m, origin_m)
+    """
+    where = f"input {path_text(path)}"
+    check_regular(path, where, MAX_CSV_BYTES)
+    fast = _parse_csv_fast(path, where)
+    xs, ys, codes, found, rs, lines = fast if fast is not None else _parse_csv_rows(path, where)
+    if len(xs) == 0:
         raise DataError(f"{where} has a header but no data rows")
-    x = np.array(xs)
-    y = np.array(ys)
+    x = np.asarray(xs, dtype=np.float64)
+    y = np.asarray(ys, dtype=np.float64)
     ux, uy = np.unique(x), np.unique(y)
     if step_m is None:
         diffs = np.concatenate([np.diff(ux), np.diff(uy)])
@@ -411,20 +468,21 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
     if nx != ny:
         raise DataError(f"{where}: the grid is not square ({nx} x {ny} points of {step_m:g} m); "
                         "uavho needs a J x J grid (add rows with an empty rsrp_dbm to pad)")
-    labels = _sorted_labels(set(cs))
-    index = {c: n for n, c in enumerate(labels)}
-    kk = np.array([index[c] for c in cs], dtype=np.int64)
+    labels = _sorted_labels(set(found))
+    where_in = {c: n for n, c in enumerate(labels)}
+    kk = np.array([where_in[c] for c in found], dtype=np.int64)[codes]
     flat = (ii * ny + jj) * len(labels) + kk
     order = np.argsort(flat, kind="stable")
     dup = np.nonzero(np.diff(flat[order]) == 0)[0]
     if dup.size:
         a, b = order[dup[0]], order[dup[0] + 1]
         raise DataError(f"{where}: lines {lines[a]} and {lines[b]} both give cell "
-                        f"{shown(cs[a])} at ({xs[a]:g}, {ys[a]:g}); keep one row per point and "
+                        f"{shown(found[codes[a]])} at ({xs[a]:g}, {ys[a]:g}); keep one row per "
+                        "point and "
                         "cell (average repeated measurements first)")
     check_map_shape((nx, ny, len(labels)), 8, where)
     rsrp = np.full((nx, ny, len(labels)), np.nan, dtype=np.float64)
-    rsrp.reshape(-1)[flat] = rs
+    rsrp.reshape(-1)[flat] = np.asarray(rs, dtype=np.float64)
     return check_rsrp(rsrp, where), labels, float(step_m), (float(ox), float(oy))
 
 
