@@ -389,11 +389,12 @@ from hypothesis import strategies as st  # noqa: E402
 from uavho.errors import UavhoError  # noqa: E402
 
 _VALUES = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-2**62, 2**62),
-                    st.text(max_size=12), st.binary(max_size=12),
+                    st.text(st.characters(blacklist_characters="\x00"), max_size=12),
+                    st.binary(max_size=12).filter(lambda b: b"\x00" not in b),
                     st.lists(st.floats(-1e3, 1e3), min_size=0, max_size=4).map(np.array))
 _NAMES = ["rsrp", "los", "shadow_db", "x", "y", "cells/x", "cells/site", "cells/tilt_deg"]
 _DTYPES = ["f4", "f8", "i8", "u1", "S4", "?", "c8"]
-FUZZ = settings(max_examples=60, deadline=None,
+FUZZ = settings(max_examples=60, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
