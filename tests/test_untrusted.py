@@ -15,7 +15,7 @@ from conftest import small_scenario_dict, write_scenario_toml
 
 from uavho import interop, store
 from uavho.config import load_scenario, scenario_from_dict
-from uavho.errors import DataError
+from uavho.errors import ConfigError, DataError
 from uavho.files import atomic_path, write_text
 from uavho.inputs import MAX_MAP_VALUES, brief, shown
 from uavho.radio.builder import build_heatmap
@@ -468,3 +468,24 @@ def test_fuzzed_csv_files_fail_with_one_clear_error(tmp_path, body, header):
         assert "\n" not in str(exc) and len(str(exc)) < 600
     else:
         assert hm.rsrp.shape[0] == hm.rsrp.shape[1] >= 2
+
+
+@pytest.mark.parametrize("change", [
+    {"scenario": ["leuven"]}, {"scenario": {"a": 1}}, {"step_m": "20"}, {"start": "1,1"},
+    {"start": [1]}, {"goal": None}, {"top_k": "2"}, {"altitude_m": [80]}, {"w_en": "x"},
+])
+def test_a_q_table_whose_stored_settings_have_the_wrong_types_is_one_line(tmp_path, change):
+    toml = write_scenario_toml(tmp_path / "s.toml", small_scenario_dict())
+    config = {"agent": {"top_k": 2}, "scenario": str(toml), "scenario_file": str(toml),
+              "los_mode": "geometric", "altitude_m": 80.0, "threshold_dbm": -65.0,
+              "w_en": 0.025, "w_sig": 0.9, "w_ho": 0.075, "top_k": 2, "start": [1, 1],
+              "goal": [18, 17], "step_m": 20.0}
+    hm, _ = store.load_or_build(load_scenario(str(toml)), 80.0, cache_dir=tmp_path / "cache")
+    config["heatmap_key"] = hm.key  # the right map: only the changed setting is wrong
+    qfile.problem_of(dict(config), tmp_path / "q.h5", cache_dir=tmp_path / "cache")  # valid
+    config.update(change)
+    if "scenario" in change:
+        config.pop("scenario_file")
+    with pytest.raises((DataError, ConfigError)) as exc:
+        qfile.problem_of(config, tmp_path / "q.h5", cache_dir=tmp_path / "cache")
+    assert "\n" not in str(exc.value)

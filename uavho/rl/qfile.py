@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 from datetime import UTC, datetime
 from pathlib import Path
@@ -131,11 +132,35 @@ def problem_of(config: dict, path: str | os.PathLike, cache_dir=None,
                         "it again with uavho train --save-q") from None
 
 
+def _check_types(config: dict, where: str) -> None:
+    """The stored settings have the types the user-facing validators take (a string "20" for
+    step_m is as wrong in a file as on the command line)."""
+    def bad(key, what):
+        raise DataError(f"{where}: its stored {key} = {brief(repr(config[key]), 40)} is not "
+                        f"{what}; train it again with uavho train --save-q")
+
+    for key in ("altitude_m", "threshold_dbm", "w_en", "w_sig", "w_ho", "step_m"):
+        v = config[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            bad(key, "a finite number")
+    if isinstance(config["top_k"], bool) or not isinstance(config["top_k"], int):
+        bad("top_k", "an integer")
+    for key in ("start", "goal"):
+        v = config[key]
+        if not (isinstance(v, list) and len(v) == 2
+                and all(isinstance(c, int) and not isinstance(c, bool) for c in v)):
+            bad(key, "a pair of grid indices")
+    for key in ("scenario", "los_mode", "heatmap_key"):
+        if not isinstance(config[key], str):
+            bad(key, "a text")
+
+
 def _problem_of(config: dict, where: str, cache_dir, heatmap_file) -> app.Problem:
     missing = [k for k in REQUIRED if k not in config]
     if missing:
         raise DataError(f"{where} lacks the setting {missing[0]!r}; train it again with "
                         "uavho train --save-q")
+    _check_types(config, where)
     sc = app.scenario_of(config.get("scenario_file") or config["scenario"])
     file = str(heatmap_file) if heatmap_file is not None else config.get("heatmap_file")
     if heatmap_file is not None and not config.get("heatmap_file"):
