@@ -54,12 +54,34 @@ def vertical_energy_j(h_m: float, uav: UavConfig = UavConfig()) -> float:
     """
     if uav.climb_model == "level":
         return leg_energy_j(uav.speed_mps, h_m, uav)
+    p_climb, p_desc = axial_power_w(uav.climb_speed_mps, uav)
+    return 0.5 * (p_climb + p_desc) * h_m / uav.climb_speed_mps
+
+
+def axial_power_w(v_mps: float, uav: UavConfig = UavConfig()) -> tuple[float, float]:
+    """(P_climb, P_desc) [W]: the power of a vertical climb and of a vertical descent at speed
+    ``v_mps``, by axial momentum theory (docs/energy.md#climb, docs/energy.md#layers).
+
+    P_climb(V) = P0 + P_i [V/(2 v0) + sqrt((V/(2 v0))² + 1)],
+    P_desc(V)  = P0 + P_i [-V/(2 v0) + sqrt((V/(2 v0))² + 1)],
+    with P0, P_i, v0 of :func:`propulsion_power_w` (at V = 0 both are the hover power P(0)).
+    """
     p0, pi, v0 = _hover_terms(uav)
-    vc = uav.climb_speed_mps
-    r = vc / (2.0 * v0)
-    p_climb = p0 + pi * (r + math.sqrt(r * r + 1.0))
-    p_desc = p0 + pi * (-r + math.sqrt(r * r + 1.0))
-    return 0.5 * (p_climb + p_desc) * h_m / vc
+    r = v_mps / (2.0 * v0)
+    root = math.sqrt(r * r + 1.0)
+    return p0 + pi * (r + root), p0 + pi * (-r + root)
+
+
+def layer_change_energy_j(h_from_m: float, h_to_m: float, uav: UavConfig = UavConfig()) -> float:
+    """Energy [J] of a vertical leg from ``h_from_m`` to ``h_to_m`` (docs/energy.md#layers).
+
+    Axial momentum theory at ``climb_speed_mps`` V_c, whatever ``climb_model`` says (that setting
+    is about take-off and landing): the power of :func:`axial_power_w` times the time |Δh| / V_c,
+    P_climb(V_c) |Δh| / V_c up and P_desc(V_c) |Δh| / V_c down.
+    """
+    p_climb, p_desc = axial_power_w(uav.climb_speed_mps, uav)
+    dh = float(h_to_m) - float(h_from_m)
+    return (p_climb if dh > 0 else p_desc) * abs(dh) / uav.climb_speed_mps
 
 
 @dataclass(frozen=True)

@@ -205,14 +205,45 @@ class Evaluation:
     rsrp_dbm: np.ndarray  # float64 (T,) serving RSRP
     metrics: Metrics
     extra: dict = field(default_factory=dict)
+    layers: np.ndarray | None = None  # int64 (T,) altitude layer of a 3-D trajectory (uavho.stack)
+    altitudes_m: np.ndarray | None = None  # float64 (T,) its altitude, m
 
     def to_dict(self) -> dict:
-        return {"trajectory": self.trajectory.tolist(), "cells": self.cells.tolist(),
-                "rsrp_dbm": [float(r) for r in self.rsrp_dbm], "metrics": self.metrics.to_dict()}
+        d = {"trajectory": self.trajectory.tolist(), "cells": self.cells.tolist(),
+             "rsrp_dbm": [float(r) for r in self.rsrp_dbm], "metrics": self.metrics.to_dict()}
+        if self.layers is not None:
+            d["layers"] = self.layers.tolist()
+            d["altitudes_m"] = self.altitudes_m.tolist()
+        return d
+
+
+@dataclass(frozen=True)
+class Vertical:
+    """The altitudes of a 3-D trajectory and what its layer changes cost (docs/energy.md#layers);
+    :func:`uavho.stack.evaluate_stack` makes it, :func:`evaluate` measures with it.
+
+    Attributes
+    ----------
+    layers : ndarray(int64, (T,)), the layer of every waypoint.
+    altitudes_m : ndarray(float64, (T,)), its altitude, m.
+    move_cost : ndarray(float64, (T - 1,)), |W_mo| of every step that changes layer (its energy
+        over the energy of a diagonal move), 0 for the others.
+    energy_j : ndarray(float64, (T - 1,)), the energy of every layer change, J (0 for the others).
+    time_s : ndarray(float64, (T - 1,)), its duration, s.
+    endpoint_j : float, take-off to the first waypoint's altitude plus landing from the last's, J.
+    """
+
+    layers: np.ndarray
+    altitudes_m: np.ndarray
+    move_cost: np.ndarray
+    energy_j: np.ndarray
+    time_s: np.ndarray
+    endpoint_j: float
 
 
 def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, *,
-             cells=None, rsrp_dbm=None, min_stay_s: float = MIN_STAY_S) -> Evaluation:
+             cells=None, rsrp_dbm=None, min_stay_s: float = MIN_STAY_S,
+             vertical: Vertical | None = None) -> Evaluation:
     """Measure a trajectory and its association with the metrics of docs/metrics.md#definitions.
 
     Parameters
@@ -227,6 +258,11 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
         that may leave the top K (the A3 event of :mod:`uavho.handover`); ``ranks`` then holds
         each cell's rank among the top K, or -1.
     min_stay_s : the minimum time of stay of the ping-pong count.
+    vertical : the layers of a 3-D trajectory (from :func:`uavho.stack.evaluate_stack`, which
+        passes ``cells``, ``rsrp_dbm`` and ``ranks`` of every waypoint's own layer). A step that
+        changes layer stays at its grid point and is charged ``vertical.move_cost`` instead of a
+        move's |W_mo|; its height counts in the distance flown (D), its duration in the flight
+        time, its energy in the energy, and take-off and landing are at the end altitudes.
 
     The objective is J = Σ_t [w_en |W_mo,t| + w_sig [r_{t+1} < T_th] + w_ho [c_{t+1} ≠ c_t]]
     over the T - 1 steps, the negated undiscounted return of eq. (6); a blocked move (p_{t+1} = p_t)
@@ -234,7 +270,14 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
     """
     path = np.asarray(trajectory, dtype=np.int64).reshape(-1, 2)
     grid, k = mission.grid_size, mission.top_k
-    if cells is not None:
+    if cells is not None and vertical is not None:
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1)
+        rsrp32 = np.asarray(rsrp_dbm, dtype=np.float32).reshape(-1)
+        ranks = np.asarray(ranks, dtype=np.int64).reshape(-1)
+        if not (len(cells) == len(rsrp32) == len(ranks) == len(path) == len(vertical.layers)):
+            raise ValueError("trajectory, layers, ranks, cells and rsrp_dbm must be of the same "
+                             "length")
+    elif cells is not None:
         cells = np.asarray(cells, dtype=np.int64).reshape(-1)
         rsrp32 = np.asarray(rsrp_dbm, dtype=np.float32).reshape(-1)
         if len(cells) != len(path) or len(rsrp32) != len(path):
@@ -263,12 +306,28 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
     d = np.where(n_axes == 2, math.sqrt(2.0), np.where(n_axes == 1, 1.0, 0.0)) * mission.step_m
     handoff = cells[1:] != cells[:-1]
     total = float(d.sum())
-    disc = float((d * (below[:-1] & below[1:])).sum())
     w = mission.weights
     move_cost = np.where(n_axes == 2, 1.0, 1.0 / math.sqrt(2.0))
+    en = mission.energy
+    if vertical is None:
+        flown = d
+        step_s = d / en.uav.speed_mps
+        energy_j = en.mission_energy_j(total)
+        feasible = bool(en.feasible(total))
+    else:
+        changes = np.diff(np.asarray(vertical.layers, dtype=np.int64)) != 0
+        if np.any(changes & (n_axes != 0)):
+            raise ValueError("a step that changes layer must stay at its grid point")
+        move_cost = np.where(changes, vertical.move_cost, move_cost)
+        flown = d + np.abs(np.diff(np.asarray(vertical.altitudes_m, dtype=np.float64)))
+        step_s = d / en.uav.speed_mps + vertical.time_s
+        flight_j = en.j_per_m * total + float(np.sum(vertical.energy_j))
+        energy_j = vertical.endpoint_j + flight_j
+        feasible = bool(flight_j <= en.budget_j - vertical.endpoint_j)
+    disc = float((flown * (below[:-1] & below[1:])).sum())
+    flown_m = float(flown.sum())
     objective = float((w.w_en * move_cost + w.w_sig * below[1:] + w.w_ho * handoff).sum())
     reached = bool(tuple(path[-1]) == tuple(mission.goal))
-    en = mission.energy
     gap = None
     if optimum is not None and reached:
         if math.isclose(objective, optimum, rel_tol=1e-12, abs_tol=1e-12):
@@ -277,16 +336,26 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
             gap = 100.0 * (objective - optimum) / optimum
         else:
             gap = 0.0 if objective <= optimum else math.inf
-    times = np.concatenate([[0.0], np.cumsum(d)]) / en.uav.speed_mps
+    if vertical is None:
+        times = np.concatenate([[0.0], np.cumsum(d)]) / en.uav.speed_mps
+        flight_s = total / en.uav.speed_mps
+    else:
+        times = np.concatenate([[0.0], np.cumsum(step_s)])
+        flight_s = float(step_s.sum())
     metrics = Metrics(
-        reached=reached, feasible=bool(en.feasible(total)), waypoints=int(len(path)),
+        reached=reached, feasible=feasible, waypoints=int(len(path)),
         handoffs=int(handoff.sum()), ping_pongs=count_ping_pongs(cells, times, min_stay_s),
-        disconnectivity_pct=100.0 * disc / total if total > 0 else 0.0,
+        disconnectivity_pct=100.0 * disc / flown_m if flown_m > 0 else 0.0,
         outage_waypoints_pct=100.0 * float(below.mean()),
-        path_length_m=total, flight_time_s=total / en.uav.speed_mps,
-        energy_kj=en.mission_energy_j(total) / 1e3, battery_pct=en.battery_pct(total),
+        path_length_m=total, flight_time_s=flight_s,
+        energy_kj=energy_j / 1e3, battery_pct=100.0 * energy_j / en.budget_j,
         objective=objective, optimality_gap_pct=gap)
-    return Evaluation(trajectory=path, ranks=ranks, cells=cells, rsrp_dbm=rsrp, metrics=metrics)
+    if vertical is None:
+        return Evaluation(trajectory=path, ranks=ranks, cells=cells, rsrp_dbm=rsrp,
+                          metrics=metrics)
+    return Evaluation(trajectory=path, ranks=ranks, cells=cells, rsrp_dbm=rsrp, metrics=metrics,
+                      layers=np.asarray(vertical.layers, dtype=np.int64),
+                      altitudes_m=np.asarray(vertical.altitudes_m, dtype=np.float64))
 
 
 def mission_from_heatmap(heatmap, scenario, *, top_k_cells: int = 3,

@@ -37,10 +37,11 @@ from ..handover import A3, a3_cells, check_association
 from ..mission import MOVE_DI, MOVE_DJ, Evaluation, Mission, evaluate
 from ..settings import PLANNERS as ALGORITHMS
 from ..settings import WEIGHT_FREE, check_choice
+from ..stack import StackMission, evaluate_stack, single_layer
 from . import _kernels
 
 __all__ = ["ALGORITHMS", "plan", "optimal_objective", "shortest_path", "rsrp_path",
-           "optimal_path"]
+           "optimal_path", "optimal_stack_path", "plan_stack", "fixed_altitude_optima"]
 
 
 def check_algorithm(name: str) -> str:
@@ -112,49 +113,131 @@ def _octile_steps(a: tuple[int, int], b: tuple[int, int]) -> float:
     return max(dx, dy) - min(dx, dy) + math.sqrt(2.0) * min(dx, dy)
 
 
-def _search(mission: Mission, max_len_steps: float, pareto: bool):
-    w = mission.weights
-    (si, sj), (gi, gj) = mission.start, mission.goal
-    ids = np.ascontiguousarray(mission.top_ids, dtype=np.int32)
-    covered = np.ascontiguousarray(mission.covered())
-    return _kernels.optimal_search(ids, covered, si, sj, gi, gj, float(w.w_en), float(w.w_sig),
-                                   float(w.w_ho), MOVE_DI, MOVE_DJ, float(max_len_steps),
-                                   bool(pareto))
+def _layer_mask(layers: tuple[int, ...], n_layers: int) -> np.ndarray:
+    mask = np.zeros(n_layers, dtype=np.bool_)
+    mask[list(layers)] = True
+    return mask
+
+
+def _search_inputs(stack: StackMission) -> dict:
+    """The kernel's energy arrays of a stack (docs/planners.md#stack), every resource in grid steps
+    of horizontal flight energy, every cost in |W_mo| (the energy over a diagonal move's)."""
+    m0 = stack.base
+    step_j = m0.energy.j_per_m * m0.step_m  # the energy of one straight step: resource unit
+    to_j = np.array([stack.takeoff_j(layer) for layer in range(stack.n_layers)])
+    low_start = min(to_j[list(stack.start_layers)])
+    low_goal = min(to_j[list(stack.goal_layers)])
+    return {"start_ok": _layer_mask(stack.start_layers, stack.n_layers),
+            "start_res": (to_j - low_start) / step_j,
+            "goal_ok": _layer_mask(stack.goal_layers, stack.n_layers),
+            "goal_res": (to_j - low_goal) / step_j,
+            "up_cost": stack.climb_j / stack.diagonal_move_j,
+            "down_cost": stack.descent_j / stack.diagonal_move_j,
+            "up_res": stack.climb_j / step_j, "down_res": stack.descent_j / step_j}
+
+
+def _search(stack: StackMission, arrays: dict, max_len_steps: float, pareto: bool):
+    m0 = stack.base
+    w = m0.weights
+    (si, sj), (gi, gj) = m0.start, m0.goal
+    return _kernels.optimal_search(
+        stack.top_ids, stack.covered(), si, sj, gi, gj, arrays["start_ok"], arrays["start_res"],
+        arrays["goal_ok"], arrays["goal_res"], np.ascontiguousarray(arrays["up_cost"]),
+        np.ascontiguousarray(arrays["down_cost"]), np.ascontiguousarray(arrays["up_res"]),
+        np.ascontiguousarray(arrays["down_res"]), float(w.w_en), float(w.w_sig), float(w.w_ho),
+        MOVE_DI, MOVE_DJ, float(max_len_steps), bool(pareto))
+
+
+def _least_vertical_res(stack: StackMission, arrays: dict) -> float:
+    """The least resource any path spends on take-off, landing and layer changes [grid steps]:
+    min over allowed (start s, goal g) of start_res[s] + goal_res[g] + the monotone climb or
+    descent from s to g."""
+    best = math.inf
+    for s in stack.start_layers:
+        for g in stack.goal_layers:
+            lo, hi = min(s, g), max(s, g)
+            legs = arrays["up_res"][lo:hi] if g > s else arrays["down_res"][lo:hi]
+            best = min(best, arrays["start_res"][s] + arrays["goal_res"][g] + float(np.sum(legs)))
+    return best
+
+
+def _feasible(stack: StackMission, counts: np.ndarray) -> bool:
+    """Constraint P1.a for a path found by the kernel, from its integer counts: horizontal flight
+    and layer changes within the budget left after its take-off and landing."""
+    m0, nl = stack.base, stack.n_layers
+    horizontal_m = (counts[0] + math.sqrt(2.0) * counts[1]) * m0.step_m
+    up, down = counts[6:6 + nl - 1], counts[6 + nl - 1:6 + 2 * (nl - 1)]
+    vertical_j = float(np.dot(up, stack.climb_j) + np.dot(down, stack.descent_j)) if nl > 1 \
+        else 0.0
+    return bool(m0.energy.j_per_m * horizontal_m + vertical_j
+                <= m0.energy.budget_j - (stack.takeoff_j(int(counts[5]))
+                                         + stack.takeoff_j(_last_layer(stack, counts))))
+
+
+def _last_layer(stack: StackMission, counts: np.ndarray) -> int:
+    nl = stack.n_layers
+    up, down = counts[6:6 + nl - 1], counts[6 + nl - 1:6 + 2 * (nl - 1)]
+    return int(counts[5] + up.sum() - down.sum())
+
+
+def optimal_stack_path(stack: StackMission) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+    """The exact minimum of J over all 3-D paths (moves, climbs, descents) and top-K associations
+    of a layer stack, within the energy budget (docs/planners.md#stack).
+
+    First the unconstrained problem is solved by A* on the product graph (l, i, j, k) (see
+    :func:`uavho.planners._kernels.optimal_search`). If that path breaks the budget (constraint
+    P1.a: horizontal flight and layer changes within what take-off and landing leave), the
+    constrained problem is solved exactly by bi-objective label setting. If even the least
+    energy any path needs (the octile distance, the least layer change from a take-off to a
+    landing layer and their take-off and landing) breaks it, no feasible path exists: the
+    unconstrained optimum is returned and flagged. One layer is :func:`optimal_path`.
+
+    Returns
+    -------
+    path : ndarray(int64, (T, 2)), grid points.
+    layers : ndarray(int64, (T,)), the layer of every waypoint.
+    ranks : ndarray(int64, (T,)), serving ranks among the top-K of that layer.
+    extra : dict with ``budget`` ('not binding' | 'binding' | 'infeasible'), ``max_path_m``,
+        ``unconstrained_objective`` (J of the unconstrained optimum, by :func:`evaluate`),
+        ``labels`` (search labels created, summed over the searches run).
+    """
+    arrays = _search_inputs(stack)
+    max_path_m = stack.max_path_m
+    max_len_steps = max_path_m / stack.base.step_m
+    path, layers, ranks, counts, n_lab = _search(stack, arrays, math.inf, False)
+    extra = {"budget": "not binding", "max_path_m": float(max_path_m), "labels": int(n_lab)}
+    if _feasible(stack, counts):
+        return path, layers, ranks, extra
+    extra["unconstrained_objective"] = _evaluate(stack, path, layers, ranks).metrics.objective
+    least = _octile_steps(stack.base.start, stack.base.goal) + _least_vertical_res(stack, arrays)
+    if least > max_len_steps * (1 + 1e-9):
+        extra["budget"] = "infeasible"
+        return path, layers, ranks, extra
+    # the check above guarantees that some path fits the budget
+    cpath, clayers, cranks, _, n_lab2 = _search(stack, arrays, max_len_steps, True)
+    extra["labels"] += int(n_lab2)
+    extra["budget"] = "binding"
+    return cpath, clayers, cranks, extra
+
+
+def _evaluate(stack: StackMission, path, layers, ranks, optimum=None) -> Evaluation:
+    if stack.n_layers == 1:
+        return evaluate(stack.base, path, ranks, optimum)
+    return evaluate_stack(stack, path, layers, ranks, optimum)
 
 
 def optimal_path(mission: Mission) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The exact minimum of J over all paths and top-K associations, within the energy budget.
-
-    First the unconstrained problem is solved by A* on the product graph (i, j, k) (see
-    :func:`uavho.planners._kernels.optimal_search`). If that path is longer than the budget allows
-    (``mission.energy.max_path_m``, constraint P1.a), the length-constrained problem is solved
-    exactly by bi-objective label setting. If even the shortest possible path (the octile distance)
-    breaks the budget, no feasible path exists: the unconstrained optimum is returned and flagged.
+    """The exact minimum of J over all paths and top-K associations, within the energy budget:
+    :func:`optimal_stack_path` on the one-layer stack of ``mission``.
 
     Returns
     -------
     path : ndarray(int64, (T, 2)), grid points.
     ranks : ndarray(int64, (T,)), serving ranks among the top-K.
-    extra : dict with ``budget`` ('not binding' | 'binding' | 'infeasible'), ``max_path_m``,
-        ``unconstrained_objective`` (J of the unconstrained optimum, by :func:`evaluate`),
-        ``labels`` (search labels created, summed over the searches run).
+    extra : as :func:`optimal_stack_path`'s.
     """
-    max_len_steps = mission.energy.max_path_m / mission.step_m
-    path, ranks, counts, n_lab = _search(mission, math.inf, False)  # the grid has no obstacles
-    extra = {"budget": "not binding", "max_path_m": float(mission.energy.max_path_m),
-             "labels": int(n_lab)}
-    length_steps = counts[0] + math.sqrt(2.0) * counts[1]
-    if mission.energy.feasible(length_steps * mission.step_m):
-        return path, ranks, extra
-    extra["unconstrained_objective"] = evaluate(mission, path, ranks).metrics.objective
-    if _octile_steps(mission.start, mission.goal) > max_len_steps * (1 + 1e-9):
-        extra["budget"] = "infeasible"
-        return path, ranks, extra
-    # the octile check above guarantees that some path fits the budget
-    cpath, cranks, _, n_lab2 = _search(mission, max_len_steps, True)
-    extra["labels"] += int(n_lab2)
-    extra["budget"] = "binding"
-    return cpath, cranks, extra
+    path, _, ranks, extra = optimal_stack_path(single_layer(mission))
+    return path, ranks, extra
 
 
 def optimal_objective(mission: Mission) -> float | None:
@@ -167,6 +250,25 @@ def optimal_objective(mission: Mission) -> float | None:
     if extra["budget"] == "infeasible":
         return None
     return evaluate(mission, path, ranks).metrics.objective
+
+
+def plan_stack(stack: StackMission) -> Evaluation:
+    """The exact optimum of a layer stack, measured (docs/planners.md#stack): an Evaluation with
+    ``layers`` and ``altitudes_m`` per waypoint, its gap 0 (None when no path fits the budget),
+    and in ``extra`` the budget handling of :func:`optimal_stack_path` and ``layer_changes``."""
+    path, layers, ranks, extra = optimal_stack_path(stack)
+    ev = evaluate_stack(stack, path, layers, ranks)
+    if extra["budget"] != "infeasible":
+        ev = evaluate_stack(stack, path, layers, ranks, optimum=ev.metrics.objective)
+    ev.extra.update(extra)
+    ev.extra["layer_changes"] = int(np.count_nonzero(np.diff(layers)))
+    return ev
+
+
+def fixed_altitude_optima(stack: StackMission) -> list[Evaluation]:
+    """The exact optimum of every layer flown alone (take-off to it, no layer change, landing from
+    it): ``plan(stack.missions[l], 'optimal')`` for l = 0..L-1."""
+    return [plan(m, "optimal") for m in stack.missions]
 
 
 # --------------------------------------------------------------------------- public entry point

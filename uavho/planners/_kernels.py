@@ -14,7 +14,8 @@ integer counts, never accumulated, so two partial paths with the same counts hav
 keys.
 
 Moves are passed in as ``move_di, move_dj`` (E, W, N, S, NE, NW, SE, SW: indices 0-3 straight,
-4-7 diagonal); the state of the product graph is ``s = (i * J + j) * K + k``.
+4-7 diagonal); the state of the product graph is ``s = ((l * J + i) * J + j) * K + k`` (layer l;
+a single map is the one layer l = 0).
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ from .._jit import jit
 
 SQRT2 = np.sqrt(2.0)
 
-# columns of the integer label table of the optimal search
-_S, _P, _NSTR, _NDIAG, _NLOOP, _NDISC, _NHO = 0, 1, 2, 3, 4, 5, 6
+# columns of the integer label table of the optimal search (then the counts of layer changes)
+_S, _P, _NSTR, _NDIAG, _NLOOP, _NDISC, _NHO, _L0 = 0, 1, 2, 3, 4, 5, 6, 7
 # columns of the integer label table of the rsrp search (position graph)
 _RS, _RP, _RNSTR, _RNDIAG, _RDSTR, _RDDIAG, _ROUT = 0, 1, 2, 3, 4, 5, 6
 
@@ -123,75 +124,132 @@ def _octile(i, j, gi, gj):
 
 
 @jit
-def optimal_search(top_ids, covered, si, sj, gi, gj, w_en, w_sig, w_ho, move_di, move_dj,
+def _vertical_terms(tail, n_layers, up_cost, down_cost, up_res, down_res, start_res, w_en):
+    """(J part, resource part) of a label's layer changes and take-off, from its integer counts.
+
+    ``tail`` = [start layer, climbs across boundary 0..L-2, descents across boundary 0..L-2];
+    J part = w_en Σ_q (n_up,q up_cost_q + n_down,q down_cost_q), resource part =
+    start_res[l_0] + Σ_q (n_up,q up_res_q + n_down,q down_res_q), summed in q order, so two labels
+    with the same counts have bitwise-equal terms."""
+    acc = 0.0
+    acc_r = start_res[tail[0]]
+    for q in range(n_layers - 1):
+        acc += tail[1 + q] * up_cost[q] + tail[n_layers + q] * down_cost[q]
+        acc_r += tail[1 + q] * up_res[q] + tail[n_layers + q] * down_res[q]
+    return w_en * acc, acc_r
+
+
+@jit
+def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_ok, goal_res,
+                   up_cost, down_cost, up_res, down_res, w_en, w_sig, w_ho, move_di, move_dj,
                    max_len, pareto):
-    """Exact minimum of J on the product graph (i, j, k): A* or bi-criteria label setting.
+    """Exact minimum of J on the product graph (l, i, j, k): A* or bi-criteria label setting.
+
+    One layer (L = 1, no layer change) is the 2-D problem of docs/planners.md#optimal; L layers
+    are the stack of docs/planners.md#stack.
 
     Parameters
     ----------
-    top_ids : ndarray(int32, (J, J, K)), serving-cell ids by rank.
-    covered : ndarray(bool, (J, J, K)), rank k at (i, j) has RSRP >= T_th.
-    si, sj, gi, gj : int, start and goal grid points. The start state is (si, sj, 0).
+    top_ids : ndarray(int32, (L, J, J, K)), serving-cell ids by rank at every layer.
+    covered : ndarray(bool, (L, J, J, K)), rank k at (l, i, j) has RSRP >= T_th.
+    si, sj, gi, gj : int, start and goal grid points. The start states are (l, si, sj, 0) for the
+        layers l with ``start_ok[l]``; the goal states (l, gi, gj, *) with ``goal_ok[l]`` are
+        terminal (q_d at another layer is an ordinary state).
+    start_ok, goal_ok : ndarray(bool, (L,)), the take-off and landing layers.
+    start_res, goal_res : ndarray(float64, (L,)), the resource (below) a take-off to / a landing
+        from layer l adds, in grid steps of horizontal flight energy (0 for L = 1).
+    up_cost, down_cost : ndarray(float64, (L - 1,)), |W_mo| of a climb from layer q to q + 1 and of
+        a descent from q + 1 to q (their energy over a diagonal move's).
+    up_res, down_res : ndarray(float64, (L - 1,)), the same energies in grid steps.
     w_en, w_sig, w_ho : float, the weights of eq. (6).
     move_di, move_dj : ndarray(int64, (8,)), the moves (0-3 straight, 4-7 diagonal).
-    max_len : float, path-length bound in grid steps (only with ``pareto``; pass inf otherwise).
+    max_len : float, bound on the resource (only with ``pareto``; pass inf otherwise).
     pareto : bool.
         False: A* with the consistent heuristic (w_en/√2 · octile, octile); a state is settled
-        when first popped, so its label is lexicographically minimal in (J, length).
-        True: the length-constrained problem, exactly, by bi-objective label setting (BOA*,
-        Hernández et al., SoCS 2020): labels pop in (J + h_J, L + h_L) order and a label is kept
-        only if its length is below every length already settled at its state; labels whose
-        length plus the octile bound exceed ``max_len`` are dropped. The first goal label popped is
-        the minimum of J among paths of length <= ``max_len``.
+        when first popped, so its label is lexicographically minimal in (J, resource).
+        True: the resource-constrained problem, exactly, by bi-objective label setting (BOA*,
+        Hernández et al., SoCS 2020): labels pop in (J + h_J, R + h_R) order and a label is kept
+        only if its resource is below every resource already settled at its state; labels whose
+        resource plus the octile bound exceed ``max_len`` are dropped. The first goal label popped
+        is the minimum of J among paths of resource <= ``max_len``.
 
-    Edge costs: a move m to (i', j') with serving rank k' costs
-    w_en |W_mo,m| + w_sig [not covered[i', j', k']] + w_ho [top_ids[i', j', k'] != current id].
-    A move leaving the grid is a self-loop (i, j, k) -> (i, j, k') charged as a straight move
-    (w_en/√2) of length 0, generated once per label and only for k' != k (a loop to the same
-    state changes nothing). Goal states (gi, gj, *) are terminal.
+    The resource R of a path is its horizontal length in grid steps plus its layer changes and
+    take-off and landing offsets (``*_res``) in the same unit: for L = 1, its length.
+
+    Edge costs: a move m to (l, i', j') with serving rank k' costs
+    w_en |W_mo,m| + w_sig [not covered[l, i', j', k']] + w_ho [top_ids[l, i', j', k'] != current
+    id]; a climb (l + 1) or descent (l - 1) at (i, j) costs w_en up_cost / down_cost plus the same
+    two terms at the new layer. A move leaving the grid is a self-loop (l, i, j, k) -> (l, i, j, k')
+    charged as a straight move (w_en/√2) of length 0, generated once per label and only for
+    k' != k (a loop to the same state changes nothing); no climb above the top layer or descent
+    below layer 0 is generated. Actions are tried in the order E, W, N, S, NE, NW, SE, SW, climb,
+    descend, and ranks k' = 0..K-1 for each.
 
     Returns
     -------
     path : ndarray(int64, (T, 2)), grid points from start to goal (empty if no path).
+    layers : ndarray(int64, (T,)), the layer of every waypoint.
     ranks : ndarray(int64, (T,)), serving ranks.
-    counts : ndarray(int64, (5,)), straight moves, diagonal moves, self-loops, disconnected
-        steps, handoffs of the path found.
+    counts : ndarray(int64, (5 + 1 + 2 (L - 1),)), straight moves, diagonal moves, self-loops,
+        disconnected steps, handoffs, the start layer, climbs across each boundary, descents
+        across each boundary.
     n_labels : int, labels created (a measure of the work done).
     """
-    n = top_ids.shape[0]
-    kk = top_ids.shape[2]
-    n_states = n * n * kk
+    n_layers = top_ids.shape[0]
+    n = top_ids.shape[1]
+    kk = top_ids.shape[3]
+    n_states = n_layers * n * n * kk
+    n_tail = 1 + 2 * (n_layers - 1)
+    n_col = _L0 + n_tail
     c_str = w_en / SQRT2
     c_diag = w_en
     tol = 1e-9 * max(1.0, max_len) if pareto else 0.0
 
     settled = np.zeros(n_states, dtype=np.bool_)
-    best_len = np.full(n_states, np.inf)  # pareto: shortest settled length per state
-    best_g = np.full(n_states, np.inf)  # A*: best (J, L) pushed per state
+    best_len = np.full(n_states, np.inf)  # pareto: smallest settled resource per state
+    best_g = np.full(n_states, np.inf)  # A*: best (J, R) pushed per state
     best_l = np.full(n_states, np.inf)
 
     cap = 4 * n_states
-    lab = np.empty((cap, 7), dtype=np.int64)
+    lab = np.empty((cap, n_col), dtype=np.int64)
     key = np.empty((cap, 2), dtype=np.float64)
+    lv = np.empty((cap, 2), dtype=np.float64)  # the J and resource parts of _vertical_terms
     heap = np.empty(cap, dtype=np.int64)
+    tail = np.zeros(n_tail, dtype=np.int64)
 
-    s0 = (si * n + sj) * kk
-    lab[0, :] = 0
-    lab[0, _S] = s0
-    lab[0, _P] = -1
     hs, hd = _octile(si, sj, gi, gj)
-    key[0, 0] = c_str * hs + c_diag * hd
-    key[0, 1] = hs + SQRT2 * hd
-    best_g[s0] = 0.0
-    best_l[s0] = 0.0
-    n_lab = 1
-    size = _heap_push(heap, 0, key, 0)
+    n_lab = 0
+    size = 0
+    for l0 in range(n_layers):
+        if not start_ok[l0]:
+            continue
+        s0 = ((l0 * n + si) * n + sj) * kk
+        lab[n_lab, :] = 0
+        lab[n_lab, _S] = s0
+        lab[n_lab, _P] = -1
+        lab[n_lab, _L0] = l0
+        lv[n_lab, 0] = 0.0
+        lv[n_lab, 1] = start_res[l0]
+        key[n_lab, 0] = c_str * hs + c_diag * hd
+        key[n_lab, 1] = start_res[l0] + (hs + SQRT2 * hd)
+        best_g[s0] = 0.0
+        best_l[s0] = start_res[l0]
+        size = _heap_push(heap, size, key, n_lab)
+        n_lab += 1
     found = -1
 
     while size > 0:
         cur, size = _heap_pop(heap, size, key)
         s = lab[cur, _S]
-        length = lab[cur, _NSTR] + SQRT2 * lab[cur, _NDIAG]
+        length = lab[cur, _NSTR] + SQRT2 * lab[cur, _NDIAG] + lv[cur, 1]
+        k = s % kk
+        pos = s // kk
+        j = pos % n
+        i = (pos // n) % n
+        layer = pos // (n * n)
+        at_goal = i == gi and j == gj and goal_ok[layer]
+        if at_goal:
+            length += goal_res[layer]
         if pareto:
             if length >= best_len[s]:
                 continue
@@ -200,29 +258,56 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, w_en, w_sig, w_ho, move_di,
             if settled[s]:
                 continue
             settled[s] = True
-        k = s % kk
-        pos = s // kk
-        i = pos // n
-        j = pos % n
-        if i == gi and j == gj:
+        if at_goal:
             found = cur
             break
-        cell = top_ids[i, j, k]
+        cell = top_ids[layer, i, j, k]
         looped = False
-        for m in range(8):
-            ni = i + move_di[m]
-            nj = j + move_dj[m]
-            loop = ni < 0 or ni >= n or nj < 0 or nj >= n
-            if loop:
-                if looped:
-                    continue
-                looped = True
+        for m in range(10):
+            nl = layer
+            loop = False
+            if m < 8:
+                ni = i + move_di[m]
+                nj = j + move_dj[m]
+                loop = ni < 0 or ni >= n or nj < 0 or nj >= n
+                if loop:
+                    if looped:
+                        continue
+                    looped = True
+                    ni = i
+                    nj = j
+                a_str = lab[cur, _NSTR] + (1 if (m < 4 and not loop) else 0)
+                a_diag = lab[cur, _NDIAG] + (1 if (m >= 4 and not loop) else 0)
+                a_loop = lab[cur, _NLOOP] + (1 if loop else 0)
+                v_g = lv[cur, 0]
+                v_r = lv[cur, 1]
+                for c in range(n_tail):
+                    tail[c] = lab[cur, _L0 + c]
+            else:
+                if m == 8:
+                    if layer + 1 >= n_layers:
+                        continue
+                    nl = layer + 1
+                    col = 1 + layer  # climbs across boundary ``layer``
+                else:
+                    if layer == 0:
+                        continue
+                    nl = layer - 1
+                    col = n_layers + layer - 1  # descents across boundary ``layer - 1``
                 ni = i
                 nj = j
-            a_str = lab[cur, _NSTR] + (1 if (m < 4 and not loop) else 0)
-            a_diag = lab[cur, _NDIAG] + (1 if (m >= 4 and not loop) else 0)
-            a_loop = lab[cur, _NLOOP] + (1 if loop else 0)
-            new_len = a_str + SQRT2 * a_diag
+                a_str = lab[cur, _NSTR]
+                a_diag = lab[cur, _NDIAG]
+                a_loop = lab[cur, _NLOOP]
+                for c in range(n_tail):
+                    tail[c] = lab[cur, _L0 + c]
+                tail[col] += 1
+                v_g, v_r = _vertical_terms(tail, n_layers, up_cost, down_cost, up_res, down_res,
+                                           start_res, w_en)
+            new_len = a_str + SQRT2 * a_diag + v_r
+            goal_next = ni == gi and nj == gj and goal_ok[nl]
+            if goal_next:
+                new_len += goal_res[nl]
             hs, hd = _octile(ni, nj, gi, gj)
             h_len = hs + SQRT2 * hd
             if pareto and new_len + h_len > max_len + tol:
@@ -231,12 +316,13 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, w_en, w_sig, w_ho, move_di,
             for k2 in range(kk):
                 if loop and k2 == k:
                     continue
-                t = (ni * n + nj) * kk + k2
+                t = ((nl * n + ni) * n + nj) * kk + k2
                 if settled[t]:
                     continue
-                a_disc = lab[cur, _NDISC] + (0 if covered[ni, nj, k2] else 1)
-                a_ho = lab[cur, _NHO] + (1 if top_ids[ni, nj, k2] != cell else 0)
+                a_disc = lab[cur, _NDISC] + (0 if covered[nl, ni, nj, k2] else 1)
+                a_ho = lab[cur, _NHO] + (1 if top_ids[nl, ni, nj, k2] != cell else 0)
                 g = c_str * (a_str + a_loop) + c_diag * a_diag + w_sig * a_disc + w_ho * a_ho
+                g = g + v_g
                 if pareto:
                     if new_len >= best_len[t]:
                         continue
@@ -248,6 +334,7 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, w_en, w_sig, w_ho, move_di,
                 if n_lab == lab.shape[0]:
                     lab = _grow_int(lab)
                     key = _grow_float(key)
+                    lv = _grow_float(lv)
                     heap = _grow_heap(heap)
                 lab[n_lab, _S] = t
                 lab[n_lab, _P] = cur
@@ -256,34 +343,44 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, w_en, w_sig, w_ho, move_di,
                 lab[n_lab, _NLOOP] = a_loop
                 lab[n_lab, _NDISC] = a_disc
                 lab[n_lab, _NHO] = a_ho
+                for c in range(n_tail):
+                    lab[n_lab, _L0 + c] = tail[c]
+                lv[n_lab, 0] = v_g
+                lv[n_lab, 1] = v_r
                 key[n_lab, 0] = g + h_j
                 key[n_lab, 1] = new_len + h_len
                 size = _heap_push(heap, size, key, n_lab)
                 n_lab += 1
 
-    counts = np.zeros(5, dtype=np.int64)
+    counts = np.zeros(5 + n_tail, dtype=np.int64)
     if found < 0:
-        return np.empty((0, 2), dtype=np.int64), np.empty(0, dtype=np.int64), counts, n_lab
+        return (np.empty((0, 2), dtype=np.int64), np.empty(0, dtype=np.int64),
+                np.empty(0, dtype=np.int64), counts, n_lab)
     counts[0] = lab[found, _NSTR]
     counts[1] = lab[found, _NDIAG]
     counts[2] = lab[found, _NLOOP]
     counts[3] = lab[found, _NDISC]
     counts[4] = lab[found, _NHO]
+    for c in range(n_tail):
+        counts[5 + c] = lab[found, _L0 + c]
     steps = 0
     cur = found
     while cur >= 0:
         steps += 1
         cur = lab[cur, _P]
     path = np.empty((steps, 2), dtype=np.int64)
+    layers = np.empty(steps, dtype=np.int64)
     ranks = np.empty(steps, dtype=np.int64)
     cur = found
     for t in range(steps - 1, -1, -1):
         s = lab[cur, _S]
         ranks[t] = s % kk
-        path[t, 0] = (s // kk) // n
-        path[t, 1] = (s // kk) % n
+        pos = s // kk
+        path[t, 0] = (pos // n) % n
+        path[t, 1] = pos % n
+        layers[t] = pos // (n * n)
         cur = lab[cur, _P]
-    return path, ranks, counts, n_lab
+    return path, layers, ranks, counts, n_lab
 
 
 # -------------------------------------------------------------------------- rsrp (docs/planners.md)
