@@ -530,3 +530,147 @@ def naive_relaxed_cost_to_go(mission) -> np.ndarray:
                     dist[i, j] = nd
                     heapq.heappush(heap, (nd, i, j))
     return dist.reshape(-1)
+
+
+# ============================================================ layer stacks (docs/planners.md#stack)
+
+
+def naive_axial_power_w(v, uav) -> tuple[float, float]:
+    """(P_climb, P_desc) of docs/energy.md#climb, from Table I's symbols."""
+    rho, a, w = uav.air_density, uav.rotor_area_m2, uav.weight_n
+    p0 = uav.profile_drag_coefficient / 8 * rho * uav.rotor_solidity * a \
+        * uav.blade_angular_velocity ** 3 * uav.rotor_radius_m ** 3
+    pi = (1 + uav.induced_power_correction) * w ** 1.5 / math.sqrt(2 * rho * a)
+    v0 = math.sqrt(w / (2 * rho * a))
+    x = v / (2 * v0)
+    return p0 + pi * (x + math.sqrt(x * x + 1)), p0 + pi * (-x + math.sqrt(x * x + 1))
+
+
+def naive_layer_change_j(h_from, h_to, uav) -> float:
+    """Power of the vertical leg (climb or descent) times its duration |Δh| / V_c."""
+    up, down = naive_axial_power_w(uav.climb_speed_mps, uav)
+    return (up if h_to > h_from else down) * abs(h_to - h_from) / uav.climb_speed_mps
+
+
+def _stack_facts(stack):
+    m0 = stack.missions[0]
+    en = m0.energy
+    e_diag = en.power_w / en.uav.speed_mps * SQ2 * m0.step_m
+    alts = [m.altitude_m for m in stack.missions]
+    return m0, en, e_diag, alts
+
+
+def _stack_edges(stack, state, e_diag, alts):
+    """(next state, move cost |W|, horizontal steps, vertical energy J) of every action."""
+    m0 = stack.missions[0]
+    n, kk, nl = m0.grid_size, m0.top_k, len(stack.missions)
+    lay, i, j, _ = state
+    for di, dj in NAIVE_MOVES:
+        ni, nj = i + di, j + dj
+        mc, steps = (1.0, SQ2) if di and dj else (1.0 / SQ2, 1.0)
+        if not (0 <= ni < n and 0 <= nj < n):
+            ni, nj, mc, steps = i, j, 1.0 / SQ2, 0.0  # blocked: stay, charged as a straight move
+        for k2 in range(kk):
+            yield (lay, ni, nj, k2), mc, steps, 0.0
+    for nl2 in (lay + 1, lay - 1):
+        if 0 <= nl2 < nl:
+            e = naive_layer_change_j(alts[lay], alts[nl2], m0.energy.uav)
+            for k2 in range(kk):
+                yield (nl2, i, j, k2), e / e_diag, 0.0, e
+
+
+def _stack_step_cost(stack, state, nxt, mc):
+    m_from, m_to = stack.missions[state[0]], stack.missions[nxt[0]]
+    w = m_to.weights
+    cell_from = int(m_from.top_ids[state[1], state[2], state[3]])
+    _, i, j, k = nxt
+    below = float(m_to.top_rsrp[i, j, k]) < m_to.threshold_dbm
+    return w.w_en * mc + w.w_sig * below + w.w_ho * (int(m_to.top_ids[i, j, k]) != cell_from)
+
+
+def bellman_ford_stack(stack) -> float:
+    """min J over every walk on the explicit product graph (l, i, j, k) of a stack, by
+    Bellman-Ford: every move (blocked ones stay, charged as straight moves), every climb and
+    descent, every rank; start states (l, q_w, 0) for the take-off layers, (l, q_d, *) terminal for
+    the landing layers."""
+    m0, _, e_diag, alts = _stack_facts(stack)
+    n, kk, nl = m0.grid_size, m0.top_k, len(stack.missions)
+    states = list(itertools.product(range(nl), range(n), range(n), range(kk)))
+    dist = dict.fromkeys(states, math.inf)
+    for l0 in stack.start_layers:
+        dist[(l0, m0.start[0], m0.start[1], 0)] = 0.0
+
+    def terminal(s):
+        return (s[1], s[2]) == tuple(m0.goal) and s[0] in stack.goal_layers
+
+    edges = {s: [(t, _stack_step_cost(stack, s, t, mc))
+                 for t, mc, _, _ in _stack_edges(stack, s, e_diag, alts)]
+             for s in states if not terminal(s)}
+    for _ in range(len(states)):
+        changed = False
+        for s, out in edges.items():
+            if dist[s] == math.inf:
+                continue
+            for t, c in out:
+                if dist[s] + c < dist[t]:
+                    dist[t] = dist[s] + c
+                    changed = True
+        if not changed:
+            break
+    return min(d for s, d in dist.items() if terminal(s))
+
+
+def brute_force_stack(stack, budget_j: float = math.inf):
+    """min J over every position-simple 3-D path (no (l, i, j) twice, no self-loop) whose energy —
+    take-off + horizontal flight + layer changes + landing, docs/energy.md#layers — is within
+    ``budget_j``, each with its best association by a per-path DP; None if none fits. Simple paths
+    suffice for the reason given in :func:`brute_force_optimum` (cutting a cycle removes
+    non-negative costs and energies and, by the triangle inequality of [c != c'], no handoff)."""
+    m0, en, e_diag, alts = _stack_facts(stack)
+    kk = m0.top_k
+    uav = en.uav
+
+    def takeoff(layer):
+        h = alts[layer]
+        if uav.climb_model == "level":
+            return en.power_w * h / uav.speed_mps
+        up, down = naive_axial_power_w(uav.climb_speed_mps, uav)
+        return 0.5 * (up + down) * h / uav.climb_speed_mps
+
+    best = [math.inf]
+    land_min = min(takeoff(g) for g in stack.goal_layers)
+
+    def assoc_cost(path, mcs):
+        dist = {0: 0.0}
+        for a, b, mc in zip(path[:-1], path[1:], mcs):
+            dist = {k2: min(d + _stack_step_cost(stack, (*a, k), (*b, k2), mc)
+                            for k, d in dist.items()) for k2 in range(kk)}
+        return min(dist.values())
+
+    def dfs(path, mcs, visited, energy):
+        p = path[-1]
+        if (p[1], p[2]) == tuple(m0.goal) and p[0] in stack.goal_layers:
+            if energy + takeoff(p[0]) <= budget_j * (1 + 1e-12):
+                best[0] = min(best[0], assoc_cost(path, mcs))
+            return
+        for t, mc, steps, e_v in _stack_edges(stack, (*p, 0), e_diag, alts):
+            q = t[:3]
+            if t[3] != 0 or q in visited:  # one edge per position; the DP picks the ranks
+                continue
+            e = energy + en.power_w / uav.speed_mps * steps * m0.step_m + e_v
+            dx, dy = abs(q[1] - m0.goal[0]), abs(q[2] - m0.goal[1])
+            rest = (max(dx, dy) - min(dx, dy) + SQ2 * min(dx, dy)) * m0.step_m  # octile, m
+            if e + en.power_w / uav.speed_mps * rest + land_min > budget_j * (1 + 1e-12):
+                continue  # cannot reach q_d and land within the budget any more
+            visited.add(q)
+            path.append(q)
+            mcs.append(mc)
+            dfs(path, mcs, visited, e)
+            mcs.pop()
+            path.pop()
+            visited.remove(q)
+
+    for l0 in stack.start_layers:
+        start = (l0, m0.start[0], m0.start[1])
+        dfs([start], [], {start}, takeoff(l0))
+    return None if best[0] == math.inf else best[0]

@@ -38,6 +38,7 @@ from .mission import (
     snap_endpoints,
 )
 from .settings import DEFAULT_ALTITUDE_M, DEFAULT_LOS_MODE, DEFAULT_SCENARIO, DEFAULT_TOP_K, TOP_K
+from .stack import StackMission, layer_of, stack_mission
 
 #: The weights of the paper's first proposal, the default of every command.
 DEFAULT_WEIGHTS = PAPER_WEIGHTS["Prop. 1"]
@@ -159,6 +160,71 @@ def prepare(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO,
                    heatmap_file=None if heatmap_file is None else str(Path(heatmap_file).resolve()))
 
 
+@dataclass(frozen=True)
+class StackProblem:
+    """A scenario, its radio maps at the layer altitudes, and the 3-D mission over them
+    (docs/planners.md#stack)."""
+
+    scenario: Scenario
+    heatmaps: tuple[Heatmap, ...]  # in ascending altitude, one per layer
+    stack: StackMission
+    built: tuple[bool, ...]  # each map was built now
+
+    @property
+    def mission(self) -> Mission:
+        """The mission of layer 0 (grid, endpoints, weights, UAV of every layer)."""
+        return self.stack.base
+
+
+def check_layers(layers_m) -> tuple[float, ...]:
+    """The layer altitudes [m], ascending: each 1.5 < h <= 300, none twice."""
+    try:
+        values = [float(h) for h in layers_m]
+    except (TypeError, ValueError):
+        raise ConfigError(f"layers_m = {layers_m!r} is not allowed: give altitudes in m, e.g. "
+                          "20,40,80,120") from None
+    if not values:
+        raise ConfigError("layers_m is empty: give one or more altitudes in m, e.g. 20,40,80,120")
+    values = sorted(check_altitude(h, "layers_m") for h in values)
+    for a, b in zip(values[:-1], values[1:]):
+        if abs(a - b) <= 1e-9:
+            raise ConfigError(f"layers_m lists {a:g} m twice; give each altitude once")
+    return tuple(values)
+
+
+def prepare_stack(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO, layers_m=(), *,
+                  start_h=None, goal_h=None, los_mode: str = DEFAULT_LOS_MODE, cache_dir=None,
+                  top_k: int = DEFAULT_TOP_K, threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
+                  weights=DEFAULT_WEIGHTS, start_m=None, goal_m=None,
+                  progress: Callable[[int, int, float], None] | None = None,
+                  on_warning: Warn | None = None, parallel: bool = True) -> StackProblem:
+    """Scenario + layer altitudes -> one radio map per altitude (cache, built if missing) -> the
+    3-D mission (:func:`uavho.stack.stack_mission`). ``start_h`` / ``goal_h``: the take-off and
+    landing altitude (one of the layers), ``'any'``, or None (the lowest layer). Every setting
+    is checked before a map is built; ``progress(done, total, altitude_m)`` reports each build."""
+    sc = scenario_of(scenario)
+    w = weights_of(weights)
+    alts = check_layers(layers_m)
+    layer_of(start_h, alts, "start_h")
+    layer_of(goal_h, alts, "goal_h")
+    check_threshold(threshold_dbm)
+    check_los_mode(los_mode)
+    check_top_k(top_k, sc.n_cells)
+    snap_endpoints(sc.warehouse_m if start_m is None else start_m,
+                   sc.dropoff_m if goal_m is None else goal_m, sc.step_m, sc.grid_size)
+    heatmaps, built, missions = [], [], []
+    for h in alts:
+        report = None if progress is None else (lambda d, n, h=h: progress(d, n, h))
+        hm, b = open_map(sc, h, los_mode=los_mode, cache_dir=cache_dir, progress=report,
+                         on_warning=on_warning, parallel=parallel)
+        heatmaps.append(hm)
+        built.append(b)
+        missions.append(make_mission(hm, sc, top_k=top_k, threshold_dbm=threshold_dbm,
+                                     weights=w, start_m=start_m, goal_m=goal_m))
+    return StackProblem(scenario=sc, heatmaps=tuple(heatmaps),
+                        stack=stack_mission(missions, start_h, goal_h), built=tuple(built))
+
+
 # --------------------------------------------------------------------------- run records
 
 
@@ -175,6 +241,16 @@ def problem_config(problem: Problem, *, algorithm: str, seed: int | None = None,
             "seed": seed, "preset": preset, "agent": agent,
             "speed_mps": sc.uav.speed_mps, "energy_budget_kj": sc.uav.energy_budget_kj,
             "uavho_version": __version__}
+
+
+def stack_config(problem: StackProblem, *, algorithm: str = "optimal") -> dict:
+    """:func:`problem_config` of a 3-D run: the keys of every run, with ``altitude_m`` and
+    ``heatmap_key`` null (there is one per layer), and ``layers_m``, ``start_h``, ``goal_h``
+    (an altitude or 'any'), ``climb_speed_mps`` and ``heatmap_keys`` (docs/formats.md#run-json)."""
+    one = Problem(scenario=problem.scenario, heatmap=problem.heatmaps[0],
+                  mission=problem.stack.base, built=False, heatmap_file=None)
+    return {**problem_config(one, algorithm=algorithm), "altitude_m": None, "heatmap_key": None,
+            **problem.stack.config()}
 
 
 def run_record(config: dict, evaluation: Evaluation, *, optimum: float | None,
@@ -201,6 +277,9 @@ def run_record(config: dict, evaluation: Evaluation, *, optimum: float | None,
            "cells": evaluation.cells.tolist(),
            "rsrp_dbm": [float(r) for r in evaluation.rsrp_dbm],
            "training": None, "learning_curve": None, "extra": dict(extra or {})}
+    if evaluation.layers is not None:  # a 3-D trajectory: the layer and altitude of each waypoint
+        rec["layers"] = evaluation.layers.tolist()
+        rec["altitudes_m"] = evaluation.altitudes_m.tolist()
     if training is not None:
         r = training
         rec["training"] = {
