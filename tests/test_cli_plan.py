@@ -48,7 +48,7 @@ def fake_maps(monkeypatch):
     calls = []
 
     def load_or_build(scenario, altitude_m, los_mode="geometric", cache_dir=None, force=False,
-                      progress=None, on_warning=None, raster=None):
+                      progress=None, on_warning=None, raster=None, parallel=True):
         calls.append((scenario.name, altitude_m, los_mode))
         if progress:
             progress(1, 1)
