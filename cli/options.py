@@ -43,7 +43,8 @@ OPTION_OF = {
     "state": "--state", "association": "--association", "associations": "--associations",
     "weights": "--weights", "jobs": "--jobs", "heatmap_file": "--heatmap",
     "fc_hz": "--fc-hz", "step_m": "--step", "origin_m": "--origin", "dataset": "--dataset",
-    "cells": "--cells", "cache_dir": "--cache-dir",
+    "cells": "--cells", "cache_dir": "--cache-dir", "layers_m": "--layers",
+    "start_h": "--start-h", "goal_h": "--goal-h",
 }
 
 _DEFAULT_H = f"{settings.DEFAULT_ALTITUDE_M:g}"

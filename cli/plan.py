@@ -13,6 +13,7 @@ from uavho.cli._common import (
     check_not_input,
     check_writable_file,
     note,
+    parse_floats,
     parse_point,
     print_json,
     progress_bar,
@@ -21,7 +22,8 @@ from uavho.cli._common import (
     warn,
     write_output,
 )
-from uavho.planners import optimal_objective
+from uavho.errors import ConfigError
+from uavho.planners import fixed_altitude_optima, optimal_objective, plan_stack
 from uavho.planners import plan as run_planner
 
 
@@ -39,7 +41,21 @@ def plan(
     weights: o.Weights = o.DEFAULTS["weights"], top_k: o.TopK = o.DEFAULTS["top_k"],
     start: o.Start = None, goal: o.Goal = None, scenario: o.Scenario = o.DEFAULTS["scenario"],
     los: o.Los = o.DEFAULTS["los"], cache_dir: o.CacheDir = None,
-    heatmap: o.HeatmapFile = None, out_path: o.Out = None, json_out: o.Json = False,
+    heatmap: o.HeatmapFile = None,
+    layers: o.Annotated[o.Optional[str], o.typer.Option(
+        "--layers", show_default=False,
+        help="Altitude as a decision (with --algorithm optimal): the layer altitudes in m, "
+             "comma-separated, e.g. 20,40,80,120; the UAV may climb and descend between "
+             "neighbouring layers. Not with --h or --heatmap.")] = None,
+    start_h: o.Annotated[o.Optional[str], o.typer.Option(
+        "--start-h", show_default=False,
+        help="With --layers: the take-off altitude in m (one of the layers), or any [default: "
+             "the lowest layer].")] = None,
+    goal_h: o.Annotated[o.Optional[str], o.typer.Option(
+        "--goal-h", show_default=False,
+        help="With --layers: the landing altitude in m (one of the layers), or any [default: "
+             "the lowest layer].")] = None,
+    out_path: o.Out = None, json_out: o.Json = False,
     quiet: o.Quiet = False,
 ) -> None:
     """Plan a trajectory and its serving cells; print its metrics and the gap to the optimum."""
@@ -47,6 +63,29 @@ def plan(
     console = table_console(json_out=json_out, out_path=out_path)
     check_writable_file(out_path)
     check_not_input(out_path, "--out", {"--heatmap": heatmap, "--scenario": scenario})
+    if layers is not None:
+        check_layer_options(algorithm.value, association.value, h, heatmap)
+        problem = open_stack(scenario, parse_floats(layers, "--layers"), start_h, goal_h,
+                             los.value, cache_dir, top_k, threshold, weights, start, goal)
+        ev = plan_stack(problem.stack)
+        optimum = None if ev.extra["budget"] == "infeasible" else ev.metrics.objective
+        fixed = fixed_altitude_optima(problem.stack)
+        ev.extra["fixed_altitude"] = [
+            {"altitude_m": float(hm), "objective": f.metrics.objective,
+             "handoffs": f.metrics.handoffs, "disconnectivity_pct": f.metrics.disconnectivity_pct,
+             "battery_pct": f.metrics.battery_pct, "feasible": f.metrics.feasible}
+            for hm, f in zip(problem.stack.altitudes_m, fixed)]
+        record = app.run_record(app.stack_config(problem), ev, optimum=optimum, extra=ev.extra)
+        console.print(_table(record))
+        console.print(_fixed_table(record))
+        write_output(out_path, record)
+        if json_out:
+            print_json(summary(record))
+        return
+    for option, given in (("--start-h", start_h), ("--goal-h", goal_h)):
+        if given is not None:
+            raise ConfigError(f"{option} applies to a layer stack: give --layers too (or --h "
+                              "alone for one altitude)")
     problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
                            weights, start, goal)
     mission = problem.mission
@@ -82,6 +121,40 @@ def open_problem(scenario, h, los, heatmap, cache_dir, top_k, threshold, weights
     return problem
 
 
+def check_layer_options(algorithm: str, association: str, h, heatmap) -> None:
+    """``--layers`` plans the exact 3-D optimum over the scenario's maps: refuse what does not
+    go with it, before any map is opened."""
+    if h is not None:
+        raise ConfigError("--layers and --h are exclusive: give the altitudes of the stack with "
+                          "--layers, or one altitude with --h")
+    if heatmap is not None:
+        raise ConfigError("--layers and --heatmap are exclusive: a stack is made of the "
+                          "scenario's maps at the --layers altitudes")
+    if algorithm != "optimal":
+        raise ConfigError(f"--layers applies to --algorithm optimal (the exact 3-D optimum), not "
+                          f"{algorithm}")
+    if association != "strongest":
+        raise ConfigError(f"--association {association} applies to the baselines; optimal "
+                          "chooses its own cells")
+
+
+def open_stack(scenario, layers_m, start_h, goal_h, los, cache_dir, top_k, threshold, weights,
+               start, goal):
+    """Parse the stack options and open the 3-D problem, with a progress bar per map built."""
+    start_m = parse_point(start, "--start") if start is not None else None
+    goal_m = parse_point(goal, "--goal") if goal is not None else None
+    with progress_bar("radio maps") as update:
+        problem = app.prepare_stack(scenario, layers_m, start_h=start_h, goal_h=goal_h,
+                                    los_mode=los, cache_dir=cache_dir, top_k=top_k,
+                                    threshold_dbm=threshold, weights=weights, start_m=start_m,
+                                    goal_m=goal_m, progress=lambda d, n, h: update(
+                                        d, n, f"h = {h:g} m"), on_warning=warn)
+    for hm, built in zip(problem.heatmaps, problem.built):
+        if built:
+            note(f"built and cached {hm.path}")
+    return problem
+
+
 def summary(record: dict) -> dict:
     """The machine-readable summary of a run (``--json``): settings, status and metrics."""
     keys = ("algorithm", "status", "config", "metrics", "training")
@@ -103,9 +176,33 @@ def _fmt(value) -> str:
 def title(record: dict, what: str) -> str:
     c = record["config"]
     where = c["heatmap_file"] or c["scenario"]
-    return (f"{what} on {escape(str(where))}, h = {c['altitude_m']:g} m, T_th = "
+    if c.get("layers_m"):
+        h = "layers " + ",".join(f"{v:g}" for v in c["layers_m"]) + " m (" + ", ".join(
+            f"{name} {_fmt_h(c[key])}" for name, key in (("take-off", "start_h"),
+                                                         ("landing", "goal_h"))) + ")"
+    else:
+        h = f"h = {c['altitude_m']:g} m"
+    return (f"{what} on {escape(str(where))}, {h}, T_th = "
             f"{c['threshold_dbm']:g} dBm, weights {c['w_en']:g},{c['w_sig']:g},{c['w_ho']:g}, "
             f"K = {c['top_k']}")
+
+
+def _fmt_h(value) -> str:
+    return value if isinstance(value, str) else f"{value:g} m"
+
+
+def _fixed_table(record: dict) -> Table:
+    """The exact optimum of every layer flown alone, for comparison with the 3-D optimum."""
+    rows = record["extra"]["fixed_altitude"]
+    best = min((r for r in rows if r["feasible"]), key=lambda r: r["objective"], default=None)
+    table = Table(title="fixed altitude (the exact optimum of each layer alone)")
+    for name in ("h [m]", "objective J", "handoffs", "disconnectivity [%]", "battery [%]"):
+        table.add_column(escape(name), justify="right")
+    for r in rows:
+        mark = " (best)" if r is best else ""
+        table.add_row(f"{r['altitude_m']:g}{mark}", _fmt(r["objective"]), _fmt(r["handoffs"]),
+                      _fmt(r["disconnectivity_pct"]), _fmt(r["battery_pct"]))
+    return table
 
 
 def _table(record: dict) -> Table:
@@ -124,6 +221,12 @@ def _table(record: dict) -> Table:
             ("optimality gap [%]", m["optimality_gap_pct"])]
     if "budget" in record["extra"]:
         rows.append(("energy budget", record["extra"]["budget"]))
+    if "layers" in record:
+        alts = record["altitudes_m"]
+        rows[3:3] = [("layer changes", record["extra"]["layer_changes"]),
+                     ("altitudes flown [m]", ",".join(f"{a:g}" for a in sorted(set(alts))))]
+        fixed = [r["objective"] for r in record["extra"]["fixed_altitude"] if r["feasible"]]
+        rows.append(("best fixed-altitude J", min(fixed) if fixed else None))
     for name, value in rows:
         table.add_row(escape(name), _fmt(value))
     return table

@@ -11,7 +11,8 @@ from conftest import synthetic_rsrp
 from uavho import store
 from uavho.config import Weights, load_scenario
 from uavho.mission import build_mission
-from uavho.planners import optimal_objective, plan
+from uavho.planners import optimal_objective, plan, plan_stack
+from uavho.stack import stack_mission
 
 TOML = """
 [scenario]
@@ -142,3 +143,80 @@ def test_missing_algorithm_is_a_usage_error(cli, scenario_file, fake_maps):
 def test_unknown_scenario(cli, fake_maps):
     code, _, err = cli("plan", "--algorithm", "rsrp", "--h", "80", "--scenario", "atlantis")
     assert code == 1 and "unknown scenario" in err and fake_maps == []
+
+
+# --------------------------------------------------------------- altitude as a decision (--layers)
+
+
+@pytest.fixture
+def fake_layer_maps(monkeypatch):
+    """A seeded synthetic 20 x 20 x 5 map per altitude (seed = the altitude); record every call."""
+    calls = []
+
+    def load_or_build(scenario, altitude_m, los_mode="geometric", cache_dir=None, force=False,
+                      progress=None, on_warning=None, raster=None, parallel=True):
+        calls.append(altitude_m)
+        rsrp = synthetic_rsrp(scenario.grid_size, scenario.n_cells, int(altitude_m))
+        hm = types.SimpleNamespace(rsrp=rsrp, key=f"key-{altitude_m:g}", altitude_m=altitude_m,
+                                   step_m=scenario.step_m, n_cells=scenario.n_cells,
+                                   attrs={"los_mode": los_mode}, path=None)
+        return hm, False
+
+    monkeypatch.setattr(store, "load_or_build", load_or_build)
+    return calls
+
+
+def test_plan_over_layers_prints_and_records_the_3d_optimum(cli, tmp_path, scenario_file,
+                                                            fake_layer_maps):
+    out_file = tmp_path / "run.json"
+    code, out, err = cli("plan", "--algorithm", "optimal", "--layers", "40,20,80",
+                         "--start-h", "any", "--goal-h", "40", "--scenario", scenario_file,
+                         "--top-k", "2", "--out", out_file)
+    assert code == 0, err
+    assert fake_layer_maps == [20.0, 40.0, 80.0]
+    for needle in ("layer changes", "best fixed-altitude J", "fixed altitude", "battery [%]",
+                   "h [m]", "objective J"):
+        assert needle in out
+    run = json.loads(out_file.read_text())
+    cfg = run["config"]
+    assert cfg["layers_m"] == [20.0, 40.0, 80.0] and cfg["start_h"] == "any"
+    assert cfg["goal_h"] == 40.0 and cfg["altitude_m"] is None
+    assert cfg["heatmap_keys"] == ["key-20", "key-40", "key-80"]
+    # the same numbers as the library on the same maps
+    sc = load_scenario(scenario_file)
+    missions = [build_mission(synthetic_rsrp(20, 5, h), step_m=20.0, altitude_m=h,
+                              top_k_cells=2, start_m=sc.warehouse_m, goal_m=sc.dropoff_m,
+                              uav=sc.uav) for h in (20, 40, 80)]
+    ev = plan_stack(stack_mission(missions, "any", 40.0))
+    assert run["trajectory"] == ev.trajectory.tolist() and run["ranks"] == ev.ranks.tolist()
+    assert run["layers"] == ev.layers.tolist() and run["layers"][-1] == 1
+    assert run["altitudes_m"] == [[20.0, 40.0, 80.0][x] for x in run["layers"]]
+    assert run["metrics"]["objective"] == ev.metrics.objective
+    assert run["metrics"]["optimal_objective"] == ev.metrics.objective
+    fixed = [f["objective"] for f in run["extra"]["fixed_altitude"]]
+    assert fixed == [plan(m, "optimal").metrics.objective for m in missions]
+    assert ev.metrics.objective <= fixed[1] + 1e-12  # it contains the 40 m path
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--h", "40"], "--layers and --h are exclusive"),
+    (["--heatmap", "map.h5"], "--layers and --heatmap are exclusive"),
+    (["--algorithm", "rsrp"], "--layers applies to --algorithm optimal"),
+    (["--layers", "20,20"], "twice"),
+    (["--layers", "20,abc"], "--layers"),
+    (["--layers", "0,40"], "--layers"),
+    (["--start-h", "30"], "--start-h = 30"),
+    (["--goal-h", "top"], "--goal-h = top"),
+    (["--layers", None, "--start-h", "40"], "--start-h applies to a layer stack"),
+])
+def test_bad_layer_options_are_one_line(cli, tmp_path, scenario_file, fake_layer_maps, args,
+                                        needle):
+    base = {"--algorithm": "optimal", "--layers": "20,40", "--scenario": str(scenario_file),
+            "--out": str(tmp_path / "run.json")}
+    given = dict(zip(args[::2], args[1::2]))
+    merged = {k: v for k, v in {**base, **given}.items() if v is not None}
+    code, out, err = cli("plan", *[x for k, v in merged.items() for x in (k, v)])
+    assert code != 0
+    assert err.count("\n") == 1 and needle in err, err
+    assert not (tmp_path / "run.json").exists()
+    assert fake_layer_maps == []
