@@ -156,6 +156,25 @@ def test_binding_budget_matches_constrained_brute_force(seed, slack_j):
     assert ev.metrics.objective == pytest.approx(ref, abs=1e-12)
 
 
+@pytest.mark.parametrize("seed", [4, 6, 9])
+@pytest.mark.parametrize("slack_j", [0.0, 300.0])
+def test_binding_budget_rations_the_take_off_and_landing_layers(seed, slack_j):
+    # free take-off and landing: the unconstrained optimum lands from 40 m (475 J at the level
+    # model, 237.5 J from 20 m); a budget near the least energy at 20 m forbids that
+    w = Weights(0.05, 0.8, 0.15)
+    kw = {"weights": w, "start": (0, 0), "goal": (3, 2), "start_h": "any", "goal_h": "any"}
+    base = make_stack(4, 2, seed, **kw)
+    assert plan_stack(base).layers[-1] == 1
+    least_j = 2 * base.takeoff_j(0) + base.base.energy.j_per_m * 20.0 * (1 + 2 * math.sqrt(2))
+    budget_kj = (least_j + slack_j + 1e-3) / 1e3
+    stack = make_stack(4, 2, seed, **kw,
+                       uav=dataclasses.replace(UavConfig(), energy_budget_kj=budget_kj))
+    ev = plan_stack(stack)
+    assert ev.extra["budget"] == "binding" and ev.metrics.feasible
+    assert ev.metrics.objective == pytest.approx(
+        brute_force_stack(stack, budget_j=budget_kj * 1e3), abs=1e-12)
+
+
 def test_infeasible_budget_is_reported():
     base = make_stack(4, 2, 0, start_h=20.0, goal_h=40.0)
     need_j = base.takeoff_j(0) + base.takeoff_j(1) + base.climb_j[0]  # no horizontal flight yet
