@@ -9,7 +9,8 @@ from .. import app
 from ..config import load_scenario
 from ..errors import ConfigError, DataError
 from ..store import find_heatmap, resolve_cache_dir
-from ..sweep import Sweep
+from ..sweep import Sweep, SweepDir
+from ..sweep.folder import damaged_record
 
 
 def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None] | None = None,
@@ -20,7 +21,8 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
     moved, the cache's copy with the same key). Otherwise looks first in the cache for the file
     whose key the records carry; when it is not there, rebuilds it from the sweep's scenario (the
     key must then match, else the scenario changed since the sweep and the maps would not be the
-    ones the runs saw: DataError).
+    ones the runs saw: DataError). Every record's trajectory must lie on the map of its altitude
+    (:func:`check_on_maps`).
     """
     cfg = sweep.config
     keys: dict[float, str] = {}
@@ -33,11 +35,11 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
         key = cfg.heatmap_key
         try:
             hm, _ = app.open_map(None, heatmap_file=file, expect_key=key)
-            return {hm.altitude_m: hm}
+            return check_on_maps(sweep, {hm.altitude_m: hm})
         except DataError as exc:
             copy = find_heatmap(folder, key)
             if copy is not None:
-                return {float(cfg.altitudes_m[0]): copy}
+                return check_on_maps(sweep, {float(cfg.altitudes_m[0]): copy})
             raise DataError(f"the sweep ran over the heatmap file {file!r}, which cannot be used "
                             f"now ({exc}); put it back, or give with --cache-dir a cache that "
                             f"holds the map of key {key[:16]}") from None
@@ -60,4 +62,22 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
                                 "scenario changed since the sweep; give the cache that holds the "
                                 "original maps with --cache-dir")
         out[h] = hit
-    return out
+    return check_on_maps(sweep, out)
+
+
+def check_on_maps(sweep: Sweep, heatmaps: dict[float, object]) -> dict[float, object]:
+    """``heatmaps``, once every record's trajectory is checked to lie on the map of its altitude
+    (:func:`uavho.sweep.check_record` bounds grid indices by the largest grid only).
+
+    Raises DataError naming the record."""
+    sdir = SweepDir(sweep.path)
+    for rec in sweep.records:
+        hm = heatmaps.get(float(rec["row"]["altitude_m"]))
+        if hm is None or not rec["trajectory"]:
+            continue
+        n_i, n_j = hm.rsrp.shape[:2]
+        if (max(p[0] for p in rec["trajectory"]) >= n_i
+                or max(p[1] for p in rec["trajectory"]) >= n_j):
+            path = sdir.record_path(rec["run_id"])
+            raise damaged_record(path, f"its trajectory leaves the {n_i} x {n_j} grid of its map")
+    return heatmaps

@@ -6,31 +6,44 @@
 
 This module is the one reader of a sweep folder: the sweep that resumes it and the report that
 draws it (:func:`load_sweep`) read and check it with the same code, so a damaged, missing or
-foreign file is refused with the same line wherever it is met.
+foreign file is refused with the same line wherever it is met. Both files are read as untrusted
+input (:mod:`uavho.inputs`): regular files only (a FIFO named like a record would block the reader,
+a link to ``/dev/zero`` never ends), of bounded size (:data:`MAX_RECORD_BYTES`,
+:data:`MAX_SWEEP_JSON_BYTES`), strict JSON (no ``NaN`` or ``Infinity``; nesting too deep for the
+parser is refused, not a ``RecursionError``), and every field that the sweep, its tables and the
+report use is checked for its type and range when the record is read (:func:`check_record`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import itertools
 import json
+import math
 import os
 import re
 import stat
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-
 from .. import __version__
+from .. import settings as S
 from ..app import RUN_FORMAT
 from ..errors import ConfigError, DataError
+from ..inputs import brief, read_text, shown
 from ..store import write_json, write_text
 from .spec import CONFIG_COLUMNS, METRIC_COLUMNS, RunSpec, SweepConfig
 
 SWEEP_FORMAT = "uavho.sweep"
 SWEEP_FORMAT_VERSION = 1
+
+#: The largest run record read: a Q-learning record keeps its whole learning curve, about 35 bytes
+#: per episode, so 256 MiB hold some 7 million episodes (the default sweep's take 0.1–1 MiB).
+MAX_RECORD_BYTES = 256 << 20
+#: The largest ``sweep.json`` read (10⁵ missions take 8 MiB).
+MAX_SWEEP_JSON_BYTES = 64 << 20
 
 
 class SweepDir:
@@ -48,19 +61,24 @@ class SweepDir:
 
         Raises DataError when ``sweep.json`` is unreadable, of another format or describes no
         valid sweep."""
-        if not self.config_file.exists():
+        if not os.path.lexists(self.config_file):
             return None
+        where = f"{self.config_file}"
         try:
-            doc = json.loads(self.config_file.read_text(encoding="utf-8"))
+            doc = read_json(self.config_file, where, MAX_SWEEP_JSON_BYTES)
             if not isinstance(doc, dict) or doc.get("format") != SWEEP_FORMAT:
                 fmt = doc.get("format") if isinstance(doc, dict) else None
-                raise ValueError(f"format is {fmt!r}, not {SWEEP_FORMAT!r}")
+                raise ValueError(f"format is {shown(fmt)}, not {SWEEP_FORMAT!r}")
+            if not isinstance(doc.get("config"), dict):
+                raise KeyError("config")
             return SweepConfig.from_dict(doc["config"])
+        except _NotJson as exc:
+            raise DataError(f"{where} is damaged or not a uavho sweep ({exc})") from None
         except KeyError as exc:
-            raise DataError(f"{self.config_file} is damaged or not a uavho sweep (no {exc} "
+            raise DataError(f"{where} is damaged or not a uavho sweep (no {brief(exc, 40)} "
                             "field)") from None
-        except (ValueError, TypeError, OSError) as exc:  # UnicodeDecodeError is a ValueError
-            raise DataError(f"{self.config_file} is damaged or not a uavho sweep ({exc})") from None
+        except (ValueError, TypeError, AttributeError, RecursionError) as exc:
+            raise DataError(f"{where} is damaged or not a uavho sweep ({brief(exc)})") from None
 
     def write_config(self, cfg: SweepConfig) -> None:
         self.records.mkdir(parents=True, exist_ok=True)
@@ -85,11 +103,12 @@ class SweepDir:
         ids = {s.run_id for s in specs}
         foreign = [p.name for p in files if p.stem not in ids]
         if foreign:
+            names = ", ".join(brief(n, 40) for n in foreign[:3]) + (", …" if len(foreign) > 3
+                                                                     else "")
             raise DataError(f"{self.records} holds {len(foreign)} file(s) of no run of this sweep "
-                            f"({', '.join(foreign[:3])}{', …' if len(foreign) > 3 else ''}); "
-                            "move them away")
+                            f"({names}); move them away")
         found = {p.stem: p for p in files}
-        return [check_record(found[s.run_id], s.run_id) for s in specs if s.run_id in found]
+        return [check_record(found[s.run_id], s) for s in specs if s.run_id in found]
 
     # -- what else is in the folder
     def foreign_files(self) -> list[str]:
@@ -177,51 +196,226 @@ def _busy(path: Path, lock_fd: int) -> str:
             "another --out")
 
 
-def _damaged(path: Path, why: str) -> DataError:
-    return DataError(f"record {path} is damaged ({why}); move it away, then uavho sweep --out "
+class _NotJson(ValueError):
+    """A file that is not strict JSON a reader can take (the reason, without the file name)."""
+
+
+def _no_constant(name: str):
+    raise _NotJson(f"{name} is not a JSON number; uavho writes strict JSON")
+
+
+def read_json(path: Path, where: str, max_bytes: int):
+    """The JSON document of the regular file ``path`` of at most ``max_bytes``, strict: ``NaN``
+    and ``Infinity`` are refused, and nesting too deep for the parser too.
+
+    Raises DataError (not a regular file, too large, not UTF-8: :func:`uavho.inputs.read_text`)
+    or :class:`_NotJson` (the reason, for the caller to name the file)."""
+    text = read_text(path, where, max_bytes)
+    try:
+        return json.loads(text, parse_constant=_no_constant)
+    except RecursionError:
+        raise _NotJson("nested deeper than a JSON reader takes") from None
+    except _NotJson:
+        raise
+    except ValueError as exc:  # json.JSONDecodeError, an integer of more than 4300 digits
+        raise _NotJson(f"not readable JSON: {brief(exc, 80)}") from None
+
+
+def _refused(path: Path, why: str) -> DataError:
+    return DataError(f"record {path} {why}; move it away, then uavho sweep --out "
                      f"{path.parent.parent} --resume re-runs that point")
 
 
-def check_record(p: Path, run_id: str) -> dict:
-    """The record in file ``p`` of the run ``run_id``, checked: readable JSON of the run format,
-    its own run_id, a row with every configuration and metric column, trajectory, cells and RSRP
-    samples as numeric lists of one length, and a learning curve for Q-learning.
+def damaged_record(path: Path, why: str) -> DataError:
+    """The error of a damaged record: names the file, why, and how to re-run its point."""
+    return _refused(path, f"is damaged ({why})")
 
-    Raises DataError naming ``p`` and what is wrong."""
-    try:
-        rec = json.loads(p.read_text(encoding="utf-8"))
-    except (ValueError, OSError, UnicodeDecodeError) as exc:
-        raise _damaged(p, f"not readable JSON: {exc}") from None
-    if not isinstance(rec, dict) or rec.get("format") != RUN_FORMAT:
-        raise _damaged(p, "not a uavho run record")
-    if rec.get("run_id") != run_id:
-        raise _damaged(p, f"its run_id {rec.get('run_id')!r} does not match its file name")
+
+# ------------------------------------------------------------------ what a record must hold
+#: the largest count a record holds (episodes, steps, handoffs): exact as a float
+MAX_COUNT = 2**53
+
+
+def _number(v) -> bool:
+    return type(v) in (int, float)  # never bool, never a string
+
+
+#: the largest magnitude of a number in a record (costs, returns, lengths, times): far above any
+#: run's, far below what would overflow a sum or an axis of a figure
+MAX_VALUE = 1e15
+#: serving RSRP samples lie within ±1000 dBm (a heatmap's are at most 50 dBm)
+MAX_ABS_DBM = 1000.0
+
+
+def _finite(v, lo: float = -MAX_VALUE, hi: float = MAX_VALUE) -> bool:
+    return _number(v) and lo <= v <= hi  # False for NaN
+
+
+#: kind -> (test, what is allowed); a trailing "?" also allows null
+_KINDS = {
+    "bool": (lambda v: type(v) is bool, "true or false"),
+    "count": (lambda v: type(v) is int and 0 <= v <= MAX_COUNT, "an integer in [0, 2^53]"),
+    "pct": (lambda v: _finite(v, 0, 100), "a number in [0, 100]"),
+    "nonneg": (lambda v: _finite(v, 0), "a number in [0, 1e15]"),
+    "finite": (_finite, "a number in [-1e15, 1e15]"),
+    "text": (lambda v: type(v) is str and len(v) <= 200, "a text of at most 200 characters"),
+    "key": (lambda v: type(v) is str and re.fullmatch(r"[0-9a-f]{64}", v) is not None,
+            "64 hexadecimal digits (a heatmap key)"),
+}
+
+#: the row's columns besides the configuration ones (those must be the run's own): metrics (every
+#: record has them), the mission (too) and the tail (a record of an older uavho may lack some)
+ROW_FIELDS = {
+    "reached": "bool", "feasible": "bool", "waypoints": "count", "handoffs": "count",
+    "ping_pongs": "count", "disconnectivity_pct": "pct", "outage_waypoints_pct": "pct",
+    "path_length_m": "nonneg", "flight_time_s": "nonneg", "energy_kj": "nonneg",
+    "battery_pct": "nonneg", "objective": "finite", "optimality_gap_pct": "finite?",
+    "start_x": "finite", "start_y": "finite", "goal_x": "finite", "goal_y": "finite",
+    "status": "text", "episodes": "count", "total_steps": "count", "settled": "bool?",
+    "first_final_episode": "count?", "steps_to_first_final": "count?",
+    "stable_episode": "count?", "best_episode": "count?", "best_objective": "finite?",
+    "best_handoffs": "count?", "best_disconnectivity_pct": "pct?", "best_battery_pct": "nonneg?",
+    "train_seconds": "nonneg", "heatmap_key": "key", "uavho_version": "text",
+}
+_REQUIRED = set(METRIC_COLUMNS)
+
+
+def _kind_ok(kind: str, v) -> bool:
+    if kind.endswith("?"):
+        return v is None or _KINDS[kind[:-1]][0](v)
+    return _KINDS[kind][0](v)
+
+
+def _kind_text(kind: str) -> str:
+    return _KINDS[kind.rstrip("?")][1] + (" or null" if kind.endswith("?") else "")
+
+
+def _what(v) -> str:
+    """A value from the file as a message shows it: its kind, and the value if it is short."""
+    if v is None or type(v) is bool:
+        return json.dumps(v)
+    if _number(v):
+        if v != v:
+            return "NaN"
+        return repr(v) if -MAX_VALUE <= v <= MAX_VALUE else "a huge number"
+    kind = {str: "a text", list: "a list", dict: "an object"}.get(type(v), "a value")
+    return f"{kind} {shown(v)}" if type(v) is str else kind
+
+
+def _same(v, want) -> bool:
+    """``v`` (read from JSON) is ``want`` (a run's setting), of the same JSON type."""
+    if isinstance(want, (tuple, list)):
+        return (type(v) is list and len(v) == len(want)
+                and all(_same(a, b) for a, b in zip(v, want)))
+    return type(v) is type(want) and v == want
+
+
+def _list_of(v, test, lo=-MAX_VALUE, hi=MAX_VALUE) -> bool:
+    """``v`` is a list whose items all have the types of ``test`` (a set of types) and lie in
+    [lo, hi] (null items skipped, NaN refused); fast for the long lists of a learning curve."""
+    if type(v) is not list or not set(map(type, v)) <= test:
+        return False
+    vals = [x for x in v if x is not None] if type(None) in test else v
+    if float in test and not all(map(math.isfinite, vals)):
+        return False
+    return not vals or (min(vals) >= lo and max(vals) <= hi)
+
+
+def _problem(rec: dict, spec: RunSpec) -> str | None:
+    """What is wrong with record ``rec`` of run ``spec`` ('field: why'), or None."""
     row = rec.get("row")
     if not isinstance(row, dict):
-        raise _damaged(p, "no 'row'")
+        return "no 'row'"
     missing = [c for c in CONFIG_COLUMNS + METRIC_COLUMNS if c not in row]
     if missing:
-        raise _damaged(p, f"'row' lacks {', '.join(missing)}")
-    lengths = set()
-    for key in ("trajectory", "cells", "rsrp_dbm"):
-        v = rec.get(key)
-        if not isinstance(v, list):
-            raise _damaged(p, f"no '{key}' list")
-        lengths.add(len(v))
-    if len(lengths) != 1:
-        raise _damaged(p, "trajectory, cells and rsrp_dbm have different lengths")
+        return f"'row' lacks {', '.join(missing)}"
+    for c in CONFIG_COLUMNS + ["preset"]:
+        want = getattr(spec, c)
+        if c in row and not _same(row[c], want):
+            return f"row.{c} is {_what(row[c])}, not this run's {json.dumps(want)}"
+    if row.get("run_id", spec.run_id) != spec.run_id:
+        return f"row.run_id is {_what(row['run_id'])}, not {spec.run_id}"
+    for c, kind in ROW_FIELDS.items():
+        if (c in row or c in _REQUIRED) and not _kind_ok(kind, row.get(c)):
+            return f"row.{c} is {_what(row.get(c))}; it must be {_kind_text(kind)}"
+    if "spec" in rec:
+        if not isinstance(rec["spec"], dict):
+            return f"spec is {_what(rec['spec'])}, not an object"
+        mine = asdict(spec)
+        for k, v in rec["spec"].items():
+            if k in mine and not _same(v, mine[k]):
+                return f"spec.{brief(k, 40)} is {_what(v)}, not this run's {json.dumps(mine[k])}"
+    cfg = rec.get("config", {})
+    if not isinstance(cfg, dict):
+        return f"config is {_what(cfg)}, not an object"
+    if "step_m" in cfg and not (_finite(cfg["step_m"], 0) and cfg["step_m"] > 0):
+        return f"config.step_m is {_what(cfg['step_m'])}; it must be a number in (0, 1e15]"
+    for key in ("start", "goal"):
+        v = cfg.get(key)
+        if v is not None and not (type(v) is list and len(v) == 2
+                                  and _list_of(v, {int}, 0, S.GRID_SIZE.hi - 1)):
+            return f"config.{key} is {_what(v)}; it must be a grid point [i, j]"
+    for key in ("start_m", "goal_m"):
+        v = cfg.get(key)
+        if v is not None and not (type(v) is list and len(v) == 2
+                                  and _list_of(v, {int, float})):
+            return f"config.{key} is {_what(v)}; it must be a point [x, y] in m"
+    traj, cells, rsrp = rec.get("trajectory"), rec.get("cells"), rec.get("rsrp_dbm")
+    if type(traj) is not list or not (set(map(type, traj)) <= {list}
+                                      and set(map(len, traj)) <= {2}):
+        return "trajectory is not a list of [i, j] grid points"
+    if not _list_of(list(itertools.chain.from_iterable(traj)), {int}, 0, S.GRID_SIZE.hi - 1):
+        return (f"trajectory holds points that are not grid indices (integers in [0, "
+                f"{int(S.GRID_SIZE.hi) - 1}])")
+    if not _list_of(cells, {int}, -1, S.N_CELLS.hi):
+        return f"cells is not a list of cell ids (integers in [-1, {int(S.N_CELLS.hi)}])"
+    if not _list_of(rsrp, {int, float, type(None)}, -MAX_ABS_DBM, MAX_ABS_DBM):
+        return f"rsrp_dbm is not a list of numbers in ±{MAX_ABS_DBM:g} dBm or null"
+    if not len(traj) == len(cells) == len(rsrp):
+        return "trajectory, cells and rsrp_dbm have different lengths"
+    lc = rec.get("learning_curve")
+    if row["algorithm"] == "qlearning" and lc is None:
+        return "a Q-learning record without learning_curve"
+    if lc is not None:
+        if not isinstance(lc, dict):
+            return f"learning_curve is {_what(lc)}, not an object"
+        ret, steps = lc.get("episode_return"), lc.get("episode_steps")
+        if not _list_of(ret, {int, float}):
+            return "learning_curve.episode_return is not a list of numbers in [-1e15, 1e15]"
+        if not _list_of(steps, {int}, 0, MAX_COUNT):
+            return "learning_curve.episode_steps is not a list of integers >= 0"
+        reached = lc.get("episode_reached", [True] * len(ret))
+        if not _list_of(reached, {bool}):
+            return "learning_curve.episode_reached is not a list of true / false"
+        if not len(ret) == len(steps) == len(reached):
+            return "learning_curve's lists have different lengths"
+    return None
+
+
+def check_record(p: Path, spec: RunSpec) -> dict:
+    """The record in file ``p`` of the run ``spec``, checked: a regular file of at most
+    :data:`MAX_RECORD_BYTES`, strict JSON of the run format, its own run_id, a row whose
+    configuration columns are the run's own and whose other columns have their types and ranges
+    (:data:`ROW_FIELDS`: counts are integers >= 0, percentages in [0, 100], …), trajectory
+    (grid indices), cells and RSRP samples (finite dBm or null) of one length, and for Q-learning
+    a learning curve of numbers.
+
+    Raises DataError naming ``p`` and the field that is wrong."""
     try:
-        traj = np.asarray(rec["trajectory"], dtype=np.int64)
-        np.asarray(rec["rsrp_dbm"], dtype=np.float64)
-        np.asarray(rec["cells"], dtype=np.int64)
-    except (ValueError, TypeError) as exc:
-        raise _damaged(p, f"non-numeric samples: {exc}") from None
-    if traj.size and (traj.ndim != 2 or traj.shape[1] != 2):
-        raise _damaged(p, "trajectory is not a list of [i, j] grid points")
-    if row.get("algorithm") == "qlearning":
-        lc = rec.get("learning_curve")
-        if not isinstance(lc, dict) or not isinstance(lc.get("episode_return"), list):
-            raise _damaged(p, "a Q-learning record without learning_curve.episode_return")
+        rec = read_json(p, f"record {p}", MAX_RECORD_BYTES)
+    except _NotJson as exc:
+        raise damaged_record(p, str(exc)) from None
+    except DataError as exc:  # not a regular file, too large, not UTF-8
+        raise DataError(f"{exc}; move it away, then uavho sweep --out {p.parent.parent} "
+                        "--resume re-runs that point") from None
+    if not isinstance(rec, dict) or rec.get("format") != RUN_FORMAT:
+        raise damaged_record(p, "not a uavho run record")
+    if rec.get("run_id") != spec.run_id:
+        raise damaged_record(p, f"its run_id {_what(rec.get('run_id'))} does not match its file "
+                                "name")
+    why = _problem(rec, spec)
+    if why is not None:
+        raise damaged_record(p, why)
     return rec
 
 
@@ -259,7 +453,7 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
         raise DataError(f"{root} does not exist; give a folder made by uavho sweep --out")
     if not root.is_dir():
         raise DataError(f"{root} is a file, not a sweep folder; give a folder made by uavho sweep")
-    if not sdir.config_file.is_file():
+    if not os.path.lexists(sdir.config_file):
         raise DataError(f"{root} has no sweep.json, so it is not a uavho sweep folder; give a "
                         "folder made by uavho sweep --out")
     cfg = sdir.read_config()

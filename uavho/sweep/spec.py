@@ -105,6 +105,15 @@ class RunSpec:
                 self.mission)
 
 
+def _point(values, n: int, what: str) -> tuple[float, ...]:
+    """``values`` as a tuple of ``n`` floats within ±1e12 m, else ConfigError saying ``what``."""
+    if not (isinstance(values, (tuple, list)) and len(values) == n and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and -1e12 <= v <= 1e12
+            for v in values)):
+        raise ConfigError(f"{what}: {n} numbers within ±1e12 m")
+    return tuple(float(v) for v in values)
+
+
 @dataclass(frozen=True)
 class SweepConfig:
     """A sweep: the cross product altitudes × thresholds × weight sets × algorithms (× seeds and
@@ -175,14 +184,25 @@ class SweepConfig:
         if self.episodes is not None:
             S.episodes_of(self.episodes)
         distinct("associations", self.associations)
+        for name in ("scenario", "los_mode", "heatmap_file", "heatmap_key"):
+            v = getattr(self, name)
+            if not (isinstance(v, str) or (v is None and name.startswith("heatmap"))):
+                raise ConfigError(f"{name} must be a text, not {type(v).__name__}")
         if self.missions and (self.start_m is not None or self.goal_m is not None):
             raise ConfigError("missions and start_m / goal_m both choose the missions; give one")
-        for m in self.missions:
-            if len(m) != 4:
-                raise ConfigError("each of missions is (start_x, start_y, goal_x, goal_y) in m")
+        object.__setattr__(self, "missions", tuple(
+            _point(m, 4, "each of missions is (start_x, start_y, goal_x, goal_y) in m")
+            for m in self.missions))
+        for name in ("start_m", "goal_m"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _point(getattr(self, name), 2,
+                                                      f"{name} is (x, y) in m"))
         for a in self.associations:
             check_choice("associations", a, ASSOCIATIONS)
         if self.agent:
+            if not all(isinstance(e, tuple) and len(e) == 2 and isinstance(e[0], str)
+                       for e in self.agent):
+                raise ConfigError("agent is a list of (setting name, value) pairs")
             names = [k for k, _ in self.agent]
             distinct("agent", names)
             if "top_k" in names or "episodes" in names or "stop" in names:
