@@ -30,7 +30,9 @@ from uavho.cli._common import (
 )
 from uavho.cli.report import render
 from uavho.config import Weights
-from uavho.errors import ConfigError
+from uavho.errors import ConfigError, UavhoError
+from uavho.files import probe_folder
+from uavho.inputs import path_text
 from uavho.mission import heatmap_origin
 from uavho.report import write_report
 from uavho.store import read_heatmap
@@ -41,6 +43,12 @@ from uavho.sweep import (
     format_mean_ci,
     run_sweep,
     weights_label,
+)
+from uavho.sweep.cluster import (
+    CONNECT_TIMEOUT_S,
+    EXAMPLE_ADDRESS,
+    WORKER_TIMEOUT_S,
+    check_address,
 )
 from uavho.sweep.missions import MIN_SEPARATION_M, MISSIONS, draw_missions, read_missions
 
@@ -86,7 +94,18 @@ def sweep(
         "--jobs", show_default=False, help="Local worker processes [default: all cores].")] = None,
     scheduler: Annotated[Optional[str], typer.Option(
         "--scheduler", show_default=False, help="Address of an existing Dask scheduler, e.g. "
-        "tcp://scheduler.example.org:8786 (needs uavho[dask]).")] = None,
+        f"{EXAMPLE_ADDRESS} (needs uavho[dask]); the sweep prints its dashboard address.")
+    ] = None,
+    connect_timeout: Annotated[float, typer.Option(
+        "--connect-timeout", metavar="SECONDS",
+        help="With --scheduler: seconds the scheduler may take to answer, when connecting and "
+             "while the sweep runs (then the sweep stops, keeping what is recorded).")
+    ] = CONNECT_TIMEOUT_S,
+    worker_timeout: Annotated[float, typer.Option(
+        "--worker-timeout", metavar="SECONDS",
+        help="With --scheduler: seconds the sweep waits while the cluster has no worker (then "
+             "it stops, keeping what is recorded; --resume finishes it).")
+    ] = WORKER_TIMEOUT_S,
     out_dir: Annotated[Optional[Path], typer.Option(
         "--out", show_default=False, help="Sweep folder [default: results/paper for the paper's "
                                           "sweep, else results/sweep-<id>].")] = None,
@@ -124,10 +143,14 @@ def sweep(
                            associations, missions, min_separation)
     if jobs is not None:
         settings.JOBS.check("--jobs", jobs)
+    settings.TIMEOUT_S.check("--connect-timeout", connect_timeout)
+    settings.TIMEOUT_S.check("--worker-timeout", worker_timeout)
+    if scheduler is not None:
+        scheduler = check_address(scheduler)
     folder = check_folder(out_dir or default_folder(cfg))
     with _sigterm_as_ctrl_c():
         res = _run(cfg, folder, resume, fields, jobs or os.cpu_count() or 1, scheduler,
-                   cache_dir)
+                   cache_dir, connect_timeout, worker_timeout)
         try:
             table_console(json_out=json_out).print(*_summary_tables(res.summary))
             _say_unreached(res.summary)
@@ -137,7 +160,7 @@ def sweep(
                 print_json({"folder": str(res.path), "runs": res.total, "ran": res.ran,
                             "interrupted": res.interrupted, "summary": res.summary})
             if not res.interrupted and not no_report:
-                render(write_report(res.path, cache_dir=cache_dir, on_warning=warn))
+                render(_report(res, cache_dir))
         except KeyboardInterrupt:  # the tables were written before: say so
             res.interrupted = True
         if res.interrupted:
@@ -179,6 +202,16 @@ def _recorded_inputs(folder: Path, given, scenario, heatmap):
     return scenario, heatmap
 
 
+def _report(res, cache_dir):
+    """The report of a finished sweep; when it cannot be drawn, the error says that the sweep
+    itself is complete."""
+    try:
+        return write_report(res.path, cache_dir=cache_dir, on_warning=warn)
+    except UavhoError as exc:
+        raise type(exc)(f"{exc}; the sweep itself is complete: all {res.total} runs are "
+                        f"recorded and their tables written to {res.path}") from None
+
+
 def _interrupted(res, no_report: bool) -> str:
     """The line an interrupted sweep ends with: what is recorded, that its tables are written,
     and the command that finishes it."""
@@ -192,17 +225,28 @@ def _interrupted(res, no_report: bool) -> str:
 
 
 def check_folder(path: Path) -> Path:
-    """The sweep folder: not stdout, inside folders that exist and can be written."""
+    """The sweep folder: not stdout, names the file system takes, inside (or itself) a folder
+    that exists and takes new files (not on a read-only file system)."""
     if str(path) == "-":
         raise ConfigError("--out - is not allowed: a sweep writes a folder of tables and records; "
                           "give a folder name")
-    parent = Path(path).absolute().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise ConfigError(f"--out {str(path)!r}: {str(parent)!r} is a file, not a folder")
-    if not os.access(parent, os.W_OK):
-        raise ConfigError(f"--out {str(path)!r}: folder {str(parent)!r} is not writable")
+    shown = path_text(path)
+    long = [p for p in Path(path).parts if len(p.encode()) > 255]
+    if long:
+        raise ConfigError(f"--out {shown}: a folder name is {len(long[0].encode())} bytes long; "
+                          "a file or folder name may have at most 255")
+    if len(str(Path(path).absolute()).encode()) > 3800:  # PATH_MAX 4096, less the files inside
+        raise ConfigError(f"--out {shown}: the path is longer than the 3800 bytes allowed")
+    target = Path(path).absolute()
+    while not target.exists() and not target.is_symlink():
+        target = target.parent
+    if not target.is_dir():
+        raise ConfigError(f"--out {shown}: {path_text(target)} is a file, not a folder")
+    try:  # the sweep creates its folder, .lock, sweep.json and records/ there
+        probe_folder(target)
+    except OSError as exc:
+        raise ConfigError(f"--out {shown}: cannot write in folder {path_text(target)} "
+                          f"({exc.strerror or exc})") from None
     return Path(path)
 
 
@@ -279,7 +323,8 @@ def _sigterm_as_ctrl_c():
         signal.signal(signal.SIGTERM, old)
 
 
-def _run(cfg, folder, resume, fields, jobs, scheduler, cache_dir):
+def _run(cfg, folder, resume, fields, jobs, scheduler, cache_dir, connect_timeout,
+         worker_timeout):
     t0 = time.perf_counter()
     with progress_bar("sweep") as update:
         def progress(done, total, info):
@@ -289,7 +334,8 @@ def _run(cfg, folder, resume, fields, jobs, scheduler, cache_dir):
 
         return run_sweep(cfg, folder, resume=resume, fields=fields, jobs=jobs,
                          scheduler=scheduler, cache_dir=cache_dir, progress=progress,
-                         on_warning=warn)
+                         on_warning=warn, on_note=note, connect_timeout=connect_timeout,
+                         worker_timeout=worker_timeout)
 
 
 def _say_unreached(summary: list[dict]) -> None:

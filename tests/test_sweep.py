@@ -614,7 +614,8 @@ def test_cli_unreachable_scheduler(cli, tmp_path, tiny, cache):
     pytest.importorskip("distributed")
     out = tmp_path / "out"
     code, _, err = cli("sweep", "--scenario", tiny, "--out", out, "--algorithms", "shortest",
-                       "--altitudes", "40", "--scheduler", "tcp://127.0.0.1:1")
+                       "--altitudes", "40", "--scheduler", "tcp://127.0.0.1:1",
+                       "--connect-timeout", "2")
     assert code == 1 and "scheduler" in err and err.count("\n") == 1
     assert not out.exists()
 

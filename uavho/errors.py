@@ -23,3 +23,8 @@ class DataError(UavhoError):
 
 class CacheError(DataError):
     """The heatmap cache cannot be used (unreadable, unwritable, damaged)."""
+
+
+class ClusterError(UavhoError):
+    """The Dask cluster cannot run the sweep: the address is no Dask scheduler, it has had no
+    workers for too long, or it was lost (the message says what was kept)."""

@@ -94,6 +94,8 @@ EPSILON = Range(0.0, 1.0)
 EPSILON_DECAY = Range(0.0, 1.0)
 #: Local worker processes of a sweep.
 JOBS = Range(1, 256, integer=True)
+#: Seconds a sweep waits for a Dask scheduler to answer, or for a Dask worker (a day at most).
+TIMEOUT_S = Range(0.0, 86_400.0, lo_open=True)
 #: Grid points per side J of a map: the planners and the learner work on J²·K states, the map
 #: holds J²·M values; 4096² is 16.8 M points (a 41 km square at 10 m).
 GRID_SIZE = Range(2, 4096, integer=True)

@@ -138,7 +138,8 @@ class SweepDir:
             if exc.errno == errno.ELOOP:
                 raise DataError(f"{self.lock_file} is a symbolic link; uavho keeps its own lock "
                                 "file there: remove the link") from None
-            raise DataError(f"cannot open {self.lock_file} ({exc.strerror or exc})") from None
+            raise DataError(f"cannot open {self.lock_file} ({exc.strerror or exc}); nothing was "
+                            "written") from None
         if not stat.S_ISREG(os.fstat(fd).st_mode):
             os.close(fd)
             raise DataError(f"{self.lock_file} is not a regular file; uavho keeps its own lock "
@@ -169,7 +170,11 @@ class SweepDir:
         Raises ConfigError naming the pid of the sweep that holds it, DataError when ``.lock`` is
         a symbolic link or not a regular file."""
         import fcntl
-        self.path.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise DataError(f"cannot create the sweep folder {self.path} "
+                            f"({exc.strerror or exc}); nothing was written") from None
         fd = self._open_lock(create=True)
         try:
             for attempt in range(_LOCK_ATTEMPTS):  # check_free() holds it for a moment

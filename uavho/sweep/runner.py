@@ -1,7 +1,8 @@
 """Running a sweep: one run (:func:`execute`, a pure function of its :class:`Task`), the executors
-(local worker processes, which die with the sweep, or a Dask cluster) and :func:`run_sweep`, which
-records every finished run at once and rebuilds the tables at the end (also of an interrupted or
-failed sweep)."""
+(local worker processes, which die with the sweep, or a Dask cluster: :mod:`.cluster`) and
+:func:`run_sweep`, which records every finished run at once and rebuilds the tables at the end
+(also of an interrupted or failed sweep). A write that fails (a full or read-only disk) stops the
+sweep with one line naming the file and saying what is kept."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import ctypes
 import functools
 import importlib
 import os
+import re
 import signal
 import sys
 import threading
@@ -26,8 +28,10 @@ from .. import app, planners
 from .. import settings as S
 from .._version import __version__
 from ..config import Scenario, load_scenario
-from ..errors import ConfigError, DataError, UavhoError
+from ..errors import ClusterError, ConfigError, DataError, UavhoError
+from ..inputs import brief
 from ..mission import build_mission, heatmap_origin, snap_endpoints
+from . import cluster
 from .folder import SweepDir
 from .spec import CONFIG_COLUMNS, LEARNING_COLUMNS, RunSpec, SweepConfig
 from .stats import write_tables
@@ -140,32 +144,38 @@ class SweepResult:
     seconds: float = 0.0
 
 
-def make_executor(jobs: int, scheduler: str | None):
-    """A concurrent.futures executor: local worker processes, or a Dask cluster's executor."""
-    if scheduler:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise ConfigError("--scheduler needs dask's distributed package: pip install "
-                              "'uavho[dask]'") from None
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise ConfigError(f"--scheduler {scheduler}: cannot reach the Dask scheduler "
-                              f"({exc})") from None
-        return client.get_executor(), client.close
-    import multiprocessing
-    ctx = multiprocessing.get_context("spawn")  # no fork of a process that holds Numba threads
-    ex = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_init,
-                                initargs=(os.getpid(),))
+class LocalPool:
+    """Local worker processes (spawned, so that no process holding Numba threads is forked) as a
+    sweep uses them: ``executor``, :meth:`close`; nothing to watch."""
 
-    def close(stop: bool = False) -> None:
+    remote = False
+    watch = None
+
+    def __init__(self, jobs: int):
+        import multiprocessing
+        ctx = multiprocessing.get_context("spawn")
+        self.executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
+                                               initializer=_worker_init, initargs=(os.getpid(),))
+
+    def close(self, stop: bool = False) -> None:
+        ex = self.executor
         if stop:  # Ctrl-C, SIGTERM or a failed run: the runs in flight are not waited for
             for proc in list((ex._processes or {}).values()):  # no public way before 3.14
                 with contextlib.suppress(OSError):
                     proc.terminate()
         ex.shutdown(wait=True, cancel_futures=True)
-    return ex, close
+
+
+def make_executor(jobs: int, scheduler: str | None, *,
+                  connect_timeout: float = cluster.CONNECT_TIMEOUT_S,
+                  worker_timeout: float = cluster.WORKER_TIMEOUT_S, on_warning=None):
+    """The pool a sweep runs on: ``jobs`` local worker processes (:class:`LocalPool`), or the Dask
+    cluster of ``scheduler`` (:class:`uavho.sweep.cluster.DaskPool`, checked within
+    ``connect_timeout`` s, stopped after ``worker_timeout`` s without a worker)."""
+    if scheduler:
+        return cluster.DaskPool(scheduler, connect_timeout=connect_timeout,
+                                worker_timeout=worker_timeout, on_warning=on_warning)
+    return LocalPool(jobs)
 
 
 def _worker_init(parent: int) -> None:
@@ -189,18 +199,48 @@ def _watch_parent(parent: int) -> None:
 
 
 class _RunFailed(Exception):
-    """A run raised a :class:`UavhoError` (e.g. its map was replaced by another one)."""
+    """A run raised a :class:`UavhoError` (e.g. its map was replaced by another one), or failed on
+    every try on a Dask cluster."""
 
     def __init__(self, spec: RunSpec, error: UavhoError):
         super().__init__(str(error))
         self.spec, self.error = spec, error
 
 
-def _results(tasks: list[Task], executor):
-    """Yield (task, record) as runs finish: in this process when ``executor`` is None, else
-    through the concurrent.futures executor (worker processes or Dask). A run that raises a
-    UavhoError raises :class:`_RunFailed`."""
-    if executor is None:
+class _Stopped(Exception):
+    """The sweep cannot go on (the cluster is lost, a record cannot be written): ``error`` says
+    why; ``tables`` whether the tables are still written."""
+
+    def __init__(self, error: UavhoError, tables: bool = True):
+        super().__init__(str(error))
+        self.error, self.tables = error, tables
+
+
+def _outcome(fut, task: Task, remote: bool) -> dict:
+    """The record of a finished future, or :class:`_RunFailed` / :class:`_Stopped`."""
+    try:
+        return fut.result()
+    except UavhoError as exc:
+        raise _RunFailed(task.spec, exc) from None
+    except cf.CancelledError:  # only the cluster cancels: its scheduler is gone
+        if remote:
+            raise _Stopped(cluster.SchedulerLost("lost the Dask scheduler (it cancelled the "
+                                                 "runs in flight)")) from None
+        raise
+    except Exception as exc:
+        if not remote:  # a bug in a local worker: its traceback
+            raise
+        raise _RunFailed(task.spec, ClusterError(
+            f"it failed on each of its {cluster.RETRIES + 1} tries on the Dask cluster "
+            f"({type(exc).__name__}: {brief(exc, 120)})")) from None
+
+
+def _results(tasks: list[Task], pool):
+    """Yield (task, record) as runs finish: in this process when ``pool`` is None, else through
+    the pool's concurrent.futures executor (worker processes or Dask), watching a Dask cluster
+    while waiting. A run that raises a UavhoError raises :class:`_RunFailed`; a cluster that
+    cannot go on, :class:`_Stopped`."""
+    if pool is None:
         for t in tasks:
             try:
                 rec = execute(t)
@@ -208,13 +248,18 @@ def _results(tasks: list[Task], executor):
                 raise _RunFailed(t.spec, exc) from None
             yield t, rec
         return
-    futures = {executor.submit(execute, t): t for t in tasks}
-    for fut in cf.as_completed(futures):
-        try:
-            rec = fut.result()
-        except UavhoError as exc:
-            raise _RunFailed(futures[fut].spec, exc) from None
-        yield futures[fut], rec
+    futures = {pool.executor.submit(execute, t): t for t in tasks}
+    pending = set(futures)
+    timeout = None if pool.watch is None else cluster.WATCH_INTERVAL_S
+    while pending:
+        done, pending = cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
+        for fut in done:
+            yield futures[fut], _outcome(fut, futures[fut], pool.remote)
+        if pending and pool.watch is not None:
+            try:
+                pool.watch()
+            except ClusterError as exc:
+                raise _Stopped(exc) from None
 
 
 class _Held:
@@ -303,7 +348,10 @@ def run_sweep(cfg: SweepConfig | None, out: str | os.PathLike, *, resume: bool =
               fields=None, jobs: int = 1,
               scheduler: str | None = None, cache_dir=None,
               progress: Callable[[int, int, str], None] | None = None,
-              on_warning: Callable[[str], None] | None = None) -> SweepResult:
+              on_warning: Callable[[str], None] | None = None,
+              on_note: Callable[[str], None] | None = None,
+              connect_timeout: float = cluster.CONNECT_TIMEOUT_S,
+              worker_timeout: float = cluster.WORKER_TIMEOUT_S) -> SweepResult:
     """Run the sweep ``cfg`` into folder ``out``, or finish it there: what is recorded is not run
     again. ``cfg=None`` finishes the sweep recorded in ``out``; with ``resume``, ``fields`` names
     the fields of ``cfg`` the caller set, and only those must agree with the recorded sweep (see
@@ -315,19 +363,33 @@ def run_sweep(cfg: SweepConfig | None, out: str | os.PathLike, *, resume: bool =
     tables are regenerated from the records either way (``interrupted`` is then True). A run
     that fails (a UavhoError, e.g. its map was replaced while the sweep ran) stops the sweep the
     same way, then raises that error's class naming the run.
+
+    On a Dask cluster (``scheduler``, :mod:`.cluster`): the scheduler must answer within
+    ``connect_timeout`` s; the sweep stops (ClusterError) when it has had no worker for
+    ``worker_timeout`` s or stops answering, after writing the tables of what is recorded.
+    ``on_note`` is told the cluster's dashboard address. A record, ``sweep.json`` or the tables
+    that cannot be written (a full or read-only disk) stop the sweep with a DataError naming the
+    file and saying which runs are recorded.
     """
     t_start = time.perf_counter()
     sdir, planned = prepare(cfg, out, resume, fields)
     scenario = load_scenario(planned.scenario)
     specs = planned.expand()
-    executor, close = None, _no_close
+    pool = None
     if scheduler:  # connect first: an unreachable cluster must not leave a half-made folder
-        executor, close = make_executor(jobs, scheduler)
+        pool = make_executor(jobs, scheduler, connect_timeout=connect_timeout,
+                             worker_timeout=worker_timeout, on_warning=on_warning)
+        if on_note is not None:
+            on_note(f"Dask scheduler {pool.address}: dashboard at {pool.dashboard}"
+                    if pool.dashboard else
+                    f"Dask scheduler {pool.address} runs no dashboard (it needs bokeh>=3.1 where "
+                    "the scheduler runs: pip install 'uavho[dask]')")
     try:
-        return _run(planned, (cfg, resume, fields), sdir, scenario, specs, executor, jobs,
+        return _run(planned, (cfg, resume, fields), sdir, scenario, specs, pool, jobs,
                     cache_dir, progress, on_warning, t_start)
     finally:
-        close()
+        if pool is not None:
+            pool.close()
 
 
 def _no_close(stop: bool = False) -> None:
@@ -359,7 +421,7 @@ def _endpoints(cfg: SweepConfig, spec: RunSpec):
     return cfg.start_m, cfg.goal_m
 
 
-def _run(cfg, asked, sdir, scenario, specs, executor, jobs, cache_dir, progress, on_warning,
+def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_warning,
          t_start):
     heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning)
     with sdir.lock():
@@ -377,22 +439,32 @@ def _run(cfg, asked, sdir, scenario, specs, executor, jobs, cache_dir, progress,
                     f"the radio map at h = {row['altitude_m']:g} m is not the one the recorded "
                     f"runs used (key {hm.key[:16]}, recorded {row['heatmap_key'][:16]}): the "
                     "scenario changed since; use another --out")
-        sdir.write_config(cfg)
+        try:
+            sdir.write_config(cfg)
+        except OSError as exc:
+            raise DataError(f"cannot write {sdir.config_file} ({_why(exc)}); no run was started "
+                            f"and {len(records)} of {len(specs)} runs are recorded; with space "
+                            "again (or a writable folder) run the same command") from None
         done = {r["run_id"] for r in records}
         todo = [s for s in specs if s.run_id not in done]
         n_done = len(specs) - len(todo)
-        interrupted, failed, ran, close = False, None, 0, _no_close
+        interrupted, failed, stopped, ran, local = False, None, None, 0, None
         try:
             tasks = _tasks(cfg, scenario, heatmaps, todo)
             if progress:
                 progress(n_done, len(specs), "")
-            if executor is None and jobs > 1 and len(tasks) > 1:
+            if pool is None and jobs > 1 and len(tasks) > 1:
                 if any(t.spec.algorithm == "qlearning" for t in tasks):
                     _compile_learner(cfg.top_k)  # once here, not in every worker at the same time
-                executor, close = make_executor(min(jobs, len(tasks)), None)
-            for task, rec in _results(tasks, executor):
+                pool = local = make_executor(min(jobs, len(tasks)), None)
+            for task, rec in _results(tasks, pool):
                 with _interrupts_held() as held:  # a finished run is recorded whole
-                    sdir.write_record(rec)
+                    try:
+                        sdir.write_record(rec)
+                    except OSError as exc:  # a full disk: the tables would not fit either
+                        raise _Stopped(DataError(
+                            f"cannot write record {sdir.record_path(rec['run_id'])} "
+                            f"({_why(exc)})"), tables=False) from None
                 ran += 1
                 if progress:
                     s = task.spec
@@ -403,16 +475,66 @@ def _run(cfg, asked, sdir, scenario, specs, executor, jobs, cache_dir, progress,
             interrupted = True  # Ctrl-C, SIGTERM, or a worker killed: keep what finished
         except _RunFailed as exc:
             failed = exc
-        rows, summary, late = _wind_up(sdir, specs, close, stop=interrupted or failed is not None)
+        except _Stopped as exc:
+            stopped = exc
+        close = local.close if local is not None else _no_close
+        tables = stopped is None or stopped.tables
+        rows, summary, late, unwritten = _wind_up(
+            sdir, specs, close, stop=interrupted or failed is not None or stopped is not None,
+            tables=tables)
+    n = n_done + ran
     if failed is not None:
         s = failed.spec
-        raise type(failed.error)(
-            f"run {s.label} at h = {s.altitude_m:g} m failed: {failed.error}; the sweep stopped "
-            f"with {n_done + ran} of {len(specs)} runs recorded and their tables written; uavho "
-            f"sweep --out {sdir.path} --resume checks the maps again and runs the rest")
+        raise type(failed.error)(_stopped(
+            f"run {s.label} at h = {s.altitude_m:g} m failed: {failed.error}", sdir, n,
+            len(specs), unwritten, f"uavho sweep --out {sdir.path} --resume checks the maps "
+                                   "again and runs the rest"))
+    if stopped is not None:
+        where = getattr(pool, "address", "ADDRESS")
+        if isinstance(stopped.error, cluster.SchedulerLost):
+            then = (f"start the scheduler again (or give another --scheduler, or none to run "
+                    f"here), then uavho sweep --out {sdir.path} --resume runs the rest")
+        elif isinstance(stopped.error, ClusterError):
+            then = (f"start Dask workers (dask worker {where}), or give another --scheduler or "
+                    f"none, then uavho sweep --out {sdir.path} --resume runs the rest")
+        else:
+            then = (f"with space again (or a writable folder), uavho sweep --out {sdir.path} "
+                    "--resume finishes the sweep")
+        raise type(stopped.error)(_stopped(str(stopped.error), sdir, n, len(specs),
+                                           False if not tables else unwritten, then))
+    if unwritten is not None:
+        head = "interrupted" if interrupted or late else "the tables cannot be written"
+        raise DataError(_stopped(head, sdir, n, len(specs), unwritten,
+                                 f"with space again (or a writable folder), uavho sweep --out "
+                                 f"{sdir.path} --resume writes them"
+                                 + (" and runs the rest" if n < len(specs) else "")))
     return SweepResult(path=sdir.path, total=len(specs), done_before=n_done, ran=ran,
                        interrupted=interrupted or late, rows=rows, summary=summary,
                        seconds=time.perf_counter() - t_start)
+
+
+def _why(exc: OSError) -> str:
+    """An OSError as a message shows it: its reason, and the file when it is not the one named
+    already (a temporary file is shown as the file it was to become)."""
+    why = exc.strerror or brief(exc, 120)
+    if exc.filename:
+        name = Path(str(exc.filename)).name
+        m = re.fullmatch(r"\.(.+)\.[^.]+\.[a-z0-9_]+\.tmp", name)
+        why = f"{m.group(1) if m else brief(name, 60)}: {why}"
+    return why
+
+
+def _stopped(reason: str, sdir: SweepDir, done: int, total: int, unwritten, then: str) -> str:
+    """The one line a sweep that stopped ends with: why, which runs are recorded, whether their
+    tables are written (``unwritten``: None if they are, False if they were not tried, else why
+    they cannot be), and what finishes the sweep."""
+    kept = (f"all {total} runs recorded" if done == total else
+            f"{done} of {total} runs recorded")
+    tables = ("and their tables written" if unwritten is None else
+              "(the tables were not rewritten: --resume writes them)" if unwritten is False else
+              f"but their tables (runs.csv, summary.csv, summary.md, runs.h5) not written "
+              f"({unwritten})")
+    return f"{reason}; the sweep stopped with {kept} in {sdir.records} {tables}; {then}"
 
 
 def _tasks(cfg, scenario, heatmaps, todo: list[RunSpec]) -> list[Task]:
@@ -433,16 +555,23 @@ def _tasks(cfg, scenario, heatmaps, todo: list[RunSpec]) -> list[Task]:
             for s in todo]
 
 
-def _wind_up(sdir: SweepDir, specs, close, stop: bool):
-    """Stop the workers (at once when ``stop``) and write the tables of what is recorded, however
-    many Ctrl-C or SIGTERM arrive meanwhile. Returns the rows, the summary and whether one
-    arrived."""
+def _wind_up(sdir: SweepDir, specs, close, stop: bool, tables: bool = True):
+    """Stop the workers (at once when ``stop``) and write the tables of what is recorded (unless
+    not ``tables``), however many Ctrl-C or SIGTERM arrive meanwhile. Returns the rows, the
+    summary, whether a signal arrived and why the tables could not be written (None if they
+    were)."""
     caught = False
     while True:
         try:
             with _interrupts_held() as held:
                 close(stop or caught)
-                rows, summary = write_tables(sdir, specs)
-            return rows, summary, caught or bool(held.caught)
+                rows, summary, unwritten = [], [], False
+                if tables:
+                    try:
+                        rows, summary = write_tables(sdir, specs)
+                        unwritten = None
+                    except OSError as exc:
+                        unwritten = _why(exc)
+            return rows, summary, caught or bool(held.caught), unwritten
         except KeyboardInterrupt:  # it came before the signals were held: once more, held
             caught = True
