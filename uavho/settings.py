@@ -15,6 +15,13 @@ from dataclasses import dataclass
 from .errors import ConfigError
 
 
+def _shown(value) -> str:
+    """A value in a message: its repr, or the size of an integer too long to print."""
+    if isinstance(value, numbers.Integral) and abs(int(value)) > 10**30:
+        return f"an integer of {int(value).bit_length()} bits"
+    return repr(value)
+
+
 @dataclass(frozen=True)
 class Range:
     """An allowed interval [lo, hi] (or (lo, hi] when ``lo_open``), of integers if ``integer``."""
@@ -36,11 +43,14 @@ class Range:
         if self.integer and isinstance(value, numbers.Integral):  # exact, never via a float
             n = int(value)
             if (n <= self.lo if self.lo_open else n < self.lo) or n > self.hi:
-                raise ConfigError(f"{name} = {value!r} is out of range: allowed is "
+                raise ConfigError(f"{name} = {_shown(value)} is out of range: allowed is "
                                   f"{self.text()}")
             return n
         try:
             v = float(value)
+        except OverflowError:  # an integer beyond any float
+            raise ConfigError(f"{name} = {_shown(value)} is out of range: allowed is "
+                              f"{self.text()}") from None
         except (TypeError, ValueError):
             raise ConfigError(f"{name} = {value!r} is not allowed: it must be {kind}") from None
         if self.integer and not (math.isfinite(v) and v.is_integer()):
@@ -84,6 +94,8 @@ EPSILON = Range(0.0, 1.0)
 EPSILON_DECAY = Range(0.0, 1.0)
 #: Local worker processes of a sweep.
 JOBS = Range(1, 256, integer=True)
+#: Seconds a sweep waits for a Dask scheduler to answer, or for a Dask worker (a day at most).
+TIMEOUT_S = Range(0.0, 86_400.0, lo_open=True)
 #: Grid points per side J of a map: the planners and the learner work on J²·K states, the map
 #: holds J²·M values; 4096² is 16.8 M points (a 41 km square at 10 m).
 GRID_SIZE = Range(2, 4096, integer=True)
