@@ -116,7 +116,19 @@ def _set(*keys, value):
     return change
 
 
+def _pop(*keys):
+    def change(rec):
+        d = rec
+        for k in keys[:-1]:
+            d = d[k]
+        del d[keys[-1]]
+    return change
+
+
 @pytest.mark.parametrize("algorithm, change, field", [
+    ("optimal", _pop("row", "run_id"), "row.run_id is null, not "),
+    ("optimal", _pop("row", "heatmap_key"), "row.heatmap_key is null; it must be 64 hexadecimal "
+                                            "digits"),
     ("shortest", _set("row", "altitude_m", value="40"), "row.altitude_m is a text '40', not this "
                                                         "run's 40.0"),
     ("shortest", _set("row", "handoffs", value="3"), "row.handoffs is a text '3'; it must be an "

@@ -432,10 +432,10 @@ class Weights:
     def __post_init__(self):
         vals = (self.w_en, self.w_sig, self.w_ho)
         for name, v in zip(("w_en", "w_sig", "w_ho"), vals):
-            if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
-                    or v < 0):
-                raise ConfigError(f"weights: {name} = {v!r} is not allowed: weights must be "
-                                  "non-negative finite numbers")
+            if (isinstance(v, bool) or not isinstance(v, (int, float))
+                    or not 0 <= v <= 1e300):  # NaN, infinities and huge integers fail too
+                raise ConfigError(f"weights: {name} = {settings.shown_value(v)} is not allowed: "
+                                  "weights must be non-negative finite numbers")
         if abs(sum(vals) - 1.0) > WEIGHT_SUM_TOLERANCE:
             raise ConfigError(f"weights {self.text} sum to {sum(vals):g}; they must sum to 1 "
                               "(e.g. 0.025,0.9,0.075)")

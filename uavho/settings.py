@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from .errors import ConfigError
 
 
-def _shown(value) -> str:
+def shown_value(value) -> str:
     """A value in a message: its repr, or the size of an integer too long to print."""
     if isinstance(value, numbers.Integral) and abs(int(value)) > 10**30:
         return f"an integer of {int(value).bit_length()} bits"
@@ -43,13 +43,13 @@ class Range:
         if self.integer and isinstance(value, numbers.Integral):  # exact, never via a float
             n = int(value)
             if (n <= self.lo if self.lo_open else n < self.lo) or n > self.hi:
-                raise ConfigError(f"{name} = {_shown(value)} is out of range: allowed is "
+                raise ConfigError(f"{name} = {shown_value(value)} is out of range: allowed is "
                                   f"{self.text()}")
             return n
         try:
             v = float(value)
         except OverflowError:  # an integer beyond any float
-            raise ConfigError(f"{name} = {_shown(value)} is out of range: allowed is "
+            raise ConfigError(f"{name} = {shown_value(value)} is out of range: allowed is "
                               f"{self.text()}") from None
         except (TypeError, ValueError):
             raise ConfigError(f"{name} = {value!r} is not allowed: it must be {kind}") from None

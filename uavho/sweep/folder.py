@@ -20,7 +20,6 @@ import contextlib
 import errno
 import itertools
 import json
-import math
 import os
 import re
 import stat
@@ -282,7 +281,9 @@ ROW_FIELDS = {
     "best_handoffs": "count?", "best_disconnectivity_pct": "pct?", "best_battery_pct": "nonneg?",
     "train_seconds": "nonneg", "heatmap_key": "key", "uavho_version": "text",
 }
-_REQUIRED = set(METRIC_COLUMNS)
+#: what every record's row must have besides its configuration (the sweep compares the key of a
+#: resumed run's map with the map it would use now)
+_REQUIRED = set(METRIC_COLUMNS) | {"heatmap_key"}
 
 
 def _kind_ok(kind: str, v) -> bool:
@@ -321,7 +322,7 @@ def _list_of(v, test, lo=-MAX_VALUE, hi=MAX_VALUE) -> bool:
     if type(v) is not list or not set(map(type, v)) <= test:
         return False
     vals = [x for x in v if x is not None] if type(None) in test else v
-    if float in test and not all(map(math.isfinite, vals)):
+    if float in test and any(x != x for x in vals):  # NaN (ints compare exactly, never overflow)
         return False
     return not vals or (min(vals) >= lo and max(vals) <= hi)
 
@@ -338,8 +339,8 @@ def _problem(rec: dict, spec: RunSpec) -> str | None:
         want = getattr(spec, c)
         if c in row and not _same(row[c], want):
             return f"row.{c} is {_what(row[c])}, not this run's {json.dumps(want)}"
-    if row.get("run_id", spec.run_id) != spec.run_id:
-        return f"row.run_id is {_what(row['run_id'])}, not {spec.run_id}"
+    if row.get("run_id") != spec.run_id:
+        return f"row.run_id is {_what(row.get('run_id'))}, not {spec.run_id}"
     for c, kind in ROW_FIELDS.items():
         if (c in row or c in _REQUIRED) and not _kind_ok(kind, row.get(c)):
             return f"row.{c} is {_what(row.get(c))}; it must be {_kind_text(kind)}"
@@ -349,7 +350,8 @@ def _problem(rec: dict, spec: RunSpec) -> str | None:
         mine = asdict(spec)
         for k, v in rec["spec"].items():
             if k in mine and not _same(v, mine[k]):
-                return f"spec.{brief(k, 40)} is {_what(v)}, not this run's {json.dumps(mine[k])}"
+                return (f"spec.{brief(k, 40)} is {_what(v)}, not this run's "
+                        f"{brief(json.dumps(mine[k]), 80)}")
     cfg = rec.get("config", {})
     if not isinstance(cfg, dict):
         return f"config is {_what(cfg)}, not an object"
