@@ -358,3 +358,50 @@ def test_file_mistakes_say_what_to_do(cli, tmp_path):
         _one_clean_line(code, err)
         assert needle in err
     assert not (tmp_path / "x.h5").exists()
+
+
+TRAIN_OPTIONS = ["--h", "--threshold", "--top-k", "--weights", "--episodes", "--alpha",
+                 "--discount", "--epsilon", "--max-steps", "--seed", "--start", "--goal"]
+
+
+@pytest.mark.parametrize("value", HOSTILE_NUMBERS)
+@pytest.mark.parametrize("option", TRAIN_OPTIONS)
+def test_train_rejects_hostile_numbers(cli, tmp_path, option, value):
+    out, q = tmp_path / "run.json", tmp_path / "q.h5"
+    code, _, err = cli("train", option, value, "--out", out, "--save-q", q, "--cache-dir",
+                       tmp_path / "cache")
+    _one_clean_line(code, err)
+    assert not out.exists() and not q.exists() and not (tmp_path / "cache").exists()
+
+
+@pytest.mark.parametrize("value", HOSTILE_NUMBERS)
+@pytest.mark.parametrize("option", ["--h", "--step", "--origin", "--threshold"])
+def test_import_heatmap_rejects_hostile_numbers(cli, tmp_path, option, value):
+    np.save(tmp_path / "m.npy", np.full((4, 4, 1), -70.0, np.float32))
+    args = {"--h": "80", "--step": "20"}
+    args[option] = value
+    code, _, err = cli("import-heatmap", tmp_path / "m.npy", *[a for kv in args.items()
+                                                                for a in kv],
+                       "--out", tmp_path / "out.h5")
+    _one_clean_line(code, err)
+    assert not (tmp_path / "out.h5").exists()
+
+
+@pytest.mark.parametrize("kind", ["missing", "folder", "fifo", "device", "text", "empty"])
+def test_rollout_and_report_reject_hostile_paths(cli, tmp_path, kind):
+    p = tmp_path / "thing"
+    if kind == "folder":
+        p.mkdir()
+    elif kind == "fifo":
+        os.mkfifo(p)
+    elif kind == "device":
+        p = Path("/dev/zero")
+    elif kind == "text":
+        p.write_text("not a table\n")
+    elif kind == "empty":
+        p.write_bytes(b"")
+    code, _, err = cli("rollout", p, "--out", tmp_path / "ro.json")
+    _one_clean_line(code, err)
+    assert not (tmp_path / "ro.json").exists()
+    code, _, err = cli("report", p)
+    _one_clean_line(code, err)
