@@ -29,21 +29,10 @@ def _umount(target: Path) -> None:
 
 
 @pytest.fixture
-def full_disk(tmp_path):
-    """A 2 MB tmpfs, filled up to its last few kilobytes."""
-    disk = tmp_path / "disk"
-    if not _mount(disk, "-t", "tmpfs", "-o", "size=2m", "tmpfs"):
-        pytest.skip("cannot mount a tmpfs here (needs root and mount rights)")
-    try:
-        with open(disk / "filler", "wb", buffering=0) as f:
-            try:
-                while True:
-                    f.write(b"\0" * 4096)
-            except OSError:
-                pass
-        yield disk
-    finally:
-        _umount(disk)
+def full_disk(small_disk):
+    """A 2 MB tmpfs filled to its last byte (:func:`_fill`)."""
+    _fill(small_disk)
+    return small_disk
 
 
 @pytest.fixture
@@ -103,7 +92,7 @@ def test_a_full_disk_never_crashes_a_writer(full_disk, world):
         _one_line(r)
         assert str(full_disk) in r.stderr, (name, r.stderr)
     _no_temporaries(full_disk)
-    assert sorted(p.name for p in full_disk.iterdir()) == ["filler"]
+    assert sorted(p.name for p in full_disk.iterdir()) == ["ballast"]
 
 
 def test_a_read_only_disk_is_one_line(read_only, world):
