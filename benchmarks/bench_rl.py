@@ -14,7 +14,7 @@ import numpy as np
 from uavho.config import Weights
 from uavho.mission import MOVE_COST, MOVE_DI, MOVE_DJ, build_mission
 from uavho.rl import _kernels as K_
-from uavho.rl.train import DEFAULT, build_tables, initial_q, model_arrays, seed_rng
+from uavho.rl.train import DEFAULT, build_tables, episode_args, initial_q, model_arrays, seed_rng
 
 
 def synthetic_mission(grid=150, cells=64, seed=0, top_k=3):
@@ -54,10 +54,8 @@ class _Chunk:
         n1 = cfg.max_steps + 1
         counters = np.zeros(2, np.int64)
         K_.train_episodes(
-            q, t.n_actions, t.act_move, t.act_rank, t.next_pos, t.cell, t.r_sig, t.r_move,
-            t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks, t.start_p, 0, t.goal_p,
-            cfg.alpha, cfg.discount, np.array([self.epsilon]), cfg.epsilon_min, 0.0,
-            cfg.max_steps, t.max_len_m, episodes, seed_rng(0), np.zeros(episodes),
+            q, *episode_args(t, cfg.replace(epsilon_decay=0.0), np.array([self.epsilon])),
+            episodes, seed_rng(0), np.zeros(episodes),
             np.zeros(episodes, np.int64), np.zeros(episodes, np.bool_), counters,
             np.zeros(n1, np.int64), np.zeros(n1, np.int64), np.zeros(n1, np.int64),
             np.zeros(n1, np.int64), np.array([-np.inf, 0.0, -1.0]), False,  # the step alone:

@@ -336,7 +336,8 @@ class XorShift64Star:
 
 def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min, epsilon_decay,
                      max_steps, state, rng_state, replay="none"):
-    """Algorithm 1 of the paper written out over the mission's 3-D tables, one step at a time.
+    """Algorithm 1 of the paper written out over the mission's 3-D tables, one step at a time;
+    ``mission`` may also be a layer stack (docs/qlearning.md#stack).
 
     ``replay="backward"``: after an episode that reached the goal, eq. (5) once more on each of
     its transitions, last to first. ``replay="sweep"``: every transition taken is remembered as
@@ -346,18 +347,48 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
     move at the state itself, rank), queueing the states that changed.
 
     ``q`` is an (S, A) float32 table updated in place; returns (q, returns, steps, reached, eps).
-    The state of ``state="position-cell"`` is (i, j, k) flattened as (i J + j) K + k; of
-    ``state="position"`` it is (i, j). Ties in argmax go to the lowest action index (np.argmax).
+    The state of ``state="position-cell"`` is (l, i, j, k) flattened as ((l J + i) J + j) K + k;
+    of ``state="position"`` it is (l, i, j). Ties in argmax go to the lowest action index
+    (np.argmax). A stack's actions are (move, rank) with moves E, W, N, S, NE, NW, SE, SW, climb,
+    descend; a climb at the top layer (a descent at the lowest) stays and pays the climb into the
+    top layer (the descent into the lowest); with several take-off layers an episode takes off
+    from the one of highest max Q (the lowest on ties), or with probability ε from one drawn
+    uniformly.
     """
+    stack = getattr(mission, "missions", None)
+    missions = list(stack) if stack else [mission]
+    m0 = missions[0]
+    n_layers = len(missions)
+    start_layers = list(mission.start_layers) if stack else [0]
+    goal_layers = list(mission.goal_layers) if stack else [0]
+    n_moves = 8 if n_layers == 1 else 10
     rng = XorShift64Star(rng_state)
-    grid, kk = mission.grid_size, mission.top_k
-    w = mission.weights
-    gi, gj = mission.goal
+    grid, kk = m0.grid_size, m0.top_k
+    w = m0.weights
+    gi, gj = m0.goal
+    en = m0.energy
+    if stack:
+        j_per_m = en.j_per_m
+        takeoff = [mission.takeoff_j(lay) for lay in range(n_layers)]
+        start_len = [(takeoff[lay] - min(takeoff[x] for x in start_layers)) / j_per_m
+                     for lay in range(n_layers)]
+        max_len = mission.max_path_m
+    else:
+        start_len = [0.0]
+        max_len = en.max_path_m
     eps = epsilon
     returns, steps, reached = [], [], []
 
-    def sidx(i, j, k):
-        return (i * grid + j) * kk + k if state == "position-cell" else i * grid + j
+    def sidx(lay, i, j, k):
+        pos = (lay * grid + i) * grid + j
+        return pos * kk + k if state == "position-cell" else pos
+
+    def layer_leg(lay, m):  # the climb or descent a vertical move flies or, blocked, tries
+        if m == 8:
+            lo = min(lay, n_layers - 2)
+            return mission.climb_j[lo], min(lay + 1, n_layers - 1)
+        lo = max(lay - 1, 0)
+        return mission.descent_j[lo], max(lay - 1, 0)
 
     model = {}  # (s, a) -> (r, s'); the predecessors of s' in the kernel's enumeration order
     into = collections.defaultdict(list)
@@ -372,38 +403,53 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
         return (a // kk, s // kk == s2 // kk, s % kk)
 
     for _ in range(episodes):
-        i, j = mission.start
+        u = 0
+        if len(start_layers) > 1:
+            if rng.uniform() < eps:
+                u = rng.below(len(start_layers))
+            else:
+                values = [q[sidx(lay, *m0.start, 0)].max() for lay in start_layers]
+                u = int(np.argmax(values))
+        lay = start_layers[u]
+        i, j = m0.start
         k = 0
-        ret, length, t, done = 0.0, 0.0, 0, False
+        ret, length, t, done = 0.0, start_len[lay], 0, False
         transitions = []  # (s, a, r, s'), s' None at the goal
         while t < max_steps:
-            s = sidx(i, j, k)
+            s = sidx(lay, i, j, k)
             if rng.uniform() < eps:
-                a = rng.below(8 * kk)
+                a = rng.below(n_moves * kk)
             else:
                 a = int(np.argmax(q[s]))
             eps = max(epsilon_min, eps - epsilon_decay)
             m, k2 = divmod(a, kk)
-            i2, j2 = i + int(MOVE_DI[m]), j + int(MOVE_DJ[m])
-            if not (0 <= i2 < grid and 0 <= j2 < grid):
+            if m < 8:
+                i2, j2, lay2 = i + int(MOVE_DI[m]), j + int(MOVE_DJ[m]), lay
+                if not (0 <= i2 < grid and 0 <= j2 < grid):
+                    i2, j2 = i, j
+                units, flown = MOVE_COST[m], MOVE_STEPS[m] * m0.step_m
+            else:
+                leg_j, lay2 = layer_leg(lay, m)
                 i2, j2 = i, j
-            below = float(mission.top_rsrp[i2, j2, k2]) < mission.threshold_dbm
-            handoff = mission.top_ids[i2, j2, k2] != mission.top_ids[i, j, k]
-            r = -(w.w_en * MOVE_COST[m]) + (-w.w_sig if below else 0.0)
+                units, flown = leg_j / mission.diagonal_move_j, leg_j / j_per_m
+            m2 = missions[lay2]
+            below = float(m2.top_rsrp[i2, j2, k2]) < m2.threshold_dbm
+            handoff = m2.top_ids[i2, j2, k2] != missions[lay].top_ids[i, j, k]
+            r = -(w.w_en * units) + (-w.w_sig if below else 0.0)
             if handoff:
                 r = r + -w.w_ho
             t += 1
             ret += r
-            length += MOVE_STEPS[m] * mission.step_m
+            length += flown
             old = float(q[s, a])
-            if (i2, j2) == (gi, gj):
+            if (i2, j2) == (gi, gj) and lay2 in goal_layers:
                 q[s, a] = np.float32((1.0 - alpha) * old + alpha * r)
                 transitions.append((s, a, r, None))
                 if replay == "sweep":
                     queue_state(s, np.float32(old), q[s, a])
                 done = True
                 break
-            s2 = sidx(i2, j2, k2)
+            s2 = sidx(lay2, i2, j2, k2)
             transitions.append((s, a, r, s2))
             q[s, a] = np.float32((1.0 - alpha) * old + alpha * (r + beta * float(q[s2].max())))
             if replay == "sweep":
@@ -412,8 +458,8 @@ def naive_q_learning(mission, q, *, episodes, alpha, beta, epsilon, epsilon_min,
                     into[s2].append((s, a))
                     into[s2].sort(key=lambda sa, s2=s2: pred_order(*sa, s2))
                 queue_state(s, np.float32(old), q[s, a])
-            i, j, k = i2, j2, k2
-            if length > mission.energy.max_path_m:
+            i, j, k, lay = i2, j2, k2, lay2
+            if length > max_len:
                 break
         if replay == "backward" and done:
             for s, a, r, s2 in reversed(transitions):

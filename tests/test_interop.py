@@ -303,7 +303,7 @@ def _core_random_episodes(mission, state, episodes, max_steps, seed):
     """Run the jitted core with ε = 1 (every action drawn from its RNG) and return its learning
     curve, the first RNG state (to replay the same actions) and the best reaching episode."""
     from uavho.rl import _kernels as K_
-    from uavho.rl.train import build_tables, model_arrays, seed_rng
+    from uavho.rl.train import AgentConfig, build_tables, episode_args, model_arrays, seed_rng
     t = build_tables(mission, state)
     rng = seed_rng(seed)
     s0 = int(rng[0])
@@ -313,10 +313,11 @@ def _core_random_episodes(mission, state, episodes, max_steps, seed):
     m1 = max_steps + 1
     scratch = [np.zeros(m1, np.int64) for _ in range(4)]
     best = np.array([-np.inf, 0.0, -1.0])
-    K_.train_episodes(q, t.n_actions, t.act_move, t.act_rank, t.next_pos, t.cell, t.r_sig,
-                      t.r_move, t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks,
-                      t.start_p, 0, t.goal_p, 0.5, 1.0, np.array([1.0]), 1.0, 0.0, max_steps,
-                      t.max_len_m, episodes, rng, ret, steps, reached, np.zeros(2, np.int64),
+    cfg = AgentConfig(alpha=0.5, discount=1.0, epsilon=1.0, epsilon_min=1.0, epsilon_decay=0.0,
+                      max_steps=max_steps, top_k=mission.top_k, state=state,
+                      replay="backward" if state == "position" else "sweep")
+    K_.train_episodes(q, *episode_args(t, cfg, np.array([1.0])), episodes, rng, ret, steps,
+                      reached, np.zeros(2, np.int64),
                       *scratch, best, False, np.zeros(m1, np.int64), np.zeros(m1), False,
                       *model_arrays(q.reshape(t.n_states, t.n_actions), t, False))
     return ret, steps, reached, s0, (scratch[2], scratch[3], best)

@@ -329,10 +329,11 @@ def test_an_unsettled_table_is_not_taken_for_converged():
     t = build_tables(mission)
     q0 = initial_q(mission, cfg, t)
     visited = np.zeros(t.n_states, np.bool_)
-    assert not K_.rollout_settled(q0.reshape(-1), t.n_actions, t.act_move, t.act_rank,
-                                  t.next_pos, t.cell, t.r_sig, t.r_move, t.r_ho, t.step_len,
-                                  t.pos_stride, t.rank_stride, t.n_ranks, t.start_p, 0, t.goal_p,
-                                  1.0, 400, t.max_len_m, visited)
+    assert not K_.rollout_settled(q0.reshape(-1), t.n_actions, t.n_moves, t.act_move,
+                                  t.act_rank, t.next_pos, t.move_dl, t.cell, t.r_sig, t.r_move,
+                                  t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks,
+                                  t.starts, t.start_layer, t.start_len, 0, t.terminal,
+                                  t.goal_len, 1.0, 400, t.max_len_m, visited)
     res = train(mission, cfg.replace(episodes=3, stop="episodes"), seed=0)
     assert res.episodes_done == 3 and res.converged_episode is None
 

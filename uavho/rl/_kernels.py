@@ -3,12 +3,18 @@ validation here.
 
 Everything is passed in as flat tables prepared by :mod:`uavho.rl.train`:
 
-- positions are flattened ``p = i * J + j``; a (position, rank) pair is ``pk = p * K + k``;
+- places are flattened ``p = l * J² + i * J + j`` (l the altitude layer, 0 for a single map);
+  a (place, rank) pair is ``pk = p * K + k``;
+- a place has ``n_moves`` moves: the 8 horizontal ones, and with several layers climb (8) and
+  descend (9). The per-move tables ``r_move`` and ``step_len`` are indexed by the layer the move
+  *arrives at* and the move, ``l' * n_moves + m``: a climb's cost depends on the layers it joins.
+  A move that is blocked (at the grid's border, a climb at the top layer, a descent at the
+  lowest) stays in place and pays the same as the move arriving there would;
 - the agent's state index is ``s = p * pos_stride + k * rank_stride``: ``(K, 1)`` for the Markov
   state (i, j, k) (``--state position-cell``), ``(1, 0)`` for the paper's position-only Q-table
   (``--state position``). The *environment* always tracks the serving rank k, so the reward (the
   handoff term) is the same in both variants; only what the agent sees differs;
-- the action index is ``a = m * K + k'`` (move m, rank k' at the new position); ``act_move[a]`` and
+- the action index is ``a = m * K + k'`` (move m, rank k' at the new place); ``act_move[a]`` and
   ``act_rank[a]`` undo it without an integer division in the inner loop;
 - the Q-table is a flat float32 view of the C-contiguous (S, A) table, ``q[s * A + a]``.
 
@@ -71,9 +77,11 @@ def rng_below(rng, n):
 
 @jit
 def row_argmax(q, base, n):
-    """(max, first index of the max) of ``q[base : base + n]``; lowest index wins ties.
+    """(max, first index of the max) of ``q[base : base + n]``, n ≥ 8; lowest index wins ties.
 
-    n = 8 K is split into 8 blocks of K consecutive actions (one block per move). Each block keeps
+    The first 8 ⌊n / 8⌋ values are split into 8 blocks of ⌊n / 8⌋ consecutive actions (for
+    n = 8 K, one block per move); the n mod 8 values after them (the layer changes of a stack with
+    K odd, say) are scanned last, each taken only when strictly larger. Each block keeps
     its first maximum (strict ``>`` while scanning up), then a three-level tournament merges the
     blocks, taking the right one only when strictly larger; since every index of a left block is
     below every index of a right block, the winner is the lowest-index maximum, as ``np.argmax``.
@@ -160,30 +168,60 @@ def row_argmax(q, base, n):
     g = v4 > v0
     v0 = v4 if g else v0
     i0 = i4 if g else i0
+    for dd in range(8 * (n >> 3), n):
+        d = b0 + np.uint64(dd)
+        w = q[d]
+        g = w > v0
+        v0 = w if g else v0
+        i0 = d if g else i0
     return v0, np.int64(i0 - b0)
 
 
 @jit
-def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_move, r_ho,
-                   step_len, pos_stride, rank_stride, n_ranks, start_p, start_k, goal_p,
-                   alpha, beta, eps_state, eps_min, eps_dec, max_steps, max_len_m, n_episodes,
-                   rng, ep_return, ep_steps, ep_reached, counters, cur_p, cur_k, best_p, best_k,
-                   best_info, replay, cur_a, cur_r, sweep, seen, vprop, queue, in_q, qinfo,
-                   prev_pos):
+def best_start(q, n_actions, starts, start_k, pos_stride, rank_stride):
+    """The index u of the take-off place ``starts[u]`` whose state (rank ``start_k``) has the
+    highest max Q (the lowest u on ties): with several allowed take-off layers the choice of one
+    is a decision of value max Q(s_u, ·), as take-off is not in J."""
+    best = 0
+    best_v = np.float32(0.0)
+    for u in range(starts.shape[0]):
+        s = starts[u] * pos_stride + start_k * rank_stride
+        v, a = row_argmax(q, s * n_actions, n_actions)
+        if u == 0 or v > best_v:
+            best = u
+            best_v = v
+    return best
+
+
+@jit
+def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl, cell, r_sig,
+                   r_move, r_ho, step_len, pos_stride, rank_stride, n_ranks, n_plane, starts,
+                   start_layer, start_len, start_k, terminal, alpha, beta, eps_state, eps_min,
+                   eps_dec, max_steps, max_len_m, n_episodes, rng, ep_return, ep_steps,
+                   ep_reached, counters, cur_p, cur_k, best_p, best_k, best_info, replay, cur_a,
+                   cur_r, sweep, seen, vprop, queue, in_q, qinfo, prev_pos):
     """Run ``n_episodes`` whole Q-learning episodes in place (Algorithm 1, eqs. (5), (6)).
 
     Parameters
     ----------
     q : ndarray(float32, (S * A,)) the flat Q-table, updated in place.
-    n_actions : A = 8 K.
+    n_actions : A = n_moves K.
+    n_moves : 8 (one map) or 10 (a stack: climb and descend too).
     act_move, act_rank : ndarray(int64, (A,)) move m and rank k' of each action.
-    next_pos : ndarray(int64, (J * J * 8,)) position after move m from p (p itself at the border).
-    cell : ndarray(int32, (J * J * K,)) serving cell id of (p, k).
-    r_sig : ndarray(float64, (J * J * K,)) -w_sig where the RSRP of (p, k) < T_th, else 0.
-    r_move : ndarray(float64, (8,)) -w_en |W_mo| per move; ``r_ho`` = -w_ho.
-    step_len : ndarray(float64, (8,)) length of each move, m (a blocked move still pays it).
+    next_pos : ndarray(int64, (P * n_moves,)) place after move m from p (p itself when blocked).
+    move_dl : ndarray(int64, (n_moves,)) the layer change of each move (0, +1 climb, -1 descend).
+    cell : ndarray(int32, (P * K,)) serving cell id of (p, k).
+    r_sig : ndarray(float64, (P * K,)) -w_sig where the RSRP of (p, k) < T_th, else 0.
+    r_move : ndarray(float64, (L * n_moves,)) -w_en |W_mo| of move m arriving at layer l';
+        ``r_ho`` = -w_ho.
+    step_len : ndarray(float64, (L * n_moves,)) what the move spends of the budget, in metres of
+        horizontal flight (a blocked move still pays it).
     pos_stride, rank_stride, n_ranks : state index s = p * pos_stride + k * rank_stride; K.
-    start_p, start_k, goal_p : start position and rank, goal position.
+    n_plane : J², the places per layer.
+    starts, start_layer, start_len : ndarray (U,) the allowed take-off places, their layers and
+        the budget their take-off spends above the cheapest one's (m). With U > 1 an episode takes
+        off from :func:`best_start`'s place, or with probability ε from a uniformly drawn one.
+    start_k : the start rank. ``terminal`` : ndarray(uint8, (P,)) 1 at the landing places.
     alpha, beta : learning rate and discount of eq. (5).
     eps_state : ndarray(float64, (1,)) ε, carried across calls; ``eps_min``, ``eps_dec``: ε
         schedule, ε ← max(ε_min, ε − ε_dec) after every action.
@@ -193,7 +231,7 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
         ``counters[0]``, ``counters[0] + 1``, ...
     counters : ndarray(int64, (2,)) episodes done, environment steps done (updated per episode).
     cur_p, cur_k : ndarray(int64, (max_steps + 1,)) scratch for the running episode.
-    best_p, best_k : ndarray(int64, (max_steps + 1,)) the best reaching episode's positions, ranks.
+    best_p, best_k : ndarray(int64, (max_steps + 1,)) the best reaching episode's places, ranks.
     best_info : ndarray(float64, (3,)) [its return, its number of waypoints, its episode index];
         return -inf while no episode has reached the goal.
     replay : bool. After an episode that reached the goal, apply eq. (5) once more to each of its
@@ -205,32 +243,40 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
         the changed values backwards over all of them (:func:`sweep_model`). Only for the Markov
         state (``rank_stride`` = 1, ``pos_stride`` = K), where the model is deterministic.
     seen, vprop, queue, in_q, qinfo, prev_pos : the model of :func:`sweep_model`. ``seen``:
-        uint64 (S · 2 · W,), W = ⌈8 K / 64⌉ words per (state s', how): bit m K + k of the words
-        of (s', 0) is set once (p, k) → s' by move m from another point was tried, of (s', 1)
-        once the blocked move m at s' itself was (the transitions into the goal are not kept:
-        nothing bootstraps from the goal). ``vprop``: float32 (S,) the value each state last
-        propagated; ``queue``: int64 (S,) FIFO ring of states to propagate, ``in_q`` uint8 (S,)
-        its membership flags; ``qinfo``: int64 (3,) [head, length, states popped so far];
-        ``prev_pos``: int64 (J² 8,) the position from which move m leads to p (-1: none).
+        uint64 (S · 2 · W,), W = ⌈n_moves K / 64⌉ words per (state s', how): bit m K + k of the
+        words of (s', 0) is set once (p, k) → s' by move m from another place was tried, of
+        (s', 1) once the blocked move m at s' itself was (the transitions into the goal are not
+        kept: nothing bootstraps from the goal). ``vprop``: float32 (S,) the value each state
+        last propagated; ``queue``: int64 (S,) FIFO ring of states to propagate, ``in_q`` uint8
+        (S,) its membership flags; ``qinfo``: int64 (3,) [head, length, states popped so far];
+        ``prev_pos``: int64 (P n_moves,) the place from which move m leads to p (-1: none).
 
-    Episode end (docs/qlearning.md#mdp): reaching ``goal_p`` terminates (target = W, terminal value
-    0); the step limit, or a path length above ``max_len_m``, truncates (the last update still
-    bootstraps).
+    Episode end (docs/qlearning.md#mdp): reaching a ``terminal`` place terminates (target = W,
+    terminal value 0); the step limit, or a path length above ``max_len_m``, truncates (the last
+    update still bootstraps).
     """
     one_minus_alpha = 1.0 - alpha
-    n_words = (8 * n_ranks + 63) >> 6
+    n_words = (n_moves * n_ranks + 63) >> 6
+    n_starts = starts.shape[0]
     eps = eps_state[0]
     e0 = counters[0]
     total = counters[1]
     for e in range(e0, e0 + n_episodes):
-        p = start_p
+        u0 = 0
+        if n_starts > 1:  # the take-off layer: ε-greedy on max Q (no draw for one layer)
+            if rng_uniform(rng) < eps:
+                u0 = rng_below(rng, n_starts)
+            else:
+                u0 = best_start(q, n_actions, starts, start_k, pos_stride, rank_stride)
+        p = starts[u0]
+        lay = start_layer[u0]
         k = start_k
         pk = p * n_ranks + k
         c = cell[pk]
         s = p * pos_stride + k * rank_stride
         mx, am = row_argmax(q, s * n_actions, n_actions)
         ret = 0.0
-        length = 0.0
+        length = start_len[u0]
         reached = False
         changed = False
         cur_p[0] = p
@@ -245,21 +291,23 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             ua = np.uint64(a)
             m = act_move[ua]
             k2 = act_rank[ua]
-            p2 = next_pos[np.uint64(p * 8 + m)]
+            um = np.uint64(m)
+            p2 = next_pos[np.uint64(p * n_moves + m)]
+            lay2 = lay + move_dl[um] * (p2 != p)
+            mi = np.uint64(lay2 * n_moves + m)
             pk2 = np.uint64(p2 * n_ranks + k2)
             c2 = cell[pk2]
-            um = np.uint64(m)
             # the handoff term without a branch: r_ho * 0 adds -0.0, which leaves r unchanged
-            r = r_move[um] + r_sig[pk2] + r_ho * (c2 != c)
+            r = r_move[mi] + r_sig[pk2] + r_ho * (c2 != c)
             idx = np.uint64(s * n_actions + a)
             cur_a[np.uint64(t)] = a
             cur_r[np.uint64(t)] = r
             t += 1
             ret += r
-            length += step_len[um]
+            length += step_len[mi]
             cur_p[np.uint64(t)] = p2
             cur_k[np.uint64(t)] = k2
-            if p2 == goal_p:
+            if terminal[np.uint64(p2)]:
                 new = np.float32(one_minus_alpha * q[idx] + alpha * r)
                 old = q[idx]
                 changed |= new != old
@@ -285,6 +333,7 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             if length > max_len_m:
                 break
             p = p2
+            lay = lay2
             k = k2
             c = c2
             s = s2
@@ -295,8 +344,8 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
             backward_update(q, n_actions, cur_p, cur_k, cur_a, cur_r, t, pos_stride,
                             rank_stride, alpha, beta)
         if sweep and qinfo[1] > 0:
-            sweep_model(q, n_actions, n_ranks, next_pos, prev_pos, cell, r_sig, r_move, r_ho,
-                        alpha, beta, seen, vprop, queue, in_q, qinfo)
+            sweep_model(q, n_actions, n_moves, n_ranks, n_plane, next_pos, prev_pos, cell, r_sig,
+                        r_move, r_ho, alpha, beta, seen, vprop, queue, in_q, qinfo)
         ep_return[e] = ret
         ep_steps[e] = t
         ep_reached[e] = reached
@@ -315,30 +364,29 @@ def train_episodes(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_mo
 
 
 @jit
-def relaxed_cost_to_go(next_pos, step_cost, goal_p, n_pos, out):
-    """Cheapest cost from every position to ``goal_p`` on the 8-connected grid (Bellman-Ford
-    sweeps, alternating in direction, until nothing changes).
+def relaxed_cost_to_go(next_pos, n_moves, step_cost, terminal, n_pos, out):
+    """Cheapest cost from every place to the nearest ``terminal`` place over the moves of
+    ``next_pos`` (Bellman-Ford sweeps, alternating in direction, until nothing changes).
 
-    ``next_pos`` (J² · 8,) gives the position after move m (itself when blocked, such moves are
-    skipped); ``step_cost`` (J² · 8,) the cost ≥ 0 of moving from p with move m. ``out`` (J²,)
-    float64 receives the costs (inf where the goal cannot be reached).
+    ``next_pos`` (P · n_moves,) gives the place after move m (itself when blocked, such moves are
+    skipped); ``step_cost`` (P · n_moves,) the cost ≥ 0 of moving from p with move m. ``out`` (P,)
+    float64 receives the costs (inf where no landing place can be reached).
     """
     for p in range(n_pos):
-        out[p] = np.inf
-    out[goal_p] = 0.0
+        out[p] = 0.0 if terminal[p] else np.inf
     changed = True
     forward = True
     while changed:
         changed = False
         for u in range(n_pos):
             p = u if forward else n_pos - 1 - u
-            if p == goal_p:
+            if terminal[p]:
                 continue
             best = out[p]
-            for m in range(8):
-                p2 = next_pos[p * 8 + m]
+            for m in range(n_moves):
+                p2 = next_pos[p * n_moves + m]
                 if p2 != p:
-                    c = step_cost[p * 8 + m] + out[p2]
+                    c = step_cost[p * n_moves + m] + out[p2]
                     if c < best:
                         best = c
             if best < out[p]:
@@ -348,18 +396,20 @@ def relaxed_cost_to_go(next_pos, step_cost, goal_p, n_pos, out):
 
 
 @jit
-def relaxed_q(q, next_pos, cell, r_sig, r_move, r_ho, h, goal_p, n_pos, n_ranks, with_rank):
-    """Fill ``q`` (S, 8K) float32 with Q₀(s, a) = W(s, a) − H(p'): the move's reward (eq. (6);
-    without the handoff term when the state has no rank, ``with_rank`` False) plus the relaxed
-    cost-to-go ``h`` of the point p' it leads to (0 at the goal)."""
-    n_actions = 8 * n_ranks
+def relaxed_q(q, n_moves, next_pos, n_plane, cell, r_sig, r_move, r_ho, h, terminal, n_pos,
+              n_ranks, with_rank):
+    """Fill ``q`` (S, n_moves K) float32 with Q₀(s, a) = W(s, a) − H(p'): the move's reward
+    (eq. (6); without the handoff term when the state has no rank, ``with_rank`` False) plus the
+    relaxed cost-to-go ``h`` of the place p' it leads to (0 at a landing place)."""
+    n_actions = n_moves * n_ranks
     for p in range(n_pos):
-        for m in range(8):
-            p2 = next_pos[p * 8 + m]
-            future = 0.0 if p2 == goal_p else -h[p2]
+        for m in range(n_moves):
+            p2 = next_pos[p * n_moves + m]
+            mi = (p2 // n_plane) * n_moves + m
+            future = 0.0 if terminal[p2] else -h[p2]
             for k2 in range(n_ranks):
                 a = m * n_ranks + k2
-                base = r_move[m] + r_sig[p2 * n_ranks + k2] + future
+                base = r_move[mi] + r_sig[p2 * n_ranks + k2] + future
                 if with_rank:
                     c2 = cell[p2 * n_ranks + k2]
                     for k in range(n_ranks):
@@ -388,17 +438,17 @@ def backward_update(q, n_actions, cur_p, cur_k, cur_a, cur_r, t, pos_stride, ran
 
 
 @jit
-def greedy_rollout(q, n_actions, act_move, act_rank, next_pos, pos_stride, rank_stride, start_p,
-                   start_k, goal_p, max_steps, out_p, out_k, visited):
-    """Follow argmax Q (lowest index on ties) from (start_p, start_k).
+def greedy_rollout(q, n_actions, n_moves, act_move, act_rank, next_pos, pos_stride, rank_stride,
+                   starts, start_k, terminal, max_steps, out_p, out_k, visited):
+    """Follow argmax Q (lowest index on ties) from (starts[u], start_k), u of :func:`best_start`.
 
-    Stops at the goal (``REACHED``), on revisiting an agent state (``LOOP``: a deterministic policy
-    would cycle forever) or after ``max_steps`` moves (``STEP_LIMIT``). ``visited`` is a bool (S,)
-    scratch array (cleared here). Writes the waypoints into ``out_p``, ``out_k`` (length
-    ``max_steps + 1``) and returns (number of waypoints, status).
+    Stops at a landing place (``REACHED``), on revisiting an agent state (``LOOP``: a
+    deterministic policy would cycle forever) or after ``max_steps`` moves (``STEP_LIMIT``).
+    ``visited`` is a bool (S,) scratch array (cleared here). Writes the waypoints into ``out_p``,
+    ``out_k`` (length ``max_steps + 1``) and returns (number of waypoints, status).
     """
     visited[:] = False
-    p = start_p
+    p = starts[best_start(q, n_actions, starts, start_k, pos_stride, rank_stride)]
     k = start_k
     out_p[0] = p
     out_k[0] = k
@@ -411,12 +461,12 @@ def greedy_rollout(q, n_actions, act_move, act_rank, next_pos, pos_stride, rank_
         if t >= max_steps:
             return t + 1, STEP_LIMIT
         mx, a = row_argmax(q, s * n_actions, n_actions)
-        p = next_pos[p * 8 + act_move[a]]
+        p = next_pos[p * n_moves + act_move[a]]
         k = act_rank[a]
         t += 1
         out_p[t] = p
         out_k[t] = k
-        if p == goal_p:
+        if terminal[p]:
             return t + 1, REACHED
 
 
@@ -437,8 +487,8 @@ def note_change(queue, in_q, qinfo, vprop, s, old, new):
 
 
 @jit
-def sweep_model(q, n_actions, n_ranks, next_pos, prev_pos, cell, r_sig, r_move, r_ho, alpha,
-                beta, seen, vprop, queue, in_q, qinfo):
+def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, next_pos, prev_pos, cell, r_sig, r_move,
+                r_ho, alpha, beta, seen, vprop, queue, in_q, qinfo):
     """Dyna-style planning over the transitions tried so far (Sutton 1990; the queue of changed
     states as in prioritized sweeping, Moore & Atkeson 1993, here in FIFO order).
 
@@ -453,7 +503,7 @@ def sweep_model(q, n_actions, n_ranks, next_pos, prev_pos, cell, r_sig, r_move, 
     bootstraps from them. Predecessors are enumerated move by move (the point reached backwards,
     then a blocked move at s' itself) and, for each, rank by rank.
     """
-    n_words = (8 * n_ranks + 63) >> 6
+    n_words = (n_moves * n_ranks + 63) >> 6
     one_minus_alpha = 1.0 - alpha
     done = 0
     while qinfo[1] > 0:
@@ -472,14 +522,15 @@ def sweep_model(q, n_actions, n_ranks, next_pos, prev_pos, cell, r_sig, r_move, 
         k2 = s2 - p2 * n_ranks
         pk2 = p2 * n_ranks + k2
         c2 = cell[pk2]
+        l2n = (p2 // n_plane) * n_moves
         w0 = s2 * 2 * n_words
         w1 = w0 + n_words
-        for m in range(8):
+        for m in range(n_moves):
             a = m * n_ranks + k2
-            r0 = r_move[m] + r_sig[pk2]
+            r0 = r_move[l2n + m] + r_sig[pk2]
             for w in range(2):
                 if w == 0:
-                    p = prev_pos[p2 * 8 + m]
+                    p = prev_pos[p2 * n_moves + m]
                     base = w0
                 else:
                     p = p2
@@ -500,20 +551,24 @@ def sweep_model(q, n_actions, n_ranks, next_pos, prev_pos, cell, r_sig, r_move, 
 
 
 @jit
-def rollout_settled(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_move, r_ho,
-                    step_len, pos_stride, rank_stride, n_ranks, start_p, start_k, goal_p, beta,
-                    max_steps, max_len_m, visited):
-    """True when the greedy rollout from (start_p, start_k) reaches the goal within ``max_steps``
-    moves and a path length of ``max_len_m``, and every Q-value on it equals, in float32, its
-    one-step target: W at the goal, W + β max Q(s', ·) before it.
+def rollout_settled(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl, cell, r_sig,
+                    r_move, r_ho, step_len, pos_stride, rank_stride, n_ranks, starts, start_layer,
+                    start_len, start_k, terminal, goal_len, beta, max_steps, max_len_m, visited):
+    """True when the greedy rollout (:func:`greedy_rollout`) reaches a landing place within
+    ``max_steps`` moves and a path length of ``max_len_m`` (``start_len`` of its take-off and
+    ``goal_len`` (L,) of its landing layer included), and every Q-value on it equals, in float32,
+    its one-step target: W at the landing place, W + β max Q(s', ·) before it.
 
     With β = 1 and a table that never fell below Q* (every initial table here is optimistic), the
-    rollout's return then equals max Q(start, ·) ≥ V*(start): the rollout is optimal."""
+    rollout's return then equals max Q(start, ·) ≥ V*(start) for the best take-off: the rollout is
+    optimal."""
     visited[:] = False
-    p = start_p
+    u0 = best_start(q, n_actions, starts, start_k, pos_stride, rank_stride)
+    p = starts[u0]
+    lay = start_layer[u0]
     k = start_k
     c = cell[p * n_ranks + k]
-    length = 0.0
+    length = start_len[u0]
     for _ in range(max_steps):
         s = p * pos_stride + k * rank_stride
         if visited[s]:
@@ -522,20 +577,23 @@ def rollout_settled(q, n_actions, act_move, act_rank, next_pos, cell, r_sig, r_m
         mx, a = row_argmax(q, s * n_actions, n_actions)
         m = act_move[a]
         k2 = act_rank[a]
-        p2 = next_pos[p * 8 + m]
+        p2 = next_pos[p * n_moves + m]
+        lay2 = lay + move_dl[m] * (p2 != p)
+        mi = lay2 * n_moves + m
         pk2 = p2 * n_ranks + k2
         c2 = cell[pk2]
-        r = r_move[m] + r_sig[pk2] + r_ho * (c2 != c)
-        length += step_len[m]
+        r = r_move[mi] + r_sig[pk2] + r_ho * (c2 != c)
+        length += step_len[mi]
         if length > max_len_m:
             return False
-        if p2 == goal_p:
-            return mx == np.float32(r)
+        if terminal[p2]:
+            return mx == np.float32(r) and length + goal_len[lay2] <= max_len_m
         s2 = p2 * pos_stride + k2 * rank_stride
         mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
         if mx != np.float32(r + beta * mx2):
             return False
         p = p2
+        lay = lay2
         k = k2
         c = c2
     return False

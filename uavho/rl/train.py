@@ -40,7 +40,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import settings as S
-from .._version import __version__
 from ..errors import ConfigError
 from ..mission import (
     MOVE_COST,
@@ -54,6 +53,7 @@ from ..mission import (
 )
 from ..resources import check_memory
 from ..settings import PRESETS, Q_INITS, REPLAYS, STATES, STOPS, check_choice
+from ..stack import StackMission, evaluate_stack, single_layer
 from . import _kernels as K_
 
 # --------------------------------------------------------------------------- configuration
@@ -166,24 +166,54 @@ def preset(name: str) -> AgentConfig:
 
 @dataclass(frozen=True, eq=False)
 class Tables:
-    """The flat tables the kernels read (see :mod:`uavho.rl._kernels`)."""
+    """The flat tables the kernels read (see :mod:`uavho.rl._kernels`), for one map (L = 1,
+    8 moves) or a stack of L layers (10 moves: climb and descend too)."""
 
     n_states: int
     n_actions: int
     n_ranks: int
+    n_moves: int
+    n_layers: int
+    n_plane: int
     pos_stride: int
     rank_stride: int
     act_move: np.ndarray
     act_rank: np.ndarray
     next_pos: np.ndarray
+    move_dl: np.ndarray
     cell: np.ndarray
     r_sig: np.ndarray
+    move_units: np.ndarray
     r_move: np.ndarray
     r_ho: float
     step_len: np.ndarray
-    start_p: int
-    goal_p: int
+    starts: np.ndarray
+    start_layer: np.ndarray
+    start_len: np.ndarray
+    terminal: np.ndarray
+    goal_len: np.ndarray
     max_len_m: float
+
+    @property
+    def n_places(self) -> int:
+        """P = L J², the places (layer, point)."""
+        return self.n_layers * self.n_plane
+
+    @property
+    def start_p(self) -> int:
+        """The first allowed take-off place (the only one for a single map)."""
+        return int(self.starts[0])
+
+    @property
+    def goal_p(self) -> int:
+        """The lowest landing place (the only one for a single map)."""
+        return int(np.flatnonzero(self.terminal)[0])
+
+
+#: The layer change of each move of a stack: the 8 horizontal moves, climb, descend.
+STACK_MOVE_DL = np.array([0] * N_MOVES + [1, -1], dtype=np.int64)
+#: The move index of a climb and of a descent in a stack's action space.
+CLIMB, DESCEND = N_MOVES, N_MOVES + 1
 
 
 def next_positions(grid: int) -> np.ndarray:
@@ -196,44 +226,117 @@ def next_positions(grid: int) -> np.ndarray:
     return np.where(inside, i2 * grid + j2, here).reshape(-1).astype(np.int64)
 
 
-def prev_positions(next_pos: np.ndarray) -> np.ndarray:
-    """ndarray(int64, (J² 8,)): the position p != p' from which move m leads to p' (-1: none)."""
-    n = next_pos.size // N_MOVES
+def next_places(grid: int, n_layers: int) -> np.ndarray:
+    """ndarray(int64, (L J² 10,)): the place ``l J² + i J + j`` after each move of a stack (the 8
+    horizontal ones within the layer, then climb and descend); blocked moves stay put. For one
+    layer, :func:`next_positions`."""
+    flat = next_positions(grid)
+    if n_layers == 1:
+        return flat
+    plane = grid * grid
+    here = np.arange(plane, dtype=np.int64)
+    out = np.empty((n_layers, plane, N_MOVES + 2), dtype=np.int64)
+    for lay in range(n_layers):
+        base = lay * plane
+        out[lay, :, :N_MOVES] = flat.reshape(plane, N_MOVES) + base
+        out[lay, :, CLIMB] = here + (base + plane if lay + 1 < n_layers else base)
+        out[lay, :, DESCEND] = here + (base - plane if lay > 0 else base)
+    return out.reshape(-1)
+
+
+def prev_positions(next_pos: np.ndarray, n_moves: int = N_MOVES) -> np.ndarray:
+    """ndarray(int64, (P n_moves,)): the place p != p' from which move m leads to p' (-1: none)."""
+    n = next_pos.size // n_moves
     out = np.full(next_pos.size, -1, np.int64)
-    src = np.repeat(np.arange(n), N_MOVES)
-    m = np.tile(np.arange(N_MOVES), n)
+    src = np.repeat(np.arange(n), n_moves)
+    m = np.tile(np.arange(n_moves), n)
     moved = next_pos != src
-    out[next_pos[moved] * N_MOVES + m[moved]] = src[moved]
+    out[next_pos[moved] * n_moves + m[moved]] = src[moved]
     return out
 
 
-def build_tables(mission: Mission, state: str = "position-cell") -> Tables:
-    """Flatten a mission into the kernels' tables (eq. (6) split into its three terms)."""
-    grid, k = mission.grid_size, mission.top_k
-    w = mission.weights
-    n_actions = N_MOVES * k
+def as_stack(mission: Mission | StackMission) -> StackMission:
+    """A mission as the one-layer stack; a stack as it is."""
+    return mission if isinstance(mission, StackMission) else single_layer(mission)
+
+
+def build_tables(mission: Mission | StackMission, state: str = "position-cell") -> Tables:
+    """Flatten a mission, or a layer stack (docs/planners.md#stack), into the kernels' tables
+    (eq. (6) split into its three terms).
+
+    For a stack, place p = l J² + i J + j and the moves are the 8 horizontal ones, climb and
+    descend; a layer change costs w_en · E(h → h') / E_diag (:class:`uavho.stack.StackMission`)
+    and spends E(h → h') / (J per m) of the budget, in metres of level flight. A blocked climb
+    (at the top layer) or descent (at the lowest) stays and pays the layer change arriving there.
+    The budget is the stack's (:attr:`uavho.stack.StackMission.max_path_m`, after the cheapest
+    allowed take-off and landing); a dearer take-off or landing layer spends the difference.
+    """
+    stack = as_stack(mission)
+    m0 = stack.base
+    grid, k, n_layers = m0.grid_size, m0.top_k, stack.n_layers
+    w = m0.weights
+    n_moves = N_MOVES if n_layers == 1 else N_MOVES + 2
+    plane = grid * grid
+    n_places = n_layers * plane
+    n_actions = n_moves * k
     if state == "position-cell":
-        n_states, pos_stride, rank_stride = grid * grid * k, k, 1
+        n_states, pos_stride, rank_stride = n_places * k, k, 1
     elif state == "position":
-        n_states, pos_stride, rank_stride = grid * grid, 1, 0
+        n_states, pos_stride, rank_stride = n_places, 1, 0
     else:
         check_choice("state", state, STATES)
-    below = ~mission.covered()
+    below = ~stack.covered()
+    start_xy = m0.start[0] * grid + m0.start[1]
+    goal_xy = m0.goal[0] * grid + m0.goal[1]
+    units = np.tile(MOVE_COST, (n_layers, 1))
+    step_len = np.tile(MOVE_STEPS * m0.step_m, (n_layers, 1))
+    if n_layers == 1:
+        max_len_m = float(m0.energy.max_path_m)
+        start_len = goal_len = np.zeros(1)
+    else:  # the layer a climb or descent arrives at -> the leg it flew (or tried, if blocked)
+        up = stack.climb_j[np.maximum(np.arange(n_layers) - 1, 0)]
+        down = stack.descent_j[np.minimum(np.arange(n_layers), n_layers - 2)]
+        per_m = m0.energy.j_per_m
+        diag = stack.diagonal_move_j
+        units = np.concatenate([units, np.stack([up, down], 1) / diag], 1)
+        step_len = np.concatenate([step_len, np.stack([up, down], 1) / per_m], 1)
+        max_len_m = float(stack.max_path_m)
+        to_j = np.array([stack.takeoff_j(lay) for lay in range(n_layers)])
+        start_len = (to_j - to_j[list(stack.start_layers)].min()) / per_m
+        goal_len = (to_j - to_j[list(stack.goal_layers)].min()) / per_m
+    starts = np.array([lay * plane + start_xy for lay in stack.start_layers], dtype=np.int64)
+    terminal = np.zeros(n_places, dtype=np.uint8)
+    terminal[[lay * plane + goal_xy for lay in stack.goal_layers]] = 1
     return Tables(
-        n_states=n_states, n_actions=n_actions, n_ranks=k, pos_stride=pos_stride,
-        rank_stride=rank_stride,
-        act_move=np.repeat(np.arange(N_MOVES, dtype=np.int64), k),
-        act_rank=np.tile(np.arange(k, dtype=np.int64), N_MOVES),
-        next_pos=next_positions(grid),
-        cell=np.ascontiguousarray(mission.top_ids.reshape(-1), dtype=np.int32),
+        n_states=n_states, n_actions=n_actions, n_ranks=k, n_moves=n_moves, n_layers=n_layers,
+        n_plane=plane, pos_stride=pos_stride, rank_stride=rank_stride,
+        act_move=np.repeat(np.arange(n_moves, dtype=np.int64), k),
+        act_rank=np.tile(np.arange(k, dtype=np.int64), n_moves),
+        next_pos=next_places(grid, n_layers),
+        move_dl=STACK_MOVE_DL[:n_moves].copy() if n_layers > 1 else np.zeros(N_MOVES, np.int64),
+        cell=np.ascontiguousarray(stack.top_ids.reshape(-1), dtype=np.int32),
         r_sig=np.where(below, -float(w.w_sig), 0.0).reshape(-1),
-        r_move=-(float(w.w_en) * MOVE_COST),
+        move_units=np.ascontiguousarray(units.reshape(-1)),
+        r_move=np.ascontiguousarray(-(float(w.w_en) * units.reshape(-1))),
         r_ho=-float(w.w_ho),
-        step_len=MOVE_STEPS * mission.step_m,
-        start_p=mission.start[0] * grid + mission.start[1],
-        goal_p=mission.goal[0] * grid + mission.goal[1],
-        max_len_m=float(mission.energy.max_path_m),
+        step_len=np.ascontiguousarray(step_len.reshape(-1)),
+        starts=starts,
+        start_layer=np.array(stack.start_layers, dtype=np.int64),
+        start_len=np.ascontiguousarray(start_len[list(stack.start_layers)], dtype=np.float64),
+        terminal=terminal,
+        goal_len=np.ascontiguousarray(goal_len, dtype=np.float64),
+        max_len_m=max_len_m,
     )
+
+
+def episode_args(t: Tables, config: AgentConfig, eps_state: np.ndarray) -> tuple:
+    """The arguments of :func:`uavho.rl._kernels.train_episodes` from ``n_actions`` to
+    ``max_len_m`` (everything that describes the MDP and the agent)."""
+    return (t.n_actions, t.n_moves, t.act_move, t.act_rank, t.next_pos, t.move_dl, t.cell,
+            t.r_sig, t.r_move, t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks,
+            t.n_plane, t.starts, t.start_layer, t.start_len, 0, t.terminal, float(config.alpha),
+            float(config.discount), eps_state, float(config.epsilon_min),
+            float(config.epsilon_decay), int(config.max_steps), t.max_len_m)
 
 
 def octile_moves(mission: Mission) -> np.ndarray:
@@ -250,31 +353,39 @@ def octile_moves(mission: Mission) -> np.ndarray:
     return lo * 1.0 + (hi - lo) * (1.0 / math.sqrt(2.0))
 
 
-def relaxed_cost_to_go(mission: Mission, tables: Tables) -> np.ndarray:
-    """ndarray(float64, (J², )): the cheapest cost-to-go of the *relaxed* mission, without the
-    handoff term and with the best rank at every point: moving from p by m costs
-    w_en |W_mo(m)| + w_sig [every rank at the next point is below T_th]. A lower bound on the
-    true cost-to-go from (p, k) for every k (0 at the drop-off)."""
+def _arrival_moves(t: Tables) -> np.ndarray:
+    """ndarray(int64, (P n_moves,)): the ``r_move`` / ``step_len`` index l' n_moves + m of every
+    (place, move)."""
+    m = np.tile(np.arange(t.n_moves), t.n_places)
+    return (t.next_pos // t.n_plane) * t.n_moves + m
+
+
+def relaxed_cost_to_go(mission: Mission | StackMission, tables: Tables) -> np.ndarray:
+    """ndarray(float64, (P, )): the cheapest cost-to-go of the *relaxed* mission, without the
+    handoff term and with the best rank at every place: moving from p by m costs
+    w_en |W_mo(m)| + w_sig [every rank at the next place is below T_th]. A lower bound on the
+    true cost-to-go from (p, k) for every k (0 at a landing place)."""
     t = tables
-    n_pos = mission.grid_size ** 2
-    below_all = (t.r_sig.reshape(n_pos, t.n_ranks) < 0).all(axis=1)
+    w = as_stack(mission).base.weights
+    below_all = (t.r_sig.reshape(t.n_places, t.n_ranks) < 0).all(axis=1)
     nxt = t.next_pos
-    step_cost = (float(mission.weights.w_en) * np.tile(MOVE_COST, n_pos)
-                 + float(mission.weights.w_sig) * below_all[nxt])
-    out = np.empty(n_pos, dtype=np.float64)
-    K_.relaxed_cost_to_go(nxt, step_cost, t.goal_p, n_pos, out)
+    step_cost = (float(w.w_en) * t.move_units[_arrival_moves(t)]
+                 + float(w.w_sig) * below_all[nxt])
+    out = np.empty(t.n_places, dtype=np.float64)
+    K_.relaxed_cost_to_go(nxt, t.n_moves, step_cost, t.terminal, t.n_places, out)
     return out
 
 
-def _relaxed_q(mission: Mission, config: AgentConfig, t: Tables) -> np.ndarray:
+def _relaxed_q(mission: Mission | StackMission, config: AgentConfig, t: Tables) -> np.ndarray:
     q = np.empty((t.n_states, t.n_actions), dtype=np.float32)
-    K_.relaxed_q(q.reshape(-1), t.next_pos, t.cell, t.r_sig, t.r_move, t.r_ho,
-                 relaxed_cost_to_go(mission, t), t.goal_p, mission.grid_size ** 2, t.n_ranks,
+    K_.relaxed_q(q.reshape(-1), t.n_moves, t.next_pos, t.n_plane, t.cell, t.r_sig, t.r_move,
+                 t.r_ho, relaxed_cost_to_go(mission, t), t.terminal, t.n_places, t.n_ranks,
                  config.state == "position-cell")
     return q
 
 
-def initial_q(mission: Mission, config: AgentConfig, tables: Tables | None = None) -> np.ndarray:
+def initial_q(mission: Mission | StackMission, config: AgentConfig,
+              tables: Tables | None = None) -> np.ndarray:
     """The initial Q-table, ndarray(float32, (S, A)), C-contiguous.
 
     ``zero``: the paper's empty table. ``octile``: Q₀(s, a) = −w_en (|W_mo(m)| + h(p')) with p' the
@@ -284,18 +395,20 @@ def initial_q(mission: Mission, config: AgentConfig, tables: Tables | None = Non
     term is ≤ 0 and h, H are lower bounds on the remaining cost, so Q₀ ≥ Q* (optimistic and
     admissible), which keeps the optimal policy (Wiewiora 2003: equivalent to potential-based
     shaping) and makes the untrained greedy policy head for the drop-off — around coverage holes
-    with ``relaxed``.
+    with ``relaxed``. For a stack the same holds over places, a layer change costing its |W_mo|.
     """
     t = tables if tables is not None else build_tables(mission, config.state)
     if config.q_init == "zero":
         return np.zeros((t.n_states, t.n_actions), dtype=np.float32)
     if config.q_init == "relaxed":
         return _relaxed_q(mission, config, t)
-    h = octile_moves(mission).reshape(-1)
-    w_en = float(mission.weights.w_en)
-    per_pm = -w_en * (MOVE_COST[None, :] + h[t.next_pos.reshape(-1, N_MOVES)])  # (J², 8)
+    base = as_stack(mission).base
+    h = octile_moves(base).reshape(-1)
+    w_en = float(base.weights.w_en)
+    units = t.move_units[_arrival_moves(t)].reshape(-1, t.n_moves)
+    per_pm = -w_en * (units + h[t.next_pos.reshape(-1, t.n_moves) % t.n_plane])  # (P, moves)
     k = t.n_ranks
-    per_pa = np.repeat(per_pm, k, axis=1)  # (J², 8K): a = m K + k'
+    per_pa = np.repeat(per_pm, k, axis=1)  # (P, n_moves K): a = m K + k'
     if config.state == "position-cell":
         q = np.repeat(per_pa[:, None, :], k, axis=1).reshape(t.n_states, t.n_actions)
     else:
@@ -403,9 +516,6 @@ class TrainResult:
     steps_to_first_final: int | None = None
     planning_updates: int = 0
 
-    def config_dict(self, mission: Mission) -> dict:
-        return {"agent": self.config.to_dict(), "seed": self.seed, **mission.config(),
-                "uavho_version": __version__}
 
 
 #: With ``stop = "converged"``, the greedy rollout is checked after every CHECK_EVERY episodes.
@@ -426,31 +536,39 @@ def seed_rng(seed: int) -> np.ndarray:
     return state
 
 
-def training_bytes(mission: Mission, config: AgentConfig) -> int:
+def training_bytes(mission: Mission | StackMission, config: AgentConfig) -> int:
     """Bytes :func:`train` allocates: the float32 Q-table (and its float64 initialiser), the flat
-    tables per position, and the per-episode curve."""
-    points = mission.grid_size ** 2
+    tables per place, and the per-episode curve (L times one layer's for L layers, with 10
+    moves instead of 8)."""
+    stack = as_stack(mission)
+    moves = N_MOVES if stack.n_layers == 1 else N_MOVES + 2
+    points = stack.base.grid_size ** 2 * stack.n_layers
     states = points * (config.top_k if config.state == "position-cell" else 1)
-    q = states * N_MOVES * config.top_k * (4 + 8)
-    tables = points * (N_MOVES * 8 + config.top_k * (4 + 8))
+    q = states * moves * config.top_k * (4 + 8)
+    tables = points * (moves * 8 + config.top_k * (4 + 8) + 1)
     model = 0
     if config.replay == "sweep":  # tried-transition bits, prev_pos, vprop/queue/in_q
-        words = (N_MOVES * config.top_k + 63) // 64
-        model = states * 2 * words * 8 + points * N_MOVES * 8 + states * 13
+        words = (moves * config.top_k + 63) // 64
+        model = states * 2 * words * 8 + points * moves * 8 + states * 13
     return q + tables + model + config.episodes * 17
 
 
-def check_mission(mission: Mission, config: AgentConfig) -> None:
+def check_mission(mission: Mission | StackMission, config: AgentConfig) -> None:
     """The mission must match the agent (K) — raised before any work."""
+    mission = as_stack(mission).base
     if mission.top_k != config.top_k:
         raise ConfigError(f"top_k = {config.top_k} does not match the mission's {mission.top_k} "
                           "ranks; build the mission with the same top_k")
 
 
-def check_step_limit(mission: Mission, config: AgentConfig) -> None:
+def check_step_limit(mission: Mission | StackMission, config: AgentConfig) -> None:
     """The step limit must allow the shortest path, or no episode can reach the drop-off (the
     CLI refuses such a run; the library runs it, e.g. to study truncation)."""
-    moves = max(abs(mission.goal[0] - mission.start[0]), abs(mission.goal[1] - mission.start[1]))
+    stack = as_stack(mission)
+    mission = stack.base
+    lift = min(abs(s - g) for s in stack.start_layers for g in stack.goal_layers)
+    moves = lift + max(abs(mission.goal[0] - mission.start[0]),
+                       abs(mission.goal[1] - mission.start[1]))
     if config.max_steps < moves:
         raise ConfigError(f"max_steps = {config.max_steps} is too small: the drop-off is "
                           f"{moves} moves from the warehouse, so no episode could reach it; "
@@ -463,14 +581,16 @@ def proves_optimality(config: AgentConfig) -> bool:
     return config.discount == 1.0 and config.state == "position-cell"
 
 
-def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
+def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: int = 0,
           progress: ProgressFn | None = None, optimum: float | None = None,
           q0: np.ndarray | None = None) -> TrainResult:
     """Train the agent on ``mission`` (Algorithm 1) and roll the learned policy out.
 
     Parameters
     ----------
-    mission : the mission (its top-K must equal ``config.top_k``).
+    mission : the mission (its top-K must equal ``config.top_k``), or a layer stack
+        (:class:`uavho.stack.StackMission`): the state is then (l, i, j, k) and the actions add
+        climb and descend (docs/qlearning.md#stack); one code path for both.
     config : the hyperparameters.
     seed : master seed; the same seed gives a bit-identical Q-table, curve and trajectory.
     progress : called after every chunk with a dict: ``episodes``, ``total`` (episodes),
@@ -482,9 +602,12 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
     holds what was learned so far.
     """
     check_mission(mission, config)
-    check_memory(training_bytes(mission, config), f"training on a {mission.grid_size}x"
-                 f"{mission.grid_size} grid with K = {config.top_k} ({config.state})",
-                 "use a coarser grid, a smaller top_k or state = position")
+    stack = as_stack(mission)
+    grid = stack.base.grid_size
+    layers = f" x {stack.n_layers} layers" if stack.n_layers > 1 else ""
+    check_memory(training_bytes(stack, config), f"training on a {grid}x{grid}{layers} grid with "
+                 f"K = {config.top_k} ({config.state})",
+                 "use a coarser grid, fewer layers, a smaller top_k or state = position")
     rng = seed_rng(seed)
     t = build_tables(mission, config.state)
     if q0 is None:
@@ -513,10 +636,7 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
     interrupted = False
     converged_at = None
     provable = proves_optimality(config)
-    args = (t.n_actions, t.act_move, t.act_rank, t.next_pos, t.cell, t.r_sig, t.r_move, t.r_ho,
-            t.step_len, t.pos_stride, t.rank_stride, t.n_ranks, t.start_p, 0, t.goal_p,
-            float(config.alpha), float(config.discount), eps_state, float(config.epsilon_min),
-            float(config.epsilon_decay), int(config.max_steps), t.max_len_m)
+    args = episode_args(t, config, eps_state)
     tail = (rng, ep_return, ep_steps, ep_reached, counters, cur_p, cur_k, best_p, best_k,
             best_info, config.replay == "backward", cur_a, cur_r, sweep, *model.arrays())
     K_.train_episodes(qf, *args, 0, *tail)  # compile (or load) now, not inside the timing
@@ -546,9 +666,9 @@ def train(mission: Mission, config: AgentConfig = DEFAULT, seed: int = 0,
     best = best_ep = None
     if best_info[0] > -np.inf:
         nb = int(best_info[1])
-        best = evaluate(mission, _points(best_p[:nb], mission.grid_size), best_k[:nb], optimum)
+        best = _evaluate(stack, best_p[:nb], best_k[:nb], optimum)
         best_ep = int(best_info[2])
-    greedy = rollout(mission, q, config, optimum)
+    greedy = rollout(stack, q, config, optimum)
     first = _first_final(curve, greedy)
     return TrainResult(q=q, config=config, seed=int(seed), curve=curve, episodes_done=done,
                        total_steps=total_steps, train_seconds=seconds,
@@ -569,13 +689,14 @@ class _Model:
 
     def __init__(self, q: np.ndarray, t: Tables, sweep: bool):
         n_states = t.n_states if sweep else 1
-        n_words = (N_MOVES * t.n_ranks + 63) // 64
+        n_words = (t.n_moves * t.n_ranks + 63) // 64
         self.seen = np.zeros(n_states * 2 * n_words if sweep else 1, np.uint64)
         self.vprop = (q.max(axis=1) if sweep else np.zeros(1)).astype(np.float32)
         self.queue = np.zeros(n_states, np.int64)
         self.in_q = np.zeros(n_states, np.uint8)
         self.info = np.zeros(3, np.int64)
-        self.prev_pos = prev_positions(t.next_pos) if sweep else np.zeros(1, np.int64)
+        self.prev_pos = (prev_positions(t.next_pos, t.n_moves) if sweep
+                         else np.zeros(1, np.int64))
 
     def arrays(self) -> tuple:
         """The kernel's ``seen, vprop, queue, in_q, qinfo, prev_pos`` arguments."""
@@ -590,9 +711,10 @@ def model_arrays(q: np.ndarray, tables: Tables, sweep: bool) -> tuple:
 
 def _settled(qf: np.ndarray, t: Tables, config: AgentConfig, visited: np.ndarray) -> bool:
     return bool(K_.rollout_settled(
-        qf, t.n_actions, t.act_move, t.act_rank, t.next_pos, t.cell, t.r_sig, t.r_move, t.r_ho,
-        t.step_len, t.pos_stride, t.rank_stride, t.n_ranks, t.start_p, 0, t.goal_p,
-        float(config.discount), int(config.max_steps), t.max_len_m, visited))
+        qf, t.n_actions, t.n_moves, t.act_move, t.act_rank, t.next_pos, t.move_dl, t.cell,
+        t.r_sig, t.r_move, t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks, t.starts,
+        t.start_layer, t.start_len, 0, t.terminal, t.goal_len, float(config.discount),
+        int(config.max_steps), t.max_len_m, visited))
 
 
 def _first_final(curve: LearningCurve, greedy: Rollout) -> int | None:
@@ -605,15 +727,17 @@ def _first_final(curve: LearningCurve, greedy: Rollout) -> int | None:
     return int(np.argmax(hit)) if hit.any() else None
 
 
-def rollout(mission: Mission, q: np.ndarray, config: AgentConfig,
+def rollout(mission: Mission | StackMission, q: np.ndarray, config: AgentConfig,
             optimum: float | None = None) -> Rollout:
-    """The greedy policy of ``q`` from the start state (k = 0), measured by :func:`evaluate`.
+    """The greedy policy of ``q`` from the start state (k = 0; of a stack, from the take-off
+    layer of highest max Q), measured by :func:`evaluate` (:func:`uavho.stack.evaluate_stack`).
 
     A rollout that revisits an agent state (the deterministic policy would loop) or exceeds
     ``config.max_steps`` moves has not reached the drop-off and is reported so.
     """
     check_mission(mission, config)
-    t = build_tables(mission, config.state)
+    stack = as_stack(mission)
+    t = build_tables(stack, config.state)
     q = np.ascontiguousarray(q, dtype=np.float32)
     if q.shape != (t.n_states, t.n_actions):
         raise ConfigError(f"the Q-table has shape {q.shape}; this mission and state need "
@@ -621,12 +745,24 @@ def rollout(mission: Mission, q: np.ndarray, config: AgentConfig,
     m1 = config.max_steps + 1
     out_p, out_k = np.zeros(m1, np.int64), np.zeros(m1, np.int64)
     visited = np.zeros(t.n_states, dtype=np.bool_)
-    n, status = K_.greedy_rollout(q.reshape(-1), t.n_actions, t.act_move, t.act_rank, t.next_pos,
-                                  t.pos_stride, t.rank_stride, t.start_p, 0, t.goal_p,
-                                  int(config.max_steps), out_p, out_k, visited)
-    ev = evaluate(mission, _points(out_p[:n], mission.grid_size), out_k[:n], optimum)
+    n, status = K_.greedy_rollout(q.reshape(-1), t.n_actions, t.n_moves, t.act_move, t.act_rank,
+                                  t.next_pos, t.pos_stride, t.rank_stride, t.starts, 0,
+                                  t.terminal, int(config.max_steps), out_p, out_k, visited)
+    ev = _evaluate(stack, out_p[:n], out_k[:n], optimum)
     name = {K_.REACHED: "reached", K_.LOOP: "loop", K_.STEP_LIMIT: "step-limit"}[int(status)]
     return Rollout(evaluation=ev, status=name)
+
+
+def _evaluate(stack: StackMission, places: np.ndarray, ranks: np.ndarray,
+              optimum: float | None) -> Evaluation:
+    """Measure a run of places (and ranks): :func:`evaluate` for one layer, else
+    :func:`uavho.stack.evaluate_stack`."""
+    grid = stack.base.grid_size
+    plane = grid * grid
+    points = _points(places % plane, grid)
+    if stack.n_layers == 1:
+        return evaluate(stack.base, points, ranks, optimum)
+    return evaluate_stack(stack, points, places // plane, ranks, optimum)
 
 
 def _points(flat: np.ndarray, grid: int) -> np.ndarray:

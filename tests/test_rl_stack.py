@@ -1,0 +1,187 @@
+"""Q-learning over a stack of altitude layers (docs/qlearning.md#stack): the one jitted core on
+the 3-D state (l, i, j, k) against the pure-Python reference, bit for bit, and against the exact
+3-D optimum."""
+
+import math
+
+import numpy as np
+import pytest
+from naive import bellman_ford_stack, naive_q_learning
+from rl_maps import STEP_M, at
+
+from uavho.config import Weights
+from uavho.errors import ConfigError
+from uavho.mission import build_mission
+from uavho.planners import plan_stack
+from uavho.rl.train import (
+    CLIMB,
+    DESCEND,
+    AgentConfig,
+    build_tables,
+    check_step_limit,
+    initial_q,
+    relaxed_cost_to_go,
+    rollout,
+    seed_rng,
+    train,
+    training_bytes,
+)
+from uavho.stack import single_layer, stack_mission
+
+ALTS = (20.0, 40.0, 80.0, 120.0)
+
+
+def random_stack(grid=5, n_layers=3, seed=0, k=2, cells=5, weights=(0.025, 0.9, 0.075),
+                 start=(0, 1), goal=None, start_h=None, goal_h=None, spread_db=8.0):
+    """One random map per layer around the threshold (about half the points covered)."""
+    rng = np.random.default_rng(seed)
+    goal = goal if goal is not None else (grid - 1, grid - 2)
+    missions = []
+    for layer in range(n_layers):
+        rsrp = (-70.0 + spread_db * rng.standard_normal((grid, grid, cells))).astype(np.float32)
+        missions.append(build_mission(rsrp, step_m=STEP_M, altitude_m=ALTS[layer],
+                                      top_k_cells=k, threshold_dbm=-65.0,
+                                      weights=Weights(*weights), start_m=at(*start),
+                                      goal_m=at(*goal)))
+    return stack_mission(missions, start_h, goal_h)
+
+
+CASES = [  # n_layers, start_h, goal_h
+    (2, None, None), (3, 40.0, 40.0), (3, "any", "any"), (3, 20.0, 80.0), (4, "any", 120.0)]
+
+
+@pytest.mark.parametrize("n_layers, start_h, goal_h", CASES)
+@pytest.mark.parametrize("state, replay, alpha", [("position-cell", "none", 0.5),
+                                                  ("position-cell", "backward", 1.0),
+                                                  ("position-cell", "sweep", 1.0),
+                                                  ("position", "backward", 0.5)])
+def test_core_is_the_reference_bit_for_bit(n_layers, start_h, goal_h, state, replay, alpha):
+    stack = random_stack(grid=4, n_layers=n_layers, seed=n_layers, start_h=start_h,
+                         goal_h=goal_h)
+    cfg = AgentConfig(episodes=30, alpha=alpha, discount=0.95, epsilon=0.9, epsilon_min=0.05,
+                      epsilon_decay=1e-3, max_steps=25, top_k=2, state=state, q_init="relaxed",
+                      chunk_episodes=7, replay=replay, stop="episodes")
+    res = train(stack, cfg, seed=3)
+    q_ref = initial_q(stack, cfg)
+    _, ret, steps, reached, eps = naive_q_learning(
+        stack, q_ref, episodes=cfg.episodes, alpha=cfg.alpha, beta=cfg.discount,
+        epsilon=cfg.epsilon, epsilon_min=cfg.epsilon_min, epsilon_decay=cfg.epsilon_decay,
+        max_steps=cfg.max_steps, state=state, rng_state=int(seed_rng(3)[0]), replay=replay)
+    assert reached.any() and not reached.all()  # both episode ends are compared
+    np.testing.assert_array_equal(res.q, q_ref)
+    np.testing.assert_array_equal(res.curve.episode_steps, steps)
+    np.testing.assert_array_equal(res.curve.episode_reached, reached)
+    np.testing.assert_allclose(res.curve.episode_return, ret, rtol=0, atol=1e-12)
+    assert res.epsilon_final == eps
+
+
+def test_the_reference_takes_layer_changes_and_their_blocked_forms():
+    # the comparison above means something only if climbs, descents and their blocked forms at
+    # the top and the lowest layer are taken: count them in the core's tables and a random walk
+    stack = random_stack(grid=4, n_layers=3, seed=1)
+    t = build_tables(stack)
+    plane = t.n_plane
+    nxt = t.next_pos.reshape(3, plane, t.n_moves)
+    assert (nxt[0, :, CLIMB] == np.arange(plane) + plane).all()
+    assert (nxt[2, :, CLIMB] == np.arange(plane) + 2 * plane).all()  # blocked at the top
+    assert (nxt[0, :, DESCEND] == np.arange(plane)).all()  # blocked at the lowest
+    assert (nxt[1, :, DESCEND] == np.arange(plane)).all()
+    r = t.r_move.reshape(3, t.n_moves)
+    w_en = stack.base.weights.w_en
+    assert r[1, CLIMB] == -(w_en * (stack.climb_j[0] / stack.diagonal_move_j))
+    assert r[2, CLIMB] == -(w_en * (stack.climb_j[1] / stack.diagonal_move_j))
+    assert r[0, DESCEND] == r[0, DESCEND] == -(w_en * (stack.descent_j[0] /
+                                                       stack.diagonal_move_j))
+    assert t.n_actions == 10 * 2 and t.terminal.sum() == 1
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("n_layers, start_h, goal_h", CASES)
+def test_default_preset_settles_on_the_3d_optimum(seed, n_layers, start_h, goal_h):
+    w = [(0.025, 0.9, 0.075), (0.04, 0.8, 0.16), (0.5, 0.2, 0.3)][seed]
+    stack = random_stack(grid=5, n_layers=n_layers, seed=10 + seed, k=2, weights=w,
+                         start_h=start_h, goal_h=goal_h)
+    best = bellman_ford_stack(stack)
+    opt = plan_stack(stack).metrics.objective
+    assert opt == pytest.approx(best, abs=1e-12)
+    res = train(stack, AgentConfig(top_k=2, max_steps=200), seed=seed, optimum=opt)
+    ev = res.greedy.evaluation
+    assert res.settled and res.greedy.reached
+    assert ev.metrics.objective == pytest.approx(opt, rel=1e-9)
+    assert ev.layers[0] in stack.start_layers and ev.layers[-1] in stack.goal_layers
+    assert res.best is not None and res.best.metrics.objective >= opt - 1e-9
+
+
+def test_q_learning_climbs_over_a_hole_like_the_planner():
+    # a band with no coverage at the low layer between warehouse and drop-off; the high layer is
+    # covered everywhere: the optimum climbs, crosses, and descends to land at the low layer
+    grid = 6
+    low = np.full((grid, grid, 2), -60.0, np.float32)
+    low[:, 2:4, :] = -120.0
+    high = np.full((grid, grid, 2), -60.0, np.float32)
+    missions = [build_mission(r, step_m=STEP_M, altitude_m=h, top_k_cells=2, threshold_dbm=-65.0,
+                              weights=Weights(0.025, 0.9, 0.075), start_m=at(2, 0),
+                              goal_m=at(2, grid - 1)) for r, h in ((low, 40.0), (high, 80.0))]
+    stack = stack_mission(missions, 40.0, 40.0)
+    opt = plan_stack(stack)
+    assert opt.extra["layer_changes"] == 2
+    res = train(stack, AgentConfig(top_k=2, max_steps=200), seed=0,
+                optimum=opt.metrics.objective)
+    assert res.settled and res.greedy.evaluation.metrics.optimality_gap_pct == pytest.approx(0)
+    layers = res.greedy.evaluation.layers
+    assert layers[0] == 0 and layers.max() == 1 and layers[-1] == 0
+
+
+def test_one_layer_stack_is_the_mission_bit_for_bit():
+    stack = random_stack(grid=5, n_layers=1, seed=4)
+    cfg = AgentConfig(episodes=40, top_k=2, max_steps=60, stop="episodes", epsilon=0.5)
+    a = train(stack.base, cfg, seed=2)
+    b = train(single_layer(stack.base), cfg, seed=2)
+    np.testing.assert_array_equal(a.q, b.q)
+    assert build_tables(stack.base).n_moves == 8 and a.q.shape == (25 * 2, 8 * 2)
+
+
+def test_tables_and_memory_grow_with_the_layers():
+    one = random_stack(grid=20, n_layers=1, seed=0)
+    four = random_stack(grid=20, n_layers=4, seed=0)
+    cfg = AgentConfig(top_k=2, episodes=10)  # the tables, not the learning curve
+    t1, t4 = build_tables(one), build_tables(four)
+    assert t4.n_states == 4 * t1.n_states and t4.n_actions == t1.n_actions * 10 // 8
+    ratio = training_bytes(four, cfg) / training_bytes(one, cfg)
+    assert 4.0 <= ratio <= 4 * 10 / 8 + 0.01  # L times one layer, 10 moves instead of 8
+
+
+def test_relaxed_cost_to_go_is_a_lower_bound_of_the_3d_optimum():
+    stack = random_stack(grid=5, n_layers=3, seed=7, start_h="any", goal_h="any")
+    t = build_tables(stack)
+    h = relaxed_cost_to_go(stack, t)
+    assert (h[t.terminal.astype(bool)] == 0).all()
+    assert h[t.starts].min() <= bellman_ford_stack(stack) + 1e-12
+
+
+def test_take_off_choice_and_rollout_of_a_free_start():
+    stack = random_stack(grid=5, n_layers=3, seed=5, start_h="any", goal_h="any")
+    cfg = AgentConfig(top_k=2, max_steps=200)
+    res = train(stack, cfg, seed=1, optimum=plan_stack(stack).metrics.objective)
+    again = rollout(stack, res.q, cfg)
+    assert again.evaluation.metrics.objective == res.greedy.evaluation.metrics.objective
+    np.testing.assert_array_equal(again.evaluation.layers, res.greedy.evaluation.layers)
+    with pytest.raises(ConfigError, match="shape"):
+        rollout(stack.base, res.q, cfg)  # a 3-D table does not fit one layer
+
+
+def test_step_limit_counts_the_layer_changes():
+    stack = random_stack(grid=5, n_layers=4, seed=0, start_h=20.0, goal_h=120.0,
+                         start=(0, 0), goal=(2, 2))
+    check_step_limit(stack, AgentConfig(top_k=2, max_steps=5))  # 2 moves + 3 climbs
+    with pytest.raises(ConfigError, match="at least 5"):
+        check_step_limit(stack, AgentConfig(top_k=2, max_steps=4))
+
+
+def test_budget_of_a_dear_take_off_layer_is_spent():
+    stack = random_stack(grid=5, n_layers=3, seed=0, start_h="any")
+    t = build_tables(stack)
+    to = [stack.takeoff_j(lay) for lay in range(3)]
+    assert t.start_len[0] == 0.0
+    assert t.start_len[2] == pytest.approx((to[2] - to[0]) / stack.base.energy.j_per_m)
+    assert math.isclose(t.max_len_m, stack.max_path_m)
