@@ -70,6 +70,19 @@ Altitudes = Annotated[Optional[str], typer.Option(
     "--altitudes", "--h", show_default=False,
     help="One or several UAV altitudes in m, comma-separated, e.g. 20,40,80,120 "
          "(1.5 < h <= 300).")]
+Layers = Annotated[Optional[str], typer.Option(
+    "--layers", show_default=False,
+    help="Altitude as a decision: the layer altitudes in m, comma-separated, e.g. 20,40,80,120; "
+         "the UAV may climb and descend between neighbouring layers. Not with --h or "
+         "--heatmap.")]
+StartH = Annotated[Optional[str], typer.Option(
+    "--start-h", show_default=False,
+    help="With --layers: the take-off altitude in m (one of the layers), or any [default: the "
+         "lowest layer].")]
+GoalH = Annotated[Optional[str], typer.Option(
+    "--goal-h", show_default=False,
+    help="With --layers: the landing altitude in m (one of the layers), or any [default: the "
+         "lowest layer].")]
 Threshold = Annotated[float, typer.Option(
     "--threshold", help="RSRP threshold T_th in dBm (below it a waypoint is disconnected).")]
 Thresholds = Annotated[str, typer.Option(

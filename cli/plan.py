@@ -42,19 +42,7 @@ def plan(
     start: o.Start = None, goal: o.Goal = None, scenario: o.Scenario = o.DEFAULTS["scenario"],
     los: o.Los = o.DEFAULTS["los"], cache_dir: o.CacheDir = None,
     heatmap: o.HeatmapFile = None,
-    layers: o.Annotated[o.Optional[str], o.typer.Option(
-        "--layers", show_default=False,
-        help="Altitude as a decision (with --algorithm optimal): the layer altitudes in m, "
-             "comma-separated, e.g. 20,40,80,120; the UAV may climb and descend between "
-             "neighbouring layers. Not with --h or --heatmap.")] = None,
-    start_h: o.Annotated[o.Optional[str], o.typer.Option(
-        "--start-h", show_default=False,
-        help="With --layers: the take-off altitude in m (one of the layers), or any [default: "
-             "the lowest layer].")] = None,
-    goal_h: o.Annotated[o.Optional[str], o.typer.Option(
-        "--goal-h", show_default=False,
-        help="With --layers: the landing altitude in m (one of the layers), or any [default: "
-             "the lowest layer].")] = None,
+    layers: o.Layers = None, start_h: o.StartH = None, goal_h: o.GoalH = None,
     out_path: o.Out = None, json_out: o.Json = False,
     quiet: o.Quiet = False,
 ) -> None:
@@ -64,7 +52,8 @@ def plan(
     check_writable_file(out_path)
     check_not_input(out_path, "--out", {"--heatmap": heatmap, "--scenario": scenario})
     if layers is not None:
-        check_layer_options(algorithm.value, association.value, h, heatmap)
+        check_stack_options(h, heatmap)
+        check_layer_options(algorithm.value, association.value)
         problem = open_stack(scenario, parse_floats(layers, "--layers"), start_h, goal_h,
                              los.value, cache_dir, top_k, threshold, weights, start, goal)
         ev = plan_stack(problem.stack)
@@ -82,10 +71,7 @@ def plan(
         if json_out:
             print_json(summary(record))
         return
-    for option, given in (("--start-h", start_h), ("--goal-h", goal_h)):
-        if given is not None:
-            raise ConfigError(f"{option} applies to a layer stack: give --layers too (or --h "
-                              "alone for one altitude)")
+    check_no_layer_ends(start_h, goal_h)
     problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
                            weights, start, goal)
     mission = problem.mission
@@ -121,15 +107,27 @@ def open_problem(scenario, h, los, heatmap, cache_dir, top_k, threshold, weights
     return problem
 
 
-def check_layer_options(algorithm: str, association: str, h, heatmap) -> None:
-    """``--layers`` plans the exact 3-D optimum over the scenario's maps: refuse what does not
-    go with it, before any map is opened."""
+def check_stack_options(h, heatmap) -> None:
+    """``--layers`` stacks the scenario's maps: refuse what does not go with it, before any map
+    is opened."""
     if h is not None:
         raise ConfigError("--layers and --h are exclusive: give the altitudes of the stack with "
                           "--layers, or one altitude with --h")
     if heatmap is not None:
         raise ConfigError("--layers and --heatmap are exclusive: a stack is made of the "
                           "scenario's maps at the --layers altitudes")
+
+
+def check_no_layer_ends(start_h, goal_h) -> None:
+    """``--start-h`` / ``--goal-h`` without ``--layers`` are a mistake, not ignored."""
+    for option, given in (("--start-h", start_h), ("--goal-h", goal_h)):
+        if given is not None:
+            raise ConfigError(f"{option} applies to a layer stack: give --layers too (or --h "
+                              "alone for one altitude)")
+
+
+def check_layer_options(algorithm: str, association: str) -> None:
+    """``plan --layers`` plans the exact 3-D optimum: refuse the other planners' options."""
     if algorithm != "optimal":
         raise ConfigError(f"--layers applies to --algorithm optimal (the exact 3-D optimum), not "
                           f"{algorithm}")

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Optional
 
+import numpy as np
 import typer
 from rich.markup import escape
 from rich.table import Table
@@ -17,15 +18,23 @@ from uavho.cli._common import (
     check_writable_file,
     err,
     note,
+    parse_floats,
     print_json,
     progress_bar,
     set_quiet,
     table_console,
     write_output,
 )
-from uavho.cli.plan import open_problem, summary, title
+from uavho.cli.plan import (
+    check_no_layer_ends,
+    check_stack_options,
+    open_problem,
+    open_stack,
+    summary,
+    title,
+)
 from uavho.errors import ConfigError, DataError
-from uavho.planners import optimal_objective
+from uavho.planners import optimal_objective, plan_stack
 from uavho.rl import qfile
 from uavho.rl.train import check_step_limit, proves_optimality, seed_rng
 from uavho.rl.train import preset as get_preset
@@ -50,13 +59,15 @@ def train(
     q_init: o.QInitOpt = None, replay: o.ReplayOpt = None,
     scenario: o.Scenario = o.DEFAULTS["scenario"], los: o.Los = o.DEFAULTS["los"],
     start: o.Start = None, goal: o.Goal = None, cache_dir: o.CacheDir = None,
-    heatmap: o.HeatmapFile = None, out_file: o.Out = None,
+    heatmap: o.HeatmapFile = None, layers: o.Layers = None, start_h: o.StartH = None,
+    goal_h: o.GoalH = None, out_file: o.Out = None,
     save_q: Annotated[Optional[Path], _opt("--save-q", "Write the Q-table and its settings to "
                                            "this HDF5 file (replay it with uavho rollout).")
                       ] = None,
     json_out: o.Json = False, quiet: o.Quiet = False,
 ) -> None:
-    """Train the Q-learning agent (trajectory + cell association) and report its policy."""
+    """Train the Q-learning agent (trajectory + cell association, and with --layers the
+    altitude) and report its policy."""
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_file)
     config = get_preset(preset.value).replace(
@@ -65,13 +76,24 @@ def train(
             replay))
     seed_rng(seed)
     _check_outputs(out_file, save_q, {"--heatmap": heatmap, "--scenario": scenario})
-    problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
-                           weights, start, goal)
-    check_step_limit(problem.mission, config)
-    optimum = optimal_objective(problem.mission)
-    result = _train(problem.mission, config, seed, optimum, preset.value)
-    run_config = app.problem_config(problem, algorithm="qlearning", seed=seed,
-                                    preset=preset.value, agent=config.to_dict())
+    run = {"seed": seed, "preset": preset.value, "agent": config.to_dict()}
+    if layers is not None:
+        check_stack_options(h, heatmap)
+        problem = open_stack(scenario, parse_floats(layers, "--layers"), start_h, goal_h,
+                             los.value, cache_dir, top_k, threshold, weights, start, goal)
+        mission = problem.stack
+        exact = plan_stack(mission)
+        optimum = None if exact.extra["budget"] == "infeasible" else exact.metrics.objective
+        run_config = app.stack_config(problem, algorithm="qlearning", **run)
+    else:
+        check_no_layer_ends(start_h, goal_h)
+        problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
+                               weights, start, goal)
+        mission = problem.mission
+        optimum = optimal_objective(mission)
+        run_config = app.problem_config(problem, algorithm="qlearning", **run)
+    check_step_limit(mission, config)
+    result = _train(mission, config, seed, optimum, preset.value)
     record = app.run_record(run_config, result.greedy.evaluation, optimum=optimum,
                             training=result, status=result.greedy.status)
     console.print(_table(record, best=result.best))
@@ -185,9 +207,14 @@ def rollout(
     check_not_input(out_file, "--out", {"QTABLE": qtable, "--heatmap": heatmap})
     agent, cfg, _ = qfile.read_q_config(qtable)  # the table itself once its size is known right
     problem = qfile.problem_of(cfg, qtable, cache_dir=cache_dir, heatmap_file=heatmap)
-    q, agent, cfg = qfile.load_q(qtable, expect_rows=qfile.table_rows(problem.mission, agent))
-    optimum = optimal_objective(problem.mission)
-    r = greedy_rollout(problem.mission, q, agent, optimum)
+    mission = getattr(problem, "stack", problem.mission)  # a layer stack, or one map's mission
+    q, agent, cfg = qfile.load_q(qtable, expect_rows=qfile.table_rows(mission, agent))
+    if hasattr(problem, "stack"):
+        exact = plan_stack(mission)
+        optimum = None if exact.extra["budget"] == "infeasible" else exact.metrics.objective
+    else:
+        optimum = optimal_objective(mission)
+    r = greedy_rollout(mission, q, agent, optimum)
     record = app.run_record({**cfg, "algorithm": "qlearning"}, r.evaluation, optimum=optimum,
                             status=r.status, extra={"qtable": str(Path(qtable).resolve())})
     console.print(_table(record, best=None))
@@ -214,6 +241,13 @@ def _table(record: dict, best) -> Table:
     table.add_row("status", *[status for _, status, _ in policies])
     for label, key, fmt in _ROWS:
         table.add_row(escape(label), *["-" if d is None else fmt(d[key]) for _, _, d in policies])
+    if "layers" in record:  # a layer stack: how the policies used the altitude
+        flown = [record["layers"], None if best is None else best.layers][:len(policies)]
+        alts = [record["altitudes_m"], None if best is None else best.altitudes_m]
+        table.add_row("layer changes", *["-" if f is None else str(int(np.count_nonzero(
+            np.diff(f)))) for f in flown])
+        table.add_row(escape("altitudes flown [m]"), *["-" if a is None else ",".join(
+            f"{v:g}" for v in sorted(set(np.asarray(a).tolist()))) for a in alts[:len(flown)]])
     return table
 
 

@@ -2,10 +2,13 @@
 the 3-D state (l, i, j, k) against the pure-Python reference, bit for bit, and against the exact
 3-D optimum."""
 
+import json
 import math
 
+import h5py
 import numpy as np
 import pytest
+from conftest import small_scenario_dict, write_scenario_toml
 from naive import bellman_ford_stack, naive_q_learning
 from rl_maps import STEP_M, at
 
@@ -185,3 +188,54 @@ def test_budget_of_a_dear_take_off_layer_is_spent():
     assert t.start_len[0] == 0.0
     assert t.start_len[2] == pytest.approx((to[2] - to[0]) / stack.base.energy.j_per_m)
     assert math.isclose(t.max_len_m, stack.max_path_m)
+
+
+# --------------------------------------------------------------------------- the CLI
+
+
+@pytest.fixture
+def tiny_toml(tmp_path):
+    return write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
+
+
+@pytest.mark.parametrize("start_h, goal_h", [("40", "40"), ("any", "20")])
+def test_train_over_layers_reaches_the_3d_optimum_and_rollout_replays_it(
+        cli, tiny_toml, cache, tmp_path, start_h, goal_h):
+    run, qf = tmp_path / "run.json", tmp_path / "q.h5"
+    code, out, err = cli("train", "--layers", "20,40,80", "--start-h", start_h, "--goal-h",
+                         goal_h, "--scenario", tiny_toml, "--top-k", "2", "--seed", "1",
+                         "--out", run, "--save-q", qf)
+    assert code == 0, err
+    assert "layer changes" in out and "altitudes flown" in out and "layers 20,40,80 m" in out
+    doc = json.loads(run.read_text())
+    cfg = doc["config"]
+    assert cfg["layers_m"] == [20.0, 40.0, 80.0] and cfg["altitude_m"] is None
+    assert cfg["start_h"] == (start_h if start_h == "any" else float(start_h))
+    assert cfg["seed"] == 1 and cfg["preset"] == "default" and cfg["agent"]["top_k"] == 2
+    assert len(cfg["heatmap_keys"]) == 3
+    assert doc["metrics"]["optimality_gap_pct"] == pytest.approx(0.0, abs=1e-9)
+    assert doc["layers"][-1] == [20.0, 40.0, 80.0].index(float(goal_h))
+    assert doc["altitudes_m"] == [[20.0, 40.0, 80.0][x] for x in doc["layers"]]
+    with h5py.File(qf, "r") as f:
+        assert f["q"].shape == (3 * 20 * 20 * 2, 10 * 2)
+    code, _, err = cli("rollout", qf, "--out", tmp_path / "replay.json")
+    assert code == 0, err
+    replay = json.loads((tmp_path / "replay.json").read_text())
+    for key in ("trajectory", "layers", "ranks", "metrics", "status"):
+        assert replay[key] == doc[key], key
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--h", "40"], "--layers and --h are exclusive"),
+    (["--heatmap", "map.h5"], "--layers and --heatmap are exclusive"),
+    (["--layers", "20,20"], "twice"),
+    (["--start-h", "30"], "--start-h = 30"),
+    (["--layers", None, "--goal-h", "40"], "--goal-h applies to a layer stack"),
+])
+def test_bad_layer_options_of_train_are_one_line(cli, tiny_toml, cache, tmp_path, args, needle):
+    base = {"--layers": "20,40", "--scenario": str(tiny_toml), "--out": str(tmp_path / "r.json")}
+    given = dict(zip(args[::2], args[1::2]))
+    merged = {k: v for k, v in {**base, **given}.items() if v is not None}
+    code, _, err = cli("train", *[x for k, v in merged.items() for x in (k, v)])
+    assert code != 0 and err.count("\n") == 1 and needle in err, err
+    assert not (tmp_path / "r.json").exists() and not cache.exists()

@@ -243,14 +243,15 @@ def problem_config(problem: Problem, *, algorithm: str, seed: int | None = None,
             "uavho_version": __version__}
 
 
-def stack_config(problem: StackProblem, *, algorithm: str = "optimal") -> dict:
+def stack_config(problem: StackProblem, *, algorithm: str = "optimal", **run) -> dict:
     """:func:`problem_config` of a 3-D run: the keys of every run, with ``altitude_m`` and
     ``heatmap_key`` null (there is one per layer), and ``layers_m``, ``start_h``, ``goal_h``
-    (an altitude or 'any'), ``climb_speed_mps`` and ``heatmap_keys`` (docs/formats.md#run-json)."""
+    (an altitude or 'any'), ``climb_speed_mps`` and ``heatmap_keys`` (docs/formats.md#run-json).
+    ``run``: ``seed``, ``preset``, ``agent`` of a Q-learning run, as :func:`problem_config`'s."""
     one = Problem(scenario=problem.scenario, heatmap=problem.heatmaps[0],
                   mission=problem.stack.base, built=False, heatmap_file=None)
-    return {**problem_config(one, algorithm=algorithm), "altitude_m": None, "heatmap_key": None,
-            **problem.stack.config()}
+    return {**problem_config(one, algorithm=algorithm, **run), "altitude_m": None,
+            "heatmap_key": None, **problem.stack.config()}
 
 
 def run_record(config: dict, evaluation: Evaluation, *, optimum: float | None,

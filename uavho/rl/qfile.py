@@ -86,17 +86,20 @@ def read_q_config(path: str | os.PathLike) -> tuple[AgentConfig, dict, tuple[int
         agent = AgentConfig(**{k: v for k, v in config.get("agent", {}).items() if k in names})
     except ConfigError as exc:
         raise DataError(f"{where}: its agent settings are not valid: {exc}") from None
-    if dtype != np.float32 or len(shape) != 2 or shape[1] != 8 * agent.top_k:
+    moves = 8 if config.get("layers_m") is None else 10  # a layer stack: climb, descend too
+    if dtype != np.float32 or len(shape) != 2 or shape[1] != moves * agent.top_k:
         raise DataError(f"{where} holds a Q-table of shape {shape} {dtype}, which does not "
-                        f"match its top_k = {agent.top_k}")
+                        f"match its top_k = {agent.top_k} ({moves} moves)")
     return agent, config, (int(shape[0]), int(shape[1]))
 
 
 def table_rows(mission, agent: AgentConfig) -> int:
-    """The rows a Q-table of ``agent`` has on ``mission``: J²·K in the state (i, j, k), J²
-    in the paper's (i, j)."""
-    n = mission.grid_size ** 2
-    return n * mission.top_k if agent.state == "position-cell" else n
+    """The rows a Q-table of ``agent`` has on ``mission`` (or a layer stack of L layers):
+    L J² K in the state (l, i, j, k), L J² in the paper's (l, i, j)."""
+    n_layers = getattr(mission, "n_layers", 1)
+    base = getattr(mission, "base", mission)
+    n = base.grid_size ** 2 * n_layers
+    return n * base.top_k if agent.state == "position-cell" else n
 
 
 def load_q(path: str | os.PathLike, expect_rows: int | None = None
@@ -155,7 +158,10 @@ def _check_types(config: dict, where: str) -> None:
             bad(key, "a text")
 
 
-def _problem_of(config: dict, where: str, cache_dir, heatmap_file) -> app.Problem:
+def _problem_of(config: dict, where: str, cache_dir, heatmap_file
+                ) -> app.Problem | app.StackProblem:
+    if config.get("layers_m") is not None:
+        return _stack_of(config, where, cache_dir, heatmap_file)
     missing = [k for k in REQUIRED if k not in config]
     if missing:
         raise DataError(f"{where} lacks the setting {missing[0]!r}; train it again with "
@@ -178,3 +184,45 @@ def _problem_of(config: dict, where: str, cache_dir, heatmap_file) -> app.Proble
                                weights=Weights(config["w_en"], config["w_sig"], config["w_ho"]),
                                start_m=start_m, goal_m=goal_m)
     return app.Problem(scenario=sc, heatmap=hm, mission=mission, built=False, heatmap_file=file)
+
+
+#: The settings a Q-table of a layer stack stores instead of ``altitude_m`` / ``heatmap_key``.
+STACK_REQUIRED = ("scenario", "los_mode", "layers_m", "start_h", "goal_h", "heatmap_keys",
+                  "threshold_dbm", "w_en", "w_sig", "w_ho", "top_k", "start", "goal", "step_m")
+
+
+def _stack_of(config: dict, where: str, cache_dir, heatmap_file) -> app.StackProblem:
+    """The layer stack a 3-D Q-table was trained on (each layer's map key must match)."""
+    missing = [k for k in STACK_REQUIRED if k not in config]
+    if missing:
+        raise DataError(f"{where} lacks the setting {missing[0]!r}; train it again with "
+                        "uavho train --layers ... --save-q")
+    if heatmap_file is not None:
+        raise DataError(f"{where} was trained on a layer stack of the scenario's maps, not on a "
+                        "heatmap file; leave --heatmap out")
+    layers, keys = config["layers_m"], config["heatmap_keys"]
+    if not (isinstance(layers, list) and isinstance(keys, list) and 0 < len(layers) == len(keys)
+            <= 64 and all(isinstance(k, str) for k in keys)):
+        raise DataError(f"{where}: its stored layers_m / heatmap_keys are malformed; train it "
+                        "again with uavho train --layers ... --save-q")
+    _check_types({**config, "altitude_m": 0.0, "heatmap_key": ""}, where)
+    for key in ("start_h", "goal_h"):
+        v = config[key]
+        if not (v == "any" or (isinstance(v, (int, float)) and not isinstance(v, bool))):
+            raise DataError(f"{where}: its stored {key} = {brief(repr(v), 40)} is not an "
+                            "altitude or 'any'; train it again with uavho train --save-q")
+    sc = app.scenario_of(config.get("scenario_file") or config["scenario"])
+    first, _ = app.open_map(sc, app.check_layers(layers)[0], los_mode=config["los_mode"],
+                            cache_dir=cache_dir)
+    origin, step = heatmap_origin(first), float(config["step_m"])
+    start_m, goal_m = (grid_centre_m(config[key], step, origin) for key in ("start", "goal"))
+    problem = app.prepare_stack(sc, layers, start_h=config["start_h"], goal_h=config["goal_h"],
+                                los_mode=config["los_mode"], cache_dir=cache_dir,
+                                top_k=config["top_k"], threshold_dbm=config["threshold_dbm"],
+                                weights=Weights(config["w_en"], config["w_sig"],
+                                                config["w_ho"]),
+                                start_m=start_m, goal_m=goal_m)
+    if [hm.key for hm in problem.heatmaps] != keys:
+        raise DataError(f"the radio maps of {where} are no longer the ones it was trained on (the "
+                        "scenario changed); train it again")
+    return problem
