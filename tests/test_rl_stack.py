@@ -12,7 +12,8 @@ from conftest import small_scenario_dict, write_scenario_toml
 from naive import bellman_ford_stack, naive_q_learning
 from rl_maps import STEP_M, at
 
-from uavho.config import Weights
+from uavho import app
+from uavho.config import PAPER_ALTITUDES_M, Weights
 from uavho.errors import ConfigError
 from uavho.mission import build_mission
 from uavho.planners import plan_stack
@@ -239,3 +240,20 @@ def test_bad_layer_options_of_train_are_one_line(cli, tiny_toml, cache, tmp_path
     code, _, err = cli("train", *[x for k, v in merged.items() for x in (k, v)])
     assert code != 0 and err.count("\n") == 1 and needle in err, err
     assert not (tmp_path / "r.json").exists() and not cache.exists()
+
+
+# --------------------------------------------------------------------------- the default scenario
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("h, weights", [(20.0, "prop1"), (120.0, "prop2")])
+def test_reaches_the_3d_optimum_on_the_default_scenario(shared_cache, h, weights):
+    w = {"prop1": (0.025, 0.9, 0.075), "prop2": (0.04, 0.8, 0.16)}[weights]
+    problem = app.prepare_stack("leuven", PAPER_ALTITUDES_M, start_h=h, goal_h=h,
+                                cache_dir=shared_cache, weights=w)
+    exact = plan_stack(problem.stack)
+    res = train(problem.stack, seed=0, optimum=exact.metrics.objective)
+    gap = res.greedy.evaluation.metrics.optimality_gap_pct
+    assert res.greedy.reached and gap is not None and gap <= 1.0
+    assert res.settled and gap == pytest.approx(0.0, abs=1e-9)  # settled: proven optimal
+    assert res.total_steps <= 3_000_000
