@@ -1,0 +1,94 @@
+"""asv benchmarks of altitude as a decision (docs/planners.md#stack, docs/qlearning.md#stack):
+the exact 3-D optimum and the Q-learning core over a stack of L = 1, 2, 4 synthetic 150 x 150 x 64
+layers. The claim held here: L layers cost about L times one layer, no more — in memory (the
+tables and the Q-table) and in time per environment step.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from uavho.config import PAPER_WEIGHTS
+from uavho.mission import build_mission
+from uavho.planners import plan_stack
+from uavho.rl import _kernels as K_
+from uavho.rl.train import DEFAULT, build_tables, episode_args, initial_q, model_arrays, seed_rng
+from uavho.rl.train import train as train_agent
+from uavho.stack import stack_mission
+
+from .bench_planners import STEP_M, synthetic_map
+
+ALTITUDES_M = (20.0, 40.0, 80.0, 120.0)
+
+
+def synthetic_stack(n_layers: int, start_h=20.0, goal_h=20.0):
+    """L seeded synthetic layers (a different map per altitude), warehouse and drop-off as in
+    bench_planners, take-off and landing at the lowest layer."""
+    missions = [build_mission(synthetic_map(seed=layer), step_m=STEP_M, altitude_m=h,
+                              weights=PAPER_WEIGHTS["Prop. 1"])
+                for layer, h in enumerate(ALTITUDES_M[:n_layers])]
+    return stack_mission(missions, start_h, goal_h)
+
+
+class LayerStack:
+    """The 3-D optimum, a default-preset training run, the step and the tables' memory at
+    L = 1, 2, 4 layers."""
+
+    params = [[1, 2, 4]]
+    param_names = ["layers"]
+    timeout = 300
+
+    def setup(self, layers):
+        self.stack = synthetic_stack(layers)
+        plan_stack(self.stack)  # warm the JIT (and its on-disk cache)
+        self.cfg = DEFAULT.replace(replay="none")  # the step alone, at a fixed ε
+        self.t = build_tables(self.stack)
+        self.q0 = initial_q(self.stack, self.cfg, self.t)
+        self._run(5)
+
+    def _run(self, episodes, epsilon=0.3):
+        t, cfg = self.t, self.cfg
+        q = self.q0.copy().reshape(-1)
+        n1 = cfg.max_steps + 1
+        counters = np.zeros(2, np.int64)
+        K_.train_episodes(
+            q, *episode_args(t, cfg.replace(epsilon_decay=0.0), np.array([epsilon])),
+            episodes, seed_rng(0), np.zeros(episodes), np.zeros(episodes, np.int64),
+            np.zeros(episodes, np.bool_), counters, np.zeros(n1, np.int64),
+            np.zeros(n1, np.int64), np.zeros(n1, np.int64), np.zeros(n1, np.int64),
+            np.array([-np.inf, 0.0, -1.0]), False, np.zeros(n1, np.int64), np.zeros(n1), False,
+            *model_arrays(self.q0, t, False))
+        return int(counters[1])
+
+    def time_optimal(self, layers):
+        plan_stack(self.stack)
+
+    def time_train_default(self, layers):
+        train_agent(self.stack, DEFAULT, seed=0)
+
+    def track_ns_per_step(self, layers):
+        best = 0.0
+        for _ in range(3):
+            t0 = time.perf_counter()
+            n = self._run(100)
+            best = max(best, n / (time.perf_counter() - t0))
+        return 1e9 / best
+
+    track_ns_per_step.unit = "ns"
+
+    def peakmem_tables(self, layers):
+        t = build_tables(self.stack)
+        q = initial_q(self.stack, DEFAULT, t)
+        model_arrays(q, t, True)
+
+    def track_table_mib(self, layers):
+        """The Q-table, the tables and the model of the default preset, MiB (L x one layer's,
+        x 10/8 for the climb and descend actions of a stack)."""
+        t = build_tables(self.stack)
+        q = initial_q(self.stack, DEFAULT, t)
+        arrays = [q, *model_arrays(q, t, True), t.next_pos, t.cell, t.r_sig, t.terminal]
+        return sum(a.nbytes for a in arrays) / 2**20
+
+    track_table_mib.unit = "MiB"
