@@ -86,6 +86,12 @@ def sweep(
         "--associations", help="Serving cells of the baselines along their paths, comma-"
                                "separated: strongest (the paper's) and/or a3 (the LTE A3 "
                                "event; labelled variants such as RSRP (A3)).")] = "strongest",
+    layers: Annotated[Optional[str], typer.Option(
+        "--layers", show_default=False,
+        help="Altitude as a decision: layer altitudes in m, e.g. 20,40,80,120; the optimum and "
+             "Q-learning also run over this stack, taking off and landing at each sweep "
+             "altitude (a '(3-D)' series beside each fixed one). Every --altitudes value must "
+             "be a layer.")] = None,
     alpha: o.Alpha = None, discount: o.Discount = None, epsilon: o.Epsilon = None,
     epsilon_min: o.EpsilonMin = None, epsilon_decay: o.EpsilonDecay = None,
     max_steps: o.MaxSteps = None, state: o.StateOpt = None, q_init: o.QInitOpt = None,
@@ -135,12 +141,13 @@ def sweep(
         cfg = None  # finish the sweep recorded in --out
     else:
         if resume and out_dir is not None:  # what was not given is the recorded sweep's
-            scenario, heatmap = _recorded_inputs(out_dir, given, scenario, heatmap)
+            scenario, heatmap, altitudes = _recorded_inputs(out_dir, given, scenario, heatmap,
+                                                            altitudes)
         agent = o.agent_changes(alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps,
                                 state, q_init, replay)
         cfg = sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset.value,
                            top_k, episodes, scenario, los.value, start, goal, heatmap, agent,
-                           associations, missions, min_separation)
+                           associations, missions, min_separation, layers)
     if jobs is not None:
         settings.JOBS.check("--jobs", jobs)
     settings.TIMEOUT_S.check("--connect-timeout", connect_timeout)
@@ -177,6 +184,7 @@ _FIELDS_OF = {
     "scenario": ("scenario",), "los": ("los_mode",), "start": ("start_m",), "goal": ("goal_m",),
     "heatmap": ("heatmap_file", "heatmap_key"), "associations": ("associations",),
     "missions": ("missions",), "min_separation": (),  # it shapes --missions N only
+    "layers": ("layers_m",),
     **{name: ("agent",) for name in ("alpha", "discount", "epsilon", "epsilon_min",
                                       "epsilon_decay", "max_steps", "state", "q_init", "replay")},
 }
@@ -189,17 +197,20 @@ def _only_defaults(ctx, names=tuple(_FIELDS_OF)) -> bool:
     return all(src is None or src.name in ("DEFAULT", "DEFAULT_MAP") for src in sources)
 
 
-def _recorded_inputs(folder: Path, given, scenario, heatmap):
-    """The scenario and heatmap file that options given with --resume are read against: the
-    recorded sweep's, unless given (--missions N is drawn over that map)."""
+def _recorded_inputs(folder: Path, given, scenario, heatmap, altitudes):
+    """The scenario, heatmap file and altitudes that options given with --resume are read
+    against: the recorded sweep's, unless given (--missions N is drawn over that map; --layers
+    must contain the sweep's altitudes)."""
     recorded = SweepDir(folder).read_config() if Path(folder).is_dir() else None
     if recorded is None:
-        return scenario, heatmap
+        return scenario, heatmap, altitudes
     if "scenario" not in given:
         scenario = recorded.scenario
     if "heatmap" not in given and recorded.heatmap_file and Path(recorded.heatmap_file).is_file():
         heatmap = Path(recorded.heatmap_file)
-    return scenario, heatmap
+    if "altitudes" not in given and "heatmap" not in given and not recorded.heatmap_file:
+        altitudes = ",".join(repr(h) for h in recorded.altitudes_m)
+    return scenario, heatmap, altitudes
 
 
 def _report(res, cache_dir):
@@ -253,7 +264,7 @@ def check_folder(path: Path) -> Path:
 def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset, top_k,
                  episodes, scenario, los, start, goal, heatmap, agent=None,
                  associations="strongest", missions=None,
-                 min_separation=MIN_SEPARATION_M) -> SweepConfig:
+                 min_separation=MIN_SEPARATION_M, layers=None) -> SweepConfig:
     """The :class:`SweepConfig` of the command's options (validated by the library)."""
     kw = {}
     if weights:
@@ -274,6 +285,8 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
         kw["missions"] = _missions(missions, min_separation, scenario, heatmap)
     if seed is not None:
         seeds = f"{settings.SEED.check('--seed', seed)},"
+    if layers is not None:
+        kw["layers_m"] = tuple(parse_floats(layers, "--layers"))
     return SweepConfig(scenario=scenario, los_mode=los,
                        thresholds_dbm=tuple(parse_floats(thresholds, "--thresholds")),
                        algorithms=tuple(p.strip() for p in algorithms.split(",")),

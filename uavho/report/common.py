@@ -46,7 +46,7 @@ def series_name(row: dict, n_weight_sets: int) -> str:
     """The legend name of a run: its label, except that the optimum (which depends on the
     weights) is told apart per weight set when the sweep has several."""
     if row["algorithm"] == "optimal" and n_weight_sets > 1:
-        return f"Optimal · {weights_label(Weights(*_wkey(row)))}"
+        return f"{row['label']} · {weights_label(Weights(*_wkey(row)))}"
     return display_label(row["algorithm"], row["label"])
 
 
@@ -147,7 +147,8 @@ def _groups(sweep: Sweep, threshold: float, *, dedupe: bool = True,
 
 def _optimum(sweep: Sweep, altitude: float, threshold: float, w: tuple) -> float | None:
     for r in sweep.rows:
-        if (r["algorithm"] == "optimal" and float(r["altitude_m"]) == altitude
+        if (r["algorithm"] == "optimal" and not r.get("layers")
+                and float(r["altitude_m"]) == altitude
                 and float(r["threshold_dbm"]) == threshold and _wkey(r) == w
                 and r.get("objective") is not None):
             return float(r["objective"])

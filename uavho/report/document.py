@@ -14,6 +14,7 @@ from ..errors import ConfigError, DataError
 from ..settings import FIGURE_FORMATS
 from ..store import atomic_path, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
+from .altitude import altitude_figure, has_layers, stack_markdown
 from .cdf import cdf_figure
 from .common import FIGURE_ALTITUDE_M, _pick_altitude, _pick_threshold
 from .comparison import comparison_figure, gap_figure
@@ -26,7 +27,7 @@ from .trajectories import trajectories_figure
 
 FORMATS = FIGURE_FORMATS
 FIGURES = ("coverage", "learning", "comparison", "trajectories", "rsrp_cdf", "optimality_gap",
-           "pareto", "missions")
+           "pareto", "missions", "altitude")
 _PNG_DPI = 300
 
 
@@ -103,6 +104,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
         "optimality_gap": lambda: gap_figure(sweep, th),
         "pareto": lambda: pareto_figure(sweep, th),
         "missions": lambda: missions_figure(sweep, th),
+        "altitude": lambda: altitude_figure(sweep, heatmaps[h], h, th),
     }
     has_q = any(r["algorithm"] == "qlearning" for r in sweep.rows)
     has_opt = any(r["algorithm"] == "optimal" for r in sweep.rows)
@@ -115,6 +117,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
         notes.append("no optimal runs: no optimality gaps")
     if len(sweep.config.missions) < 2:
         skip.add("missions")  # one mission: nothing to distribute
+    if not has_layers(sweep):
+        skip.add("altitude")  # no 3-D runs (uavho sweep --layers)
     # the figures of the sweep's main threshold keep their plain names; those of another
     # threshold (report --threshold) get it in their names, so that neither overwrites the other
     tag = "" if th == _pick_threshold(sweep, None) else f"_T{th:g}dBm"
@@ -186,6 +190,13 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                   f"algorithm and weight set ({weights}); open diamonds: the exact optimum of "
                   "each weight set; grey staircase: non-dominated points. Baselines use the "
                   f"first weight set's runs ({weights_label(Weights(*first_w))}).",
+        "altitude": f"Altitude as a decision (layers "
+                    f"{', '.join(f'{v:g}' for v in getattr(cfg, 'layers_m', ()))} m, T_th = "
+                    f"{th:g} dBm): top, the 3-D optimum taking off and landing at {h:g} m over "
+                    "the best-server map at that altitude, coloured by the altitude it flies at "
+                    "(triangles: layer changes); bottom, the altitude profile of the 3-D optimum "
+                    "(solid) and of Q-learning's 3-D greedy rollout (dashed, lowest seed) from "
+                    "every take-off altitude of the sweep.",
         "missions": f"Across the {len(cfg.missions)} missions (T_th = {th:g} dBm): handoffs, "
                     "disconnectivity and battery use per altitude and algorithm, one value per "
                     "mission (its mean over seeds); boxes: quartiles, whiskers: 1.5 IQR, white "
@@ -213,11 +224,22 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
     lines += ["## Summary", "", summary_markdown(summarize(sweep.rows)).rstrip(), ""]
     if len(cfg.missions) > 1:
         lines += _beats_markdown(sweep, th)
+    if has_layers(sweep):
+        lines += ["## Altitude as a decision: the best fixed altitude against 3-D", "",
+                  f"Per weight set and take-off/landing altitude (T_th = {th:g} dBm): J; "
+                  "handoffs; disconnectivity in % of the distance; energy in kJ (take-off and "
+                  "landing included). The 3-D optimum contains the fixed optimum at its take-off "
+                  "altitude, so its J is never higher than that one's (a negative change is a "
+                  "gain); the best fixed altitude (lowest J) may take off and land elsewhere. "
+                  "Q-learning 3-D: runs that reached the drop-off, and their mean gap to the 3-D "
+                  "optimum.",
+                  "", *stack_markdown(sweep, th), ""]
     lines += ["## Figures", ""]
     titles = {"coverage": "Coverage (Fig. 1)", "learning": "Learning (Fig. 2)",
               "comparison": "Comparison (Fig. 3)", "trajectories": "Trajectories (Fig. 4)",
               "rsrp_cdf": "RSRP CDF (Fig. 5)", "optimality_gap": "Optimality gap",
-              "pareto": "Handoffs vs disconnectivity", "missions": "Across missions"}
+              "pareto": "Handoffs vs disconnectivity", "missions": "Across missions",
+              "altitude": "Altitude as a decision"}
     for name, p in figures.items():
         rel = p.relative_to(sweep.path).as_posix()
         lines.append(f"### {titles[name]}")

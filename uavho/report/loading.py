@@ -27,6 +27,8 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
     cfg = sweep.config
     keys: dict[float, str] = {}
     for r in sweep.rows:
+        if r.get("layers"):  # a 3-D run's key is its layers' digest, not one map's
+            continue
         keys.setdefault(float(r["altitude_m"]), r.get("heatmap_key"))
     folder = resolve_cache_dir(cache_dir)
     out: dict[float, object] = {}

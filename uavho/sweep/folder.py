@@ -33,7 +33,7 @@ from ..app import RUN_FORMAT
 from ..errors import ConfigError, DataError
 from ..inputs import brief, read_text, shown
 from ..store import write_json, write_text
-from .spec import CONFIG_COLUMNS, METRIC_COLUMNS, RunSpec, SweepConfig
+from .spec import CONFIG_COLUMNS, LAYERS_COLUMN, METRIC_COLUMNS, RunSpec, SweepConfig
 
 SWEEP_FORMAT = "uavho.sweep"
 SWEEP_FORMAT_VERSION = 1
@@ -339,6 +339,9 @@ def _problem(rec: dict, spec: RunSpec) -> str | None:
         want = getattr(spec, c)
         if c in row and not _same(row[c], want):
             return f"row.{c} is {_what(row[c])}, not this run's {json.dumps(want)}"
+    if row.get(LAYERS_COLUMN, "") != spec.layers_text:
+        return (f"row.{LAYERS_COLUMN} is {_what(row.get(LAYERS_COLUMN))}, not this run's "
+                f"{json.dumps(spec.layers_text)}")
     if row.get("run_id") != spec.run_id:
         return f"row.run_id is {_what(row.get('run_id'))}, not {spec.run_id}"
     for c, kind in ROW_FIELDS.items():
@@ -441,7 +444,8 @@ class Sweep:
 
     @property
     def rows(self) -> list[dict]:
-        return [r["row"] for r in self.records]
+        """The runs' table rows (a record made before 3-D runs existed has ``layers`` '')."""
+        return [{LAYERS_COLUMN: "", **r["row"]} for r in self.records]
 
 
 def load_sweep(path: str | os.PathLike) -> Sweep:

@@ -10,6 +10,7 @@ import concurrent.futures as cf
 import contextlib
 import ctypes
 import functools
+import hashlib
 import importlib
 import os
 import re
@@ -31,9 +32,10 @@ from ..config import Scenario, load_scenario
 from ..errors import ClusterError, ConfigError, DataError, UavhoError
 from ..inputs import brief
 from ..mission import build_mission, heatmap_origin, snap_endpoints
+from ..stack import stack_mission
 from . import cluster
 from .folder import SweepDir
-from .spec import CONFIG_COLUMNS, LEARNING_COLUMNS, RunSpec, SweepConfig
+from .spec import CONFIG_COLUMNS, LAYERS_COLUMN, LEARNING_COLUMNS, RunSpec, SweepConfig
 from .stats import write_tables
 
 #: The training module (``uavho.rl`` exports a function of the same name), looked up at call time.
@@ -52,23 +54,30 @@ class Task:
     start_m: tuple[float, float] | None
     goal_m: tuple[float, float] | None
     heatmap_file: str | None = None  # the file the sweep was given (--heatmap), if any
+    #: a 3-D run's maps, one per layer in ascending altitude, and the keys they must have
+    layer_paths: tuple[str, ...] = ()
+    layer_keys: tuple[str, ...] = ()
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=8)
 def _read_map(path: str, key: str, mtime_ns: int, size: int):
     """A worker reads each map once, not once per run (keyed by the file's identity, so a file
     replaced since is read again), and refuses one whose key is not ``key``."""
     return app.open_map(None, heatmap_file=path, expect_key=key)[0]
 
 
+def _map(path: str, key: str):
+    try:
+        st = os.stat(path)
+    except OSError as exc:
+        raise DataError(f"heatmap file {path!r} cannot be read ({exc.strerror or exc}); it was "
+                        "moved or deleted") from None
+    return _read_map(path, key, st.st_mtime_ns, st.st_size)
+
+
 def _problem(task: Task) -> app.Problem:
     spec = task.spec
-    try:
-        st = os.stat(task.heatmap_path)
-    except OSError as exc:
-        raise DataError(f"heatmap file {task.heatmap_path!r} cannot be read "
-                        f"({exc.strerror or exc}); it was moved or deleted") from None
-    hm = _read_map(task.heatmap_path, task.heatmap_key, st.st_mtime_ns, st.st_size)
+    hm = _map(task.heatmap_path, task.heatmap_key)
     mission = app.make_mission(hm, task.scenario, top_k=spec.top_k,
                                threshold_dbm=spec.threshold_dbm, weights=spec.weights,
                                start_m=task.start_m, goal_m=task.goal_m)
@@ -76,19 +85,40 @@ def _problem(task: Task) -> app.Problem:
                        heatmap_file=task.heatmap_file)
 
 
+def _stack_problem(task: Task) -> app.StackProblem:
+    """The layer stack of a 3-D run, taking off and landing at its ``altitude_m``."""
+    spec = task.spec
+    maps = tuple(_map(p, k) for p, k in zip(task.layer_paths, task.layer_keys))
+    missions = [app.make_mission(hm, task.scenario, top_k=spec.top_k,
+                                 threshold_dbm=spec.threshold_dbm, weights=spec.weights,
+                                 start_m=task.start_m, goal_m=task.goal_m) for hm in maps]
+    stack = stack_mission(missions, spec.altitude_m, spec.altitude_m)
+    return app.StackProblem(scenario=task.scenario, heatmaps=maps, stack=stack,
+                            built=(False,) * len(maps))
+
+
+def stack_key(keys) -> str:
+    """The ``heatmap_key`` of a 3-D run's row: a digest of its layers' map keys, so that a
+    resumed sweep sees when any of them changed."""
+    return hashlib.sha256(("stack:" + ",".join(keys)).encode()).hexdigest()
+
+
 def execute(task: Task) -> dict:
     """Run one sweep point and return its record: :func:`uavho.app.run_record` plus the run's
     id, its spec and its table row."""
     spec = task.spec
-    problem = _problem(task)
+    stacked = spec.layers is not None
+    problem = _stack_problem(task) if stacked else _problem(task)
+    mission = problem.stack if stacked else problem.mission
     if spec.algorithm == "qlearning":
         cfg = rl_train.preset(spec.preset or "default").replace(
             top_k=spec.top_k, **S.episodes_changes(spec.episodes), **dict(spec.agent))
-        res = rl_train.train(problem.mission, cfg, seed=spec.seed, optimum=task.optimum)
+        res = rl_train.train(mission, cfg, seed=spec.seed, optimum=task.optimum)
         if res.interrupted:  # Ctrl-C / SIGTERM inside training: this run did not finish
             raise KeyboardInterrupt
-        config = app.problem_config(problem, algorithm=spec.algorithm, seed=spec.seed,
-                                    preset=spec.preset, agent=cfg.to_dict())
+        run = {"seed": spec.seed, "preset": spec.preset, "agent": cfg.to_dict()}
+        config = (app.stack_config(problem, algorithm=spec.algorithm, **run) if stacked
+                  else app.problem_config(problem, algorithm=spec.algorithm, **run))
         ev = res.greedy.evaluation
         record = app.run_record(config, ev, optimum=task.optimum, training=res,
                                 status=res.greedy.status)
@@ -103,22 +133,27 @@ def execute(task: Task) -> dict:
     else:
         t0 = time.perf_counter()
         assoc = spec.association or "strongest"
-        ev = planners.plan(problem.mission, spec.algorithm, optimum=task.optimum,
-                           association=assoc,
-                           rsrp=None if assoc == "strongest" else problem.heatmap.rsrp)
+        if stacked:  # the exact 3-D optimum (only optimal runs over a stack)
+            ev = planners.plan_stack(mission)
+        else:
+            ev = planners.plan(mission, spec.algorithm, optimum=task.optimum,
+                               association=assoc,
+                               rsrp=None if assoc == "strongest" else problem.heatmap.rsrp)
         seconds = time.perf_counter() - t0
-        config = app.problem_config(problem, algorithm=spec.algorithm)
+        config = (app.stack_config(problem, algorithm=spec.algorithm) if stacked
+                  else app.problem_config(problem, algorithm=spec.algorithm))
         if spec.association is not None:
             config["association"] = spec.association
         record = app.run_record(config, ev, optimum=task.optimum, extra=ev.extra)
         episodes = total_steps = 0
         learning = {"status": record["status"], **dict.fromkeys(LEARNING_COLUMNS)}
     (sx, sy), (gx, gy) = config["start_m"], config["goal_m"]
-    row = {**{k: getattr(spec, k) for k in CONFIG_COLUMNS},
+    row = {**{k: getattr(spec, k) for k in CONFIG_COLUMNS}, LAYERS_COLUMN: spec.layers_text,
            "start_x": sx, "start_y": sy, "goal_x": gx, "goal_y": gy, **ev.metrics.to_dict(),
            "episodes": episodes, "total_steps": total_steps, **learning,
            "train_seconds": seconds,
-           "heatmap_key": problem.mission.heatmap_key, "uavho_version": __version__,
+           "heatmap_key": stack_key(task.layer_keys) if stacked
+           else problem.mission.heatmap_key, "uavho_version": __version__,
            "preset": spec.preset, "run_id": spec.run_id}
     return {**record, "run_id": spec.run_id, "spec": asdict(spec), "row": row}
 
@@ -406,7 +441,7 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
     else:
         heatmaps = {float(h): app.open_map(scenario, h, los_mode=cfg.los_mode,
                                            cache_dir=cache_dir, on_warning=on_warning)[0]
-                    for h in cfg.altitudes_m}
+                    for h in sorted({*cfg.altitudes_m, *cfg.layers_m})}
     for hm in heatmaps.values():  # K, and --start / --goal inside the map on distinct points
         app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m, goal_m=cfg.goal_m)
         for m in cfg.missions:
@@ -434,7 +469,14 @@ def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_
         for rec in records:  # resuming over another map would mix two worlds in one table
             row = rec["row"]
             hm = heatmaps.get(float(row["altitude_m"]))
-            if hm is not None and row["heatmap_key"] != hm.key:
+            if row.get(LAYERS_COLUMN):
+                now_key = stack_key([heatmaps[h].key for h in cfg.layers_m])
+                if row["heatmap_key"] != now_key:
+                    raise ConfigError(
+                        f"the radio maps of the layers {row[LAYERS_COLUMN]} m are not the ones "
+                        "the recorded 3-D runs used: the scenario changed since; use another "
+                        "--out")
+            elif hm is not None and row["heatmap_key"] != hm.key:
                 raise ConfigError(
                     f"the radio map at h = {row['altitude_m']:g} m is not the one the recorded "
                     f"runs used (key {hm.key[:16]}, recorded {row['heatmap_key'][:16]}): the "
@@ -539,19 +581,31 @@ def _stopped(reason: str, sdir: SweepDir, done: int, total: int, unwritten, then
 
 def _tasks(cfg, scenario, heatmaps, todo: list[RunSpec]) -> list[Task]:
     """The tasks of the runs ``todo``, with the optimum of each of their problems (altitude,
-    threshold, weights, mission) over the sweep's top-K."""
+    threshold, weights, mission; for a 3-D run, over its layer stack) over the sweep's top-K."""
     optima: dict[tuple, float | None] = {}
     for s in todo:
         if s.problem not in optima:
             start_m, goal_m = _endpoints(cfg, s)
-            m = app.make_mission(heatmaps[s.altitude_m], scenario, top_k=cfg.top_k,
-                                 threshold_dbm=s.threshold_dbm, weights=s.weights,
-                                 start_m=start_m, goal_m=goal_m)
-            optima[s.problem] = planners.optimal_objective(m)
+            if s.layers is None:
+                m = app.make_mission(heatmaps[s.altitude_m], scenario, top_k=cfg.top_k,
+                                     threshold_dbm=s.threshold_dbm, weights=s.weights,
+                                     start_m=start_m, goal_m=goal_m)
+                optima[s.problem] = planners.optimal_objective(m)
+            else:
+                ms = [app.make_mission(heatmaps[h], scenario, top_k=cfg.top_k,
+                                       threshold_dbm=s.threshold_dbm, weights=s.weights,
+                                       start_m=start_m, goal_m=goal_m) for h in s.layers]
+                ev = planners.plan_stack(stack_mission(ms, s.altitude_m, s.altitude_m))
+                optima[s.problem] = (None if ev.extra["budget"] == "infeasible"
+                                     else ev.metrics.objective)
     return [Task(spec=s, scenario=scenario, heatmap_path=heatmaps[s.altitude_m].path,
                  heatmap_key=heatmaps[s.altitude_m].key, optimum=optima[s.problem],
                  start_m=_endpoints(cfg, s)[0], goal_m=_endpoints(cfg, s)[1],
-                 heatmap_file=cfg.heatmap_file)
+                 heatmap_file=cfg.heatmap_file,
+                 layer_paths=() if s.layers is None else tuple(heatmaps[h].path
+                                                              for h in s.layers),
+                 layer_keys=() if s.layers is None else tuple(heatmaps[h].key
+                                                             for h in s.layers))
             for s in todo]
 
 

@@ -26,6 +26,9 @@ BASELINE_LABELS = {"shortest": "Sh. Path", "rsrp": "RSRP", "rsrp-distance": "RSR
 
 CONFIG_COLUMNS = ["algorithm", "label", "altitude_m", "threshold_dbm", "w_en", "w_sig", "w_ho",
                   "top_k", "seed"]
+#: the layer altitudes of a 3-D run ('20,40,80,120'; '' for one altitude; absent from the records
+#: of sweeps made before it, read as '')
+LAYERS_COLUMN = "layers"
 METRIC_COLUMNS = ["reached", "feasible", "waypoints", "handoffs", "ping_pongs",
                   "disconnectivity_pct",
                   "outage_waypoints_pct", "path_length_m", "flight_time_s", "energy_kj",
@@ -40,13 +43,14 @@ LEARNING_COLUMNS = ("settled", "first_final_episode", "steps_to_first_final", "s
                     "best_disconnectivity_pct", "best_battery_pct")
 #: the mission of a run: the centres of its warehouse and drop-off grid points (m)
 MISSION_COLUMNS = ["start_x", "start_y", "goal_x", "goal_y"]
-RUN_COLUMNS = CONFIG_COLUMNS + MISSION_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
+RUN_COLUMNS = CONFIG_COLUMNS + [LAYERS_COLUMN] + MISSION_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
 #: The type of every column of runs.csv / runs.h5's run table: "str", "float" (None = NaN),
 #: "int" (never None), "int?" (None = -1 in runs.h5, empty in runs.csv; seed: "none"), "bool"
 #: (1/0 in runs.h5), "bool?" (None = -1).
 COLUMN_TYPES = {
     "algorithm": "str", "label": "str", "altitude_m": "float", "threshold_dbm": "float",
     "w_en": "float", "w_sig": "float", "w_ho": "float", "top_k": "int", "seed": "int?",
+    "layers": "str",
     "start_x": "float", "start_y": "float", "goal_x": "float", "goal_y": "float",
     "reached": "bool", "feasible": "bool", "waypoints": "int", "handoffs": "int",
     "ping_pongs": "int", "disconnectivity_pct": "float", "outage_waypoints_pct": "float",
@@ -64,6 +68,8 @@ COLUMN_UNITS = {"altitude_m": "m", "threshold_dbm": "dBm", "start_x": "m", "star
                 "outage_waypoints_pct": "%", "path_length_m": "m", "flight_time_s": "s",
                 "energy_kj": "kJ", "battery_pct": "%", "optimality_gap_pct": "%",
                 "best_disconnectivity_pct": "%", "best_battery_pct": "%", "train_seconds": "s"}
+#: the label suffix of a run over the layer stack (its altitude_m is its take-off and landing)
+STACK_TAG = "3-D"
 #: columns that hold wall-clock measurements (the only ones allowed to differ between executors)
 TIMING_COLUMNS = ("train_seconds",)
 
@@ -106,6 +112,9 @@ class RunSpec:
     association: str | None = None
     #: (start_x, start_y, goal_x, goal_y) in m when the sweep runs many missions
     mission: tuple[float, float, float, float] | None = None
+    #: the layer altitudes (m) of a run over the layer stack, taking off and landing at
+    #: ``altitude_m`` (docs/planners.md#stack); None for a run at the one altitude
+    layers: tuple[float, ...] | None = None
 
     @property
     def weights(self) -> Weights:
@@ -114,7 +123,8 @@ class RunSpec:
     @property
     def run_id(self) -> str:
         d = asdict(self)
-        for key, unset in (("agent", ()), ("association", None), ("mission", None)):
+        for key, unset in (("agent", ()), ("association", None), ("mission", None),
+                           ("layers", None)):
             if d[key] == unset:  # runs without them keep the ids they had before the fields
                 del d[key]
         text = json.dumps(d, sort_keys=True, separators=(",", ":"))
@@ -125,7 +135,17 @@ class RunSpec:
         """The planning problem (altitude, threshold, weights, mission): its optimum is computed
         once."""
         return (self.altitude_m, self.threshold_dbm, self.w_en, self.w_sig, self.w_ho,
-                self.mission)
+                self.mission, self.layers)
+
+    @property
+    def layers_text(self) -> str:
+        """The ``layers`` column of runs.csv: '20,40,80,120' for a 3-D run, '' otherwise."""
+        return "" if self.layers is None else ",".join(f"{h:g}" for h in self.layers)
+
+
+def _tagged(label: str, layers) -> str:
+    """A run's label, with " (3-D)" for a run over the layer stack."""
+    return label if layers is None else f"{label} ({STACK_TAG})"
 
 
 def _point(values, n: int, what: str) -> tuple[float, ...]:
@@ -168,6 +188,10 @@ class SweepConfig:
     #: what a resumed sweep compares (the file may move), its altitude the only one of the sweep.
     heatmap_file: str | None = None
     heatmap_key: str | None = None
+    #: altitude as a decision: with two or more layer altitudes (m), the optimum and Q-learning
+    #: also run over the stack of these layers, taking off and landing at each of altitudes_m
+    #: (which must be layers); labelled "… (3-D)"
+    layers_m: tuple[float, ...] = ()
 
     def __post_init__(self):
         def distinct(name, values):
@@ -222,6 +246,27 @@ class SweepConfig:
                                                       f"{name} is (x, y) in m"))
         for a in self.associations:
             check_choice("associations", a, ASSOCIATIONS)
+        if self.layers_m:
+            distinct("layers_m", self.layers_m)
+            for h in self.layers_m:
+                check_altitude(h, "layers_m")
+            object.__setattr__(self, "layers_m", tuple(sorted(float(h) for h in self.layers_m)))
+            if len(self.layers_m) < 2:
+                raise ConfigError("layers_m needs two or more altitudes (a stack of one layer is "
+                                  "the fixed altitude)")
+            if self.heatmap_file is not None:
+                raise ConfigError("layers_m stacks the scenario's maps; it does not go with a "
+                                  "heatmap_file")
+            off = [h for h in self.altitudes_m
+                   if not any(math.isclose(h, x, abs_tol=1e-9) for x in self.layers_m)]
+            if off:
+                shown = ", ".join(f"{h:g}" for h in self.layers_m)
+                raise ConfigError(f"altitudes_m {', '.join(f'{h:g}' for h in off)} m is not one "
+                                  "of layers_m: the 3-D runs take off and land at each sweep "
+                                  f"altitude; give altitudes among {shown}")
+            if not {"optimal", "qlearning"} & set(self.algorithms):
+                raise ConfigError("layers_m adds 3-D runs of optimal and qlearning; the sweep's "
+                                  "algorithms have neither")
         if self.agent:
             if not all(isinstance(e, tuple) and len(e) == 2 and isinstance(e[0], str)
                        for e in self.agent):
@@ -259,8 +304,11 @@ class SweepConfig:
                                 runs.append(RunSpec(label=label, association=None if plain
                                                     else assoc, **{**base, "top_k": 1}))
                             continue
+                        stacks = [None] + ([self.layers_m] if self.layers_m else [])
                         if algo == "optimal":
-                            runs.append(RunSpec(label=BASELINE_LABELS[algo], **base))
+                            for lay in stacks:
+                                runs.append(RunSpec(label=_tagged(BASELINE_LABELS[algo], lay),
+                                                    layers=lay, **base))
                             continue
                         for preset in self.presets:
                             tags = [] if len(self.presets) == 1 or preset == "default" \
@@ -268,10 +316,11 @@ class SweepConfig:
                             tags += [f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
                                      for k, v in self.agent]
                             label = f"{wl} ({', '.join(tags)})" if tags else wl
-                            for seed in self.seeds:
-                                runs.append(RunSpec(label=label, seed=seed, preset=preset,
-                                                    episodes=self.episodes, agent=self.agent,
-                                                    **base))
+                            for lay in stacks:
+                                for seed in self.seeds:
+                                    runs.append(RunSpec(label=_tagged(label, lay), seed=seed,
+                                                        preset=preset, episodes=self.episodes,
+                                                        agent=self.agent, layers=lay, **base))
         return runs
 
     def to_dict(self) -> dict:
@@ -288,6 +337,7 @@ class SweepConfig:
         kw["agent"] = tup(kw.get("agent", ()))
         kw["associations"] = tup(kw.get("associations", ("strongest",)))
         kw["missions"] = tup(kw.get("missions", ()))
+        kw["layers_m"] = tup(kw.get("layers_m", ()))
         for key in ("start_m", "goal_m"):
             if kw.get(key) is not None:
                 kw[key] = tuple(kw[key])
@@ -306,6 +356,7 @@ class SweepConfig:
             d.setdefault("agent", [])
             d.setdefault("associations", ["strongest"])
             d.setdefault("missions", [])
+            d.setdefault("layers_m", [])
         if fields is not None:
             given = {name for name, _ in b["agent"]}
             a["agent"] = [entry for entry in a["agent"] if entry[0] in given]

@@ -18,6 +18,7 @@ from .spec import (
     ALGORITHMS,
     COLUMN_TYPES,
     COLUMN_UNITS,
+    LAYERS_COLUMN,
     RUN_COLUMNS,
     RunSpec,
     display_label,
@@ -180,15 +181,16 @@ def write_runs_h5(path, records: list[dict]) -> None:
 
     - ``runs``: the columns of runs.csv, typed, one row per run (dimension ``run``);
     - ``waypoints``: one row per waypoint of every run's trajectory (dimension ``waypoint``):
-      ``run``, ``t``, grid indices ``i``, ``j``, position ``x_m``, ``y_m``, serving ``cell``
-      (-1: none), ``rsrp_dbm`` (NaN: no signal);
+      ``run``, ``t``, grid indices ``i``, ``j``, position ``x_m``, ``y_m``, altitude ``h_m``
+      (the run's altitude, or the layer's of a 3-D run), serving ``cell`` (-1: none),
+      ``rsrp_dbm`` (NaN: no signal);
     - ``episodes``: one row per training episode of every Q-learning run (dimension ``episode``):
       ``run``, ``episode``, ``episode_return``, ``episode_steps``.
 
     Every variable carries ``units``; the three dimensions are HDF5 dimension scales, so
     ``xarray.open_dataset(path, group="runs", engine="h5netcdf").to_dataframe()`` is the table."""
-    rows = [rec["row"] for rec in records]
-    wp = {k: [] for k in ("run", "t", "i", "j", "x_m", "y_m", "cell", "rsrp_dbm")}
+    rows = [{LAYERS_COLUMN: "", **rec["row"]} for rec in records]
+    wp = {k: [] for k in ("run", "t", "i", "j", "x_m", "y_m", "h_m", "cell", "rsrp_dbm")}
     ep = {k: [] for k in ("run", "episode", "episode_return", "episode_steps")}
     for n, rec in enumerate(records):
         traj = np.asarray(rec["trajectory"], np.int64).reshape(-1, 2)
@@ -206,6 +208,9 @@ def write_runs_h5(path, records: list[dict]) -> None:
         wp["j"] += traj[:, 1].tolist()
         wp["x_m"] += (origin[0] + (traj[:, 0] + 0.5) * step).tolist()
         wp["y_m"] += (origin[1] + (traj[:, 1] + 0.5) * step).tolist()
+        alts = rec.get("altitudes_m")
+        wp["h_m"] += ([float(v) for v in alts] if isinstance(alts, list) and len(alts) == k
+                      else [float(rec["row"].get("altitude_m", math.nan))] * k)
         cells = list(rec.get("cells") or [])
         rsrp = list(rec.get("rsrp_dbm") or [])
         wp["cell"] += [(-1 if c is None else int(c)) for c in (cells + [None] * k)[:k]]
@@ -217,8 +222,9 @@ def write_runs_h5(path, records: list[dict]) -> None:
         ep["episode_return"] += [float(v) for v in ret]
         ep["episode_steps"] += [int(v) for v in steps]
     wp_types = {"run": np.int64, "t": np.int64, "i": np.int64, "j": np.int64,
-                "x_m": np.float64, "y_m": np.float64, "cell": np.int64, "rsrp_dbm": np.float64}
-    wp_units = {"x_m": "m", "y_m": "m", "rsrp_dbm": "dBm"}
+                "x_m": np.float64, "y_m": np.float64, "h_m": np.float64, "cell": np.int64,
+                "rsrp_dbm": np.float64}
+    wp_units = {"x_m": "m", "y_m": "m", "h_m": "m", "rsrp_dbm": "dBm"}
     ep_types = {"run": np.int64, "episode": np.int64, "episode_return": np.float64,
                 "episode_steps": np.int64}
 

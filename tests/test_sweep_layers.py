@@ -1,0 +1,107 @@
+"""``uavho sweep --layers``: a "(3-D)" series of the optimum and of Q-learning over the layer stack
+beside each fixed altitude, in the records, the tables, runs.h5, resume and the report."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import h5py
+import pytest
+from conftest import small_scenario_dict, write_scenario_toml
+
+from uavho.errors import ConfigError
+from uavho.sweep import SweepConfig, load_sweep, run_sweep
+from uavho.sweep.spec import RunSpec
+
+LAYERS = (20.0, 40.0, 80.0)
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    return str(write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict()))
+
+
+def test_expansion_adds_a_3d_variant_of_optimal_and_qlearning_per_altitude():
+    plain = SweepConfig(altitudes_m=(20.0, 40.0), seeds=(0, 1))
+    cfg = SweepConfig(altitudes_m=(20.0, 40.0), seeds=(0, 1), layers_m=(80.0, 20.0, 40.0))
+    assert cfg.layers_m == LAYERS  # sorted
+    new = [s for s in cfg.expand() if s.layers is not None]
+    assert len(cfg.expand()) == len(plain.expand()) + len(new)
+    # per altitude and weight set: one optimum and a run per seed over the stack
+    assert len(new) == 2 * 2 * (1 + 2)
+    assert {s.algorithm for s in new} == {"optimal", "qlearning"}
+    assert {s.label for s in new} == {"Optimal (3-D)", "Prop. 1 (3-D)", "Prop. 2 (3-D)"}
+    assert all(s.layers == LAYERS and s.layers_text == "20,40,80" for s in new)
+    # the fixed-altitude runs keep their ids (old sweep folders resume unchanged)
+    assert [s.run_id for s in cfg.expand() if s.layers is None] == \
+        [s.run_id for s in plain.expand()]
+    assert len({s.run_id for s in cfg.expand()}) == len(cfg.expand())
+    assert RunSpec(**{**new[0].__dict__, "layers": None}).run_id != new[0].run_id
+    assert SweepConfig.from_dict(cfg.to_dict()) == cfg
+
+
+@pytest.mark.parametrize("kw, needle", [
+    ({"layers_m": (40.0,)}, "two or more"),
+    ({"layers_m": (20.0, 20.0)}, "twice"),
+    ({"layers_m": (20.0, 80.0), "altitudes_m": (40.0,)}, "is not one of layers_m"),
+    ({"layers_m": (20.0, 40.0), "algorithms": ("shortest", "rsrp")}, "neither"),
+    ({"layers_m": (20.0, 900.0)}, "layers_m"),
+])
+def test_bad_layer_sweeps_are_refused(kw, needle):
+    kw.setdefault("altitudes_m", (20.0,))
+    with pytest.raises(ConfigError, match=needle):
+        SweepConfig(**kw)
+
+
+def test_sweep_with_layers_end_to_end(tiny, tmp_path, cache, cli):
+    out = tmp_path / "sw"
+    code, _, err = cli("sweep", "--scenario", tiny, "--altitudes", "20,80", "--layers",
+                       "20,40,80", "--seeds", "2", "--weights", "0.04,0.8,0.16", "--out", out,
+                       "--jobs", "1")
+    assert code == 0, err
+    with open(out / "runs.csv") as f:
+        rows = list(csv.DictReader(f))
+    three = [r for r in rows if r["layers"]]
+    assert {r["layers"] for r in three} == {"20,40,80"}
+    assert len(three) == 2 * (1 + 2) and all(r["label"].endswith("(3-D)") for r in three)
+    fixed = {(r["altitude_m"], r["algorithm"]): r for r in rows if not r["layers"]}
+    for r in three:
+        assert r["reached"] == "True"
+        if r["algorithm"] == "optimal":  # it contains the fixed optimum at its take-off altitude
+            assert float(r["objective"]) <= float(fixed[r["altitude_m"], "optimal"][
+                "objective"]) + 1e-9
+            assert float(r["optimality_gap_pct"]) == 0.0
+        else:  # the default preset settles on the 3-D optimum
+            assert float(r["optimality_gap_pct"]) == pytest.approx(0.0, abs=1e-9)
+    recs = {p.stem: json.loads(p.read_text()) for p in (out / "records").glob("*.json")}
+    for r in three:
+        rec = recs[r["run_id"]]
+        assert rec["config"]["layers_m"] == list(LAYERS)
+        assert rec["config"]["start_h"] == rec["config"]["goal_h"] == float(r["altitude_m"])
+        assert rec["altitudes_m"][0] == rec["altitudes_m"][-1] == float(r["altitude_m"])
+    with h5py.File(out / "runs.h5") as f:
+        assert "h_m" in f["waypoints"] and f["waypoints/h_m"].attrs["units"] == "m"
+        layers = [v.decode() if isinstance(v, bytes) else v for v in f["runs/layers"][:]]
+        assert sorted(set(layers)) == ["", "20,40,80"]
+    report = (out / "report.md").read_text()
+    assert "best fixed altitude against 3-D" in report and "figures/altitude.png" in report
+    assert (out / "figures" / "altitude.png").stat().st_size > 10_000
+    # the same command again runs nothing; another stack on the same folder is refused
+    code, _, err = cli("sweep", "--scenario", tiny, "--altitudes", "20,80", "--layers",
+                       "20,40,80", "--seeds", "2", "--weights", "0.04,0.8,0.16", "--out", out,
+                       "--jobs", "1", "--no-report")
+    assert code == 0 and "0 runs this time" in err, err
+    code, _, err = cli("sweep", "--out", out, "--resume", "--layers", "20,80")
+    assert code != 0 and "holds another sweep (--layers" in err and err.count("\n") == 1, err
+    sweep = load_sweep(out)
+    assert sweep.complete and len(sweep.records) == len(rows)
+
+
+def test_library_sweep_without_layers_has_an_empty_layers_column(tiny, tmp_path, cache):
+    cfg = SweepConfig(scenario=tiny, altitudes_m=(40.0,), algorithms=("shortest", "optimal"),
+                      weights=((0.04, 0.8, 0.16),), seeds=(0,))
+    res = run_sweep(cfg, tmp_path / "plain")
+    assert res.ran == 2
+    with open(tmp_path / "plain" / "runs.csv") as f:
+        assert {r["layers"] for r in csv.DictReader(f)} == {""}
