@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import settings
+from . import raytrace, settings
 from .errors import ConfigError, DataError, ScenarioError
 from .inputs import MAX_MAP_VALUES, brief, path_text, read_text
 from .settings import LOS_MODES
@@ -173,8 +173,28 @@ class RadioConfig:
 
 
 @dataclass(frozen=True)
+class RayTracingConfig:
+    """Sionna RT settings of a ray-traced map (``[city.raytracing]``, docs/raytracing.md): the
+    defaults come from the coverage-stabilisation measurement there."""
+
+    samples_per_tx: int = 300_000
+    max_depth: int = 2
+    reflection: bool = True
+    diffraction: bool = False
+    scattering: bool = False
+    refraction: bool = True
+    seed: int = 42
+
+
+#: Where a city's radio maps come from: uavho's models over a building raster, or Sionna RT.
+CITY_SOURCES = ("model", "sionna")
+
+
+@dataclass(frozen=True)
 class CityConfig:
-    """A building-height raster: ITU-R P.1410 statistics, or the user's own raster file."""
+    """A building-height raster: ITU-R P.1410 statistics, or the user's own raster file; or, with
+    ``source = "sionna"``, a Sionna RT scene (a built-in name or a Mitsuba XML path) whose grid
+    corner (x, y) = (0, 0) is the scene point ``origin_m``."""
 
     environment: str = "urban"
     alpha: float | None = None
@@ -183,6 +203,13 @@ class CityConfig:
     seed: int = 0
     resolution_m: float = 5.0
     raster: str | None = None  # path to .npy or .h5 (dataset 'buildings'), metres; relative to TOML
+    source: str = "model"
+    scene: str | None = None  # source = "sionna": a built-in scene name or an .xml path
+    origin_m: tuple[float, float] | None = None  # scene coordinates of the grid's SW corner
+    raytracing: RayTracingConfig = field(default_factory=RayTracingConfig)
+
+    #: The fields only a ray-traced city has (left out of a model city's cache key).
+    SCENE_FIELDS = ("source", "scene", "origin_m", "raytracing")
 
     @property
     def params(self) -> tuple[float, float, float]:
@@ -298,7 +325,13 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
     if len(top["name"]) > MAX_NAME_CHARS or not top["name"].isprintable():
         raise ScenarioError(f"scenario.name must be at most {MAX_NAME_CHARS} printable characters "
                             "(it names the cache files)")
-    area = float(_number("scenario", "area_m", top.get("area_m", 3000.0), 0.0, 1e6, lo_open=True))
+    scene = _scene_source(_table("city", raw.get("city", {})), base_dir)
+    if scene is not None and "area_m" not in top:
+        area_default, origin_default = _scene_square(scene, top)
+    else:
+        area_default, origin_default = 3000.0, None
+    area = float(_number("scenario", "area_m", top.get("area_m", area_default), 0.0, 1e6,
+                         lo_open=True))
     step = float(_number("scenario", "step_m", top.get("step_m", 20.0), 0.5, area))
     ratio = area / step
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
@@ -323,7 +356,14 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                         los_corr_m=_rng(0.0, 1e5, lo_open=True))
     radio = dataclasses.replace(radio, antenna=antenna, shadowing=shadowing)
 
-    city = _from_table(CityConfig, "city", raw.get("city", {}),
+    craw = dict(_table("city", raw.get("city", {})))
+    rt_cfg = _from_table(RayTracingConfig, "city.raytracing", craw.pop("raytracing", {}),
+                         samples_per_tx=_rng(1000, 10**9, integer=True),
+                         max_depth=_rng(0, 10, integer=True), reflection=_bool,
+                         diffraction=_bool, scattering=_bool, refraction=_bool,
+                         seed=_rng(0, 2**31 - 1, integer=True))
+    city = _from_table(CityConfig, "city", craw, source=_str_choice(CITY_SOURCES),
+                       origin_m=_point,
                        environment=_str_choice(tuple(ENVIRONMENTS)),
                        alpha=_rng(0.0, 0.95), beta_per_km2=_rng(0.0, 1e5, lo_open=True),
                        gamma_m=_rng(0.0, 500.0, lo_open=True),
@@ -338,6 +378,17 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
         if not path.is_file():
             raise ScenarioError(f"city.raster = {city.raster!r}: no such file ({path})")
         city = dataclasses.replace(city, raster=str(path.resolve()))
+    if scene is not None:
+        if city.raster is not None:
+            raise ScenarioError("city.raster and city.source = 'sionna' exclude each other: a "
+                                "ray-traced city's buildings are its scene's")
+        origin = city.origin_m if city.origin_m is not None else (
+            origin_default or _scene_square(scene, top)[1])
+        city = dataclasses.replace(city, scene=scene, origin_m=origin, raytracing=rt_cfg)
+    elif craw.get("scene") is not None or craw.get("origin_m") is not None or rt_cfg != \
+            RayTracingConfig():
+        raise ScenarioError("city.scene, city.origin_m and [city.raytracing] need city.source = "
+                            "'sionna'")
 
     # physical bounds (a 0.1 kg to 10 t craft, air from 0.1 to 2 kg/m³, rotors of 1 cm to 20 m):
     # beyond them the rotary-wing model divides by zero or overflows
@@ -358,6 +409,8 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                       profile_drag_coefficient=_rng(0.0, 10.0))
 
     sites_raw = raw.get("sites", [])
+    if scene is not None and "sites" not in raw:
+        sites_raw = default_scene_sites(area)
     if not isinstance(sites_raw, list) or not sites_raw:
         raise ScenarioError("the scenario needs at least one [[sites]] entry")
     if len(sites_raw) > settings.N_SITES.hi:
@@ -378,15 +431,143 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
             raise ScenarioError(f"scenario.{key} = {list(p)} is outside the area [0, {area:g}] m")
         return p
 
+    # a scene's default endpoints: two points far apart, a tenth of the side in from two corners
+    ends = ((300.0, 500.0), (2700.0, 2500.0)) if scene is None else (
+        (0.1 * area, 0.1 * area), (0.9 * area, 0.9 * area))
     return Scenario(name=top["name"], description=str(top.get("description", "")), area_m=area,
-                    step_m=step, warehouse_m=inside("warehouse_m", (300.0, 500.0)),
-                    dropoff_m=inside("dropoff_m", (2700.0, 2500.0)), radio=radio, city=city,
+                    step_m=step, warehouse_m=inside("warehouse_m", ends[0]),
+                    dropoff_m=inside("dropoff_m", ends[1]), radio=radio, city=city,
                     uav=uav, sites=sites, source=source)
 
 
+def _scene_source(craw: dict, base_dir: Path | None) -> str | None:
+    """The scene of a ``[city]`` table with ``source = "sionna"`` (a built-in name, or an XML
+    path made absolute against the scenario's folder), None for a model city."""
+    if craw.get("source", "model") != "sionna":
+        return None
+    ref = craw.get("scene")
+    if not isinstance(ref, str) or not ref:
+        raise ScenarioError("city.source = 'sionna' needs city.scene: a Sionna scene name "
+                            f"({', '.join(raytrace.BUILTIN_SCENES[:4])}, ...) or a Mitsuba .xml "
+                            "path")
+    if ref in raytrace.BUILTIN_SCENES:
+        return ref
+    path = Path(ref)
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    try:
+        return str(raytrace.scene_path(str(path)))
+    except DataError as exc:
+        raise ScenarioError(f"city.scene: {exc}") from None
+
+
+def _scene_square(scene: str, top: dict) -> tuple[float, tuple[float, float]]:
+    """(side, SW corner) of the square grid over the scene's extent: the longer side of its
+    bounding box rounded up to whole steps, centred on the box (loads the scene)."""
+    ext = raytrace.scene_extent(scene)
+    step = top.get("step_m", 20.0)
+    step = float(step) if isinstance(step, (int, float)) and step > 0 else 20.0
+    side = max(ext.x1 - ext.x0, ext.y1 - ext.y0)
+    area = max(2, math.ceil(side / step - 1e-6)) * step
+    cx, cy = (ext.x0 + ext.x1) / 2, (ext.y0 + ext.y1) / 2
+    return area, (round(cx - area / 2, 3), round(cy - area / 2, 3))
+
+
+#: The default network on a scene without [[sites]]: three-sector sites on a hexagonal lattice
+#: this far apart (at least one site), 25 m masts (raised above the roof under them at build).
+SCENE_ISD_M = 400.0
+
+
+def default_scene_sites(area_m: float) -> list[dict]:
+    """[[sites]] tables of the default network of a ray-traced city: a hexagonal lattice of
+    spacing :data:`SCENE_ISD_M` inside the square, sectors at 30, 150 and 270 degrees."""
+    dy = SCENE_ISD_M * math.sqrt(3) / 2
+    margin = SCENE_ISD_M / 4
+    sites, row, y = [], 0, margin
+    while y <= area_m - margin + 1e-9:
+        x = margin + (row % 2) * SCENE_ISD_M / 2
+        while x <= area_m - margin + 1e-9:
+            sites.append({"name": f"T{len(sites) + 1:02d}", "x_m": round(x, 1),
+                          "y_m": round(y, 1), "height_m": 25.0,
+                          "azimuths_deg": [30.0, 150.0, 270.0]})
+            x += SCENE_ISD_M
+        row, y = row + 1, y + dy
+    return sites or [{"name": "T01", "x_m": area_m / 2, "y_m": area_m / 2, "height_m": 25.0,
+                      "azimuths_deg": [30.0, 150.0, 270.0]}]
+
+
+#: ``--scenario sionna:<scene>``: a Sionna RT scene with the default preset's radio and UAV.
+SCENE_PREFIX = "sionna:"
+#: The preset whose radio, UAV and grid step a bare scene takes.
+SCENE_BASE = "leuven"
+
+
+def _toml(path: Path, where: str) -> dict:
+    try:
+        body = read_text(path, where, MAX_SCENARIO_BYTES)
+    except DataError as exc:
+        raise ScenarioError(str(exc)) from None
+    try:
+        return tomllib.loads(body)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{where} is not valid TOML: {brief(exc, 100)}") from None
+    except RecursionError:
+        raise ScenarioError(f"{where} nests its tables or arrays too deeply") from None
+
+
+def scene_scenario(scene: str, sites: str | Path | None = None) -> Scenario:
+    """The scenario of a Sionna RT scene (a built-in name or a Mitsuba .xml path): the radio,
+    UAV and grid step of the ``leuven`` preset, the grid over the scene's extent, and the
+    ``[[sites]]`` of the TOML file ``sites`` (in the grid's frame) or the default lattice
+    (:func:`default_scene_sites`). Its name is ``sionna-<scene>``; ``--scenario sionna:<scene>``
+    names the same scenario (without ``sites``)."""
+    if not scene:
+        raise ScenarioError("give a scene: sionna:<name> with a Sionna scene name "
+                            f"({', '.join(raytrace.BUILTIN_SCENES[:4])}, ...) or a .xml path")
+    base = _toml(scenario_dir() / f"{SCENE_BASE}.toml", f"preset {SCENE_BASE!r}")
+    stem = scene if scene in raytrace.BUILTIN_SCENES else Path(scene).stem
+    raw = {"scenario": {"name": f"sionna-{stem}"[:MAX_NAME_CHARS],
+                        "description": f"Sionna RT scene {scene}",
+                        "step_m": base["scenario"]["step_m"]},
+           "radio": base["radio"], "uav": base["uav"],
+           "city": {"source": "sionna", "scene": str(Path(scene).resolve())
+                    if scene not in raytrace.BUILTIN_SCENES else scene}}
+    if sites is not None:
+        doc = _toml(Path(sites), f"sites file {path_text(sites)}")
+        _check_keys(f"sites file {path_text(sites)}", doc, ["sites"])
+        raw["sites"] = doc.get("sites", [])
+    return scenario_from_dict(raw, source="")
+
+
+#: The option of each ray-tracing setting, for messages.
+RT_OPTIONS = {"samples_per_tx": "--samples", "max_depth": "--max-depth",
+              "reflection": "--reflection", "diffraction": "--diffraction",
+              "scattering": "--scattering", "refraction": "--refraction"}
+
+
+def with_raytracing(scenario: Scenario, **settings_) -> Scenario:
+    """``scenario`` (a ray-traced city) with the ray-tracing settings given (None: keep)."""
+    given = {k: v for k, v in settings_.items() if v is not None}
+    if not given:
+        return scenario
+    if scenario.city.source != "sionna":
+        raise ConfigError(f"{RT_OPTIONS.get(next(iter(given)), next(iter(given)))} needs a "
+                          "ray-traced city (--source sionna, or city.source = 'sionna')")
+    for k, v in given.items():
+        if k == "samples_per_tx":
+            _number("", "--samples", v, 1000, 10**9, integer=True)
+        elif k == "max_depth":
+            _number("", "--max-depth", v, 0, 10, integer=True)
+    rt = dataclasses.replace(scenario.city.raytracing, **given)
+    return dataclasses.replace(scenario, city=dataclasses.replace(scenario.city, raytracing=rt))
+
+
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a scenario by preset name (``leuven``) or from a TOML file."""
+    """Load a scenario by preset name (``leuven``), from a TOML file, or ``sionna:<scene>``
+    (:func:`scene_scenario`)."""
     text = str(name_or_path)
+    if text.startswith(SCENE_PREFIX):
+        return scene_scenario(text[len(SCENE_PREFIX):])
     path = Path(text)
     if not text.endswith(".toml"):
         known = preset_names()

@@ -28,3 +28,8 @@ class CacheError(DataError):
 class ClusterError(UavhoError):
     """The Dask cluster cannot run the sweep: the address is no Dask scheduler, it has had no
     workers for too long, or it was lost (the message says what was kept)."""
+
+
+class BackendError(UavhoError):
+    """An optional computation backend cannot run: Sionna RT is not installed, or its CPU backend
+    lacks a recent enough LLVM (the message says what to install)."""

@@ -25,6 +25,11 @@ MAX_PLAUSIBLE_DBM = 50.0
 #: Lowest plausible RSRP [dBm] (a receiver hears nothing below about -140 dBm; computed maps stay
 #: far above this bound, which only catches values that are not dBm at all).
 MIN_PLAUSIBLE_DBM = -500.0
+#: (units, description) of the optional datasets.
+OPTIONAL_INFO = {
+    "buildings": ("m", "height above ground of the scene's topmost surface at each grid point, "
+                       "[x, y] (ray-traced maps)"),
+}
 #: The per-cell datasets of the ``cells/`` group, in file order.
 CELL_FIELDS = ("x", "y", "height_m", "azimuth_deg", "tilt_deg", "site", "tx_power_dbm")
 #: (units, description) of every dataset a heatmap file holds.
@@ -68,6 +73,8 @@ class Heatmap:
     x, y : ndarray(float64, (J,)), grid-point coordinates, m.
     cells : dict of ndarray(M,): x, y, height_m, azimuth_deg, tilt_deg, site, tx_power_dbm.
     attrs : the root attributes (format, altitude_m, step_m, fc_hz, scenario, los_mode, key, ...).
+    buildings : ndarray(float32, (J, J)), m above ground, or None: the optional ``buildings``
+        dataset (a ray-traced map's scene, for the coverage figure).
     """
 
     rsrp: np.ndarray
@@ -78,6 +85,7 @@ class Heatmap:
     cells: dict
     attrs: dict
     path: str | None = None
+    buildings: np.ndarray | None = None  # (J, J) float32 building height [m], ray-traced maps
 
     @property
     def key(self) -> str:

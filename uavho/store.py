@@ -34,6 +34,7 @@ from .heatmap import (
     FORMAT_VERSION,
     MAX_PLAUSIBLE_DBM,
     MIN_PLAUSIBLE_DBM,
+    OPTIONAL_INFO,
     READABLE_VERSIONS,
     Heatmap,
     heatmap_filename,
@@ -48,6 +49,7 @@ from .inputs import (
     read_dataset,
 )
 from .radio.builder import build_heatmap, heatmap_identity
+from .radio.sionna_map import build_sionna_heatmap
 
 __all__ = ["resolve_cache_dir", "ensure_writable", "find_heatmap", "read_heatmap",
            "write_heatmap", "load_or_build", "atomic_path", "json_safe", "write_json",
@@ -109,6 +111,10 @@ def write_heatmap(hm, path: Path) -> Path:
         f.create_dataset("x", data=hm.x)
         f.create_dataset("y", data=hm.y)
         f.create_dataset("cell", data=np.arange(hm.rsrp.shape[2], dtype=np.int32))
+        if hm.buildings is not None:
+            f.create_dataset("buildings", data=hm.buildings, chunks=True, **COMPRESSION)
+            f["buildings"].attrs["units"], f["buildings"].attrs["description"] = \
+                OPTIONAL_INFO["buildings"]
         g = f.create_group("cells")
         for name in CELL_FIELDS:
             g.create_dataset(name, data=hm.cells[name])
@@ -127,6 +133,9 @@ def write_heatmap(hm, path: Path) -> Path:
                 f[tensor].dims[axis].attach_scale(f[name])
         for name in CELL_FIELDS:
             f["cells"][name].dims[0].attach_scale(f["cell"])
+        if hm.buildings is not None:
+            for axis, name in enumerate(("x", "y")):
+                f["buildings"].dims[axis].attach_scale(f[name])
     return write_hdf5(Path(path), fill)
 
 
@@ -183,6 +192,12 @@ def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
         rsrp = read_dataset(f["rsrp"], f"{where}: rsrp", kinds="f", shape=(n, n, m))
         los = read_dataset(f["los"], f"{where}: los", kinds="u", shape=(n, n, m))
         shadow = read_dataset(f["shadow_db"], f"{where}: shadow_db", kinds="f", shape=(n, n, m))
+        buildings = None
+        if "buildings" in f:
+            buildings = read_dataset(f["buildings"], f"{where}: buildings", kinds="f",
+                                     shape=(n, n)).astype(np.float32)
+            if not np.isfinite(buildings).all():
+                raise DataError(f"{where}: buildings holds non-finite values")
     if rsrp.dtype != np.float32 or los.dtype != np.uint8 or shadow.dtype != np.float32:
         raise DataError(f"{where} has the wrong dtypes (rsrp {rsrp.dtype}, los {los.dtype}, "
                         f"shadow_db {shadow.dtype}; expected float32, uint8, float32)")
@@ -190,7 +205,8 @@ def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
         raise DataError(f"{where} is damaged: the RSRP tensor does not match its checksum")
     attrs.pop("rsrp_sha256", None)
     hm = Heatmap(rsrp=rsrp, los=los, shadow_db=shadow, x=x.astype(np.float64),
-                 y=y.astype(np.float64), cells=cells, attrs=attrs, path=str(path))
+                 y=y.astype(np.float64), cells=cells, attrs=attrs, path=str(path),
+                 buildings=buildings)
     check_heatmap_fields(hm, where)
     return hm
 
@@ -276,8 +292,12 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
             if on_warning:
                 on_warning(f"{exc}; rebuilding it")
     ensure_writable(folder)
-    hm = build_heatmap(scenario, altitude_m, los_mode, progress=progress, raster=raster,
-                       identity=identity, parallel=parallel)
+    if scenario.city.source == "sionna":  # ray-traced (docs/raytracing.md)
+        hm = build_sionna_heatmap(scenario, altitude_m, los_mode, progress=progress,
+                                  identity=identity)
+    else:
+        hm = build_heatmap(scenario, altitude_m, los_mode, progress=progress, raster=raster,
+                           identity=identity, parallel=parallel)
     try:
         write_heatmap(hm, path)
     except OSError as exc:

@@ -14,8 +14,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .. import raytrace
 from .._version import __version__
-from ..config import Scenario, check_altitude, check_los_mode
+from ..config import CityConfig, Scenario, check_altitude, check_los_mode
 from ..errors import DataError
 from ..heatmap import FORMAT, FORMAT_VERSION, Heatmap, heatmap_key
 from ..inputs import check_regular, path_text
@@ -91,6 +92,12 @@ def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
     d = scenario.to_dict()
     for k in ("name", "description", "uav", "warehouse_m", "dropoff_m"):
         d.pop(k)
+    if scenario.city.source == "sionna":  # the scene's content and how it is ray-traced
+        d["sionna"] = {"version": raytrace.sionna_version(), "tx_batch": raytrace.TX_BATCH,
+                       "scene": raytrace.scene_digest(scenario.city.scene)}
+    else:  # a model city's key is that of uavho before ray tracing
+        for k in CityConfig.SCENE_FIELDS:
+            d["city"].pop(k)
     if scenario.city.raster:
         where = f"building raster {path_text(scenario.city.raster)}"
         check_regular(scenario.city.raster, where)
