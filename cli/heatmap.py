@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import enum
 import time
+from pathlib import Path
+from typing import Annotated, Optional
 
 import numpy as np
 import typer
@@ -19,9 +22,18 @@ from uavho.cli._common import (
     table_console,
     warn,
 )
-from uavho.config import check_altitude, check_threshold
+from uavho.config import (
+    CITY_SOURCES,
+    check_altitude,
+    check_threshold,
+    scene_scenario,
+    with_raytracing,
+)
+from uavho.errors import ConfigError
 from uavho.radio import city_raster
 from uavho.radio.builder import check_fits
+
+SourceChoice = enum.Enum("SourceChoice", {v: v for v in CITY_SOURCES}, type=str)
 
 
 def build_heatmap(
@@ -30,17 +42,48 @@ def build_heatmap(
     threshold: o.Thresholds = f"{o.DEFAULTS['threshold']:g}",
     force: bool = typer.Option(False, "--force", help="Rebuild even if the cache has the map."),
     cache_dir: o.CacheDir = None, json_out: o.Json = False, quiet: o.Quiet = False,
+    source: Source = None,
+    scene: Optional[str] = typer.Option(
+        None, "--scene", show_default=False,
+        help="With --source sionna: a Sionna RT scene (munich, etoile, florence, san_francisco, "
+             "simple_street_canyon, ...) or a Mitsuba .xml file."),
+    sites: Optional[Path] = typer.Option(
+        None, "--sites", show_default=False,
+        help="With --scene: a TOML file of [[sites]] (as in a scenario, in the grid's frame) "
+             "[default: a 400 m hexagonal lattice over the scene]."),
+    samples: Optional[int] = typer.Option(
+        None, "--samples", show_default=False,
+        help="Ray tracing: rays per transmitter [default: the scenario's, 300000]."),
+    max_depth: Optional[int] = typer.Option(
+        None, "--max-depth", show_default=False,
+        help="Ray tracing: interactions per path [default: the scenario's, 2]."),
+    reflection: Optional[bool] = typer.Option(
+        None, "--reflection/--no-reflection", show_default=False,
+        help="Ray tracing: specular reflection [default: on]."),
+    diffraction: Optional[bool] = typer.Option(
+        None, "--diffraction/--no-diffraction", show_default=False,
+        help="Ray tracing: diffraction [default: off]."),
+    scattering: Optional[bool] = typer.Option(
+        None, "--scattering/--no-scattering", show_default=False,
+        help="Ray tracing: diffuse scattering [default: off]."),
+    refraction: Optional[bool] = typer.Option(
+        None, "--refraction/--no-refraction", show_default=False,
+        help="Ray tracing: refraction through walls [default: on]."),
 ) -> None:
     """Build the per-altitude RSRP tensor H[i, j, c] (dBm) and cache it as HDF5.
 
-    --h takes one altitude or several (--altitudes is the same option) [default: 40]."""
+    --h takes one altitude or several (--altitudes is the same option) [default: 40].
+    --source sionna --scene NAME ray-traces a Sionna RT scene instead (docs/raytracing.md)."""
     set_quiet(quiet)
     text = h if h is not None else f"{settings.DEFAULT_ALTITUDE_M:g}"
     altitudes = [check_altitude(v, "--h") for v in parse_floats(text, "--h")]
     thresholds = [check_threshold(t, "--threshold") for t in parse_floats(threshold, "--threshold")]
-    sc = app.scenario_of(scenario)
+    sc = _scenario(scenario, source, scene, sites)
+    sc = with_raytracing(sc, samples_per_tx=samples, max_depth=max_depth, reflection=reflection,
+                         diffraction=diffraction, scattering=scattering, refraction=refraction)
     check_fits(sc)  # before the city raster, which is as large as the area
-    raster = city_raster(sc.area_m, sc.city) if los.value == "geometric" else None
+    raster = (city_raster(sc.area_m, sc.city)
+              if los.value == "geometric" and sc.city.source == "model" else None)
     rows = []
     for alt in altitudes:
         t0 = time.perf_counter()
@@ -55,6 +98,32 @@ def build_heatmap(
     else:
         for r in rows:
             out.print(f"h = {r['altitude_m']:g} m: {r['file']}", soft_wrap=True, markup=False)
+
+
+Source = Annotated[Optional[SourceChoice], typer.Option(
+    "--source", show_default=False,
+    help="Where the maps come from: model (uavho's radio models over the scenario's city) or "
+         "sionna (Sionna RT over --scene) [default: the scenario's].")]
+
+
+def _scenario(scenario: str, source, scene: str | None, sites: Path | None):
+    """The scenario of the options: --scenario, or with --source sionna the scene's."""
+    src = None if source is None else source.value
+    if src == "sionna":
+        if scene is None:
+            raise ConfigError("--source sionna needs --scene: a Sionna scene name (munich, "
+                              "simple_street_canyon, ...) or a Mitsuba .xml file")
+        if scenario != o.DEFAULTS["scenario"]:
+            raise ConfigError("--scenario and --scene exclude each other: a scenario file names "
+                              "its scene with [city] source = 'sionna', scene = ...")
+        return scene_scenario(scene, sites)
+    if scene is not None or sites is not None:
+        raise ConfigError(f"{'--scene' if scene is not None else '--sites'} needs --source sionna")
+    sc = app.scenario_of(scenario)
+    if src == "model" and sc.city.source != "model":
+        raise ConfigError(f"--source model: scenario {sc.name!r} is a ray-traced city "
+                          f"(city.source = {sc.city.source!r}); leave --source out")
+    return sc
 
 
 def _row(hm, built: bool, thresholds: list[float], seconds: float) -> dict:
