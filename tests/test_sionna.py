@@ -1,0 +1,229 @@
+"""Ray-traced maps (Sionna RT, docs/raytracing.md): the backend checks, the cache key, and real
+solves of a one-building scene written here, with few rays.
+
+Without the ``sionna`` extra (or a libLLVM >= 17) the solving tests skip with the reason; CI sets
+``UAVHO_REQUIRE_SIONNA=1`` (``.ci/run``), under which they fail instead of skipping.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+
+import numpy as np
+import pytest
+from conftest import write_scenario_toml
+
+from uavho import raytrace, store
+from uavho.config import (
+    RayTracingConfig,
+    load_scenario,
+    scenario_from_dict,
+    with_raytracing,
+)
+from uavho.errors import BackendError, ConfigError, ScenarioError
+from uavho.radio.builder import heatmap_identity, tensor_config
+
+
+def _needs_sionna():
+    """Skip (locally) or fail (CI) unless Sionna RT can run here."""
+    try:
+        raytrace.configure_backend()
+    except BackendError as exc:
+        if os.environ.get("UAVHO_REQUIRE_SIONNA"):
+            pytest.fail(f"UAVHO_REQUIRE_SIONNA is set but Sionna RT cannot run: {exc}")
+        pytest.skip(f"Sionna RT cannot run here: {exc}")
+
+
+#: One 20 x 20 x 30 m concrete block centred at the origin.
+BOX_XML = """<scene version="2.1.0">
+  <bsdf type="itu-radio-material" id="mat-itu_concrete">
+    <string name="type" value="concrete"/>
+    <float name="thickness" value="0.2"/>
+  </bsdf>
+  <shape type="cube" id="block">
+    <transform name="to_world">
+      <scale x="10" y="10" z="15"/>
+      <translate x="0" y="0" z="15"/>
+    </transform>
+    <ref id="mat-itu_concrete" name="bsdf"/>
+  </shape>
+</scene>
+"""
+
+FAST = {"samples_per_tx": 20_000, "max_depth": 1, "seed": 3}
+
+
+@pytest.fixture
+def box_xml(tmp_path):
+    path = tmp_path / "box.xml"
+    path.write_text(BOX_XML)
+    return path
+
+
+def box_dict(xml, **rt) -> dict:
+    """A 200 x 200 m grid of 10 m cells centred on the block, one three-sector site."""
+    return {"scenario": {"name": "box", "area_m": 200.0, "step_m": 10.0},
+            "radio": {"fc_hz": 1.8e9, "tx_power_dbm": 27.0,
+                      "antenna": {"n_elements": 4, "tilt_deg": 5.0}},
+            "city": {"source": "sionna", "scene": str(xml), "origin_m": [-100.0, -100.0],
+                     "raytracing": {**FAST, **rt}},
+            "sites": [{"name": "A", "x_m": 30.0, "y_m": 100.0, "height_m": 20.0,
+                       "azimuths_deg": [0.0, 120.0, 240.0]}]}
+
+
+# --------------------------------------------------------------------------- without Sionna
+
+
+def test_missing_extra_is_one_line(monkeypatch):
+    monkeypatch.setattr(raytrace, "sionna_version", lambda: None)
+    with pytest.raises(BackendError, match=r"pip install 'uavho\[sionna\]'"):
+        raytrace.configure_backend({})
+
+
+def test_llvm_too_old_or_missing_says_what_to_install(monkeypatch, tmp_path):
+    monkeypatch.setattr(raytrace, "sionna_version", lambda: "2.2.0")
+    (tmp_path / "libLLVM-15.so.1").write_bytes(b"")
+    with pytest.raises(BackendError, match="only LLVM 15 was found.*apt-get install libllvm19"):
+        raytrace.configure_backend({}, dirs=[tmp_path], has_cuda=False)
+    with pytest.raises(BackendError, match="no libLLVM was found"):
+        raytrace.configure_backend({}, dirs=[tmp_path / "none"], has_cuda=False)
+    with pytest.raises(BackendError, match="names LLVM 15"):
+        raytrace.configure_backend({"DRJIT_LIBLLVM_PATH": str(tmp_path / "libLLVM-15.so.1")},
+                                   dirs=[], has_cuda=False)
+    new = tmp_path / "libLLVM.so.19.1"
+    new.write_bytes(b"")
+    env = {}
+    raytrace.configure_backend(env, dirs=[tmp_path], has_cuda=False)
+    assert env["DRJIT_LIBLLVM_PATH"] == str(new)  # set when unset and a recent one is there
+
+
+def test_model_city_keys_are_unchanged():
+    """The ray-tracing fields stay out of a model city's key (caches and sweeps stay valid)."""
+    d = tensor_config(load_scenario("leuven"), 40.0, "geometric")
+    assert not set(d["city"]) & {"source", "scene", "origin_m", "raytracing"}
+    assert "sionna" not in d
+
+
+def test_every_raytracing_setting_changes_the_key(box_xml):
+    sc = scenario_from_dict(box_dict(box_xml))
+    keys = {heatmap_identity(sc, 40.0, "geometric")[1]}
+    for k, v in {"samples_per_tx": 30_000, "max_depth": 2, "reflection": False,
+                 "diffraction": True, "scattering": True, "refraction": False,
+                 "seed": 4}.items():
+        keys.add(heatmap_identity(with_raytracing(sc, **{k: v}) if k != "seed" else
+                                  dataclasses.replace(sc, city=dataclasses.replace(
+                                      sc.city, raytracing=dataclasses.replace(
+                                          sc.city.raytracing, seed=v))), 40.0, "geometric")[1])
+    box_xml.write_text(BOX_XML.replace('x="10"', 'x="11"'))  # the scene's content
+    keys.add(heatmap_identity(sc, 40.0, "geometric")[1])
+    assert len(keys) == 9
+    cfg = tensor_config(sc, 40.0, "geometric")
+    assert cfg["sionna"]["version"] == raytrace.sionna_version()
+
+
+def test_scenario_checks(box_xml):
+    bad = box_dict(box_xml)
+    bad["city"]["raytracing"]["samples_per_tx"] = 10
+    with pytest.raises(ScenarioError, match="samples_per_tx"):
+        scenario_from_dict(bad)
+    with pytest.raises(ScenarioError, match="needs city.scene"):
+        scenario_from_dict({**box_dict(box_xml), "city": {"source": "sionna"}})
+    with pytest.raises(ScenarioError, match="need city.source"):
+        scenario_from_dict({**box_dict(box_xml), "city": {"scene": "munich"}})
+    with pytest.raises(ScenarioError, match="does not exist"):
+        scenario_from_dict({**box_dict(box_xml), "city": {"source": "sionna",
+                                                          "scene": "nope.xml"}})
+    with pytest.raises(ConfigError, match="--samples"):
+        with_raytracing(scenario_from_dict(box_dict(box_xml)), samples_per_tx=5)
+    assert RayTracingConfig().samples_per_tx == 300_000
+
+
+def test_cli_one_line_errors(cli, tmp_path, monkeypatch):
+    code, _, err = cli("build-heatmap", "--source", "sionna")
+    assert code == 1 and "needs --scene" in err and len(err.strip().splitlines()) == 1
+    code, _, err = cli("build-heatmap", "--scene", "munich")
+    assert code == 1 and "needs --source sionna" in err
+    code, _, err = cli("build-heatmap", "--samples", "10000")
+    assert code == 1 and "--samples needs a ray-traced city" in err
+    monkeypatch.setattr(raytrace, "sionna_version", lambda: None)
+    code, _, err = cli("build-heatmap", "--source", "sionna", "--scene", "munich")
+    assert code == 1 and "pip install 'uavho[sionna]'" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+# --------------------------------------------------------------------------- with Sionna
+
+
+def test_not_a_mitsuba_scene_is_one_line(cli, tmp_path):
+    _needs_sionna()
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<scene version='2.1.0'><shape type='obj'>")
+    code, _, err = cli("build-heatmap", "--source", "sionna", "--scene", str(bad))
+    assert code == 1 and "is not a valid Mitsuba scene" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_free_space_gain_at_a_clear_point(box_xml):
+    """One TR 38.901 element aimed at a point 50 m away and 50 m below, nothing in between:
+    the path gain of that cell is G_max (8 dBi) - FSPL within 1 dB."""
+    _needs_sionna()
+    tilt = 45.0
+    tx = raytrace.Tx(x=-50.0, y=60.0, z=90.0, azimuth_deg=0.0, tilt_deg=tilt, power_dbm=0.0)
+    pg = raytrace.path_gain(str(box_xml), [tx], fc_hz=1.8e9, n_elements=1, spacing_wl=0.5,
+                            center=(0.0, 60.0, 40.0), size_m=100.0, step_m=10.0,
+                            samples_per_tx=200_000, max_depth=0, reflection=False,
+                            diffraction=False, scattering=False, refraction=False, seed=1)
+    # cell (i, j) has its centre at x = -45 + 10 i, y = 15 + 10 j
+    i, j = 5, 5  # centre (5, 65): 55 m ahead, 5 m aside, 50 m below
+    d = math.dist((-50.0, 60.0, 90.0), (5.0, 65.0, 40.0))
+    lam = 299_792_458.0 / 1.8e9
+    fspl = 20 * math.log10(4 * math.pi * d / lam)
+    got = 10 * math.log10(pg[0, i, j])
+    assert abs(got - (8.0 - fspl)) < 1.0, (got, 8.0 - fspl)
+
+
+def test_behind_the_building_there_is_no_los(box_xml):
+    _needs_sionna()
+    vis = raytrace.line_of_sight(str(box_xml), np.array([-50.0, 0.0, 10.0]),
+                                 np.array([[50.0, 0.0, 10.0], [0.0, 50.0, 10.0],
+                                           [50.0, 0.0, 100.0]]))
+    assert vis.tolist() == [False, True, True]  # behind / beside / above the block
+
+
+def test_built_map_is_a_valid_reproducible_cached_file(box_xml, cache):
+    _needs_sionna()
+    sc = scenario_from_dict(box_dict(box_xml))
+    hm, built = store.load_or_build(sc, 40.0, cache_dir=cache)
+    assert built and hm.rsrp.shape == (20, 20, 3)
+    again = store.read_heatmap(hm.path, expect_key=hm.key)  # the model maps' checks
+    a = again.attrs
+    assert a["source"] == "sionna-rt" and a["sionna_version"] == raytrace.sionna_version()
+    assert a["rt_samples_per_tx"] == FAST["samples_per_tx"] and a["scene_digest"].startswith(
+        "sha256:")
+    assert not again.shadow_db.any()
+    assert again.buildings.max() == pytest.approx(30.0, abs=0.5)  # the block, 30 m tall
+    assert again.buildings[10, 10] > 29 and again.buildings[0, 0] == 0
+    # the block hides the points behind it from the antenna (west of it, 40 m > 30 m roof)
+    assert again.los.mean() > 0.5 and not again.los.all()
+    assert np.isfinite(again.rsrp).mean() > 0.5
+    # the mast is at 20 m above ground
+    assert np.allclose(again.cells["height_m"], 20.0)
+    rebuilt, _ = store.load_or_build(sc, 40.0, cache_dir=cache, force=True)
+    assert np.array_equal(rebuilt.rsrp, hm.rsrp, equal_nan=True)  # bit for bit
+    assert np.array_equal(rebuilt.los, hm.los)
+
+
+def test_plan_and_train_run_on_the_ray_traced_map(cli, cache, box_xml, tmp_path):
+    _needs_sionna()
+    d = box_dict(box_xml)
+    d["scenario"].update({"warehouse_m": [20.0, 20.0], "dropoff_m": [180.0, 170.0]})
+    toml = write_scenario_toml(tmp_path / "box.toml", d)
+    code, out, err = cli("build-heatmap", "--scenario", toml, "--h", "40")
+    assert code == 0 and "built" in out, err
+    code, out, err = cli("plan", "--scenario", toml, "--h", "40", "--algorithm", "optimal")
+    assert code == 0, err
+    code, out, err = cli("train", "--scenario", toml, "--h", "40", "--episodes", "50")
+    assert code == 0, err
+    assert len(list(cache.glob("*.h5"))) == 1  # both used the cached map
