@@ -8,6 +8,9 @@ import numpy as np
 
 from .common import _figure, _grid, _rc
 
+#: A grid point whose scene surface stands this high above ground is drawn as a building.
+BUILDING_M = 3.0
+
 
 def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
     """Best-RSRP map per altitude (the paper's Fig. 1).
@@ -18,14 +21,15 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
         indexed [i, j] = [x, y] (drawn transposed, origin lower left).
     threshold_dbm : T_th, drawn as a white contour.
 
-    The colour scale (dBm) is shared by all panels; sites are white triangles; each panel's title
-    gives the altitude and the share of grid points with best RSRP >= T_th.
+    The colour scale (dBm) is shared by all panels; sites are white triangles; a ray-traced map's
+    building footprints (its ``buildings`` raster) are black outlines; each panel's title gives
+    the altitude and the share of grid points with best RSRP >= T_th.
     """
     hs = sorted(heatmaps)
     best = {h: heatmaps[h].best_rsrp().astype(np.float64) for h in hs}
     allv = np.concatenate([b.ravel() for b in best.values()])
-    vmin = math.floor(np.percentile(allv, 1) / 5) * 5
-    vmax = math.ceil(np.percentile(allv, 99.5) / 5) * 5
+    vmin = math.floor(np.nanpercentile(allv, 1) / 5) * 5
+    vmax = math.ceil(np.nanpercentile(allv, 99.5) / 5) * 5
     nr, nc = _grid(len(hs))
     with _rc():
         fig = _figure(height_in=0.55 + 1.35 * nr if nc > 1 else 3.0)
@@ -41,6 +45,9 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
                 cs = ax.contour(hm.x, hm.y, b.T, levels=[threshold_dbm], colors="white",
                                 linewidths=0.35, linestyles="solid")
                 cs.set_gid("threshold")
+            if getattr(hm, "buildings", None) is not None:  # a ray-traced map: its scene
+                ax.contour(hm.x, hm.y, (hm.buildings.T >= BUILDING_M).astype(float),
+                           levels=[0.5], colors="black", linewidths=0.3).set_gid("buildings")
             sx, sy = _site_positions(hm)
             ax.plot(sx, sy, linestyle="none", marker="^", markersize=3.2, markerfacecolor="white",
                     markeredgecolor="black", markeredgewidth=0.4, gid="sites")
