@@ -54,6 +54,7 @@ nav:
       - Interoperability: interop.md
   - Models:
       - Radio maps: radio.md
+      - Ray-traced maps: raytracing.md
       - Energy: energy.md
   - Reference:
       - Command line: cli.md
