@@ -314,7 +314,7 @@ def _core_random_episodes(mission, state, episodes, max_steps, seed):
     scratch = [np.zeros(m1, np.int64) for _ in range(4)]
     best = np.array([-np.inf, 0.0, -1.0])
     cfg = AgentConfig(alpha=0.5, discount=1.0, epsilon=1.0, epsilon_min=1.0, epsilon_decay=0.0,
-                      max_steps=max_steps, top_k=mission.top_k, state=state,
+                      max_steps=max_steps, top_k=t.n_ranks, state=state,
                       replay="backward" if state == "position" else "sweep")
     K_.train_episodes(q, *episode_args(t, cfg, np.array([1.0])), episodes, rng, ret, steps,
                       reached, np.zeros(2, np.int64),

@@ -27,11 +27,14 @@ from . import app
 from .app import DEFAULT_WEIGHTS
 from .config import DEFAULT_THRESHOLD_DBM
 from .errors import ConfigError
-from .mission import MOVE_NAMES, N_MOVES, Mission
-from .rl.train import build_tables
+from .mission import MOVE_NAMES, Mission
+from .rl.train import as_stack, build_tables
 from .settings import DEFAULT_ALTITUDE_M, DEFAULT_LOS_MODE, DEFAULT_TOP_K, STATES, check_choice
+from .stack import StackMission, layer_of
 
 ENV_ID = "uavho/CargoUav-v0"
+#: The moves of a layer stack: the 8 horizontal ones, then the layer changes.
+STACK_MOVE_NAMES = (*MOVE_NAMES, "climb", "descend")
 #: The env's step limit per episode (as the Q-learning presets').
 DEFAULT_MAX_STEPS = 2000
 
@@ -54,11 +57,17 @@ class CargoUavEnv(gymnasium.Env):
     problem P1 of Cherif et al., as the MDP of docs/qlearning.md#mdp — the one uavho's jitted
     Q-learning core (:mod:`uavho.rl`) trains on.
 
+    With ``layers`` (or a :class:`~uavho.stack.StackMission`), the UAV flies over a stack of
+    per-altitude maps and may climb or descend between neighbouring layers
+    (docs/qlearning.md#stack): altitude is part of the decision.
+
     ## Action Space
     ``Discrete(8 K)``: action ``a = m * K + k'`` is move ``m`` in (E, W, N, S, NE, NW, SE, SW)
     (``MOVE_NAMES``; x east = i, y north = j) and the rank ``k'`` (0 = strongest) of the cell to
     be served by **at the new position**. A move that would leave the grid keeps the UAV in place;
-    it still pays its move cost and its length.
+    it still pays its move cost and its length. Over a layer stack, ``Discrete(10 K)``: moves 8
+    and 9 climb and descend to the next layer at the same point (``STACK_MOVE_NAMES``); a climb at
+    the top layer (a descent at the lowest) is blocked and pays the layer change arriving there.
 
     ## Observation Space
     ``Discrete(S)``, the state index of the core:
@@ -67,6 +76,8 @@ class CargoUavEnv(gymnasium.Env):
       (i, j) is the grid point and k the serving cell's rank there;
     - ``state="position"`` (the paper's literal table): ``s = i J + j``, S = J². The environment
       still tracks the serving cell, so the reward is the same; only the observation differs.
+    - over a layer stack of L layers, the place ``l J² + i J + j`` stands for ``i J + j``:
+      S = L J² K (or L J²).
 
     With ``observation="features"`` (for function approximators: DQN, PPO), a
     ``Box(-1, 1, (5 + 9 K,), float32)`` instead (see :data:`FEATURES`): the position
@@ -74,20 +85,26 @@ class CargoUavEnv(gymnasium.Env):
     1); then for the UAV's point and its 8 neighbours (in ``MOVE_NAMES`` order; the point itself
     where a move would leave the grid) the RSRP of the K candidate cells as
     clip((RSRP − T_th) / 20 dB, −1, 1), −1 where there is no signal. The reward and the dynamics
-    do not change.
+    do not change. Over a layer stack: ``Box(-1, 1, (6 + 11 K,))``: the same, then the layer
+    l / (L − 1), and after the 9 K values those of the point one layer up and one layer down
+    (the point itself at the top and lowest layers).
 
     ## Reward
     Eq. (6): ``W = w_en W_mo + w_sig W_sig + w_ho W_ho`` with W_mo = −1/√2 for E, W, N, S and −1
-    for diagonals, W_sig = −1 if the new serving cell's RSRP at the new point is below T_th (a
-    missing sample, NaN in an imported map, counts as below), W_ho = −1 if the serving cell id
-    changes. Every reward is ≤ 0; the undiscounted return is −J(T, C), the P1 objective.
+    for diagonals (a layer change: minus its energy over a diagonal move's), W_sig = −1 if the new
+    serving cell's RSRP at the new point is below T_th (a missing sample, NaN in an imported map,
+    counts as below), W_ho = −1 if the serving cell id changes. Every reward is ≤ 0; the
+    undiscounted return is −J(T, C), the P1 objective.
 
     ## Starting State
     (q_w, k = 0), always: the MDP is deterministic, so ``reset(seed=...)`` only seeds
-    ``self.np_random`` (for agents that draw from the environment's generator).
+    ``self.np_random`` (for agents that draw from the environment's generator). Over a layer
+    stack, at the take-off layer ``start_h``; with ``start_h="any"``, ``reset`` draws the layer
+    uniformly from ``self.np_random``, or takes ``options={"start_h": h}``.
 
     ## Episode End
-    - Termination: the UAV reaches the drop-off q_d (terminal value 0), whatever the serving cell.
+    - Termination: the UAV reaches the drop-off q_d (terminal value 0), whatever the serving cell
+      (over a layer stack: at a landing layer, ``goal_h``).
     - Truncation: ``max_steps`` moves were taken, or the flown path is longer than the energy
       budget allows (``mission.energy.max_path_m``, constraint P1.a) — checked after the goal,
       exactly like the core. Stepping after the end raises ``RuntimeError``: call ``reset()``.
@@ -97,11 +114,13 @@ class CargoUavEnv(gymnasium.Env):
     id), ``rank`` (its rank k), ``rsrp_dbm`` (serving RSRP, −inf where there is no signal),
     ``connected`` (RSRP ≥ T_th), ``handoff`` (the serving cell changed on this step; False on
     reset), ``move`` (its name; None on reset), ``blocked`` (the move hit the border),
-    ``path_length_m`` and ``steps`` so far.
+    ``path_length_m`` and ``steps`` so far, ``layer`` and ``altitude_m`` (0 and the map's
+    altitude for a single map). Over a layer stack ``path_length_m`` counts a layer change as the
+    level flight of the same energy, as the core's budget does.
 
     ## Arguments
-    mission : Mission, optional. The problem to solve; when given, the arguments below that
-        build a mission are ignored.
+    mission : Mission or StackMission, optional. The problem to solve; when given, the arguments
+        below that build a mission are ignored.
     heatmap : str, Path or Heatmap, optional. A heatmap file (built or imported) or object; its
         altitude is used. Default: the map of ``scenario`` at ``altitude_m`` from the cache
         (built on first use, a few seconds for ``leuven``).
@@ -115,6 +134,9 @@ class CargoUavEnv(gymnasium.Env):
     start_m, goal_m : (x, y) in m, in the map's frame. Default the scenario's q_w and q_d.
     state : ``"position-cell"`` (default) or ``"position"``: what the agent observes.
     max_steps : int. Step limit per episode (truncation). Default 2000, as the core's presets.
+    layers : altitudes in m (e.g. (20, 40, 80, 120)): fly over the stack of the scenario's maps at
+        these altitudes instead of one map (not with ``heatmap``); ``start_h`` / ``goal_h``: the
+        take-off and landing altitude (one of the layers, or ``"any"``; default the lowest).
     cache_dir : heatmap cache folder (default ``$UAVHO_CACHE_DIR`` or the user cache).
     observation : ``"index"`` (default, the tabular state above) or ``"features"`` (a Box).
     render_mode : None, ``"ansi"`` (a text picture of the grid, for small maps), ``"rgb_array"``
@@ -136,7 +158,8 @@ class CargoUavEnv(gymnasium.Env):
                  weights=DEFAULT_WEIGHTS.as_tuple(), top_k: int = DEFAULT_TOP_K,
                  start_m=None, goal_m=None, state: str = "position-cell",
                  max_steps: int = DEFAULT_MAX_STEPS,
-                 cache_dir=None, render_mode: str | None = None, observation: str = "index"):
+                 cache_dir=None, render_mode: str | None = None, observation: str = "index",
+                 layers=None, start_h=None, goal_h=None):
         check_choice("state", state, STATES)
         check_choice("observation", observation, OBSERVATIONS)
         if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) \
@@ -148,20 +171,34 @@ class CargoUavEnv(gymnasium.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode = {render_mode!r} is not allowed: choose None, "
                               f"{', '.join(map(repr, self.metadata['render_modes']))}")
-        if mission is None:
+        if mission is None and layers is not None:
+            if heatmap is not None:
+                raise ConfigError("layers stacks the scenario's maps; it does not go with "
+                                  "heatmap")
+            mission = app.prepare_stack(scenario, layers, start_h=start_h, goal_h=goal_h,
+                                        los_mode=los_mode, cache_dir=cache_dir, top_k=top_k,
+                                        threshold_dbm=threshold_dbm, weights=weights,
+                                        start_m=start_m, goal_m=goal_m, parallel=False).stack
+        elif mission is None:
+            if start_h is not None or goal_h is not None:
+                raise ConfigError("start_h and goal_h apply to a layer stack: give layers too")
             mission = _mission(heatmap=heatmap, scenario=scenario, altitude_m=altitude_m,
                                los_mode=los_mode, threshold_dbm=threshold_dbm, weights=weights,
                                top_k=top_k, start_m=start_m, goal_m=goal_m, cache_dir=cache_dir)
-        self.mission = mission
+        self.stack = stack = as_stack(mission)
+        #: the mission of a single map, or layer 0's of a stack (grid, endpoints, weights, UAV)
+        self.mission = mission = stack.base
         self.state_kind = state
         self.max_steps = int(max_steps)
         self.render_mode = render_mode
-        self.tables = t = build_tables(mission, state)
+        self.tables = t = build_tables(stack, state)
         self.observation_kind = observation
+        self._move_names = MOVE_NAMES if t.n_layers == 1 else STACK_MOVE_NAMES
         k = mission.top_k
         if observation == "features":
-            self.observation_space = spaces.Box(-1.0, 1.0, (5 + 9 * k,), np.float32)
-            self._features = _neighbour_rsrp(mission, t.next_pos)
+            n_feat = 5 + 9 * k if t.n_layers == 1 else 6 + 11 * k
+            self.observation_space = spaces.Box(-1.0, 1.0, (n_feat,), np.float32)
+            self._features = _neighbour_rsrp(stack, t)
         else:
             self.observation_space = spaces.Discrete(t.n_states)
         self.action_space = spaces.Discrete(t.n_actions)
@@ -173,9 +210,11 @@ class CargoUavEnv(gymnasium.Env):
         self._r_sig = t.r_sig.tolist()
         self._r_move = t.r_move.tolist()
         self._step_len = t.step_len.tolist()
-        self._rsrp = mission.top_rsrp.reshape(-1).astype(np.float64).tolist()
-        self._connected = mission.covered().reshape(-1).tolist()
-        self._p = self._k = self._c = self._t = 0
+        self._move_dl = t.move_dl.tolist()
+        self._terminal = t.terminal.astype(bool).tolist()
+        self._rsrp = stack.top_rsrp.reshape(-1).astype(np.float64).tolist()
+        self._connected = stack.covered().reshape(-1).tolist()
+        self._p = self._k = self._c = self._t = self._l = 0
         self._length = 0.0
         self._done = True
         self._started = False
@@ -189,35 +228,49 @@ class CargoUavEnv(gymnasium.Env):
         if self.observation_kind == "index":
             return p * t.pos_stride + k * t.rank_stride
         grid = self.mission.grid_size
-        i, j = divmod(p, grid)
+        i, j = divmod(p % t.n_plane, grid)
         gi, gj = self.mission.goal
         span = max(grid - 1, 1)
-        head = np.array([i / span, j / span, (gi - i) / span, (gj - j) / span,
-                         k / max(t.n_ranks - 1, 1)], np.float32)
-        return np.concatenate([head, self._features[p]])
+        head = [i / span, j / span, (gi - i) / span, (gj - j) / span, k / max(t.n_ranks - 1, 1)]
+        if t.n_layers > 1:
+            head.append(self._l / (t.n_layers - 1))
+        return np.concatenate([np.array(head, np.float32), self._features[p]])
 
     def _info(self, p: int, k: int, move: str | None, handoff: bool, blocked: bool) -> dict:
         grid = self.mission.grid_size
         pk = p * self.tables.n_ranks + k
         rsrp = self._rsrp[pk]
-        return {"position": (p // grid, p % grid), "cell": self._cell[pk], "rank": k,
+        q = p % self.tables.n_plane
+        return {"position": (q // grid, q % grid), "cell": self._cell[pk], "rank": k,
                 "rsrp_dbm": rsrp, "connected": self._connected[pk],
                 "handoff": handoff, "move": move, "blocked": blocked,
-                "path_length_m": self._length, "steps": self._t}
+                "path_length_m": self._length, "steps": self._t, "layer": self._l,
+                "altitude_m": float(self.stack.altitudes_m[self._l])}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start a new episode at (q_w, k = 0). Returns (observation, info)."""
         super().reset(seed=seed)
         t = self.tables
-        self._p = t.start_p
+        u = 0
+        if options and options.get("start_h") is not None:
+            chosen = layer_of(options["start_h"], self.stack.altitudes_m, "start_h")
+            if len(chosen) != 1 or chosen[0] not in self.stack.start_layers:
+                raise ConfigError(f"start_h = {options['start_h']} is not a take-off layer of "
+                                  "this env")
+            u = self.stack.start_layers.index(chosen[0])
+        elif len(t.starts) > 1:  # a free take-off: drawn from the env's generator
+            u = int(self.np_random.integers(len(t.starts)))
+        self._p = int(t.starts[u])
+        self._l = int(t.start_layer[u])
         self._k = 0
         self._c = self._cell[self._p * t.n_ranks]
         self._t = 0
-        self._length = 0.0
+        self._length = float(t.start_len[u])
         self._done = False
         self._started = True
         grid = self.mission.grid_size
-        self._path = [(self._p // grid, self._p % grid, self._c)]
+        q = self._p % t.n_plane
+        self._path = [(q // grid, q % grid, self._c)]
         return self._obs(self._p, 0), self._info(self._p, 0, None, False, False)
 
     def step(self, action):
@@ -229,27 +282,30 @@ class CargoUavEnv(gymnasium.Env):
         t = self.tables
         m = self._act_move[a]
         k2 = self._act_rank[a]
-        p2 = self._next_pos[self._p * N_MOVES + m]
+        p2 = self._next_pos[self._p * t.n_moves + m]
+        blocked = p2 == self._p
+        l2 = self._l + (0 if blocked else self._move_dl[m])
+        mi = l2 * t.n_moves + m  # the move arriving at layer l2 (docs/qlearning.md#stack)
         pk2 = p2 * t.n_ranks + k2
         c2 = self._cell[pk2]
         # the same float64 operations in the same order as the kernel (uavho.rl._kernels)
-        r = self._r_move[m] + self._r_sig[pk2]
+        r = self._r_move[mi] + self._r_sig[pk2]
         handoff = c2 != self._c
         if handoff:
             r = r + t.r_ho
-        blocked = p2 == self._p
         self._t += 1
-        self._length += self._step_len[m]
-        terminated = p2 == t.goal_p
+        self._length += self._step_len[mi]
+        terminated = self._terminal[p2]
         truncated = (not terminated) and (self._t >= self.max_steps
                                           or self._length > t.max_len_m)
-        self._p, self._k, self._c = p2, k2, c2
-        self._path.append((p2 // self.mission.grid_size, p2 % self.mission.grid_size, c2))
+        self._p, self._k, self._c, self._l = p2, k2, c2, l2
+        q = p2 % t.n_plane
+        self._path.append((q // self.mission.grid_size, q % self.mission.grid_size, c2))
         self._done = terminated or truncated
         if self.render_mode == "human":
             self.render()
         return (self._obs(p2, k2), float(r), bool(terminated), bool(truncated),
-                self._info(p2, k2, MOVE_NAMES[m], bool(handoff), bool(blocked)))
+                self._info(p2, k2, self._move_names[m], bool(handoff), bool(blocked)))
 
     def render(self):
         """``"ansi"``: the grid, north up: U = UAV, W = warehouse, D = drop-off, # = no cell of
@@ -261,13 +317,14 @@ class CargoUavEnv(gymnasium.Env):
         if self.render_mode != "ansi":
             return None
         grid = self.mission.grid_size
-        covered = self.mission.covered().any(axis=2)
+        covered = self.stack.missions[self._l].covered().any(axis=2)
+        here = self._p % self.tables.n_plane
         rows = []
         for j in reversed(range(grid)):
             line = []
             for i in range(grid):
                 p = i * grid + j
-                if self._started and p == self._p:
+                if self._started and p == here:
                     line.append("U")
                 elif (i, j) == tuple(self.mission.start):
                     line.append("W")
@@ -284,7 +341,7 @@ class CargoUavEnv(gymnasium.Env):
         from matplotlib.figure import Figure
 
         grid = self.mission.grid_size
-        covered = self.mission.covered().any(axis=2)
+        covered = self.stack.missions[self._l].covered().any(axis=2)
         fig = Figure(figsize=(4, 4), dpi=80, layout="constrained")
         canvas = FigureCanvasAgg(fig)
         ax = fig.subplots()
@@ -299,14 +356,17 @@ class CargoUavEnv(gymnasium.Env):
             ax.plot(i, j, marker=mk, color="white", markeredgecolor="black", markersize=8,
                     zorder=4)
         if self._started:
-            i, j = divmod(self._p, grid)
+            i, j = divmod(self._p % self.tables.n_plane, grid)
             ax.plot(i, j, marker="o", markerfacecolor="none", markeredgecolor="red",
                     markersize=10, markeredgewidth=2, zorder=5)
         ax.set_xlim(-0.5, grid - 0.5)
         ax.set_ylim(-0.5, grid - 0.5)
         ax.set_xticks([])
         ax.set_yticks([])
-        ax.set_title(f"step {self._t}, cell {self._c if self._started else '-'}", fontsize=9)
+        layer = (f", h = {self.stack.altitudes_m[self._l]:g} m" if self.tables.n_layers > 1
+                 else "")
+        ax.set_title(f"step {self._t}, cell {self._c if self._started else '-'}{layer}",
+                     fontsize=9)
         canvas.draw()
         image = np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
         if self.render_mode == "human":
@@ -342,17 +402,18 @@ FEATURES = ("i / (J-1)", "j / (J-1)", "(i_goal - i) / (J-1)", "(j_goal - j) / (J
             "candidates at the point and its 8 neighbours (E, W, N, S, NE, NW, SE, SW)")
 
 
-def _neighbour_rsrp(mission: Mission, next_pos: np.ndarray) -> np.ndarray:
-    """float32 (J², 9 K): per grid point, the scaled RSRP of the K candidates at the point and
-    at its 8 neighbours (a move off the grid stays at the point)."""
-    grid, k = mission.grid_size, mission.top_k
-    rsrp = mission.top_rsrp.reshape(grid * grid, k).astype(np.float64)
-    scaled = np.clip((rsrp - mission.threshold_dbm) / 20.0, -1.0, 1.0)
+def _neighbour_rsrp(stack: StackMission, t) -> np.ndarray:
+    """float32 (P, (1 + n_moves) K): per place, the scaled RSRP of the K candidates at the place
+    and at the place each move leads to (8 neighbours in the layer, then one layer up and down
+    for a stack; a blocked move stays at the place)."""
+    k = t.n_ranks
+    rsrp = stack.top_rsrp.reshape(t.n_places, k).astype(np.float64)
+    scaled = np.clip((rsrp - stack.base.threshold_dbm) / 20.0, -1.0, 1.0)
     scaled[~np.isfinite(rsrp)] = -1.0
-    nb = next_pos.reshape(grid * grid, N_MOVES)
-    here = np.arange(grid * grid)[:, None]
-    cols = np.concatenate([here, nb], axis=1)  # (J², 9)
-    return scaled[cols].reshape(grid * grid, 9 * k).astype(np.float32)
+    nb = t.next_pos.reshape(t.n_places, t.n_moves)
+    here = np.arange(t.n_places)[:, None]
+    cols = np.concatenate([here, nb], axis=1)  # (P, 1 + n_moves)
+    return scaled[cols].reshape(t.n_places, (1 + t.n_moves) * k).astype(np.float32)
 
 
 def _action(action, n: int) -> int:
@@ -397,4 +458,4 @@ def register() -> None:
 
 register()
 
-__all__ = ["CargoUavEnv", "ENV_ID", "FEATURES", "OBSERVATIONS", "register"]
+__all__ = ["CargoUavEnv", "ENV_ID", "FEATURES", "OBSERVATIONS", "STACK_MOVE_NAMES", "register"]
