@@ -95,7 +95,8 @@ def test_every_figure_is_a_valid_png_and_report_md_embeds_them(made, tmp_path):
     import matplotlib.image
     d = _copy(made, tmp_path)
     res = write_report(d, cache_dir=made["cache"])
-    one_mission = [f for f in FIGURES if f != "missions"]  # the distributions need missions
+    # the distributions need missions, the altitude figure 3-D runs (tests/test_sweep_layers.py)
+    one_mission = [f for f in FIGURES if f not in ("missions", "altitude")]
     assert list(res.figures) == one_mission
     md = res.report.read_text()
     assert "| algorithm | h [m] |" in md and "| Prop. 2 | 80 |" in md  # the summary table
@@ -117,7 +118,7 @@ def test_pdf_through_the_cli_and_svg(made, tmp_path, cli):
     d = _copy(made, tmp_path)
     code, out, err = cli("report", d, "--format", "pdf", "--cache-dir", made["cache"])
     assert code == 0, err
-    for name in (f for f in FIGURES if f != "missions"):
+    for name in (f for f in FIGURES if f not in ("missions", "altitude")):
         p = d / "figures" / f"{name}.pdf"
         assert p.read_bytes()[:5] == b"%PDF-"
         assert str(p) in out
@@ -338,7 +339,7 @@ def test_sweep_ends_by_writing_the_report_unless_told_not_to(made, tmp_path, cli
     figs = sorted(p.name for p in (tmp_path / "a" / "figures").iterdir())
     # no Q-learning and no optimum in this sweep: no learning curves, no gaps
     assert figs == sorted(f"{n}.png" for n in FIGURES if n not in ("learning", "optimality_gap",
-                                                                       "missions"))
+                                                                       "missions", "altitude"))
     assert "report.md" in err and (tmp_path / "a" / "report.md").exists()
     code, out, err = cli(*args, "--out", tmp_path / "b", "--no-report")
     assert code == 0, err
