@@ -134,12 +134,14 @@ def test_version_and_completion(capsys):
 #: Options whose name is shared but whose object differs, on purpose: the sweep writes a folder
 #: and import-heatmap a heatmap file (not a run record); report's --threshold picks one of a
 #: sweep's thresholds for its figures; a sweep's --seed replaces its --seeds (so no default).
-#: layout's grid step is a new scenario's (with a default), import-heatmap's the data's.
+#: layout's grid step is a new scenario's (with a default), import-heatmap's the data's; a sweep's
+#: --layers adds 3-D runs to the fixed-altitude ones.
 _DIFFERENT_ON_PURPOSE = {("sweep", "--out"), ("import-heatmap", "--out"), ("sweep", "--seed"),
                          ("layout", "--out"), ("layout", "--step"), ("layout", "--name"),
                          ("report", "--h"),  # the figures' altitude: 80 m, the paper's Figs. 4-5
                          ("rollout", "--heatmap"),  # where the table's map file is now
-                         ("report", "--threshold"), ("import-heatmap", "--h")}
+                         ("report", "--threshold"), ("import-heatmap", "--h"),
+                         ("sweep", "--layers")}  # adds a 3-D series beside each altitude
 
 
 def test_shared_options_agree_across_commands():
