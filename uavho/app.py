@@ -61,9 +61,11 @@ class Problem:
     heatmap_file: str | None  # the file the user gave, if any (absolute path)
 
 
-def scenario_of(scenario: str | os.PathLike | Scenario) -> Scenario:
-    """A :class:`Scenario` from a preset name, a TOML path, or a Scenario (returned as is)."""
-    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+def scenario_of(scenario: str | os.PathLike | Scenario, scene=()) -> Scenario:
+    """A :class:`Scenario` from a preset name, a TOML path, ``sionna:<scene>`` (with the scene
+    settings ``scene``, (name, value) pairs: :func:`uavho.config.load_scenario`), or a Scenario
+    (returned as is)."""
+    return scenario if isinstance(scenario, Scenario) else load_scenario(scenario, scene)
 
 
 def open_map(scenario: Scenario, altitude_m: float | None = None, *,

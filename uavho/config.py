@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from . import raytrace, settings
+from . import sites as site_files
 from .errors import ConfigError, DataError, ScenarioError
 from .inputs import MAX_MAP_VALUES, brief, path_text, read_text
 from .settings import LOS_MODES
@@ -287,8 +288,8 @@ class Scenario:
 # --------------------------------------------------------------------------- loading
 
 
-def _site(i: int, raw: Any, area: float) -> Site:
-    sec = f"sites[{i}]"
+def _site(i: int, raw: Any, area: float, sec: str | None = None) -> Site:
+    sec = sec or f"sites[{i}]"
     raw = _table(sec, raw)
     names = [f.name for f in dataclasses.fields(Site)]
     _check_keys(sec, raw, names)
@@ -315,7 +316,7 @@ def _site(i: int, raw: Any, area: float) -> Site:
 
 def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None) -> Scenario:
     """Validate a parsed scenario document (the TOML layout) and build a :class:`Scenario`."""
-    allowed = {"scenario", "radio", "city", "uav", "sites"}
+    allowed = {"scenario", "radio", "city", "uav", "sites", "layout"}
     _check_keys("top level", raw, allowed)
     top = _table("scenario", raw.get("scenario", {}))
     _check_keys("scenario", top, ["name", "description", "area_m", "step_m", "warehouse_m",
@@ -409,14 +410,26 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                       profile_drag_coefficient=_rng(0.0, 10.0))
 
     sites_raw = raw.get("sites", [])
+    where = None  # the entries' names for messages: sites[i], or a sites file's
+    if isinstance(sites_raw, list) and sites_raw and isinstance(sites_raw[0], tuple):
+        where, sites_raw = [w for w, _ in sites_raw], [t for _, t in sites_raw]
+    if "layout" in raw:
+        if scene is None:
+            raise ScenarioError("[layout] places sites on a ray-traced scene: it needs "
+                                "city.source = 'sionna'")
+        if "sites" in raw:
+            raise ScenarioError("[layout] and [[sites]] both give the sites; give one of them")
     if scene is not None and "sites" not in raw:
-        sites_raw = default_scene_sites(area)
+        sites_raw = _layout(_table("layout", raw.get("layout", {})), scene, area, step,
+                            city.origin_m)
     if not isinstance(sites_raw, list) or not sites_raw:
         raise ScenarioError("the scenario needs at least one [[sites]] entry")
     if len(sites_raw) > settings.N_SITES.hi:
-        raise ScenarioError(f"the scenario has {len(sites_raw)} [[sites]]; at most "
-                            f"{int(settings.N_SITES.hi)} are allowed")
-    sites = tuple(_site(i, s, area) for i, s in enumerate(sites_raw))
+        raise ScenarioError(f"the scenario has {len(sites_raw)} sites; at most "
+                            f"{int(settings.N_SITES.hi)} are allowed (a larger inter-site "
+                            "distance, or fewer [[sites]])")
+    sites = tuple(_site(i, s, area, where[i] if where else None)
+                  for i, s in enumerate(sites_raw))
     n_cells = sum(len(s.azimuths_deg) for s in sites)
     grid = int(round(ratio))
     if n_cells > settings.N_CELLS.hi or grid * grid * n_cells > MAX_MAP_VALUES:
@@ -475,25 +488,36 @@ def _scene_square(scene: str, top: dict) -> tuple[float, tuple[float, float]]:
 
 #: The default network on a scene without [[sites]]: three-sector sites on a hexagonal lattice
 #: this far apart (at least one site), 25 m masts (raised above the roof under them at build).
-SCENE_ISD_M = 400.0
+SCENE_ISD_M = site_files.DEFAULT_ISD_M
+#: The keys of a scenario's ``[layout]`` table (the sites uavho places on a scene).
+LAYOUT_KEYS = ("lattice", "isd_m", "rooftops")
 
 
 def default_scene_sites(area_m: float) -> list[dict]:
     """[[sites]] tables of the default network of a ray-traced city: a hexagonal lattice of
     spacing :data:`SCENE_ISD_M` inside the square, sectors at 30, 150 and 270 degrees."""
-    dy = SCENE_ISD_M * math.sqrt(3) / 2
-    margin = SCENE_ISD_M / 4
-    sites, row, y = [], 0, margin
-    while y <= area_m - margin + 1e-9:
-        x = margin + (row % 2) * SCENE_ISD_M / 2
-        while x <= area_m - margin + 1e-9:
-            sites.append({"name": f"T{len(sites) + 1:02d}", "x_m": round(x, 1),
-                          "y_m": round(y, 1), "height_m": 25.0,
-                          "azimuths_deg": [30.0, 150.0, 270.0]})
-            x += SCENE_ISD_M
-        row, y = row + 1, y + dy
-    return sites or [{"name": "T01", "x_m": area_m / 2, "y_m": area_m / 2, "height_m": 25.0,
-                      "azimuths_deg": [30.0, 150.0, 270.0]}]
+    return site_files.lattice_sites(area_m, SCENE_ISD_M, "hex")
+
+
+def _layout(raw: dict, scene: str, area: float, step: float,
+            origin: tuple[float, float]) -> list[dict]:
+    """The [[sites]] tables of a ``[layout]`` (docs/raytracing.md#sites): a ``lattice`` ("hex"
+    or "square") of spacing ``isd_m`` over the grid, each site moved onto the nearest roof within
+    half a spacing with ``rooftops = true`` (loads the scene to find its roofs)."""
+    _check_keys("layout", raw, LAYOUT_KEYS)
+    lattice = _str_choice(site_files.LATTICES)("layout", "lattice",
+                                                raw.get("lattice", site_files.DEFAULT_LATTICE))
+    isd = float(_number("layout", "isd_m", raw.get("isd_m", SCENE_ISD_M), 2 * step, 1e5))
+    rooftops = _bool("layout", "rooftops", raw.get("rooftops", False))
+    n_est = (area / isd + 1) ** 2 * (2 / math.sqrt(3) if lattice == "hex" else 1.0)
+    if n_est > 4 * settings.N_SITES.hi:  # before placing them: a tiny spacing is refused fast
+        raise ScenarioError(f"layout.isd_m = {isd:g} m places about {n_est:.3g} sites on the "
+                            f"{area:g} m grid; at most {int(settings.N_SITES.hi)} are allowed")
+    sites = site_files.lattice_sites(area, isd, lattice)
+    if rooftops:
+        buildings, _ = raytrace.grid_buildings(scene, origin, int(round(area / step)), step)
+        sites = site_files.onto_rooftops(sites, buildings, step, isd / 2)
+    return sites
 
 
 #: ``--scenario sionna:<scene>``: a Sionna RT scene with the default preset's radio and UAV.
@@ -515,28 +539,66 @@ def _toml(path: Path, where: str) -> dict:
         raise ScenarioError(f"{where} nests its tables or arrays too deeply") from None
 
 
-def scene_scenario(scene: str, sites: str | Path | None = None) -> Scenario:
+#: What may be given about a bare scene besides its name (``scene_scenario``'s keywords, a
+#: sweep's ``scene`` settings): a sites file, a layout, an area.
+SCENE_OPTIONS = ("sites", "lattice", "isd_m", "rooftops", "area")
+
+
+def scene_scenario(scene: str, sites: str | Path | None = None, *, lattice: str | None = None,
+                   isd_m: float | None = None, rooftops: bool | None = None,
+                   area: tuple[float, float, float, float] | None = None) -> Scenario:
     """The scenario of a Sionna RT scene (a built-in name or a Mitsuba .xml path): the radio,
-    UAV and grid step of the ``leuven`` preset, the grid over the scene's extent, and the
-    ``[[sites]]`` of the TOML file ``sites`` (in the grid's frame) or the default lattice
-    (:func:`default_scene_sites`). Its name is ``sionna-<scene>``; ``--scenario sionna:<scene>``
-    names the same scenario (without ``sites``)."""
+    UAV and grid step of the ``leuven`` preset; the grid over the scene's extent, or over the
+    rectangle ``area`` = (x0, y0, x1, y1) inside it (scene coordinates; the square of its longer
+    side in whole steps, centred on it); the sites of the file ``sites`` (TOML ``[[sites]]`` or
+    CSV, in the grid's frame), else the layout of ``lattice``, ``isd_m`` and ``rooftops``
+    (default: a 400 m hexagonal lattice, :func:`default_scene_sites`). Its name is
+    ``sionna-<scene>``; ``--scenario sionna:<scene>`` names the same scenario (defaults only)."""
     if not scene:
         raise ScenarioError("give a scene: sionna:<name> with a Sionna scene name "
                             f"({', '.join(raytrace.BUILTIN_SCENES[:4])}, ...) or a .xml path")
     base = _toml(scenario_dir() / f"{SCENE_BASE}.toml", f"preset {SCENE_BASE!r}")
     stem = scene if scene in raytrace.BUILTIN_SCENES else Path(scene).stem
-    raw = {"scenario": {"name": f"sionna-{stem}"[:MAX_NAME_CHARS],
-                        "description": f"Sionna RT scene {scene}",
-                        "step_m": base["scenario"]["step_m"]},
-           "radio": base["radio"], "uav": base["uav"],
-           "city": {"source": "sionna", "scene": str(Path(scene).resolve())
-                    if scene not in raytrace.BUILTIN_SCENES else scene}}
+    ref = scene if scene in raytrace.BUILTIN_SCENES else str(raytrace.scene_path(scene))
+    top = {"name": f"sionna-{stem}"[:MAX_NAME_CHARS], "description": f"Sionna RT scene {scene}",
+           "step_m": base["scenario"]["step_m"]}
+    city = {"source": "sionna", "scene": ref}
+    if area is not None:
+        top["area_m"], city["origin_m"] = area_square(ref, area, float(top["step_m"]))
+    raw = {"scenario": top, "radio": base["radio"], "uav": base["uav"], "city": city}
+    layout = {k: v for k, v in (("lattice", lattice), ("isd_m", isd_m), ("rooftops", rooftops))
+              if v is not None}
     if sites is not None:
-        doc = _toml(Path(sites), f"sites file {path_text(sites)}")
-        _check_keys(f"sites file {path_text(sites)}", doc, ["sites"])
-        raw["sites"] = doc.get("sites", [])
+        if layout:
+            raise ConfigError(f"--sites and --{next(iter(layout)).replace('_m', '')} both give "
+                              "the sites; give one of them")
+        raw["sites"] = site_files.read_sites(sites)
+    elif layout:
+        raw["layout"] = layout
     return scenario_from_dict(raw, source="")
+
+
+def area_square(scene: str, area, step_m: float) -> tuple[float, list[float]]:
+    """(side, SW corner) of the grid over the rectangle ``area`` = (x0, y0, x1, y1) of the scene
+    (its coordinates, m): the square of the longer side rounded up to whole steps (at least two),
+    centred on the rectangle. The rectangle must lie inside the scene's bounding box."""
+    vals = tuple(area) if isinstance(area, (list, tuple)) else ()
+    if len(vals) != 4 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                 and math.isfinite(v) for v in vals):
+        raise ConfigError("--area is x0,y0,x1,y1: four finite numbers in the scene's "
+                          "coordinates (m)")
+    x0, y0, x1, y1 = (float(v) for v in vals)
+    if not (x1 > x0 and y1 > y0):
+        raise ConfigError(f"--area {x0:g},{y0:g},{x1:g},{y1:g} is empty: give x0 < x1 and "
+                          "y0 < y1")
+    ext = raytrace.scene_extent(scene)
+    tol = 1e-3
+    if x0 < ext.x0 - tol or y0 < ext.y0 - tol or x1 > ext.x1 + tol or y1 > ext.y1 + tol:
+        raise ConfigError(f"--area {x0:g},{y0:g},{x1:g},{y1:g} is not inside the scene, whose "
+                          f"extent is {ext.x0:.1f},{ext.y0:.1f},{ext.x1:.1f},{ext.y1:.1f}")
+    side = max(2, math.ceil(max(x1 - x0, y1 - y0) / step_m - 1e-6)) * step_m
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    return side, [round(cx - side / 2, 3), round(cy - side / 2, 3)]
 
 
 #: The option of each ray-tracing setting, for messages.
@@ -562,12 +624,21 @@ def with_raytracing(scenario: Scenario, **settings_) -> Scenario:
     return dataclasses.replace(scenario, city=dataclasses.replace(scenario.city, raytracing=rt))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
+def load_scenario(name_or_path: str | Path, scene=()) -> Scenario:
     """Load a scenario by preset name (``leuven``), from a TOML file, or ``sionna:<scene>``
-    (:func:`scene_scenario`)."""
+    (:func:`scene_scenario`, whose keywords :data:`SCENE_OPTIONS` ``scene`` may give as
+    (name, value) pairs)."""
     text = str(name_or_path)
+    options = dict(scene or ())
     if text.startswith(SCENE_PREFIX):
-        return scene_scenario(text[len(SCENE_PREFIX):])
+        unknown = sorted(set(options) - set(SCENE_OPTIONS))
+        if unknown:
+            raise ConfigError(f"unknown scene setting {unknown[0]!r}; allowed: "
+                              f"{', '.join(SCENE_OPTIONS)}")
+        return scene_scenario(text[len(SCENE_PREFIX):], **options)
+    if options:
+        raise ConfigError(f"{', '.join(sorted(options))}: scene settings need a bare scene "
+                          "(sionna:<scene>, or --source sionna --scene ...)")
     path = Path(text)
     if not text.endswith(".toml"):
         known = preset_names()
