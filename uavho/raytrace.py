@@ -72,14 +72,15 @@ def configure_backend(environ=None, dirs=LLVM_DIRS, has_cuda: bool | None = None
     """Check that Sionna RT can run here, before anything imports Dr.Jit; raise
     :class:`BackendError` (one line saying what to install) if not.
 
-    With a CUDA driver Sionna uses the GPU. On the CPU, Dr.Jit needs libLLVM >= 17: when
-    ``DRJIT_LIBLLVM_PATH`` is unset, the newest such library in the distribution's folders is
-    put there; when it is set, it must name an existing library of a recent enough version."""
+    With a CUDA driver the maps are computed on the GPU (:func:`choose_variant`); on the CPU,
+    Dr.Jit needs libLLVM >= 17: when ``DRJIT_LIBLLVM_PATH`` is unset, the newest such library
+    in the distribution's folders is put there; when it is set, it must name an existing
+    library of a recent enough version."""
     environ = os.environ if environ is None else environ
     if sionna_version() is None:
         raise BackendError("ray-traced maps need Sionna RT, which is not installed: "
                            "pip install 'uavho[sionna]'")
-    cuda = ctypes.util.find_library("cuda") is not None if has_cuda is None else has_cuda
+    cuda = cuda_driver() if has_cuda is None else has_cuda
     given = environ.get("DRJIT_LIBLLVM_PATH")
     if given:
         v = llvm_version(given)
@@ -90,9 +91,11 @@ def configure_backend(environ=None, dirs=LLVM_DIRS, has_cuda: bool | None = None
             raise BackendError(f"DRJIT_LIBLLVM_PATH names LLVM {v}; Sionna RT's CPU backend needs "
                                f"libLLVM >= {MIN_LLVM}: {INSTALL_LLVM}")
         return
-    if cuda:
-        return
     found, seen = find_llvm(dirs)
+    if cuda:  # the GPU needs no LLVM; point Dr.Jit at one anyway for a CPU fallback
+        if found is not None:
+            environ["DRJIT_LIBLLVM_PATH"] = str(found)
+        return
     if found is None:
         what = "no libLLVM" if seen is None else f"only LLVM {seen}"
         raise BackendError(f"Sionna RT's CPU backend needs libLLVM >= {MIN_LLVM} and {what} was "
@@ -100,17 +103,57 @@ def configure_backend(environ=None, dirs=LLVM_DIRS, has_cuda: bool | None = None
     environ["DRJIT_LIBLLVM_PATH"] = str(found)
 
 
+#: The Mitsuba variants uavho runs Sionna RT on: the GPU's (CUDA) and the CPU's (LLVM).
+CUDA_VARIANT = "cuda_ad_mono_polarized"
+LLVM_VARIANT = "llvm_ad_mono_polarized"
+
+
+def cuda_driver() -> bool:
+    """True when a CUDA driver (``libcuda``) is installed."""
+    return ctypes.util.find_library("cuda") is not None
+
+
+def choose_variant(cuda: bool | None = None) -> str:
+    """The Mitsuba variant to run on: :data:`CUDA_VARIANT` when a CUDA driver is present (as
+    Sionna RT itself would choose), else :data:`LLVM_VARIANT`."""
+    return CUDA_VARIANT if (cuda_driver() if cuda is None else cuda) else LLVM_VARIANT
+
+
+def _set_variant(mi, cuda: bool | None = None) -> str:
+    """Set Mitsuba's variant (once per process, before ``sionna.rt`` is imported): the GPU's
+    when a CUDA driver is present and it starts, else the CPU's. Returns the variant."""
+    if mi.variant() is not None:
+        return mi.variant()
+    want = choose_variant(cuda)
+    try:
+        mi.set_variant(want)
+    except (ImportError, RuntimeError, AttributeError) as exc:
+        if want == LLVM_VARIANT:
+            raise BackendError(f"Sionna RT's CPU backend does not start ({brief(exc, 120)}): "
+                               f"{INSTALL_LLVM}") from None
+        configure_backend(has_cuda=False)  # no usable GPU: the CPU needs its LLVM
+        mi.set_variant(LLVM_VARIANT)
+    return mi.variant()
+
+
 def _rt():
-    """(drjit, mitsuba, sionna.rt), after :func:`configure_backend`."""
+    """(drjit, mitsuba, sionna.rt), after :func:`configure_backend` and with the variant of
+    :func:`choose_variant`."""
     configure_backend()
     try:
         import drjit as dr
         import mitsuba as mi
+        _set_variant(mi)
         import sionna.rt as rt
     except ImportError as exc:  # a broken install
         raise BackendError(f"Sionna RT cannot be imported ({brief(exc, 120)}): reinstall it "
                            "with pip install --force-reinstall 'uavho[sionna]'") from None
     return dr, mi, rt
+
+
+def active_variant() -> str:
+    """The Mitsuba variant ray-traced maps are computed on here (sets it if not yet set)."""
+    return _rt()[1].variant()
 
 
 # --------------------------------------------------------------------------- scenes
@@ -207,6 +250,22 @@ def surface_heights(ref: str, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     si = scene.mi_scene.ray_intersect(mi.Ray3f(o, d))
     z = dr.select(si.is_valid(), si.p.z, ext.z0)
     return np.asarray(z.numpy(), np.float64).reshape(gx.shape)
+
+
+def ground_level(surface: np.ndarray) -> float:
+    """The scene z of the ground: the 5th percentile of the surface heights over the grid."""
+    return float(np.percentile(surface, 5))
+
+
+def grid_buildings(ref: str, origin_m: tuple[float, float], n: int, step_m: float
+                   ) -> tuple[np.ndarray, float]:
+    """(the scene's surface height above the ground at the centre of every point of the n × n
+    grid of ``step_m`` from ``origin_m``, ndarray(float64, (n, n)) [i (x), j (y)]; the ground's
+    scene z)."""
+    c = (np.arange(n) + 0.5) * step_m
+    surface = surface_heights(ref, origin_m[0] + c, origin_m[1] + c)
+    ground = ground_level(surface)
+    return np.maximum(surface - ground, 0.0), ground
 
 
 def line_of_sight(ref: str, tx: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -24,11 +24,6 @@ from .builder import Progress, cell_table, check_fits, heatmap_identity
 _RAY_CHUNK = 1 << 20
 
 
-def ground_level(surface: np.ndarray) -> float:
-    """The scene z of the ground: the 5th percentile of the surface heights over the grid."""
-    return float(np.percentile(surface, 5))
-
-
 def build_sionna_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geometric",
                          progress: Progress | None = None,
                          identity: tuple[str, str] | None = None) -> Heatmap:
@@ -47,7 +42,7 @@ def build_sionna_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = 
     xs = (np.arange(n) + 0.5) * step
     ys = xs.copy()
     surface = raytrace.surface_heights(city.scene, ox + xs, oy + ys)
-    ground = ground_level(surface)
+    ground = raytrace.ground_level(surface)
     buildings = np.maximum(surface - ground, 0.0).astype(np.float32)
 
     cells = cell_table(scenario)
@@ -104,6 +99,7 @@ def build_sionna_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = 
              "rt_reflection": bool(rt.reflection), "rt_diffraction": bool(rt.diffraction),
              "rt_scattering": bool(rt.scattering), "rt_refraction": bool(rt.refraction),
              "rt_seed": int(rt.seed), "rt_tx_batch": raytrace.TX_BATCH,
+             "rt_variant": raytrace.active_variant(),
              "nan_meaning": "NaN in rsrp = no ray of that cell reached the point (no signal)",
              "los_encoding": "1 = LoS, 0 = NLoS (a visibility ray from the antenna to the point "
                              "through the scene)",
