@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import enum
 import time
-from pathlib import Path
-from typing import Annotated, Optional
+from typing import Optional
 
 import numpy as np
 import typer
@@ -22,18 +20,10 @@ from uavho.cli._common import (
     table_console,
     warn,
 )
-from uavho.config import (
-    CITY_SOURCES,
-    check_altitude,
-    check_threshold,
-    scene_scenario,
-    with_raytracing,
-)
+from uavho.config import check_altitude, check_threshold, with_raytracing
 from uavho.errors import ConfigError
 from uavho.radio import city_raster
 from uavho.radio.builder import check_fits
-
-SourceChoice = enum.Enum("SourceChoice", {v: v for v in CITY_SOURCES}, type=str)
 
 
 def build_heatmap(
@@ -42,15 +32,9 @@ def build_heatmap(
     threshold: o.Thresholds = f"{o.DEFAULTS['threshold']:g}",
     force: bool = typer.Option(False, "--force", help="Rebuild even if the cache has the map."),
     cache_dir: o.CacheDir = None, json_out: o.Json = False, quiet: o.Quiet = False,
-    source: Source = None,
-    scene: Optional[str] = typer.Option(
-        None, "--scene", show_default=False,
-        help="With --source sionna: a Sionna RT scene (munich, etoile, florence, san_francisco, "
-             "simple_street_canyon, ...) or a Mitsuba .xml file."),
-    sites: Optional[Path] = typer.Option(
-        None, "--sites", show_default=False,
-        help="With --scene: a TOML file of [[sites]] (as in a scenario, in the grid's frame) "
-             "[default: a 400 m hexagonal lattice over the scene]."),
+    source: o.Source = None, scene: o.SceneOpt = None, sites: o.Sites = None,
+    lattice: o.Lattice = None, isd: o.Isd = None, rooftops: o.Rooftops = None,
+    area: o.Area = None,
     samples: Optional[int] = typer.Option(
         None, "--samples", show_default=False,
         help="Ray tracing: rays per transmitter [default: the scenario's, 300000]."),
@@ -73,12 +57,19 @@ def build_heatmap(
     """Build the per-altitude RSRP tensor H[i, j, c] (dBm) and cache it as HDF5.
 
     --h takes one altitude or several (--altitudes is the same option) [default: 40].
-    --source sionna --scene NAME ray-traces a Sionna RT scene instead (docs/raytracing.md)."""
+    --source sionna --scene NAME ray-traces a Sionna RT scene instead, with the sites of
+    --sites FILE or of the layout --lattice/--isd/--rooftops, over the scene or --area
+    (docs/raytracing.md)."""
     set_quiet(quiet)
     text = h if h is not None else f"{settings.DEFAULT_ALTITUDE_M:g}"
     altitudes = [check_altitude(v, "--h") for v in parse_floats(text, "--h")]
     thresholds = [check_threshold(t, "--threshold") for t in parse_floats(threshold, "--threshold")]
-    sc = _scenario(scenario, source, scene, sites)
+    ref, scene_set = o.scene_settings(scenario, source, scene, sites, lattice, isd, rooftops,
+                                      area)
+    sc = app.scenario_of(ref, scene_set)
+    if source is not None and source.value == "model" and sc.city.source != "model":
+        raise ConfigError(f"--source model: scenario {sc.name!r} is a ray-traced city "
+                          f"(city.source = {sc.city.source!r}); leave --source out")
     sc = with_raytracing(sc, samples_per_tx=samples, max_depth=max_depth, reflection=reflection,
                          diffraction=diffraction, scattering=scattering, refraction=refraction)
     check_fits(sc)  # before the city raster, which is as large as the area
@@ -98,32 +89,6 @@ def build_heatmap(
     else:
         for r in rows:
             out.print(f"h = {r['altitude_m']:g} m: {r['file']}", soft_wrap=True, markup=False)
-
-
-Source = Annotated[Optional[SourceChoice], typer.Option(
-    "--source", show_default=False,
-    help="Where the maps come from: model (uavho's radio models over the scenario's city) or "
-         "sionna (Sionna RT over --scene) [default: the scenario's].")]
-
-
-def _scenario(scenario: str, source, scene: str | None, sites: Path | None):
-    """The scenario of the options: --scenario, or with --source sionna the scene's."""
-    src = None if source is None else source.value
-    if src == "sionna":
-        if scene is None:
-            raise ConfigError("--source sionna needs --scene: a Sionna scene name (munich, "
-                              "simple_street_canyon, ...) or a Mitsuba .xml file")
-        if scenario != o.DEFAULTS["scenario"]:
-            raise ConfigError("--scenario and --scene exclude each other: a scenario file names "
-                              "its scene with [city] source = 'sionna', scene = ...")
-        return scene_scenario(scene, sites)
-    if scene is not None or sites is not None:
-        raise ConfigError(f"{'--scene' if scene is not None else '--sites'} needs --source sionna")
-    sc = app.scenario_of(scenario)
-    if src == "model" and sc.city.source != "model":
-        raise ConfigError(f"--source model: scenario {sc.name!r} is a ray-traced city "
-                          f"(city.source = {sc.city.source!r}); leave --source out")
-    return sc
 
 
 def _row(hm, built: bool, thresholds: list[float], seconds: float) -> dict:

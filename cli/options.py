@@ -13,8 +13,15 @@ from typing import Annotated, Optional
 
 import typer
 
-from uavho import settings
-from uavho.config import DEFAULT_THRESHOLD_DBM, PAPER_WEIGHTS
+from uavho import raytrace, settings
+from uavho.config import (
+    CITY_SOURCES,
+    DEFAULT_THRESHOLD_DBM,
+    PAPER_WEIGHTS,
+    SCENE_PREFIX,
+)
+from uavho.errors import ConfigError
+from uavho.sites import DEFAULT_ISD_M, LATTICES
 
 
 def _choices(name: str, values: tuple[str, ...]) -> type[enum.Enum]:
@@ -30,6 +37,8 @@ QInit = _choices("QInit", settings.Q_INITS)
 Replay = _choices("Replay", settings.REPLAYS)
 Association = _choices("Association", settings.ASSOCIATIONS)
 FigureFormat = _choices("FigureFormat", settings.FIGURE_FORMATS)
+SourceChoice = _choices("SourceChoice", CITY_SOURCES)
+LatticeChoice = _choices("LatticeChoice", LATTICES)
 
 #: The library's setting names and the options that set them (for error messages).
 OPTION_OF = {
@@ -50,7 +59,35 @@ OPTION_OF = {
 _DEFAULT_H = f"{settings.DEFAULT_ALTITUDE_M:g}"
 
 Scenario = Annotated[str, typer.Option(
-    "--scenario", help="Scenario: a preset name (leuven) or a .toml file.")]
+    "--scenario", help="Scenario: a preset name (leuven), a .toml file, or sionna:<scene> (a "
+                       "ray-traced scene with the defaults of --source sionna --scene).")]
+Source = Annotated[Optional[SourceChoice], typer.Option(
+    "--source", show_default=False,
+    help="Where the maps come from: model (uavho's radio models over the scenario's city) or "
+         "sionna (Sionna RT over --scene) [default: the scenario's].")]
+SceneOpt = Annotated[Optional[str], typer.Option(
+    "--scene", show_default=False,
+    help="With --source sionna: a Sionna RT scene (munich, etoile, florence, san_francisco, "
+         "simple_street_canyon, ...) or a Mitsuba .xml file.")]
+Sites = Annotated[Optional[Path], typer.Option(
+    "--sites", show_default=False,
+    help="With --scene: the cell sites, a .toml file of [[sites]] or a .csv file (columns name, "
+         "x_m, y_m, height_m, azimuths_deg, tilt_deg, tx_power_dbm), in the grid's frame "
+         "[default: a 400 m hexagonal lattice over the grid].")]
+Lattice = Annotated[Optional[LatticeChoice], typer.Option(
+    "--lattice", show_default=False,
+    help="With --scene: place three-sector sites on a hex or square lattice [default: hex].")]
+Isd = Annotated[Optional[float], typer.Option(
+    "--isd", metavar="METRES", show_default=False,
+    help=f"With --scene: the lattice's inter-site distance in m [default: {DEFAULT_ISD_M:g}].")]
+Rooftops = Annotated[Optional[bool], typer.Option(
+    "--rooftops/--no-rooftops", show_default=False,
+    help="With --scene: move each lattice site onto the nearest roof within half the inter-site "
+         "distance, the mast 3 m above the roof [default: off].")]
+Area = Annotated[Optional[str], typer.Option(
+    "--area", metavar="X0,Y0,X1,Y1", show_default=False,
+    help="With --scene: the grid over this rectangle of the scene (its coordinates, m; the "
+         "square of its longer side, centred) [default: the scene's extent].")]
 Los = Annotated[LosMode, typer.Option(
     "--los", help="LoS/NLoS decision of the radio map: geometric (segment vs. buildings), "
                   "expected (P_LoS-weighted pathloss) or sampled.")]
@@ -153,3 +190,48 @@ def agent_changes(alpha=None, discount=None, epsilon=None, epsilon_min=None, eps
              "epsilon_min": epsilon_min, "epsilon_decay": epsilon_decay, "max_steps": max_steps,
              "state": state, "q_init": q_init, "replay": replay}
     return {k: getattr(v, "value", v) for k, v in given.items() if v is not None}
+
+
+def scene_settings(scenario: str, source=None, scene: str | None = None, sites=None,
+                   lattice=None, isd: float | None = None, rooftops: bool | None = None,
+                   area: str | None = None) -> tuple[str, tuple]:
+    """(scenario reference, scene settings) of the scenario options: ``--source sionna --scene S``
+    is ``sionna:S`` (a path made absolute), and --sites/--lattice/--isd/--rooftops/--area are
+    its (name, value) settings for :func:`uavho.config.load_scenario` — one reading for every
+    command, so that ``--scenario sionna:S`` and ``--source sionna --scene S`` are the same."""
+    src = None if source is None else source.value
+    given = {"sites": None if sites is None else str(Path(sites).resolve()),
+             "lattice": None if lattice is None else lattice.value,
+             "isd_m": None if isd is None else float(settings.Range(
+                 1.0, 1e5).check("--isd", isd)),
+             "rooftops": rooftops, "area": None if area is None else _area(area)}
+    extra = tuple(sorted((k, v) for k, v in given.items() if v is not None))
+    if src == "sionna":
+        if scene is None:
+            raise ConfigError("--source sionna needs --scene: a Sionna scene name (munich, "
+                              "simple_street_canyon, ...) or a Mitsuba .xml file")
+        if scenario != DEFAULTS["scenario"]:
+            raise ConfigError("--scenario and --scene exclude each other: a scenario file names "
+                              "its scene with [city] source = 'sionna', scene = ...")
+        ref = scene if scene in raytrace.BUILTIN_SCENES else str(raytrace.scene_path(scene))
+        return SCENE_PREFIX + ref, extra
+    if scene is not None:
+        raise ConfigError("--scene needs --source sionna")
+    if extra and not scenario.startswith(SCENE_PREFIX):
+        name = {"isd_m": "isd"}.get(extra[0][0], extra[0][0])
+        raise ConfigError(f"--{name} needs a bare scene: --source sionna --scene ...")
+    if src == "model" and scenario.startswith(SCENE_PREFIX):
+        raise ConfigError(f"--source model: {scenario} is a ray-traced scene; leave --source out")
+    return scenario, extra
+
+
+def _area(text: str) -> tuple[float, ...]:
+    parts = str(text).split(",")
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        vals = ()
+    if len(vals) != 4:
+        raise ConfigError("--area is x0,y0,x1,y1: four numbers in the scene's coordinates (m), "
+                          "e.g. -400,-300,400,300")
+    return vals

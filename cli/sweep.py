@@ -29,7 +29,7 @@ from uavho.cli._common import (
     warn,
 )
 from uavho.cli.report import render
-from uavho.config import Weights
+from uavho.config import SCENE_PREFIX, Weights
 from uavho.errors import ConfigError, UavhoError
 from uavho.files import probe_folder
 from uavho.inputs import path_text
@@ -119,8 +119,11 @@ def sweep(
         "--resume", help="Finish the sweep recorded in --out, running only what is missing: the "
                          "options not given are the recorded ones, those given must agree.")
     ] = False,
-    scenario: o.Scenario = o.DEFAULTS["scenario"], los: o.Los = o.DEFAULTS["los"],
-    start: o.Start = None, goal: o.Goal = None, cache_dir: o.CacheDir = None,
+    scenario: o.Scenario = o.DEFAULTS["scenario"], source: o.Source = None,
+    scene: o.SceneOpt = None, sites: o.Sites = None, lattice: o.Lattice = None,
+    isd: o.Isd = None, rooftops: o.Rooftops = None, area: o.Area = None,
+    los: o.Los = o.DEFAULTS["los"], start: o.Start = None, goal: o.Goal = None,
+    cache_dir: o.CacheDir = None,
     heatmap: o.HeatmapFile = None,
     no_report: Annotated[bool, typer.Option(
         "--no-report", help="Do not draw the figures and report.md at the end (uavho report DIR "
@@ -140,14 +143,19 @@ def sweep(
     if resume and out_dir is not None and not given:
         cfg = None  # finish the sweep recorded in --out
     else:
+        recorded_scene = None
         if resume and out_dir is not None:  # what was not given is the recorded sweep's
-            scenario, heatmap, altitudes = _recorded_inputs(out_dir, given, scenario, heatmap,
-                                                            altitudes)
+            scenario, heatmap, altitudes, recorded_scene = _recorded_inputs(
+                out_dir, given, scenario, heatmap, altitudes)
+        ref, scene_set = o.scene_settings(scenario, source, scene, sites, lattice, isd, rooftops,
+                                          area)
+        if recorded_scene is not None and not set(given) & set(_SCENE_OPTIONS):
+            scene_set = recorded_scene
         agent = o.agent_changes(alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps,
                                 state, q_init, replay)
         cfg = sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset.value,
-                           top_k, episodes, scenario, los.value, start, goal, heatmap, agent,
-                           associations, missions, min_separation, layers)
+                           top_k, episodes, ref, los.value, start, goal, heatmap, agent,
+                           associations, missions, min_separation, layers, scene_set)
     if jobs is not None:
         settings.JOBS.check("--jobs", jobs)
     settings.TIMEOUT_S.check("--connect-timeout", connect_timeout)
@@ -181,13 +189,20 @@ _FIELDS_OF = {
     "altitudes": ("altitudes_m",), "thresholds": ("thresholds_dbm",), "weights": ("weights",),
     "algorithms": ("algorithms",), "seeds": ("seeds",), "seed": ("seeds",),
     "preset": ("presets",), "top_k": ("top_k",), "episodes": ("episodes",),
-    "scenario": ("scenario",), "los": ("los_mode",), "start": ("start_m",), "goal": ("goal_m",),
+    "scenario": ("scenario",), "source": ("scenario", "scene"), "scene": ("scenario", "scene"),
+    **{name: ("scene",) for name in ("sites", "lattice", "isd", "rooftops", "area")},
+    "los": ("los_mode",), "start": ("start_m",), "goal": ("goal_m",),
     "heatmap": ("heatmap_file", "heatmap_key"), "associations": ("associations",),
     "missions": ("missions",), "min_separation": (),  # it shapes --missions N only
     "layers": ("layers_m",),
     **{name: ("agent",) for name in ("alpha", "discount", "epsilon", "epsilon_min",
                                       "epsilon_decay", "max_steps", "state", "q_init", "replay")},
 }
+
+
+#: The options that choose the scenario, and those of them that set a bare scene's settings.
+_SCENARIO_OPTIONS = ("scenario", "source", "scene")
+_SCENE_OPTIONS = ("source", "scene", "sites", "lattice", "isd", "rooftops", "area")
 
 
 def _only_defaults(ctx, names=tuple(_FIELDS_OF)) -> bool:
@@ -198,19 +213,20 @@ def _only_defaults(ctx, names=tuple(_FIELDS_OF)) -> bool:
 
 
 def _recorded_inputs(folder: Path, given, scenario, heatmap, altitudes):
-    """The scenario, heatmap file and altitudes that options given with --resume are read
-    against: the recorded sweep's, unless given (--missions N is drawn over that map; --layers
-    must contain the sweep's altitudes)."""
+    """The scenario, heatmap file, altitudes and scene settings that options given with
+    --resume are read against: the recorded sweep's, unless given (--missions N is drawn over
+    that map; --layers must contain the sweep's altitudes). The scene settings are None when
+    there is no record."""
     recorded = SweepDir(folder).read_config() if Path(folder).is_dir() else None
     if recorded is None:
-        return scenario, heatmap, altitudes
-    if "scenario" not in given:
+        return scenario, heatmap, altitudes, None
+    if not set(given) & set(_SCENARIO_OPTIONS):
         scenario = recorded.scenario
     if "heatmap" not in given and recorded.heatmap_file and Path(recorded.heatmap_file).is_file():
         heatmap = Path(recorded.heatmap_file)
     if "altitudes" not in given and "heatmap" not in given and not recorded.heatmap_file:
         altitudes = ",".join(repr(h) for h in recorded.altitudes_m)
-    return scenario, heatmap, altitudes
+    return scenario, heatmap, altitudes, recorded.scene
 
 
 def _report(res, cache_dir):
@@ -264,7 +280,7 @@ def check_folder(path: Path) -> Path:
 def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset, top_k,
                  episodes, scenario, los, start, goal, heatmap, agent=None,
                  associations="strongest", missions=None,
-                 min_separation=MIN_SEPARATION_M, layers=None) -> SweepConfig:
+                 min_separation=MIN_SEPARATION_M, layers=None, scene=()) -> SweepConfig:
     """The :class:`SweepConfig` of the command's options (validated by the library)."""
     kw = {}
     if weights:
@@ -282,7 +298,7 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
     if missions is not None:
         if start or goal:
             raise ConfigError("--missions and --start/--goal both choose the missions; give one")
-        kw["missions"] = _missions(missions, min_separation, scenario, heatmap)
+        kw["missions"] = _missions(missions, min_separation, scenario, heatmap, scene)
     if seed is not None:
         seeds = f"{settings.SEED.check('--seed', seed)},"
     if layers is not None:
@@ -295,17 +311,18 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
                        agent=tuple(sorted((agent or {}).items())),
                        associations=tuple(p.strip() for p in associations.split(",")),
                        start_m=parse_point(start, "--start") if start else None,
-                       goal_m=parse_point(goal, "--goal") if goal else None, **kw)
+                       goal_m=parse_point(goal, "--goal") if goal else None,
+                       scene=tuple(scene), **kw)
 
 
-def _missions(text: str, min_separation: float, scenario, heatmap) -> tuple:
+def _missions(text: str, min_separation: float, scenario, heatmap, scene=()) -> tuple:
     """--missions N (drawn inside the map) or --missions FILE.csv."""
     if text.strip().isdigit():
         if heatmap is not None:
             hm = read_heatmap(heatmap)
             area, step, origin = hm.rsrp.shape[0] * hm.step_m, hm.step_m, heatmap_origin(hm)
         else:
-            sc = app.scenario_of(scenario)
+            sc = app.scenario_of(scenario, scene)
             area, step, origin = sc.area_m, sc.step_m, (0.0, 0.0)
         return draw_missions(MISSIONS.check("--missions", text.strip()), area, step,
                              min_separation_m=min_separation, origin_m=origin)
@@ -317,6 +334,9 @@ def _missions(text: str, min_separation: float, scenario, heatmap) -> tuple:
 def default_folder(cfg: SweepConfig) -> Path:
     """results/paper for the paper's sweep, else results/sweep-<hash of the settings>."""
     if cfg == SweepConfig(scenario=cfg.scenario):
+        if cfg.scenario.startswith(SCENE_PREFIX):  # the paper's sweep over a bare scene
+            stem = Path(cfg.scenario[len(SCENE_PREFIX):]).stem
+            return Path("results") / f"paper-sionna-{stem}"
         return Path("results") / "paper"
     digest = hashlib.sha256(json.dumps(cfg.to_dict(), sort_keys=True).encode())
     return Path("results") / f"sweep-{digest.hexdigest()[:8]}"

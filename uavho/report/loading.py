@@ -52,7 +52,7 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
         if hit is None:
             if scenario is None:
                 try:
-                    scenario = load_scenario(cfg.scenario)
+                    scenario = load_scenario(cfg.scenario, getattr(cfg, "scene", ()))
                 except ConfigError as exc:
                     raise DataError(f"the heatmap of h = {h:g} m is not in the cache "
                                     f"{folder} and cannot be rebuilt: {exc}") from None

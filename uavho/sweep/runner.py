@@ -28,7 +28,7 @@ import numpy as np
 from .. import app, planners
 from .. import settings as S
 from .._version import __version__
-from ..config import Scenario, load_scenario
+from ..config import Scenario
 from ..errors import ClusterError, ConfigError, DataError, UavhoError
 from ..inputs import brief
 from ..mission import build_mission, heatmap_origin, snap_endpoints
@@ -408,7 +408,7 @@ def run_sweep(cfg: SweepConfig | None, out: str | os.PathLike, *, resume: bool =
     """
     t_start = time.perf_counter()
     sdir, planned = prepare(cfg, out, resume, fields)
-    scenario = load_scenario(planned.scenario)
+    scenario = planned.load_scenario()
     specs = planned.expand()
     pool = None
     if scheduler:  # connect first: an unreachable cluster must not leave a half-made folder

@@ -13,9 +13,12 @@ from ..config import (
     DEFAULT_THRESHOLD_DBM,
     PAPER_ALTITUDES_M,
     PAPER_WEIGHTS,
+    SCENE_OPTIONS,
+    SCENE_PREFIX,
     Weights,
     check_altitude,
     check_threshold,
+    load_scenario,
 )
 from ..errors import ConfigError
 from ..rl.train import preset as agent_preset
@@ -192,6 +195,9 @@ class SweepConfig:
     #: also run over the stack of these layers, taking off and landing at each of altitudes_m
     #: (which must be layers); labelled "… (3-D)"
     layers_m: tuple[float, ...] = ()
+    #: with a bare ray-traced scene (scenario "sionna:<scene>"): its settings as (name, value)
+    #: pairs, sorted — the sites file, the layout, the area (uavho.config.SCENE_OPTIONS)
+    scene: tuple[tuple[str, object], ...] = ()
 
     def __post_init__(self):
         def distinct(name, values):
@@ -267,6 +273,16 @@ class SweepConfig:
             if not {"optimal", "qlearning"} & set(self.algorithms):
                 raise ConfigError("layers_m adds 3-D runs of optimal and qlearning; the sweep's "
                                   "algorithms have neither")
+        if self.scene:
+            if not self.scenario.startswith(SCENE_PREFIX):
+                raise ConfigError("scene settings go with a bare scene (scenario "
+                                  f"'{SCENE_PREFIX}<scene>'), not with {self.scenario!r}")
+            if not all(isinstance(e, tuple) and len(e) == 2 and e[0] in SCENE_OPTIONS
+                       for e in self.scene):
+                raise ConfigError("scene is a list of (setting, value) pairs, settings among "
+                                  f"{', '.join(SCENE_OPTIONS)}")
+            distinct("scene", [k for k, _ in self.scene])
+            object.__setattr__(self, "scene", tuple(sorted(self.scene)))
         if self.agent:
             if not all(isinstance(e, tuple) and len(e) == 2 and isinstance(e[0], str)
                        for e in self.agent):
@@ -323,6 +339,10 @@ class SweepConfig:
                                                         agent=self.agent, layers=lay, **base))
         return runs
 
+    def load_scenario(self):
+        """The sweep's :class:`~uavho.config.Scenario` (its scene settings applied)."""
+        return load_scenario(self.scenario, self.scene)
+
     def to_dict(self) -> dict:
         d = asdict(self)
         return json.loads(json.dumps(d))  # tuples -> lists, canonical JSON types
@@ -338,6 +358,8 @@ class SweepConfig:
         kw["associations"] = tup(kw.get("associations", ("strongest",)))
         kw["missions"] = tup(kw.get("missions", ()))
         kw["layers_m"] = tup(kw.get("layers_m", ()))
+        kw["scene"] = tuple((k, tuple(v) if isinstance(v, list) else v)
+                            for k, v in kw.get("scene", ()))
         for key in ("start_m", "goal_m"):
             if kw.get(key) is not None:
                 kw[key] = tuple(kw[key])
@@ -357,6 +379,7 @@ class SweepConfig:
             d.setdefault("associations", ["strongest"])
             d.setdefault("missions", [])
             d.setdefault("layers_m", [])
+            d.setdefault("scene", [])
         if fields is not None:
             given = {name for name, _ in b["agent"]}
             a["agent"] = [entry for entry in a["agent"] if entry[0] in given]
