@@ -16,14 +16,21 @@ import pytest
 from conftest import write_scenario_toml
 
 from uavho import raytrace, store
+from uavho import sites as site_files
 from uavho.config import (
     RayTracingConfig,
+    default_scene_sites,
     load_scenario,
     scenario_from_dict,
+    scene_scenario,
     with_raytracing,
 )
 from uavho.errors import BackendError, ConfigError, ScenarioError
 from uavho.radio.builder import heatmap_identity, tensor_config
+from uavho.report import FIGURES
+from uavho.report.coverage import coverage_figure
+from uavho.report.loading import load_heatmaps
+from uavho.sweep import SweepDir, load_sweep
 
 
 def _needs_sionna():
@@ -227,3 +234,185 @@ def test_plan_and_train_run_on_the_ray_traced_map(cli, cache, box_xml, tmp_path)
     code, out, err = cli("train", "--scenario", toml, "--h", "40", "--episodes", "50")
     assert code == 0, err
     assert len(list(cache.glob("*.h5"))) == 1  # both used the cached map
+
+
+# --------------------------------------------------------------------------- sites, layouts, area
+
+#: Two concrete blocks (12 and 9 m half-heights: 24 and 18 m tall) on a 140 x 125 m extent.
+TOWN_XML = """<scene version="2.1.0">
+  <bsdf type="itu-radio-material" id="mat-itu_concrete">
+    <string name="type" value="concrete"/>
+    <float name="thickness" value="0.2"/>
+  </bsdf>
+  <shape type="cube" id="block1">
+    <transform name="to_world">
+      <scale x="20" y="15" z="12"/>
+      <translate x="-50" y="40" z="12"/>
+    </transform>
+    <ref id="mat-itu_concrete" name="bsdf"/>
+  </shape>
+  <shape type="cube" id="block2">
+    <transform name="to_world">
+      <scale x="15" y="25" z="9"/>
+      <translate x="55" y="-45" z="9"/>
+    </transform>
+    <ref id="mat-itu_concrete" name="bsdf"/>
+  </shape>
+</scene>
+"""
+
+
+@pytest.fixture
+def town_xml(tmp_path):
+    path = tmp_path / "town.xml"
+    path.write_text(TOWN_XML)
+    return path
+
+
+SITES_CSV = "name,x_m,y_m,height_m,azimuths_deg,tilt_deg\nA,30,100,20,0;120;240,\nB,110,40,,90,4\n"
+
+
+def test_sites_csv_is_read_and_checked(tmp_path):
+    f = tmp_path / "sites.csv"
+    f.write_text(SITES_CSV)
+    rows = site_files.read_sites(f)
+    assert [r for _, r in rows] == [
+        {"name": "A", "x_m": 30.0, "y_m": 100.0, "height_m": 20.0,
+         "azimuths_deg": [0.0, 120.0, 240.0]},
+        {"name": "B", "x_m": 110.0, "y_m": 40.0, "azimuths_deg": [90.0], "tilt_deg": 4.0}]
+    secret = "s3cr3t-line-of-the-file"
+    for body, match in [
+            ("x_m,y_m\n1,2\n", "lacks the column"),
+            ("x_m,y_m,azimuths_deg,colour\n1,2,0,red\n", "distinct columns among"),
+            (f"x_m,y_m,azimuths_deg\n1,{secret},0\n", "line 2: y_m must be a number"),
+            ("x_m,y_m,azimuths_deg\n1,2,0,9\n", "line 2 has 4 fields"),
+            ("x_m,y_m,azimuths_deg\n1,nan,0\n", "must be finite"),
+            ("x_m,y_m,azimuths_deg\n", "has no sites")]:
+        f.write_text(body)
+        with pytest.raises(ScenarioError, match=match) as exc:
+            site_files.read_sites(f)
+        assert secret not in str(exc.value) and "\n" not in str(exc.value)
+    (tmp_path / "dir.csv").mkdir()
+    with pytest.raises(ScenarioError, match="is a folder"):
+        site_files.read_sites(tmp_path / "dir.csv")
+    with pytest.raises(ScenarioError, match="give a .toml file"):
+        site_files.read_sites(tmp_path / "sites.txt")
+    big = tmp_path / "big.csv"
+    big.write_bytes(b"x" * (site_files.MAX_SITES_BYTES + 1))
+    with pytest.raises(ScenarioError, match="at most"):
+        site_files.read_sites(big)
+
+
+def test_lattices_and_rooftops():
+    hexa = site_files.lattice_sites(1000.0, 200.0, "hex")
+    square = site_files.lattice_sites(1000.0, 200.0, "square")
+    assert len(square) == 25 and {s["x_m"] for s in square} == {50.0, 250.0, 450.0, 650.0,
+                                                                 850.0}
+    assert len(hexa) == 30 and hexa[5]["x_m"] == 150.0  # the second row is shifted by isd / 2
+    # the default network of a scene is the 400 m hexagonal lattice, as before
+    assert default_scene_sites(1480.0) == site_files.lattice_sites(1480.0, 400.0, "hex")
+    buildings = np.zeros((10, 10))
+    buildings[7, 2] = 30.0  # one roof at (75, 25) m (10 m cells)
+    moved = site_files.onto_rooftops([{"x_m": 60.0, "y_m": 30.0, "height_m": 25.0},
+                                      {"x_m": 10.0, "y_m": 90.0, "height_m": 25.0}],
+                                     buildings, 10.0, radius_m=20.0)
+    assert moved[0] == {"x_m": 75.0, "y_m": 25.0, "height_m": 33.0}  # roof + 3 m
+    assert moved[1] == {"x_m": 10.0, "y_m": 90.0, "height_m": 25.0}  # no roof near: stays
+
+
+def test_layout_needs_a_scene_and_excludes_sites(box_xml):
+    d = box_dict(box_xml)
+    with pytest.raises(ScenarioError, match="both give the sites"):
+        scenario_from_dict({**d, "layout": {"isd_m": 50.0}})
+    with pytest.raises(ScenarioError, match="needs city.source = 'sionna'"):
+        scenario_from_dict({"scenario": {"name": "m"}, "layout": {"isd_m": 500.0},
+                            "sites": d["sites"]})
+    no_sites = {k: v for k, v in d.items() if k != "sites"}
+    with pytest.raises(ScenarioError, match="layout.lattice"):
+        scenario_from_dict({**no_sites, "layout": {"lattice": "triangle"}})
+    with pytest.raises(ScenarioError, match="layout.isd_m"):
+        scenario_from_dict({**no_sites, "layout": {"isd_m": 5.0}})
+    sq = scenario_from_dict({**no_sites, "layout": {"isd_m": 100.0, "lattice": "square"}})
+    assert [(s.x_m, s.y_m) for s in sq.sites] == [(25.0, 25.0), (125.0, 25.0), (25.0, 125.0),
+                                                   (125.0, 125.0)]
+
+
+def test_rooftop_layout_and_area_on_a_scene(town_xml):
+    _needs_sionna()
+    sc = scene_scenario(str(town_xml), rooftops=True, isd_m=60.0)
+    hm_b, _ = raytrace.grid_buildings(sc.city.scene, sc.city.origin_m, sc.grid_size, sc.step_m)
+    on_roofs = [s for s in sc.sites if s.height_m != 25.0]
+    assert on_roofs  # some lattice sites found a roof within 30 m
+    for s in on_roofs:
+        i, j = int(s.x_m // sc.step_m), int(s.y_m // sc.step_m)
+        assert hm_b[i, j] >= site_files.ROOF_MIN_M
+        assert s.height_m == pytest.approx(hm_b[i, j] + 3.0, abs=0.06)
+    plain = scene_scenario(str(town_xml))
+    part = scene_scenario(str(town_xml), area=(-70.0, 0.0, 0.0, 55.0))
+    assert part.area_m == 80.0 and part.city.origin_m == (-75.0, -12.5)  # 4 steps, centred
+    keys = {heatmap_identity(s, 30.0, "geometric")[1] for s in (plain, part)}
+    assert len(keys) == 2  # the area is in the key
+    with pytest.raises(ConfigError, match="is not inside the scene"):
+        scene_scenario(str(town_xml), area=(-100.0, 0.0, 0.0, 50.0))
+    with pytest.raises(ConfigError, match="is empty"):
+        scene_scenario(str(town_xml), area=(0.0, 0.0, 0.0, 50.0))
+
+
+def test_the_variant_is_the_cpu_here_and_the_gpu_with_cuda(monkeypatch):
+    assert raytrace.choose_variant(cuda=True) == raytrace.CUDA_VARIANT
+    assert raytrace.choose_variant(cuda=False) == raytrace.LLVM_VARIANT
+    with monkeypatch.context() as m:
+        m.setattr(raytrace, "sionna_version", lambda: "2.2.0")
+        raytrace.configure_backend({}, dirs=[], has_cuda=True)  # a GPU needs no LLVM
+    _needs_sionna()
+    if raytrace.cuda_driver():
+        pytest.skip("a CUDA driver is installed here")
+    assert raytrace.choose_variant() == raytrace.LLVM_VARIANT
+    assert raytrace.active_variant() == raytrace.LLVM_VARIANT
+
+
+def test_sweep_and_report_over_a_scene(cli, cache, town_xml, tmp_path):
+    """uavho sweep --source sionna --scene FILE --sites FILE.csv (two missions, and the layer
+    stack, so that the report draws every figure), its resume, and its report, the coverage
+    figure outlining the buildings (about 15 s)."""
+    _needs_sionna()
+    sites = tmp_path / "sites.csv"
+    sites.write_text("name,x_m,y_m,height_m,azimuths_deg\nA,30,70,20,0;120;240\n"
+                     "B,110,70,15,60;180;300\n")
+    out = tmp_path / "sweep"
+    args = ["sweep", "--source", "sionna", "--scene", town_xml, "--sites", sites,
+            "--altitudes", "30,50", "--layers", "30,50", "--missions", "2", "--min-separation",
+            "60", "--seeds", "1", "--episodes", "50", "--weights", "0.025,0.9,0.075", "--jobs",
+            "1", "--out", out]
+    code, _, err = cli(*args)
+    assert code == 0, err
+    cfg = SweepDir(out).read_config()
+    assert cfg.scenario == f"sionna:{town_xml.resolve()}"
+    assert cfg.scene == (("sites", str(sites.resolve())),)
+    figures = {p.stem for p in (out / "figures").glob("*.png")}
+    assert figures == set(FIGURES) and (out / "report.md").is_file()  # every one of them
+    maps = load_heatmaps(load_sweep(out))
+    assert all(hm.attrs["source"] == "sionna-rt" and hm.n_cells == 6 for hm in maps.values())
+    fig = coverage_figure(maps, -65.0)
+    assert all(any(c.get_gid() == "buildings" for c in ax.collections)
+               for ax in fig.axes[:len(maps)])
+    # resuming: nothing left to run; another scene or other sites is another sweep
+    code, _, err = cli("sweep", "--out", out, "--resume", "--no-report")
+    assert code == 0 and "0 runs this time" in err, err
+    code, _, err = cli("sweep", "--out", out, "--resume", "--no-report", "--isd", "100")
+    assert code == 1 and "holds another sweep (scene:" in err
+    code, _, err = cli("sweep", "--out", out, "--resume", "--no-report", "--source", "sionna",
+                       "--scene", "munich")
+    assert code == 1 and "scenario: sionna:" in err and len(err.strip().splitlines()) == 1
+    assert len(list(cache.glob("*.h5"))) == 2  # the sweep's two maps, ray-traced once
+
+
+def test_scene_options_are_one_line_errors(cli, tmp_path):
+    code, _, err = cli("sweep", "--isd", "300")
+    assert code == 1 and "--isd needs a bare scene" in err
+    code, _, err = cli("build-heatmap", "--source", "sionna", "--scene", "munich", "--area",
+                       "1,2,3")
+    assert code == 1 and "--area is x0,y0,x1,y1" in err and len(err.strip().splitlines()) == 1
+    code, _, err = cli("build-heatmap", "--source", "sionna", "--scene", "munich", "--sites",
+                       tmp_path / "s.toml", "--isd", "300")
+    assert code == 1 and "both give the sites" in err
