@@ -40,6 +40,20 @@ def test_tensors_use_a_filter_every_hdf5_build_has(path):
             assert f[name].attrs["units"] == units and f[name].attrs["description"] == text
 
 
+def test_the_azimuth_is_counter_clockwise_from_east_as_its_description_says():
+    """A sector at azimuth 90 degrees points north (+y): its RSRP 100 m north of the site beats
+    that 100 m east, south and west; the file's description says the same."""
+    d = small_scenario_dict(shadowing={"enabled": False})
+    d["sites"] = [{"name": "A", "x_m": 210.0, "y_m": 210.0, "height_m": 25.0,
+                   "azimuths_deg": [90.0]}]
+    hm = build_heatmap(scenario_from_dict(d), 40.0, los_mode="expected")  # no buildings' luck
+    i0 = j0 = 10  # the grid point at the site (centres at 10 + 20 k m)
+    north, east = hm.rsrp[i0, j0 + 5, 0], hm.rsrp[i0 + 5, j0, 0]
+    south, west = hm.rsrp[i0, j0 - 5, 0], hm.rsrp[i0 - 5, j0, 0]
+    assert north > max(east, south, west) + 3.0
+    assert "counter-clockwise from east" in DATASET_INFO["cells/azimuth_deg"][1]
+
+
 def test_xarray_sees_rsrp_over_x_y_cell_with_coordinates_and_units(path, built):
     xr = pytest.importorskip("xarray")
     pytest.importorskip("h5netcdf")

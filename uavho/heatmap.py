@@ -43,7 +43,8 @@ DATASET_INFO = {
     "cells/x": ("m", "x of the cell's site"),
     "cells/y": ("m", "y of the cell's site"),
     "cells/height_m": ("m", "antenna height above ground"),
-    "cells/azimuth_deg": ("degree", "sector azimuth, clockwise from north"),
+    "cells/azimuth_deg": ("degree", "sector boresight azimuth, counter-clockwise from east (+x) "
+                                    "as atan2(dy, dx)"),
     "cells/tilt_deg": ("degree", "electrical downtilt"),
     "cells/site": ("1", "index of the cell's site (-1 = unknown)"),
     "cells/tx_power_dbm": ("dBm", "transmit power P_T"),
