@@ -141,7 +141,9 @@ _DIFFERENT_ON_PURPOSE = {("sweep", "--out"), ("import-heatmap", "--out"), ("swee
                          ("report", "--h"),  # the figures' altitude: 80 m, the paper's Figs. 4-5
                          ("rollout", "--heatmap"),  # where the table's map file is now
                          ("report", "--threshold"), ("import-heatmap", "--h"),
-                         ("sweep", "--layers")}  # adds a 3-D series beside each altitude
+                         ("sweep", "--layers"),  # adds a 3-D series beside each altitude
+                         # layout writes a new scenario of N sites; the others read a sites file
+                         ("layout", "--sites"), ("layout", "--isd"), ("layout", "--area")}
 
 
 def test_shared_options_agree_across_commands():
