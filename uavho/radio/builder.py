@@ -135,6 +135,20 @@ def heatmap_identity(scenario: Scenario, altitude_m: float, los_mode: str) -> tu
 # --------------------------------------------------------------------------- the builder
 
 
+def root_attrs(scenario: Scenario, h: float, step: float, los_mode: str,
+               identity: tuple[str, str] | None = None) -> dict:
+    """The root attributes every built heatmap carries (docs/formats.md#heatmap): format and
+    version, altitude, step, carrier, scenario, LoS mode, the identity (canonical config JSON and
+    key; computed unless given), the uavho version, the UE gain and the build time."""
+    config_json, key = identity or heatmap_identity(scenario, h, los_mode)
+    return {"format": FORMAT, "format_version": FORMAT_VERSION, "altitude_m": h,
+            "step_m": float(step), "fc_hz": float(scenario.radio.fc_hz),
+            "scenario": scenario.name, "los_mode": los_mode, "config_json": config_json,
+            "key": key, "uavho_version": __version__,
+            "ue_gain_dbi": float(scenario.radio.ue_gain_dbi),
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
 def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geometric",
                   progress: Progress | None = None, raster: np.ndarray | None = None,
                   parallel: bool = True, identity: tuple[str, str] | None = None) -> Heatmap:
@@ -214,13 +228,7 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
         if progress:
             progress(done, total)
 
-    config_json, key = identity or heatmap_identity(scenario, h, los_mode)
-    attrs = {"format": FORMAT, "format_version": FORMAT_VERSION, "altitude_m": h,
-             "step_m": float(step), "fc_hz": float(scenario.radio.fc_hz),
-             "scenario": scenario.name, "los_mode": los_mode, "config_json": config_json,
-             "key": key, "uavho_version": __version__,
-             "ue_gain_dbi": float(scenario.radio.ue_gain_dbi),
-             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    attrs = root_attrs(scenario, h, step, los_mode, identity)
     if mode == K.LOS_EXPECTED:
         attrs["los_encoding"] = ("round(255 * P_LoS); the pathloss used P_LoS = los / 255 exactly: "
                                  "PL = P PL_LoS + (1 - P) PL_NLoS")

@@ -9,16 +9,13 @@ docs/formats.md). The LoS state is an exact visibility ray from each antenna to 
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from .. import raytrace
-from .._version import __version__
 from ..config import Scenario, check_altitude
 from ..errors import ConfigError
-from ..heatmap import FORMAT, FORMAT_VERSION, Heatmap
-from .builder import Progress, cell_table, check_fits, heatmap_identity
+from ..heatmap import Heatmap
+from .builder import Progress, cell_table, check_fits, root_attrs
 
 #: Grid points per ray-casting call for heights and LoS (bounds the memory of one call).
 _RAY_CHUNK = 1 << 20
@@ -84,13 +81,7 @@ def build_sionna_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = 
         los[:, :, cells["site"] == s] = vis.reshape(n, n)[:, :, None]
     report(total, total)
 
-    config_json, key = identity or heatmap_identity(scenario, h, los_mode)
-    attrs = {"format": FORMAT, "format_version": FORMAT_VERSION, "altitude_m": h,
-             "step_m": float(step), "fc_hz": float(scenario.radio.fc_hz),
-             "scenario": scenario.name, "los_mode": los_mode, "config_json": config_json,
-             "key": key, "uavho_version": __version__,
-             "ue_gain_dbi": float(scenario.radio.ue_gain_dbi),
-             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    attrs = {**root_attrs(scenario, h, step, los_mode, identity),
              "source": "sionna-rt", "sionna_version": raytrace.sionna_version() or "",
              "scene": str(city.scene), "scene_digest": raytrace.scene_digest(city.scene),
              "scene_origin_m": np.array(city.origin_m, np.float64),
