@@ -156,7 +156,15 @@ def open_stack(scenario, layers_m, start_h, goal_h, los, cache_dir, top_k, thres
 def summary(record: dict) -> dict:
     """The machine-readable summary of a run (``--json``): settings, status and metrics."""
     keys = ("algorithm", "status", "config", "metrics", "training")
-    return {k: record[k] for k in keys if record.get(k) is not None}
+    out = {k: record[k] for k in keys if record.get(k) is not None}
+    if "layers" in record:  # a layer stack: how the path used the altitude
+        alts = record["altitudes_m"]
+        out["stack"] = {"take_off_m": alts[0], "landing_m": alts[-1],
+                        "layer_changes": sum(a != b for a, b in zip(alts[:-1], alts[1:])),
+                        "altitudes_flown_m": sorted(set(alts))}
+        if "fixed_altitude" in record.get("extra", {}):
+            out["stack"]["fixed_altitude"] = record["extra"]["fixed_altitude"]
+    return out
 
 
 def _fmt(value) -> str:
@@ -222,7 +230,8 @@ def _table(record: dict) -> Table:
     if "layers" in record:
         alts = record["altitudes_m"]
         rows[3:3] = [("layer changes", record["extra"]["layer_changes"]),
-                     ("altitudes flown [m]", ",".join(f"{a:g}" for a in sorted(set(alts))))]
+                     ("altitudes flown [m]", ",".join(f"{a:g}" for a in sorted(set(alts)))),
+                     ("take-off, landing [m]", f"{alts[0]:g}, {alts[-1]:g}")]
         fixed = [r["objective"] for r in record["extra"]["fixed_altitude"] if r["feasible"]]
         rows.append(("best fixed-altitude J", min(fixed) if fixed else None))
     for name, value in rows:

@@ -146,7 +146,7 @@ def sweep(
         recorded_scene = None
         if resume and out_dir is not None:  # what was not given is the recorded sweep's
             scenario, heatmap, altitudes, recorded_scene = _recorded_inputs(
-                out_dir, given, scenario, heatmap, altitudes)
+                out_dir, given, scenario, heatmap, altitudes, layers)
         ref, scene_set = o.scene_settings(scenario, source, scene, sites, lattice, isd, rooftops,
                                           area)
         if recorded_scene is not None and not set(given) & set(_SCENE_OPTIONS):
@@ -212,7 +212,7 @@ def _only_defaults(ctx, names=tuple(_FIELDS_OF)) -> bool:
     return all(src is None or src.name in ("DEFAULT", "DEFAULT_MAP") for src in sources)
 
 
-def _recorded_inputs(folder: Path, given, scenario, heatmap, altitudes):
+def _recorded_inputs(folder: Path, given, scenario, heatmap, altitudes, layers=None):
     """The scenario, heatmap file, altitudes and scene settings that options given with
     --resume are read against: the recorded sweep's, unless given (--missions N is drawn over
     that map; --layers must contain the sweep's altitudes). The scene settings are None when
@@ -224,6 +224,12 @@ def _recorded_inputs(folder: Path, given, scenario, heatmap, altitudes):
         scenario = recorded.scenario
     if "heatmap" not in given and recorded.heatmap_file and Path(recorded.heatmap_file).is_file():
         heatmap = Path(recorded.heatmap_file)
+    if "layers" in given and layers is not None:  # compared first: the altitudes depend on it
+        asked = sorted(parse_floats(layers, "--layers"))
+        if asked != list(recorded.layers_m):
+            raise ConfigError(f"--out {str(folder)!r} holds another sweep (layers_m: "
+                              f"{list(recorded.layers_m)} vs {asked}: recorded vs given); leave "
+                              "out the options that differ to finish it, or use another --out")
     if "altitudes" not in given and "heatmap" not in given and not recorded.heatmap_file:
         altitudes = ",".join(repr(h) for h in recorded.altitudes_m)
     return scenario, heatmap, altitudes, recorded.scene

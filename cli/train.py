@@ -207,9 +207,14 @@ def rollout(
     check_not_input(out_file, "--out", {"QTABLE": qtable, "--heatmap": heatmap})
     agent, cfg, _ = qfile.read_q_config(qtable)  # the table itself once its size is known right
     problem = qfile.problem_of(cfg, qtable, cache_dir=cache_dir, heatmap_file=heatmap)
-    mission = getattr(problem, "stack", problem.mission)  # a layer stack, or one map's mission
+    stacked = hasattr(problem, "stack")
+    for hm, built in (zip(problem.heatmaps, problem.built) if stacked
+                      else [(problem.heatmap, problem.built)]):
+        if built:  # the table's map was missing from the cache: rebuilt (its key is checked)
+            note(f"built and cached {hm.path}")
+    mission = problem.stack if stacked else problem.mission  # a layer stack, or one mission
     q, agent, cfg = qfile.load_q(qtable, expect_rows=qfile.table_rows(mission, agent))
-    if hasattr(problem, "stack"):
+    if stacked:
         exact = plan_stack(mission)
         optimum = None if exact.extra["budget"] == "infeasible" else exact.metrics.objective
     else:
@@ -248,6 +253,9 @@ def _table(record: dict, best) -> Table:
             np.diff(f)))) for f in flown])
         table.add_row(escape("altitudes flown [m]"), *["-" if a is None else ",".join(
             f"{v:g}" for v in sorted(set(np.asarray(a).tolist()))) for a in alts[:len(flown)]])
+        table.add_row(escape("take-off, landing [m]"), *["-" if a is None else
+                                                        f"{a[0]:g}, {a[-1]:g}"
+                                                        for a in alts[:len(flown)]])
     return table
 
 

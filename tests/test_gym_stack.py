@@ -107,3 +107,5 @@ def test_make_by_id_over_the_scenarios_layers(tmp_path, cache):
     assert img.ndim == 3 and img.shape[2] == 3
     with pytest.raises(ConfigError, match="layers"):
         CargoUavEnv(scenario=str(toml), start_h=40)
+    with pytest.raises(ConfigError, match="altitude_m"):
+        CargoUavEnv(scenario=str(toml), layers=(20, 40), altitude_m=80)

@@ -92,8 +92,9 @@ def test_sweep_with_layers_end_to_end(tiny, tmp_path, cache, cli):
                        "20,40,80", "--seeds", "2", "--weights", "0.04,0.8,0.16", "--out", out,
                        "--jobs", "1", "--no-report")
     assert code == 0 and "0 runs this time" in err, err
-    code, _, err = cli("sweep", "--out", out, "--resume", "--layers", "20,80")
-    assert code != 0 and "holds another sweep (--layers" in err and err.count("\n") == 1, err
+    for other in ("20,80", "20,40"):  # 20,40 leaves out a recorded altitude (80): same message
+        code, _, err = cli("sweep", "--out", out, "--resume", "--layers", other)
+        assert code != 0 and "holds another sweep (--layers" in err and err.count("\n") == 1, err
     sweep = load_sweep(out)
     assert sweep.complete and len(sweep.records) == len(rows)
 

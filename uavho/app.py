@@ -37,7 +37,14 @@ from .mission import (
     mission_from_heatmap,
     snap_endpoints,
 )
-from .settings import DEFAULT_ALTITUDE_M, DEFAULT_LOS_MODE, DEFAULT_SCENARIO, DEFAULT_TOP_K, TOP_K
+from .settings import (
+    DEFAULT_ALTITUDE_M,
+    DEFAULT_LOS_MODE,
+    DEFAULT_SCENARIO,
+    DEFAULT_TOP_K,
+    MAX_LAYERS,
+    TOP_K,
+)
 from .stack import StackMission, layer_of, stack_mission
 
 #: The weights of the paper's first proposal, the default of every command.
@@ -187,6 +194,9 @@ def check_layers(layers_m) -> tuple[float, ...]:
                           "20,40,80,120") from None
     if not values:
         raise ConfigError("layers_m is empty: give one or more altitudes in m, e.g. 20,40,80,120")
+    if len(values) > MAX_LAYERS:
+        raise ConfigError(f"layers_m lists {len(values)} altitudes; a stack has at most "
+                          f"{MAX_LAYERS} layers (each is one radio map in memory)")
     values = sorted(check_altitude(h, "layers_m") for h in values)
     for a, b in zip(values[:-1], values[1:]):
         if abs(a - b) <= 1e-9:

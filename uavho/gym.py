@@ -126,7 +126,7 @@ class CargoUavEnv(gymnasium.Env):
         (built on first use, a few seconds for ``leuven``).
     scenario : str. Scenario preset or TOML file: the UAV, the default start and goal and (without
         ``heatmap``) the radio map. Default ``"leuven"``.
-    altitude_m : float. h in m when the map is built. Default 40.
+    altitude_m : float. h in m when the map is built. Default 40 (not with ``layers``).
     los_mode : str. LoS mode when the map is built. Default ``"geometric"``.
     threshold_dbm : float. T_th in dBm. Default −65.
     weights : (w_en, w_sig, w_ho). Default the paper's Prop. 1, (0.025, 0.9, 0.075).
@@ -153,7 +153,7 @@ class CargoUavEnv(gymnasium.Env):
                 "render_fps": 4}
 
     def __init__(self, mission: Mission | None = None, *, heatmap=None, scenario: str = "leuven",
-                 altitude_m: float = DEFAULT_ALTITUDE_M, los_mode: str = DEFAULT_LOS_MODE,
+                 altitude_m: float | None = None, los_mode: str = DEFAULT_LOS_MODE,
                  threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
                  weights=DEFAULT_WEIGHTS.as_tuple(), top_k: int = DEFAULT_TOP_K,
                  start_m=None, goal_m=None, state: str = "position-cell",
@@ -172,9 +172,10 @@ class CargoUavEnv(gymnasium.Env):
             raise ConfigError(f"render_mode = {render_mode!r} is not allowed: choose None, "
                               f"{', '.join(map(repr, self.metadata['render_modes']))}")
         if mission is None and layers is not None:
-            if heatmap is not None:
-                raise ConfigError("layers stacks the scenario's maps; it does not go with "
-                                  "heatmap")
+            if heatmap is not None or altitude_m is not None:
+                other = "heatmap" if heatmap is not None else "altitude_m"
+                raise ConfigError(f"layers stacks the scenario's maps at its altitudes; it does "
+                                  f"not go with {other}")
             mission = app.prepare_stack(scenario, layers, start_h=start_h, goal_h=goal_h,
                                         los_mode=los_mode, cache_dir=cache_dir, top_k=top_k,
                                         threshold_dbm=threshold_dbm, weights=weights,
@@ -182,7 +183,8 @@ class CargoUavEnv(gymnasium.Env):
         elif mission is None:
             if start_h is not None or goal_h is not None:
                 raise ConfigError("start_h and goal_h apply to a layer stack: give layers too")
-            mission = _mission(heatmap=heatmap, scenario=scenario, altitude_m=altitude_m,
+            mission = _mission(heatmap=heatmap, scenario=scenario,
+                               altitude_m=DEFAULT_ALTITUDE_M if altitude_m is None else altitude_m,
                                los_mode=los_mode, threshold_dbm=threshold_dbm, weights=weights,
                                top_k=top_k, start_m=start_m, goal_m=goal_m, cache_dir=cache_dir)
         self.stack = stack = as_stack(mission)

@@ -103,6 +103,8 @@ GRID_SIZE = Range(2, 4096, integer=True)
 N_CELLS = Range(1, 4096, integer=True)
 #: Cell sites of a scenario.
 N_SITES = Range(1, 5000, integer=True)
+#: the layers of a stack (altitude as a decision): each is one J x J x M map in memory
+MAX_LAYERS = 16
 #: Grid step of a map (m).
 STEP_M = Range(0.0, 10_000.0, lo_open=True)
 

@@ -97,7 +97,7 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
                         change = np.flatnonzero(np.diff(alts) != 0) + 1
                         top.plot(px[change], py[change], linestyle="none", marker="^",
                                  markersize=3, color="black", markerfacecolor="white",
-                                 markeredgewidth=0.5, zorder=4, gid=f"layer-changes:{col}")
+                                 markeredgewidth=0.5, zorder=6, gid=f"layer-changes:{col}")
                         top.plot(px[0], py[0], marker="s", markersize=4, color="white",
                                  markeredgecolor="black", zorder=5, linestyle="none")
                         top.plot(px[-1], py[-1], marker="*", markersize=6, color="white",
@@ -117,8 +117,8 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
             bottom.grid(axis="y", linewidth=0.3, alpha=0.6)
             bottom.tick_params(length=2)
         from matplotlib.lines import Line2D
-        extra = [(f"take-off/landing {s_h:g} m", Line2D([], [], color=cmap(norm(s_h))))
-                 for s_h in takeoffs]
+        shown = sorted(set(layers) | set(takeoffs))
+        extra = [(f"h = {v:g} m", Line2D([], [], color=cmap(norm(v)))) for v in shown]
         extra += [("3-D optimum", {"color": "0.2", "linestyle": "-"}),
                   ("Q-learning (3-D)", {"color": "0.2", "linestyle": "--"}),
                   ("layer change", {"color": "black", "marker": "^", "linestyle": "none",

@@ -193,10 +193,11 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
         "altitude": f"Altitude as a decision (layers "
                     f"{', '.join(f'{v:g}' for v in getattr(cfg, 'layers_m', ()))} m, T_th = "
                     f"{th:g} dBm): top, the 3-D optimum taking off and landing at {h:g} m over "
-                    "the best-server map at that altitude, coloured by the altitude it flies at "
-                    "(triangles: layer changes); bottom, the altitude profile of the 3-D optimum "
-                    "(solid) and of Q-learning's 3-D greedy rollout (dashed, lowest seed) from "
-                    "every take-off altitude of the sweep.",
+                    "the best-server map at that altitude, coloured by the altitude h it flies at "
+                    "(triangles: layer changes, drawn over the warehouse and drop-off markers); "
+                    "bottom, the altitude profile of the 3-D optimum (solid) and of Q-learning's "
+                    "3-D greedy rollout (dashed, lowest seed) from every take-off altitude of the "
+                    "sweep, coloured by that take-off and landing altitude.",
         "missions": f"Across the {len(cfg.missions)} missions (T_th = {th:g} dBm): handoffs, "
                     "disconnectivity and battery use per altitude and algorithm, one value per "
                     "mission (its mean over seeds); boxes: quartiles, whiskers: 1.5 IQR, white "
@@ -212,6 +213,8 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
                  f"{', '.join(f'{h:g}' for h in cfg.altitudes_m)} m; thresholds "
                  f"{', '.join(f'{t:g}' for t in cfg.thresholds_dbm)} dBm; weights "
                  + "; ".join(f"({w[0]:g}, {w[1]:g}, {w[2]:g})" for w in cfg.weights)
+                 + (f"; layers {', '.join(f'{h:g}' for h in cfg.layers_m)} m (3-D runs)"
+                    if getattr(cfg, "layers_m", ()) else "")
                  + f"; algorithms {', '.join(cfg.algorithms)}; {len(cfg.seeds)} seed(s); "
                  f"preset(s) {', '.join(cfg.presets)}; K = {cfg.top_k}"
                  + (f"; {cfg.episodes} episodes" if cfg.episodes else "") + ". "

@@ -172,8 +172,8 @@ def _problem_of(config: dict, where: str, cache_dir, heatmap_file
     if heatmap_file is not None and not config.get("heatmap_file"):
         raise DataError(f"{where} was trained on the scenario's own map, not on a heatmap file; "
                         "leave heatmap_file out")
-    hm, _ = app.open_map(sc, None if file else config["altitude_m"], los_mode=config["los_mode"],
-                         heatmap_file=file, cache_dir=cache_dir)
+    hm, built = app.open_map(sc, None if file else config["altitude_m"],
+                             los_mode=config["los_mode"], heatmap_file=file, cache_dir=cache_dir)
     if hm.key != config["heatmap_key"]:
         raise DataError(f"the radio map of {where} is no longer the one it was trained on (the "
                         "scenario or heatmap file changed); train it again")
@@ -183,7 +183,7 @@ def _problem_of(config: dict, where: str, cache_dir, heatmap_file
                                threshold_dbm=config["threshold_dbm"],
                                weights=Weights(config["w_en"], config["w_sig"], config["w_ho"]),
                                start_m=start_m, goal_m=goal_m)
-    return app.Problem(scenario=sc, heatmap=hm, mission=mission, built=False, heatmap_file=file)
+    return app.Problem(scenario=sc, heatmap=hm, mission=mission, built=built, heatmap_file=file)
 
 
 #: The settings a Q-table of a layer stack stores instead of ``altitude_m`` / ``heatmap_key``.
@@ -212,8 +212,8 @@ def _stack_of(config: dict, where: str, cache_dir, heatmap_file) -> app.StackPro
             raise DataError(f"{where}: its stored {key} = {brief(repr(v), 40)} is not an "
                             "altitude or 'any'; train it again with uavho train --save-q")
     sc = app.scenario_of(config.get("scenario_file") or config["scenario"])
-    first, _ = app.open_map(sc, app.check_layers(layers)[0], los_mode=config["los_mode"],
-                            cache_dir=cache_dir)
+    first, built0 = app.open_map(sc, app.check_layers(layers)[0], los_mode=config["los_mode"],
+                                 cache_dir=cache_dir)
     origin, step = heatmap_origin(first), float(config["step_m"])
     start_m, goal_m = (grid_centre_m(config[key], step, origin) for key in ("start", "goal"))
     problem = app.prepare_stack(sc, layers, start_h=config["start_h"], goal_h=config["goal_h"],
@@ -225,4 +225,4 @@ def _stack_of(config: dict, where: str, cache_dir, heatmap_file) -> app.StackPro
     if [hm.key for hm in problem.heatmaps] != keys:
         raise DataError(f"the radio maps of {where} are no longer the ones it was trained on (the "
                         "scenario changed); train it again")
-    return problem
+    return dataclasses.replace(problem, built=(built0 or problem.built[0], *problem.built[1:]))

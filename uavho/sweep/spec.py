@@ -257,6 +257,9 @@ class SweepConfig:
             for h in self.layers_m:
                 check_altitude(h, "layers_m")
             object.__setattr__(self, "layers_m", tuple(sorted(float(h) for h in self.layers_m)))
+            if len(self.layers_m) > S.MAX_LAYERS:
+                raise ConfigError(f"layers_m lists {len(self.layers_m)} altitudes; a stack has "
+                                  f"at most {S.MAX_LAYERS} layers")
             if len(self.layers_m) < 2:
                 raise ConfigError("layers_m needs two or more altitudes (a stack of one layer is "
                                   "the fixed altitude)")
