@@ -224,6 +224,18 @@ def test_train_over_layers_reaches_the_3d_optimum_and_rollout_replays_it(
     replay = json.loads((tmp_path / "replay.json").read_text())
     for key in ("trajectory", "layers", "ranks", "metrics", "status"):
         assert replay[key] == doc[key], key
+    # a layer's map gone from the cache: rebuilt (the same key), and said so
+    victim = next(cache.rglob("*.h5"))
+    victim.unlink()
+    code, _, err = cli("rollout", qf, "--out", tmp_path / "again.json")
+    assert code == 0 and "built and cached" in err, err
+    again = json.loads((tmp_path / "again.json").read_text())
+    assert again["trajectory"] == doc["trajectory"] and again["metrics"] == doc["metrics"]
+    code, out, _ = cli("rollout", qf, "--json", "-q")
+    summary = json.loads(out)["stack"]
+    assert code == 0 and summary["take_off_m"] == doc["altitudes_m"][0]
+    assert summary["landing_m"] == doc["altitudes_m"][-1] == float(goal_h)
+    assert summary["altitudes_flown_m"] == sorted(set(doc["altitudes_m"]))
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -232,6 +244,7 @@ def test_train_over_layers_reaches_the_3d_optimum_and_rollout_replays_it(
     (["--layers", "20,20"], "twice"),
     (["--start-h", "30"], "--start-h = 30"),
     (["--layers", None, "--goal-h", "40"], "--goal-h applies to a layer stack"),
+    (["--layers", ",".join(str(20 + 10 * i) for i in range(17))], "at most 16 layers"),
 ])
 def test_bad_layer_options_of_train_are_one_line(cli, tiny_toml, cache, tmp_path, args, needle):
     base = {"--layers": "20,40", "--scenario": str(tiny_toml), "--out": str(tmp_path / "r.json")}
