@@ -35,6 +35,9 @@ pure-Python reference with the same operation order reproduces the table bit for
 from __future__ import annotations
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from .._jit import jit, jit_inline
 
@@ -177,6 +180,106 @@ def row_argmax(q, base, n):
     return v0, np.int64(i0 - b0)
 
 
+#: the row lengths n = A with a vector argmax (:func:`argmax_row`): K = 3 on one map (8 moves)
+#: and on a layer stack (10 moves), the default top-K. Every other n takes :func:`row_argmax`.
+SIMD_ROW_LENGTHS = (24, 30)
+
+
+def _emit_vector_argmax(builder, data, base, n):
+    """LLVM IR of (max, first index of the max) of ``data[base : base + n]`` for a fixed
+    8 ≤ n ≤ 64, with 8-wide float32 vectors (one AVX register); ``data`` a float*, ``base`` an
+    i64. Returns the two IR values (float, i64).
+
+    The row is covered by ⌈n / 8⌉ unaligned ``<8 x float>`` loads at offsets 0, 8, 16, ... and,
+    when 8 ∤ n, one last load at n − 8 that overlaps the one before it. Their lane-wise maximum
+    (``fcmp ogt`` + ``select``, i.e. ``vmaxps``: exact, no ``maxnum``, no fastmath) is reduced
+    across lanes by three butterfly shuffles, which leave the maximum M in every lane; each load
+    is then compared with M (``fcmp oeq``), its ``<8 x i1>`` mask becomes the bits
+    [offset, offset + 8) of one 64-bit word (an overlapping load sets again bits an earlier load
+    set, so OR is exact) and ``cttz`` of that word is the first index i with q[i] == M. The value
+    returned is q[i] loaded again, so every bit of it (the sign of a zero maximum) is the first
+    maximum's: exactly what :func:`row_argmax` returns, **for every row without NaN** (Q-values
+    are never NaN: finite rewards, a finite initial table; tests/test_rl_kernels.py checks ties,
+    ±0.0, ±inf, huge and subnormal values at every alignment). With a NaN in the row the result
+    may differ from the scalar path's but stays in the row: bit n − 1 is always set, so the index
+    is at most n − 1. The IR is target-independent: without AVX LLVM splits each vector into
+    two SSE registers, with the same result.
+    """
+    offsets = list(range(0, n - 7, 8))
+    if n % 8:
+        offsets.append(n - 8)
+    v8 = ir.VectorType(ir.FloatType(), 8)
+    i64 = ir.IntType(64)
+    row = builder.gep(data, [base])
+    vecs = [builder.load(builder.bitcast(builder.gep(row, [ir.Constant(i64, o)]),
+                                         v8.as_pointer()), align=4) for o in offsets]
+    acc = vecs[0]
+    for v in vecs[1:]:
+        acc = builder.select(builder.fcmp_ordered(">", v, acc), v, acc)
+    for h in (4, 2, 1):
+        perm = ir.Constant(ir.VectorType(ir.IntType(32), 8), [i ^ h for i in range(8)])
+        sh = builder.shuffle_vector(acc, acc, perm)
+        acc = builder.select(builder.fcmp_ordered(">", sh, acc), sh, acc)
+    bits = ir.Constant(i64, 1 << (n - 1))
+    for o, v in zip(offsets, vecs):
+        m8 = builder.zext(builder.bitcast(builder.fcmp_ordered("==", v, acc), ir.IntType(8)), i64)
+        bits = builder.or_(bits, builder.shl(m8, ir.Constant(i64, o)) if o else m8)
+    idx = builder.cttz(bits, ir.Constant(ir.IntType(1), 1))
+    return builder.load(builder.gep(row, [idx]), align=4), idx
+
+
+@intrinsic
+def argmax_row(typingctx, q, base, n):
+    """``argmax_row(q, base, n)``: (max, first index of the max) of ``q[base : base + n]``, what
+    every kernel calls. A switch on n: the vector code of :func:`_emit_vector_argmax` for the n of
+    :data:`SIMD_ROW_LENGTHS`, a call of :func:`row_argmax` (the reference, any n ≥ 8) for the
+    others; the same result bit for bit. ``q``: the flat C-contiguous float32 Q-table.
+
+    An intrinsic rather than a jitted helper: the vector code is emitted in place, with no call
+    and no reference counting of ``q`` (a helper inlined at Numba-IR level increfs and decrefs
+    its array arguments around every call site, two calls into the runtime per argmax); the
+    scalar fallback stays one out-of-line call, as before.
+    """
+    if not (isinstance(q, types.Array) and q.ndim == 1 and q.dtype == types.float32
+            and q.layout == "C" and isinstance(base, types.Integer)
+            and isinstance(n, types.Integer)):
+        return None
+    ret = types.Tuple((types.float32, types.int64))
+    sig = ret(q, base, n)
+
+    def codegen(context, builder, signature, args):
+        arr = context.make_array(signature.args[0])(context, builder, args[0])
+        b = context.cast(builder, args[1], signature.args[1], types.int64)
+        nn = context.cast(builder, args[2], signature.args[2], types.int64)
+        i64 = ir.IntType(64)
+        fallback = builder.append_basic_block("argmax_scalar")
+        merge = builder.append_basic_block("argmax_done")
+        switch = builder.switch(nn, fallback)
+        results = []
+        for width in SIMD_ROW_LENGTHS:
+            block = builder.append_basic_block(f"argmax_simd{width}")
+            switch.add_case(ir.Constant(i64, width), block)
+            builder.position_at_end(block)
+            results.append((*_emit_vector_argmax(builder, arr.data, b, width), builder.block))
+            builder.branch(merge)
+        builder.position_at_end(fallback)
+        tup = context.compile_internal(
+            builder, row_argmax.py_func, ret(signature.args[0], types.int64, types.int64),
+            [args[0], b, nn])
+        results.append((builder.extract_value(tup, 0), builder.extract_value(tup, 1),
+                        builder.block))
+        builder.branch(merge)
+        builder.position_at_end(merge)
+        val = builder.phi(ir.FloatType())
+        idx = builder.phi(i64)
+        for v, i, blk in results:
+            val.add_incoming(v, blk)
+            idx.add_incoming(i, blk)
+        return context.make_tuple(builder, ret, [val, idx])
+
+    return sig, codegen
+
+
 @jit
 def best_start(q, n_actions, starts, start_k, pos_stride, rank_stride):
     """The index u of the take-off place ``starts[u]`` whose state (rank ``start_k``) has the
@@ -186,7 +289,7 @@ def best_start(q, n_actions, starts, start_k, pos_stride, rank_stride):
     best_v = np.float32(0.0)
     for u in range(starts.shape[0]):
         s = starts[u] * pos_stride + start_k * rank_stride
-        v, a = row_argmax(q, s * n_actions, n_actions)
+        v, a = argmax_row(q, s * n_actions, n_actions)
         if u == 0 or v > best_v:
             best = u
             best_v = v
@@ -274,7 +377,7 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
         pk = p * n_ranks + k
         c = cell[pk]
         s = p * pos_stride + k * rank_stride
-        mx, am = row_argmax(q, s * n_actions, n_actions)
+        mx, am = argmax_row(q, s * n_actions, n_actions)
         ret = 0.0
         length = start_len[u0]
         reached = False
@@ -317,7 +420,7 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
                 reached = True
                 break
             s2 = p2 * pos_stride + k2 * rank_stride
-            mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
+            mx2, am2 = argmax_row(q, s2 * n_actions, n_actions)
             new = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * mx2))
             old = q[idx]
             changed |= new != old
@@ -329,7 +432,7 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
                 seen[wi] |= np.uint64(1) << np.uint64(b & 63)
                 note_change(queue, in_q, qinfo, vprop, s, old, new)
             if s2 == s:  # the row we just changed is the next state's row
-                mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
+                mx2, am2 = argmax_row(q, s2 * n_actions, n_actions)
             if length > max_len_m:
                 break
             p = p2
@@ -432,7 +535,7 @@ def backward_update(q, n_actions, cur_p, cur_k, cur_a, cur_r, t, pos_stride, ran
             target = cur_r[u]
         else:
             s2 = cur_p[u + 1] * pos_stride + cur_k[u + 1] * rank_stride
-            mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
+            mx2, am2 = argmax_row(q, s2 * n_actions, n_actions)
             target = cur_r[u] + beta * mx2
         q[idx] = np.float32(one_minus_alpha * q[idx] + alpha * target)
 
@@ -460,7 +563,7 @@ def greedy_rollout(q, n_actions, n_moves, act_move, act_rank, next_pos, pos_stri
         visited[s] = True
         if t >= max_steps:
             return t + 1, STEP_LIMIT
-        mx, a = row_argmax(q, s * n_actions, n_actions)
+        mx, a = argmax_row(q, s * n_actions, n_actions)
         p = next_pos[p * n_moves + act_move[a]]
         k = act_rank[a]
         t += 1
@@ -514,7 +617,7 @@ def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, next_pos, prev_pos, cel
         qinfo[1] -= 1
         in_q[s2] = 0
         done += 1
-        v, am = row_argmax(q, s2 * n_actions, n_actions)
+        v, am = argmax_row(q, s2 * n_actions, n_actions)
         if v == vprop[s2]:
             continue
         vprop[s2] = v
@@ -574,7 +677,7 @@ def rollout_settled(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl
         if visited[s]:
             return False
         visited[s] = True
-        mx, a = row_argmax(q, s * n_actions, n_actions)
+        mx, a = argmax_row(q, s * n_actions, n_actions)
         m = act_move[a]
         k2 = act_rank[a]
         p2 = next_pos[p * n_moves + m]
@@ -589,7 +692,7 @@ def rollout_settled(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl
         if terminal[p2]:
             return mx == np.float32(r) and length + goal_len[lay2] <= max_len_m
         s2 = p2 * pos_stride + k2 * rank_stride
-        mx2, am2 = row_argmax(q, s2 * n_actions, n_actions)
+        mx2, am2 = argmax_row(q, s2 * n_actions, n_actions)
         if mx != np.float32(r + beta * mx2):
             return False
         p = p2
