@@ -56,26 +56,44 @@ STEP_LIMIT = 2
 
 
 @jit
-def rng_next(rng):
-    """One xorshift64* output (uint64); advances ``rng[0]`` (must be non-zero)."""
-    x = rng[0]
+def xs_step(x):
+    """One xorshift64* step on a state held in a variable: (next state, output), both uint64."""
     x ^= x >> _S12
     x ^= x << _S25
     x ^= x >> _S27
+    return x, x * _XS_MULT
+
+
+@jit
+def xs_uniform(y):
+    """The float64 uniform in [0, 1) of the output ``y`` of one draw (its top 53 bits)."""
+    return np.float64(y >> _S11) * _INV53
+
+
+@jit
+def xs_below(y, n):
+    """The integer in [0, n) of the output ``y`` of one draw (top 32 bits, multiply-shift)."""
+    return np.int64(((y >> _S32) * np.uint64(n)) >> _S32)
+
+
+@jit
+def rng_next(rng):
+    """One xorshift64* output (uint64); advances ``rng[0]`` (must be non-zero)."""
+    x, y = xs_step(rng[0])
     rng[0] = x
-    return x * _XS_MULT
+    return y
 
 
 @jit
 def rng_uniform(rng):
     """A float64 uniform in [0, 1) from the top 53 bits of one draw."""
-    return np.float64(rng_next(rng) >> _S11) * _INV53
+    return xs_uniform(rng_next(rng))
 
 
 @jit
 def rng_below(rng, n):
     """An integer in [0, n) from the top 32 bits of one draw (multiply-shift)."""
-    return np.int64(((rng_next(rng) >> _S32) * np.uint64(n)) >> _S32)
+    return xs_below(rng_next(rng), n)
 
 
 @jit
@@ -364,11 +382,16 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
     eps = eps_state[0]
     e0 = counters[0]
     total = counters[1]
+    # the generator's state in a variable (a register), not in rng[0]: a store to q could
+    # alias rng, so rng[0] would be stored and reloaded around every draw
+    x = rng[0]
     for e in range(e0, e0 + n_episodes):
         u0 = 0
         if n_starts > 1:  # the take-off layer: ε-greedy on max Q (no draw for one layer)
-            if rng_uniform(rng) < eps:
-                u0 = rng_below(rng, n_starts)
+            x, y = xs_step(x)
+            if xs_uniform(y) < eps:
+                x, y = xs_step(x)
+                u0 = xs_below(y, n_starts)
             else:
                 u0 = best_start(q, n_actions, starts, start_k, pos_stride, rank_stride)
         p = starts[u0]
@@ -386,8 +409,10 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
         cur_k[0] = k
         t = 0
         while t < max_steps:
-            if rng_uniform(rng) < eps:
-                a = rng_below(rng, n_actions)
+            x, y = xs_step(x)
+            if xs_uniform(y) < eps:
+                x, y = xs_step(x)
+                a = xs_below(y, n_actions)
             else:
                 a = am
             eps = max(eps_min, eps - eps_dec)
@@ -463,6 +488,7 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
         counters[0] = e + 1
         counters[1] = total
         eps_state[0] = eps
+        rng[0] = x
     return total
 
 
