@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import pytest
 from naive import XorShift64Star, naive_optimal_objective, naive_q_learning
@@ -45,6 +46,99 @@ def test_row_argmax_is_first_maximum(n):
         q = np.concatenate([np.full(5, 99, np.float32), row, np.full(5, 99, np.float32)])
         mx, a = K_.row_argmax(q, 5, n)
         assert a == int(np.argmax(row)) and mx == row.max()
+
+
+@numba.njit
+def _argmax_both(q, base, n):
+    return K_.argmax_row(q, base, n), K_.row_argmax(q, base, n)
+
+
+# values that make exact argmax hard: ties, ±0.0, ±inf, the extremes of float32 and subnormals
+_HARD = np.array([0.0, -0.0, 1.0, -1.0, 2.5, -2.5, -np.inf, np.inf, 3.4028235e38, -3.4028235e38,
+                  1e-45, -1e-45, 1.1754944e-38, -7.0], np.float32)
+
+
+def _hard_rows(rng, n, count):
+    for r in range(count):
+        if r % 5 == 0:  # from a few of the hard values: many ties
+            row = rng.choice(rng.choice(_HARD, size=3), size=n)
+        elif r % 5 == 1:  # the whole palette
+            row = rng.choice(_HARD, size=n)
+        elif r % 5 == 2:  # a zero maximum: the first one's sign is the one returned
+            row = rng.choice(_HARD[[0, 1, 0, 1, 3, 6]], size=n)
+        elif r % 5 == 3:  # ordinary Q-values, rounded to make ties
+            row = np.round(rng.normal(-5.0, 3.0, n), 1)
+        else:  # all equal, or a single maximum at a random place
+            row = np.full(n, rng.choice(_HARD))
+            row[rng.integers(n)] = rng.choice(_HARD)
+        yield row.astype(np.float32)
+
+
+def _same_bits(x, y):
+    return np.float32(x).view(np.uint32) == np.float32(y).view(np.uint32)
+
+
+@pytest.mark.parametrize("n", [8, 10, 16, 20, 24, 30, 40, 50])
+def test_argmax_row_is_row_argmax_bit_for_bit(n):
+    """The kernels' argmax (the vector code for A = 24 and 30, the scalar one otherwise) against
+    the reference, value bits and index, at every alignment of the row (16 floats = 64 bytes)."""
+    rng = np.random.default_rng(100 + n)
+    for row in _hard_rows(rng, n, 200):
+        for base in range(16):
+            q = np.concatenate([np.full(base, np.inf, np.float32), row,
+                                np.full(9, np.inf, np.float32)])  # inf around: out of the row
+            (v, a), (v_ref, a_ref) = _argmax_both(q, base, n)
+            assert a == a_ref == int(np.argmax(row)) and _same_bits(v, v_ref)
+            assert _same_bits(v, row[a])
+
+
+@pytest.mark.parametrize("n", [8, 9, 15, 16, 17, 23, 24, 25, 30, 31, 32, 40, 50, 63, 64])
+def test_vector_argmax_of_any_width_is_row_argmax(n):
+    """The vector code itself for every kind of width (8 | n or not, up to 64 bits of mask)."""
+    vec = K_.vector_argmax(n)
+
+    @numba.njit
+    def both(q, base):
+        return vec(q, base), K_.row_argmax(q, base, n)
+
+    rng = np.random.default_rng(n)
+    for row in _hard_rows(rng, n, 120):
+        for base in (0, 1, 3, 7, 13):
+            q = np.concatenate([np.full(base, np.inf, np.float32), row,
+                                np.full(3, np.inf, np.float32)])
+            (v, a), (v_ref, a_ref) = both(q, base)
+            assert a == a_ref and _same_bits(v, v_ref)
+
+
+def test_vector_argmax_stays_in_the_row_with_nan():
+    """NaN is never a Q-value; should one appear, the index still lies in the row."""
+    q = np.full(24, np.nan, np.float32)
+    v, a = _argmax_both(q, 0, 24)[0]
+    assert 0 <= a < 24
+    with pytest.raises(ValueError):
+        K_.vector_argmax(65)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 5])
+@pytest.mark.parametrize("replay", ["none", "backward", "sweep"])
+def test_kernel_matches_naive_reference_for_every_k(k, replay):
+    """The whole run bit for bit for K = 1 ... 5: A = 8 K, the vector argmax at K = 3."""
+    mission = random_mission(grid=6, cells=6, seed=k, k=k)
+    cfg = AgentConfig(episodes=25, alpha=0.5 if replay == "none" else 1.0, discount=0.9,
+                      epsilon=0.9, epsilon_min=0.05, epsilon_decay=1e-3, max_steps=30, top_k=k,
+                      q_init="relaxed", chunk_episodes=7, replay=replay, stop="episodes")
+    assert (8 * k in K_.SIMD_ROW_LENGTHS) == (k == 3)
+    res = train(mission, cfg, seed=k)
+    q_ref = initial_q(mission, cfg)
+    _, ret, steps, reached, eps = naive_q_learning(
+        mission, q_ref, episodes=cfg.episodes, alpha=cfg.alpha, beta=cfg.discount,
+        epsilon=cfg.epsilon, epsilon_min=cfg.epsilon_min, epsilon_decay=cfg.epsilon_decay,
+        max_steps=cfg.max_steps, state="position-cell", rng_state=int(seed_rng(k)[0]),
+        replay=replay)
+    assert reached.any()
+    np.testing.assert_array_equal(res.q.view(np.uint32), q_ref.view(np.uint32))
+    np.testing.assert_array_equal(res.curve.episode_steps, steps)
+    assert res.epsilon_final == eps
 
 
 @pytest.mark.parametrize("state,replay", [("position-cell", "none"), ("position", "none"),

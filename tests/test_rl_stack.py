@@ -79,6 +79,29 @@ def test_core_is_the_reference_bit_for_bit(n_layers, start_h, goal_h, state, rep
     assert res.epsilon_final == eps
 
 
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 5])
+@pytest.mark.parametrize("replay", ["none", "backward", "sweep"])
+def test_core_is_the_reference_bit_for_bit_for_every_k(k, replay):
+    """A = 10 K over a stack: the kernels' vector argmax at K = 3 (A = 30), the scalar one
+    otherwise; the same Q-table as the reference, bit for bit."""
+    stack = random_stack(grid=4, n_layers=3, seed=10 + k, k=k, cells=6, start_h="any",
+                         goal_h="any")
+    cfg = AgentConfig(episodes=30, alpha=0.5 if replay == "none" else 1.0, discount=0.95,
+                      epsilon=0.9, epsilon_min=0.05, epsilon_decay=1e-3, max_steps=30, top_k=k,
+                      q_init="relaxed", chunk_episodes=7, replay=replay, stop="episodes")
+    res = train(stack, cfg, seed=k)
+    q_ref = initial_q(stack, cfg)
+    _, ret, steps, reached, eps = naive_q_learning(
+        stack, q_ref, episodes=cfg.episodes, alpha=cfg.alpha, beta=cfg.discount,
+        epsilon=cfg.epsilon, epsilon_min=cfg.epsilon_min, epsilon_decay=cfg.epsilon_decay,
+        max_steps=cfg.max_steps, state="position-cell", rng_state=int(seed_rng(k)[0]),
+        replay=replay)
+    assert reached.any() and q_ref.shape[1] == 10 * k
+    np.testing.assert_array_equal(res.q.view(np.uint32), q_ref.view(np.uint32))
+    np.testing.assert_array_equal(res.curve.episode_steps, steps)
+    assert res.epsilon_final == eps
+
+
 def test_the_reference_takes_layer_changes_and_their_blocked_forms():
     # the comparison above means something only if climbs, descents and their blocked forms at
     # the top and the lowest layer are taken: count them in the core's tables and a random walk

@@ -246,6 +246,34 @@ def _emit_vector_argmax(builder, data, base, n):
     return builder.load(builder.gep(row, [idx]), align=4), idx
 
 
+def _is_flat_q(q):
+    return (isinstance(q, types.Array) and q.ndim == 1 and q.dtype == types.float32
+            and q.layout == "C")
+
+
+def vector_argmax(n):
+    """An intrinsic ``(q, base) -> (max, first index of the max)`` of ``q[base : base + n]``
+    running :func:`_emit_vector_argmax` for a fixed 8 ≤ n ≤ 64, whatever n (for the tests; the
+    kernels call :func:`argmax_row`)."""
+    if not 8 <= n <= 64:
+        raise ValueError("n must be in [8, 64]")
+
+    @intrinsic
+    def vector_argmax_n(typingctx, q, base):
+        if not (_is_flat_q(q) and isinstance(base, types.Integer)):
+            return None
+
+        def codegen(context, builder, signature, args):
+            arr = context.make_array(signature.args[0])(context, builder, args[0])
+            b = context.cast(builder, args[1], signature.args[1], types.int64)
+            return context.make_tuple(builder, signature.return_type,
+                                      list(_emit_vector_argmax(builder, arr.data, b, n)))
+
+        return types.Tuple((types.float32, types.int64))(q, base), codegen
+
+    return vector_argmax_n
+
+
 @intrinsic
 def argmax_row(typingctx, q, base, n):
     """``argmax_row(q, base, n)``: (max, first index of the max) of ``q[base : base + n]``, what
@@ -258,9 +286,7 @@ def argmax_row(typingctx, q, base, n):
     its array arguments around every call site, two calls into the runtime per argmax); the
     scalar fallback stays one out-of-line call, as before.
     """
-    if not (isinstance(q, types.Array) and q.ndim == 1 and q.dtype == types.float32
-            and q.layout == "C" and isinstance(base, types.Integer)
-            and isinstance(n, types.Integer)):
+    if not (_is_flat_q(q) and isinstance(base, types.Integer) and isinstance(n, types.Integer)):
         return None
     ret = types.Tuple((types.float32, types.int64))
     sig = ret(q, base, n)
