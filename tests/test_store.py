@@ -247,3 +247,23 @@ def test_run_files_are_strict_json(tmp_path):
     assert "Infinity" not in text and "NaN" not in text
     assert json.loads(text) == {"rsrp_dbm": [-60.0, None], "gap": None, "nested": [{"x": None}],
                                 "n": 3}
+
+
+def test_a_ray_traced_altitude_at_mast_height_is_warned_about():
+    import types
+
+    from uavho.store import mast_heights_near
+    hm = types.SimpleNamespace(cells={"height_m": np.array([25.0, 25.0, 28.5], np.float32)})
+    assert mast_heights_near(hm, 40.0) is None and mast_heights_near(hm, 22.9) is None
+    msg = mast_heights_near(hm, 26.0)
+    assert "h = 26 m" in msg and "(25 m)" in msg and "28.5" not in msg
+    assert "(25, 28.5 m)" in mast_heights_near(hm, 26.6)
+
+
+def test_a_cache_folder_that_is_a_file_is_named_so(tmp_path):
+    from uavho.errors import CacheError
+    from uavho.store import ensure_writable
+    f = tmp_path / "afile"
+    f.write_text("x")
+    with pytest.raises(CacheError, match="is a file, not a folder"):
+        ensure_writable(f)

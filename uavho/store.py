@@ -68,6 +68,9 @@ def resolve_cache_dir(explicit: str | os.PathLike | None = None) -> Path:
 
 def ensure_writable(folder: Path) -> Path:
     """Create ``folder`` if needed and check that files can be written there."""
+    if folder.exists() and not folder.is_dir():
+        raise CacheError(f"cache folder {str(folder)!r} is a file, not a folder; choose a folder "
+                         "with cache_dir or UAVHO_CACHE_DIR")
     try:
         folder.mkdir(parents=True, exist_ok=True)
         probe_folder(folder)
@@ -269,6 +272,24 @@ def check_heatmap_fields(hm, where: str) -> None:
             raise DataError(f"{where}: cells/{name} holds infinite values (NaN = unknown)")
 
 
+#: a ray-traced map at an altitude this close to a mast's height is mostly empty
+MAST_MARGIN_M = 2.0
+
+
+def mast_heights_near(hm, altitude_m: float) -> str | None:
+    """A warning when ``altitude_m`` is within :data:`MAST_MARGIN_M` of the height of a mast of a
+    ray-traced map (its direct rays run inside the measurement plane and hardly cross it:
+    docs/raytracing.md), else None."""
+    heights = np.asarray(hm.cells["height_m"], dtype=np.float64)
+    close = np.unique(np.round(heights[np.abs(heights - altitude_m) <= MAST_MARGIN_M], 1))
+    if close.size == 0:
+        return None
+    return (f"h = {altitude_m:g} m is within {MAST_MARGIN_M:g} m of the masts' height "
+            f"({', '.join(f'{v:g}' for v in close[:4])} m): a ray-traced map there is mostly "
+            f"empty (the direct rays run inside its plane); choose an altitude away from the "
+            f"masts")
+
+
 def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
                   cache_dir: str | os.PathLike | None = None, force: bool = False,
                   progress: Callable[[int, int], None] | None = None,
@@ -295,6 +316,9 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
     if scenario.city.source == "sionna":  # ray-traced (docs/raytracing.md)
         hm = build_sionna_heatmap(scenario, altitude_m, los_mode, progress=progress,
                                   identity=identity)
+        near = mast_heights_near(hm, altitude_m)
+        if near and on_warning:
+            on_warning(near)
     else:
         hm = build_heatmap(scenario, altitude_m, los_mode, progress=progress, raster=raster,
                            identity=identity, parallel=parallel)
