@@ -109,3 +109,5 @@ def test_make_by_id_over_the_scenarios_layers(tmp_path, cache):
         CargoUavEnv(scenario=str(toml), start_h=40)
     with pytest.raises(ConfigError, match="altitude_m"):
         CargoUavEnv(scenario=str(toml), layers=(20, 40), altitude_m=80)
+    with pytest.raises(ConfigError, match="^layers lists 20 m twice"):
+        CargoUavEnv(scenario=str(toml), layers=(20, 20))

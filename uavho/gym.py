@@ -176,10 +176,13 @@ class CargoUavEnv(gymnasium.Env):
                 other = "heatmap" if heatmap is not None else "altitude_m"
                 raise ConfigError(f"layers stacks the scenario's maps at its altitudes; it does "
                                   f"not go with {other}")
-            mission = app.prepare_stack(scenario, layers, start_h=start_h, goal_h=goal_h,
-                                        los_mode=los_mode, cache_dir=cache_dir, top_k=top_k,
-                                        threshold_dbm=threshold_dbm, weights=weights,
-                                        start_m=start_m, goal_m=goal_m, parallel=False).stack
+            try:
+                mission = app.prepare_stack(scenario, layers, start_h=start_h, goal_h=goal_h,
+                                            los_mode=los_mode, cache_dir=cache_dir, top_k=top_k,
+                                            threshold_dbm=threshold_dbm, weights=weights,
+                                            start_m=start_m, goal_m=goal_m, parallel=False).stack
+            except ConfigError as exc:  # the library's setting is layers_m; here it is layers
+                raise ConfigError(str(exc).replace("layers_m", "layers")) from None
         elif mission is None:
             if start_h is not None or goal_h is not None:
                 raise ConfigError("start_h and goal_h apply to a layer stack: give layers too")
