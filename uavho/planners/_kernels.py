@@ -7,11 +7,12 @@ live in this file so that Numba's cache sees every change.
 Labels
 ------
 Every search stores *labels* (partial paths) in flat arrays: one int64 row per label in ``lab``
-(the state, the parent label, and integer move / event counts) and one float64 row in ``key``
-(the heap keys, compared column by column). A label is pushed once, so its index doubles as
-the FIFO sequence number of the heap's last tie-break. Costs and lengths are recomputed from the
-integer counts, never accumulated, so two partial paths with the same counts have bitwise-equal
-keys.
+(the state, the parent label, and integer move / event counts). The binary heap holds rows of
+its own, the keys and the label index side by side (compared column by column: no indirection
+through a key table, so a comparison reads one place). A label is pushed once, so its index
+doubles as the FIFO sequence number of the heap's last tie-break. Costs and lengths are
+recomputed from the integer counts, never accumulated, so two partial paths with the same counts
+have bitwise-equal keys.
 
 Moves are passed in as ``move_di, move_dj`` (E, W, N, S, NE, NW, SE, SW: indices 0-3 straight,
 4-7 diagonal); the state of the product graph is ``s = ((l * J + i) * J + j) * K + k`` (layer l;
@@ -35,27 +36,37 @@ _RS, _RP, _RNSTR, _RNDIAG, _RDSTR, _RDDIAG, _ROUT = 0, 1, 2, 3, 4, 5, 6
 # --------------------------------------------------------------------------- heap and storage
 
 
-@jit
-def _less(key, a, b):
-    """Heap order: key[:, 0], key[:, 1], ... in turn, then the label index (first created
-    first)."""
-    for c in range(key.shape[1]):
-        if key[a, c] != key[b, c]:
-            return key[a, c] < key[b, c]
-    return a < b
+#: columns of a heap row: three keys (a search with fewer leaves the rest 0), then the label
+HEAP_COLS = 4
 
 
 @jit
-def _heap_push(heap, size, key, label):
-    """Insert ``label`` into the binary min-heap ``heap[:size]``; return the new size."""
+def _less(h, a, b):
+    """Heap order of rows ``a``, ``b`` of the heap ``h`` (``HEAP_COLS`` columns): its keys in
+    turn, then its last column, the label index (first created first)."""
+    for c in range(HEAP_COLS):
+        if h[a, c] != h[b, c]:
+            return h[a, c] < h[b, c]
+    return False
+
+
+@jit
+def _swap(h, a, b):
+    for c in range(HEAP_COLS):
+        t = h[a, c]
+        h[a, c] = h[b, c]
+        h[b, c] = t
+
+
+@jit
+def _heap_push(h, size):
+    """Sift row ``size`` of ``h`` (its keys and label, written there by the caller) up into the
+    binary min-heap ``h[:size]``; return the new size."""
     pos = size
-    heap[pos] = label
     while pos > 0:
         parent = (pos - 1) >> 1
-        if _less(key, heap[pos], heap[parent]):
-            tmp = heap[parent]
-            heap[parent] = heap[pos]
-            heap[pos] = tmp
+        if _less(h, pos, parent):
+            _swap(h, pos, parent)
             pos = parent
         else:
             break
@@ -63,12 +74,13 @@ def _heap_push(heap, size, key, label):
 
 
 @jit
-def _heap_pop(heap, size, key):
-    """Remove and return the smallest label of ``heap[:size]``: (label, new size)."""
-    top = heap[0]
+def _heap_pop(h, size):
+    """Remove the smallest row of ``h[:size]``: (its label, the new size)."""
+    top = np.int64(h[0, HEAP_COLS - 1])
     size -= 1
     if size > 0:
-        heap[0] = heap[size]
+        for c in range(HEAP_COLS):
+            h[0, c] = h[size, c]
         pos = 0
         while True:
             left = 2 * pos + 1
@@ -76,12 +88,10 @@ def _heap_pop(heap, size, key):
                 break
             child = left
             right = left + 1
-            if right < size and _less(key, heap[right], heap[left]):
+            if right < size and _less(h, right, left):
                 child = right
-            if _less(key, heap[child], heap[pos]):
-                tmp = heap[child]
-                heap[child] = heap[pos]
-                heap[pos] = tmp
+            if _less(h, child, pos):
+                _swap(h, child, pos)
                 pos = child
             else:
                 break
@@ -99,13 +109,6 @@ def _grow_int(a):
 @jit
 def _grow_float(a):
     b = np.empty((2 * a.shape[0], a.shape[1]), dtype=np.float64)
-    b[: a.shape[0]] = a
-    return b
-
-
-@jit
-def _grow_heap(a):
-    b = np.empty(2 * a.shape[0], dtype=np.int64)
     b[: a.shape[0]] = a
     return b
 
@@ -205,16 +208,14 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
     c_diag = w_en
     tol = 1e-9 * max(1.0, max_len) if pareto else 0.0
 
-    settled = np.zeros(n_states, dtype=np.bool_)
     best_len = np.full(n_states, np.inf)  # pareto: smallest settled resource per state
-    best_g = np.full(n_states, np.inf)  # A*: best (J, R) pushed per state
-    best_l = np.full(n_states, np.inf)
+    # A*: the best (J, R) pushed per state, side by side (one cache line); J = -inf once settled
+    best = np.full((n_states, 2), np.inf)
 
     cap = 4 * n_states
     lab = np.empty((cap, n_col), dtype=np.int64)
-    key = np.empty((cap, 2), dtype=np.float64)
     lv = np.empty((cap, 2), dtype=np.float64)  # the J and resource parts of _vertical_terms
-    heap = np.empty(cap, dtype=np.int64)
+    heap = np.zeros((cap, HEAP_COLS), dtype=np.float64)  # rows (J + h_J, R + h_R, 0, label)
     tail = np.zeros(n_tail, dtype=np.int64)
 
     hs, hd = _octile(si, sj, gi, gj)
@@ -230,16 +231,17 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
         lab[n_lab, _L0] = l0
         lv[n_lab, 0] = 0.0
         lv[n_lab, 1] = start_res[l0]
-        key[n_lab, 0] = c_str * hs + c_diag * hd
-        key[n_lab, 1] = start_res[l0] + (hs + SQRT2 * hd)
-        best_g[s0] = 0.0
-        best_l[s0] = start_res[l0]
-        size = _heap_push(heap, size, key, n_lab)
+        best[s0, 0] = 0.0
+        best[s0, 1] = start_res[l0]
+        heap[size, 0] = c_str * hs + c_diag * hd
+        heap[size, 1] = start_res[l0] + (hs + SQRT2 * hd)
+        heap[size, 3] = n_lab
+        size = _heap_push(heap, size)
         n_lab += 1
     found = -1
 
     while size > 0:
-        cur, size = _heap_pop(heap, size, key)
+        cur, size = _heap_pop(heap, size)
         s = lab[cur, _S]
         length = lab[cur, _NSTR] + SQRT2 * lab[cur, _NDIAG] + lv[cur, 1]
         k = s % kk
@@ -255,9 +257,9 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
                 continue
             best_len[s] = length
         else:
-            if settled[s]:
+            if best[s, 0] == -np.inf:  # settled by an earlier pop
                 continue
-            settled[s] = True
+            best[s, 0] = -np.inf
         if at_goal:
             found = cur
             break
@@ -317,8 +319,6 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
                 if loop and k2 == k:
                     continue
                 t = ((nl * n + ni) * n + nj) * kk + k2
-                if settled[t]:
-                    continue
                 a_disc = lab[cur, _NDISC] + (0 if covered[nl, ni, nj, k2] else 1)
                 a_ho = lab[cur, _NHO] + (1 if top_ids[nl, ni, nj, k2] != cell else 0)
                 g = c_str * (a_str + a_loop) + c_diag * a_diag + w_sig * a_disc + w_ho * a_ho
@@ -326,16 +326,15 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
                 if pareto:
                     if new_len >= best_len[t]:
                         continue
-                else:
-                    if g > best_g[t] or (g == best_g[t] and new_len >= best_l[t]):
+                else:  # a settled state (J = -inf) is never improved
+                    if g > best[t, 0] or (g == best[t, 0] and new_len >= best[t, 1]):
                         continue
-                    best_g[t] = g
-                    best_l[t] = new_len
+                    best[t, 0] = g
+                    best[t, 1] = new_len
                 if n_lab == lab.shape[0]:
                     lab = _grow_int(lab)
-                    key = _grow_float(key)
                     lv = _grow_float(lv)
-                    heap = _grow_heap(heap)
+                    heap = _grow_float(heap)
                 lab[n_lab, _S] = t
                 lab[n_lab, _P] = cur
                 lab[n_lab, _NSTR] = a_str
@@ -347,9 +346,11 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
                     lab[n_lab, _L0 + c] = tail[c]
                 lv[n_lab, 0] = v_g
                 lv[n_lab, 1] = v_r
-                key[n_lab, 0] = g + h_j
-                key[n_lab, 1] = new_len + h_len
-                size = _heap_push(heap, size, key, n_lab)
+                heap[size, 0] = g + h_j
+                heap[size, 1] = new_len + h_len
+                heap[size, 2] = 0.0
+                heap[size, 3] = n_lab
+                size = _heap_push(heap, size)
                 n_lab += 1
 
     counts = np.zeros(5 + n_tail, dtype=np.int64)
@@ -420,25 +421,25 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj, outage_first):
     best_l = np.full(n_states, np.inf)
     cap = 2 * n_states
     lab = np.empty((cap, 7), dtype=np.int64)
-    key = np.empty((cap, 3), dtype=np.float64)
-    heap = np.empty(cap, dtype=np.int64)
+    heap = np.empty((cap, HEAP_COLS), dtype=np.float64)  # rows (O, D, L + octile, label)
 
     s0 = si * n + sj
     lab[0, :] = 0
     lab[0, _RS] = s0
     lab[0, _RP] = -1
     hs, hd = _octile(si, sj, gi, gj)
-    key[0, 0] = 0.0
-    key[0, 1] = 0.0
-    key[0, 2] = hs + SQRT2 * hd
+    heap[0, 0] = 0.0
+    heap[0, 1] = 0.0
+    heap[0, 2] = hs + SQRT2 * hd
+    heap[0, 3] = 0
     best_o[s0] = 0.0
     best_d[s0] = 0.0
     best_l[s0] = 0.0
     n_lab = 1
-    size = _heap_push(heap, 0, key, 0)
+    size = _heap_push(heap, 0)
     found = -1
     while size > 0:
-        cur, size = _heap_pop(heap, size, key)
+        cur, size = _heap_pop(heap, size)
         s = lab[cur, _RS]
         if settled[s]:
             continue
@@ -476,8 +477,7 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj, outage_first):
             best_l[t] = length
             if n_lab == lab.shape[0]:
                 lab = _grow_int(lab)
-                key = _grow_float(key)
-                heap = _grow_heap(heap)
+                heap = _grow_float(heap)
             lab[n_lab, _RS] = t
             lab[n_lab, _RP] = cur
             lab[n_lab, _RNSTR] = a_str
@@ -486,10 +486,11 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj, outage_first):
             lab[n_lab, _RDDIAG] = d_diag
             lab[n_lab, _ROUT] = n_out
             hs, hd = _octile(ni, nj, gi, gj)
-            key[n_lab, 0] = o
-            key[n_lab, 1] = d
-            key[n_lab, 2] = length + hs + SQRT2 * hd
-            size = _heap_push(heap, size, key, n_lab)
+            heap[size, 0] = o
+            heap[size, 1] = d
+            heap[size, 2] = length + hs + SQRT2 * hd
+            heap[size, 3] = n_lab
+            size = _heap_push(heap, size)
             n_lab += 1
 
     counts = np.zeros(5, dtype=np.int64)
