@@ -217,6 +217,10 @@ def scene_settings(scenario: str, source=None, scene: str | None = None, sites=N
         return SCENE_PREFIX + ref, extra
     if scene is not None:
         raise ConfigError("--scene needs --source sionna")
+    if scenario.startswith(SCENE_PREFIX):  # --scenario sionna:FILE.xml: a path made absolute,
+        ref = scenario[len(SCENE_PREFIX):]  # so that a resume from another folder finds it
+        if ref not in raytrace.BUILTIN_SCENES:
+            scenario = SCENE_PREFIX + str(raytrace.scene_path(ref))
     if extra and not scenario.startswith(SCENE_PREFIX):
         name = {"isd_m": "isd"}.get(extra[0][0], extra[0][0])
         raise ConfigError(f"--{name} needs a bare scene: --source sionna --scene ...")

@@ -416,3 +416,14 @@ def test_scene_options_are_one_line_errors(cli, tmp_path):
     code, _, err = cli("build-heatmap", "--source", "sionna", "--scene", "munich", "--sites",
                        tmp_path / "s.toml", "--isd", "300")
     assert code == 1 and "both give the sites" in err
+
+
+def test_a_relative_scene_file_is_stored_absolute(tmp_path, monkeypatch):
+    """--scenario sionna:FILE.xml names the file absolutely, so that a sweep resumed from another
+    folder (or its report) finds it; a built-in scene keeps its name (no Sionna needed)."""
+    from uavho.cli.options import scene_settings
+    xml = tmp_path / "town.xml"
+    xml.write_text("<scene version='2.1.0'></scene>\n")
+    monkeypatch.chdir(tmp_path)
+    assert scene_settings("sionna:town.xml")[0] == f"sionna:{xml.resolve()}"
+    assert scene_settings("sionna:munich")[0] == "sionna:munich"
