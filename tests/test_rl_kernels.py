@@ -122,12 +122,13 @@ def test_vector_argmax_stays_in_the_row_with_nan():
 @pytest.mark.parametrize("k", [1, 2, 3, 4, 5])
 @pytest.mark.parametrize("replay", ["none", "backward", "sweep"])
 def test_kernel_matches_naive_reference_for_every_k(k, replay):
-    """The whole run bit for bit for K = 1 ... 5: A = 8 K, the vector argmax at K = 3."""
+    """The whole run bit for bit for K = 1 ... 5: A = 8 K, the vector argmax but at K = 4 (the
+    scalar path)."""
     mission = random_mission(grid=6, cells=6, seed=k, k=k)
     cfg = AgentConfig(episodes=25, alpha=0.5 if replay == "none" else 1.0, discount=0.9,
                       epsilon=0.9, epsilon_min=0.05, epsilon_decay=1e-3, max_steps=30, top_k=k,
                       q_init="relaxed", chunk_episodes=7, replay=replay, stop="episodes")
-    assert (8 * k in K_.SIMD_ROW_LENGTHS) == (k == 3)
+    assert (8 * k in K_.SIMD_ROW_LENGTHS) == (k != 4)
     res = train(mission, cfg, seed=k)
     q_ref = initial_q(mission, cfg)
     _, ret, steps, reached, eps = naive_q_learning(

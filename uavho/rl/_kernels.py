@@ -198,9 +198,9 @@ def row_argmax(q, base, n):
     return v0, np.int64(i0 - b0)
 
 
-#: the row lengths n = A with a vector argmax (:func:`argmax_row`): K = 3 on one map (8 moves)
-#: and on a layer stack (10 moves), the default top-K. Every other n takes :func:`row_argmax`.
-SIMD_ROW_LENGTHS = (24, 30)
+#: the row lengths n = A with a vector argmax (:func:`argmax_row`): K = 1, 2, 3, 5 on one map
+#: (8 moves) and on a layer stack (10 moves). Every other n takes :func:`row_argmax`.
+SIMD_ROW_LENGTHS = (8, 10, 16, 20, 24, 30, 40, 50)
 
 
 def _emit_vector_argmax(builder, data, base, n):
