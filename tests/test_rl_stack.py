@@ -104,7 +104,8 @@ def test_core_is_the_reference_bit_for_bit_for_every_k(k, replay):
 
 def test_the_reference_takes_layer_changes_and_their_blocked_forms():
     # the comparison above means something only if climbs, descents and their blocked forms at
-    # the top and the lowest layer are taken: count them in the core's tables and a random walk
+    # the top and the lowest layer are in the core's tables as documented (tests/test_gym_stack.py
+    # checks that a replayed random walk takes them)
     stack = random_stack(grid=4, n_layers=3, seed=1)
     t = build_tables(stack)
     plane = t.n_plane
@@ -117,8 +118,9 @@ def test_the_reference_takes_layer_changes_and_their_blocked_forms():
     w_en = stack.base.weights.w_en
     assert r[1, CLIMB] == -(w_en * (stack.climb_j[0] / stack.diagonal_move_j))
     assert r[2, CLIMB] == -(w_en * (stack.climb_j[1] / stack.diagonal_move_j))
-    assert r[0, DESCEND] == r[0, DESCEND] == -(w_en * (stack.descent_j[0] /
-                                                       stack.diagonal_move_j))
+    # a descent arriving at layer 0 (from 1, or blocked at 0) pays the 1 -> 0 descent
+    assert r[0, DESCEND] == -(w_en * (stack.descent_j[0] / stack.diagonal_move_j))
+    assert r[1, DESCEND] == -(w_en * (stack.descent_j[1] / stack.diagonal_move_j))
     assert t.n_actions == 10 * 2 and t.terminal.sum() == 1
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,7 +18,7 @@ from typing import Any
 from . import raytrace, settings
 from . import sites as site_files
 from .errors import ConfigError, DataError, ScenarioError
-from .inputs import MAX_MAP_VALUES, brief, path_text, read_text
+from .inputs import MAX_MAP_VALUES, parse_toml, path_text, read_text
 from .settings import LOS_MODES
 
 
@@ -531,12 +530,7 @@ def _toml(path: Path, where: str) -> dict:
         body = read_text(path, where, MAX_SCENARIO_BYTES)
     except DataError as exc:
         raise ScenarioError(str(exc)) from None
-    try:
-        return tomllib.loads(body)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{where} is not valid TOML: {brief(exc, 100)}") from None
-    except RecursionError:
-        raise ScenarioError(f"{where} nests its tables or arrays too deeply") from None
+    return parse_toml(body, where, ScenarioError)
 
 
 #: What may be given about a bare scene besides its name (``scene_scenario``'s keywords, a
@@ -648,17 +642,7 @@ def load_scenario(name_or_path: str | Path, scene=()) -> Scenario:
                               "file")
         preset = scenario_dir() / f"{text}.toml"
         path = preset
-    where = f"scenario file {path_text(text)}"
-    try:
-        body = read_text(path, where, MAX_SCENARIO_BYTES)
-    except DataError as exc:
-        raise ScenarioError(str(exc)) from None
-    try:
-        raw = tomllib.loads(body)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{where} is not valid TOML: {brief(exc, 100)}") from None
-    except RecursionError:
-        raise ScenarioError(f"{where} nests its tables or arrays too deeply") from None
+    raw = _toml(path, f"scenario file {path_text(text)}")
     return scenario_from_dict(raw, source=str(path), base_dir=path.parent)
 
 

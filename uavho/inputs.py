@@ -23,6 +23,7 @@ import math
 import os
 import re
 import stat
+import tomllib
 from pathlib import Path
 
 import h5py
@@ -94,6 +95,17 @@ def read_text(path: str | os.PathLike, where: str, max_bytes: int) -> str:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise DataError(f"{where} is not UTF-8 text") from None
+
+
+def parse_toml(text: str, where: str, error: type[Exception] = DataError) -> dict:
+    """``text`` parsed as TOML; a syntax error or too deep a nesting is one ``error`` naming
+    ``where``."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{where} is not valid TOML: {brief(exc, 100)}") from None
+    except RecursionError:
+        raise error(f"{where} nests its tables or arrays too deeply") from None
 
 
 def _refuse_dataset(ds: h5py.Dataset, where: str, name: str) -> None:

@@ -13,13 +13,12 @@ import csv
 import io
 import math
 import os
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from .errors import DataError, ScenarioError
-from .inputs import brief, path_text, read_text
+from .inputs import brief, parse_toml, path_text, read_text
 
 #: The largest sites file read (5000 sites of a few columns is about 300 KB).
 MAX_SITES_BYTES = 4 << 20
@@ -53,12 +52,7 @@ def read_sites(path: str | os.PathLike) -> list[tuple[str, dict]]:
     except DataError as exc:
         raise ScenarioError(str(exc)) from None
     if suffix == ".toml":
-        try:
-            doc = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(f"{where} is not valid TOML: {brief(exc, 100)}") from None
-        except RecursionError:
-            raise ScenarioError(f"{where} nests its tables or arrays too deeply") from None
+        doc = parse_toml(text, where, ScenarioError)
         unknown = sorted(set(doc) - {"sites"})
         if unknown:
             raise ScenarioError(f"{where} holds a key other than [[sites]]; it may hold only "
