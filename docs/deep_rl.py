@@ -222,7 +222,7 @@ def _point(text: str) -> tuple[float, float]:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--size", type=int, default=30, help="crop size J (grid points per side)")
     ap.add_argument("--origin", type=_point, default=(200.0, 400.0),
                     help="south-west corner of the crop, x,y in m")
