@@ -17,7 +17,7 @@ import typer
 from typer.core import TyperGroup
 
 from uavho import __version__
-from uavho.cli.options import OPTION_OF
+from uavho.cli.names import OPTION_OF
 from uavho.errors import ScenarioError, UavhoError
 
 #: (name, "module:function" of uavho.cli, one-line summary for the command list: whole

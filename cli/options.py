@@ -2,7 +2,8 @@
 
 Same meaning, same option name, type, default and help text in every command. Choices are Enums
 built from :mod:`uavho.settings`, so ``--help`` lists their values. The library names a setting
-as Python does (``top_k``); :data:`OPTION_OF` maps those names to the options shown here.
+as Python does (``top_k``); :data:`uavho.cli.names.OPTION_OF` maps those names to the options
+shown here.
 """
 
 from __future__ import annotations
@@ -40,21 +41,6 @@ FigureFormat = _choices("FigureFormat", settings.FIGURE_FORMATS)
 SourceChoice = _choices("SourceChoice", CITY_SOURCES)
 LatticeChoice = _choices("LatticeChoice", LATTICES)
 
-#: The library's setting names and the options that set them (for error messages).
-OPTION_OF = {
-    "altitude_m": "--h", "altitudes_m": "--altitudes", "threshold_dbm": "--threshold",
-    "thresholds_dbm": "--thresholds", "top_k": "--top-k", "los_mode": "--los",
-    "start_m": "--start", "goal_m": "--goal", "epsilon_min": "--epsilon-min",
-    "epsilon_decay": "--epsilon-decay", "max_steps": "--max-steps", "q_init": "--q-init",
-    "algorithm": "--algorithm", "algorithms": "--algorithms", "preset": "--preset",
-    "presets": "--presets", "episodes": "--episodes", "seed": "--seed", "seeds": "--seeds",
-    "alpha": "--alpha", "replay": "--replay", "discount": "--discount", "epsilon": "--epsilon",
-    "state": "--state", "association": "--association", "associations": "--associations",
-    "weights": "--weights", "jobs": "--jobs", "heatmap_file": "--heatmap",
-    "fc_hz": "--fc-hz", "step_m": "--step", "origin_m": "--origin", "dataset": "--dataset",
-    "cells": "--cells", "cache_dir": "--cache-dir", "layers_m": "--layers",
-    "start_h": "--start-h", "goal_h": "--goal-h",
-}
 
 _DEFAULT_H = f"{settings.DEFAULT_ALTITUDE_M:g}"
 

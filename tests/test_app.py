@@ -114,13 +114,18 @@ def test_unknown_options_suggest_the_near_option_of_that_command(capsys, argv, n
 
 
 def test_top_level_help_loads_no_kernels():
-    """``uavho --help`` lists every command without importing Numba (it is fast)."""
-    code = ("import sys; from uavho.cli.app import main; rc = main(['--help']); "
-            "assert rc == 0; print('numba' in sys.modules)")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip().endswith("False") and "calibrate" in done.stdout
+    """``uavho --help`` lists the commands without importing Numba, NumPy, h5py or the installed
+    metadata (about 200 ms of a 300 ms start); ``--version`` without the first three."""
+    for argv, heavy in ((["--help"], ["numba", "numpy", "h5py", "importlib.metadata", "rich"]),
+                        (["--version"], ["numba", "numpy", "h5py"])):
+        code = ("import atexit, sys; from uavho.cli.app import main; "
+                f"atexit.register(lambda: print([m for m in {heavy!r} if m in sys.modules])); "
+                f"sys.exit(main({argv!r}))")
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              timeout=120)
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.strip().endswith("[]"), done.stdout
+        assert ("calibrate" if argv == ["--help"] else "0.") in done.stdout
 
 
 def test_version_and_completion(capsys):

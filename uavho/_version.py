@@ -1,8 +1,7 @@
-"""The installed version of uavho (a leaf: every module may import it)."""
+"""The version of uavho (a leaf: every module may import it).
 
-from importlib.metadata import PackageNotFoundError, version
+The one place the version is written: ``pyproject.toml`` reads it from here when it builds the
+package (``[tool.setuptools.dynamic]``), so it needs no lookup in the installed metadata (about
+50 ms at every start of the command line)."""
 
-try:
-    __version__ = version("uavho")
-except PackageNotFoundError:  # a source tree that is not installed
-    __version__ = "0.0.0+src"
+__version__ = "0.2.0"
