@@ -127,16 +127,39 @@ def _search_inputs(stack: StackMission) -> dict:
     to_j = np.array([stack.takeoff_j(layer) for layer in range(stack.n_layers)])
     low_start = min(to_j[list(stack.start_layers)])
     low_goal = min(to_j[list(stack.goal_layers)])
-    return {"start_ok": _layer_mask(stack.start_layers, stack.n_layers),
-            "start_res": (to_j - low_start) / step_j,
-            "goal_ok": _layer_mask(stack.goal_layers, stack.n_layers),
-            "goal_res": (to_j - low_goal) / step_j,
-            "up_cost": stack.climb_j / stack.diagonal_move_j,
-            "down_cost": stack.descent_j / stack.diagonal_move_j,
-            "up_res": stack.climb_j / step_j, "down_res": stack.descent_j / step_j}
+    arrays = {"start_ok": _layer_mask(stack.start_layers, stack.n_layers),
+              "start_res": (to_j - low_start) / step_j,
+              "goal_ok": _layer_mask(stack.goal_layers, stack.n_layers),
+              "goal_res": (to_j - low_goal) / step_j,
+              "up_cost": stack.climb_j / stack.diagonal_move_j,
+              "down_cost": stack.descent_j / stack.diagonal_move_j,
+              "up_res": stack.climb_j / step_j, "down_res": stack.descent_j / step_j}
+    zero = np.zeros(stack.n_layers)
+    arrays["h_cost"] = _to_landing(arrays["up_cost"], arrays["down_cost"], stack.goal_layers,
+                                   zero)
+    arrays["h_res"] = _to_landing(arrays["up_res"], arrays["down_res"], stack.goal_layers,
+                                  arrays["goal_res"])
+    return arrays
+
+
+def _to_landing(up: np.ndarray, down: np.ndarray, goal_layers, landing: np.ndarray) -> np.ndarray:
+    """The least cost from each layer to a landing: min over the landing layers g of the climbs or
+    descents from l to g (the only way between two layers is through those between) plus
+    ``landing[g]``. A shortest-path distance, so a consistent heuristic of the search."""
+    n_layers = len(landing)
+    out = np.full(n_layers, np.inf)
+    for layer in range(n_layers):
+        for g in goal_layers:
+            legs = up[layer:g] if g > layer else down[g:layer]
+            out[layer] = min(out[layer], float(np.sum(legs)) + landing[g])
+    return out
 
 
 def _search(stack: StackMission, arrays: dict, max_len_steps: float, pareto: bool):
+    if stack.top_ids.size >= 2**31:  # the kernel's labels hold a state as an int32
+        raise ConfigError(f"the exact search handles fewer than 2**31 states (layers x J x J x "
+                          f"K); this stack has {stack.top_ids.size}: use fewer layers or a "
+                          "smaller top-K")
     m0 = stack.base
     w = m0.weights
     (si, sj), (gi, gj) = m0.start, m0.goal
@@ -144,7 +167,8 @@ def _search(stack: StackMission, arrays: dict, max_len_steps: float, pareto: boo
         stack.top_ids, stack.covered(), si, sj, gi, gj, arrays["start_ok"], arrays["start_res"],
         arrays["goal_ok"], arrays["goal_res"], np.ascontiguousarray(arrays["up_cost"]),
         np.ascontiguousarray(arrays["down_cost"]), np.ascontiguousarray(arrays["up_res"]),
-        np.ascontiguousarray(arrays["down_res"]), float(w.w_en), float(w.w_sig), float(w.w_ho),
+        np.ascontiguousarray(arrays["down_res"]), arrays["h_cost"], arrays["h_res"],
+        float(w.w_en), float(w.w_sig), float(w.w_ho),
         MOVE_DI, MOVE_DJ, float(max_len_steps), bool(pareto))
 
 

@@ -6,13 +6,14 @@ live in this file so that Numba's cache sees every change.
 
 Labels
 ------
-Every search stores *labels* (partial paths) in flat arrays: one int64 row per label in ``lab``
-(the state, the parent label, and integer move / event counts). The binary heap holds rows of
-its own, the keys and the label index side by side (compared column by column: no indirection
-through a key table, so a comparison reads one place). A label is pushed once, so its index
-doubles as the FIFO sequence number of the heap's last tie-break. Costs and lengths are
-recomputed from the integer counts, never accumulated, so two partial paths with the same counts
-have bitwise-equal keys.
+Every search stores *labels* (partial paths) in flat arrays: one integer row per label in ``lab``
+(the state, the parent label, and integer move / event counts; int32 in the optimal search, whose
+states number fewer than 2**31, so that its table stays in cache as a stack of layers grows). The
+binary heap holds rows of its own, the keys and the label index side by side (compared column by
+column: no indirection through a key table, so a comparison reads one place). A label is pushed
+once, so its index doubles as the FIFO sequence number of the heap's last tie-break. Costs and
+lengths are recomputed from the integer counts, never accumulated, so two partial paths with the
+same counts have bitwise-equal keys.
 
 Moves are passed in as ``move_di, move_dj`` (E, W, N, S, NE, NW, SE, SW: indices 0-3 straight,
 4-7 diagonal); the state of the product graph is ``s = ((l * J + i) * J + j) * K + k`` (layer l;
@@ -143,9 +144,21 @@ def _vertical_terms(tail, n_layers, up_cost, down_cost, up_res, down_res, start_
 
 
 @jit
+def _grow_labels(a):
+    """A copy of the int32 label table ``a`` with twice the rows (at most 2**31 - 1 labels: their
+    indices are int32 parents)."""
+    rows = min(2 * a.shape[0], 2**31 - 1)
+    if rows == a.shape[0]:
+        raise MemoryError("the search needs more than 2**31 - 1 labels")
+    b = np.empty((rows, a.shape[1]), dtype=np.int32)
+    b[: a.shape[0]] = a
+    return b
+
+
+@jit
 def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_ok, goal_res,
-                   up_cost, down_cost, up_res, down_res, w_en, w_sig, w_ho, move_di, move_dj,
-                   max_len, pareto):
+                   up_cost, down_cost, up_res, down_res, h_cost, h_res, w_en, w_sig, w_ho,
+                   move_di, move_dj, max_len, pareto):
     """Exact minimum of J on the product graph (l, i, j, k): A* or bi-criteria label setting.
 
     One layer (L = 1, no layer change) is the 2-D problem of docs/planners.md#optimal; L layers
@@ -164,6 +177,10 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
     up_cost, down_cost : ndarray(float64, (L - 1,)), |W_mo| of a climb from layer q to q + 1 and of
         a descent from q + 1 to q (their energy over a diagonal move's).
     up_res, down_res : ndarray(float64, (L - 1,)), the same energies in grid steps.
+    h_cost, h_res : ndarray(float64, (L,)), lower bounds, from layer l, on the layer changes a
+        path still needs (|W_mo|) and on those changes plus the landing (grid steps): the
+        cheapest way to a landing layer in the chain of layers, so both are consistent (0 and
+        the least ``goal_res`` for one layer).
     w_en, w_sig, w_ho : float, the weights of eq. (6).
     move_di, move_dj : ndarray(int64, (8,)), the moves (0-3 straight, 4-7 diagonal).
     max_len : float, bound on the resource (only with ``pareto``; pass inf otherwise).
@@ -212,11 +229,13 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
     # A*: the best (J, R) pushed per state, side by side (one cache line); J = -inf once settled
     best = np.full((n_states, 2), np.inf)
 
-    cap = 4 * n_states
-    lab = np.empty((cap, n_col), dtype=np.int64)
-    lv = np.empty((cap, 2), dtype=np.float64)  # the J and resource parts of _vertical_terms
+    # labels: int32 rows (state, parent, counts; the counts of layer changes last), so a row of
+    # one layer is 32 bytes and the table stays in cache as the stack grows
+    cap = min(4 * n_states, 2**31 - 1)
+    lab = np.empty((cap, n_col), dtype=np.int32)
     heap = np.zeros((cap, HEAP_COLS), dtype=np.float64)  # rows (J + h_J, R + h_R, 0, label)
-    tail = np.zeros(n_tail, dtype=np.int64)
+    cur_tail = np.zeros(n_tail, dtype=np.int64)  # the popped label's layer counts
+    tail = np.zeros(n_tail, dtype=np.int64)  # those of a layer change from it
 
     hs, hd = _octile(si, sj, gi, gj)
     n_lab = 0
@@ -229,12 +248,10 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
         lab[n_lab, _S] = s0
         lab[n_lab, _P] = -1
         lab[n_lab, _L0] = l0
-        lv[n_lab, 0] = 0.0
-        lv[n_lab, 1] = start_res[l0]
         best[s0, 0] = 0.0
         best[s0, 1] = start_res[l0]
-        heap[size, 0] = c_str * hs + c_diag * hd
-        heap[size, 1] = start_res[l0] + (hs + SQRT2 * hd)
+        heap[size, 0] = c_str * hs + c_diag * hd + w_en * h_cost[l0]
+        heap[size, 1] = start_res[l0] + (hs + SQRT2 * hd) + h_res[l0]
         heap[size, 3] = n_lab
         size = _heap_push(heap, size)
         n_lab += 1
@@ -242,8 +259,17 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
 
     while size > 0:
         cur, size = _heap_pop(heap, size)
-        s = lab[cur, _S]
-        length = lab[cur, _NSTR] + SQRT2 * lab[cur, _NDIAG] + lv[cur, 1]
+        s = np.int64(lab[cur, _S])
+        for c in range(n_tail):
+            cur_tail[c] = lab[cur, _L0 + c]
+        v_g0, v_r0 = _vertical_terms(cur_tail, n_layers, up_cost, down_cost, up_res, down_res,
+                                     start_res, w_en)
+        c_str_n = np.int64(lab[cur, _NSTR])
+        c_diag_n = np.int64(lab[cur, _NDIAG])
+        c_loop_n = np.int64(lab[cur, _NLOOP])
+        c_disc_n = np.int64(lab[cur, _NDISC])
+        c_ho_n = np.int64(lab[cur, _NHO])
+        length = c_str_n + SQRT2 * c_diag_n + v_r0
         k = s % kk
         pos = s // kk
         j = pos % n
@@ -278,13 +304,11 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
                     looped = True
                     ni = i
                     nj = j
-                a_str = lab[cur, _NSTR] + (1 if (m < 4 and not loop) else 0)
-                a_diag = lab[cur, _NDIAG] + (1 if (m >= 4 and not loop) else 0)
-                a_loop = lab[cur, _NLOOP] + (1 if loop else 0)
-                v_g = lv[cur, 0]
-                v_r = lv[cur, 1]
-                for c in range(n_tail):
-                    tail[c] = lab[cur, _L0 + c]
+                a_str = c_str_n + (1 if (m < 4 and not loop) else 0)
+                a_diag = c_diag_n + (1 if (m >= 4 and not loop) else 0)
+                a_loop = c_loop_n + (1 if loop else 0)
+                v_g = v_g0
+                v_r = v_r0
             else:
                 if m == 8:
                     if layer + 1 >= n_layers:
@@ -298,11 +322,11 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
                     col = n_layers + layer - 1  # descents across boundary ``layer - 1``
                 ni = i
                 nj = j
-                a_str = lab[cur, _NSTR]
-                a_diag = lab[cur, _NDIAG]
-                a_loop = lab[cur, _NLOOP]
+                a_str = c_str_n
+                a_diag = c_diag_n
+                a_loop = c_loop_n
                 for c in range(n_tail):
-                    tail[c] = lab[cur, _L0 + c]
+                    tail[c] = cur_tail[c]
                 tail[col] += 1
                 v_g, v_r = _vertical_terms(tail, n_layers, up_cost, down_cost, up_res, down_res,
                                            start_res, w_en)
@@ -312,15 +336,18 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
                 new_len += goal_res[nl]
             hs, hd = _octile(ni, nj, gi, gj)
             h_len = hs + SQRT2 * hd
+            h_j = c_str * hs + c_diag * hd
+            if not goal_next:  # a landing state's resource already holds its landing
+                h_len += h_res[nl]
+                h_j += w_en * h_cost[nl]
             if pareto and new_len + h_len > max_len + tol:
                 continue
-            h_j = c_str * hs + c_diag * hd
             for k2 in range(kk):
                 if loop and k2 == k:
                     continue
                 t = ((nl * n + ni) * n + nj) * kk + k2
-                a_disc = lab[cur, _NDISC] + (0 if covered[nl, ni, nj, k2] else 1)
-                a_ho = lab[cur, _NHO] + (1 if top_ids[nl, ni, nj, k2] != cell else 0)
+                a_disc = c_disc_n + (0 if covered[nl, ni, nj, k2] else 1)
+                a_ho = c_ho_n + (1 if top_ids[nl, ni, nj, k2] != cell else 0)
                 g = c_str * (a_str + a_loop) + c_diag * a_diag + w_sig * a_disc + w_ho * a_ho
                 g = g + v_g
                 if pareto:
@@ -332,8 +359,7 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
                     best[t, 0] = g
                     best[t, 1] = new_len
                 if n_lab == lab.shape[0]:
-                    lab = _grow_int(lab)
-                    lv = _grow_float(lv)
+                    lab = _grow_labels(lab)
                     heap = _grow_float(heap)
                 lab[n_lab, _S] = t
                 lab[n_lab, _P] = cur
@@ -342,10 +368,12 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
                 lab[n_lab, _NLOOP] = a_loop
                 lab[n_lab, _NDISC] = a_disc
                 lab[n_lab, _NHO] = a_ho
-                for c in range(n_tail):
-                    lab[n_lab, _L0 + c] = tail[c]
-                lv[n_lab, 0] = v_g
-                lv[n_lab, 1] = v_r
+                if m < 8:
+                    for c in range(n_tail):
+                        lab[n_lab, _L0 + c] = cur_tail[c]
+                else:
+                    for c in range(n_tail):
+                        lab[n_lab, _L0 + c] = tail[c]
                 heap[size, 0] = g + h_j
                 heap[size, 1] = new_len + h_len
                 heap[size, 2] = 0.0
@@ -368,19 +396,19 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
     cur = found
     while cur >= 0:
         steps += 1
-        cur = lab[cur, _P]
+        cur = np.int64(lab[cur, _P])
     path = np.empty((steps, 2), dtype=np.int64)
     layers = np.empty(steps, dtype=np.int64)
     ranks = np.empty(steps, dtype=np.int64)
     cur = found
     for t in range(steps - 1, -1, -1):
-        s = lab[cur, _S]
+        s = np.int64(lab[cur, _S])
         ranks[t] = s % kk
         pos = s // kk
         path[t, 0] = (pos // n) % n
         path[t, 1] = pos % n
         layers[t] = pos // (n * n)
-        cur = lab[cur, _P]
+        cur = np.int64(lab[cur, _P])
     return path, layers, ranks, counts, n_lab
 
 
