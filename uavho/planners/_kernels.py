@@ -225,15 +225,18 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
     c_diag = w_en
     tol = 1e-9 * max(1.0, max_len) if pareto else 0.0
 
-    best_len = np.full(n_states, np.inf)  # pareto: smallest settled resource per state
-    # A*: the best (J, R) pushed per state, side by side (one cache line); J = -inf once settled
-    best = np.full((n_states, 2), np.inf)
+    # pareto: the smallest settled resource per state; A*: the best (J, R) pushed per state, side
+    # by side (one cache line), J = -inf once settled. Each search allocates only its own table.
+    best_len = np.full(n_states if pareto else 1, np.inf)
+    best = np.full((1 if pareto else n_states, 2), np.inf)
 
     # labels: int32 rows (state, parent, counts; the counts of layer changes last), so a row of
     # one layer is 32 bytes and the table stays in cache as the stack grows
-    cap = min(4 * n_states, 2**31 - 1)
+    # both tables start at a quarter of the states and double when full; np.empty touches no page
+    # (zeroing 4 rows per state cost a third of a one-layer search)
+    cap = max(min(n_states // 4, 2**31 - 1), n_layers + 16)
     lab = np.empty((cap, n_col), dtype=np.int32)
-    heap = np.zeros((cap, HEAP_COLS), dtype=np.float64)  # rows (J + h_J, R + h_R, 0, label)
+    heap = np.empty((cap, HEAP_COLS), dtype=np.float64)  # rows (J + h_J, R + h_R, 0, label)
     cur_tail = np.zeros(n_tail, dtype=np.int64)  # the popped label's layer counts
     tail = np.zeros(n_tail, dtype=np.int64)  # those of a layer change from it
 
@@ -248,10 +251,12 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
         lab[n_lab, _S] = s0
         lab[n_lab, _P] = -1
         lab[n_lab, _L0] = l0
-        best[s0, 0] = 0.0
-        best[s0, 1] = start_res[l0]
+        if not pareto:
+            best[s0, 0] = 0.0
+            best[s0, 1] = start_res[l0]
         heap[size, 0] = c_str * hs + c_diag * hd + w_en * h_cost[l0]
         heap[size, 1] = start_res[l0] + (hs + SQRT2 * hd) + h_res[l0]
+        heap[size, 2] = 0.0
         heap[size, 3] = n_lab
         size = _heap_push(heap, size)
         n_lab += 1
