@@ -117,6 +117,40 @@ def test_serial_and_two_workers_give_identical_tables(tiny, tmp_path, cache):
     assert all(r["optimality_gap_pct"] != "" for r in ra)
 
 
+def test_a_worker_builds_each_mission_and_learner_start_once(tiny, tmp_path, cache,
+                                                              monkeypatch):
+    """The seeds and planners of one altitude share its mission (top-K tables) and the seeds
+    their learner's tables and initial Q-table; the results are those of runs that build their
+    own (the serial and two-worker tables agree, above; here against a sweep without caches)."""
+    app_mod, rl_mod = runner.app, runner.rl_train
+    calls = {"mission": 0, "tables": 0}
+
+    def counting(name, fn):
+        def wrapped(*a, **kw):
+            calls[name] += 1
+            return fn(*a, **kw)
+        return wrapped
+
+    cfg = tiny_config(tiny, seeds=(0, 1, 2))
+    runner._mission_of.cache_clear()
+    runner._learner_start.cache_clear()
+    monkeypatch.setattr(app_mod, "make_mission", counting("mission", app_mod.make_mission))
+    monkeypatch.setattr(rl_mod, "build_tables", counting("tables", rl_mod.build_tables))
+    cached = run_sweep(cfg, tmp_path / "cached", jobs=1)
+    rows = _rows(cached.path)
+    problems = {(r["altitude_m"], r["w_en"], r["w_sig"]) for r in rows}
+    missions = {(r["altitude_m"], r["w_en"], r["w_sig"], r["top_k"]) for r in rows}
+    assert len(rows) > len(missions) > len(problems)  # runs share missions, at two K
+    # before the runs: one check per altitude and one optimum per problem; then the runs (one
+    # worker, in this process) build one mission per altitude, weight set and K, not one per run
+    assert calls["mission"] == len(cfg.altitudes_m) + len(problems) + len(missions)
+    assert calls["tables"] == len(problems)  # the learner's: once per problem, not per seed
+    monkeypatch.setattr(runner, "_mission_of", runner._mission_of.__wrapped__)
+    monkeypatch.setattr(runner, "_learner_start", runner._learner_start.__wrapped__)
+    fresh = run_sweep(cfg, tmp_path / "fresh", jobs=1)
+    assert _without_timings(_rows(cached.path)) == _without_timings(_rows(fresh.path))
+
+
 @pytest.mark.parametrize("resume", [True, False])
 def test_resume_runs_only_what_is_missing(tiny, tmp_path, cache, resume):
     """--resume, or the same sweep again (as a build tool), runs only what is missing."""

@@ -583,7 +583,7 @@ def proves_optimality(config: AgentConfig) -> bool:
 
 def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: int = 0,
           progress: ProgressFn | None = None, optimum: float | None = None,
-          q0: np.ndarray | None = None) -> TrainResult:
+          q0: np.ndarray | None = None, tables: Tables | None = None) -> TrainResult:
     """Train the agent on ``mission`` (Algorithm 1) and roll the learned policy out.
 
     Parameters
@@ -596,7 +596,11 @@ def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: 
     progress : called after every chunk with a dict: ``episodes``, ``total`` (episodes),
         ``epsilon``, ``mean_return`` and ``reached_share`` (over the last chunk), ``steps``.
     optimum : J_opt of the mission, for the optimality gaps.
-    q0 : an initial Q-table (S, A) float32 to continue from instead of ``config.q_init``.
+    q0 : an initial Q-table (S, A) float32 to continue from instead of ``config.q_init`` (it is
+        copied; ``initial_q(mission, config, tables)`` gives the run the table it would start from
+        anyway).
+    tables : ``build_tables(mission, config.state)``, when several runs on one mission share them
+        (a sweep's seeds); they are only read.
 
     Ctrl-C (KeyboardInterrupt) stops between chunks; the result then has ``interrupted=True`` and
     holds what was learned so far.
@@ -609,7 +613,7 @@ def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: 
                  f"K = {config.top_k} ({config.state})",
                  "use a coarser grid, fewer layers, a smaller top_k or state = position")
     rng = seed_rng(seed)
-    t = build_tables(mission, config.state)
+    t = tables if tables is not None else build_tables(mission, config.state)
     if q0 is None:
         q = initial_q(mission, config, t)
     else:
@@ -668,7 +672,7 @@ def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: 
         nb = int(best_info[1])
         best = _evaluate(stack, best_p[:nb], best_k[:nb], optimum)
         best_ep = int(best_info[2])
-    greedy = rollout(stack, q, config, optimum)
+    greedy = rollout(stack, q, config, optimum, tables=t)
     first = _first_final(curve, greedy)
     return TrainResult(q=q, config=config, seed=int(seed), curve=curve, episodes_done=done,
                        total_steps=total_steps, train_seconds=seconds,
@@ -728,16 +732,17 @@ def _first_final(curve: LearningCurve, greedy: Rollout) -> int | None:
 
 
 def rollout(mission: Mission | StackMission, q: np.ndarray, config: AgentConfig,
-            optimum: float | None = None) -> Rollout:
+            optimum: float | None = None, tables: Tables | None = None) -> Rollout:
     """The greedy policy of ``q`` from the start state (k = 0; of a stack, from the take-off
     layer of highest max Q), measured by :func:`evaluate` (:func:`uavho.stack.evaluate_stack`).
+    ``tables``: the mission's :func:`build_tables` if at hand (they are only read).
 
     A rollout that revisits an agent state (the deterministic policy would loop) or exceeds
     ``config.max_steps`` moves has not reached the drop-off and is reported so.
     """
     check_mission(mission, config)
     stack = as_stack(mission)
-    t = build_tables(stack, config.state)
+    t = tables if tables is not None else build_tables(stack, config.state)
     q = np.ascontiguousarray(q, dtype=np.float32)
     if q.shape != (t.n_states, t.n_actions):
         raise ConfigError(f"the Q-table has shape {q.shape}; this mission and state need "

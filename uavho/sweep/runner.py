@@ -66,35 +66,67 @@ def _read_map(path: str, key: str, mtime_ns: int, size: int):
     return app.open_map(None, heatmap_file=path, expect_key=key)[0]
 
 
-def _map(path: str, key: str):
+@functools.lru_cache(maxsize=8)
+def _mission_of(path: str, key: str, mtime_ns: int, size: int, scenario: Scenario, top_k: int,
+                threshold_dbm: float, weights, start_m, goal_m):
+    """A worker builds each mission (its top-K tables) once, not once per run: the runs of one
+    altitude, threshold, K and weight set (the seeds, the planners) share it. Missions are only
+    read after they are built."""
+    return app.make_mission(_read_map(path, key, mtime_ns, size), scenario, top_k=top_k,
+                            threshold_dbm=threshold_dbm, weights=weights, start_m=start_m,
+                            goal_m=goal_m)
+
+
+def _stat(path: str):
     try:
-        st = os.stat(path)
+        return os.stat(path)
     except OSError as exc:
         raise DataError(f"heatmap file {path!r} cannot be read ({exc.strerror or exc}); it was "
                         "moved or deleted") from None
-    return _read_map(path, key, st.st_mtime_ns, st.st_size)
 
 
-def _problem(task: Task) -> app.Problem:
+def _mission_keys(task: Task) -> tuple:
+    """The :func:`_mission_of` arguments of each map of a run (one, or one per layer)."""
     spec = task.spec
-    hm = _map(task.heatmap_path, task.heatmap_key)
-    mission = app.make_mission(hm, task.scenario, top_k=spec.top_k,
-                               threshold_dbm=spec.threshold_dbm, weights=spec.weights,
-                               start_m=task.start_m, goal_m=task.goal_m)
-    return app.Problem(scenario=task.scenario, heatmap=hm, mission=mission, built=False,
+    pairs = (zip(task.layer_paths, task.layer_keys) if spec.layers is not None
+             else [(task.heatmap_path, task.heatmap_key)])
+    out = []
+    for path, key in pairs:
+        st = _stat(path)
+        out.append((path, key, st.st_mtime_ns, st.st_size, task.scenario, spec.top_k,
+                    spec.threshold_dbm, spec.weights, task.start_m, task.goal_m))
+    return tuple(out)
+
+
+def _mission(keys: tuple, altitude_m: float, stacked: bool):
+    """A run's mission, or its layer stack taking off and landing at ``altitude_m``."""
+    if not stacked:
+        return _mission_of(*keys[0])
+    return stack_mission([_mission_of(*k) for k in keys], altitude_m, altitude_m)
+
+
+def _problem(task: Task, keys: tuple) -> app.Problem:
+    k = keys[0]
+    return app.Problem(scenario=task.scenario, heatmap=_read_map(*k[:4]),
+                       mission=_mission(keys, task.spec.altitude_m, False), built=False,
                        heatmap_file=task.heatmap_file)
 
 
-def _stack_problem(task: Task) -> app.StackProblem:
+def _stack_problem(task: Task, keys: tuple) -> app.StackProblem:
     """The layer stack of a 3-D run, taking off and landing at its ``altitude_m``."""
-    spec = task.spec
-    maps = tuple(_map(p, k) for p, k in zip(task.layer_paths, task.layer_keys))
-    missions = [app.make_mission(hm, task.scenario, top_k=spec.top_k,
-                                 threshold_dbm=spec.threshold_dbm, weights=spec.weights,
-                                 start_m=task.start_m, goal_m=task.goal_m) for hm in maps]
-    stack = stack_mission(missions, spec.altitude_m, spec.altitude_m)
-    return app.StackProblem(scenario=task.scenario, heatmaps=maps, stack=stack,
+    maps = tuple(_read_map(*k[:4]) for k in keys)
+    return app.StackProblem(scenario=task.scenario, heatmaps=maps,
+                            stack=_mission(keys, task.spec.altitude_m, True),
                             built=(False,) * len(maps))
+
+
+@functools.lru_cache(maxsize=2)
+def _learner_start(keys: tuple, altitude_m: float, stacked: bool, cfg) -> tuple:
+    """The learner's tables and initial Q-table on one mission with one agent, built once for
+    the seeds a worker trains there (each run copies the Q-table; the tables are only read)."""
+    mission = _mission(keys, altitude_m, stacked)
+    tables = rl_train.build_tables(mission, cfg.state)
+    return tables, rl_train.initial_q(mission, cfg, tables)
 
 
 def stack_key(keys) -> str:
@@ -108,12 +140,16 @@ def execute(task: Task) -> dict:
     id, its spec and its table row."""
     spec = task.spec
     stacked = spec.layers is not None
-    problem = _stack_problem(task) if stacked else _problem(task)
+    keys = _mission_keys(task)
+    problem = _stack_problem(task, keys) if stacked else _problem(task, keys)
     mission = problem.stack if stacked else problem.mission
     if spec.algorithm == "qlearning":
         cfg = rl_train.preset(spec.preset or "default").replace(
             top_k=spec.top_k, **S.episodes_changes(spec.episodes), **dict(spec.agent))
-        res = rl_train.train(mission, cfg, seed=spec.seed, optimum=task.optimum)
+        rl_train.check_mission(mission, cfg)  # before the shared start is built on it
+        tables, q_start = _learner_start(keys, spec.altitude_m, stacked, cfg)
+        res = rl_train.train(mission, cfg, seed=spec.seed, optimum=task.optimum, q0=q_start,
+                             tables=tables)
         if res.interrupted:  # Ctrl-C / SIGTERM inside training: this run did not finish
             raise KeyboardInterrupt
         run = {"seed": spec.seed, "preset": spec.preset, "agent": cfg.to_dict()}
@@ -167,6 +203,16 @@ def _compile_learner(top_k: int) -> None:
     rl_train.train(mission, rl_train.DEFAULT.replace(episodes=2, top_k=top_k, max_steps=20))
 
 
+def _warm_up(top_k: int | None) -> None:
+    """A worker's first job (:meth:`LocalPool.start`): the planners' kernels and, with ``top_k``,
+    the learner's, loaded on a 3 x 3 mission."""
+    rsrp = np.full((3, 3, 3), -60.0, np.float32)
+    planners.plan(build_mission(rsrp, step_m=1.0, altitude_m=40.0, top_k_cells=1,
+                                start_m=(0.5, 0.5), goal_m=(2.5, 2.5)), "optimal")
+    if top_k is not None:
+        _compile_learner(top_k)
+
+
 @dataclass
 class SweepResult:
     path: Path
@@ -189,8 +235,21 @@ class LocalPool:
     def __init__(self, jobs: int):
         import multiprocessing
         ctx = multiprocessing.get_context("spawn")
+        self.jobs = jobs
         self.executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
                                                initializer=_worker_init, initargs=(os.getpid(),))
+
+    def spawn(self) -> None:
+        """Start the worker processes now (they import the library, about half a second each)."""
+        for _ in range(self.jobs):
+            self.executor.submit(int)
+
+    def start(self, top_k: int | None) -> None:
+        """Start every worker now and have it import the library and load the kernels (the
+        learner's at ``top_k``, if given) from Numba's cache, so that the first runs find them
+        ready: about a second per worker, spent while the sweep computes its optima."""
+        for _ in range(self.jobs):
+            self.executor.submit(_warm_up, top_k)
 
     def close(self, stop: bool = False) -> None:
         ex = self.executor
@@ -283,7 +342,10 @@ def _results(tasks: list[Task], pool):
                 raise _RunFailed(t.spec, exc) from None
             yield t, rec
         return
-    futures = {pool.executor.submit(execute, t): t for t in tasks}
+    # the learner's runs first: they take 10-100 times longer than a planner's, so the workers
+    # end together instead of one finishing a long run alone (records are written as they come)
+    order = sorted(tasks, key=lambda t: t.spec.algorithm != "qlearning")
+    futures = {pool.executor.submit(execute, t): t for t in order}
     pending = set(futures)
     timeout = None if pool.watch is None else cluster.WATCH_INTERVAL_S
     while pending:
@@ -458,6 +520,21 @@ def _endpoints(cfg: SweepConfig, spec: RunSpec):
 
 def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_warning,
          t_start):
+    local = None
+    if pool is None and jobs > 1 and len(specs) > 1:  # the workers start while we prepare
+        local = make_executor(min(jobs, len(specs)), None)
+        local.spawn()
+    try:
+        return _run_in(cfg, asked, sdir, scenario, specs, pool, local, jobs, cache_dir, progress,
+                       on_warning, t_start)
+    except BaseException:
+        if local is not None:  # refused before a run started; closed twice is harmless
+            local.close(stop=True)
+        raise
+
+
+def _run_in(cfg, asked, sdir, scenario, specs, pool, local, jobs, cache_dir, progress,
+            on_warning, t_start):
     heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning)
     with sdir.lock():
         # again, holding the folder: a sweep that took it since our first look wins
@@ -490,15 +567,20 @@ def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_
         done = {r["run_id"] for r in records}
         todo = [s for s in specs if s.run_id not in done]
         n_done = len(specs) - len(todo)
-        interrupted, failed, stopped, ran, local = False, None, None, 0, None
+        interrupted, failed, stopped, ran = False, None, None, 0
+        if local is not None and len(todo) < 2:  # nothing to share between workers
+            local.close(stop=True)
+            local = None
         try:
+            if local is not None:
+                learner = any(s.algorithm == "qlearning" for s in todo)
+                if learner:
+                    _compile_learner(cfg.top_k)  # once here, not in every worker at the same time
+                pool = local
+                local.start(cfg.top_k if learner else None)  # loaded while we compute the optima
             tasks = _tasks(cfg, scenario, heatmaps, todo)
             if progress:
                 progress(n_done, len(specs), "")
-            if pool is None and jobs > 1 and len(tasks) > 1:
-                if any(t.spec.algorithm == "qlearning" for t in tasks):
-                    _compile_learner(cfg.top_k)  # once here, not in every worker at the same time
-                pool = local = make_executor(min(jobs, len(tasks)), None)
             for task, rec in _results(tasks, pool):
                 with _interrupts_held() as held:  # a finished run is recorded whole
                     try:
