@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from typing import Optional
 
 import numpy as np
 import typer
@@ -35,24 +34,9 @@ def build_heatmap(
     source: o.Source = None, scene: o.SceneOpt = None, sites: o.Sites = None,
     lattice: o.Lattice = None, isd: o.Isd = None, rooftops: o.Rooftops = None,
     area: o.Area = None,
-    samples: Optional[int] = typer.Option(
-        None, "--samples", show_default=False,
-        help="Ray tracing: rays per transmitter [default: the scenario's, 300000]."),
-    max_depth: Optional[int] = typer.Option(
-        None, "--max-depth", show_default=False,
-        help="Ray tracing: interactions per path [default: the scenario's, 2]."),
-    reflection: Optional[bool] = typer.Option(
-        None, "--reflection/--no-reflection", show_default=False,
-        help="Ray tracing: specular reflection [default: on]."),
-    diffraction: Optional[bool] = typer.Option(
-        None, "--diffraction/--no-diffraction", show_default=False,
-        help="Ray tracing: diffraction [default: off]."),
-    scattering: Optional[bool] = typer.Option(
-        None, "--scattering/--no-scattering", show_default=False,
-        help="Ray tracing: diffuse scattering [default: off]."),
-    refraction: Optional[bool] = typer.Option(
-        None, "--refraction/--no-refraction", show_default=False,
-        help="Ray tracing: refraction through walls [default: on]."),
+    samples: o.Samples = None, max_depth: o.MaxDepth = None, reflection: o.Reflection = None,
+    diffraction: o.Diffraction = None, scattering: o.Scattering = None,
+    refraction: o.Refraction = None,
 ) -> None:
     """Build the per-altitude RSRP tensor H[i, j, c] (dBm) and cache it as HDF5.
 
@@ -70,8 +54,8 @@ def build_heatmap(
     if source is not None and source.value == "model" and sc.city.source != "model":
         raise ConfigError(f"--source model: scenario {sc.name!r} is a ray-traced city "
                           f"(city.source = {sc.city.source!r}); leave --source out")
-    sc = with_raytracing(sc, samples_per_tx=samples, max_depth=max_depth, reflection=reflection,
-                         diffraction=diffraction, scattering=scattering, refraction=refraction)
+    sc = with_raytracing(sc, **o.raytracing_changes(samples, max_depth, reflection, diffraction,
+                                                    scattering, refraction))
     check_fits(sc)  # before the city raster, which is as large as the area
     raster = (city_raster(sc.area_m, sc.city)
               if los.value == "geometric" and sc.city.source == "model" else None)

@@ -20,6 +20,7 @@ from uavho.config import (
     DEFAULT_THRESHOLD_DBM,
     PAPER_WEIGHTS,
     SCENE_PREFIX,
+    RayTracingConfig,
 )
 from uavho.errors import ConfigError
 from uavho.sites import DEFAULT_ISD_M, LATTICES
@@ -74,6 +75,29 @@ Area = Annotated[Optional[str], typer.Option(
     "--area", metavar="X0,Y0,X1,Y1", show_default=False,
     help="With --scene: the grid over this rectangle of the scene (its coordinates, m; the "
          "square of its longer side, centred) [default: the scene's extent].")]
+
+_RT = RayTracingConfig()
+
+
+def _rt(flag: str, what: str, default):
+    shown = default if not isinstance(default, bool) else ("on" if default else "off")
+    return typer.Option(flag, show_default=False,
+                        help=f"Ray tracing (with --source sionna or a ray-traced scenario): {what} "
+                             f"[default: the scenario's, {shown}].")
+
+
+# Sionna RT settings on top of the scenario's [city.raytracing] (build-heatmap, sweep)
+Samples = Annotated[Optional[int], _rt("--samples", "rays per transmitter", _RT.samples_per_tx)]
+MaxDepth = Annotated[Optional[int], _rt("--max-depth", "interactions per path", _RT.max_depth)]
+Reflection = Annotated[Optional[bool], _rt("--reflection/--no-reflection", "specular reflection",
+                                           _RT.reflection)]
+Diffraction = Annotated[Optional[bool], _rt("--diffraction/--no-diffraction", "diffraction",
+                                            _RT.diffraction)]
+Scattering = Annotated[Optional[bool], _rt("--scattering/--no-scattering", "diffuse scattering",
+                                           _RT.scattering)]
+Refraction = Annotated[Optional[bool], _rt("--refraction/--no-refraction",
+                                           "refraction through walls", _RT.refraction)]
+
 Los = Annotated[LosMode, typer.Option(
     "--los", help="LoS/NLoS decision of the radio map: geometric (segment vs. buildings), "
                   "expected (P_LoS-weighted pathloss) or sampled.")]
@@ -176,6 +200,15 @@ def agent_changes(alpha=None, discount=None, epsilon=None, epsilon_min=None, eps
              "epsilon_min": epsilon_min, "epsilon_decay": epsilon_decay, "max_steps": max_steps,
              "state": state, "q_init": q_init, "replay": replay}
     return {k: getattr(v, "value", v) for k, v in given.items() if v is not None}
+
+
+def raytracing_changes(samples=None, max_depth=None, reflection=None, diffraction=None,
+                       scattering=None, refraction=None) -> dict:
+    """The ray-tracing settings given on the command line, by their
+    :class:`~uavho.config.RayTracingConfig` names (``None``: the scenario's)."""
+    given = {"samples_per_tx": samples, "max_depth": max_depth, "reflection": reflection,
+             "diffraction": diffraction, "scattering": scattering, "refraction": refraction}
+    return {k: v for k, v in given.items() if v is not None}
 
 
 def scene_settings(scenario: str, source=None, scene: str | None = None, sites=None,

@@ -601,6 +601,24 @@ RT_OPTIONS = {"samples_per_tx": "--samples", "max_depth": "--max-depth",
               "scattering": "--scattering", "refraction": "--refraction"}
 
 
+def check_raytracing(given: dict) -> dict:
+    """The ray-tracing settings ``given`` (names of :data:`RT_OPTIONS`), checked as their options
+    are: ``samples_per_tx`` an integer in [1000, 10^9], ``max_depth`` in [0, 10], the others
+    true or false. Raises ConfigError (an unknown name) or ScenarioError (a bad value), naming
+    the option."""
+    for k, v in given.items():
+        if k not in RT_OPTIONS:
+            raise ConfigError(f"unknown ray-tracing setting {k!r}; allowed: "
+                              f"{', '.join(RT_OPTIONS)}")
+        if k == "samples_per_tx":
+            _number("", RT_OPTIONS[k], v, 1000, 10**9, integer=True)
+        elif k == "max_depth":
+            _number("", RT_OPTIONS[k], v, 0, 10, integer=True)
+        elif not isinstance(v, bool):
+            raise ScenarioError(f"{RT_OPTIONS[k]} = {v!r} is not allowed: it must be true or false")
+    return dict(given)
+
+
 def with_raytracing(scenario: Scenario, **settings_) -> Scenario:
     """``scenario`` (a ray-traced city) with the ray-tracing settings given (None: keep)."""
     given = {k: v for k, v in settings_.items() if v is not None}
@@ -609,12 +627,7 @@ def with_raytracing(scenario: Scenario, **settings_) -> Scenario:
     if scenario.city.source != "sionna":
         raise ConfigError(f"{RT_OPTIONS.get(next(iter(given)), next(iter(given)))} needs a "
                           "ray-traced city (--source sionna, or city.source = 'sionna')")
-    for k, v in given.items():
-        if k == "samples_per_tx":
-            _number("", "--samples", v, 1000, 10**9, integer=True)
-        elif k == "max_depth":
-            _number("", "--max-depth", v, 0, 10, integer=True)
-    rt = dataclasses.replace(scenario.city.raytracing, **given)
+    rt = dataclasses.replace(scenario.city.raytracing, **check_raytracing(given))
     return dataclasses.replace(scenario, city=dataclasses.replace(scenario.city, raytracing=rt))
 
 
