@@ -29,7 +29,7 @@ from uavho.cli._common import (
     warn,
 )
 from uavho.cli.report import render
-from uavho.config import SCENE_PREFIX, Weights
+from uavho.config import RT_OPTIONS, SCENE_PREFIX, Weights
 from uavho.errors import ConfigError, UavhoError
 from uavho.files import probe_folder
 from uavho.inputs import path_text
@@ -122,6 +122,9 @@ def sweep(
     scenario: o.Scenario = o.DEFAULTS["scenario"], source: o.Source = None,
     scene: o.SceneOpt = None, sites: o.Sites = None, lattice: o.Lattice = None,
     isd: o.Isd = None, rooftops: o.Rooftops = None, area: o.Area = None,
+    samples: o.Samples = None, max_depth: o.MaxDepth = None, reflection: o.Reflection = None,
+    diffraction: o.Diffraction = None, scattering: o.Scattering = None,
+    refraction: o.Refraction = None,
     los: o.Los = o.DEFAULTS["los"], start: o.Start = None, goal: o.Goal = None,
     cache_dir: o.CacheDir = None,
     heatmap: o.HeatmapFile = None,
@@ -153,9 +156,11 @@ def sweep(
             scene_set = recorded_scene
         agent = o.agent_changes(alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps,
                                 state, q_init, replay)
+        rt = o.raytracing_changes(samples, max_depth, reflection, diffraction, scattering,
+                                  refraction)
         cfg = sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset.value,
                            top_k, episodes, ref, los.value, start, goal, heatmap, agent,
-                           associations, missions, min_separation, layers, scene_set)
+                           associations, missions, min_separation, layers, scene_set, rt)
     if jobs is not None:
         settings.JOBS.check("--jobs", jobs)
     settings.TIMEOUT_S.check("--connect-timeout", connect_timeout)
@@ -195,6 +200,8 @@ _FIELDS_OF = {
     "heatmap": ("heatmap_file", "heatmap_key"), "associations": ("associations",),
     "missions": ("missions",), "min_separation": (),  # it shapes --missions N only
     "layers": ("layers_m",),
+    **{name: ("raytracing",) for name in ("samples", "max_depth", "reflection", "diffraction",
+                                           "scattering", "refraction")},
     **{name: ("agent",) for name in ("alpha", "discount", "epsilon", "epsilon_min",
                                       "epsilon_decay", "max_steps", "state", "q_init", "replay")},
 }
@@ -286,9 +293,15 @@ def check_folder(path: Path) -> Path:
 def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset, top_k,
                  episodes, scenario, los, start, goal, heatmap, agent=None,
                  associations="strongest", missions=None,
-                 min_separation=MIN_SEPARATION_M, layers=None, scene=()) -> SweepConfig:
-    """The :class:`SweepConfig` of the command's options (validated by the library)."""
+                 min_separation=MIN_SEPARATION_M, layers=None, scene=(),
+                 raytracing=None) -> SweepConfig:
+    """The :class:`SweepConfig` of the command's options (validated by the library); ray-tracing
+    settings on a model city are refused here, before any work, as build-heatmap refuses them."""
     kw = {}
+    if raytracing and heatmap is not None:
+        first = RT_OPTIONS[next(iter(raytracing))]
+        raise ConfigError(f"{first} ray-traces the scenario's maps; it does not go with "
+                          "--heatmap, whose map is the file's")
     if weights:
         kw["weights"] = tuple(Weights.parse(w).as_tuple() for w in weights)
     alts = tuple(parse_floats(altitudes, "--altitudes")) if altitudes is not None else None
@@ -309,16 +322,20 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
         seeds = f"{settings.SEED.check('--seed', seed)},"
     if layers is not None:
         kw["layers_m"] = tuple(parse_floats(layers, "--layers"))
-    return SweepConfig(scenario=scenario, los_mode=los,
-                       thresholds_dbm=tuple(parse_floats(thresholds, "--thresholds")),
-                       algorithms=tuple(p.strip() for p in algorithms.split(",")),
-                       seeds=parse_seeds(seeds), presets=_PRESETS[preset], top_k=top_k,
-                       episodes=settings.episodes_of(episodes),
-                       agent=tuple(sorted((agent or {}).items())),
-                       associations=tuple(p.strip() for p in associations.split(",")),
-                       start_m=parse_point(start, "--start") if start else None,
-                       goal_m=parse_point(goal, "--goal") if goal else None,
-                       scene=tuple(scene), **kw)
+    cfg = SweepConfig(scenario=scenario, los_mode=los,
+                      thresholds_dbm=tuple(parse_floats(thresholds, "--thresholds")),
+                      algorithms=tuple(p.strip() for p in algorithms.split(",")),
+                      seeds=parse_seeds(seeds), presets=_PRESETS[preset], top_k=top_k,
+                      episodes=settings.episodes_of(episodes),
+                      agent=tuple(sorted((agent or {}).items())),
+                      associations=tuple(p.strip() for p in associations.split(",")),
+                      start_m=parse_point(start, "--start") if start else None,
+                      goal_m=parse_point(goal, "--goal") if goal else None,
+                      scene=tuple(scene), raytracing=tuple(sorted((raytracing or {}).items())),
+                      **kw)
+    if cfg.raytracing and not cfg.scenario.startswith(SCENE_PREFIX):
+        cfg.load_scenario()  # a scenario file may name a scene; a model city's is one line
+    return cfg
 
 
 def _missions(text: str, min_separation: float, scenario, heatmap, scene=()) -> tuple:

@@ -154,6 +154,16 @@ def test_cli_one_line_errors(cli, tmp_path, monkeypatch):
     assert code == 1 and "needs --source sionna" in err
     code, _, err = cli("build-heatmap", "--samples", "10000")
     assert code == 1 and "--samples needs a ray-traced city" in err
+    # sweep takes the same options, with the same one line on a model city, before any work
+    monkeypatch.chdir(tmp_path)
+    for args, option in [(("--samples", "10000"), "--samples"),
+                         (("--source", "model", "--no-refraction"), "--refraction")]:
+        code, _, err = cli("sweep", *args, "--jobs", "1")
+        assert code == 1 and f"{option} needs a ray-traced city" in err, err
+        assert len(err.strip().splitlines()) == 1
+    code, _, err = cli("sweep", "--source", "sionna", "--scene", "munich", "--max-depth", "11")
+    assert code == 1 and "--max-depth = 11 is out of range" in err
+    assert not (tmp_path / "results").exists()  # no sweep folder was made
     monkeypatch.setattr(raytrace, "sionna_version", lambda: None)
     code, _, err = cli("build-heatmap", "--source", "sionna", "--scene", "munich")
     assert code == 1 and "pip install 'uavho[sionna]'" in err
@@ -405,6 +415,91 @@ def test_sweep_and_report_over_a_scene(cli, cache, town_xml, tmp_path):
                        "--scene", "munich")
     assert code == 1 and "scenario: sionna:" in err and len(err.strip().splitlines()) == 1
     assert len(list(cache.glob("*.h5"))) == 2  # the sweep's two maps, ray-traced once
+
+
+def test_sweep_records_its_raytracing_settings_and_resume_checks_them(cli, cache, town_xml,
+                                                                     tmp_path):
+    """sweep --samples/--max-depth/--no-reflection reach the map's key and attributes and are
+    recorded in sweep.json; --resume without them runs the missing runs over the same map,
+    --resume with other values is another sweep (one line naming the difference); the report
+    rebuilds a missing map with them (about 10 s)."""
+    _needs_sionna()
+    sites = tmp_path / "sites.csv"
+    sites.write_text("name,x_m,y_m,height_m,azimuths_deg\nA,30,70,20,0;120;240\n")
+    out = tmp_path / "sweep"
+    rt = ["--samples", "20000", "--max-depth", "1", "--no-reflection"]
+    code, _, err = cli("sweep", "--source", "sionna", "--scene", town_xml, "--sites", sites,
+                       *rt, "--altitudes", "30", "--algorithms", "shortest,optimal", "--weights",
+                       "0.025,0.9,0.075", "--jobs", "1", "--no-report", "--out", out)
+    assert code == 0, err
+    cfg = SweepDir(out).read_config()
+    assert cfg.raytracing == (("max_depth", 1), ("reflection", False), ("samples_per_tx", 20000))
+    sc = scene_scenario(str(town_xml), sites=sites)
+    traced = with_raytracing(sc, samples_per_tx=20000, max_depth=1, reflection=False)
+    key = heatmap_identity(traced, 30.0, "geometric")[1]
+    assert key != heatmap_identity(sc, 30.0, "geometric")[1]  # the settings are in the key
+    files = list(cache.glob("*.h5"))
+    assert len(files) == 1
+    hm = store.read_heatmap(files[0], expect_key=key)
+    assert (hm.attrs["rt_samples_per_tx"], hm.attrs["rt_max_depth"]) == (20000, 1)
+    assert not hm.attrs["rt_reflection"] and hm.attrs["rt_refraction"]
+    sweep = load_sweep(out)
+    assert {r["heatmap_key"] for r in sweep.rows} == {key}
+    # a resume given other options but not these finishes the sweep with the recorded settings
+    next(iter((out / "records").glob("*.json"))).unlink()
+    code, _, err = cli("sweep", "--out", out, "--resume", "--no-report", "--altitudes", "30",
+                       "--jobs", "1")
+    assert code == 0 and "1 runs this time" in err, err
+    assert list(cache.glob("*.h5")) == files  # no other map was traced
+    code, _, err = cli("sweep", "--out", out, "--resume", "--no-report", "--samples", "20000")
+    assert code == 0 and "0 runs this time" in err, err  # the recorded value agrees
+    for args, diff in [(["--samples", "30000"],
+                        "[['samples_per_tx', 20000]] vs [['samples_per_tx', 30000]]"),
+                       (["--reflection"], "[['reflection', False]] vs [['reflection', True]]"),
+                       (["--diffraction"], "[] vs [['diffraction', True]]")]:
+        code, _, err = cli("sweep", "--out", out, "--resume", "--no-report", *args)
+        assert code == 1 and f"holds another sweep (raytracing: {diff}: recorded vs given)" in err
+        assert len(err.strip().splitlines()) == 1
+    # the same command without them is another sweep too (it would trace other maps)
+    code, _, err = cli("sweep", "--source", "sionna", "--scene", town_xml, "--sites", sites,
+                       "--altitudes", "30", "--algorithms", "shortest,optimal", "--weights",
+                       "0.025,0.9,0.075", "--jobs", "1", "--no-report", "--out", out)
+    assert code == 1 and "holds another sweep (raytracing: [['max_depth', 1]" in err, err
+    # the report rebuilds a missing map with the recorded settings, to the recorded key
+    files[0].unlink()
+    maps = load_heatmaps(load_sweep(out))
+    assert maps[30.0].key == key and maps[30.0].attrs["rt_samples_per_tx"] == 20000
+
+
+def test_sweep_config_raytracing_is_checked_and_round_trips():
+    """The library side of the options: checked values, sorted pairs, JSON round trip, and the
+    partial comparison of a resume (only the settings given); no Sionna needed."""
+    from uavho.sweep import SweepConfig
+    cfg = SweepConfig(scenario="sionna:munich",
+                      raytracing=(("samples_per_tx", 20000), ("max_depth", 1)))
+    assert cfg.raytracing == (("max_depth", 1), ("samples_per_tx", 20000))
+    assert SweepConfig.from_dict(cfg.to_dict()) == cfg
+    old = {k: v for k, v in cfg.to_dict().items() if k != "raytracing"}  # before the field
+    assert SweepConfig.from_dict(old).raytracing == ()
+    given = SweepConfig(scenario="sionna:munich", raytracing=(("samples_per_tx", 20000),))
+    assert cfg.differences(given, {"raytracing"}) == []  # max_depth was not given
+    assert cfg.differences(given) == ["raytracing: [['max_depth', 1], ['samples_per_tx', 20000]]"
+                                      " vs [['samples_per_tx', 20000]]"]
+    other = SweepConfig(scenario="sionna:munich", raytracing=(("samples_per_tx", 30000),))
+    assert cfg.differences(other, {"raytracing"}) == [
+        "raytracing: [['samples_per_tx', 20000]] vs [['samples_per_tx', 30000]]"]
+    for bad, match in [((("samples_per_tx", 10),), "--samples = 10 is out of range"),
+                       ((("max_depth", 1.5),), "--max-depth = 1.5 is not allowed"),
+                       ((("reflection", 1),), "--reflection = 1 is not allowed"),
+                       ((("seed", 3),), "settings among samples_per_tx"),
+                       ((("max_depth", 1), ("max_depth", 2)), "lists a value twice")]:
+        with pytest.raises((ConfigError, ScenarioError), match=match):
+            SweepConfig(scenario="sionna:munich", raytracing=bad)
+    with pytest.raises(ConfigError, match="do not go with a heatmap_file"):
+        SweepConfig(scenario="sionna:munich", heatmap_file="m.h5", heatmap_key="k",
+                    altitudes_m=(40.0,), raytracing=(("max_depth", 1),))
+    with pytest.raises(ConfigError, match="--max-depth needs a ray-traced city"):
+        SweepConfig(raytracing=(("max_depth", 1),)).load_scenario()  # leuven, a model city
 
 
 def test_scene_options_are_one_line_errors(cli, tmp_path):

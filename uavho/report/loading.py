@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from .. import app
-from ..config import load_scenario
 from ..errors import ConfigError, DataError
 from ..store import find_heatmap, resolve_cache_dir
 from ..sweep import Sweep, SweepDir
@@ -52,7 +51,7 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
         if hit is None:
             if scenario is None:
                 try:
-                    scenario = load_scenario(cfg.scenario, getattr(cfg, "scene", ()))
+                    scenario = cfg.load_scenario()
                 except ConfigError as exc:
                     raise DataError(f"the heatmap of h = {h:g} m is not in the cache "
                                     f"{folder} and cannot be rebuilt: {exc}") from None

@@ -13,12 +13,15 @@ from ..config import (
     DEFAULT_THRESHOLD_DBM,
     PAPER_ALTITUDES_M,
     PAPER_WEIGHTS,
+    RT_OPTIONS,
     SCENE_OPTIONS,
     SCENE_PREFIX,
     Weights,
     check_altitude,
+    check_raytracing,
     check_threshold,
     load_scenario,
+    with_raytracing,
 )
 from ..errors import ConfigError
 from ..rl.train import preset as agent_preset
@@ -198,6 +201,10 @@ class SweepConfig:
     #: with a bare ray-traced scene (scenario "sionna:<scene>"): its settings as (name, value)
     #: pairs, sorted — the sites file, the layout, the area (uavho.config.SCENE_OPTIONS)
     scene: tuple[tuple[str, object], ...] = ()
+    #: with a ray-traced city (a bare scene, or a scenario whose city.source is "sionna"): the
+    #: Sionna RT settings changed on top of the scenario's [city.raytracing], as (name, value)
+    #: pairs, sorted (uavho.config.RT_OPTIONS: samples_per_tx, max_depth, reflection, ...)
+    raytracing: tuple[tuple[str, object], ...] = ()
 
     def __post_init__(self):
         def distinct(name, values):
@@ -286,6 +293,17 @@ class SweepConfig:
                                   f"{', '.join(SCENE_OPTIONS)}")
             distinct("scene", [k for k, _ in self.scene])
             object.__setattr__(self, "scene", tuple(sorted(self.scene)))
+        if self.raytracing:
+            if not all(isinstance(e, tuple) and len(e) == 2 and e[0] in RT_OPTIONS
+                       for e in self.raytracing):
+                raise ConfigError("raytracing is a list of (setting, value) pairs, settings "
+                                  f"among {', '.join(RT_OPTIONS)}")
+            distinct("raytracing", [k for k, _ in self.raytracing])
+            check_raytracing(dict(self.raytracing))
+            if self.heatmap_file is not None:
+                raise ConfigError("raytracing settings trace the scenario's maps; they do not go "
+                                  "with a heatmap_file")
+            object.__setattr__(self, "raytracing", tuple(sorted(self.raytracing)))
         if self.agent:
             if not all(isinstance(e, tuple) and len(e) == 2 and isinstance(e[0], str)
                        for e in self.agent):
@@ -343,8 +361,9 @@ class SweepConfig:
         return runs
 
     def load_scenario(self):
-        """The sweep's :class:`~uavho.config.Scenario` (its scene settings applied)."""
-        return load_scenario(self.scenario, self.scene)
+        """The sweep's :class:`~uavho.config.Scenario` (its scene and ray-tracing settings
+        applied; ray-tracing settings on a model city are a ConfigError)."""
+        return with_raytracing(load_scenario(self.scenario, self.scene), **dict(self.raytracing))
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -363,6 +382,7 @@ class SweepConfig:
         kw["layers_m"] = tup(kw.get("layers_m", ()))
         kw["scene"] = tuple((k, tuple(v) if isinstance(v, list) else v)
                             for k, v in kw.get("scene", ()))
+        kw["raytracing"] = tup(kw.get("raytracing", ()))
         for key in ("start_m", "goal_m"):
             if kw.get(key) is not None:
                 kw[key] = tuple(kw[key])
@@ -374,7 +394,8 @@ class SweepConfig:
     def differences(self, other: SweepConfig, fields=None) -> list[str]:
         """What differs from ``other``, one 'field: this vs other' each (where a heatmap file lies
         never counts; its key does). With ``fields``, only those fields are compared, and of
-        ``agent`` only the settings that ``other`` sets: what a resume given some options checks.
+        ``agent`` and ``raytracing`` only the settings that ``other`` sets: what a resume given
+        some options checks.
         """
         a, b = self.to_dict(), other.to_dict()
         for d in (a, b):  # a sweep made before the fields existed had the defaults
@@ -383,9 +404,11 @@ class SweepConfig:
             d.setdefault("missions", [])
             d.setdefault("layers_m", [])
             d.setdefault("scene", [])
+            d.setdefault("raytracing", [])
         if fields is not None:
-            given = {name for name, _ in b["agent"]}
-            a["agent"] = [entry for entry in a["agent"] if entry[0] in given]
+            for name in ("agent", "raytracing"):  # only the settings given
+                given = {k for k, _ in b[name]}
+                a[name] = [entry for entry in a[name] if entry[0] in given]
         return [f"{k}: {a.get(k)} vs {b.get(k)}" for k in a
                 if k not in self._NOT_COMPARED and (fields is None or k in fields)
                 and a.get(k) != b.get(k)]
