@@ -368,6 +368,30 @@ def test_rooftop_layout_and_area_on_a_scene(town_xml):
         scene_scenario(str(town_xml), area=(0.0, 0.0, 0.0, 50.0))
 
 
+def test_the_trajectory_figure_marks_the_warehouse_of_the_sweeps_area(town_xml):
+    """The report places the warehouse and drop-off of a sweep over part of a scene (--area)
+    from that area's scenario, not from the whole scene's."""
+    _needs_sionna()
+    from types import SimpleNamespace
+
+    from uavho.report.trajectories import _scenario_points
+    from uavho.sweep import SweepConfig
+
+    area = (-70.0, 0.0, 0.0, 55.0)
+    cfg = SweepConfig(scenario=f"sionna:{town_xml}", scene=(("area", area),))
+    part = scene_scenario(str(town_xml), area=area)
+    whole = scene_scenario(str(town_xml))
+    assert part.warehouse_m != whole.warehouse_m
+    x = part.city.origin_m[0] + (np.arange(part.grid_size) + 0.5) * part.step_m
+    y = part.city.origin_m[1] + (np.arange(part.grid_size) + 0.5) * part.step_m
+    grid = SimpleNamespace(x=x, y=y)
+
+    def snapped(p):
+        return float(x[np.argmin(np.abs(x - p[0]))]), float(y[np.argmin(np.abs(y - p[1]))])
+    assert _scenario_points(SimpleNamespace(config=cfg), grid) == (
+        snapped(part.warehouse_m), snapped(part.dropoff_m))
+
+
 def test_the_variant_is_the_cpu_here_and_the_gpu_with_cuda(monkeypatch):
     assert raytrace.choose_variant(cuda=True) == raytrace.CUDA_VARIANT
     assert raytrace.choose_variant(cuda=False) == raytrace.LLVM_VARIANT

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import load_scenario
 from ..errors import ConfigError
 from ..sweep import Sweep
 from .common import (
@@ -218,7 +217,7 @@ def _scenario_points(sweep: Sweep, hm):
         pts = [cfg.missions[0][:2], cfg.missions[0][2:]]
     if pts[0] is None or pts[1] is None:
         try:
-            sc = load_scenario(cfg.scenario)
+            sc = cfg.load_scenario()  # with the sweep's scene settings (--sites, --area)
         except ConfigError:
             return None
         pts = [pts[0] or sc.warehouse_m, pts[1] or sc.dropoff_m]
