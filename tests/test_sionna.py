@@ -368,28 +368,28 @@ def test_rooftop_layout_and_area_on_a_scene(town_xml):
         scene_scenario(str(town_xml), area=(0.0, 0.0, 0.0, 50.0))
 
 
-def test_the_trajectory_figure_marks_the_warehouse_of_the_sweeps_area(town_xml):
+def test_the_trajectory_figure_marks_the_warehouse_of_the_sweeps_area():
     """The report places the warehouse and drop-off of a sweep over part of a scene (--area)
-    from that area's scenario, not from the whole scene's."""
+    from that area's scenario, not from the whole scene's (only the scene's extent is read)."""
     _needs_sionna()
     from types import SimpleNamespace
 
     from uavho.report.trajectories import _scenario_points
     from uavho.sweep import SweepConfig
 
-    area = (-70.0, 0.0, 0.0, 55.0)
-    cfg = SweepConfig(scenario=f"sionna:{town_xml}", scene=(("area", area),))
-    part = scene_scenario(str(town_xml), area=area)
-    whole = scene_scenario(str(town_xml))
-    assert part.warehouse_m != whole.warehouse_m
-    x = part.city.origin_m[0] + (np.arange(part.grid_size) + 0.5) * part.step_m
-    y = part.city.origin_m[1] + (np.arange(part.grid_size) + 0.5) * part.step_m
-    grid = SimpleNamespace(x=x, y=y)
+    ox, oy = scene_scenario("munich").city.origin_m
+    area = (ox + 200.0, oy + 200.0, ox + 700.0, oy + 700.0)
+    part = scene_scenario("munich", area=area)
+    x = (np.arange(part.grid_size) + 0.5) * part.step_m  # a built map's grid frame
+    grid = SimpleNamespace(x=x, y=x)
 
     def snapped(p):
-        return float(x[np.argmin(np.abs(x - p[0]))]), float(y[np.argmin(np.abs(y - p[1]))])
-    assert _scenario_points(SimpleNamespace(config=cfg), grid) == (
-        snapped(part.warehouse_m), snapped(part.dropoff_m))
+        return float(x[np.argmin(np.abs(x - p[0]))]), float(x[np.argmin(np.abs(x - p[1]))])
+    points = _scenario_points(
+        SimpleNamespace(config=SweepConfig(scenario="sionna:munich", scene=(("area", area),))),
+        grid)
+    assert points == (snapped(part.warehouse_m), snapped(part.dropoff_m)) == (
+        (50.0, 50.0), (450.0, 450.0))  # the whole scene's would be (150, 150), (490, 490)
 
 
 def test_the_variant_is_the_cpu_here_and_the_gpu_with_cuda(monkeypatch):
