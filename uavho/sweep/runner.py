@@ -589,7 +589,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, jobs, cache_dir, pro
                         raise _Stopped(DataError(
                             f"cannot write record {sdir.record_path(rec['run_id'])} "
                             f"({_why(exc)})"), tables=False) from None
-                ran += 1
+                    ran += 1  # counted with the signals held: a record on disk is a run done
                 if progress:
                     s = task.spec
                     progress(n_done + ran, len(specs), f"{s.label} h={s.altitude_m:g}")
