@@ -33,6 +33,7 @@ from uavho.report import (
     trajectories_figure,
     write_report,
 )
+from uavho.report.coverage import share_text
 from uavho.sweep import SweepConfig, run_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -134,6 +135,13 @@ def test_pdf_through_the_cli_and_svg(made, tmp_path, cli):
 # --------------------------------------------------------------------------- content
 
 
+@pytest.mark.parametrize("pct, text", [(99.6, "99.6"), (99.96, "99.9"), (100.0, "100"),
+                                       (0.0, "0"), (0.3, "0.3"), (0.04, "0.1"), (42.4, "42"),
+                                       (99.4, "99")])
+def test_a_map_with_holes_never_reads_fully_covered(pct, text):
+    assert share_text(pct) == text
+
+
 def test_coverage_draws_each_altitudes_best_rsrp_with_the_threshold_contour(heatmaps):
     fig = coverage_figure(heatmaps, THRESHOLD)
     panels = [ax for ax in fig.axes if ax.images and ax.get_title()]
@@ -143,7 +151,7 @@ def test_coverage_draws_each_altitudes_best_rsrp_with_the_threshold_contour(heat
         assert f"{h:g} m" in ax.get_title()
         best = heatmaps[h].best_rsrp()
         cov = 100 * float((best >= THRESHOLD).mean())
-        assert f"{cov:.0f} %" in ax.get_title()
+        assert f"{share_text(cov)} % covered" in ax.get_title()
         im = ax.images[0]
         np.testing.assert_array_equal(np.asarray(im.get_array()), best.T)  # [i,j] -> image rows y
         assert im.origin == "lower"

@@ -12,6 +12,17 @@ from .common import _figure, _grid, _rc
 BUILDING_M = 3.0
 
 
+def share_text(pct: float) -> str:
+    """A percentage in whole units, except that a map with holes never reads "100" and one with
+    covered points never "0": 99.6 -> "99.6", 99.96 -> "99.9", 0.3 -> "0.3", 42.4 -> "42"."""
+    text = f"{pct:.0f}"
+    if text == "100" and pct < 100:
+        return f"{math.floor(pct * 10) / 10:.1f}"
+    if text == "0" and pct > 0:
+        return f"{math.ceil(pct * 10) / 10:.1f}"
+    return text
+
+
 def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
     """Best-RSRP map per altitude (the paper's Fig. 1).
 
@@ -52,7 +63,7 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
             ax.plot(sx, sy, linestyle="none", marker="^", markersize=3.2, markerfacecolor="white",
                     markeredgecolor="black", markeredgewidth=0.4, gid="sites")
             cov = 100 * float((b >= threshold_dbm).mean())
-            ax.set_title(f"{h:g} m: {cov:.0f} % covered", pad=2)
+            ax.set_title(f"{h:g} m: {share_text(cov)} % covered", pad=2)
             ax.set_aspect("equal")
             ax.tick_params(length=2)
         for ax in axes.flat[len(hs):]:
