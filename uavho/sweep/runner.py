@@ -196,21 +196,21 @@ def execute(task: Task) -> dict:
 
 def _compile_learner(top_k: int) -> None:
     """Compile (or load from Numba's cache) the Q-learning kernels in this process, on a 3 x 3
-    mission, so that worker processes started next find them in the cache."""
+    mission: one worker's warm-up (:meth:`LocalPool.warm_up`), so that the others find them in
+    the cache."""
     rsrp = np.full((3, 3, top_k), -60.0, np.float32)
     mission = build_mission(rsrp, step_m=1.0, altitude_m=40.0, top_k_cells=top_k,
                             start_m=(0.5, 0.5), goal_m=(2.5, 2.5))
     rl_train.train(mission, rl_train.DEFAULT.replace(episodes=2, top_k=top_k, max_steps=20))
 
 
-def _warm_up(top_k: int | None) -> None:
-    """A worker's first job (:meth:`LocalPool.start`): the planners' kernels and, with ``top_k``,
-    the learner's, loaded on a 3 x 3 mission."""
+def _warm_planners() -> None:
+    """Load (or compile, into Numba's cache) the planners' kernels on a 3 x 3 mission."""
     rsrp = np.full((3, 3, 3), -60.0, np.float32)
-    planners.plan(build_mission(rsrp, step_m=1.0, altitude_m=40.0, top_k_cells=1,
-                                start_m=(0.5, 0.5), goal_m=(2.5, 2.5)), "optimal")
-    if top_k is not None:
-        _compile_learner(top_k)
+    mission = build_mission(rsrp, step_m=1.0, altitude_m=40.0, top_k_cells=1,
+                            start_m=(0.5, 0.5), goal_m=(2.5, 2.5))
+    for algorithm in ("shortest", "rsrp", "optimal"):
+        planners.plan(mission, algorithm)
 
 
 @dataclass
@@ -239,17 +239,21 @@ class LocalPool:
         self.executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
                                                initializer=_worker_init, initargs=(os.getpid(),))
 
-    def spawn(self) -> None:
-        """Start the worker processes now (they import the library, about half a second each)."""
-        for _ in range(self.jobs):
-            self.executor.submit(int)
+    def warm_up(self, top_k: int | None) -> None:
+        """Start the workers now, while the sweep prepares: one loads (with an empty Numba cache:
+        compiles) the planners' kernels, another the learner's at ``top_k`` (if given), the
+        others only import the library. On a fresh install the two compiles run side by side
+        with the sweep building its maps; :meth:`ready` waits for them."""
+        jobs = [self.executor.submit(_warm_planners)]
+        if top_k is not None:
+            jobs.append(self.executor.submit(_compile_learner, top_k))
+        self._warming = jobs + [self.executor.submit(int) for _ in range(self.jobs - len(jobs))]
 
-    def start(self, top_k: int | None) -> None:
-        """Start every worker now and have it import the library and load the kernels (the
-        learner's at ``top_k``, if given) from Numba's cache, so that the first runs find them
-        ready: about a second per worker, spent while the sweep computes its optima."""
-        for _ in range(self.jobs):
-            self.executor.submit(_warm_up, top_k)
+    def ready(self, planners_only: bool = False) -> None:
+        """Wait for the warm-up: the planners' (``planners_only``), else all of it. Every worker
+        then finds the kernels in the cache: none compiles what another is compiling."""
+        for job in self._warming[:1] if planners_only else self._warming:
+            job.result()
 
     def close(self, stop: bool = False) -> None:
         ex = self.executor
@@ -523,7 +527,7 @@ def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_
     local = None
     if pool is None and jobs > 1 and len(specs) > 1:  # the workers start while we prepare
         local = make_executor(min(jobs, len(specs)), None)
-        local.spawn()
+        local.warm_up(cfg.top_k if any(s.algorithm == "qlearning" for s in specs) else None)
     try:
         return _run_in(cfg, asked, sdir, scenario, specs, pool, local, jobs, cache_dir, progress,
                        on_warning, t_start)
@@ -573,12 +577,11 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, jobs, cache_dir, pro
             local = None
         try:
             if local is not None:
-                learner = any(s.algorithm == "qlearning" for s in todo)
-                if learner:
-                    _compile_learner(cfg.top_k)  # once here, not in every worker at the same time
                 pool = local
-                local.start(cfg.top_k if learner else None)  # loaded while we compute the optima
+                local.ready(planners_only=True)  # the optima below load them, not compile
             tasks = _tasks(cfg, scenario, heatmaps, todo)
+            if local is not None:
+                local.ready()  # and the learner's, before any run may need it
             if progress:
                 progress(n_done, len(specs), "")
             for task, rec in _results(tasks, pool):
