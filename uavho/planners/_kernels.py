@@ -100,18 +100,24 @@ def _heap_pop(h, size):
 
 
 @jit
-def _grow_int(a):
-    """A copy of the 2-D int64 table ``a`` with twice the rows."""
-    b = np.empty((2 * a.shape[0], a.shape[1]), dtype=np.int64)
-    b[: a.shape[0]] = a
+def _copy_rows(a, b):
+    """``b[:len(a)] = a`` for 2-D tables, as a plain loop: Numba's slice assignment compiles for
+    seconds per array type, this in a fraction of one."""
+    for r in range(a.shape[0]):
+        for c in range(a.shape[1]):
+            b[r, c] = a[r, c]
     return b
 
 
 @jit
+def _grow_int(a):
+    """A copy of the 2-D int64 table ``a`` with twice the rows."""
+    return _copy_rows(a, np.empty((2 * a.shape[0], a.shape[1]), dtype=np.int64))
+
+
+@jit
 def _grow_float(a):
-    b = np.empty((2 * a.shape[0], a.shape[1]), dtype=np.float64)
-    b[: a.shape[0]] = a
-    return b
+    return _copy_rows(a, np.empty((2 * a.shape[0], a.shape[1]), dtype=np.float64))
 
 
 @jit
@@ -150,9 +156,7 @@ def _grow_labels(a):
     rows = min(2 * a.shape[0], 2**31 - 1)
     if rows == a.shape[0]:
         raise MemoryError("the search needs more than 2**31 - 1 labels")
-    b = np.empty((rows, a.shape[1]), dtype=np.int32)
-    b[: a.shape[0]] = a
-    return b
+    return _copy_rows(a, np.empty((rows, a.shape[1]), dtype=np.int32))
 
 
 @jit
