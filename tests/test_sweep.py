@@ -510,6 +510,39 @@ def _running(pid: int) -> bool:  # a zombie nobody reaps has died
         return False
 
 
+_BIG_RESULT = """
+import os, sys, time
+import uavho.sweep.runner as r
+
+def big(path):
+    data = b"x" * (256 << 20)
+    open(path, "w").close()
+    return data
+
+if __name__ == "__main__":
+    for i, delay in enumerate((0.35, 0.5, 0.65)):
+        marker = f"{sys.argv[1]}.{i}"
+        pool = r.LocalPool(1)
+        pool.executor.submit(big, marker)
+        while not os.path.exists(marker):
+            time.sleep(0.001)
+        time.sleep(delay)  # the worker pickles and writes its 256 MB result now
+        pool.close(stop=True)
+        print("closed", delay, flush=True)
+"""
+
+
+def test_stopping_a_worker_while_it_sends_its_result_does_not_hang(tmp_path):
+    """Ctrl-C stops the workers with SIGTERM; one that is writing its result to the pool's pipe
+    finishes the write first (else the half-written message hangs the sweep's shutdown)."""
+    script = tmp_path / "big.py"
+    script.write_text(_BIG_RESULT)
+    done = subprocess.run([sys.executable, str(script), str(tmp_path / "marker")],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("closed") == 3
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_the_workers_die_with_a_killed_sweep(tiny, tmp_path, cache):
     out = tmp_path / "s"

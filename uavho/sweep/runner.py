@@ -7,6 +7,7 @@ sweep with one line naming the file and saying what is kept."""
 from __future__ import annotations
 
 import concurrent.futures as cf
+import concurrent.futures.process as cfp
 import contextlib
 import ctypes
 import functools
@@ -281,6 +282,7 @@ def _worker_init(parent: int) -> None:
     die with it: a sweep killed with SIGKILL leaves no worker behind (on Linux the kernel sends
     SIGKILL when the parent dies, ``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watches it)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _whole_results()
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             if ctypes.CDLL(None).prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0:  # PR_SET_PDEATHSIG
@@ -288,6 +290,30 @@ def _worker_init(parent: int) -> None:
                     os._exit(1)
                 return
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def _whole_results() -> None:
+    """A worker sends each result whole: a SIGTERM (the sweep stopping its workers on Ctrl-C)
+    that comes while a result is written to the pool's pipe ends the worker only after the
+    write. Killed half-way through it, a worker would leave a partial message that the
+    executor's reader thread waits on forever, and the stopped sweep would hang at its shutdown
+    (tests/test_sweep.py reproduces it with a large result). A running run is still stopped at
+    once: only the write is shielded, by a Python handler that notes the signal (blocking it
+    would not do: the process's native threads would take it)."""
+    send = getattr(cfp, "_sendback_result", None)
+    if send is None:
+        return
+
+    def sendback(*args, **kwargs):
+        stopped = []
+        old = signal.signal(signal.SIGTERM, lambda *_: stopped.append(True))
+        try:
+            return send(*args, **kwargs)
+        finally:
+            signal.signal(signal.SIGTERM, old)
+            if stopped:
+                os._exit(1)  # the stop that waited for the write
+    cfp._sendback_result = sendback
 
 
 def _watch_parent(parent: int) -> None:
