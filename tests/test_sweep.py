@@ -569,6 +569,37 @@ def test_the_workers_die_with_a_killed_sweep(tiny, tmp_path, cache):
         proc.wait()
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("after_s", [0.0, 0.6])
+def test_a_terminal_ctrl_c_while_the_workers_start_is_one_line(tiny, tmp_path, cache, after_s):
+    """A terminal's Ctrl-C reaches the whole process group: the workers, still importing the
+    library, and the sweep preparing its optima. One line, exit 130, no traceback anywhere, and
+    the printed command (if the folder was made) finishes the sweep."""
+    out = tmp_path / "s"
+    proc = subprocess.Popen(_uavho("sweep", "--scenario", tiny, "--altitudes", "40",
+                                   "--algorithms", "shortest,qlearning", "--seeds", "2",
+                                   "--episodes", "3000", "--jobs", "2", "--no-report", "--out",
+                                   out), cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.time() + 60
+        while len(_children(proc.pid)) < 3 and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.005)  # the two workers and multiprocessing's resource tracker
+        time.sleep(after_s)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        with contextlib.suppress(OSError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode in (130, 0), err  # 0: it had finished before the signal came
+    assert "Traceback" not in err and "Error" not in err, err
+    if proc.returncode == 130 and (out / "sweep.json").exists():
+        assert "finish with: uavho sweep --out" in err, err
+        done = subprocess.run(_uavho("sweep", "--out", out, "--resume", "--no-report"),
+                              cwd=ROOT, capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+
+
 @pytest.mark.parametrize("with_tmp", [True, False])
 @pytest.mark.parametrize("resume", [False, True])
 def test_a_folder_holding_only_a_killed_sweeps_leftovers_is_recoverable(tiny, tmp_path, cache,

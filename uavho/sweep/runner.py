@@ -245,10 +245,21 @@ class LocalPool:
         compiles) the planners' kernels, another the learner's at ``top_k`` (if given), the
         others only import the library. On a fresh install the two compiles run side by side
         with the sweep building its maps; :meth:`ready` waits for them."""
-        jobs = [self.executor.submit(_warm_planners)]
-        if top_k is not None:
-            jobs.append(self.executor.submit(_compile_learner, top_k))
-        self._warming = jobs + [self.executor.submit(int) for _ in range(self.jobs - len(jobs))]
+        # the workers are started here (on submit), with Ctrl-C ignored from their first line:
+        # a terminal's Ctrl-C reaches the whole process group, and a worker still importing
+        # the library would print a traceback (their initializer comes only after the imports)
+        ctrl_c = signal.getsignal(signal.SIGINT) if _main_thread() else None
+        if ctrl_c is not None:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            jobs = [self.executor.submit(_warm_planners)]
+            if top_k is not None:
+                jobs.append(self.executor.submit(_compile_learner, top_k))
+            jobs += [self.executor.submit(int) for _ in range(self.jobs - len(jobs))]
+        finally:
+            if ctrl_c is not None:
+                signal.signal(signal.SIGINT, ctrl_c)
+        self._warming = jobs
 
     def ready(self, planners_only: bool = False) -> None:
         """Wait for the warm-up: the planners' (``planners_only``), else all of it. Every worker
@@ -275,6 +286,10 @@ def make_executor(jobs: int, scheduler: str | None, *,
         return cluster.DaskPool(scheduler, connect_timeout=connect_timeout,
                                 worker_timeout=worker_timeout, on_warning=on_warning)
     return LocalPool(jobs)
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
 
 
 def _worker_init(parent: int) -> None:
@@ -534,10 +549,14 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
         heatmaps = {float(h): app.open_map(scenario, h, los_mode=cfg.los_mode,
                                            cache_dir=cache_dir, on_warning=on_warning)[0]
                     for h in sorted({*cfg.altitudes_m, *cfg.layers_m})}
-    for hm in heatmaps.values():  # K, and --start / --goal inside the map on distinct points
-        app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m, goal_m=cfg.goal_m)
-        for m in cfg.missions:
-            snap_endpoints(m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm))
+    with _interrupts_held() as held:  # the top-K kernel's first call (see _run_in)
+        for hm in heatmaps.values():  # K, and --start / --goal inside the map on distinct points
+            app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m,
+                             goal_m=cfg.goal_m)
+            for m in cfg.missions:
+                snap_endpoints(m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm))
+    if held.caught:
+        raise KeyboardInterrupt
     return heatmaps
 
 
@@ -605,7 +624,13 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, jobs, cache_dir, pro
             if local is not None:
                 pool = local
                 local.ready(planners_only=True)  # the optima below load them, not compile
-            tasks = _tasks(cfg, scenario, heatmaps, todo)
+            # a Ctrl-C or SIGTERM inside a jitted call (loading the planners from Numba's cache,
+            # or searching) would surface as a SystemError or be lost inside Numba's callbacks,
+            # and one while Numba unpickles a kernel has crashed the process: noted, then raised
+            with _interrupts_held() as held:
+                tasks = _tasks(cfg, scenario, heatmaps, todo)
+            if held.caught:
+                raise KeyboardInterrupt
             if local is not None:
                 local.ready()  # and the learner's, before any run may need it
             if progress:
