@@ -135,6 +135,26 @@ def test_pdf_through_the_cli_and_svg(made, tmp_path, cli):
 # --------------------------------------------------------------------------- content
 
 
+def test_the_trajectory_markers_sit_where_the_runs_start_and_end():
+    """A --start / --goal on a cell border is drawn at the grid point the planners fly from (the
+    trial's simple_street_canyon sweep: (20, 20) m on a 20 m grid flew from (30, 30))."""
+    from types import SimpleNamespace
+
+    from uavho.mission import grid_centre_m, snap_endpoints
+    from uavho.report.trajectories import _scenario_points
+
+    x = (np.arange(10) + 0.5) * 20.0
+    grid = SimpleNamespace(x=x, y=x, step_m=20.0)
+    for start, goal in [((20.0, 20.0), (180.0, 180.0)), ((50.0, 41.0), (110.0, 159.9))]:
+        cfg = SimpleNamespace(start_m=start, goal_m=goal, missions=())
+        flown = snap_endpoints(start, goal, 20.0, 10)
+        expected = tuple(tuple(grid_centre_m(p, 20.0)) for p in flown)
+        assert _scenario_points(SimpleNamespace(config=cfg), grid) == expected
+    assert expected == ((50.0, 50.0), (110.0, 150.0))
+    cfg = SimpleNamespace(start_m=(20.0, 20.0), goal_m=(180.0, 180.0), missions=())
+    assert _scenario_points(SimpleNamespace(config=cfg), grid) == ((30.0, 30.0), (190.0, 190.0))
+
+
 @pytest.mark.parametrize("pct, text", [(99.6, "99.6"), (99.96, "99.9"), (100.0, "100"),
                                        (0.0, "0"), (0.3, "0.3"), (0.04, "0.1"), (42.4, "42"),
                                        (99.4, "99")])

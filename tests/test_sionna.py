@@ -381,7 +381,7 @@ def test_the_trajectory_figure_marks_the_warehouse_of_the_sweeps_area():
     area = (ox + 200.0, oy + 200.0, ox + 700.0, oy + 700.0)
     part = scene_scenario("munich", area=area)
     x = (np.arange(part.grid_size) + 0.5) * part.step_m  # a built map's grid frame
-    grid = SimpleNamespace(x=x, y=x)
+    grid = SimpleNamespace(x=x, y=x, step_m=part.step_m)
 
     def snapped(p):
         return float(x[np.argmin(np.abs(x - p[0]))]), float(x[np.argmin(np.abs(x - p[1]))])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigError
+from ..mission import grid_centre_m, heatmap_origin, snap_endpoints
 from ..sweep import Sweep
 from .common import (
     FIGURE_ALTITUDE_M,
@@ -222,8 +223,8 @@ def _scenario_points(sweep: Sweep, hm):
             return None
         pts = [pts[0] or sc.warehouse_m, pts[1] or sc.dropoff_m]
 
-    def snap(p):
-        i = int(np.argmin(np.abs(hm.x - p[0])))
-        j = int(np.argmin(np.abs(hm.y - p[1])))
-        return float(hm.x[i]), float(hm.y[j])
-    return snap(pts[0]), snap(pts[1])
+    try:  # the grid points the runs flew from and to (a point on a cell border: the planners')
+        start, goal = snap_endpoints(pts[0], pts[1], hm.step_m, len(hm.x), heatmap_origin(hm))
+    except ConfigError:
+        return None
+    return tuple(tuple(grid_centre_m(p, hm.step_m, heatmap_origin(hm))) for p in (start, goal))
