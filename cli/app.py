@@ -40,6 +40,45 @@ _FLOAT_TEXT = re.compile(r"[+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|inf|
                          re.ASCII | re.IGNORECASE)
 
 
+#: text options that hold a name, an address or a path (file or "-"), as path-typed ones do
+_TEXT_OPTIONS = frozenset({"scenario", "scene", "out_file", "dataset", "name", "scheduler"})
+
+
+def option_values(group, argv: list[str]) -> list[str]:
+    """The values that ``argv`` gives to its command's options, except to options that take a
+    path or a name: ``uavho report 2024_12`` and ``--out 2024_12`` are folders, not numbers.
+    Positional arguments (uavho's are paths) and flags give none."""
+    if not argv or argv[0].startswith("-"):
+        return []
+    command = group.get_command(None, argv[0])
+    if command is None:
+        return []
+    options = {}
+    for param in command.params:
+        if param.param_type_name == "option":
+            for name in (*param.opts, *getattr(param, "secondary_opts", ())):
+                options[name] = param
+    values, rest, i = [], argv[1:], 0
+    while i < len(rest):
+        token = rest[i]
+        i += 1
+        if not token.startswith("-") or token == "-":
+            continue
+        name, eq, value = token.partition("=")
+        param = options.get(name)
+        if param is None or param.is_flag:
+            continue
+        if not eq:
+            if i >= len(rest):
+                break
+            value, i = rest[i], i + 1
+        kind = param.bare_type() if callable(getattr(param, "bare_type", None)) else None
+        kind = kind if isinstance(kind, str) else getattr(kind, "__name__", "")  # 'Path' or Path
+        if "Path" not in kind and param.name not in _TEXT_OPTIONS:
+            values.append(value)
+    return values
+
+
 def odd_number(argv: list[str]) -> str | None:
     """The first argument that Python's ``float`` reads as a number but that is not one as written
     in ASCII (``4_0``, Arabic-Indic or full-width digits): no user means those as numbers, and
@@ -143,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (never raises for user mistakes)."""
     command = typer.main.get_command(app)
     argv = sys.argv[1:] if argv is None else argv
-    odd = odd_number(argv)
+    odd = odd_number(option_values(command, argv))
     if odd is not None:
         sys.stderr.write(f"uavho: error: {odd!r} is not a number as uavho reads them: write "
                          "numbers in ASCII digits, e.g. 40, -65.5 or 1e-7\n")

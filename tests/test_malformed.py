@@ -30,6 +30,20 @@ def test_numbers_are_ascii_numbers(cli, args):
     assert code == 2 and err.count("\n") == 1 and "ASCII digits" in err, err
 
 
+@pytest.mark.parametrize("args", [
+    ("report", "{d}/2024_12"),                                  # a positional folder
+    ("report", "{d}/٣"),
+    ("sweep", "--out", "{d}/2024_12", "--altitudes", "-1"),       # path options take any name
+    ("plan", "--algorithm", "shortest", "--out={d}/4_0", "--h", "-1"),
+    ("plan", "--scenario", "{d}/2024_12", "--algorithm", "shortest"),
+])
+def test_names_that_read_as_numbers_are_names(cli, tmp_path, args):
+    """Folder and file names may look like numbers to Python (2024_12): only the values of the
+    numeric options are checked; each command then says what it finds wrong about the rest."""
+    code, _, err = cli(*[a.format(d=tmp_path) for a in args])
+    assert "ASCII" not in err and code != 0 and err.count("\n") == 1, err
+
+
 def test_ordinary_numbers_are_still_numbers(cli, tmp_path):
     code, _, err = cli("report", tmp_path / "none", "--altitude", "4e1")
     assert "ASCII" not in err and "does not exist" in err
