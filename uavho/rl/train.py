@@ -644,6 +644,8 @@ def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: 
     tail = (rng, ep_return, ep_steps, ep_reached, counters, cur_p, cur_k, best_p, best_k,
             best_info, config.replay == "backward", cur_a, cur_r, sweep, *model.arrays())
     K_.train_episodes(qf, *args, 0, *tail)  # compile (or load) now, not inside the timing
+    if config.stop == "converged" and provable:
+        _settled(qf, t, config, visited)  # the stop check's kernel too (it only reads q)
     start = time.perf_counter()
     try:
         while counters[0] < n:

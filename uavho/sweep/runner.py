@@ -168,6 +168,7 @@ def execute(task: Task) -> dict:
                     **{f"best_{m}": None if best is None else getattr(best, m)
                        for m in ("objective", "handoffs", "disconnectivity_pct", "battery_pct")}}
     else:
+        _planners_loaded()  # a run's seconds are its search, not the kernels' first load
         t0 = time.perf_counter()
         assoc = spec.association or "strongest"
         if stacked:  # the exact 3-D optimum (only optimal runs over a stack)
@@ -203,6 +204,12 @@ def _compile_learner(top_k: int) -> None:
     mission = build_mission(rsrp, step_m=1.0, altitude_m=40.0, top_k_cells=top_k,
                             start_m=(0.5, 0.5), goal_m=(2.5, 2.5))
     rl_train.train(mission, rl_train.DEFAULT.replace(episodes=2, top_k=top_k, max_steps=20))
+
+
+@functools.cache
+def _planners_loaded() -> None:
+    """:func:`_warm_planners`, once per process."""
+    _warm_planners()
 
 
 def _warm_planners() -> None:
