@@ -232,6 +232,22 @@ def test_built_map_is_a_valid_reproducible_cached_file(box_xml, cache):
     assert np.array_equal(rebuilt.los, hm.los)
 
 
+def test_settings_that_trace_only_direct_rays_are_said(box_xml, cache):
+    """Depth 0 with interactions on, or depth > 0 with none on, trace the direct rays only: the
+    build says so (the map's provenance would list settings that did nothing)."""
+    rt = RayTracingConfig
+    assert store.idle_raytracing(rt()) is None
+    assert "diffraction" in store.idle_raytracing(rt(max_depth=0, diffraction=True))
+    assert "--max-depth 2 changes nothing" in store.idle_raytracing(
+        rt(reflection=False, refraction=False))
+    assert store.idle_raytracing(rt(max_depth=0, reflection=False, refraction=False)) is None
+    _needs_sionna()
+    said = []
+    sc = scenario_from_dict(box_dict(box_xml, max_depth=0))
+    store.load_or_build(sc, 40.0, cache_dir=cache, on_warning=said.append)
+    assert len(said) == 1 and "--max-depth 0 traces the direct rays only" in said[0]
+
+
 def test_plan_and_train_run_on_the_ray_traced_map(cli, cache, box_xml, tmp_path):
     _needs_sionna()
     d = box_dict(box_xml)

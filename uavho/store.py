@@ -290,6 +290,22 @@ def mast_heights_near(hm, altitude_m: float) -> str | None:
             f"masts")
 
 
+def idle_raytracing(rt) -> str | None:
+    """A warning when ray-tracing settings ``rt`` (:class:`uavho.config.RayTracingConfig`) trace
+    only the direct rays whatever the interaction flags say (depth 0, or no interaction on): the
+    map's provenance would list settings that did nothing. None otherwise."""
+    flags = [n for n in ("reflection", "refraction", "diffraction", "scattering")
+             if getattr(rt, n)]
+    if rt.max_depth == 0 and flags:
+        return (f"--max-depth 0 traces the direct rays only: {', '.join(flags)} (on in this "
+                "map's settings) change nothing in it")
+    if rt.max_depth > 0 and not flags:
+        return (f"no interaction is on (reflection, refraction, diffraction, scattering all "
+                f"off): only the direct rays are traced, --max-depth {rt.max_depth} changes "
+                "nothing")
+    return None
+
+
 def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
                   cache_dir: str | os.PathLike | None = None, force: bool = False,
                   progress: Callable[[int, int], None] | None = None,
@@ -314,6 +330,9 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
                 on_warning(f"{exc}; rebuilding it")
     ensure_writable(folder)
     if scenario.city.source == "sionna":  # ray-traced (docs/raytracing.md)
+        idle = idle_raytracing(scenario.city.raytracing)
+        if idle and on_warning:
+            on_warning(idle)
         hm = build_sionna_heatmap(scenario, altitude_m, los_mode, progress=progress,
                                   identity=identity)
         near = mast_heights_near(hm, altitude_m)
