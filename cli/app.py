@@ -156,7 +156,7 @@ def user_message(exc: UavhoError) -> str:
     return msg
 
 
-def usage_message(exc: typer.TyperException) -> str:
+def usage_message(exc: typer.TyperException, argv: list[str] | None = None) -> str:
     """One line for a usage mistake; an unknown option suggests the near options of its command."""
     ctx = getattr(exc, "ctx", None)
     where = ctx.command_path if ctx is not None else "uavho"
@@ -170,7 +170,28 @@ def usage_message(exc: typer.TyperException) -> str:
         hint = f"; did you mean {', '.join(near[:3])}?" if near else ""
         return f"no such option: {exc.option_name}{hint} (see {where} --help)"
     msg = " ".join(exc.format_message().split()).replace("Value error, ", "")
+    kind = _NOT_A.get(getattr(exc, "message", "").split(",")[0])
+    param = getattr(exc, "param", None)
+    if kind is not None and param is not None:  # say what was given and what is, not pydantic's
+        given = _given(param.opts, argv or [])
+        shown = f" {given!r}" if given is not None else ""
+        return (f"{param.opts[0]}{shown} is not {kind} (see {where} --help)")
     return f"{msg} (see {where} --help)"
+
+
+#: pydantic's words for a value of the wrong form, and what uavho says instead
+_NOT_A = {"Input should be a valid integer": "a whole number: write it in digits, e.g. 3 or 300000",
+          "Input should be a valid number": "a number: write it in ASCII, e.g. 40, -65.5 or 1e-7"}
+
+
+def _given(opts, argv: list[str]) -> str | None:
+    """The value ``argv`` gives to the option named ``opts`` (its last one)."""
+    found = None
+    for i, token in enumerate(argv):
+        name, eq, value = token.partition("=")
+        if name in opts:
+            found = value if eq else (argv[i + 1] if i + 1 < len(argv) else None)
+    return found
 
 
 #: OS errors that are the machine's state rather than a bug: one line, never a traceback.
@@ -193,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"uavho: error: {user_message(exc)}\n")
         return 1
     except typer.TyperException as exc:  # usage errors: bad option, missing value, ...
-        sys.stderr.write(f"uavho: error: {usage_message(exc)}\n")
+        sys.stderr.write(f"uavho: error: {usage_message(exc, argv)}\n")
         return exc.exit_code or 2
     except (typer.Abort, KeyboardInterrupt):
         sys.stderr.write("uavho: interrupted\n")

@@ -44,6 +44,17 @@ def test_names_that_read_as_numbers_are_names(cli, tmp_path, args):
     assert "ASCII" not in err and code != 0 and err.count("\n") == 1, err
 
 
+@pytest.mark.parametrize("args, shown", [
+    (("sweep", "--jobs", "2.5"), "--jobs '2.5' is not a whole number"),
+    (("train", "--seed=abc"), "--seed 'abc' is not a whole number"),
+    (("plan", "--h", "forty"), "--h 'forty' is not a number"),
+])
+def test_a_value_of_the_wrong_form_is_named_with_what_is_allowed(cli, args, shown):
+    code, _, err = cli(*args)
+    assert code == 2 and err.count("\n") == 1 and shown in err and "e.g." in err, err
+    assert "Input should be" not in err  # pydantic's words, not uavho's
+
+
 def test_ordinary_numbers_are_still_numbers(cli, tmp_path):
     code, _, err = cli("report", tmp_path / "none", "--altitude", "4e1")
     assert "ASCII" not in err and "does not exist" in err
