@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import assert_laid_out, small_scenario_dict, write_scenario_toml
+from matplotlib.colors import to_rgba
 
 from uavho.report import (
     FIGURES,
@@ -33,7 +34,7 @@ from uavho.report import (
     trajectories_figure,
     write_report,
 )
-from uavho.report.coverage import share_text
+from uavho.report.coverage import NO_SIGNAL_COLOR, share_text
 from uavho.sweep import SweepConfig, run_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -174,6 +175,8 @@ def test_coverage_draws_each_altitudes_best_rsrp_with_the_threshold_contour(heat
         assert f"{share_text(cov)} % covered" in ax.get_title()
         im = ax.images[0]
         np.testing.assert_array_equal(np.asarray(im.get_array()), best.T)  # [i,j] -> image rows y
+        # no signal (NaN) is grey, apart from the white threshold contour and the colour scale
+        assert im.cmap.get_bad() == pytest.approx(to_rgba(NO_SIGNAL_COLOR))
         assert im.origin == "lower"
         clims.add(im.get_clim())
         contours = _by_gid(ax.collections, "threshold")

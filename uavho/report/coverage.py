@@ -6,10 +6,21 @@ import math
 
 import numpy as np
 
-from .common import _figure, _grid, _rc
+from .common import _figure, _grid, _mpl, _rc
 
 #: A grid point whose scene surface stands this high above ground is drawn as a building.
 BUILDING_M = 3.0
+
+
+#: the colour of the points no cell reaches (NaN: a ray-traced map's "no signal"), apart from
+#: the white threshold contour
+NO_SIGNAL_COLOR = "#8c8c8c"
+
+
+def no_signal_cmap():
+    """viridis with the points of no signal drawn in :data:`NO_SIGNAL_COLOR`."""
+    matplotlib, _ = _mpl()
+    return matplotlib.colormaps["viridis"].with_extremes(bad=NO_SIGNAL_COLOR)
 
 
 def share_text(pct: float) -> str:
@@ -50,7 +61,7 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
             hm, b = heatmaps[h], best[h]
             half = hm.step_m / 2
             extent = (hm.x[0] - half, hm.x[-1] + half, hm.y[0] - half, hm.y[-1] + half)
-            im = ax.imshow(b.T, origin="lower", extent=extent, cmap="viridis", vmin=vmin,
+            im = ax.imshow(b.T, origin="lower", extent=extent, cmap=no_signal_cmap(), vmin=vmin,
                            vmax=vmax, interpolation="nearest")
             if b.min() < threshold_dbm < b.max():
                 cs = ax.contour(hm.x, hm.y, b.T, levels=[threshold_dbm], colors="white",

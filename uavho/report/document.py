@@ -18,7 +18,7 @@ from .altitude import altitude_figure, has_layers, stack_markdown
 from .cdf import cdf_figure
 from .common import FIGURE_ALTITUDE_M, _pick_altitude, _pick_threshold
 from .comparison import comparison_figure, gap_figure
-from .coverage import coverage_figure
+from .coverage import coverage_figure, share_text
 from .learning import learning_figure, smoothing_window
 from .loading import load_heatmaps
 from .missions import beats_shortest, missions_figure
@@ -152,7 +152,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
 def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, str]:
     cfg = sweep.config
     alts = ", ".join(f"{a:g}" for a in sorted(heatmaps))
-    cov = ", ".join(f"{100 * heatmaps[a].coverage(th):.0f} %" for a in sorted(heatmaps))
+    cov = ", ".join(f"{share_text(100 * heatmaps[a].coverage(th))} %" for a in sorted(heatmaps))
     seeds = len(cfg.seeds)
     q_rows = [r for r in sweep.rows if r["algorithm"] == "qlearning"]
     eps = sorted({int(r.get("episodes") or 0) for r in q_rows})
@@ -168,7 +168,8 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
     return {
         "coverage": f"Fig. 1 — best RSRP over all cells at h = {alts} m (scenario "
                     f"{Path(cfg.scenario).stem}, LoS mode {cfg.los_mode}); white contour: T_th = "
-                    f"{th:g} dBm; triangles: sites. Covered share: {cov}.",
+                    f"{th:g} dBm; triangles: sites; grey: no signal (no cell reaches the point). "
+                    f"Covered share: {cov}.",
         "learning": f"Fig. 2 — episode return of Q-learning ({presets} preset, {eps_txt} "
                     f"episodes) per weight set and altitude: mean over {seeds} seed(s) of a "
                     f"{window}-episode moving mean, band from the lowest to the highest seed; "
