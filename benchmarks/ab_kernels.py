@@ -28,18 +28,19 @@ from uavho.rl import _kernels as NEW
 from uavho.rl.train import DEFAULT, build_tables, episode_args, initial_q, model_arrays, seed_rng
 
 
-def load_revision(rev: str, root: Path):
-    """The kernels module of git revision ``rev`` as package ``abbase`` under ``root``."""
-    pkg = root / "abbase"
-    (pkg / "rl").mkdir(parents=True)
-    for path in ("_jit.py", "rl/_kernels.py"):
+def load_revision(rev: str, root: Path, kernels: str = "rl", package: str = "abbase"):
+    """The kernels module ``uavho/<kernels>/_kernels.py`` of git revision ``rev`` (with the
+    ``_jit.py`` it imports) as package ``package`` under ``root``."""
+    pkg = root / package
+    (pkg / kernels).mkdir(parents=True)
+    for path in ("_jit.py", f"{kernels}/_kernels.py"):
         text = subprocess.run(["git", "show", f"{rev}:uavho/{path}"], check=True,
                               capture_output=True, text=True).stdout
         (pkg / path).write_text(text)
     (pkg / "__init__.py").write_text("")
-    (pkg / "rl" / "__init__.py").write_text("")
+    (pkg / kernels / "__init__.py").write_text("")
     sys.path.insert(0, str(root))
-    return importlib.import_module("abbase.rl._kernels")
+    return importlib.import_module(f"{package}.{kernels}._kernels")
 
 
 def compare(mods, mission, episodes, reps, top_k=3):

@@ -14,35 +14,19 @@ The arguments of ``optimal_search`` of both revisions are taken from this tree's
 from __future__ import annotations
 
 import argparse
-import importlib
 import inspect
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks.ab_kernels import load_revision
 from benchmarks.bench_stack import synthetic_stack
 from uavho.mission import MOVE_DI, MOVE_DJ
 from uavho.planners import _kernels as NEW
 from uavho.planners import _search_inputs
 from uavho.stack import evaluate_stack
-
-
-def load_revision(rev: str, root: Path):
-    """The planner kernels of git revision ``rev`` as package ``abplan`` under ``root``."""
-    pkg = root / "abplan"
-    (pkg / "planners").mkdir(parents=True)
-    for path in ("_jit.py", "planners/_kernels.py"):
-        text = subprocess.run(["git", "show", f"{rev}:uavho/{path}"], check=True,
-                              capture_output=True, text=True).stdout
-        (pkg / path).write_text(text)
-    (pkg / "__init__.py").write_text("")
-    (pkg / "planners" / "__init__.py").write_text("")
-    sys.path.insert(0, str(root))
-    return importlib.import_module("abplan.planners._kernels")
 
 
 def search(mod, stack, arrays):
@@ -80,7 +64,7 @@ def main(argv=None):
     ap.add_argument("--leuven", action="store_true", help="the default scenario's layers")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        mods = {a.rev: load_revision(a.rev, Path(tmp)), "this tree": NEW}
+        mods = {a.rev: load_revision(a.rev, Path(tmp), "planners", "abplan"), "this tree": NEW}
         for name, stack in stacks(a.leuven):
             arrays = _search_inputs(stack)
             best, out = dict.fromkeys(mods, np.inf), {}
