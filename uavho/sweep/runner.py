@@ -200,10 +200,14 @@ def _compile_learner(top_k: int) -> None:
     """Compile (or load from Numba's cache) the Q-learning kernels in this process, on a 3 x 3
     mission: one worker's warm-up (:meth:`LocalPool.warm_up`), so that the others find them in
     the cache."""
-    rsrp = np.full((3, 3, top_k), -60.0, np.float32)
-    mission = build_mission(rsrp, step_m=1.0, altitude_m=40.0, top_k_cells=top_k,
-                            start_m=(0.5, 0.5), goal_m=(2.5, 2.5))
-    rl_train.train(mission, rl_train.DEFAULT.replace(episodes=2, top_k=top_k, max_steps=20))
+    rl_train.train(_tiny_mission(top_k),
+                   rl_train.DEFAULT.replace(episodes=2, top_k=top_k, max_steps=20))
+
+
+def _tiny_mission(top_k: int):
+    """A 3 x 3 mission of ``top_k`` cells: what the warm-ups run the kernels on."""
+    return build_mission(np.full((3, 3, top_k), -60.0, np.float32), step_m=1.0, altitude_m=40.0,
+                         top_k_cells=top_k, start_m=(0.5, 0.5), goal_m=(2.5, 2.5))
 
 
 @functools.cache
@@ -214,9 +218,7 @@ def _planners_loaded() -> None:
 
 def _warm_planners() -> None:
     """Load (or compile, into Numba's cache) the planners' kernels on a 3 x 3 mission."""
-    rsrp = np.full((3, 3, 3), -60.0, np.float32)
-    mission = build_mission(rsrp, step_m=1.0, altitude_m=40.0, top_k_cells=1,
-                            start_m=(0.5, 0.5), goal_m=(2.5, 2.5))
+    mission = _tiny_mission(1)
     for algorithm in ("shortest", "rsrp", "optimal"):
         planners.plan(mission, algorithm)
 
@@ -420,6 +422,17 @@ class _Held:
 
 
 @contextlib.contextmanager
+def _interrupts_deferred():
+    """:func:`_interrupts_held`, then the Ctrl-C or SIGTERM that came meanwhile raised as
+    KeyboardInterrupt once the block is done (around jitted calls, which a KeyboardInterrupt
+    inside would turn into a SystemError, lose in Numba's callbacks, or crash)."""
+    with _interrupts_held() as held:
+        yield
+    if held.caught:
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
 def _interrupts_held():
     """Within the block, Ctrl-C and SIGTERM only note that they came (``held.caught``): for what
     must not be cut short (recording a run, writing the tables). Only signals handled by Python
@@ -556,14 +569,12 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
         heatmaps = {float(h): app.open_map(scenario, h, los_mode=cfg.los_mode,
                                            cache_dir=cache_dir, on_warning=on_warning)[0]
                     for h in sorted({*cfg.altitudes_m, *cfg.layers_m})}
-    with _interrupts_held() as held:  # the top-K kernel's first call (see _run_in)
+    with _interrupts_deferred():  # the top-K kernel's first call
         for hm in heatmaps.values():  # K, and --start / --goal inside the map on distinct points
             app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m,
                              goal_m=cfg.goal_m)
             for m in cfg.missions:
                 snap_endpoints(m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm))
-    if held.caught:
-        raise KeyboardInterrupt
     return heatmaps
 
 
@@ -581,7 +592,7 @@ def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_
         local = make_executor(min(jobs, len(specs)), None)
         local.warm_up(cfg.top_k if any(s.algorithm == "qlearning" for s in specs) else None)
     try:
-        return _run_in(cfg, asked, sdir, scenario, specs, pool, local, jobs, cache_dir, progress,
+        return _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                        on_warning, t_start)
     except BaseException:
         if local is not None:  # refused before a run started; closed twice is harmless
@@ -589,8 +600,8 @@ def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_
         raise
 
 
-def _run_in(cfg, asked, sdir, scenario, specs, pool, local, jobs, cache_dir, progress,
-            on_warning, t_start):
+def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress, on_warning,
+            t_start):
     heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning)
     with sdir.lock():
         # again, holding the folder: a sweep that took it since our first look wins
@@ -631,13 +642,8 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, jobs, cache_dir, pro
             if local is not None:
                 pool = local
                 local.ready(planners_only=True)  # the optima below load them, not compile
-            # a Ctrl-C or SIGTERM inside a jitted call (loading the planners from Numba's cache,
-            # or searching) would surface as a SystemError or be lost inside Numba's callbacks,
-            # and one while Numba unpickles a kernel has crashed the process: noted, then raised
-            with _interrupts_held() as held:
+            with _interrupts_deferred():  # loading the planners, and their searches
                 tasks = _tasks(cfg, scenario, heatmaps, todo)
-            if held.caught:
-                raise KeyboardInterrupt
             if local is not None:
                 local.ready()  # and the learner's, before any run may need it
             if progress:
