@@ -1,8 +1,8 @@
 """The exact search of another revision's planner kernels against this tree's, in one process.
 
-As :mod:`benchmarks.ab_kernels` does for the learner: ``uavho/planners/_kernels.py`` and
-``uavho/_jit.py`` of ``REV`` are copied from git into a temporary package and imported beside
-the working tree's; both run interleaved on the same stacks (synthetic 150 x 150 x 64 layers,
+As :mod:`benchmarks.ab_kernels` does for the learner: the ``uavho`` package of ``REV`` is
+unpacked from git under another name and its ``uavho.planners._kernels`` imported beside the
+working tree's; both run interleaved on the same stacks (synthetic 150 x 150 x 64 layers,
 L = 1, 2, 4, take-off and landing at the lowest; with ``--leuven`` the default scenario's layers
 from the map cache), the best of ``--reps`` kept, and the found paths' objectives asserted equal.
 The arguments of ``optimal_search`` of both revisions are taken from this tree's
@@ -64,7 +64,8 @@ def main(argv=None):
     ap.add_argument("--leuven", action="store_true", help="the default scenario's layers")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
-        mods = {a.rev: load_revision(a.rev, Path(tmp), "planners", "abplan"), "this tree": NEW}
+        old = load_revision(a.rev, Path(tmp), "planners._kernels", "abplan")
+        mods = {a.rev: old, "this tree": NEW}
         for name, stack in stacks(a.leuven):
             arrays = _search_inputs(stack)
             best, out = dict.fromkeys(mods, np.inf), {}
