@@ -99,13 +99,14 @@ def main(argv=None):
     ap.add_argument("rev", help="the git revision to compare with (e.g. main)")
     ap.add_argument("--reps", type=int, default=20)
     ap.add_argument("--top-k", type=int, default=3)
+    ap.add_argument("--episodes", type=int, default=100, help="episodes per timed run")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         mods = {a.rev: load_revision(a.rev, Path(tmp), "rl.train"), "this tree": NEW}
         cases = [(f"150 x 150, K = {a.top_k}", synthetic_mission(top_k=a.top_k), a.top_k),
                  ("stack of 4 layers, K = 3", synthetic_stack(4), 3)]
         for name, mission, top_k in cases:
-            for eps, (best, n_actions, steps) in compare(mods, mission, 100, a.reps,
+            for eps, (best, n_actions, steps) in compare(mods, mission, a.episodes, a.reps,
                                                          top_k).items():
                 old, new = best.values()
                 print(f"{name} (A = {n_actions}), eps {eps}: {steps} steps per run, "

@@ -17,6 +17,7 @@ from uavho.config import PAPER_ALTITUDES_M, Weights
 from uavho.errors import ConfigError
 from uavho.mission import build_mission
 from uavho.planners import plan_stack
+from uavho.rl._kernels import LANDING
 from uavho.rl.train import (
     CLIMB,
     DESCEND,
@@ -24,6 +25,8 @@ from uavho.rl.train import (
     build_tables,
     check_step_limit,
     initial_q,
+    move_blocks,
+    next_places,
     relaxed_cost_to_go,
     rollout,
     seed_rng,
@@ -122,6 +125,27 @@ def test_the_reference_takes_layer_changes_and_their_blocked_forms():
     assert r[0, DESCEND] == -(w_en * (stack.descent_j[0] / stack.diagonal_move_j))
     assert r[1, DESCEND] == -(w_en * (stack.descent_j[1] / stack.diagonal_move_j))
     assert t.n_actions == 10 * 2 and t.terminal.sum() == 1
+
+
+@pytest.mark.parametrize("grid, n_layers", [(1, 1), (2, 1), (5, 1), (4, 3), (3, 2), (1, 4)])
+def test_the_kernels_border_flags_make_the_moves_of_the_next_place_table(grid, n_layers):
+    # the learner's kernel moves by place_flags / move_block / move_off, the other kernels and
+    # the reference by next_places: both must give the same place after every move, blocked ones
+    # included, and only landing places carry the landing bit
+    stack = random_stack(grid=max(grid, 2), n_layers=n_layers, seed=2)
+    t = build_tables(stack) if grid > 1 else None
+    flags, block, off = move_blocks(grid, n_layers)
+    nxt = next_places(grid, n_layers).reshape(-1, block.size)
+    places = np.arange(n_layers * grid * grid)
+    blocked = (flags[:, None] & block[None, :]) != 0
+    made = np.where(blocked, places[:, None], places[:, None] + off[None, :])
+    np.testing.assert_array_equal(made, nxt)
+    assert block.size == (8 if n_layers == 1 else 10)
+    if t is not None:
+        assert ((t.place_flags & LANDING) != 0).tolist() == (t.terminal == 1).tolist()
+        below = t.r_sig < 0
+        np.testing.assert_array_equal(t.code >> 1, t.cell)
+        np.testing.assert_array_equal((t.code & 1) == 1, below)
 
 
 @pytest.mark.parametrize("seed", range(3))

@@ -9,7 +9,9 @@ Everything is passed in as flat tables prepared by :mod:`uavho.rl.train`:
   descend (9). The per-move tables ``r_move`` and ``step_len`` are indexed by the layer the move
   *arrives at* and the move, ``l' * n_moves + m``: a climb's cost depends on the layers it joins.
   A move that is blocked (at the grid's border, a climb at the top layer, a descent at the
-  lowest) stays in place and pays the same as the move arriving there would;
+  lowest) stays in place and pays the same as the move arriving there would. The learner's step
+  finds the next place from one byte of border flags per place (:func:`train_episodes`); the
+  other kernels read it from ``next_pos`` (P · n_moves,), the same places (tested);
 - the agent's state index is ``s = p * pos_stride + k * rank_stride``: ``(K, 1)`` for the Markov
   state (i, j, k) (``--state position-cell``), ``(1, 0)`` for the paper's position-only Q-table
   (``--state position``). The *environment* always tracks the serving rank k, so the reward (the
@@ -48,6 +50,9 @@ _S27 = np.uint64(27)
 _S11 = np.uint64(11)
 _S32 = np.uint64(32)
 _INV53 = 1.0 / 9007199254740992.0  # 2**-53
+
+#: the bit of ``place_flags`` that marks a landing place (the lower bits mark borders)
+LANDING = np.uint8(128)
 
 # status codes of a greedy rollout
 REACHED = 0
@@ -341,9 +346,10 @@ def best_start(q, n_actions, starts, start_k, pos_stride, rank_stride):
 
 
 @jit
-def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl, cell, r_sig,
-                   r_move, r_ho, step_len, pos_stride, rank_stride, n_ranks, n_plane, starts,
-                   start_layer, start_len, start_k, terminal, alpha, beta, eps_state, eps_min,
+def train_episodes(q, n_actions, n_moves, act_move, act_rank, place_flags, move_block, move_off,
+                   move_dl, code, r_below, r_move, r_ho, step_len, pos_stride, rank_stride,
+                   n_ranks, n_plane, starts, start_layer, start_len, start_k, alpha, beta,
+                   eps_state, eps_min,
                    eps_dec, max_steps, max_len_m, n_episodes, rng, ep_return, ep_steps,
                    ep_reached, counters, cur_p, cur_k, best_p, best_k, best_info, replay, cur_a,
                    cur_r, sweep, seen, vprop, queue, in_q, qinfo, prev_pos):
@@ -355,10 +361,15 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
     n_actions : A = n_moves K.
     n_moves : 8 (one map) or 10 (a stack: climb and descend too).
     act_move, act_rank : ndarray(int64, (A,)) move m and rank k' of each action.
-    next_pos : ndarray(int64, (P * n_moves,)) place after move m from p (p itself when blocked).
-    move_dl : ndarray(int64, (n_moves,)) the layer change of each move (0, +1 climb, -1 descend).
-    cell : ndarray(int32, (P * K,)) serving cell id of (p, k).
-    r_sig : ndarray(float64, (P * K,)) -w_sig where the RSRP of (p, k) < T_th, else 0.
+    place_flags : ndarray(uint8, (P,)) per place: the borders it lies on (bits of ``move_block``)
+        and :data:`LANDING` at a landing place.
+    move_block, move_off, move_dl : ndarray (n_moves,): move m is blocked (stays in place) at p
+        when ``place_flags[p] & move_block[m]``, else it leads to p + ``move_off[m]`` and changes
+        the layer by ``move_dl[m]`` (0, +1 climb, -1 descend). No table of next places: the next
+        place is a few instructions, not a load from a table of P · n_moves entries.
+    code : ndarray(int32, (P * K,)) 2 · (serving cell id of (p, k)) + 1 where its RSRP < T_th:
+        the cell and the flag of the signal term in one load.
+    r_below : -w_sig, the signal term where the flag is set (0 elsewhere).
     r_move : ndarray(float64, (L * n_moves,)) -w_en |W_mo| of move m arriving at layer l';
         ``r_ho`` = -w_ho.
     step_len : ndarray(float64, (L * n_moves,)) what the move spends of the budget, in metres of
@@ -368,7 +379,7 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
     starts, start_layer, start_len : ndarray (U,) the allowed take-off places, their layers and
         the budget their take-off spends above the cheapest one's (m). With U > 1 an episode takes
         off from :func:`best_start`'s place, or with probability ε from a uniformly drawn one.
-    start_k : the start rank. ``terminal`` : ndarray(uint8, (P,)) 1 at the landing places.
+    start_k : the start rank.
     alpha, beta : learning rate and discount of eq. (5).
     eps_state : ndarray(float64, (1,)) ε, carried across calls; ``eps_min``, ``eps_dec``: ε
         schedule, ε ← max(ε_min, ε − ε_dec) after every action.
@@ -398,7 +409,7 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
         (S,) its membership flags; ``qinfo``: int64 (3,) [head, length, states popped so far];
         ``prev_pos``: int64 (P n_moves,) the place from which move m leads to p (-1: none).
 
-    Episode end (docs/qlearning.md#mdp): reaching a ``terminal`` place terminates (target = W,
+    Episode end (docs/qlearning.md#mdp): reaching a landing place terminates (target = W,
     terminal value 0); the step limit, or a path length above ``max_len_m``, truncates (the last
     update still bootstraps).
     """
@@ -423,8 +434,8 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
         p = starts[u0]
         lay = start_layer[u0]
         k = start_k
-        pk = p * n_ranks + k
-        c = cell[pk]
+        fl = place_flags[p]
+        c = code[p * n_ranks + k] >> 1
         s = p * pos_stride + k * rank_stride
         mx, am = argmax_row(q, s * n_actions, n_actions)
         ret = 0.0
@@ -446,13 +457,15 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
             m = act_move[ua]
             k2 = act_rank[ua]
             um = np.uint64(m)
-            p2 = next_pos[np.uint64(p * n_moves + m)]
-            lay2 = lay + move_dl[um] * (p2 != p)
+            blocked = (fl & move_block[um]) != 0
+            p2 = p if blocked else p + move_off[um]
+            lay2 = lay if blocked else lay + move_dl[um]
             mi = np.uint64(lay2 * n_moves + m)
-            pk2 = np.uint64(p2 * n_ranks + k2)
-            c2 = cell[pk2]
-            # the handoff term without a branch: r_ho * 0 adds -0.0, which leaves r unchanged
-            r = r_move[mi] + r_sig[pk2] + r_ho * (c2 != c)
+            code2 = code[np.uint64(p2 * n_ranks + k2)]
+            c2 = code2 >> 1
+            # the signal and handoff terms without a branch: 0.0 where the flag is clear, and
+            # r_ho * 0 adds -0.0, which leaves r unchanged
+            r = r_move[mi] + (r_below if code2 & 1 else 0.0) + r_ho * (c2 != c)
             idx = np.uint64(s * n_actions + a)
             cur_a[np.uint64(t)] = a
             cur_r[np.uint64(t)] = r
@@ -461,7 +474,8 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
             length += step_len[mi]
             cur_p[np.uint64(t)] = p2
             cur_k[np.uint64(t)] = k2
-            if terminal[np.uint64(p2)]:
+            fl = place_flags[np.uint64(p2)]
+            if fl & LANDING:
                 new = np.float32(one_minus_alpha * q[idx] + alpha * r)
                 old = q[idx]
                 changed |= new != old
@@ -498,8 +512,8 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, next_pos, move_dl,
             backward_update(q, n_actions, cur_p, cur_k, cur_a, cur_r, t, pos_stride,
                             rank_stride, alpha, beta)
         if sweep and qinfo[1] > 0:
-            sweep_model(q, n_actions, n_moves, n_ranks, n_plane, next_pos, prev_pos, cell, r_sig,
-                        r_move, r_ho, alpha, beta, seen, vprop, queue, in_q, qinfo)
+            sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below, r_move,
+                        r_ho, alpha, beta, seen, vprop, queue, in_q, qinfo)
         ep_return[e] = ret
         ep_steps[e] = t
         ep_reached[e] = reached
@@ -642,8 +656,8 @@ def note_change(queue, in_q, qinfo, vprop, s, old, new):
 
 
 @jit
-def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, next_pos, prev_pos, cell, r_sig, r_move,
-                r_ho, alpha, beta, seen, vprop, queue, in_q, qinfo):
+def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below, r_move, r_ho,
+                alpha, beta, seen, vprop, queue, in_q, qinfo):
     """Dyna-style planning over the transitions tried so far (Sutton 1990; the queue of changed
     states as in prioritized sweeping, Moore & Atkeson 1993, here in FIFO order).
 
@@ -675,14 +689,15 @@ def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, next_pos, prev_pos, cel
         vprop[s2] = v
         p2 = s2 // n_ranks
         k2 = s2 - p2 * n_ranks
-        pk2 = p2 * n_ranks + k2
-        c2 = cell[pk2]
+        code2 = code[p2 * n_ranks + k2]
+        c2 = code2 >> 1
+        sig = r_below if code2 & 1 else 0.0
         l2n = (p2 // n_plane) * n_moves
         w0 = s2 * 2 * n_words
         w1 = w0 + n_words
         for m in range(n_moves):
             a = m * n_ranks + k2
-            r0 = r_move[l2n + m] + r_sig[pk2]
+            r0 = r_move[l2n + m] + sig
             for w in range(2):
                 if w == 0:
                     p = prev_pos[p2 * n_moves + m]
@@ -696,7 +711,7 @@ def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, next_pos, prev_pos, cel
                         continue
                     s = p * n_ranks + k
                     idx = s * n_actions + a
-                    r = r0 + r_ho * (cell[p * n_ranks + k] != c2)
+                    r = r0 + r_ho * ((code[p * n_ranks + k] >> 1) != c2)
                     new = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * v))
                     old = q[idx]
                     if new != old:

@@ -181,8 +181,13 @@ class Tables:
     act_rank: np.ndarray
     next_pos: np.ndarray
     move_dl: np.ndarray
+    place_flags: np.ndarray
+    move_block: np.ndarray
+    move_off: np.ndarray
     cell: np.ndarray
     r_sig: np.ndarray
+    code: np.ndarray
+    r_below: float
     move_units: np.ndarray
     r_move: np.ndarray
     r_ho: float
@@ -214,6 +219,26 @@ class Tables:
 STACK_MOVE_DL = np.array([0] * N_MOVES + [1, -1], dtype=np.int64)
 #: The move index of a climb and of a descent in a stack's action space.
 CLIMB, DESCEND = N_MOVES, N_MOVES + 1
+
+
+def move_blocks(grid: int, n_layers: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The moves as the learner's kernel makes them: (place_flags (P,) uint8, move_block
+    (n_moves,) uint8, move_off (n_moves,) int64). Move m from place p is blocked when
+    ``place_flags[p] & move_block[m]`` (p lies on a border the move would cross), else it leads to
+    ``p + move_off[m]``: the same places as :func:`next_places`. The landing bit
+    (:data:`uavho.rl._kernels.LANDING`) is left for the caller to set."""
+    lay, i, j = np.meshgrid(np.arange(n_layers), np.arange(grid), np.arange(grid),
+                            indexing="ij")
+    flags = ((i == 0) * 1 | (i == grid - 1) * 2 | (j == 0) * 4 | (j == grid - 1) * 8
+             | (lay == n_layers - 1) * 16 | (lay == 0) * 32)
+    di = MOVE_DI if n_layers == 1 else np.concatenate([MOVE_DI, [0, 0]])
+    dj = MOVE_DJ if n_layers == 1 else np.concatenate([MOVE_DJ, [0, 0]])
+    dl = STACK_MOVE_DL[:di.size] if n_layers > 1 else np.zeros(di.size, np.int64)
+    block = ((di < 0) * 1 | (di > 0) * 2 | (dj < 0) * 4 | (dj > 0) * 8
+             | (dl > 0) * 16 | (dl < 0) * 32)
+    off = (dl * grid + di) * grid + dj
+    return (flags.reshape(-1).astype(np.uint8), block.astype(np.uint8),
+            off.astype(np.int64))
 
 
 def next_positions(grid: int) -> np.ndarray:
@@ -307,6 +332,9 @@ def build_tables(mission: Mission | StackMission, state: str = "position-cell") 
     starts = np.array([lay * plane + start_xy for lay in stack.start_layers], dtype=np.int64)
     terminal = np.zeros(n_places, dtype=np.uint8)
     terminal[[lay * plane + goal_xy for lay in stack.goal_layers]] = 1
+    place_flags, move_block, move_off = move_blocks(grid, n_layers)
+    place_flags[terminal == 1] |= K_.LANDING
+    ids = stack.top_ids.reshape(-1).astype(np.int64)  # indices into the M cells: 2 id + 1 fits
     return Tables(
         n_states=n_states, n_actions=n_actions, n_ranks=k, n_moves=n_moves, n_layers=n_layers,
         n_plane=plane, pos_stride=pos_stride, rank_stride=rank_stride,
@@ -314,8 +342,11 @@ def build_tables(mission: Mission | StackMission, state: str = "position-cell") 
         act_rank=np.tile(np.arange(k, dtype=np.int64), n_moves),
         next_pos=next_places(grid, n_layers),
         move_dl=STACK_MOVE_DL[:n_moves].copy() if n_layers > 1 else np.zeros(N_MOVES, np.int64),
+        place_flags=place_flags, move_block=move_block, move_off=move_off,
         cell=np.ascontiguousarray(stack.top_ids.reshape(-1), dtype=np.int32),
         r_sig=np.where(below, -float(w.w_sig), 0.0).reshape(-1),
+        code=np.ascontiguousarray(ids * 2 + below.reshape(-1), dtype=np.int32),
+        r_below=-float(w.w_sig),
         move_units=np.ascontiguousarray(units.reshape(-1)),
         r_move=np.ascontiguousarray(-(float(w.w_en) * units.reshape(-1))),
         r_ho=-float(w.w_ho),
@@ -332,9 +363,10 @@ def build_tables(mission: Mission | StackMission, state: str = "position-cell") 
 def episode_args(t: Tables, config: AgentConfig, eps_state: np.ndarray) -> tuple:
     """The arguments of :func:`uavho.rl._kernels.train_episodes` from ``n_actions`` to
     ``max_len_m`` (everything that describes the MDP and the agent)."""
-    return (t.n_actions, t.n_moves, t.act_move, t.act_rank, t.next_pos, t.move_dl, t.cell,
-            t.r_sig, t.r_move, t.r_ho, t.step_len, t.pos_stride, t.rank_stride, t.n_ranks,
-            t.n_plane, t.starts, t.start_layer, t.start_len, 0, t.terminal, float(config.alpha),
+    return (t.n_actions, t.n_moves, t.act_move, t.act_rank, t.place_flags, t.move_block,
+            t.move_off, t.move_dl, t.code, t.r_below, t.r_move, t.r_ho, t.step_len, t.pos_stride,
+            t.rank_stride, t.n_ranks, t.n_plane, t.starts, t.start_layer, t.start_len, 0,
+            float(config.alpha),
             float(config.discount), eps_state, float(config.epsilon_min),
             float(config.epsilon_decay), int(config.max_steps), t.max_len_m)
 
