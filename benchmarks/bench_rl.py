@@ -49,27 +49,29 @@ class _Chunk:
         self._run(10)  # warm the JIT (and load the cache)
 
     def _run(self, episodes):
+        """Run ``episodes`` episodes from the fixed start: (steps, seconds in the kernel alone;
+        copying the table and allocating the arrays are not timed)."""
         t, cfg = self.t, self.cfg
         q = self.q0.copy().reshape(-1)
         n1 = cfg.max_steps + 1
         counters = np.zeros(2, np.int64)
-        K_.train_episodes(
-            q, *episode_args(t, cfg.replace(epsilon_decay=0.0), np.array([self.epsilon])),
-            episodes, seed_rng(0), np.zeros(episodes),
-            np.zeros(episodes, np.int64), np.zeros(episodes, np.bool_), counters,
-            np.zeros(n1, np.int64), np.zeros(n1, np.int64), np.zeros(n1, np.int64),
-            np.zeros(n1, np.int64), np.array([-np.inf, 0.0, -1.0]), False,  # the step alone:
-            np.zeros(n1, np.int64), np.zeros(n1), False,  # TrainDefaultPreset times the sweeps
-            *model_arrays(self.q0, t, False))
-        return int(counters[1])
+        args = (q, *episode_args(t, cfg.replace(epsilon_decay=0.0), np.array([self.epsilon])),
+                episodes, seed_rng(0), np.zeros(episodes),
+                np.zeros(episodes, np.int64), np.zeros(episodes, np.bool_), counters,
+                np.zeros(n1, np.int64), np.zeros(n1, np.int64), np.zeros(n1, np.int64),
+                np.zeros(n1, np.int64), np.array([-np.inf, 0.0, -1.0]), False,  # the step alone:
+                np.zeros(n1, np.int64), np.zeros(n1), False,  # TrainDefaultPreset: the sweeps
+                *model_arrays(self.q0, t, False))
+        t0 = time.perf_counter()
+        K_.train_episodes(*args)
+        return int(counters[1]), time.perf_counter() - t0
 
     def _best_rate(self, episodes):
         """The best of three runs of ``episodes`` episodes, in steps per second."""
         best = 0.0
         for _ in range(3):
-            t0 = time.perf_counter()
-            n = self._run(episodes)
-            best = max(best, n / (time.perf_counter() - t0))
+            n, seconds = self._run(episodes)
+            best = max(best, n / seconds)
         return best
 
 
