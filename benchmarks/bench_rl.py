@@ -37,6 +37,34 @@ def synthetic_mission(grid=150, cells=64, seed=0, top_k=3):
                          goal_m=(0.9 * side, side * 5 / 6))
 
 
+def timed_chunk(t, cfg, q0, epsilon, episodes):
+    """Run ``episodes`` episodes of the kernel at a fixed ε from the table ``q0`` (a fresh copy,
+    seed 0, no replay or sweeps: the step alone): (steps, seconds in the kernel call; copying the
+    table and allocating the arrays are not timed)."""
+    q = q0.copy().reshape(-1)
+    n1 = cfg.max_steps + 1
+    counters = np.zeros(2, np.int64)
+    args = (q, *episode_args(t, cfg.replace(epsilon_decay=0.0), np.array([epsilon])),
+            episodes, seed_rng(0), np.zeros(episodes),
+            np.zeros(episodes, np.int64), np.zeros(episodes, np.bool_), counters,
+            np.zeros(n1, np.int64), np.zeros(n1, np.int64), np.zeros(n1, np.int64),
+            np.zeros(n1, np.int64), np.array([-np.inf, 0.0, -1.0]), False,  # the step alone:
+            np.zeros(n1, np.int64), np.zeros(n1), False,  # TrainDefaultPreset: the sweeps
+            *model_arrays(q0, t, False))
+    t0 = time.perf_counter()
+    K_.train_episodes(*args)
+    return int(counters[1]), time.perf_counter() - t0
+
+
+def best_rate(t, cfg, q0, epsilon, episodes, runs=3):
+    """The best of ``runs`` :func:`timed_chunk` runs, in steps per second."""
+    best = 0.0
+    for _ in range(runs):
+        n, seconds = timed_chunk(t, cfg, q0, epsilon, episodes)
+        best = max(best, n / seconds)
+    return best
+
+
 class _Chunk:
     """A fixed chunk of training steps from a fixed starting point (table, ε, RNG)."""
 
@@ -49,30 +77,10 @@ class _Chunk:
         self._run(10)  # warm the JIT (and load the cache)
 
     def _run(self, episodes):
-        """Run ``episodes`` episodes from the fixed start: (steps, seconds in the kernel alone;
-        copying the table and allocating the arrays are not timed)."""
-        t, cfg = self.t, self.cfg
-        q = self.q0.copy().reshape(-1)
-        n1 = cfg.max_steps + 1
-        counters = np.zeros(2, np.int64)
-        args = (q, *episode_args(t, cfg.replace(epsilon_decay=0.0), np.array([self.epsilon])),
-                episodes, seed_rng(0), np.zeros(episodes),
-                np.zeros(episodes, np.int64), np.zeros(episodes, np.bool_), counters,
-                np.zeros(n1, np.int64), np.zeros(n1, np.int64), np.zeros(n1, np.int64),
-                np.zeros(n1, np.int64), np.array([-np.inf, 0.0, -1.0]), False,  # the step alone:
-                np.zeros(n1, np.int64), np.zeros(n1), False,  # TrainDefaultPreset: the sweeps
-                *model_arrays(self.q0, t, False))
-        t0 = time.perf_counter()
-        K_.train_episodes(*args)
-        return int(counters[1]), time.perf_counter() - t0
+        return timed_chunk(self.t, self.cfg, self.q0, self.epsilon, episodes)
 
     def _best_rate(self, episodes):
-        """The best of three runs of ``episodes`` episodes, in steps per second."""
-        best = 0.0
-        for _ in range(3):
-            n, seconds = self._run(episodes)
-            best = max(best, n / seconds)
-        return best
+        return best_rate(self.t, self.cfg, self.q0, self.epsilon, episodes)
 
 
 class TrainChunk(_Chunk):

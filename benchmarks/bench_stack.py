@@ -6,19 +6,17 @@ tables and the Q-table) and in time per environment step.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from uavho.config import PAPER_WEIGHTS
 from uavho.mission import build_mission
 from uavho.planners import plan_stack
-from uavho.rl import _kernels as K_
-from uavho.rl.train import DEFAULT, build_tables, episode_args, initial_q, model_arrays, seed_rng
+from uavho.rl.train import DEFAULT, build_tables, initial_q, model_arrays
 from uavho.rl.train import train as train_agent
 from uavho.stack import stack_mission
 
 from .bench_planners import STEP_M, synthetic_map
+from .bench_rl import best_rate, timed_chunk
 
 ALTITUDES_M = (20.0, 40.0, 80.0, 120.0)
 
@@ -49,18 +47,7 @@ class LayerStack:
         self._run(5)
 
     def _run(self, episodes, epsilon=0.3):
-        t, cfg = self.t, self.cfg
-        q = self.q0.copy().reshape(-1)
-        n1 = cfg.max_steps + 1
-        counters = np.zeros(2, np.int64)
-        K_.train_episodes(
-            q, *episode_args(t, cfg.replace(epsilon_decay=0.0), np.array([epsilon])),
-            episodes, seed_rng(0), np.zeros(episodes), np.zeros(episodes, np.int64),
-            np.zeros(episodes, np.bool_), counters, np.zeros(n1, np.int64),
-            np.zeros(n1, np.int64), np.zeros(n1, np.int64), np.zeros(n1, np.int64),
-            np.array([-np.inf, 0.0, -1.0]), False, np.zeros(n1, np.int64), np.zeros(n1), False,
-            *model_arrays(self.q0, t, False))
-        return int(counters[1])
+        return timed_chunk(self.t, self.cfg, self.q0, epsilon, episodes)
 
     def time_optimal(self, layers):
         plan_stack(self.stack)
@@ -69,12 +56,7 @@ class LayerStack:
         train_agent(self.stack, DEFAULT, seed=0)
 
     def track_ns_per_step(self, layers):
-        best = 0.0
-        for _ in range(3):
-            t0 = time.perf_counter()
-            n = self._run(100)
-            best = max(best, n / (time.perf_counter() - t0))
-        return 1e9 / best
+        return 1e9 / best_rate(self.t, self.cfg, self.q0, 0.3, 100)
 
     track_ns_per_step.unit = "ns"
 
@@ -88,7 +70,7 @@ class LayerStack:
         x 10/8 for the climb and descend actions of a stack)."""
         t = build_tables(self.stack)
         q = initial_q(self.stack, DEFAULT, t)
-        arrays = [q, *model_arrays(q, t, True), t.next_pos, t.cell, t.r_sig, t.terminal]
-        return sum(a.nbytes for a in arrays) / 2**20
+        tables = [v for v in vars(t).values() if isinstance(v, np.ndarray)]
+        return sum(a.nbytes for a in [q, *model_arrays(q, t, True), *tables]) / 2**20
 
     track_table_mib.unit = "MiB"
