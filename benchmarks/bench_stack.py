@@ -6,6 +6,8 @@ tables and the Q-table) and in time per environment step.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from uavho.config import PAPER_WEIGHTS
@@ -51,6 +53,31 @@ class LayerStack:
 
     def time_optimal(self, layers):
         plan_stack(self.stack)
+
+    def _over_one_layer(self, run, reps):
+        """Best time of ``run(stack)`` on this stack over the same on one layer, the two run in
+        turn (each run after the other, as in a sweep that moves from problem to problem: one
+        layer's tables are then no longer in the cache either)."""
+        one = synthetic_stack(1)
+        best = [np.inf, np.inf]
+        for _ in range(reps):
+            for u, stack in enumerate((one, self.stack)):
+                t0 = time.perf_counter()
+                run(stack)
+                best[u] = min(best[u], time.perf_counter() - t0)
+        return best[1] / best[0]
+
+    def track_optimal_over_one_layer(self, layers):
+        """The exact 3-D optimum's time over one layer's (about L x is the target)."""
+        return self._over_one_layer(plan_stack, 9)
+
+    track_optimal_over_one_layer.unit = "x one layer"
+
+    def track_train_over_one_layer(self, layers):
+        """A default-preset training run's time over one layer's."""
+        return self._over_one_layer(lambda stack: train_agent(stack, DEFAULT, seed=0), 5)
+
+    track_train_over_one_layer.unit = "x one layer"
 
     def time_train_default(self, layers):
         train_agent(self.stack, DEFAULT, seed=0)
