@@ -11,6 +11,7 @@ import difflib
 import errno
 import importlib
 import re
+import signal
 import sys
 
 import typer
@@ -18,7 +19,7 @@ from typer.core import TyperGroup
 
 from uavho import __version__
 from uavho.cli.names import OPTION_OF
-from uavho.errors import ScenarioError, UavhoError
+from uavho.errors import ScenarioError, Terminated, UavhoError
 
 #: (name, "module:function" of uavho.cli, one-line summary for the command list: whole
 #: sentences, never cut). A command's module is imported only when that command runs or shows its
@@ -216,13 +217,14 @@ def main(argv: list[str] | None = None) -> int:
     except typer.TyperException as exc:  # usage errors: bad option, missing value, ...
         sys.stderr.write(f"uavho: error: {usage_message(exc, argv)}\n")
         return exc.exit_code or 2
-    except (typer.Abort, KeyboardInterrupt):
+    except (typer.Abort, KeyboardInterrupt) as exc:
         sys.stderr.write("uavho: interrupted\n")
-        return 130
+        return 128 + signal.SIGTERM if isinstance(exc, Terminated) else 130
     except SystemError as exc:  # Ctrl-C that landed inside a jitted call
-        if isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+        cause = exc.__cause__ or exc.__context__
+        if isinstance(cause, KeyboardInterrupt):
             sys.stderr.write("uavho: interrupted\n")
-            return 130
+            return 128 + signal.SIGTERM if isinstance(cause, Terminated) else 130
         raise
     except typer.Exit as exc:
         return exc.exit_code

@@ -30,7 +30,7 @@ from uavho.cli._common import (
 )
 from uavho.cli.report import render
 from uavho.config import RT_OPTIONS, SCENE_PREFIX, Weights
-from uavho.errors import ConfigError, UavhoError
+from uavho.errors import ConfigError, Terminated, UavhoError
 from uavho.files import probe_folder
 from uavho.inputs import path_text
 from uavho.mission import heatmap_origin
@@ -168,7 +168,7 @@ def sweep(
     if scheduler is not None:
         scheduler = check_address(scheduler)
     folder = check_folder(out_dir or default_folder(cfg))
-    with _sigterm_as_ctrl_c():
+    with _sigterm_as_ctrl_c() as exit_code:
         res = _run(cfg, folder, resume, fields, jobs or os.cpu_count() or 1, scheduler,
                    cache_dir, connect_timeout, worker_timeout)
         try:
@@ -185,7 +185,7 @@ def sweep(
             res.interrupted = True
         if res.interrupted:
             note(_interrupted(res, no_report))
-            raise typer.Exit(130)
+            raise typer.Exit(exit_code())
 
 
 #: The options that define a sweep and the SweepConfig fields each sets (what --resume compares);
@@ -368,13 +368,18 @@ def default_folder(cfg: SweepConfig) -> Path:
 @contextlib.contextmanager
 def _sigterm_as_ctrl_c():
     """SIGTERM stops the sweep as Ctrl-C does, keeping every finished run and writing the
-    tables."""
+    tables; the sweep then exits 143 (:class:`Terminated`), after Ctrl-C 130. Yields the exit
+    code of an interrupted sweep, as a function: SIGTERM may also come while the sweep holds the
+    signals and be handed on when it has recorded a run or written the tables."""
+    came = []
+
     def on_term(signum, frame):
-        raise KeyboardInterrupt
+        came.append(signum)
+        raise Terminated
 
     old = signal.signal(signal.SIGTERM, on_term)
     try:
-        yield
+        yield lambda: 128 + signal.SIGTERM if came else 130
     finally:
         signal.signal(signal.SIGTERM, old)
 

@@ -448,7 +448,7 @@ def test_a_signal_while_the_tables_are_written_does_not_lose_them(cli, tiny, tmp
     out = tmp_path / "s"
     code, _, err = cli("sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms",
                        "shortest,optimal", "--jobs", "1", "--out", out)
-    assert code == 130, err
+    assert code == (143 if sig == signal.SIGTERM else 130), err  # handed on after the tables
     assert len(_rows(out)) == 4 and (out / "runs.h5").is_file() and (out / "summary.md").is_file()
     assert (f"interrupted: all 4 runs are recorded and their tables written to {out}; the report "
             f"was not drawn: uavho report {out}") in err
@@ -466,7 +466,7 @@ def test_a_signal_after_the_last_run_leaves_the_tables_and_says_so(tiny, tmp_pat
     _wait_for_records(proc, out, 4)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    assert proc.returncode == (143 if sig == signal.SIGTERM else 130), err
     assert len(_rows(out)) == 4 and (out / "runs.h5").is_file()
     assert f"interrupted: all 4 runs are recorded and their tables written to {out}" in err
 

@@ -33,3 +33,9 @@ class ClusterError(UavhoError):
 class BackendError(UavhoError):
     """An optional computation backend cannot run: Sionna RT is not installed, or its CPU backend
     lacks a recent enough LLVM (the message says what to install)."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised as a KeyboardInterrupt where a command stops on it as on Ctrl-C (a sweep
+    keeps its finished runs and writes its tables); the CLI then exits 143 (128 + SIGTERM, as a
+    shell reports a process that SIGTERM ended) instead of Ctrl-C's 130."""

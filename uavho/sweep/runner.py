@@ -416,9 +416,19 @@ def _results(tasks: list[Task], pool):
 class _Held:
     def __init__(self):
         self.caught: list[int] = []
+        self.handlers: dict = {}  # the handler each held signal was taken from
 
     def note(self, signum, frame) -> None:
         self.caught.append(signum)
+
+    def replay(self) -> None:
+        """Hand each signal that came, once, to the handler it was held from (Python's SIGINT
+        handler raises KeyboardInterrupt; so does the CLI's SIGTERM handler, which notes that it
+        was SIGTERM); KeyboardInterrupt if any came and no handler raised."""
+        for sig in dict.fromkeys(self.caught):
+            self.handlers[sig](sig, None)
+        if self.caught:
+            raise KeyboardInterrupt
 
 
 @contextlib.contextmanager
@@ -428,8 +438,7 @@ def _interrupts_deferred():
     inside would turn into a SystemError, lose in Numba's callbacks, or crash)."""
     with _interrupts_held() as held:
         yield
-    if held.caught:
-        raise KeyboardInterrupt
+    held.replay()
 
 
 @contextlib.contextmanager
@@ -442,7 +451,7 @@ def _interrupts_held():
     if threading.current_thread() is not threading.main_thread():
         yield held
         return
-    old = {}
+    old = held.handlers
     try:
         for sig in (signal.SIGINT, signal.SIGTERM):
             if callable(signal.getsignal(sig)):
@@ -660,8 +669,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                 if progress:
                     s = task.spec
                     progress(n_done + ran, len(specs), f"{s.label} h={s.altitude_m:g}")
-                if held.caught:
-                    raise KeyboardInterrupt
+                held.replay()
         except (KeyboardInterrupt, BrokenProcessPool):
             interrupted = True  # Ctrl-C, SIGTERM, or a worker killed: keep what finished
         except _RunFailed as exc:
@@ -775,6 +783,8 @@ def _wind_up(sdir: SweepDir, specs, close, stop: bool, tables: bool = True):
                         unwritten = None
                     except OSError as exc:
                         unwritten = _why(exc)
+            with contextlib.suppress(KeyboardInterrupt):
+                held.replay()  # tell the handlers (the sweep stops either way)
             return rows, summary, caught or bool(held.caught), unwritten
         except KeyboardInterrupt:  # it came before the signals were held: once more, held
             caught = True
