@@ -16,12 +16,12 @@ import numba
 # fastmath flags allowed in radio kernels: everything except 'nnan' and 'ninf'.
 RADIO_FASTMATH = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
 
+#: Also for the small helpers of the hot loops: LLVM inlines them into their callers in the same
+#: module. Not ``inline="always"`` (Numba-IR inlining): it types and compiles every call site
+#: again (``row_argmax`` inlined into its seven callers made the first compile 2.5x slower) and
+#: increfs and decrefs each array argument around every inlined call, for no measurable gain on
+#: the queue helper of the model sweeps.
 jit = numba.njit(cache=True, nogil=True)
-#: ``jit`` for the small helpers of the hot loops, inlined into their callers at Numba-IR level:
-#: a call that is not inlined passes every array as a 7-field struct. Only for small functions:
-#: each inlined call site is typed and compiled again (``row_argmax`` inlined into its seven
-#: callers made the first compile 2.5x slower for a 10 % faster step, so it is not).
-jit_inline = numba.njit(cache=True, nogil=True, inline="always")
 jit_radio = numba.njit(cache=True, nogil=True, fastmath=set(RADIO_FASTMATH))
 jit_radio_parallel = numba.njit(cache=True, nogil=True, parallel=True, fastmath=set(RADIO_FASTMATH))
 jit_parallel = numba.njit(cache=True, nogil=True, parallel=True)

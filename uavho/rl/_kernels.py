@@ -39,9 +39,10 @@ from __future__ import annotations
 import numpy as np
 from llvmlite import ir
 from numba import types
+from numba.cpython.unsafe.numbers import trailing_zeros
 from numba.extending import intrinsic
 
-from .._jit import jit, jit_inline
+from .._jit import jit
 
 _XS_MULT = np.uint64(0x2545F4914F6CDD1D)
 _S12 = np.uint64(12)
@@ -401,20 +402,22 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, place_flags, move_
         the changed values backwards over all of them (:func:`sweep_model`). Only for the Markov
         state (``rank_stride`` = 1, ``pos_stride`` = K), where the model is deterministic.
     seen, vprop, queue, in_q, qinfo, prev_pos : the model of :func:`sweep_model`. ``seen``:
-        uint64 (S · 2 · W,), W = ⌈n_moves K / 64⌉ words per (state s', how): bit m K + k of the
-        words of (s', 0) is set once (p, k) → s' by move m from another place was tried, of
-        (s', 1) once the blocked move m at s' itself was (the transitions into the goal are not
-        kept: nothing bootstraps from the goal). ``vprop``: float32 (S,) the value each state
-        last propagated; ``queue``: int64 (S,) FIFO ring of states to propagate, ``in_q`` uint8
-        (S,) its membership flags; ``qinfo``: int64 (3,) [head, length, states popped so far];
-        ``prev_pos``: int64 (P n_moves,) the place from which move m leads to p (-1: none).
+        uint64 (S · W,), W = ⌈2 n_moves K / 64⌉ words per state s': bit (2 m + b) K + k of the
+        words of s' is set once (p, k) → s' by move m was tried, b = 0 from another place,
+        b = 1 the blocked move m at s' itself (the transitions into the goal are not kept:
+        nothing bootstraps from the goal). The bits run in the order the sweep visits the
+        predecessors, so that it visits them by the set bits alone. ``vprop``: float32 (S,)
+        the value each state last propagated; ``queue``: int64 (S,) FIFO ring of states to
+        propagate, ``in_q`` uint8 (S,) its membership flags; ``qinfo``: int64 (3,) [head,
+        length, states popped so far]; ``prev_pos``: int64 (P n_moves,) the place from which
+        move m leads to p (-1: none).
 
     Episode end (docs/qlearning.md#mdp): reaching a landing place terminates (target = W,
     terminal value 0); the step limit, or a path length above ``max_len_m``, truncates (the last
     update still bootstraps).
     """
     one_minus_alpha = 1.0 - alpha
-    n_words = (n_moves * n_ranks + 63) >> 6
+    n_words = (2 * n_moves * n_ranks + 63) >> 6
     n_starts = starts.shape[0]
     eps = eps_state[0]
     e0 = counters[0]
@@ -481,7 +484,7 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, place_flags, move_
                 changed |= new != old
                 q[idx] = new
                 if sweep:
-                    note_change(queue, in_q, qinfo, vprop, s, old, new)
+                    qinfo[1] = enqueue(queue, in_q, vprop, s, old, new, qinfo[0], qinfo[1])
                 reached = True
                 break
             s2 = p2 * pos_stride + k2 * rank_stride
@@ -491,11 +494,11 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, place_flags, move_
             changed |= new != old
             q[idx] = new
             if sweep:
-                # remember the transition: bit m K + k of the word of (s2, moved or blocked)
-                b = m * n_ranks + k
-                wi = (s2 * 2 + (p2 == p)) * n_words + (b >> 6)
+                # remember the transition: bit (2 m + blocked) K + k of the words of s2
+                b = (2 * m + (p2 == p)) * n_ranks + k
+                wi = s2 * n_words + (b >> 6)
                 seen[wi] |= np.uint64(1) << np.uint64(b & 63)
-                note_change(queue, in_q, qinfo, vprop, s, old, new)
+                qinfo[1] = enqueue(queue, in_q, vprop, s, old, new, qinfo[0], qinfo[1])
             if s2 == s:  # the row we just changed is the next state's row
                 mx2, am2 = argmax_row(q, s2 * n_actions, n_actions)
             if length > max_len_m:
@@ -639,20 +642,26 @@ def greedy_rollout(q, n_actions, n_moves, act_move, act_rank, next_pos, pos_stri
             return t + 1, REACHED
 
 
-@jit_inline
-def note_change(queue, in_q, qinfo, vprop, s, old, new):
+@jit
+def enqueue(queue, in_q, vprop, s, old, new, head, length):
     """One Q-value of state ``s`` went from ``old`` to ``new``: append ``s`` to the FIFO ring
-    ``queue`` (at most once) if that can change its row maximum. A state that is not queued has
-    the maximum it last propagated, ``vprop[s]``; the maximum moves only if ``old`` was it or
-    ``new`` exceeds it."""
-    if new != old and in_q[s] == 0 and (old == vprop[s] or new > vprop[s]):
-        in_q[s] = 1
-        n_states = vprop.shape[0]
-        tail = qinfo[0] + qinfo[1]
-        if tail >= n_states:
-            tail -= n_states
-        queue[tail] = s
-        qinfo[1] += 1
+    ``queue`` (``length`` states from ``head``) if that can change its row maximum and it is not
+    queued yet; return the new length. A state that is not queued has the maximum it last
+    propagated, ``vprop[s]``; the maximum moves only if ``old`` was it or ``new`` exceeds it.
+
+    Without a branch (which the data would mispredict): the slot after the ring's last entry is
+    always free — no state is queued twice and a landing state never is (no transition starts
+    there), so the ring never holds all S states — and ``s`` is written there in any case,
+    counted in only when it joins."""
+    vp = vprop[s]
+    flag = in_q[s]
+    join = (new != old) & (flag == 0) & ((old == vp) | (new > vp))
+    n_states = vprop.shape[0]
+    tail = head + length
+    tail = tail - n_states if tail >= n_states else tail
+    queue[tail] = s
+    in_q[s] = flag | np.uint8(join)
+    return length + np.int64(join)
 
 
 @jit
@@ -666,21 +675,27 @@ def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below
     ``queue``; popping s', its value V = max Q(s', ·) is compared with the value it propagated
     last (``vprop``) and, when it differs, eq. (5) is applied to every tried (s, a) that leads to
     s', target W(s, a) + β V; each s whose row maximum may have changed is queued in turn
-    (:func:`note_change`). Runs until the queue is
+    (:func:`enqueue`). Runs until the queue is
     empty: with α = 1 the tried transitions are then Bellman-consistent (every Q(s, a) equals its
     target). Goal states never enter the queue (no transition starts there), so nothing
     bootstraps from them. Predecessors are enumerated move by move (the point reached backwards,
-    then a blocked move at s' itself) and, for each, rank by rank.
+    then a blocked move at s' itself) and, for each, rank by rank: the set bits of ``seen``,
+    lowest first, found by their trailing zeros — no test, and no mispredicted branch, per
+    transition never tried.
     """
-    n_words = (n_moves * n_ranks + 63) >> 6
+    n_words = (2 * n_moves * n_ranks + 63) >> 6
     one_minus_alpha = 1.0 - alpha
+    n_states = vprop.shape[0]
     done = 0
-    while qinfo[1] > 0:
-        s2 = queue[qinfo[0]]
-        qinfo[0] += 1
-        if qinfo[0] >= vprop.shape[0]:
-            qinfo[0] = 0
-        qinfo[1] -= 1
+    # the ring's head and length in variables (a store to q could alias qinfo), written back once
+    head = qinfo[0]
+    length = qinfo[1]
+    while length > 0:
+        s2 = queue[head]
+        head += 1
+        if head >= n_states:
+            head = 0
+        length -= 1
         in_q[s2] = 0
         done += 1
         v, am = argmax_row(q, s2 * n_actions, n_actions)
@@ -693,30 +708,25 @@ def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below
         c2 = code2 >> 1
         sig = r_below if code2 & 1 else 0.0
         l2n = (p2 // n_plane) * n_moves
-        w0 = s2 * 2 * n_words
-        w1 = w0 + n_words
-        for m in range(n_moves):
-            a = m * n_ranks + k2
-            r0 = r_move[l2n + m] + sig
-            for w in range(2):
-                if w == 0:
-                    p = prev_pos[p2 * n_moves + m]
-                    base = w0
-                else:
-                    p = p2
-                    base = w1
-                for k in range(n_ranks):
-                    b = m * n_ranks + k
-                    if (seen[base + (b >> 6)] >> np.uint64(b & 63)) & np.uint64(1) == 0:
-                        continue
-                    s = p * n_ranks + k
-                    idx = s * n_actions + a
-                    r = r0 + r_ho * ((code[p * n_ranks + k] >> 1) != c2)
-                    new = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * v))
-                    old = q[idx]
-                    if new != old:
-                        q[idx] = new
-                        note_change(queue, in_q, qinfo, vprop, s, old, new)
+        base = s2 * n_words
+        for wi in range(n_words):
+            word = seen[base + wi]
+            while word != 0:  # the set bits, lowest first: (move, blocked, rank) in order
+                b = (wi << 6) + np.int64(trailing_zeros(word))
+                word &= word - np.uint64(1)
+                mw = b // n_ranks
+                k = b - mw * n_ranks
+                m = mw >> 1
+                p = p2 if mw & 1 else prev_pos[p2 * n_moves + m]
+                s = p * n_ranks + k
+                idx = s * n_actions + m * n_ranks + k2
+                r = r_move[l2n + m] + sig + r_ho * ((code[p * n_ranks + k] >> 1) != c2)
+                new = np.float32(one_minus_alpha * q[idx] + alpha * (r + beta * v))
+                old = q[idx]
+                q[idx] = new if new != old else old
+                length = enqueue(queue, in_q, vprop, s, old, new, head, length)
+    qinfo[0] = head
+    qinfo[1] = length
     qinfo[2] += done
 
 

@@ -727,8 +727,8 @@ class _Model:
 
     def __init__(self, q: np.ndarray, t: Tables, sweep: bool):
         n_states = t.n_states if sweep else 1
-        n_words = (t.n_moves * t.n_ranks + 63) // 64
-        self.seen = np.zeros(n_states * 2 * n_words if sweep else 1, np.uint64)
+        n_words = (2 * t.n_moves * t.n_ranks + 63) // 64
+        self.seen = np.zeros(n_states * n_words if sweep else 1, np.uint64)
         self.vprop = (q.max(axis=1) if sweep else np.zeros(1)).astype(np.float32)
         self.queue = np.zeros(n_states, np.int64)
         self.in_q = np.zeros(n_states, np.uint8)
