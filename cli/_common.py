@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import os
 import re
@@ -22,7 +21,7 @@ from rich.progress import (
 
 from uavho import settings
 from uavho.errors import ConfigError, DataError
-from uavho.files import json_safe, probe_folder, write_json
+from uavho.files import probe_folder, strict_json, write_json
 
 #: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped
 #: output gets a wide page so that tables stay one row per line in files and logs.
@@ -74,7 +73,7 @@ def table_console(*, json_out: bool, out_path=None):
 
 def print_json(doc) -> None:
     """``doc`` as strict JSON on stdout (non-finite numbers as null)."""
-    sys.stdout.write(json.dumps(json_safe(doc), indent=1, allow_nan=False) + "\n")
+    sys.stdout.write(strict_json(doc) + "\n")
     sys.stdout.flush()
 
 

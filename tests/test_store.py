@@ -247,6 +247,11 @@ def test_run_files_are_strict_json(tmp_path):
     assert "Infinity" not in text and "NaN" not in text
     assert json.loads(text) == {"rsrp_dbm": [-60.0, None], "gap": None, "nested": [{"x": None}],
                                 "n": 3}
+    # a finite document takes the encoder's path alone, and reads back as written
+    finite = {"curve": [0.5, -1.25, 3], "t": (1, 2), "s": "x"}
+    text = write_json(tmp_path / "finite.json", finite).read_text()
+    assert text == json.dumps(finite, indent=1) + "\n"
+    assert json.loads(text) == {"curve": [0.5, -1.25, 3], "t": [1, 2], "s": "x"}
 
 
 def test_a_ray_traced_altitude_at_mast_height_is_warned_about():

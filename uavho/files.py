@@ -168,4 +168,14 @@ def write_hdf5(path: str | os.PathLike, fill) -> Path:
 
 def write_json(path: str | os.PathLike, doc, indent: int | None = 1) -> Path:
     """Write ``doc`` as strict JSON (non-finite numbers as null), atomically and durably."""
-    return write_text(path, json.dumps(json_safe(doc), indent=indent, allow_nan=False) + "\n")
+    return write_text(path, strict_json(doc, indent) + "\n")
+
+
+def strict_json(doc, indent: int | None = 1) -> str:
+    """``doc`` as strict JSON text, every non-finite float as null (:func:`json_safe`). The walk
+    over the document runs only when the encoder finds such a float: a run record holds a few
+    thousand numbers, mostly finite."""
+    try:
+        return json.dumps(doc, indent=indent, allow_nan=False)
+    except ValueError:  # a NaN or an infinity somewhere
+        return json.dumps(json_safe(doc), indent=indent, allow_nan=False)
