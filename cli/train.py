@@ -36,7 +36,7 @@ from uavho.cli.plan import (
 from uavho.errors import ConfigError, DataError
 from uavho.planners import optimal_objective, plan_stack
 from uavho.rl import qfile
-from uavho.rl.train import check_step_limit, proves_optimality, seed_rng
+from uavho.rl.train import check_learnable, check_step_limit, proves_optimality, seed_rng
 from uavho.rl.train import preset as get_preset
 from uavho.rl.train import rollout as greedy_rollout
 from uavho.rl.train import train as run_training
@@ -75,6 +75,7 @@ def train(
             alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps, state, q_init,
             replay))
     seed_rng(seed)
+    check_learnable(app.weights_of(weights))
     _check_outputs(out_file, save_q, {"--heatmap": heatmap, "--scenario": scenario})
     run = {"seed": seed, "preset": preset.value, "agent": config.to_dict()}
     if layers is not None:

@@ -56,6 +56,7 @@ def test_train_writes_run_json_and_q_table_and_rollout_replays_it(cli, tiny_toml
 @pytest.mark.parametrize("args, words", [
     (["--weights", "0.5,0.5,0.5"], "sum to 1"),
     (["--weights", "1,0"], "three numbers"),
+    (["--weights", "0,1,0"], "Q-learning needs w_en > 0"),
     (["--weights", W, "--alpha", "0"], "alpha"),
     (["--weights", W, "--discount", "1.5"], "discount"),
     (["--weights", W, "--epsilon", "0.1", "--epsilon-min", "0.2"], "--epsilon-min"),

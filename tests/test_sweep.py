@@ -86,6 +86,7 @@ def test_expansion_counts():
     (dict(altitudes_m=(0.5,)), "altitudes_m = 0.5 is out of range"),
     (dict(altitudes_m=()), "empty"),
     (dict(weights=((0.5, 0.5, 0.5),)), "sum"),
+    (dict(weights=((0.025, 0.9, 0.075), (0.0, 0.5, 0.5))), "Q-learning needs w_en > 0"),
     (dict(algorithms=("dijkstra",)), "algorithms = 'dijkstra' is not allowed"),
     (dict(seeds=(-1,)), "seeds = -1 is out of range"),
     (dict(seeds=(1.0,)), "seeds = 1.0 is not allowed: it must be an integer"),
@@ -96,6 +97,11 @@ def test_expansion_counts():
 def test_bad_sweep_configs(kw, needle):
     with pytest.raises(ConfigError, match=needle):
         SweepConfig(**kw)
+
+
+def test_a_sweep_without_qlearning_takes_a_zero_energy_weight():
+    cfg = SweepConfig(weights=((0.0, 0.5, 0.5),), algorithms=("shortest", "optimal"))
+    assert cfg.weights == ((0.0, 0.5, 0.5),)
 
 
 # --------------------------------------------------------------------------- running

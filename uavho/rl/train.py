@@ -40,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import settings as S
+from ..config import Weights
 from ..errors import ConfigError
 from ..mission import (
     MOVE_COST,
@@ -586,11 +587,24 @@ def training_bytes(mission: Mission | StackMission, config: AgentConfig) -> int:
 
 
 def check_mission(mission: Mission | StackMission, config: AgentConfig) -> None:
-    """The mission must match the agent (K) — raised before any work."""
+    """The mission must match the agent (K) and give the learner a reason to land — raised
+    before any work."""
     mission = as_stack(mission).base
     if mission.top_k != config.top_k:
         raise ConfigError(f"top_k = {config.top_k} does not match the mission's {mission.top_k} "
                           "ranks; build the mission with the same top_k")
+    check_learnable(mission.weights)
+
+
+def check_learnable(weights: Weights) -> None:
+    """Q-learning needs w_en > 0: with no energy cost a move through coverage costs nothing, so
+    wandering forever returns as much as landing and the greedy policy need not reach the drop-off
+    (the exact planners take w_en = 0)."""
+    if not float(weights.w_en) > 0.0:
+        raise ConfigError(f"weights {weights.text}: Q-learning needs w_en > 0 — with no energy "
+                          "cost a move through coverage costs nothing, and a policy that never "
+                          "lands returns as much as one that does; give w_en > 0 (the "
+                          "planners, e.g. --algorithm optimal, take w_en = 0)")
 
 
 def check_step_limit(mission: Mission | StackMission, config: AgentConfig) -> None:

@@ -24,6 +24,7 @@ from ..config import (
     with_raytracing,
 )
 from ..errors import ConfigError
+from ..rl.train import check_learnable
 from ..rl.train import preset as agent_preset
 from ..settings import ALGORITHMS, ASSOCIATIONS, PAPER_ALGORITHMS, WEIGHT_FREE, check_choice
 
@@ -234,6 +235,9 @@ class SweepConfig:
         distinct("algorithms", self.algorithms)
         for a in self.algorithms:
             check_choice("algorithms", a, ALGORITHMS)
+        if "qlearning" in self.algorithms:
+            for w in self.weights:
+                check_learnable(Weights(*w))
         distinct("seeds", self.seeds)
         for seed in self.seeds:
             S.SEED.check_typed("seeds", seed)
