@@ -6,9 +6,11 @@ import contextlib
 import math
 import os
 import re
+import signal
 import sys
 from pathlib import Path
 
+import typer
 from rich.console import Console
 from rich.progress import (
     BarColumn,
@@ -20,7 +22,7 @@ from rich.progress import (
 )
 
 from uavho import settings
-from uavho.errors import ConfigError, DataError
+from uavho.errors import ConfigError, DataError, Terminated
 from uavho.files import probe_folder, strict_json, write_json
 
 #: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped
@@ -29,6 +31,29 @@ _piped_width = None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160
 out = Console(highlight=False, width=_piped_width)
 err = Console(stderr=True, highlight=False, soft_wrap=True)  # no hard wraps in logs
 _quiet = False
+
+
+@contextlib.contextmanager
+def sigterm_as_ctrl_c():
+    """SIGTERM stops the command as Ctrl-C does (a sweep keeps every finished run and writes the
+    tables; training reports and saves what was learned); it then exits 143
+    (:class:`uavho.errors.Terminated`), after Ctrl-C 130. Yields that exit code as a function:
+    SIGTERM may also come while the command holds the signals (:mod:`uavho.interrupts`) and be
+    handed on when it has written what goes together."""
+    came = []
+
+    def on_term(signum, frame):
+        came.append(signum)
+        raise Terminated
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    try:
+        yield lambda: 128 + signal.SIGTERM if came else 130
+    except Terminated:  # it escaped the command (Typer would exit 130 for any interrupt)
+        sys.stderr.write("uavho: interrupted\n")
+        raise typer.Exit(128 + signal.SIGTERM) from None
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def set_quiet(quiet: bool) -> None:

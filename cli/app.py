@@ -217,14 +217,13 @@ def main(argv: list[str] | None = None) -> int:
     except typer.TyperException as exc:  # usage errors: bad option, missing value, ...
         sys.stderr.write(f"uavho: error: {usage_message(exc, argv)}\n")
         return exc.exit_code or 2
-    except (typer.Abort, KeyboardInterrupt) as exc:
+    except (typer.Abort, KeyboardInterrupt) as exc:  # (inside a command, Typer exits 130)
         sys.stderr.write("uavho: interrupted\n")
-        return 128 + signal.SIGTERM if isinstance(exc, Terminated) else 130
+        return _interrupted_code(exc)
     except SystemError as exc:  # Ctrl-C that landed inside a jitted call
-        cause = exc.__cause__ or exc.__context__
-        if isinstance(cause, KeyboardInterrupt):
+        if isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
             sys.stderr.write("uavho: interrupted\n")
-            return 128 + signal.SIGTERM if isinstance(cause, Terminated) else 130
+            return _interrupted_code(exc)
         raise
     except typer.Exit as exc:
         return exc.exit_code
@@ -238,6 +237,22 @@ def main(argv: list[str] | None = None) -> int:
     return rv if isinstance(rv, int) else 0
 
 
+def _interrupted_code(exc: BaseException) -> int:
+    """143 (128 + SIGTERM) when a SIGTERM (:class:`uavho.errors.Terminated`) is ``exc`` or what
+    it came from, else Ctrl-C's 130."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, Terminated):
+            return 128 + signal.SIGTERM
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return 130
+
+
 def run() -> None:
     """Console-script entry point."""
-    sys.exit(main())
+    code = main()
+    # the command is done and its files are written: a Ctrl-C now would only interrupt the
+    # interpreter's exit (a traceback from whatever finaliser it lands in, and exit code 0)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(code)

@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
-import signal
 import time
 from pathlib import Path
 from typing import Annotated, Optional
@@ -25,12 +23,13 @@ from uavho.cli._common import (
     print_json,
     progress_bar,
     set_quiet,
+    sigterm_as_ctrl_c,
     table_console,
     warn,
 )
 from uavho.cli.report import render
 from uavho.config import RT_OPTIONS, SCENE_PREFIX, Weights
-from uavho.errors import ConfigError, Terminated, UavhoError
+from uavho.errors import ConfigError, UavhoError
 from uavho.files import probe_folder
 from uavho.inputs import path_text
 from uavho.mission import heatmap_origin
@@ -168,7 +167,7 @@ def sweep(
     if scheduler is not None:
         scheduler = check_address(scheduler)
     folder = check_folder(out_dir or default_folder(cfg))
-    with _sigterm_as_ctrl_c() as exit_code:
+    with sigterm_as_ctrl_c() as exit_code:
         res = _run(cfg, folder, resume, fields, jobs or os.cpu_count() or 1, scheduler,
                    cache_dir, connect_timeout, worker_timeout)
         try:
@@ -363,25 +362,6 @@ def default_folder(cfg: SweepConfig) -> Path:
         return Path("results") / "paper"
     digest = hashlib.sha256(json.dumps(cfg.to_dict(), sort_keys=True).encode())
     return Path("results") / f"sweep-{digest.hexdigest()[:8]}"
-
-
-@contextlib.contextmanager
-def _sigterm_as_ctrl_c():
-    """SIGTERM stops the sweep as Ctrl-C does, keeping every finished run and writing the
-    tables; the sweep then exits 143 (:class:`Terminated`), after Ctrl-C 130. Yields the exit
-    code of an interrupted sweep, as a function: SIGTERM may also come while the sweep holds the
-    signals and be handed on when it has recorded a run or written the tables."""
-    came = []
-
-    def on_term(signum, frame):
-        came.append(signum)
-        raise Terminated
-
-    old = signal.signal(signal.SIGTERM, on_term)
-    try:
-        yield lambda: 128 + signal.SIGTERM if came else 130
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 def _run(cfg, folder, resume, fields, jobs, scheduler, cache_dir, connect_timeout,

@@ -11,7 +11,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from uavho import app, settings
+from uavho import app, interrupts, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
     check_not_input,
@@ -22,6 +22,7 @@ from uavho.cli._common import (
     print_json,
     progress_bar,
     set_quiet,
+    sigterm_as_ctrl_c,
     table_console,
     write_output,
 )
@@ -94,23 +95,25 @@ def train(
         optimum = optimal_objective(mission)
         run_config = app.problem_config(problem, algorithm="qlearning", **run)
     check_step_limit(mission, config)
-    result = _train(mission, config, seed, optimum, preset.value)
-    record = app.run_record(run_config, result.greedy.evaluation, optimum=optimum,
-                            training=result, status=result.greedy.status)
-    console.print(_table(record, best=result.best))
-    console.print(_speed(result), soft_wrap=True)
-    write_output(out_file, record)
-    if save_q is not None:
-        try:
-            qfile.save_q(save_q, result.q, run_config)
-        except OSError as exc:
-            raise DataError(f"cannot write Q-table {str(save_q)!r}: "
-                            f"{exc.strerror or exc}") from None
-        note(f"wrote Q-table {save_q}")
-    if json_out:
-        print_json(summary(record))
-    if result.interrupted:
-        raise typer.Exit(130)  # what was learned is reported and saved, but training was cut
+    with sigterm_as_ctrl_c() as exit_code:
+        result = _train(mission, config, seed, optimum, preset.value)
+        record = app.run_record(run_config, result.greedy.evaluation, optimum=optimum,
+                                training=result, status=result.greedy.status)
+        console.print(_table(record, best=result.best))
+        console.print(_speed(result), soft_wrap=True)
+        with interrupts.deferred():  # record and Q-table whole; a signal meanwhile acts after
+            write_output(out_file, record)
+            if save_q is not None:
+                try:
+                    qfile.save_q(save_q, result.q, run_config)
+                except OSError as exc:
+                    raise DataError(f"cannot write Q-table {str(save_q)!r}: "
+                                    f"{exc.strerror or exc}") from None
+                note(f"wrote Q-table {save_q}")
+        if json_out:
+            print_json(summary(record))
+        if result.interrupted:  # what was learned is reported and saved, but training was cut
+            raise typer.Exit(exit_code())
 
 
 def _check_outputs(out_file, save_q, inputs: dict) -> None:

@@ -283,6 +283,48 @@ def test_an_interrupted_training_reports_then_exits_130(cli, tiny, cache, monkey
     assert code == 130 and "interrupted after" in err and "greedy rollout" in out
 
 
+def test_sigterm_stops_training_as_ctrl_c_does_and_exits_143(cli, tiny, cache, monkeypatch,
+                                                             tmp_path):
+    import os
+    import signal
+
+    from uavho.cli import train as cli_train
+    real = cli_train.run_training
+
+    def terminated_mid_way(*a, progress=None, **k):
+        def signalled(p):  # SIGTERM from outside, after the first chunk of episodes
+            os.kill(os.getpid(), signal.SIGTERM)
+            progress(p)
+        return real(*a, progress=signalled, **k)
+
+    monkeypatch.setattr(cli_train, "run_training", terminated_mid_way)
+    out, q = tmp_path / "run.json", tmp_path / "q.h5"
+    code, _, err = cli("train", "--scenario", tiny, "--episodes", "5000", "--out", out,
+                       "--save-q", q)
+    assert code == 143 and "interrupted after" in err, err
+    assert out.is_file() and q.is_file()
+
+
+def test_a_signal_while_the_outputs_are_written_waits_for_both(cli, tiny, cache, monkeypatch,
+                                                              tmp_path):
+    import os
+    import signal
+
+    from uavho.cli import train as cli_train
+    real = cli_train.qfile.save_q
+
+    def signalled(*a, **k):  # the record is written, the Q-table not yet
+        os.kill(os.getpid(), signal.SIGTERM)
+        return real(*a, **k)
+
+    monkeypatch.setattr(cli_train.qfile, "save_q", signalled)
+    out, q = tmp_path / "run.json", tmp_path / "q.h5"
+    code, _, err = cli("train", "--scenario", tiny, "--episodes", "50", "--out", out,
+                       "--save-q", q)
+    assert code == 143 and "interrupted" in err, err
+    assert out.is_file() and q.is_file()  # both written before the signal took effect
+
+
 def test_a_city_too_large_for_memory_is_refused_before_any_allocation(cli, tmp_path):
     d = small_scenario_dict()
     d["scenario"].update(area_m=1_000_000.0, step_m=1000.0)

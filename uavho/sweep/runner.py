@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import app, planners
+from .. import app, interrupts, planners
 from .. import settings as S
 from .._version import __version__
 from ..config import Scenario
@@ -413,55 +413,6 @@ def _results(tasks: list[Task], pool):
                 raise _Stopped(exc) from None
 
 
-class _Held:
-    def __init__(self):
-        self.caught: list[int] = []
-        self.handlers: dict = {}  # the handler each held signal was taken from
-
-    def note(self, signum, frame) -> None:
-        self.caught.append(signum)
-
-    def replay(self) -> None:
-        """Hand each signal that came, once, to the handler it was held from (Python's SIGINT
-        handler raises KeyboardInterrupt; so does the CLI's SIGTERM handler, which notes that it
-        was SIGTERM); KeyboardInterrupt if any came and no handler raised."""
-        for sig in dict.fromkeys(self.caught):
-            self.handlers[sig](sig, None)
-        if self.caught:
-            raise KeyboardInterrupt
-
-
-@contextlib.contextmanager
-def _interrupts_deferred():
-    """:func:`_interrupts_held`, then the Ctrl-C or SIGTERM that came meanwhile raised as
-    KeyboardInterrupt once the block is done (around jitted calls, which a KeyboardInterrupt
-    inside would turn into a SystemError, lose in Numba's callbacks, or crash)."""
-    with _interrupts_held() as held:
-        yield
-    held.replay()
-
-
-@contextlib.contextmanager
-def _interrupts_held():
-    """Within the block, Ctrl-C and SIGTERM only note that they came (``held.caught``): for what
-    must not be cut short (recording a run, writing the tables). Only signals handled by Python
-    code are held (SIGTERM's default action still ends the process), and only in the main
-    thread, the one Python runs signal handlers in."""
-    held = _Held()
-    if threading.current_thread() is not threading.main_thread():
-        yield held
-        return
-    old = held.handlers
-    try:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            if callable(signal.getsignal(sig)):
-                old[sig] = signal.signal(sig, held.note)
-        yield held
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-
-
 def prepare(cfg: SweepConfig | None, out: str | os.PathLike, resume: bool,
             fields=None) -> tuple[SweepDir, SweepConfig]:
     """Check ``out`` against ``cfg`` before any work and return the folder and the sweep to run.
@@ -578,7 +529,7 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
         heatmaps = {float(h): app.open_map(scenario, h, los_mode=cfg.los_mode,
                                            cache_dir=cache_dir, on_warning=on_warning)[0]
                     for h in sorted({*cfg.altitudes_m, *cfg.layers_m})}
-    with _interrupts_deferred():  # the top-K kernel's first call
+    with interrupts.deferred():  # the top-K kernel's first call
         for hm in heatmaps.values():  # K, and --start / --goal inside the map on distinct points
             app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m,
                              goal_m=cfg.goal_m)
@@ -651,14 +602,14 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
             if local is not None:
                 pool = local
                 local.ready(planners_only=True)  # the optima below load them, not compile
-            with _interrupts_deferred():  # loading the planners, and their searches
+            with interrupts.deferred():  # loading the planners, and their searches
                 tasks = _tasks(cfg, scenario, heatmaps, todo)
             if local is not None:
                 local.ready()  # and the learner's, before any run may need it
             if progress:
                 progress(n_done, len(specs), "")
             for task, rec in _results(tasks, pool):
-                with _interrupts_held() as held:  # a finished run is recorded whole
+                with interrupts.held() as held:  # a finished run is recorded whole
                     try:
                         sdir.write_record(rec)
                     except OSError as exc:  # a full disk: the tables would not fit either
@@ -774,7 +725,7 @@ def _wind_up(sdir: SweepDir, specs, close, stop: bool, tables: bool = True):
     caught = False
     while True:
         try:
-            with _interrupts_held() as held:
+            with interrupts.held() as held:
                 close(stop or caught)
                 rows, summary, unwritten = [], [], False
                 if tables:

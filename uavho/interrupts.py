@@ -1,0 +1,59 @@
+"""Ctrl-C and SIGTERM held off where work must not be cut short (writing a record and the files
+that go with it, a jitted call), and handed on when it is done."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+
+
+class Held:
+    """The signals that came while :func:`held` held them."""
+
+    def __init__(self):
+        self.caught: list[int] = []
+        self.handlers: dict = {}  # the handler each held signal was taken from
+
+    def note(self, signum, frame) -> None:
+        self.caught.append(signum)
+
+    def replay(self) -> None:
+        """Hand each signal that came, once, to the handler it was held from (Python's SIGINT
+        handler raises KeyboardInterrupt; so does the CLI's SIGTERM handler, which notes that it
+        was SIGTERM); KeyboardInterrupt if any came and no handler raised."""
+        for sig in dict.fromkeys(self.caught):
+            self.handlers[sig](sig, None)
+        if self.caught:
+            raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def deferred():
+    """:func:`held`, then the Ctrl-C or SIGTERM that came meanwhile raised as
+    KeyboardInterrupt once the block is done (around jitted calls, which a KeyboardInterrupt
+    inside would turn into a SystemError, lose in Numba's callbacks, or crash)."""
+    with held() as h:
+        yield
+    h.replay()
+
+
+@contextlib.contextmanager
+def held():
+    """Within the block, Ctrl-C and SIGTERM only note that they came (``held.caught``): for what
+    must not be cut short (recording a run, writing the tables). Only signals handled by Python
+    code are held (SIGTERM's default action still ends the process), and only in the main
+    thread, the one Python runs signal handlers in."""
+    h = Held()
+    if threading.current_thread() is not threading.main_thread():
+        yield h
+        return
+    old = h.handlers
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if callable(signal.getsignal(sig)):
+                old[sig] = signal.signal(sig, h.note)
+        yield h
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
