@@ -94,6 +94,26 @@ def test_rollout_rejects_a_file_that_is_not_a_q_table(cli, tmp_path):
     assert code == 1 and "does not exist" in err
 
 
+def test_rollout_refuses_an_altered_q_table_and_a_map_it_was_not_trained_on(cli, tiny_toml,
+                                                                             cache, tmp_path):
+    folder = tmp_path / "maps"
+    assert cli("build-heatmap", "--scenario", tiny_toml, "--h", "40,60", "--cache-dir",
+               folder)[0] == 0
+    maps = {h: next(folder.glob(f"*_h{h}m_*.h5")) for h in (40, 60)}
+    qf = tmp_path / "q.h5"
+    code, _, err = cli("train", "--heatmap", maps[40], "--scenario", tiny_toml, "--episodes",
+                       "50", "--save-q", qf)
+    assert code == 0, err
+    code, _, err = cli("rollout", qf, "--heatmap", maps[60])
+    assert code == 1 and f"--heatmap '{maps[60]}' is not the map" in err, err
+    assert cli("rollout", qf, "--heatmap", maps[40])[0] == 0
+    with h5py.File(qf, "r+") as f:
+        f["q"][5, 3] = np.nan
+    code, _, err = cli("rollout", qf)
+    assert code == 1 and "non-finite value (nan at state 5, action 3)" in err, err
+    assert len(err.strip().splitlines()) == 1
+
+
 def test_ctrl_c_between_chunks_keeps_what_was_learned():
     mission = random_mission(grid=8, seed=0)
     cfg = AgentConfig(episodes=100, chunk_episodes=10, max_steps=100)

@@ -113,8 +113,13 @@ def load_q(path: str | os.PathLike, expect_rows: int | None = None
         raise DataError(f"{where} holds {shape[0]} states; its mission has {expect_rows} (J² · K "
                         "for the state (i, j, k)): it was not trained on this map")
     with open_hdf5(path, where) as f:
-        q = read_dataset(f["q"], f"{where}: q", kinds="f", shape=shape)
-    return np.asarray(q), agent, config
+        q = np.asarray(read_dataset(f["q"], f"{where}: q", kinds="f", shape=shape))
+    if not np.isfinite(q).all():  # every reward and initial value uavho uses is finite
+        bad = np.argwhere(~np.isfinite(q))[0]
+        raise DataError(f"{where} holds a non-finite value ({q[tuple(bad)]} at state {bad[0]}, "
+                        f"action {bad[1]}); uavho's Q-tables are finite everywhere: this one was "
+                        "altered or damaged, train it again")
+    return q, agent, config
 
 
 #: The settings a Q-table's config must hold to replay it on its mission.
@@ -175,6 +180,10 @@ def _problem_of(config: dict, where: str, cache_dir, heatmap_file
     hm, built = app.open_map(sc, None if file else config["altitude_m"],
                              los_mode=config["los_mode"], heatmap_file=file, cache_dir=cache_dir)
     if hm.key != config["heatmap_key"]:
+        if heatmap_file is not None:
+            raise DataError(f"--heatmap {path_text(heatmap_file)} is not the map {where} was "
+                            "trained on (its key differs): give that map's file, or leave "
+                            "--heatmap out to use the one recorded")
         raise DataError(f"the radio map of {where} is no longer the one it was trained on (the "
                         "scenario or heatmap file changed); train it again")
     origin, step = heatmap_origin(hm), float(config["step_m"])
