@@ -191,6 +191,8 @@ BAD_INPUTS = [
     ("xy.csv", lambda p: write_csv(p, [(10, 10, 0, -70), (30, 10, 0, -70), (10, 35, 0, -70),
                                        (30, 35, 0, -70)]), [], "not regular"),
     ("nsq.csv", lambda p: write_csv(p, [r for r in grid_rows() if r[0] < 50]), [], "not square"),
+    ("point.csv", lambda p: write_csv(p, [(10, 10, 0, -70), (10, 10, 1, -72)]), [],
+     "all rows are at one point; a map needs at least 2 x 2 grid points"),
     ("nanxy.csv", lambda p: write_csv(p, grid_rows() + [("nan", 10, 0, -70)]), [], "finite"),
     ("infxy.csv", lambda p: write_csv(p, grid_rows() + [(10, "inf", 0, -70)]), [], "finite"),
     ("text.csv", lambda p: write_csv(p, grid_rows() + [(10, 10, 3, "strong")]), [], "number"),

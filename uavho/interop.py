@@ -434,8 +434,8 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
     if step_m is None:
         diffs = np.concatenate([np.diff(ux), np.diff(uy)])
         if diffs.size == 0:
-            raise DataError(f"{where}: all rows are at one point; a grid needs at least 2 x 2 "
-                            "points (or give step_m)")
+            raise DataError(f"{where}: all rows are at one point; a map needs at least 2 x 2 "
+                            "grid points")
         sx = float(np.diff(ux).min()) if ux.size > 1 else math.inf
         sy = float(np.diff(uy).min()) if uy.size > 1 else math.inf
         step_m = min(sx, sy)
