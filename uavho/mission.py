@@ -143,7 +143,8 @@ def snap_endpoints(start_m, goal_m, step_m: float, grid_size: int,
     goal = snap_to_grid(goal_m, step_m, grid_size, "goal_m", origin_m)
     if start == goal:
         raise ConfigError(f"start_m and goal_m snap to the same grid point {start}: they must "
-                          "differ")
+                          "differ (also over a layer stack: a climb or descent in place, from "
+                          "one altitude to another, is not a mission)")
     return start, goal
 
 
