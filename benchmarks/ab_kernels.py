@@ -9,6 +9,7 @@ bit. Valid while ``train_episodes`` ends with the same run-state arguments (from
 on) in both revisions.
 
     python -m benchmarks.ab_kernels main --reps 20
+    python -m benchmarks.ab_kernels main --reps 7 --train   # whole training runs
 """
 
 from __future__ import annotations
@@ -94,15 +95,43 @@ def compare(mods, mission, episodes, reps, top_k=3):
     return out
 
 
+def compare_training(mods, mission, reps):
+    """Best seconds of a whole ``default``-preset training run (seed 0: model sweeps, the stop
+    rule and all) of each revision's ``uavho.rl.train``; the Q-tables asserted identical."""
+    best, q = dict.fromkeys(mods, np.inf), {}
+    for train in mods.values():
+        train.train(mission, train.DEFAULT, seed=0)  # compile or load
+    for _ in range(reps):
+        for key, train in mods.items():
+            t0 = time.perf_counter()
+            res = train.train(mission, train.DEFAULT, seed=0)
+            best[key] = min(best[key], time.perf_counter() - t0)
+            q[key] = res.q.view(np.uint32)
+        assert np.array_equal(*q.values())
+    return best
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("rev", help="the git revision to compare with (e.g. main)")
     ap.add_argument("--reps", type=int, default=20)
     ap.add_argument("--top-k", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=100, help="episodes per timed run")
+    ap.add_argument("--train", action="store_true",
+                    help="whole default-preset training runs on the default scenario's maps at "
+                         "20 and 80 m (read from the map cache, or built) instead of the step")
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         mods = {a.rev: load_revision(a.rev, Path(tmp), "rl.train"), "this tree": NEW}
+        if a.train:
+            from uavho.app import prepare  # reads (or builds) the default scenario's maps
+
+            for h in (20.0, 80.0):
+                old, new = compare_training(mods, prepare(altitude_m=h).mission, a.reps).values()
+                print(f"default scenario, h = {h:g} m, a default-preset training run: {a.rev} "
+                      f"{old * 1e3:.0f} ms, this tree {new * 1e3:.0f} ms ({new / old - 1:+.1%}), "
+                      "the same Q-table", flush=True)
+            return
         cases = [(f"150 x 150, K = {a.top_k}", synthetic_mission(top_k=a.top_k), a.top_k),
                  ("stack of 4 layers, K = 3", synthetic_stack(4), 3)]
         for name, mission, top_k in cases:
