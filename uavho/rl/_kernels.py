@@ -350,10 +350,9 @@ def best_start(q, n_actions, starts, start_k, pos_stride, rank_stride):
 def train_episodes(q, n_actions, n_moves, act_move, act_rank, place_flags, move_block, move_off,
                    move_dl, code, r_below, r_move, r_ho, step_len, pos_stride, rank_stride,
                    n_ranks, n_plane, starts, start_layer, start_len, start_k, alpha, beta,
-                   eps_state, eps_min,
-                   eps_dec, max_steps, max_len_m, n_episodes, rng, ep_return, ep_steps,
-                   ep_reached, counters, cur_p, cur_k, best_p, best_k, best_info, replay, cur_a,
-                   cur_r, sweep, seen, vprop, queue, in_q, qinfo, prev_pos):
+                   eps_state, eps_min, eps_dec, max_steps, max_len_m, n_episodes, rng, ep_return,
+                   ep_steps, ep_reached, counters, cur_p, cur_k, best_p, best_k, best_info,
+                   replay, cur_a, cur_r, sweep, seen, vprop, queue, in_q, qinfo, prev_pos):
     """Run ``n_episodes`` whole Q-learning episodes in place (Algorithm 1, eqs. (5), (6)).
 
     Parameters
