@@ -144,10 +144,19 @@ def _root(version: bool = typer.Option(False, "--version", help="Print the versi
         raise typer.Exit(0)
 
 
-def user_message(exc: UavhoError) -> str:
+#: A scenario's layout keys that scene options set (``--isd 30`` is ``layout.isd_m = 30``).
+_LAYOUT_OPTION = {"layout.isd_m": "--isd", "layout.lattice": "--lattice",
+                  "layout.rooftops": "--rooftops"}
+
+
+def user_message(exc: UavhoError, argv: list[str] | None = None) -> str:
     """The library's message with its setting names shown as the CLI's options."""
     msg = str(exc)
-    if isinstance(exc, ScenarioError):  # names TOML keys (scenario.step_m), not options
+    if isinstance(exc, ScenarioError):  # names TOML keys (scenario.step_m), not options,
+        for key, option in _LAYOUT_OPTION.items():  # unless an option set the key
+            if msg.startswith(key) and any(a == option or a.startswith(option + "=")
+                                           for a in argv or ()):
+                return option + msg[len(key):]
         return msg
     for setting, option in OPTION_OF.items():
         if "_" in setting:  # top_k, altitude_m: unambiguous anywhere in the text
@@ -212,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rv = command.main(args=argv or ["--help"], prog_name="uavho", standalone_mode=False)
     except UavhoError as exc:
-        sys.stderr.write(f"uavho: error: {user_message(exc)}\n")
+        sys.stderr.write(f"uavho: error: {user_message(exc, argv)}\n")
         return 1
     except typer.TyperException as exc:  # usage errors: bad option, missing value, ...
         sys.stderr.write(f"uavho: error: {usage_message(exc, argv)}\n")

@@ -173,6 +173,13 @@ def test_cli_one_line_errors(cli, tmp_path, monkeypatch):
 # --------------------------------------------------------------------------- with Sionna
 
 
+def test_a_layout_option_out_of_range_is_named_as_the_option(cli, box_xml):
+    _needs_sionna()
+    code, _, err = cli("build-heatmap", "--source", "sionna", "--scene", box_xml, "--isd", "1")
+    assert code == 1 and "uavho: error: --isd = 1.0 is out of range: allowed is [" in err, err
+    assert "layout." not in err and len(err.strip().splitlines()) == 1
+
+
 def test_not_a_mitsuba_scene_is_one_line(cli, tmp_path):
     _needs_sionna()
     bad = tmp_path / "bad.xml"
