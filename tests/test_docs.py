@@ -256,3 +256,13 @@ def test_examples_use_placeholder_hosts_not_routable_addresses():
     hits = [f"{name}: {m.group(0)}" for name in files if name.endswith((".py", ".md", ".toml"))
             for m in address.finditer((ROOT / name).read_text(encoding="utf-8", errors="replace"))]
     assert not hits, hits
+
+
+def test_the_formats_page_names_every_column_of_the_run_table():
+    """docs/formats.md names every column of runs.csv (spec.COLUMNS declares them)."""
+    from uavho.sweep import RUN_COLUMNS
+    line = next(ln for ln in (DOCS / "formats.md").read_text(encoding="utf-8").splitlines()
+                if ln.startswith("| `runs.csv` |"))
+    named = [c for c in re.findall(r"[a-z_]+", " ".join(re.findall(r"`([^`]+)`", line)))
+             if c in RUN_COLUMNS]
+    assert sorted(set(RUN_COLUMNS) - set(named)) == []

@@ -26,7 +26,15 @@ from uavho.report import (
     pareto_figure,
     trajectories_figure,
 )
-from uavho.sweep import SweepConfig, SweepDir, load_sweep, run_sweep, summarize, write_tables
+from uavho.sweep import (
+    RUN_COLUMNS,
+    SweepConfig,
+    SweepDir,
+    load_sweep,
+    run_sweep,
+    summarize,
+    write_tables,
+)
 from uavho.sweep.folder import MAX_RECORD_BYTES
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -159,6 +167,17 @@ def test_a_record_with_a_field_of_the_wrong_type_or_range_is_one_line(cli, folde
     _edit(recs[algorithm], change)
     code, _, err = cli("report", out)
     _one_line(code, err, f"record {recs[algorithm]} is damaged ({field}", "--resume re-runs")
+
+
+@pytest.mark.parametrize("column", RUN_COLUMNS)
+def test_every_column_of_a_row_is_checked(folder, column):
+    """Each column declared in spec.COLUMNS is checked when a record is read back: its type
+    and range, or for a setting of the run that it is the run's own."""
+    out, recs = folder
+    _edit(recs["qlearning"], _set("row", column, value=["x"]))
+    with pytest.raises(DataError, match=rf"\(row\.{column} is a list[;,] ") as err:
+        load_sweep(out)
+    assert str(recs["qlearning"]) in str(err.value)
 
 
 def test_a_trajectory_off_its_map_is_refused_by_the_report(cli, folder, made):

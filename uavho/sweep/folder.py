@@ -33,7 +33,14 @@ from ..app import RUN_FORMAT
 from ..errors import ConfigError, DataError
 from ..inputs import brief, read_text, shown
 from ..store import write_json, write_text
-from .spec import CONFIG_COLUMNS, LAYERS_COLUMN, METRIC_COLUMNS, RunSpec, SweepConfig
+from .spec import (
+    COLUMN_CHECKS,
+    CONFIG_COLUMNS,
+    LAYERS_COLUMN,
+    METRIC_COLUMNS,
+    RunSpec,
+    SweepConfig,
+)
 
 SWEEP_FORMAT = "uavho.sweep"
 SWEEP_FORMAT_VERSION = 1
@@ -267,20 +274,6 @@ _KINDS = {
             "64 hexadecimal digits (a heatmap key)"),
 }
 
-#: the row's columns besides the configuration ones (those must be the run's own): metrics (every
-#: record has them), the mission (too) and the tail (a record of an older uavho may lack some)
-ROW_FIELDS = {
-    "reached": "bool", "feasible": "bool", "waypoints": "count", "handoffs": "count",
-    "ping_pongs": "count", "disconnectivity_pct": "pct", "outage_waypoints_pct": "pct",
-    "path_length_m": "nonneg", "flight_time_s": "nonneg", "energy_kj": "nonneg",
-    "battery_pct": "nonneg", "objective": "finite", "optimality_gap_pct": "finite?",
-    "start_x": "finite", "start_y": "finite", "goal_x": "finite", "goal_y": "finite",
-    "status": "text", "episodes": "count", "total_steps": "count", "settled": "bool?",
-    "first_final_episode": "count?", "steps_to_first_final": "count?",
-    "stable_episode": "count?", "best_episode": "count?", "best_objective": "finite?",
-    "best_handoffs": "count?", "best_disconnectivity_pct": "pct?", "best_battery_pct": "nonneg?",
-    "train_seconds": "nonneg", "heatmap_key": "key", "uavho_version": "text",
-}
 #: what every record's row must have besides its configuration (the sweep compares the key of a
 #: resumed run's map with the map it would use now)
 _REQUIRED = set(METRIC_COLUMNS) | {"heatmap_key"}
@@ -344,7 +337,7 @@ def _problem(rec: dict, spec: RunSpec) -> str | None:
                 f"{json.dumps(spec.layers_text)}")
     if row.get("run_id") != spec.run_id:
         return f"row.run_id is {_what(row.get('run_id'))}, not {spec.run_id}"
-    for c, kind in ROW_FIELDS.items():
+    for c, kind in COLUMN_CHECKS.items():
         if (c in row or c in _REQUIRED) and not _kind_ok(kind, row.get(c)):
             return f"row.{c} is {_what(row.get(c))}; it must be {_kind_text(kind)}"
     if "spec" in rec:
@@ -406,7 +399,7 @@ def check_record(p: Path, spec: RunSpec) -> dict:
     """The record in file ``p`` of the run ``spec``, checked: a regular file of at most
     :data:`MAX_RECORD_BYTES`, strict JSON of the run format, its own run_id, a row whose
     configuration columns are the run's own and whose other columns have their types and ranges
-    (:data:`ROW_FIELDS`: counts are integers >= 0, percentages in [0, 100], …), trajectory
+    (``spec.COLUMNS``: counts are integers >= 0, percentages in [0, 100], …), trajectory
     (grid indices), cells and RSRP samples (finite dBm or null) of one length, and for Q-learning
     a learning curve of numbers.
 

@@ -31,50 +31,88 @@ from ..settings import ALGORITHMS, ASSOCIATIONS, PAPER_ALGORITHMS, WEIGHT_FREE, 
 BASELINE_LABELS = {"shortest": "Sh. Path", "rsrp": "RSRP", "rsrp-distance": "RSRP (D)",
                    "optimal": "Optimal"}
 
-CONFIG_COLUMNS = ["algorithm", "label", "altitude_m", "threshold_dbm", "w_en", "w_sig", "w_ho",
-                  "top_k", "seed"]
-#: the layer altitudes of a 3-D run ('20,40,80,120'; '' for one altitude; absent from the records
-#: of sweeps made before it, read as '')
+#: Every column of a run's row — its record, runs.csv, runs.h5's run table — in table order:
+#: (name, group, type, check, unit), the one place a column is declared.
+#:
+#: - group: "config" (the run's settings), "layers", "mission", "metric" (every record has them)
+#:   or "tail" (a record of an older uavho may lack some).
+#: - type, how the tables store it: "str"; "float" (None = NaN); "int" (never None); "int?" (None
+#:   = -1 in runs.h5, empty in runs.csv; seed: "none"); "bool" (1/0 in runs.h5); "bool?" (None =
+#:   -1).
+#: - check, what a record's value must be when a sweep reads it back (``folder._KINDS``: "bool",
+#:   "count" an integer >= 0, "pct" in [0, 100], "nonneg", "finite", "text", "key"; a trailing "?"
+#:   also allows null), or "=": the run's own setting.
+#: - unit: "1" for counts and text.
+COLUMNS = (
+    ("algorithm", "config", "str", "=", "1"),
+    ("label", "config", "str", "=", "1"),
+    ("altitude_m", "config", "float", "=", "m"),
+    ("threshold_dbm", "config", "float", "=", "dBm"),
+    ("w_en", "config", "float", "=", "1"),
+    ("w_sig", "config", "float", "=", "1"),
+    ("w_ho", "config", "float", "=", "1"),
+    ("top_k", "config", "int", "=", "1"),
+    ("seed", "config", "int?", "=", "1"),
+    # the layer altitudes of a 3-D run ('20,40,80,120'; '' for one altitude; absent from the
+    # records of sweeps made before it, read as '')
+    ("layers", "layers", "str", "=", "1"),
+    # the centres of the run's warehouse and drop-off grid points
+    ("start_x", "mission", "float", "finite", "m"),
+    ("start_y", "mission", "float", "finite", "m"),
+    ("goal_x", "mission", "float", "finite", "m"),
+    ("goal_y", "mission", "float", "finite", "m"),
+    ("reached", "metric", "bool", "bool", "1"),
+    ("feasible", "metric", "bool", "bool", "1"),
+    ("waypoints", "metric", "int", "count", "1"),
+    ("handoffs", "metric", "int", "count", "1"),
+    ("ping_pongs", "metric", "int", "count", "1"),
+    ("disconnectivity_pct", "metric", "float", "pct", "%"),
+    ("outage_waypoints_pct", "metric", "float", "pct", "%"),
+    ("path_length_m", "metric", "float", "nonneg", "m"),
+    ("flight_time_s", "metric", "float", "nonneg", "s"),
+    ("energy_kj", "metric", "float", "nonneg", "kJ"),
+    ("battery_pct", "metric", "float", "nonneg", "%"),
+    ("objective", "metric", "float", "finite", "1"),
+    ("optimality_gap_pct", "metric", "float", "finite?", "%"),
+    ("status", "tail", "str", "text", "1"),
+    ("episodes", "tail", "int", "count", "1"),
+    ("total_steps", "tail", "int", "count", "1"),
+    ("settled", "tail", "bool?", "bool?", "1"),
+    ("first_final_episode", "tail", "int?", "count?", "1"),
+    ("steps_to_first_final", "tail", "int?", "count?", "1"),
+    ("stable_episode", "tail", "int?", "count?", "1"),
+    ("best_episode", "tail", "int?", "count?", "1"),
+    ("best_objective", "tail", "float", "finite?", "1"),
+    ("best_handoffs", "tail", "int?", "count?", "1"),
+    ("best_disconnectivity_pct", "tail", "float", "pct?", "%"),
+    ("best_battery_pct", "tail", "float", "nonneg?", "%"),
+    ("train_seconds", "tail", "float", "nonneg", "s"),
+    ("heatmap_key", "tail", "str", "key", "1"),
+    ("uavho_version", "tail", "str", "text", "1"),
+    ("preset", "tail", "str", "=", "1"),
+    ("run_id", "tail", "str", "=", "1"),
+)
+
+
+def _group(name: str) -> list[str]:
+    return [c[0] for c in COLUMNS if c[1] == name]
+
+
+CONFIG_COLUMNS = _group("config")
 LAYERS_COLUMN = "layers"
-METRIC_COLUMNS = ["reached", "feasible", "waypoints", "handoffs", "ping_pongs",
-                  "disconnectivity_pct",
-                  "outage_waypoints_pct", "path_length_m", "flight_time_s", "energy_kj",
-                  "battery_pct", "objective", "optimality_gap_pct"]
-TAIL_COLUMNS = ["status", "episodes", "total_steps", "settled", "first_final_episode",
-                "steps_to_first_final", "stable_episode", "best_episode", "best_objective",
-                "best_handoffs", "best_disconnectivity_pct", "best_battery_pct", "train_seconds",
-                "heatmap_key", "uavho_version", "preset", "run_id"]
+MISSION_COLUMNS = _group("mission")
+METRIC_COLUMNS = _group("metric")
+TAIL_COLUMNS = _group("tail")
+RUN_COLUMNS = [c[0] for c in COLUMNS]
+COLUMN_TYPES = {c[0]: c[2] for c in COLUMNS}
+#: what a record's value of each column that is not a setting of the run must be
+COLUMN_CHECKS = {c[0]: c[3] for c in COLUMNS if c[3] != "="}
+#: units of the run table's columns ("1": counts or text)
+COLUMN_UNITS = {c[0]: c[4] for c in COLUMNS}
 #: the Q-learning columns of runs.csv that planners leave empty
 LEARNING_COLUMNS = ("settled", "first_final_episode", "steps_to_first_final", "stable_episode",
                     "best_episode", "best_objective", "best_handoffs",
                     "best_disconnectivity_pct", "best_battery_pct")
-#: the mission of a run: the centres of its warehouse and drop-off grid points (m)
-MISSION_COLUMNS = ["start_x", "start_y", "goal_x", "goal_y"]
-RUN_COLUMNS = CONFIG_COLUMNS + [LAYERS_COLUMN] + MISSION_COLUMNS + METRIC_COLUMNS + TAIL_COLUMNS
-#: The type of every column of runs.csv / runs.h5's run table: "str", "float" (None = NaN),
-#: "int" (never None), "int?" (None = -1 in runs.h5, empty in runs.csv; seed: "none"), "bool"
-#: (1/0 in runs.h5), "bool?" (None = -1).
-COLUMN_TYPES = {
-    "algorithm": "str", "label": "str", "altitude_m": "float", "threshold_dbm": "float",
-    "w_en": "float", "w_sig": "float", "w_ho": "float", "top_k": "int", "seed": "int?",
-    "layers": "str",
-    "start_x": "float", "start_y": "float", "goal_x": "float", "goal_y": "float",
-    "reached": "bool", "feasible": "bool", "waypoints": "int", "handoffs": "int",
-    "ping_pongs": "int", "disconnectivity_pct": "float", "outage_waypoints_pct": "float",
-    "path_length_m": "float", "flight_time_s": "float", "energy_kj": "float",
-    "battery_pct": "float", "objective": "float", "optimality_gap_pct": "float", "status": "str",
-    "episodes": "int", "total_steps": "int", "settled": "bool?", "first_final_episode": "int?",
-    "steps_to_first_final": "int?", "stable_episode": "int?", "best_episode": "int?",
-    "best_objective": "float", "best_handoffs": "int?", "best_disconnectivity_pct": "float",
-    "best_battery_pct": "float", "train_seconds": "float", "heatmap_key": "str",
-    "uavho_version": "str", "preset": "str", "run_id": "str",
-}
-#: units of the run table's columns (those not listed are counts or text: "1")
-COLUMN_UNITS = {"altitude_m": "m", "threshold_dbm": "dBm", "start_x": "m", "start_y": "m",
-                "goal_x": "m", "goal_y": "m", "disconnectivity_pct": "%",
-                "outage_waypoints_pct": "%", "path_length_m": "m", "flight_time_s": "s",
-                "energy_kj": "kJ", "battery_pct": "%", "optimality_gap_pct": "%",
-                "best_disconnectivity_pct": "%", "best_battery_pct": "%", "train_seconds": "s"}
 #: the label suffix of a run over the layer stack (its altitude_m is its take-off and landing)
 STACK_TAG = "3-D"
 #: columns that hold wall-clock measurements (the only ones allowed to differ between executors)
