@@ -54,8 +54,8 @@ Source = Annotated[Optional[SourceChoice], typer.Option(
          "sionna (Sionna RT over --scene) [default: the scenario's].")]
 SceneOpt = Annotated[Optional[str], typer.Option(
     "--scene", show_default=False,
-    help="With --source sionna: a Sionna RT scene (munich, etoile, florence, san_francisco, "
-         "simple_street_canyon, ...) or a Mitsuba .xml file.")]
+    help="A Sionna RT scene (munich, etoile, florence, san_francisco, simple_street_canyon, "
+         "...) or a Mitsuba .xml file, ray-traced (--source sionna is implied).")]
 Sites = Annotated[Optional[Path], typer.Option(
     "--sites", show_default=False,
     help="With --scene: the cell sites, a .toml file of [[sites]] or a .csv file (columns name, "
@@ -219,6 +219,8 @@ def scene_settings(scenario: str, source=None, scene: str | None = None, sites=N
     its (name, value) settings for :func:`uavho.config.load_scenario` — one reading for every
     command, so that ``--scenario sionna:S`` and ``--source sionna --scene S`` are the same."""
     src = None if source is None else source.value
+    if src is None and scene is not None:  # a scene is ray-traced: --source sionna is implied
+        src = "sionna"
     given = {"sites": None if sites is None else str(Path(sites).resolve()),
              "lattice": None if lattice is None else lattice.value,
              "isd_m": None if isd is None else float(settings.Range(
@@ -235,7 +237,8 @@ def scene_settings(scenario: str, source=None, scene: str | None = None, sites=N
         ref = scene if scene in raytrace.BUILTIN_SCENES else str(raytrace.scene_path(scene))
         return SCENE_PREFIX + ref, extra
     if scene is not None:
-        raise ConfigError("--scene needs --source sionna")
+        raise ConfigError(f"--scene is a ray-traced scene, not --source {src}: give --source "
+                          "sionna, or leave --source out")
     if scenario.startswith(SCENE_PREFIX):  # --scenario sionna:FILE.xml: a path made absolute,
         ref = scenario[len(SCENE_PREFIX):]  # so that a resume from another folder finds it
         if ref not in raytrace.BUILTIN_SCENES:

@@ -150,8 +150,9 @@ def test_scenario_checks(box_xml):
 def test_cli_one_line_errors(cli, tmp_path, monkeypatch):
     code, _, err = cli("build-heatmap", "--source", "sionna")
     assert code == 1 and "needs --scene" in err and len(err.strip().splitlines()) == 1
-    code, _, err = cli("build-heatmap", "--scene", "munich")
-    assert code == 1 and "needs --source sionna" in err
+    code, _, err = cli("build-heatmap", "--source", "model", "--scene", "munich")
+    assert code == 1 and "--scene is a ray-traced scene, not --source model" in err
+    assert len(err.strip().splitlines()) == 1
     code, _, err = cli("build-heatmap", "--samples", "10000")
     assert code == 1 and "--samples needs a ray-traced city" in err
     # sweep takes the same options, with the same one line on a model city, before any work
@@ -569,3 +570,14 @@ def test_a_relative_scene_file_is_stored_absolute(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert scene_settings("sionna:town.xml")[0] == f"sionna:{xml.resolve()}"
     assert scene_settings("sionna:munich")[0] == "sionna:munich"
+
+
+def test_a_scene_implies_the_ray_tracer(tmp_path, monkeypatch):
+    """--scene S alone is --source sionna --scene S (no Sionna needed to read the options)."""
+    from uavho.cli.options import SourceChoice as Source
+    from uavho.cli.options import scene_settings
+    assert scene_settings("leuven", None, "munich") == ("sionna:munich", ())
+    assert scene_settings("leuven", None, "munich", isd=300.0) == \
+        scene_settings("leuven", Source("sionna"), "munich", isd=300.0)
+    with pytest.raises(ConfigError, match="not --source model"):
+        scene_settings("leuven", Source("model"), "munich")
