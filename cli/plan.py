@@ -201,7 +201,8 @@ def _fixed_table(record: dict) -> Table:
     """The exact optimum of every layer flown alone, for comparison with the 3-D optimum."""
     rows = record["extra"]["fixed_altitude"]
     best = min((r for r in rows if r["feasible"]), key=lambda r: r["objective"], default=None)
-    table = Table(title="fixed altitude (the exact optimum of each layer alone)")
+    table = Table(title="fixed altitude (the exact optimum of each layer alone, taking off and "
+                        "landing on it)")
     for name in ("h [m]", "objective J", "handoffs", "disconnectivity [%]", "battery [%]"):
         table.add_column(escape(name), justify="right")
     for r in rows:
@@ -234,6 +235,12 @@ def _table(record: dict) -> Table:
                      ("take-off, landing [m]", f"{alts[0]:g}, {alts[-1]:g}")]
         fixed = [r["objective"] for r in record["extra"]["fixed_altitude"] if r["feasible"]]
         rows.append(("best fixed-altitude J", min(fixed) if fixed else None))
+        if fixed and m["objective"] is not None and min(fixed) < m["objective"]:
+            # a fixed altitude the mission may not take off or land at: its J leaves out the
+            # layer changes to and from it, which the 3-D path must fly
+            table.caption = (f"the best fixed altitude's J is below this J: it takes off and "
+                             f"lands on its own layer, while this mission takes off at "
+                             f"{alts[0]:g} m and lands at {alts[-1]:g} m")
     for name, value in rows:
         table.add_row(escape(name), _fmt(value))
     return table

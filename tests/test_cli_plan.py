@@ -220,3 +220,23 @@ def test_bad_layer_options_are_one_line(cli, tmp_path, scenario_file, fake_layer
     assert err.count("\n") == 1 and needle in err, err
     assert not (tmp_path / "run.json").exists()
     assert fake_layer_maps == []
+
+
+@pytest.mark.parametrize("start_h, goal_h", [("20", "80"), ("40", "40"), ("any", "any")])
+def test_plan_over_layers_says_why_a_fixed_altitude_can_beat_the_3d_optimum(
+        cli, tmp_path, scenario_file, fake_layer_maps, start_h, goal_h):
+    """Bound to take off and land elsewhere, the 3-D optimum can lie above a layer's own optimum
+    (which flies no layer change to reach it): the table says so exactly then."""
+    out_file = tmp_path / "run.json"
+    code, out, err = cli("plan", "--algorithm", "optimal", "--layers", "20,40,80",
+                         "--start-h", start_h, "--goal-h", goal_h, "--scenario", scenario_file,
+                         "--top-k", "2", "--out", out_file)
+    assert code == 0, err
+    run = json.loads(out_file.read_text())
+    best = min(f["objective"] for f in run["extra"]["fixed_altitude"] if f["feasible"])
+    below = best < run["metrics"]["objective"]
+    if start_h == "any":  # free take-off and landing: every layer's own path is a 3-D path
+        assert not below
+    if start_h == "20":  # on these maps the climb from 20 m and the descent to 80 m cost more
+        assert below
+    assert ("the best fixed altitude's J is below this J" in out) == below
