@@ -169,7 +169,7 @@ def sweep(
     folder = check_folder(out_dir or default_folder(cfg))
     with sigterm_as_ctrl_c() as exit_code:
         res = _run(cfg, folder, resume, fields, jobs or os.cpu_count() or 1, scheduler,
-                   cache_dir, connect_timeout, worker_timeout)
+                   cache_dir, connect_timeout, worker_timeout, keep_workers=not no_report)
         try:
             table_console(json_out=json_out).print(*_summary_tables(res.summary))
             _say_unreached(res.summary)
@@ -182,6 +182,9 @@ def sweep(
                 render(_report(res, cache_dir))
         except KeyboardInterrupt:  # the tables were written before: say so
             res.interrupted = True
+        finally:
+            if res.workers is not None:  # the workers that drew the figures
+                res.workers.close(stop=res.interrupted)
         if res.interrupted:
             note(_interrupted(res, no_report))
             raise typer.Exit(exit_code())
@@ -245,7 +248,8 @@ def _report(res, cache_dir):
     """The report of a finished sweep; when it cannot be drawn, the error says that the sweep
     itself is complete."""
     try:
-        return write_report(res.path, cache_dir=cache_dir, on_warning=warn)
+        return write_report(res.path, cache_dir=cache_dir, on_warning=warn,
+                            executor=None if res.workers is None else res.workers.executor)
     except UavhoError as exc:
         raise type(exc)(f"{exc}; the sweep itself is complete: all {res.total} runs are "
                         f"recorded and their tables written to {res.path}") from None
@@ -365,7 +369,7 @@ def default_folder(cfg: SweepConfig) -> Path:
 
 
 def _run(cfg, folder, resume, fields, jobs, scheduler, cache_dir, connect_timeout,
-         worker_timeout):
+         worker_timeout, keep_workers=False):
     t0 = time.perf_counter()
     with progress_bar("sweep") as update:
         def progress(done, total, info):
@@ -376,7 +380,7 @@ def _run(cfg, folder, resume, fields, jobs, scheduler, cache_dir, connect_timeou
         return run_sweep(cfg, folder, resume=resume, fields=fields, jobs=jobs,
                          scheduler=scheduler, cache_dir=cache_dir, progress=progress,
                          on_warning=warn, on_note=note, connect_timeout=connect_timeout,
-                         worker_timeout=worker_timeout)
+                         worker_timeout=worker_timeout, keep_workers=keep_workers)
 
 
 def _say_unreached(summary: list[dict]) -> None:

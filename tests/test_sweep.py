@@ -21,6 +21,7 @@ import uavho.sweep.runner as runner
 from uavho.config import PAPER_ALTITUDES_M, PAPER_WEIGHTS, load_scenario
 from uavho.errors import ConfigError, DataError
 from uavho.files import _host
+from uavho.report import write_report
 from uavho.store import load_or_build
 from uavho.sweep import RUN_COLUMNS, TIMING_COLUMNS, SweepConfig, SweepDir, load_sweep, run_sweep
 
@@ -109,8 +110,27 @@ def test_a_sweep_without_qlearning_takes_a_zero_energy_weight():
 
 def test_serial_and_two_workers_give_identical_tables(tiny, tmp_path, cache):
     cfg = tiny_config(tiny)
-    a = run_sweep(cfg, tmp_path / "serial", jobs=1)
-    b = run_sweep(cfg, tmp_path / "parallel", jobs=2)
+    a = run_sweep(cfg, tmp_path / "serial", jobs=1, keep_workers=True)
+    b = run_sweep(cfg, tmp_path / "parallel", jobs=2, keep_workers=True)
+    assert a.workers is None  # no worker processes to keep
+    try:  # the report drawn by the kept workers: the same files as drawn here
+        assert b.workers is not None
+        handed = []
+
+        class Counted:  # the executor, counting what is handed to it
+            def submit(self, fn, *args):
+                handed.append(args[2])
+                return b.workers.executor.submit(fn, *args)
+
+        ra, rb = write_report(a.path), write_report(b.path, executor=Counted())
+    finally:
+        b.workers.close()
+    assert list(ra.figures) == list(rb.figures) and len(ra.figures) >= 5
+    assert sorted(handed) == sorted(rb.figures)  # every figure drawn by a worker
+    for name, path in ra.figures.items():
+        assert path.read_bytes() == rb.figures[name].read_bytes(), name
+    text = ra.report.read_text().replace(str(a.path), str(b.path))
+    assert text.replace("report: serial", "report: parallel") == rb.report.read_text()
     assert a.ran == b.ran == len(cfg.expand()) and not a.interrupted
     ra, rb = _rows(a.path), _rows(b.path)
     assert list(ra[0]) == RUN_COLUMNS

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
+from concurrent.futures import BrokenExecutor, Executor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from .. import __version__
 from ..config import Weights
 from ..errors import ConfigError, DataError
 from ..settings import FIGURE_FORMATS
-from ..store import atomic_path, write_text
+from ..store import atomic_path, read_heatmap, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
 from .altitude import altitude_figure, has_layers, stack_markdown
 from .cdf import cdf_figure
@@ -63,7 +64,8 @@ def _metadata(fmt: str) -> dict:
 def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = FIGURE_ALTITUDE_M,
                  threshold_dbm: float | None = None, cache_dir=None,
                  on_warning: Callable[[str], None] | None = None,
-                 progress: Callable[[str], None] | None = None) -> ReportResult:
+                 progress: Callable[[str], None] | None = None,
+                 executor: Executor | None = None) -> ReportResult:
     """Draw every figure of the sweep in ``path`` into ``path/figures`` and write ``report.md``
     (for a threshold other than the sweep's main one, ``figures/<name>_T<T_th>dBm.<fmt>`` and
     ``report_T<T_th>dBm.md``, so that one threshold's report never overwrites another's).
@@ -75,7 +77,11 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
     threshold_dbm : the T_th of the figures (default −65 dBm if swept, else the first threshold).
     cache_dir : heatmap cache (default ``$UAVHO_CACHE_DIR`` or the user cache); maps missing there
         are rebuilt from the sweep's scenario.
-    progress : called with the name of each figure before it is drawn.
+    progress : called with the name of each figure before it is drawn (with ``executor``: when
+        it is handed out).
+    executor : a ``concurrent.futures`` executor of local processes (the sweep's workers) that
+        draw the figures side by side, each reading the sweep and the maps it needs from their
+        files; the same files as drawn here, byte for byte.
     """
     if fmt not in FORMATS:
         raise ConfigError(f"--format {fmt!r} is not allowed: choose {', '.join(FORMATS)}")
@@ -95,17 +101,6 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
         progress("heatmaps")
     heatmaps = load_heatmaps(sweep, cache_dir=cache_dir, on_warning=on_warning)
     captions = _captions(sweep, heatmaps, th, h)
-    makers = {
-        "coverage": lambda: coverage_figure(heatmaps, th),
-        "learning": lambda: learning_figure(sweep, th),
-        "comparison": lambda: comparison_figure(sweep, th),
-        "trajectories": lambda: trajectories_figure(sweep, heatmaps[h], h, th),
-        "rsrp_cdf": lambda: cdf_figure(sweep, h, th),
-        "optimality_gap": lambda: gap_figure(sweep, th),
-        "pareto": lambda: pareto_figure(sweep, th),
-        "missions": lambda: missions_figure(sweep, th),
-        "altitude": lambda: altitude_figure(sweep, heatmaps[h], h, th),
-    }
     has_q = any(r["algorithm"] == "qlearning" for r in sweep.rows)
     has_opt = any(r["algorithm"] == "optimal" for r in sweep.rows)
     skip = set()
@@ -124,21 +119,39 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
     tag = "" if th == _pick_threshold(sweep, None) else f"_T{th:g}dBm"
     fig_dir = sweep.path / "figures"
     report = sweep.path / f"report{tag}.md"
-    written: dict[str, Path] = {}
     if fig_dir.is_symlink():
         raise DataError(f"{fig_dir} is a symbolic link; the report writes its figures only into "
                         "a real folder inside the sweep folder: remove the link and run again")
+    names = [n for n in FIGURES if n not in skip]
+    files = {a: hm.path for a, hm in heatmaps.items()}
+    if executor is not None and not all(files.values()):
+        executor = None  # a map that is not a file (none from a cache or a sweep is so)
     try:
         fig_dir.mkdir(exist_ok=True)
-        for name in FIGURES:
-            if name in skip:
-                continue
+        written = {name: fig_dir / f"{name}{tag}.{fmt}" for name in names}
+        token = os.urandom(8).hex()  # this report's inputs, as the workers keep them
+        jobs = {}
+        for name in sorted(names, key=_PARALLEL_ORDER.index) if executor else names:
             if progress:
                 progress(name)
-            fig = makers[name]()
-            target = fig_dir / f"{name}{tag}.{fmt}"
-            _save(fig, target, fmt)
-            written[name] = target
+            if executor is None:
+                _save(_figure(name, sweep, heatmaps, h, th), written[name], fmt)
+            else:
+                need = files if name == "coverage" else (
+                    {h: files[h]} if name in ("trajectories", "altitude") else {})
+                jobs[name] = executor.submit(draw_figure, token, str(sweep.path), name,
+                                             str(written[name]), fmt, h, th, need)
+        try:
+            for name, job in jobs.items():
+                try:
+                    job.result()
+                except BrokenExecutor:  # a worker died (killed): drawn here instead
+                    _save(_figure(name, sweep, heatmaps, h, th), written[name], fmt)
+        except BaseException:  # Ctrl-C: the figures being drawn are finished whole, the rest
+            for job in jobs.values():  # dropped, before the caller stops the workers
+                job.cancel()
+            wait(list(jobs.values()))
+            raise
         write_text(report, _markdown(sweep, written, captions, notes, fmt, th))
     except OSError as exc:
         raise DataError(f"cannot write the report into {sweep.path}: "
@@ -147,6 +160,49 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
                         captions={k: captions[k] for k in written}, altitude_m=h,
                         threshold_dbm=th, runs=len(sweep.records), expected=sweep.expected,
                         notes=notes)
+
+
+def _figure(name: str, sweep: Sweep, heatmaps: dict, h: float, th: float):
+    """Figure ``name`` of the sweep at altitude ``h`` (Figs. 4, 5) and threshold ``th``."""
+    if name == "coverage":
+        return coverage_figure(heatmaps, th)
+    if name == "trajectories":
+        return trajectories_figure(sweep, heatmaps[h], h, th)
+    if name == "altitude":
+        return altitude_figure(sweep, heatmaps[h], h, th)
+    if name == "rsrp_cdf":
+        return cdf_figure(sweep, h, th)
+    return {"learning": learning_figure, "comparison": comparison_figure,
+            "optimality_gap": gap_figure, "pareto": pareto_figure,
+            "missions": missions_figure}[name](sweep, th)
+
+
+#: the figures handed to workers, the costliest first (coverage reads every map), so that the
+#: workers end together
+_PARALLEL_ORDER = ("coverage", "trajectories", "altitude", "learning", "pareto",
+                   "optimality_gap", "missions", "comparison", "rsrp_cdf")
+
+
+def draw_figure(token: str, sweep_path: str, name: str, target: str, fmt: str,
+                altitude_m: float, threshold_dbm: float, map_files: dict[float, str]) -> str:
+    """Draw figure ``name`` of the sweep in ``sweep_path`` into ``target``: what
+    :func:`write_report` hands to a worker. The sweep and the maps ``map_files`` (altitude ->
+    heatmap file) are read from their files once per process and report (``token``)."""
+    if _worker_inputs.get("token") != token:
+        _worker_inputs.clear()
+        _worker_inputs.update(token=token, sweep=load_sweep(sweep_path), maps={})
+    maps = _worker_inputs["maps"]
+    for h, file in map_files.items():
+        if h not in maps:
+            maps[h] = read_heatmap(file)
+    heatmaps = {h: maps[h] for h in map_files}
+    _save(_figure(name, _worker_inputs["sweep"], heatmaps, altitude_m, threshold_dbm),
+          Path(target), fmt)
+    return target
+
+
+#: what :func:`draw_figure` read for the report of ``token``
+_worker_inputs: dict = {}
 
 
 def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, str]:

@@ -233,6 +233,9 @@ class SweepResult:
     rows: list[dict] = field(default_factory=list)
     summary: list[dict] = field(default_factory=list)
     seconds: float = 0.0
+    #: with ``run_sweep(keep_workers=True)``, the sweep's local worker processes, still running
+    #: (None without them): the caller closes them (``workers.close()``)
+    workers: LocalPool | None = None
 
 
 class LocalPool:
@@ -277,11 +280,15 @@ class LocalPool:
             job.result()
 
     def close(self, stop: bool = False) -> None:
+        """End the workers at once. With ``stop`` (Ctrl-C, SIGTERM, a failed run) the runs in
+        flight are dropped; without, nothing is in flight (the sweep has every result it asked
+        for), and waiting for the workers to exit on their own — Python unloading Numba and
+        LLVM, 0.3–0.7 s — would only delay the sweep's tables. Workers write no file of a run
+        (the sweep process writes the records), so ending them loses nothing."""
         ex = self.executor
-        if stop:  # Ctrl-C, SIGTERM or a failed run: the runs in flight are not waited for
-            for proc in list((ex._processes or {}).values()):  # no public way before 3.14
-                with contextlib.suppress(OSError):
-                    proc.terminate()
+        for proc in list((ex._processes or {}).values()):  # no public way before 3.14
+            with contextlib.suppress(OSError):
+                proc.terminate()
         ex.shutdown(wait=True, cancel_futures=True)
 
 
@@ -383,11 +390,12 @@ def _outcome(fut, task: Task, remote: bool) -> dict:
             f"({type(exc).__name__}: {brief(exc, 120)})")) from None
 
 
-def _results(tasks: list[Task], pool):
+def _results(tasks: list[Task], pool, after=()):
     """Yield (task, record) as runs finish: in this process when ``pool`` is None, else through
     the pool's concurrent.futures executor (worker processes or Dask), watching a Dask cluster
     while waiting. A run that raises a UavhoError raises :class:`_RunFailed`; a cluster that
-    cannot go on, :class:`_Stopped`."""
+    cannot go on, :class:`_Stopped`. ``after``: functions handed to the pool behind the runs
+    (not waited for)."""
     if pool is None:
         for t in tasks:
             try:
@@ -400,6 +408,8 @@ def _results(tasks: list[Task], pool):
     # end together instead of one finishing a long run alone (records are written as they come)
     order = sorted(tasks, key=lambda t: t.spec.algorithm != "qlearning")
     futures = {pool.executor.submit(execute, t): t for t in order}
+    for fn in after:  # queued behind the runs: run by each worker that has no run left
+        pool.executor.submit(fn)
     pending = set(futures)
     timeout = None if pool.watch is None else cluster.WATCH_INTERVAL_S
     while pending:
@@ -473,7 +483,8 @@ def run_sweep(cfg: SweepConfig | None, out: str | os.PathLike, *, resume: bool =
               on_warning: Callable[[str], None] | None = None,
               on_note: Callable[[str], None] | None = None,
               connect_timeout: float = cluster.CONNECT_TIMEOUT_S,
-              worker_timeout: float = cluster.WORKER_TIMEOUT_S) -> SweepResult:
+              worker_timeout: float = cluster.WORKER_TIMEOUT_S,
+              keep_workers: bool = False) -> SweepResult:
     """Run the sweep ``cfg`` into folder ``out``, or finish it there: what is recorded is not run
     again. ``cfg=None`` finishes the sweep recorded in ``out``; with ``resume``, ``fields`` names
     the fields of ``cfg`` the caller set, and only those must agree with the recorded sweep (see
@@ -492,6 +503,11 @@ def run_sweep(cfg: SweepConfig | None, out: str | os.PathLike, *, resume: bool =
     ``on_note`` is told the cluster's dashboard address. A record, ``sweep.json`` or the tables
     that cannot be written (a full or read-only disk) stop the sweep with a DataError naming the
     file and saying which runs are recorded.
+
+    ``keep_workers``: a sweep that ran to its end on local workers leaves them running in
+    ``SweepResult.workers``, with matplotlib loaded, for the caller to draw the report on
+    (``write_report(..., executor=res.workers.executor)``) and then close; any other ending
+    closes them as usual.
     """
     t_start = time.perf_counter()
     sdir, planned = prepare(cfg, out, resume, fields)
@@ -508,14 +524,34 @@ def run_sweep(cfg: SweepConfig | None, out: str | os.PathLike, *, resume: bool =
                     "the scheduler runs: pip install 'uavho[dask]')")
     try:
         return _run(planned, (cfg, resume, fields), sdir, scenario, specs, pool, jobs,
-                    cache_dir, progress, on_warning, t_start)
+                    cache_dir, progress, on_warning, t_start, keep_workers)
     finally:
         if pool is not None:
             pool.close()
 
 
-def _no_close(stop: bool = False) -> None:
-    pass
+class _Keeper:
+    """How a sweep's end closes its local pool: at once, or — asked to keep it, and not told to
+    stop — not yet, leaving it in ``pool`` for the caller."""
+
+    def __init__(self, local, keep: bool):
+        self.local, self.keep, self.pool = local, keep, None
+
+    def close(self, stop: bool = False) -> None:
+        if self.local is None:
+            return
+        if self.keep and not stop:
+            self.pool = self.local
+            return
+        self.pool = None
+        self.local.close(stop)
+
+
+def _load_figures() -> None:
+    """Import matplotlib's Agg figures in a worker that may draw the report's figures next (run
+    after the sweep's runs, while the other workers finish theirs)."""
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
 
 
 def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
@@ -546,14 +582,14 @@ def _endpoints(cfg: SweepConfig, spec: RunSpec):
 
 
 def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_warning,
-         t_start):
+         t_start, keep_workers=False):
     local = None
     if pool is None and jobs > 1 and len(specs) > 1:  # the workers start while we prepare
         local = make_executor(min(jobs, len(specs)), None)
         local.warm_up(cfg.top_k if any(s.algorithm == "qlearning" for s in specs) else None)
     try:
         return _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
-                       on_warning, t_start)
+                       on_warning, t_start, keep_workers)
     except BaseException:
         if local is not None:  # refused before a run started; closed twice is harmless
             local.close(stop=True)
@@ -561,7 +597,7 @@ def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_
 
 
 def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress, on_warning,
-            t_start):
+            t_start, keep_workers=False):
     heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning)
     with sdir.lock():
         # again, holding the folder: a sweep that took it since our first look wins
@@ -608,7 +644,8 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                 local.ready()  # and the learner's, before any run may need it
             if progress:
                 progress(n_done, len(specs), "")
-            for task, rec in _results(tasks, pool):
+            after = (_load_figures,) * local.jobs if keep_workers and local is not None else ()
+            for task, rec in _results(tasks, pool, after):
                 with interrupts.held() as held:  # a finished run is recorded whole
                     try:
                         sdir.write_record(rec)
@@ -627,11 +664,13 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
             failed = exc
         except _Stopped as exc:
             stopped = exc
-        close = local.close if local is not None else _no_close
+        kept = _Keeper(local, keep_workers)
         tables = stopped is None or stopped.tables
         rows, summary, late, unwritten = _wind_up(
-            sdir, specs, close, stop=interrupted or failed is not None or stopped is not None,
+            sdir, specs, kept.close, stop=interrupted or failed is not None or stopped is not None,
             tables=tables)
+    if failed is not None or stopped is not None or unwritten is not None or interrupted or late:
+        kept.close(stop=True)  # the caller gets workers only with a finished sweep
     n = n_done + ran
     if failed is not None:
         s = failed.spec
@@ -660,7 +699,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                                  + (" and runs the rest" if n < len(specs) else "")))
     return SweepResult(path=sdir.path, total=len(specs), done_before=n_done, ran=ran,
                        interrupted=interrupted or late, rows=rows, summary=summary,
-                       seconds=time.perf_counter() - t_start)
+                       seconds=time.perf_counter() - t_start, workers=kept.pool)
 
 
 def _why(exc: OSError) -> str:
