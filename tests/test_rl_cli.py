@@ -53,6 +53,19 @@ def test_train_writes_run_json_and_q_table_and_rollout_replays_it(cli, tiny_toml
     assert replay["config"]["heatmap_key"] == cfg["heatmap_key"]
 
 
+def test_an_energy_weight_the_q_table_cannot_hold_is_one_line(cli, cache, tmp_path):
+    """w_en = 1e-9 is refused on the mission (its size sets the float32 bound), after the map
+    is built and cached (a note the first time), without training; the planners take it."""
+    args = ["train", "--weights", "1e-9,0.5,0.5", "--out", tmp_path / "run.json"]
+    cli(*args)  # builds the map
+    code, out, err = cli(*args)
+    assert code == 1 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert "Q-learning needs w_en >= 2.2e-05 on this mission" in err and "120 moves" in err
+    assert not (tmp_path / "run.json").exists()
+    code, out, err = cli("plan", "--algorithm", "optimal", "--weights", "1e-9,0.5,0.5")
+    assert code == 0, err
+
+
 @pytest.mark.parametrize("args, words", [
     (["--weights", "0.5,0.5,0.5"], "sum to 1"),
     (["--weights", "1,0"], "three numbers"),

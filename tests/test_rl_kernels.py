@@ -18,7 +18,9 @@ from uavho.rl import _kernels as K_
 from uavho.rl.train import (
     AgentConfig,
     build_tables,
+    check_learnable,
     initial_q,
+    least_w_en,
     next_positions,
     rollout,
     seed_rng,
@@ -464,3 +466,18 @@ def test_model_sweeps_match_the_reference_for_any_k(k):
     assert res.planning_updates > 0
     np.testing.assert_array_equal(res.q, q_ref)
     np.testing.assert_array_equal(res.curve.episode_steps, steps)
+
+
+def test_the_least_energy_weight_is_where_float32_returns_stop_holding_a_move():
+    """check_learnable refuses w_en whose straight-move term w_en/sqrt 2 vanishes in a float32
+    return of the mission's size: just below the bound a quarter of it adds nothing there, at
+    the bound a move still changes the value."""
+    for moves in (8, 120, 149, 1000):
+        least = least_w_en(moves)
+        q = np.float32(-moves)
+        assert q - np.float32(least / math.sqrt(2)) != q
+        assert q - np.float32(least / 4 / math.sqrt(2)) == q
+        check_learnable(Weights(least, 0.5, 0.5 - least), moves)
+        with pytest.raises(ConfigError, match=f"needs w_en >= {least:.2g} on this mission"):
+            check_learnable(Weights(least / 2, 0.5, 0.5 - least / 2), moves)
+    check_learnable(Weights(1e-9, 0.5, 0.5 - 1e-9))  # without a mission: only w_en > 0

@@ -108,6 +108,18 @@ def test_a_sweep_without_qlearning_takes_a_zero_energy_weight():
 # --------------------------------------------------------------------------- running
 
 
+def test_an_energy_weight_the_learner_cannot_hold_is_refused_before_any_run(tiny, tmp_path,
+                                                                             cache):
+    cfg = tiny_config(tiny, weights=((1e-9, 0.5, 0.5 - 1e-9),))
+    with pytest.raises(ConfigError, match="float32 Q-table cannot hold a smaller energy term"):
+        run_sweep(cfg, tmp_path / "s")
+    assert not (tmp_path / "s" / "sweep.json").exists()
+    # the planners take it
+    res = run_sweep(tiny_config(tiny, weights=cfg.weights, algorithms=("shortest", "optimal")),
+                    tmp_path / "p")
+    assert res.ran == 2 * 2 and not res.interrupted
+
+
 def test_serial_and_two_workers_give_identical_tables(tiny, tmp_path, cache):
     cfg = tiny_config(tiny)
     a = run_sweep(cfg, tmp_path / "serial", jobs=1, keep_workers=True)

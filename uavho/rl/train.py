@@ -589,32 +589,57 @@ def training_bytes(mission: Mission | StackMission, config: AgentConfig) -> int:
 def check_mission(mission: Mission | StackMission, config: AgentConfig) -> None:
     """The mission must match the agent (K) and give the learner a reason to land — raised
     before any work."""
-    mission = as_stack(mission).base
+    stack = as_stack(mission)
+    mission = stack.base
     if mission.top_k != config.top_k:
         raise ConfigError(f"top_k = {config.top_k} does not match the mission's {mission.top_k} "
                           "ranks; build the mission with the same top_k")
-    check_learnable(mission.weights)
+    check_learnable(mission.weights, least_moves(stack))
 
 
-def check_learnable(weights: Weights) -> None:
+def least_moves(mission: Mission | StackMission) -> int:
+    """The fewest moves from the warehouse to the drop-off (the layer changes included)."""
+    stack = as_stack(mission)
+    m = stack.base
+    lift = min(abs(s - g) for s in stack.start_layers for g in stack.goal_layers)
+    return lift + max(abs(m.goal[0] - m.start[0]), abs(m.goal[1] - m.start[1]))
+
+
+def check_learnable(weights: Weights, moves: int | None = None) -> None:
     """Q-learning needs w_en > 0: with no energy cost a move through coverage costs nothing, so
     wandering forever returns as much as landing and the greedy policy need not reach the drop-off
-    (the exact planners take w_en = 0)."""
+    (the exact planners take w_en = 0). With ``moves`` (:func:`least_moves`), also an energy term
+    the float32 Q-table can hold: a straight move's w_en |W_mo| = w_en / √2 must be at least two
+    float32 spacings at the size of the returns near the best paths, about ``moves`` (the weights
+    sum to 1), or a loop costs nothing there either."""
     if not float(weights.w_en) > 0.0:
         raise ConfigError(f"weights {weights.text}: Q-learning needs w_en > 0 — with no energy "
                           "cost a move through coverage costs nothing, and a policy that never "
                           "lands returns as much as one that does; give w_en > 0 (the "
                           "planners, e.g. --algorithm optimal, take w_en = 0)")
+    if moves is None:
+        return
+    least = least_w_en(moves)
+    if float(weights.w_en) < least:
+        raise ConfigError(
+            f"weights {weights.text}: Q-learning needs w_en >= {least:.2g} on this mission — its "
+            f"float32 Q-table cannot hold a smaller energy term per move next to returns of "
+            f"about {moves} (the {moves} moves to the drop-off), so a loop would cost nothing "
+            "and the policy need not land; give a larger w_en (the training time grows about as "
+            "1/w_en: on the default map seconds at 0.001, minutes at 0.0001), or a planner "
+            "(--algorithm optimal takes any w_en)")
+
+
+def least_w_en(moves: int) -> float:
+    """The least w_en :func:`check_learnable` allows on a mission of ``moves`` least moves."""
+    spacing = float(np.spacing(np.float32(max(int(moves), 1))))
+    return 2.0 * spacing * math.sqrt(2.0)
 
 
 def check_step_limit(mission: Mission | StackMission, config: AgentConfig) -> None:
     """The step limit must allow the shortest path, or no episode can reach the drop-off (the
     CLI refuses such a run; the library runs it, e.g. to study truncation)."""
-    stack = as_stack(mission)
-    mission = stack.base
-    lift = min(abs(s - g) for s in stack.start_layers for g in stack.goal_layers)
-    moves = lift + max(abs(mission.goal[0] - mission.start[0]),
-                       abs(mission.goal[1] - mission.start[1]))
+    moves = least_moves(mission)
     if config.max_steps < moves:
         raise ConfigError(f"max_steps = {config.max_steps} is too small: the drop-off is "
                           f"{moves} moves from the warehouse, so no episode could reach it; "

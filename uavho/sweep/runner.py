@@ -29,7 +29,7 @@ import numpy as np
 from .. import app, interrupts, planners
 from .. import settings as S
 from .._version import __version__
-from ..config import Scenario
+from ..config import Scenario, Weights
 from ..errors import ClusterError, ConfigError, DataError, UavhoError
 from ..inputs import brief
 from ..mission import build_mission, heatmap_origin, snap_endpoints
@@ -567,10 +567,17 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
                     for h in sorted({*cfg.altitudes_m, *cfg.layers_m})}
     with interrupts.deferred():  # the top-K kernel's first call
         for hm in heatmaps.values():  # K, and --start / --goal inside the map on distinct points
-            app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m,
-                             goal_m=cfg.goal_m)
+            mission = app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m,
+                                       goal_m=cfg.goal_m)
+            moves = [rl_train.least_moves(mission)]
             for m in cfg.missions:
-                snap_endpoints(m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm))
+                start, goal = snap_endpoints(m[:2], m[2:], hm.step_m, hm.rsrp.shape[0],
+                                             heatmap_origin(hm))
+                moves.append(max(abs(goal[0] - start[0]), abs(goal[1] - start[1])))
+            if "qlearning" in cfg.algorithms:  # an energy term the Q-table can hold, here
+                for w in cfg.weights:
+                    for n in moves[1:] if cfg.missions else moves:
+                        rl_train.check_learnable(Weights(*w), n)
     return heatmaps
 
 
