@@ -50,6 +50,7 @@ from uavho.sweep.cluster import (
     check_address,
 )
 from uavho.sweep.missions import MIN_SEPARATION_M, MISSIONS, draw_missions, read_missions
+from uavho.sweep.stats import averaged_over
 
 _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
 
@@ -171,8 +172,10 @@ def sweep(
         res = _run(cfg, folder, resume, fields, jobs or os.cpu_count() or 1, scheduler,
                    cache_dir, connect_timeout, worker_timeout, keep_workers=not no_report)
         try:
-            table_console(json_out=json_out).print(*_summary_tables(res.summary))
+            table_console(json_out=json_out).print(
+                *_summary_tables(res.summary, averaged_over(res.rows)))
             _say_unreached(res.summary)
+            _say_over_budget(res.rows)
             note(f"{res.ran} runs this time, {res.done_before} already recorded, {res.total} in "
                  f"all; {res.seconds:.1f} s; tables in {res.path}")
             if json_out:
@@ -391,23 +394,40 @@ def _say_unreached(summary: list[dict]) -> None:
     n = sum(s["runs"] - s["reached_runs"] for s in bad)
     where = "; ".join(f"{s['label']} at h = {s['altitude_m']:g} m, T_th = {s['threshold_dbm']:g}"
                       for s in bad[:3]) + ("; ..." if len(bad) > 3 else "")
-    err.print(f"warning: {n} runs did not reach the drop-off ({where}); their path metrics are "
-              "left out of the means; for Q-learning give more --episodes.",
-              markup=False)
+    paper = all("(paper)" in s["label"] for s in bad if s["algorithm"] == "qlearning")
+    fix = ("the paper preset's literal settings rarely converge: --preset default" if paper
+           else "give more --episodes")
+    runs = "1 run" if n == 1 else f"{n} runs"
+    err.print(f"warning: {runs} did not reach the drop-off ({where}); their path metrics are "
+              f"left out of the means; for Q-learning {fix}.", markup=False)
 
 
-def _summary_tables(summary: list[dict]) -> list[Table]:
+def _say_over_budget(rows: list[dict]) -> None:
+    """One line on stderr when some runs reached the drop-off over the energy budget."""
+    over = [r for r in rows if r["reached"] in (True, "True")
+            and r["feasible"] in (False, "False")]
+    if not over:
+        return
+    where = sorted({f"{r['label']} at h = {float(r['altitude_m']):g} m" for r in over})
+    runs = "1 run exceeds" if len(over) == 1 else f"{len(over)} runs exceed"
+    err.print(f"warning: {runs} the energy budget ({'; '.join(where[:3])}"
+              f"{'; ...' if len(where) > 3 else ''}): they get no optimality gap, and their J "
+              "can lie below the optimum's, which keeps to the budget (Q-learning's state does "
+              "not hold the energy spent).", markup=False)
+
+
+def _summary_tables(summary: list[dict], over: str = "seeds") -> list[Table]:
     """One table per (threshold, weight set), a section per altitude (fits 80 columns)."""
     groups: dict[tuple, list[dict]] = {}
     for s in summary:
         groups.setdefault((s["threshold_dbm"], s["w_en"], s["w_sig"], s["w_ho"]), []).append(s)
-    return [_summary_table(thr, Weights(*w), rows)
+    return [_summary_table(thr, Weights(*w), rows, over)
             for (thr, *w), rows in sorted(groups.items(), key=lambda kv: (-kv[0][0], kv[0][1:]))]
 
 
-def _summary_table(thr: float, weights: Weights, rows: list[dict]) -> Table:
+def _summary_table(thr: float, weights: Weights, rows: list[dict], over: str) -> Table:
     table = Table(title=f"T_th = {thr:g} dBm, weights {weights.text} "
-                        f"({weights_label(weights)}): mean ± 95 % interval over seeds",
+                        f"({weights_label(weights)}): mean ± 95 % interval over {over}",
                   caption="path metrics over the runs that reached the drop-off")
     for name in ("algorithm", "runs", "reached", "handoffs", "disc. %", "battery %", "J",
                  "gap %"):

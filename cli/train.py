@@ -160,13 +160,23 @@ def _warnings(config, result, preset: str) -> list[str]:
         fixes += [f for bad, f in ((config.discount < 1.0, "--discount 1"),
                                    (config.state != "position-cell", "--state position-cell"),
                                    (config.alpha < 1.0, "--alpha 1")) if bad]
-    if config.stop == "episodes" and provable:
+    if result.interrupted:  # cut short: running what was asked for is the first thing to try
+        fixes.insert(0, f"letting it run its {config.episodes} episodes")
+    elif config.stop == "episodes" and provable:
         fixes.append("--episodes auto (train until the greedy rollout settles)")
-    else:
+    elif preset == "default":  # the paper preset's rollout still loops after 50 000 episodes
         fixes.append(f"more --episodes (e.g. {2 * result.episodes_done})")
     caveat = f" ({'; '.join(why)})" if why else ""
     lines = []
-    if not result.greedy.reached:
+    over_budget = result.greedy.reached and not result.greedy.evaluation.metrics.feasible
+    if over_budget:
+        m = result.greedy.evaluation.metrics
+        lines.append(f"the learned path exceeds the energy budget (battery {m.battery_pct:.1f} "
+                     "%), so it gets no optimality gap: Q-learning's state (i, j, k) does not "
+                     "hold the energy spent, and where the budget binds it learns the path "
+                     "that is best regardless of the budget; the best path within it is "
+                     "uavho plan --algorithm optimal")
+    elif not result.greedy.reached:
         lines.append(f"the learned policy does not reach the drop-off (its greedy rollout ends "
                      f"in a {result.greedy.status}) after {result.episodes_done} episodes"
                      f"{caveat}; try {', or '.join(fixes)}")
@@ -176,7 +186,7 @@ def _warnings(config, result, preset: str) -> list[str]:
                      f"{'; '.join(why)}, so all {result.episodes_done} episodes ran and the "
                      f"rollout may not be optimal")
     elif config.stop == "converged" and result.converged_episode is None \
-            and not result.interrupted:
+            and not result.interrupted and not over_budget:
         lines.append(f"the greedy rollout reaches the drop-off but had not settled after the "
                      f"{config.episodes} episodes allowed, so it may not be optimal{caveat}; "
                      f"allow more (e.g. --episodes {2 * config.episodes})")

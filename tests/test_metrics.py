@@ -54,6 +54,21 @@ def test_not_reached_has_no_gap():
     assert ev.metrics.optimality_gap_pct is None
 
 
+def test_a_path_over_the_energy_budget_has_no_gap():
+    """J_opt is the best J within the budget: a path that breaks it gets no gap (a negative one
+    would say it beat the optimum)."""
+    import dataclasses
+    m = hand_mission()
+    traj, ranks = [(0, 0), (1, 1), (2, 2)], [0, 0, 0]
+    ok = evaluate(m, traj, ranks, optimum=1e-3).metrics
+    assert ok.reached and ok.feasible and ok.optimality_gap_pct > 0
+    tight = dataclasses.replace(m.energy, uav=dataclasses.replace(
+        m.energy.uav, energy_budget_kj=0.999 * ok.energy_kj))
+    over = evaluate(dataclasses.replace(m, energy=tight), traj, ranks, optimum=1e-3).metrics
+    assert over.reached and not over.feasible and over.optimality_gap_pct is None
+    assert over.objective == ok.objective
+
+
 def random_walk(rng, n, k, steps, start):
     """A walk under the boundary rule of docs/qlearning.md#mdp (a move off the grid stays in
     place)."""

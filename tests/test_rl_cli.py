@@ -226,3 +226,27 @@ def test_sweep_takes_the_agent_options_of_train(cli, tiny_toml, cache, tmp_path)
                        "--discount", "0.9", "--no-report", "--out", out)
     assert code == 0, err
     assert "Prop. 1 (discount=0.9)" in o
+
+
+def _result(reached=True, feasible=True, interrupted=False, done=300, status="reached"):
+    from types import SimpleNamespace as NS
+    metrics = NS(feasible=feasible, battery_pct=101.7)
+    return NS(greedy=NS(reached=reached, status=status, evaluation=NS(metrics=metrics)),
+              interrupted=interrupted, episodes_done=done, converged_episode=None)
+
+
+def test_the_warnings_give_advice_that_fits_the_run():
+    from uavho.cli.train import _warnings
+    over = _warnings(DEFAULT, _result(feasible=False), "default")
+    assert len(over) == 1 and "exceeds the energy budget (battery 101.7 %)" in over[0]
+    assert "more" not in over[0] and "uavho plan --algorithm optimal" in over[0]
+    # the paper preset: more episodes do not help it, the default preset does
+    paper = _warnings(PAPER, _result(reached=False, status="loop", done=10_000), "paper")
+    assert "--preset default" in paper[0] and "more --episodes" not in paper[0]
+    # cut short: run what was asked for, not twice what was done
+    cut = _warnings(DEFAULT, _result(reached=False, status="loop", interrupted=True, done=900),
+                    "default")
+    assert "letting it run its 30000 episodes" in cut[0] and "1800" not in cut[0]
+    short = _warnings(DEFAULT.replace(episodes=500), _result(reached=False, status="loop",
+                                                             done=500), "default")
+    assert "more --episodes (e.g. 1000)" in short[0]

@@ -329,8 +329,8 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
     flown_m = float(flown.sum())
     objective = float((w.w_en * move_cost + w.w_sig * below[1:] + w.w_ho * handoff).sum())
     reached = bool(tuple(path[-1]) == tuple(mission.goal))
-    gap = None
-    if optimum is not None and reached:
+    gap = None  # only a path within the budget compares with J_opt, the best J within it
+    if optimum is not None and reached and feasible:
         if math.isclose(objective, optimum, rel_tol=1e-12, abs_tol=1e-12):
             gap = 0.0  # the same J summed in another order: not a negative gap
         elif optimum > 0:

@@ -15,6 +15,7 @@ from ..errors import ConfigError, DataError
 from ..settings import FIGURE_FORMATS
 from ..store import atomic_path, read_heatmap, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
+from ..sweep.stats import averaged_over
 from .altitude import altitude_figure, has_layers, stack_markdown
 from .cdf import cdf_figure
 from .common import FIGURE_ALTITUDE_M, _pick_altitude, _pick_threshold
@@ -281,7 +282,8 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
     for n in notes:
         lines.append(f"> **Note:** {n}")
         lines.append("")
-    lines += ["## Summary", "", summary_markdown(summarize(sweep.rows)).rstrip(), ""]
+    lines += ["## Summary", "", summary_markdown(summarize(sweep.rows),
+                                                    averaged_over(sweep.rows)).rstrip(), ""]
     if len(cfg.missions) > 1:
         lines += _beats_markdown(sweep, th)
     if has_layers(sweep):

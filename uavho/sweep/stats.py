@@ -109,7 +109,14 @@ def format_mean_ci(s: dict, metric: str, digits: int) -> str:
     return text
 
 
-def summary_markdown(summary: list[dict]) -> str:
+def averaged_over(rows: list[dict]) -> str:
+    """What a summary's means run over: "seeds", or "missions and seeds" when the runs fly more
+    than one mission."""
+    missions = {tuple(r.get(k) for k in ("start_x", "start_y", "goal_x", "goal_y")) for r in rows}
+    return "missions and seeds" if len(missions) > 1 else "seeds"
+
+
+def summary_markdown(summary: list[dict], over: str = "seeds") -> str:
     cols = [("algorithm", "label", "{}"), ("h [m]", "altitude_m", "{:g}"),
             ("T_th [dBm]", "threshold_dbm", "{:g}"), ("weights", None, None),
             ("runs", "runs", "{}")]
@@ -127,7 +134,7 @@ def summary_markdown(summary: list[dict]) -> str:
                  f"{s['w_en']:g}, {s['w_sig']:g}, {s['w_ho']:g}", str(s["runs"])]
         cells += [format_mean_ci(s, key, nd) for _, key, nd in mets]
         lines.append("| " + " | ".join(cells) + " |")
-    note = ("\nMean over seeds ± half-width of the 95 % Student-t interval. `reached`: share of "
+    note = (f"\nMean over {over} ± half-width of the 95 % Student-t interval. `reached`: share of "
             "runs whose trajectory ends at the drop-off; every other column is over those runs "
             "only (– when none reached); `gap %`: (J − J_opt) / J_opt on the same weights, K and "
             "threshold.\n")
@@ -143,7 +150,7 @@ def write_tables(sdir: SweepDir, specs: list[RunSpec]) -> tuple[list[dict], list
     scols = SUMMARY_KEYS + ["runs", "reached_runs"] + [f"{m}_{s}" for m in SUMMARY_METRICS
                                                        for s in ("mean", "ci95")]
     write_text(sdir.path / "summary.csv", _csv_text(summary, scols))
-    write_text(sdir.path / "summary.md", summary_markdown(summary))
+    write_text(sdir.path / "summary.md", summary_markdown(summary, averaged_over(rows)))
     write_runs_h5(sdir.path / "runs.h5", records)
     return rows, summary
 
