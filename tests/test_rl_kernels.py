@@ -324,6 +324,31 @@ def test_same_seed_same_everything_and_chunking_does_not_matter():
     assert not np.array_equal(a.curve.episode_steps, c.curve.episode_steps)
 
 
+def test_slow_episodes_train_one_per_call_with_the_same_result(monkeypatch):
+    """With episodes slower than CALL_S, every call runs one episode (so that Ctrl-C acts
+    within about CALL_S); the table, the curve and the stop are the same."""
+    import importlib
+    T = importlib.import_module("uavho.rl.train")
+    mission = random_mission(grid=8, seed=5)
+    cfg = AgentConfig(episodes=250, max_steps=200, epsilon=0.3, stop="episodes")
+    a = train(mission, cfg, seed=3)
+    calls = []
+    kernel = T.K_.train_episodes
+
+    def counted(*args):
+        calls.append(args[len(T.episode_args(build_tables(mission), cfg, np.zeros(1))) + 1])
+        return kernel(*args)
+
+    monkeypatch.setattr(T, "CALL_S", 1e-12)
+    monkeypatch.setattr(T.K_, "train_episodes", counted)
+    b = train(mission, cfg, seed=3)
+    # the warm-up call (0 episodes), the first call (its speed unknown), then one at a time
+    assert calls[:2] == [0, 100] and calls[2:] == [1] * 150
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.curve.episode_return, b.curve.episode_return)
+    assert a.best_episode == b.best_episode
+
+
 def test_greedy_rollout_reports_loops_as_not_reached():
     mission = random_mission(grid=6, seed=0, k=2)
     t = build_tables(mission)

@@ -94,8 +94,9 @@ class AgentConfig:
         is optimistic, so max Q(start) ≥ V*); otherwise nothing proves it and the check is not
         made (:func:`proves_optimality`). It needs α = 1 in practice: with α < 1 values approach
         their targets without reaching them. "episodes": run exactly ``episodes`` episodes.
-    chunk_episodes : episodes per jitted call (only the progress granularity; results do not
-        depend on it).
+    chunk_episodes : episodes per jitted call at most (only the progress granularity; results do
+        not depend on it); fewer, down to one, when episodes are so slow that a call would take
+        more than :data:`CALL_S`, so that Ctrl-C acts within about that.
     """
 
     episodes: int = 30_000
@@ -553,6 +554,9 @@ class TrainResult:
 
 #: With ``stop = "converged"``, the greedy rollout is checked after every CHECK_EVERY episodes.
 CHECK_EVERY = 100
+#: Seconds a jitted training call should take at most: fewer episodes per call when episodes are
+#: slow (Ctrl-C, SIGTERM and the progress bar act between calls; the results do not depend on it)
+CALL_S = 0.25
 
 ProgressFn = Callable[[dict], None]
 
@@ -718,12 +722,17 @@ def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: 
     if config.stop == "converged" and provable:
         _settled(qf, t, config, visited)  # the stop check's kernel too (it only reads q)
     start = time.perf_counter()
+    per_episode = 0.0  # seconds, of the last call: Ctrl-C acts between calls
     try:
         while counters[0] < n:
             e0 = int(counters[0])
             chunk = min(config.chunk_episodes, n - e0, CHECK_EVERY - e0 % CHECK_EVERY)
+            if per_episode > 0.0:
+                chunk = max(1, min(chunk, int(CALL_S / per_episode)))
+            t_call = time.perf_counter()
             K_.train_episodes(qf, *args, int(chunk), *tail)
             e1 = int(counters[0])
+            per_episode = (time.perf_counter() - t_call) / max(1, e1 - e0)
             if progress is not None:
                 progress({"episodes": e1, "total": n, "epsilon": float(eps_state[0]),
                           "mean_return": float(ep_return[e0:e1].mean()),
