@@ -11,11 +11,13 @@ from rich.table import Table
 from uavho import app, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
+    note,
     out,
     parse_floats,
     print_json,
     progress_bar,
     set_quiet,
+    sigterm_as_ctrl_c,
     table_console,
     warn,
 )
@@ -60,13 +62,22 @@ def build_heatmap(
     raster = (city_raster(sc.area_m, sc.city)
               if los.value == "geometric" and sc.city.source == "model" else None)
     rows = []
-    for alt in altitudes:
-        t0 = time.perf_counter()
-        with progress_bar(f"h = {alt:g} m") as update:
-            hm, built = app.open_map(sc, alt, los_mode=los.value, cache_dir=cache_dir,
-                                     force=force, progress=lambda d, n: update(d, n),
-                                     on_warning=warn, raster=raster)
-        rows.append(_row(hm, built, thresholds, time.perf_counter() - t0))
+    with sigterm_as_ctrl_c() as exit_code:
+        try:
+            for alt in altitudes:
+                t0 = time.perf_counter()
+                with progress_bar(f"h = {alt:g} m") as update:
+                    hm, built = app.open_map(sc, alt, los_mode=los.value, cache_dir=cache_dir,
+                                             force=force, progress=lambda d, n: update(d, n),
+                                             on_warning=warn, raster=raster)
+                rows.append(_row(hm, built, thresholds, time.perf_counter() - t0))
+        except KeyboardInterrupt:  # the maps done are cached whole; the one in progress is not
+            done = ", ".join(f"{r['altitude_m']:g}" for r in rows)
+            rest = "" if force else "; the same command builds the rest"
+            note(f"interrupted: {len(rows)} of the {len(altitudes)} maps done and cached (h = "
+                 f"{done} m){rest}" if rows else
+                 f"interrupted before the first of the {len(altitudes)} maps was done{rest}")
+            raise typer.Exit(exit_code()) from None
     table_console(json_out=json_out).print(_table(sc, los.value, thresholds, rows))
     if json_out:
         print_json({"scenario": sc.name, "los_mode": los.value, "maps": rows})

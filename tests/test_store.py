@@ -129,6 +129,27 @@ def test_interrupted_write_leaves_no_file(small_scenario, cache, monkeypatch):
     assert not [n for n in _files(cache) if n.endswith(".tmp")]
 
 
+def test_ctrl_c_during_a_build_stops_it_after_the_block_and_is_never_lost(small_scenario, cache):
+    """A SIGINT while the builder's blocks run stops the build after the block in progress, with
+    the handler restored; nothing is cached, and the next build is whole. (Held until a safe
+    point, it can no longer land in a weak reference's callback, where Python dropped it.)"""
+    blocks = []
+
+    def progress(done, total):
+        blocks.append(done)
+        if done == 1:
+            signal.raise_signal(signal.SIGINT)
+
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        load_or_build(small_scenario, 40.0, progress=progress)
+    assert blocks == [1]  # stopped after the block the signal came in
+    assert signal.getsignal(signal.SIGINT) is before
+    assert not [n for n in _files(cache) if n.endswith(".h5") or n.endswith(".tmp")]
+    hm, built = load_or_build(small_scenario, 40.0)
+    assert built and read_heatmap(hm.path, expect_key=hm.key).key == hm.key
+
+
 def _write_in_a_new_process(path, text):
     subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {str(ROOT)!r}); "
                     f"from uavho.files import write_text; write_text({str(path)!r}, {text!r})"],

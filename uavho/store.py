@@ -23,7 +23,7 @@ import h5py
 import numpy as np
 import platformdirs
 
-from . import settings
+from . import interrupts, settings
 from .config import check_altitude, check_los_mode
 from .errors import CacheError, DataError
 from .files import atomic_path, json_safe, probe_folder, write_hdf5, write_json, write_text
@@ -323,8 +323,9 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
     config_json, key = identity = heatmap_identity(scenario, altitude_m, los_mode)
     path = folder / heatmap_filename(scenario.name, altitude_m, los_mode, key)
     if path.exists() and not force:
-        try:
-            return read_heatmap(path, expect_key=key), False
+        try:  # Ctrl-C acts after the read: raised inside h5py, its weak references lose it
+            with interrupts.deferred():
+                return read_heatmap(path, expect_key=key), False
         except DataError as exc:
             if on_warning:
                 on_warning(f"{exc}; rebuilding it")
@@ -338,11 +339,19 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
         near = mast_heights_near(hm, altitude_m)
         if near and on_warning:
             on_warning(near)
-    else:
+        return _cache(hm, path), True
+    # Ctrl-C and SIGTERM act between the builder's blocks of rows (it checks) or after the
+    # write: raised anywhere, one could be lost in a weak reference's callback (numpy's, h5py's)
+    with interrupts.deferred():
         hm = build_heatmap(scenario, altitude_m, los_mode, progress=progress, raster=raster,
                            identity=identity, parallel=parallel)
+        return _cache(hm, path), True
+
+
+def _cache(hm, path: Path):
+    """``hm`` written to the cache file ``path`` (atomically), as read back: with its path."""
     try:
         write_heatmap(hm, path)
     except OSError as exc:
         raise CacheError(f"cannot write {str(path)!r}: {exc}") from None
-    return dataclasses.replace(hm, path=str(path)), True
+    return dataclasses.replace(hm, path=str(path))

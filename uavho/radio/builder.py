@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .. import raytrace
+from .. import interrupts, raytrace
 from .._version import __version__
 from ..config import CityConfig, Scenario, check_altitude, check_los_mode
 from ..errors import DataError
@@ -207,26 +207,36 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     geometric = mode == K.LOS_GEOMETRIC
     total = len(blocks) * (2 if geometric else 1)
     done = 0
-    if geometric:
-        los_site = np.empty((n, n, n_sites), np.uint8)
-        los_fn = K.los_geometric if parallel else K.los_geometric_serial
-        h_top = float(raster.max()) if raster.size else 0.0
+    # Ctrl-C and SIGTERM are held during the jitted calls (a KeyboardInterrupt raised inside
+    # one is lost in Numba's or Python's callbacks, and the build went on) and acted on after
+    # the block in progress
+    with interrupts.held() as held:
+        if geometric:
+            los_site = np.empty((n, n, n_sites), np.uint8)
+            los_fn = K.los_geometric if parallel else K.los_geometric_serial
+            h_top = float(raster.max()) if raster.size else 0.0
+            for lo, hi in blocks:
+                los_fn(xs, ys, h, site_xyz, raster, scenario.city.resolution_m, h_top, lo, hi,
+                       los_site)
+                done += 1
+                if progress:
+                    progress(done, total)
+                if held.caught:
+                    break
+        else:
+            los_site = np.zeros((1, 1, 1), np.uint8)
+        rsrp_fn = K.rsrp_map if parallel else K.rsrp_map_serial
+        fc_ghz = scenario.radio.fc_hz / 1e9
         for lo, hi in blocks:
-            los_fn(xs, ys, h, site_xyz, raster, scenario.city.resolution_m, h_top, lo, hi, los_site)
+            if held.caught:
+                break
+            rsrp_fn(xs, ys, h, site_xyz, cells["site"], cells["azimuth_deg"], cells["tilt_deg"],
+                    cells["tx_power_dbm"], ant, fc_ghz, scenario.radio.ue_gain_dbi, mode,
+                    los_site, u_site, lo, hi, rsrp, los, shadow)
             done += 1
             if progress:
                 progress(done, total)
-    else:
-        los_site = np.zeros((1, 1, 1), np.uint8)
-    rsrp_fn = K.rsrp_map if parallel else K.rsrp_map_serial
-    fc_ghz = scenario.radio.fc_hz / 1e9
-    for lo, hi in blocks:
-        rsrp_fn(xs, ys, h, site_xyz, cells["site"], cells["azimuth_deg"], cells["tilt_deg"],
-                cells["tx_power_dbm"], ant, fc_ghz, scenario.radio.ue_gain_dbi, mode, los_site,
-                u_site, lo, hi, rsrp, los, shadow)
-        done += 1
-        if progress:
-            progress(done, total)
+    held.replay()  # KeyboardInterrupt if a signal came
 
     attrs = root_attrs(scenario, h, step, los_mode, identity)
     if mode == K.LOS_EXPECTED:
