@@ -24,6 +24,7 @@ from rich.progress import (
 from uavho import settings
 from uavho.errors import ConfigError, DataError, Terminated
 from uavho.files import probe_folder, strict_json, write_json
+from uavho.store import resolve_cache_dir
 
 #: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped
 #: output gets a wide page so that tables stay one row per line in files and logs.
@@ -222,6 +223,22 @@ def _same_file(a: Path, b: Path) -> bool:
         return os.path.samefile(a, b)
     except OSError:  # one of them does not exist (yet)
         return False
+
+
+def check_outside_cache(path, option: str, cache_dir=None) -> None:
+    """Refuse, before any work, an output file inside the heatmap cache folder: the cache holds
+    the maps uavho builds and reads as inputs, and a file written there could replace one."""
+    if path is None or is_stdout(path):
+        return
+    folder = resolve_cache_dir(cache_dir)
+    try:
+        inside = Path(folder).resolve() in Path(path).resolve().parents
+    except (OSError, RuntimeError):  # a symlink loop: the writability check says so
+        return
+    if inside:
+        raise ConfigError(f"{option} {str(path)!r} is inside the heatmap cache {str(folder)!r}, "
+                          "which holds the maps uavho builds and reads (a file written there "
+                          "could replace one): give a file elsewhere")
 
 
 def check_not_input(path, option: str, inputs: dict) -> None:

@@ -15,6 +15,7 @@ from uavho import app, interrupts, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
     check_not_input,
+    check_outside_cache,
     check_writable_file,
     err,
     note,
@@ -78,6 +79,8 @@ def train(
     seed_rng(seed)
     check_learnable(app.weights_of(weights))
     _check_outputs(out_file, save_q, {"--heatmap": heatmap, "--scenario": scenario})
+    check_outside_cache(out_file, "--out", cache_dir)
+    check_outside_cache(save_q, "--save-q", cache_dir)
     run = {"seed": seed, "preset": preset.value, "agent": config.to_dict()}
     if layers is not None:
         check_stack_options(h, heatmap)
@@ -219,6 +222,7 @@ def rollout(
     console = table_console(json_out=json_out, out_path=out_file)
     check_writable_file(out_file, "--out")
     check_not_input(out_file, "--out", {"QTABLE": qtable, "--heatmap": heatmap})
+    check_outside_cache(out_file, "--out", cache_dir)
     agent, cfg, _ = qfile.read_q_config(qtable)  # the table itself once its size is known right
     problem = qfile.problem_of(cfg, qtable, cache_dir=cache_dir, heatmap_file=heatmap)
     stacked = hasattr(problem, "stack")

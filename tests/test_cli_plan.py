@@ -240,3 +240,20 @@ def test_plan_over_layers_says_why_a_fixed_altitude_can_beat_the_3d_optimum(
     if start_h == "20":  # on these maps the climb from 20 m and the descent to 80 m cost more
         assert below
     assert ("the best fixed altitude's J is below this J" in out) == below
+
+
+@pytest.mark.parametrize("args", [
+    ("plan", "--algorithm", "shortest", "--out", "{cache}/leuven_h80m_geometric.h5"),
+    ("train", "--episodes", "5", "--save-q", "{cache}/sub/q.h5"),
+    ("import-heatmap", "/dev/null", "--h", "80", "--step", "20", "--out", "{cache}/mine.h5"),
+])
+def test_no_output_goes_into_the_heatmap_cache(cli, tmp_path, monkeypatch, args):
+    """The cache holds the maps uavho builds and reads: an output there could replace one (a
+    run record written over a cached map was accepted before)."""
+    cache = tmp_path / "cache"
+    (cache / "sub").mkdir(parents=True)
+    monkeypatch.setenv("UAVHO_CACHE_DIR", str(cache))
+    code, out, err = cli(*[a.format(cache=cache) for a in args])
+    assert code == 1 and err.count("\n") == 1, err
+    assert "is inside the heatmap cache" in err and "give a file elsewhere" in err
+    assert [p.name for p in cache.rglob("*")] == ["sub"]  # refused before any work
