@@ -855,3 +855,14 @@ def test_associations_are_labelled_variants_of_the_baselines(tmp_path, tiny):
         assert "ping_pongs" in rows[base]
     with pytest.raises(ConfigError, match="associations"):
         SweepConfig(associations=("nearest",))
+
+
+def test_resume_refuses_a_folder_without_a_sweep(cli, tmp_path, monkeypatch):
+    """--resume finishes a recorded sweep: with no sweep in --out (given, or the default one)
+    it is one line, and nothing runs (it used to start the whole default sweep)."""
+    monkeypatch.chdir(tmp_path)
+    for args in (["--resume"], ["--resume", "--out", "fresh", "--h", "40"]):
+        code, out, err = cli("sweep", *args)
+        assert code == 1 and err.count("\n") == 1, err
+        assert "--resume finishes a recorded sweep" in err and "holds none" in err
+    assert not list(tmp_path.iterdir())
