@@ -20,6 +20,7 @@ from typer.core import TyperGroup
 from uavho import __version__
 from uavho.cli.names import OPTION_OF
 from uavho.errors import ScenarioError, Terminated, UavhoError
+from uavho.numbers import FLOAT_TEXT
 
 #: (name, "module:function" of uavho.cli, one-line summary for the command list: whole
 #: sentences, never cut). A command's module is imported only when that command runs or shows its
@@ -37,8 +38,6 @@ COMMANDS = [
 ]
 
 
-_FLOAT_TEXT = re.compile(r"[+-]?(?:(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?|inf|infinity|nan)",
-                         re.ASCII | re.IGNORECASE)
 
 
 #: text options that hold a name, an address or a path (file or "-"), as path-typed ones do
@@ -91,7 +90,7 @@ def odd_number(argv: list[str]) -> str | None:
                 float(part)
             except ValueError:
                 continue
-            if not _FLOAT_TEXT.fullmatch(part.strip()):
+            if not FLOAT_TEXT.fullmatch(part.strip()):
                 return part
     return None
 

@@ -69,6 +69,7 @@ from .inputs import (
     read_npy,
     shown,
 )
+from .numbers import read_float
 
 #: The largest |x| or |y| of an imported map's origin (m): UTM eastings and northings are below
 #: 10⁷ m; beyond it the grid's coordinates lose the precision to tell points apart.
@@ -303,11 +304,16 @@ def _read_hdf5(path: Path, dataset: str | None) -> np.ndarray:
 
 
 def _float(text: str, where: str, column: str) -> float:
+    """A CSV field: a number in ASCII (uavho.numbers), NaN when empty; never ±inf."""
     t = text.strip()
     try:
-        return float(t) if t else math.nan
+        v = read_float(t) if t else math.nan
     except ValueError:
-        raise DataError(f"{where}: {column} = {shown(t)} is not a number") from None
+        raise DataError(f"{where}: {column} = {shown(t)} is not a number (ASCII digits, e.g. "
+                        "-65.5 or 1e-7)") from None
+    if math.isinf(v):
+        raise DataError(f"{where}: {column} = {shown(t)} is not a finite number")
+    return v
 
 
 def _parse_csv_rows(path: Path, where: str):
@@ -331,7 +337,7 @@ def _parse_csv_rows(path: Path, where: str):
             for n, row in enumerate(reader, start=2):
                 if not row or all(not v.strip() for v in row):
                     continue
-                if len(row) < len(cols):
+                if len(row) != len(cols):
                     raise DataError(f"{where} line {n}: {len(row)} fields, the header has "
                                     f"{len(cols)}")
                 x = _float(row[ix], f"{where} line {n}", "x_m")
@@ -388,6 +394,8 @@ def _parse_csv_fast(path: Path, where: str):
     n_lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
     if len(df) == 0 or len(df) != n_lines - 1:  # blank lines, embedded newlines: exact path
         return None
+    if data.count(b",") != n_lines * (len(cols) - 1):  # a row of more (or quoted) fields
+        return None
     names = {u: df.columns[n] for n, u in enumerate(sorted(use))}  # usecols keep file order
     x = df[names[use[0]]].to_numpy()
     y = df[names[use[1]]].to_numpy()
@@ -398,7 +406,7 @@ def _parse_csv_fast(path: Path, where: str):
     x, y, r = (np.asarray(v, dtype=np.float64) for v in (x, y, r))
     if (not np.isfinite(x).all() or not np.isfinite(y).all()
             or np.abs(x).max() > MAX_ORIGIN_M or np.abs(y).max() > MAX_ORIGIN_M
-            or cells.isna().any()):
+            or cells.isna().any() or np.isinf(r).any()):
         return None
     codes, uniques = pd.factorize(cells, sort=False)  # few labels: strip those, not every row
     index: dict[str, int] = {}

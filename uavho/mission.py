@@ -136,15 +136,16 @@ class Mission:
                 "heatmap_key": self.heatmap_key}
 
 
-def snap_endpoints(start_m, goal_m, step_m: float, grid_size: int,
-                   origin_m=(0.0, 0.0)) -> tuple[tuple[int, int], tuple[int, int]]:
-    """The grid points of the warehouse and the drop-off; validated inside the grid and distinct."""
-    start = snap_to_grid(start_m, step_m, grid_size, "start_m", origin_m)
-    goal = snap_to_grid(goal_m, step_m, grid_size, "goal_m", origin_m)
+def snap_endpoints(start_m, goal_m, step_m: float, grid_size: int, origin_m=(0.0, 0.0),
+                   names=("start_m", "goal_m")) -> tuple[tuple[int, int], tuple[int, int]]:
+    """The grid points of the warehouse and the drop-off; validated inside the grid and distinct.
+    ``names``: what the messages call the two points."""
+    start = snap_to_grid(start_m, step_m, grid_size, names[0], origin_m)
+    goal = snap_to_grid(goal_m, step_m, grid_size, names[1], origin_m)
     if start == goal:
-        raise ConfigError(f"start_m and goal_m snap to the same grid point {start}: they must "
-                          "differ (also over a layer stack: a climb or descent in place, from "
-                          "one altitude to another, is not a mission)")
+        raise ConfigError(f"{names[0]} and {names[1]} snap to the same grid point {start}: they "
+                          "must differ (also over a layer stack: a climb or descent in place, "
+                          "from one altitude to another, is not a mission)")
     return start, goal
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from .errors import DataError, ScenarioError
 from .inputs import brief, parse_toml, path_text, read_text
+from .numbers import read_float
 
 #: The largest sites file read (5000 sites of a few columns is about 300 KB).
 MAX_SITES_BYTES = 4 << 20
@@ -107,7 +108,7 @@ def _read_csv(text: str, where: str) -> list[tuple[str, dict]]:
 
 def _float(text: str, at: str, col: str) -> float:
     try:
-        v = float(text)
+        v = read_float(text)
     except ValueError:
         raise ScenarioError(f"{at}: {col} must be a number (azimuths: numbers separated by ';' "
                             "or spaces)") from None

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..errors import ConfigError, DataError
 from ..inputs import brief, path_text, read_text
+from ..numbers import read_float
 from ..settings import Range
 
 #: Number of missions of a sweep.
@@ -70,12 +71,15 @@ def read_missions(path: str | os.PathLike) -> tuple[Mission4, ...]:
     out = []
     for n, row in enumerate(rows, start=2):
         try:
-            vals = tuple(float(row[c]) for c in CSV_COLUMNS)
-        except (TypeError, ValueError):
+            vals = tuple(read_float(row[c]) for c in CSV_COLUMNS)
+        except (TypeError, ValueError, AttributeError):
             raise DataError(f"missions file {path_text(p)}, line {n}: the four coordinates must be "
                             "numbers (m)") from None
         if not all(math.isfinite(v) for v in vals):
             raise DataError(f"missions file {path_text(p)}, line {n}: the coordinates must be "
                             "finite")
+        if vals in out:
+            raise DataError(f"missions file {path_text(p)}, line {n}: the same mission as line "
+                            f"{out.index(vals) + 2}; give each mission once")
         out.append(vals)
     return tuple(out)

@@ -570,9 +570,10 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
             mission = app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m,
                                        goal_m=cfg.goal_m)
             moves = [rl_train.least_moves(mission)]
-            for m in cfg.missions:
-                start, goal = snap_endpoints(m[:2], m[2:], hm.step_m, hm.rsrp.shape[0],
-                                             heatmap_origin(hm))
+            for i, m in enumerate(cfg.missions, start=1):  # the i-th row of a missions file
+                start, goal = snap_endpoints(
+                    m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm),
+                    names=(f"the warehouse of mission {i}", f"the drop-off of mission {i}"))
                 moves.append(max(abs(goal[0] - start[0]), abs(goal[1] - start[1])))
             if "qlearning" in cfg.algorithms:  # an energy term the Q-table can hold, here
                 for w in cfg.weights:
