@@ -170,9 +170,8 @@ def sweep(
     folder = check_folder(out_dir or default_folder(cfg))
     if resume and not (Path(folder) / "sweep.json").exists():
         default = " (the default --out of these options)" if out_dir is None else ""
-        raise ConfigError(f"--resume finishes a recorded sweep, and {str(folder)!r}{default} "
-                          "holds none: give the sweep's --out, or leave out --resume to start "
-                          "a new sweep")
+        raise ConfigError(f"--out {str(folder)!r}{default} holds no sweep to resume: give the "
+                          "sweep's --out, or leave out --resume to start a new sweep")
     with sigterm_as_ctrl_c() as exit_code:
         res = _run(cfg, folder, resume, fields, jobs or os.cpu_count() or 1, scheduler,
                    cache_dir, connect_timeout, worker_timeout, keep_workers=not no_report)

@@ -864,5 +864,5 @@ def test_resume_refuses_a_folder_without_a_sweep(cli, tmp_path, monkeypatch):
     for args in (["--resume"], ["--resume", "--out", "fresh", "--h", "40"]):
         code, out, err = cli("sweep", *args)
         assert code == 1 and err.count("\n") == 1, err
-        assert "--resume finishes a recorded sweep" in err and "holds none" in err
+        assert "holds no sweep to resume" in err and "leave out --resume" in err
     assert not list(tmp_path.iterdir())
