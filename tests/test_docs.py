@@ -47,15 +47,33 @@ def snippets() -> list[tuple[str, str]]:
     return out
 
 
+#: a snippet followed by "prints" and a ```text block: what it must print, exactly
+_PRINTS = re.compile(r"\s*prints\s*\n\s*```text\n(?P<out>.*?)^```", re.MULTILINE | re.DOTALL)
+
+
+def printed() -> dict[str, str]:
+    """id -> the output the documentation says a snippet prints (only where it says so)."""
+    out = {}
+    for path in _doc_files():
+        text = path.read_text(encoding="utf-8")
+        for m in _FENCE.finditer(text):
+            after = _PRINTS.match(text, m.end())
+            if after:
+                line = text.count("\n", 0, m.start()) + 1
+                out[f"{path.relative_to(ROOT)}:{line}"] = after.group("out")
+    return out
+
+
 def _params():
     params = []
+    shown = printed()
     for sid, code in snippets():
         first = code.lstrip("\n").splitlines()[0] if code.strip() else ""
         marks = []
         m = _MARKER.match(first.strip())
         if m and m.group("kind") == "slow":
             marks.append(pytest.mark.slow)
-        params.append(pytest.param(code, id=sid, marks=marks))
+        params.append(pytest.param(code, shown.get(sid), id=sid, marks=marks))
     return params
 
 
@@ -178,8 +196,12 @@ def snippet_cache(tmp_path_factory) -> str:
     return os.environ.get("UAVHO_CACHE_DIR") or str(tmp_path_factory.mktemp("heatmaps"))
 
 
-@pytest.mark.parametrize("code", _params())
-def test_snippet_runs(code, tmp_path, snippet_cache):
+def test_the_readme_example_says_what_it_prints():
+    assert any(sid.startswith("README.md:") for sid in printed())
+
+
+@pytest.mark.parametrize("code, expected", _params())
+def test_snippet_runs(code, expected, tmp_path, snippet_cache):
     first = code.lstrip("\n").splitlines()[0].strip() if code.strip() else ""
     m = _MARKER.match(first)
     if m and m.group("kind") == "skip":
@@ -191,6 +213,8 @@ def test_snippet_runs(code, tmp_path, snippet_cache):
     r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, env=env,
                        capture_output=True, text=True, timeout=SNIPPET_TIMEOUT_S, check=False)
     assert r.returncode == 0, f"the snippet failed:\n{code}\n--- stderr ---\n{r.stderr[-3000:]}"
+    if expected is not None:  # the documentation shows its output: it must be the output
+        assert r.stdout == expected
 
 
 # --------------------------------------------------------------------------- set-up commands
