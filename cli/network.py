@@ -28,8 +28,9 @@ def layout(
     area: float = typer.Option(None, "--area", help="Side of the square area in m, a whole number "
                                "of --step [default: 3000, grown until every site fits]."),
     step: float = typer.Option(20.0, "--step", help="Grid step D in m (5 to 1000)."),
-    two_sector: int = typer.Option(2, "--two-sector", help="How many sites (drawn at random) have "
-                                   "two sectors instead of three (0 to N)."),
+    two_sector: int = typer.Option(None, "--two-sector", show_default=False,
+                                   help="How many sites (drawn at random) have two sectors "
+                                        "instead of three (0 to N) [default: 2, or N if fewer]."),
     tx_power: float = typer.Option(27.0, "--tx-power", help="P_T per cell in dBm (-50 to 80)."),
     tilt: float = typer.Option(8.0, "--tilt", help="Electrical downtilt in degrees (-90 to 90)."),
     name: str = typer.Option(None, "--name", help="Scenario name [default: leuven for the "
@@ -42,6 +43,8 @@ def layout(
     The defaults re-create the 'leuven' preset (data/scenarios/leuven.toml) exactly.
     """
     path = None if out_file in (None, "-") else _toml_path(out_file)
+    if two_sector is None:  # the leuven plan's two, as far as the sites go
+        two_sector = min(2, sites) if isinstance(sites, int) and sites >= 0 else 2
     text = lay.city_toml(sites, isd, seed, area, step, two_sector, tx_power, tilt, name)
     if path is None:
         typer.echo(text, nl=False)

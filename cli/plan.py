@@ -141,6 +141,9 @@ def check_layer_options(algorithm: str, association: str) -> None:
 def open_stack(scenario, layers_m, start_h, goal_h, los, cache_dir, top_k, threshold, weights,
                start, goal):
     """Parse the stack options and open the 3-D problem, with a progress bar per map built."""
+    if len(layers_m) < 2:  # as sweep --layers: one altitude is --h (the library takes it)
+        raise ConfigError("--layers needs two or more altitudes (a stack of one layer is the "
+                          "fixed altitude: give it with --h)")
     start_m = parse_point(start, "--start") if start is not None else None
     goal_m = parse_point(goal, "--goal") if goal is not None else None
     with progress_bar("radio maps") as update:

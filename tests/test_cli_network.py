@@ -114,3 +114,12 @@ def test_the_library_never_prints(capsys, monkeypatch, small_scenario):
     for module in ("uavho.radio.layout", "uavho.radio.calibrate"):  # no script behind them
         runpy.run_module(module, run_name="__main__")
     assert capsys.readouterr() == ("", "")
+
+
+def test_layout_of_one_site_takes_its_default_two_sector_count(cli):
+    """--two-sector defaults to 2, or to N when there are fewer sites (it was refused for N = 1
+    although never given)."""
+    code, out, err = cli("layout", "--sites", "1")
+    assert code == 0, err
+    assert "--two-sector 1" in out and out.count("[[sites]]") == 1
+    assert cli("layout", "--sites", "1", "--two-sector", "2")[0] == 1

@@ -257,3 +257,12 @@ def test_no_output_goes_into_the_heatmap_cache(cli, tmp_path, monkeypatch, args)
     assert code == 1 and err.count("\n") == 1, err
     assert "is inside the heatmap cache" in err and "give a file elsewhere" in err
     assert [p.name for p in cache.rglob("*")] == ["sub"]  # refused before any work
+
+
+@pytest.mark.parametrize("command", ["plan", "train"])
+def test_one_layer_is_not_a_stack_on_the_command_line(cli, command):
+    """As sweep --layers: one altitude is --h (the library still takes a stack of one)."""
+    extra = ["--algorithm", "optimal"] if command == "plan" else []
+    code, out, err = cli(command, *extra, "--layers", "40")
+    assert code == 1 and err.count("\n") == 1
+    assert "--layers needs two or more altitudes" in err and "--h" in err
