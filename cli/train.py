@@ -263,7 +263,13 @@ def _table(record: dict, best) -> Table:
         table.add_column(name, justify="right")
     table.add_row("status", *[status for _, status, _ in policies])
     for label, key, fmt in _ROWS:
-        table.add_row(escape(label), *["-" if d is None else fmt(d[key]) for _, _, d in policies])
+        table.add_row(escape(label), *["-" if d is None else fmt(d[key]) + (
+            " (partial)" if key == "objective" and not d["reached"] else "")
+            for _, _, d in policies])
+    if not m["reached"]:  # a loop cut short has a small J because it went nowhere
+        table.caption = ((table.caption + "; ") if table.caption else "") + (
+            "partial: the metrics of a path that does not reach the drop-off are those of the "
+            "path flown, not comparable with J_opt")
     if "layers" in record:  # a layer stack: how the policies used the altitude
         flown = [record["layers"], None if best is None else best.layers][:len(policies)]
         alts = [record["altitudes_m"], None if best is None else best.altitudes_m]

@@ -237,8 +237,8 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                       "depend on the weights.",
         "trajectories": f"Fig. 4 — trajectories at h = {h:g} m over the best-server map (dark: "
                         f"best RSRP < {th:g} dBm; white lines: borders between best-server "
-                        "regions); dots: handoffs; legend: number of handoffs (HO). Q-learning: "
-                        "greedy rollout of the lowest seed.",
+                        "regions); dots: handoffs; legend: number of handoffs (HO), n/r: did "
+                        "not reach the drop-off. Q-learning: greedy rollout of the lowest seed.",
         "rsrp_cdf": f"Fig. 5 — CDF of the serving RSRP along each trajectory at h = {h:g} m "
                     f"(Q-learning: all seeds pooled); dotted line: T_th = {th:g} dBm.",
         "optimality_gap": f"Optimality gap (J − J_opt) / J_opt in % per altitude and algorithm, "

@@ -160,7 +160,9 @@ def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = FIGURE_ALTITU
             px, py = hm.x[traj[:, 0]], hm.y[traj[:, 1]]
             st = _style(s)
             n_ho = int(rec_row["handoffs"])
-            line, = ax.plot(px, py, color=colors[s], label=f"{s} ({n_ho} HO)", gid=f"path:{s}",
+            reached = rec_row["reached"] in (True, "True")
+            line, = ax.plot(px, py, color=colors[s],
+                            label=f"{s} ({n_ho} HO)" if reached else f"{s} (n/r)", gid=f"path:{s}",
                             solid_capstyle="round", **st)
             ho = handoff_indices(rec["cells"])
             dots, = ax.plot(px[ho], py[ho], linestyle="none", marker="o", markersize=2.2,
