@@ -250,3 +250,31 @@ def test_the_warnings_give_advice_that_fits_the_run():
     short = _warnings(DEFAULT.replace(episodes=500), _result(reached=False, status="loop",
                                                              done=500), "default")
     assert "more --episodes (e.g. 1000)" in short[0]
+
+
+def test_rollout_of_a_table_whose_heatmap_file_moved_or_was_tampered_with(cli, tiny_toml, cache,
+                                                                          tmp_path):
+    code, _, err = cli("build-heatmap", "--scenario", tiny_toml, "--h", "40")
+    assert code == 0, err
+    mapfile = tmp_path / "map.h5"
+    mapfile.write_bytes(next(cache.glob("*.h5")).read_bytes())
+    qf = tmp_path / "q.h5"
+    code, _, err = cli("train", "--heatmap", mapfile, "--episodes", "50", "--save-q", qf,
+                       "--start", "30,30", "--goal", "370,350")
+    assert code == 0, err
+    mapfile.rename(tmp_path / "moved.h5")
+    code, _, err = cli("rollout", qf)
+    assert code == 1 and err.count("\n") == 1, err
+    assert "which is no longer there: give it with --heatmap FILE" in err
+    assert cli("rollout", qf, "--heatmap", tmp_path / "moved.h5")[0] == 0
+    with h5py.File(qf, "r+") as f:  # the redundant root key no longer the config's
+        f.attrs["heatmap_key"] = "0" * 64
+    code, _, err = cli("rollout", qf, "--heatmap", tmp_path / "moved.h5")
+    assert code == 1 and "is damaged: its heatmap_key attribute differs" in err
+    with h5py.File(qf, "r+") as f:  # a start off the map, named as the table's, not --start
+        cfg = json.loads(f.attrs["config_json"])
+        f.attrs["heatmap_key"] = cfg["heatmap_key"]
+        f.attrs["config_json"] = json.dumps({**cfg, "start": [500, 500]})
+    code, _, err = cli("rollout", qf, "--heatmap", tmp_path / "moved.h5")
+    assert code == 1 and "its stored warehouse [500, 500] is not a grid point" in err
+    assert "--start" not in err

@@ -73,6 +73,7 @@ def read_q_config(path: str | os.PathLike) -> tuple[AgentConfig, dict, tuple[int
         if "q" not in f or not isinstance(f["q"], h5py.Dataset):
             raise DataError(f"{where} lacks the dataset 'q'")
         shape, dtype = f["q"].shape, f["q"].dtype
+        root_key = f.attrs.get("heatmap_key")
     try:
         config = json.loads(text)
     except (ValueError, RecursionError) as exc:
@@ -81,6 +82,9 @@ def read_q_config(path: str | os.PathLike) -> tuple[AgentConfig, dict, tuple[int
     if not isinstance(config, dict) or not isinstance(config.get("agent", {}), dict):
         raise DataError(f"{where}: its config_json is not a table of settings with an 'agent' "
                         "table")
+    if root_key is not None and root_key != str(config.get("heatmap_key", "")):
+        raise DataError(f"{where} is damaged: its heatmap_key attribute differs from the key in "
+                        "its config_json; train it again with uavho train --save-q")
     names = {fl.name for fl in dataclasses.fields(AgentConfig)}
     try:
         agent = AgentConfig(**{k: v for k, v in config.get("agent", {}).items() if k in names})
@@ -177,6 +181,9 @@ def _problem_of(config: dict, where: str, cache_dir, heatmap_file
     if heatmap_file is not None and not config.get("heatmap_file"):
         raise DataError(f"{where} was trained on the scenario's own map, not on a heatmap file; "
                         "leave heatmap_file out")
+    if file and heatmap_file is None and not os.path.lexists(file):
+        raise DataError(f"{where} was trained on the heatmap file {path_text(file)}, which is no "
+                        "longer there: give it with --heatmap FILE where it is now")
     hm, built = app.open_map(sc, None if file else config["altitude_m"],
                              los_mode=config["los_mode"], heatmap_file=file, cache_dir=cache_dir)
     if hm.key != config["heatmap_key"]:
@@ -186,6 +193,11 @@ def _problem_of(config: dict, where: str, cache_dir, heatmap_file
                             "--heatmap out to use the one recorded")
         raise DataError(f"the radio map of {where} is no longer the one it was trained on (the "
                         "scenario or heatmap file changed); train it again")
+    n = hm.rsrp.shape[0]
+    for key, what in (("start", "warehouse"), ("goal", "drop-off")):
+        if not all(0 <= c < n for c in config[key]):
+            raise DataError(f"{where}: its stored {what} {config[key]} is not a grid point of "
+                            f"its {n} x {n} map; train it again with uavho train --save-q")
     origin, step = heatmap_origin(hm), float(config["step_m"])
     start_m, goal_m = (grid_centre_m(config[key], step, origin) for key in ("start", "goal"))
     mission = app.make_mission(hm, sc, top_k=config["top_k"],
