@@ -44,10 +44,10 @@ COMMANDS = [
 _TEXT_OPTIONS = frozenset({"scenario", "scene", "out_file", "dataset", "name", "scheduler"})
 
 
-def option_values(group, argv: list[str]) -> list[str]:
+def option_values(group, argv: list[str]) -> list[tuple[str, str]]:
     """The values that ``argv`` gives to its command's options, except to options that take a
     path or a name: ``uavho report 2024_12`` and ``--out 2024_12`` are folders, not numbers.
-    Positional arguments (uavho's are paths) and flags give none."""
+    Positional arguments (uavho's are paths) and flags give none. (option, value) pairs."""
     if not argv or argv[0].startswith("-"):
         return []
     command = group.get_command(None, argv[0])
@@ -75,23 +75,22 @@ def option_values(group, argv: list[str]) -> list[str]:
         kind = param.bare_type() if callable(getattr(param, "bare_type", None)) else None
         kind = kind if isinstance(kind, str) else getattr(kind, "__name__", "")  # 'Path' or Path
         if "Path" not in kind and param.name not in _TEXT_OPTIONS:
-            values.append(value)
+            values.append((name, value))
     return values
 
 
-def odd_number(argv: list[str]) -> str | None:
-    """The first argument that Python's ``float`` reads as a number but that is not one as written
-    in ASCII (``4_0``, Arabic-Indic or full-width digits): no user means those as numbers, and
-    the options would silently take them."""
-    for arg in argv:
-        value = arg.split("=", 1)[1] if arg.startswith("--") and "=" in arg else arg
+def odd_number(values: list[tuple[str, str]]) -> tuple[str, str] | None:
+    """The first (option, value) whose value Python's ``float`` reads as a number but that is not
+    one as written in ASCII (``4_0``, Arabic-Indic or full-width digits): no user means those as
+    numbers, and the options would silently take them."""
+    for option, value in values:
         for part in value.split(","):
             try:
                 float(part)
             except ValueError:
                 continue
             if not FLOAT_TEXT.fullmatch(part.strip()):
-                return part
+                return option, part
     return None
 
 
@@ -214,8 +213,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     odd = odd_number(option_values(command, argv))
     if odd is not None:
-        sys.stderr.write(f"uavho: error: {odd!r} is not a number as uavho reads them: write "
-                         "numbers in ASCII digits, e.g. 40, -65.5 or 1e-7\n")
+        sys.stderr.write(f"uavho: error: {odd[0]} {odd[1]!r} is not a number as uavho reads "
+                         "them: write numbers in ASCII digits, e.g. 40, -65.5 or 1e-7\n")
         return 2
     try:
         rv = command.main(args=argv or ["--help"], prog_name="uavho", standalone_mode=False)
