@@ -28,7 +28,7 @@ from uavho.sweep import SweepConfig
 def test_numbers_are_ascii_numbers(cli, args):
     code, _, err = cli(*args)
     assert code == 2 and err.count("\n") == 1 and "ASCII digits" in err, err
-    option = next(a for a in args if a.startswith("--")).split("=")[0]
+    option = [a for a in args if a.startswith("--")][-1].split("=")[0]
     assert err.startswith(f"uavho: error: {option} '"), err  # the option is named
 
 
