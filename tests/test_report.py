@@ -189,6 +189,32 @@ def test_coverage_draws_each_altitudes_best_rsrp_with_the_threshold_contour(heat
     assert "dBm" in fig.axes[-1].get_ylabel()  # the colour bar
 
 
+@pytest.mark.parametrize("n", [1, 3, 5, 7, 9])
+def test_coverage_of_any_number_of_altitudes_is_laid_out(heatmaps, n):
+    """Beyond the paper's 2 x 2: no two panel titles overlap, every column has its x axis, the
+    figure keeps its width."""
+    import dataclasses
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    base = heatmaps[ALTITUDES[0]]
+    maps = {20.0 + 10 * i: dataclasses.replace(base, attrs={**base.attrs,
+                                                            "altitude_m": 20.0 + 10 * i})
+            for i in range(n)}
+    fig = coverage_figure(maps, THRESHOLD)
+    assert_laid_out(fig, f"coverage of {n}")
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    panels = [ax for ax in fig.axes if ax.images and ax.get_title()]
+    assert len(panels) == n
+    boxes = [ax.title.get_window_extent(canvas.get_renderer()) for ax in panels]
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1:]:
+            assert not a.overlaps(b), (n, a, b)
+    columns = {round(ax.get_position().x0, 3) for ax in panels}
+    labelled = {round(ax.get_position().x0, 3) for ax in panels if ax.get_xlabel() == "x [m]"}
+    assert labelled == columns
+
+
 def test_comparison_bars_are_the_means_of_runs_csv(sweep, csv_rows):
     fig = comparison_figure(sweep)
     axes = fig.axes

@@ -53,8 +53,13 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
     vmin = math.floor(np.nanpercentile(allv, 1) / 5) * 5
     vmax = math.ceil(np.nanpercentile(allv, 99.5) / 5) * 5
     nr, nc = _grid(len(hs))
+    # a row as tall as its square panels are wide (the column less the colour bar and the y
+    # labels) plus its title and ticks; three or more columns put the covered share on a
+    # second title line, where it fits
+    height = (3.0 if nc == 1 else 0.55 + 1.35 * nr if nc == 2
+              else 0.4 + (0.42 + 2.45 / nc) * nr)
     with _rc():
-        fig = _figure(height_in=0.55 + 1.35 * nr if nc > 1 else 3.0)
+        fig = _figure(height_in=height)
         axes = fig.subplots(nr, nc, squeeze=False, sharex=True, sharey=True)
         im = None
         for ax, h in zip(axes.flat, hs):
@@ -74,12 +79,15 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
             ax.plot(sx, sy, linestyle="none", marker="^", markersize=3.2, markerfacecolor="white",
                     markeredgecolor="black", markeredgewidth=0.4, gid="sites")
             cov = 100 * float((b >= threshold_dbm).mean())
-            ax.set_title(f"{h:g} m: {share_text(cov)} % covered", pad=2)
+            sep = "\n" if nc >= 3 else ": "
+            ax.set_title(f"{h:g} m{sep}{share_text(cov)} % covered", pad=2)
             ax.set_aspect("equal")
             ax.tick_params(length=2)
         for ax in axes.flat[len(hs):]:
             ax.set_visible(False)
-        for ax in axes[-1, :]:
+        for col in range(nc):  # the lowest panel of each column carries its x axis
+            ax = axes[(len(hs) - 1 - col) // nc, col] if nr > 1 else axes[0, col]
+            ax.xaxis.set_tick_params(labelbottom=True)
             ax.set_xlabel("x [m]")
         for ax in axes[:, 0]:
             ax.set_ylabel("y [m]")
