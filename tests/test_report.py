@@ -264,6 +264,28 @@ def test_learning_curves_one_line_per_weight_set_and_the_optimum(sweep):
     assert panels[-1].get_xlabel() == "episode" and panels[0].get_ylabel() == "episode return"
 
 
+def test_learning_curves_of_runs_that_stop_at_different_episodes_run_to_the_longest(sweep):
+    """A run that settled early ends early: each episode is the mean over the runs still
+    training then, and the line runs to the longest run (it was cut at the shortest)."""
+    import copy
+    short = copy.deepcopy(sweep)
+    recs = [r for r in short.records if r["row"]["algorithm"] == "qlearning"
+            and r["row"]["label"] == "Prop. 1" and r["row"]["altitude_m"] == ALTITUDES[0]]
+    a, b = (np.asarray(r["learning_curve"]["episode_return"], dtype=float) for r in recs)
+    keep = len(b) // 3
+    recs[1]["learning_curve"] = {k: v[:keep] for k, v in recs[1]["learning_curve"].items()}
+    fig = learning_figure(short)
+    ax = [ax for ax in fig.axes if ax.get_visible()][0]
+    line = _by_gid(ax.lines, "return:Prop. 1")[0]
+    x, y = line.get_xdata(), line.get_ydata()
+    assert x[-1] == len(a)
+    w = max(1, len(a) // 100)
+    assert y[-1] == pytest.approx(a[-w:].mean())  # only the longer run is still training
+    early = int(np.searchsorted(x, keep // 2))
+    e = int(x[early])  # an episode both runs reached: their mean
+    assert y[early] == pytest.approx(np.mean([c[max(0, e - w):e].mean() for c in (a, b)]))
+
+
 def test_trajectories_follow_the_records_and_mark_handoffs(sweep, heatmaps):
     hm = heatmaps[80.0]
     fig = trajectories_figure(sweep, hm, 80.0)

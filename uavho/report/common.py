@@ -145,9 +145,12 @@ def _groups(sweep: Sweep, threshold: float, *, dedupe: bool = True,
     return g
 
 
-def _optimum(sweep: Sweep, altitude: float, threshold: float, w: tuple) -> float | None:
+def _optimum(sweep: Sweep, altitude: float, threshold: float, w: tuple,
+             layers: str = "") -> float | None:
+    """J_opt of the sweep's optimal run at that altitude, threshold and weights — over the layer
+    stack ``layers`` (a 3-D run's ``layers``, taking off at ``altitude``) when given."""
     for r in sweep.rows:
-        if (r["algorithm"] == "optimal" and not r.get("layers")
+        if (r["algorithm"] == "optimal" and (r.get("layers") or "") == layers
                 and float(r["altitude_m"]) == altitude
                 and float(r["threshold_dbm"]) == threshold and _wkey(r) == w
                 and r.get("objective") is not None):

@@ -229,8 +229,10 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                     f"Covered share: {cov}.",
         "learning": f"Fig. 2 — episode return of Q-learning ({presets} preset, {eps_txt} "
                     f"episodes) per weight set and altitude: mean over {seeds} seed(s) of a "
-                    f"{window}-episode moving mean, band from the lowest to the highest seed; "
-                    f"dashed: the optimum's return −J_opt. Symmetric-log y axis.",
+                    f"{window}-episode moving mean (at each episode over the runs still "
+                    f"training: a run that settles stops), band from the lowest to the highest "
+                    f"seed; dashed: the optimum's return −J_opt (of the 3-D optimum for a 3-D "
+                    f"series). Symmetric-log y axis.",
         "comparison": f"Fig. 3 — handoffs, disconnectivity (% of distance with RSRP < {th:g} dBm)"
                       f" and battery use per altitude; Q-learning: mean over {seeds} seed(s) with "
                       f"95 % Student-t intervals; weights {weights}. Sh. Path and RSRP do not "

@@ -56,14 +56,18 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
                 curves = [c for c in curves if c.size]
                 if not curves:
                     continue
-                n = min(c.size for c in curves)
+                # runs that stop when settled end at different episodes: each episode is
+                # averaged over the runs still training then, up to the longest run
+                n = max(c.size for c in curves)
                 w = smoothing_window(n)
-                sm = np.array([moving_mean(c[:n], w) for c in curves])
+                sm = np.full((len(curves), n), np.nan)
+                for i, c in enumerate(curves):
+                    sm[i, :c.size] = moving_mean(c, w)
                 idx = np.unique(np.linspace(0, n - 1, min(n, max_points)).round().astype(int))
                 ep = idx + 1
-                mean = sm.mean(axis=0)[idx]
-                ax.fill_between(ep, sm.min(axis=0)[idx], sm.max(axis=0)[idx], color=colors[s],
-                                alpha=0.25, linewidth=0, gid=f"band:{s}")
+                mean = np.nanmean(sm, axis=0)[idx]
+                ax.fill_between(ep, np.nanmin(sm, axis=0)[idx], np.nanmax(sm, axis=0)[idx],
+                                color=colors[s], alpha=0.25, linewidth=0, gid=f"band:{s}")
                 ax.plot(ep, mean, color=colors[s], linewidth=1.1, label=s, gid=f"return:{s}")
                 # convergence: the median over seeds of the episode from which the moving mean
                 # stays within 1 % of its final value (the paper: "from episode 3 500")
@@ -71,10 +75,11 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
                 ax.plot([float(np.median(stable)) + 1], [1.0], marker="v", markersize=3.5,
                         color=colors[s], linestyle="none", transform=ax.get_xaxis_transform(),
                         clip_on=False, gid=f"stable:{s}")
-                ymin = min(ymin, float(sm.min()))
-                opt = _optimum(sweep, h, th, _wkey(rows[0]))
-                if opt is not None and _wkey(rows[0]) not in drawn:
-                    drawn.add(_wkey(rows[0]))
+                ymin = min(ymin, float(np.nanmin(sm)))
+                layers = rows[0].get("layers") or ""  # a 3-D series: the 3-D optimum
+                opt = _optimum(sweep, h, th, _wkey(rows[0]), layers)
+                if opt is not None and (_wkey(rows[0]), layers) not in drawn:
+                    drawn.add((_wkey(rows[0]), layers))
                     ax.axhline(-opt, color=colors[s], linestyle=(0, (3, 1.5)), linewidth=0.8,
                                gid=f"optimum:{s}")
             ax.set_yscale("symlog", linthresh=10)
