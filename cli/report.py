@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from uavho.cli import options as o
-from uavho.cli._common import note, out, set_quiet, warn
+from uavho.cli._common import note, out, set_quiet, sigterm_as_ctrl_c, warn
 from uavho.config import check_altitude
 from uavho.report import FIGURE_ALTITUDE_M, write_report
 
@@ -30,8 +30,15 @@ def report(
 ) -> None:
     """Draw the paper's Figs. 1 to 5 (and more) from a sweep's records; write DIR/report.md."""
     set_quiet(quiet)
-    res = write_report(sweep_dir, fmt=fmt.value, altitude_m=check_altitude(h, "--h"),
-                       threshold_dbm=threshold, cache_dir=cache_dir, on_warning=warn)
+    altitude = check_altitude(h, "--h")
+    with sigterm_as_ctrl_c() as exit_code:
+        try:
+            res = write_report(sweep_dir, fmt=fmt.value, altitude_m=altitude,
+                               threshold_dbm=threshold, cache_dir=cache_dir, on_warning=warn)
+        except KeyboardInterrupt:  # each figure is written whole or not at all
+            note(f"interrupted: the figures written so far are whole, report.md was not "
+                 f"written; uavho report {sweep_dir} draws them all again")
+            raise typer.Exit(exit_code()) from None
     render(res, to_stdout=True)
 
 

@@ -48,7 +48,7 @@ import numpy as np
 
 from . import settings
 from ._version import __version__
-from .config import check_altitude
+from .config import MAX_NAME_CHARS, check_altitude
 from .errors import ConfigError, DataError
 from .files import atomic_path
 from .heatmap import (
@@ -125,8 +125,13 @@ def import_heatmap(source: str | Path, *, altitude_m: float, step_m: float | Non
         step_m = _check_step(step_m)
     if origin_m is not None:
         origin_m = _check_origin(origin_m)
-    if fc_hz is not None and not (math.isfinite(fc_hz) and fc_hz > 0):
-        raise ConfigError(f"fc_hz {fc_hz!r} is not allowed: give a positive frequency in Hz")
+    if fc_hz is not None and not (isinstance(fc_hz, (int, float)) and 1e8 <= fc_hz <= 1e11):
+        raise ConfigError(f"fc_hz {fc_hz!r} is not allowed: give the carrier in Hz, 1e8 to 1e11 "
+                          "(as a scenario's radio.fc_hz)")
+    if name is not None and not (name.strip() and len(name) <= MAX_NAME_CHARS
+                                 and name.isprintable()):
+        raise ConfigError(f"name {brief(name, 40)!r} is not allowed: give 1 to {MAX_NAME_CHARS} "
+                          "printable characters (it names the map, as a scenario's name)")
     check_regular(path, f"input {path_text(path)}")
     suffix = path.suffix.lower()
     labels = None

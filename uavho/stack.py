@@ -141,7 +141,9 @@ def layer_of(h, altitudes_m, name: str) -> tuple[int, ...]:
         if math.isclose(v, a, rel_tol=0.0, abs_tol=1e-9):
             return (layer,)
     shown = ",".join(f"{a:g}" for a in alts)
-    raise ConfigError(f"{name} = {h} is not allowed: give one of the layers ({shown}) or any")
+    given = h if str(h).strip() else repr(h)  # an empty value shown as ''
+    raise ConfigError(f"{name} = {given} is not allowed: give one of the layers ({shown}) or "
+                      "any")
 
 
 def stack_mission(missions, start_h=None, goal_h=None) -> StackMission:

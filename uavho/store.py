@@ -322,14 +322,21 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
     folder = resolve_cache_dir(cache_dir)  # a read-only shared cache serves its hits
     config_json, key = identity = heatmap_identity(scenario, altitude_m, los_mode)
     path = folder / heatmap_filename(scenario.name, altitude_m, los_mode, key)
+    damaged = None
     if path.exists() and not force:
         try:  # Ctrl-C acts after the read: raised inside h5py, its weak references lose it
             with interrupts.deferred():
                 return read_heatmap(path, expect_key=key), False
         except DataError as exc:
+            damaged = exc
             if on_warning:
                 on_warning(f"{exc}; rebuilding it")
-    ensure_writable(folder)
+    try:
+        ensure_writable(folder)
+    except CacheError as exc:
+        if damaged is None:
+            raise
+        raise CacheError(f"{damaged}, and it cannot be rebuilt there: {exc}") from None
     if scenario.city.source == "sionna":  # ray-traced (docs/raytracing.md)
         idle = idle_raytracing(scenario.city.raytracing)
         if idle and on_warning:

@@ -94,7 +94,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
     notes = []
     if not sweep.complete:
         notes.append(f"partial sweep: {len(sweep.records)} of {sweep.expected} runs are recorded; "
-                     "the figures show those (finish it with uavho sweep --out DIR --resume)")
+                     f"the figures show those (finish it with uavho sweep --out {sweep.path} "
+                     "--resume)")
     if h != float(altitude_m):
         notes.append(f"altitude {altitude_m:g} m is not in the sweep; Figs. 4 and 5 use the "
                      f"nearest, {h:g} m")

@@ -253,8 +253,10 @@ class SweepConfig:
                     isinstance(a, float) and isinstance(b, float)
                     and math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
                     for i, a in enumerate(values) for b in values[i + 1:]):
-                raise ConfigError(f"{name} lists a value twice (values within 1e-9 of each "
-                                  f"other are one): {', '.join(map(str, values))}")
+                numbers = all(isinstance(v, (int, float)) for v in values)
+                why = " (values within 1e-9 of each other are one)" if numbers else ""
+                raise ConfigError(f"{name} lists a value twice{why}: "
+                                  f"{', '.join(map(str, values))}; give each value once")
 
         distinct("altitudes_m", self.altitudes_m)
         if (self.heatmap_file is None) != (self.heatmap_key is None):

@@ -1,0 +1,63 @@
+"""Messages that say what is true of the case at hand (from a hostile trial, 2026-12-23): a
+file's field keeps its name, a damaged map that cannot be rebuilt says both, an interrupted
+report says what it left, the lists of a sweep say why a value is twice."""
+
+from __future__ import annotations
+
+import pytest
+from conftest import small_scenario_dict
+
+import uavho.store as store
+from uavho.config import scenario_from_dict
+from uavho.errors import CacheError, DataError
+from uavho.sweep import SweepConfig
+
+
+def test_a_files_field_is_not_renamed_to_an_option():
+    from uavho.cli.app import user_message
+    msg = "heatmap file 'x.h5': attribute altitude_m = nan is not allowed"
+    assert user_message(DataError(msg)) == msg
+    from uavho.errors import ConfigError
+    assert user_message(ConfigError("altitude_m = 900 is not allowed")).startswith("--h = 900")
+
+
+def test_a_damaged_map_in_a_read_only_cache_says_both(tmp_path, monkeypatch):
+    sc = scenario_from_dict(small_scenario_dict())
+    hm, _ = store.load_or_build(sc, 40.0, cache_dir=tmp_path)
+    with open(hm.path, "r+b") as f:  # damage it: cut it short
+        f.truncate(2048)
+
+    def read_only(folder):
+        raise CacheError(f"cache folder {str(folder)!r} is not writable")
+
+    monkeypatch.setattr(store, "ensure_writable", read_only)
+    with pytest.raises(CacheError) as err:
+        store.load_or_build(sc, 40.0, cache_dir=tmp_path)
+    text = str(err.value)
+    assert text.startswith(f"heatmap file {str(hm.path)!r}") or hm.path in text.split(",")[0]
+    assert "and it cannot be rebuilt there: cache folder" in text and "not writable" in text
+
+
+def test_text_lists_given_twice_do_not_speak_of_numbers():
+    from uavho.errors import ConfigError
+    with pytest.raises(ConfigError) as err:
+        SweepConfig(algorithms=("shortest", "shortest"))
+    assert "1e-9" not in str(err.value) and "give each value once" in str(err.value)
+    with pytest.raises(ConfigError, match="within 1e-9"):
+        SweepConfig(altitudes_m=(40.0, 40.0 + 1e-12))
+
+
+@pytest.mark.parametrize("kw, words", [
+    ({"name": ""}, "name '' is not allowed"),
+    ({"name": "a\nb"}, "printable characters"),
+    ({"fc_hz": 1e30}, "1e8 to 1e11"),
+])
+def test_an_imported_maps_name_and_carrier_are_checked(tmp_path, kw, words):
+    import numpy as np
+
+    from uavho import interop
+    from uavho.errors import ConfigError
+    src = tmp_path / "m.npy"
+    np.save(src, np.full((4, 4, 2), -70.0, np.float32))
+    with pytest.raises(ConfigError, match=words):
+        interop.import_heatmap(src, altitude_m=40.0, step_m=20.0, **kw)
