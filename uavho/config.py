@@ -429,12 +429,6 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                             "distance, or fewer [[sites]])")
     sites = tuple(_site(i, s, area, where[i] if where else None)
                   for i, s in enumerate(sites_raw))
-    names = [s.name for s in sites]
-    for i, name in enumerate(names):
-        if name in names[:i]:
-            j = names.index(name)
-            at = (f"{where[i]} and {where[j]}" if where else f"sites[{i}] and sites[{j}]")
-            raise ScenarioError(f"{at} are both named {name!r}; give each site its own name")
     n_cells = sum(len(s.azimuths_deg) for s in sites)
     grid = int(round(ratio))
     if n_cells > settings.N_CELLS.hi or grid * grid * n_cells > MAX_MAP_VALUES:
@@ -442,6 +436,12 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                             f"{grid * grid * n_cells:.3g} values; at most "
                             f"{int(settings.N_CELLS.hi)} cells and {MAX_MAP_VALUES:.3g} values "
                             "are allowed (use a larger step or fewer sites)")
+    first: dict[str, int] = {}
+    for i, st in enumerate(sites):
+        j = first.setdefault(st.name, i)
+        if j != i:
+            at = (f"{where[i]} and {where[j]}" if where else f"sites[{i}] and sites[{j}]")
+            raise ScenarioError(f"{at} are both named {st.name!r}; give each site its own name")
 
     def inside(key, default):
         p = _point("scenario", key, top.get(key, list(default)))
