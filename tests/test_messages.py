@@ -61,3 +61,10 @@ def test_an_imported_maps_name_and_carrier_are_checked(tmp_path, kw, words):
     np.save(src, np.full((4, 4, 2), -70.0, np.float32))
     with pytest.raises(ConfigError, match=words):
         interop.import_heatmap(src, altitude_m=40.0, step_m=20.0, **kw)
+
+
+def test_figure_details_off_the_default_case():
+    """Counts get whole-number ticks (the Pareto plot's handoffs), a dark box its median in
+    white (the missions figure's black 'Optimal')."""
+    from uavho.report.missions import _dark
+    assert _dark("black") and _dark("#333333") and not _dark("#E69F00") and not _dark("white")

@@ -112,6 +112,9 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
     if not has_opt:
         skip.add("optimality_gap")
         notes.append("no optimal runs: no optimality gaps")
+    elif all(r["algorithm"] == "optimal" for r in sweep.rows):
+        skip.add("optimality_gap")
+        notes.append("only optimal runs: no optimality gaps to draw")
     if len(sweep.config.missions) < 2:
         skip.add("missions")  # one mission: nothing to distribute
     if not has_layers(sweep):

@@ -10,6 +10,7 @@ from .common import (
     _figure,
     _groups,
     _legend_below,
+    _mpl,
     _nonnegative_axis,
     _pick_threshold,
     _rc,
@@ -62,6 +63,9 @@ def missions_figure(sweep: Sweep, threshold_dbm: float | None = None):
                     for patch in bp["boxes"]:
                         patch.set_facecolor(colors[s])
                         patch.set_gid(f"box:{s}:{h:g}:{metric}")
+                    if _dark(colors[s]):  # a black median line on a dark box is not seen
+                        for line in bp["medians"]:
+                            line.set_color("white")
                     if xi == 0:
                         bp["boxes"][0].set_label(s)
             _nonnegative_axis(ax, unit=1.0)
@@ -102,3 +106,10 @@ def beats_shortest(sweep: Sweep, threshold_dbm: float | None = None) -> dict:
             if both:
                 out[(s, h)] = sum(mine[k] < base[k] for k in both) / len(both)
     return out
+
+
+def _dark(color) -> bool:
+    """A fill dark enough that black lines on it are lost (relative luminance below 0.2)."""
+    matplotlib, _ = _mpl()
+    r, g, b = matplotlib.colors.to_rgb(color)
+    return 0.2126 * r + 0.7152 * g + 0.0722 * b < 0.2

@@ -8,6 +8,7 @@ from .common import (
     _grid,
     _groups,
     _legend_below,
+    _mpl,
     _nonnegative_axis,
     _pick_threshold,
     _rc,
@@ -78,6 +79,7 @@ def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
             ax.margins(0.12)
             _nonnegative_axis(ax, "x", unit=1.0)
             _nonnegative_axis(ax, "y", unit=1.0)
+            ax.xaxis.set_major_locator(_mpl()[0].ticker.MaxNLocator(integer=True))  # counts
         for ax in axes.flat[len(g.altitudes):]:
             ax.set_visible(False)
         for ax in axes[-1, :]:
