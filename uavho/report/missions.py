@@ -109,7 +109,7 @@ def beats_shortest(sweep: Sweep, threshold_dbm: float | None = None) -> dict:
 
 
 def _dark(color) -> bool:
-    """A fill dark enough that black lines on it are lost (relative luminance below 0.2)."""
+    """A fill dark enough that black lines on it are lost (relative luminance below 0.3)."""
     matplotlib, _ = _mpl()
     r, g, b = matplotlib.colors.to_rgb(color)
-    return 0.2126 * r + 0.7152 * g + 0.0722 * b < 0.2
+    return 0.2126 * r + 0.7152 * g + 0.0722 * b < 0.3
