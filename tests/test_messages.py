@@ -64,7 +64,7 @@ def test_an_imported_maps_name_and_carrier_are_checked(tmp_path, kw, words):
 
 
 def test_figure_details_off_the_default_case():
-    """Counts get whole-number ticks (the Pareto plot's handoffs), a dark box its median in
-    white (the missions figure's black 'Optimal')."""
+    """A dark box gets its median in white (the missions figure's black 'Optimal'); the Pareto
+    plot's whole-number handoff ticks are checked in tests/test_report.py."""
     from uavho.report.missions import _dark
     assert _dark("black") and _dark("#333333") and not _dark("#E69F00") and not _dark("white")

@@ -367,6 +367,7 @@ def test_pareto_points_and_front(sweep, csv_rows):
                 _csv_mean(csv_rows, s, h, "disconnectivity_pct"))
         assert _by_gid(ax.lines, "front")
         assert ax.get_xlabel() == "handoffs"
+        assert all(float(t).is_integer() for t in ax.get_xticks())  # a count: no 2.5 ticks
     assert panels[0].get_ylabel() == "disconnectivity [%]"
     assert pareto_front([(1, 5), (2, 2), (3, 3), (5, 1), (2, 2.5)]) == [0, 1, 3]
 
