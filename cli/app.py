@@ -170,6 +170,8 @@ def usage_message(exc: typer.TyperException, argv: list[str] | None = None) -> s
     """One line for a usage mistake; an unknown option suggests the near options of its command."""
     ctx = getattr(exc, "ctx", None)
     where = ctx.command_path if ctx is not None else "uavho"
+    if where == "uavho" and argv and argv[0] in {name for name, _, _ in COMMANDS}:
+        where = f"uavho {argv[0]}"  # a mistake parsing the command's own options
     if type(exc).__name__ == "NoSuchOption" and ctx is not None:
         names = [n for p in ctx.command.params for n in getattr(p, "opts", [])
                  if n.startswith("--") and n != "--help"]

@@ -15,5 +15,5 @@ OPTION_OF = {
     "weights": "--weights", "jobs": "--jobs", "heatmap_file": "--heatmap",
     "fc_hz": "--fc-hz", "step_m": "--step", "origin_m": "--origin", "dataset": "--dataset",
     "cells": "--cells", "cache_dir": "--cache-dir", "layers_m": "--layers",
-    "start_h": "--start-h", "goal_h": "--goal-h",
+    "start_h": "--start-h", "goal_h": "--goal-h", "min_separation_m": "--min-separation",
 }

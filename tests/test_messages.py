@@ -68,3 +68,10 @@ def test_figure_details_off_the_default_case():
     plot's whole-number handoff ticks are checked in tests/test_report.py."""
     from uavho.report.missions import _dark
     assert _dark("black") and _dark("#333333") and not _dark("#E69F00") and not _dark("white")
+
+
+def test_usage_mistakes_point_at_the_commands_own_help(cli):
+    code, _, err = cli("plan", "--algorithm")
+    assert code == 2 and "requires an argument" in err and "(see uavho plan --help)" in err
+    code, _, err = cli("sweep", "--missions", "3", "--min-separation", "-5")
+    assert code == 1 and err.startswith("uavho: error: --min-separation = -5.0 is not allowed")
