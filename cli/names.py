@@ -16,4 +16,5 @@ OPTION_OF = {
     "fc_hz": "--fc-hz", "step_m": "--step", "origin_m": "--origin", "dataset": "--dataset",
     "cells": "--cells", "cache_dir": "--cache-dir", "layers_m": "--layers",
     "start_h": "--start-h", "goal_h": "--goal-h", "min_separation_m": "--min-separation",
+    "name": "--name",
 }
