@@ -127,3 +127,13 @@ def test_missions_through_the_cli(cli, tmp_path):
     assert len(rows) == 2 * 2 * 2  # 2 missions x 2 weight sets x 2 algorithms
     assert all(math.hypot(float(r["goal_x"]) - float(r["start_x"]),
                           float(r["goal_y"]) - float(r["start_y"])) >= 200 for r in rows)
+
+
+def test_the_learning_curves_of_many_missions_draw_no_single_optimum(many):
+    """Averaged over missions of different optima, the curve has no one J_opt to meet."""
+    from uavho.report import learning_figure
+    cfg, _, base = many
+    fig = learning_figure(load_sweep(base / "sweep"))
+    lines = [ln for ax in fig.axes for ln in ax.lines]
+    assert any((ln.get_gid() or "").startswith("return:") for ln in lines)
+    assert not any((ln.get_gid() or "").startswith("optimum:") for ln in lines)

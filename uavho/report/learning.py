@@ -77,7 +77,9 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
                         clip_on=False, gid=f"stable:{s}")
                 ymin = min(ymin, float(np.nanmin(sm)))
                 layers = rows[0].get("layers") or ""  # a 3-D series: the 3-D optimum
-                opt = _optimum(sweep, h, th, _wkey(rows[0]), layers)
+                # many missions: the curve averages over missions, each of its own J_opt
+                opt = (None if len(sweep.config.missions) > 1
+                       else _optimum(sweep, h, th, _wkey(rows[0]), layers))
                 if opt is not None and (_wkey(rows[0]), layers) not in drawn:
                     drawn.add((_wkey(rows[0]), layers))
                     ax.axhline(-opt, color=colors[s], linestyle=(0, (3, 1.5)), linewidth=0.8,
