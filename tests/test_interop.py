@@ -429,7 +429,7 @@ def test_train_and_rollout_on_an_imported_map_with_an_origin(cli, tmp_path, buil
     # the map moved: rollout says so, and --heatmap points it at the new place (same key)
     (tmp_path / "imp.h5").rename(tmp_path / "moved.h5")
     code, _, err = cli("rollout", tmp_path / "q.h5")
-    assert code == 1 and "does not exist" in err
+    assert code == 1 and "no longer there: give it with --heatmap FILE" in err
     code, _, err = cli("rollout", tmp_path / "q.h5", "--heatmap", tmp_path / "moved.h5",
                        "--out", tmp_path / "ro2.json")
     assert code == 0, err
