@@ -12,8 +12,7 @@ from uavho.config import scenario_from_dict
 from uavho.errors import ConfigError, DataError, ScenarioError
 from uavho.numbers import read_float
 from uavho.sites import read_sites
-from uavho.sweep import SweepConfig
-from uavho.sweep.missions import read_missions
+from uavho.sweep.missions import draw_missions, read_missions
 
 ODD = ["٣", "-6_0", "１", "4 0", "0x10", "", "--5"]
 
@@ -70,8 +69,11 @@ def test_a_mission_given_twice_is_refused(tmp_path):
     p.write_text("start_x,start_y,goal_x,goal_y\n100,100,2900,2900\n5,5,9,9\n100,100,2900,2900\n")
     with pytest.raises(DataError, match="line 4: the same mission as line 2"):
         read_missions(p)
-    with pytest.raises(ConfigError, match="missions 2 and 1 are the same"):
-        SweepConfig(missions=((1, 2, 3, 4), (1.0, 2.0, 3.0, 4.0)))
+    # drawn missions are distinct, even where the area holds few
+    drawn = draw_missions(200, 300.0, 20.0, min_separation_m=300.0)
+    assert len(set(drawn)) == 200
+    with pytest.raises(ConfigError, match="only .* distinct missions"):
+        draw_missions(10_000, 100.0, 20.0, min_separation_m=90.0)
 
 
 def test_a_sites_csv_reads_ascii_numbers_only(tmp_path):

@@ -150,6 +150,29 @@ def test_ctrl_c_during_a_build_stops_it_after_the_block_and_is_never_lost(small_
     assert built and read_heatmap(hm.path, expect_key=hm.key).key == hm.key
 
 
+def test_sigterm_during_a_build_reaches_its_handler_as_sigterm(small_scenario, cache):
+    """Held twice (the builder's blocks inside the build-and-write), SIGTERM is still handed to
+    the handler it was held from, so that the CLI exits 143 rather than 130."""
+    came = []
+
+    def on_term(signum, frame):
+        came.append(signum)
+        raise KeyboardInterrupt
+
+    def progress(done, total):
+        if done == 1:
+            signal.raise_signal(signal.SIGTERM)
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            load_or_build(small_scenario, 40.0, progress=progress)
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    assert came == [signal.SIGTERM]
+    assert not [n for n in _files(cache) if n.endswith(".h5")]
+
+
 def _write_in_a_new_process(path, text):
     subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {str(ROOT)!r}); "
                     f"from uavho.files import write_text; write_text({str(path)!r}, {text!r})"],

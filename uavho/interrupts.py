@@ -34,7 +34,14 @@ def deferred():
     KeyboardInterrupt once the block is done (around jitted calls, which a KeyboardInterrupt
     inside would turn into a SystemError, lose in Numba's callbacks, or crash)."""
     with held() as h:
-        yield
+        try:
+            yield
+        except BaseException:
+            # the block raised (a nested hold's KeyboardInterrupt, an error): a signal that
+            # came meanwhile is still handed on, and wins — its handler notes SIGTERM as such
+            if h.caught:
+                h.replay()
+            raise
     h.replay()
 
 

@@ -44,11 +44,22 @@ def draw_missions(n: int, area_m: float, step_m: float, *, min_separation_m: flo
                           f"points of the {area_m:g} m area are that far apart")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x6D697373]))
     out: list[Mission4] = []
+    seen: set[Mission4] = set()
+    tries = 0
     while len(out) < n:
+        tries += 1
+        if tries > 1000 + 100 * n:  # the area holds fewer distinct missions than asked
+            raise ConfigError(f"only {len(out)} distinct missions at least {min_separation_m:g} "
+                              f"m apart were found in the {area_m:g} m area ({n} asked): ask "
+                              "for fewer, or lower --min-separation")
         ij = rng.integers(0, grid, size=4)
         xy = (ij + 0.5) * step_m + np.tile(np.asarray(origin_m, dtype=float), 2)
-        if math.hypot(xy[2] - xy[0], xy[3] - xy[1]) >= max(min_separation_m, step_m):
-            out.append(tuple(float(v) for v in xy))
+        m = tuple(float(v) for v in xy)
+        # a pair drawn again is drawn anew (a mission flown twice would count twice)
+        if math.hypot(xy[2] - xy[0], xy[3] - xy[1]) >= max(min_separation_m, step_m) \
+                and m not in seen:
+            seen.add(m)
+            out.append(m)
     return tuple(out)
 
 

@@ -297,11 +297,6 @@ class SweepConfig:
         object.__setattr__(self, "missions", tuple(
             _point(m, 4, "each of missions is (start_x, start_y, goal_x, goal_y) in m")
             for m in self.missions))
-        for i, m in enumerate(self.missions):
-            if m in self.missions[:i]:  # as every other list of a sweep: twice is a mistake
-                raise ConfigError(f"missions {i + 1} and {self.missions.index(m) + 1} are the "
-                                  f"same ({', '.join(f'{v:g}' for v in m)} m); give each "
-                                  "mission once")
         for name in ("start_m", "goal_m"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, _point(getattr(self, name), 2,
