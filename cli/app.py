@@ -19,7 +19,7 @@ from typer.core import TyperGroup
 
 from uavho import __version__
 from uavho.cli.names import OPTION_OF
-from uavho.errors import DataError, ScenarioError, Terminated, UavhoError
+from uavho.errors import ScenarioError, Terminated, UavhoError
 from uavho.numbers import FLOAT_TEXT
 
 #: (name, "module:function" of uavho.cli, one-line summary for the command list: whole
@@ -150,8 +150,6 @@ _LAYOUT_OPTION = {"layout.isd_m": "--isd", "layout.lattice": "--lattice",
 def user_message(exc: UavhoError, argv: list[str] | None = None) -> str:
     """The library's message with its setting names shown as the CLI's options."""
     msg = str(exc)
-    if isinstance(exc, DataError):  # about a file's contents: its names are the file's fields
-        return msg
     if isinstance(exc, ScenarioError):  # names TOML keys (scenario.step_m), not options,
         for key, option in _LAYOUT_OPTION.items():  # unless an option set the key
             if msg.startswith(key) and any(a == option or a.startswith(option + "=")

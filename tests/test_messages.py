@@ -13,12 +13,26 @@ from uavho.errors import CacheError, DataError
 from uavho.sweep import SweepConfig
 
 
-def test_a_files_field_is_not_renamed_to_an_option():
+def test_a_files_field_is_not_renamed_to_an_option(tmp_path):
+    """A heatmap's attribute is named as the file's (attrs.altitude_m), which the CLI does not
+    turn into --h; a setting still is, in any error that names it."""
+    import shutil
+
+    import h5py
+
     from uavho.cli.app import user_message
-    msg = "heatmap file 'x.h5': attribute altitude_m = nan is not allowed"
-    assert user_message(DataError(msg)) == msg
-    from uavho.errors import ConfigError
+    from uavho.errors import CacheError, ConfigError
+    sc = scenario_from_dict(small_scenario_dict())
+    hm, _ = store.load_or_build(sc, 40.0, cache_dir=tmp_path / "c")
+    bad = tmp_path / "bad.h5"
+    shutil.copy(hm.path, bad)
+    with h5py.File(bad, "r+") as f:
+        f.attrs["altitude_m"] = float("nan")
+    with pytest.raises(DataError) as err:
+        store.read_heatmap(bad)
+    assert "attribute attrs.altitude_m = nan is not allowed" in user_message(err.value)
     assert user_message(ConfigError("altitude_m = 900 is not allowed")).startswith("--h = 900")
+    assert "--cache-dir" in user_message(CacheError("choose another with cache_dir"))
 
 
 def test_a_damaged_map_in_a_read_only_cache_says_both(tmp_path, monkeypatch):

@@ -235,8 +235,8 @@ def check_heatmap_fields(hm, where: str) -> None:
         v = a.get(name)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
                 math.isfinite(v) and (v > rng.lo if rng.lo_open else v >= rng.lo) and v <= rng.hi):
-            raise DataError(f"{where}: attribute {name} = {brief(v, 30)} is not allowed (allowed "
-                            f"{rng.text()})")
+            raise DataError(f"{where}: attribute attrs.{name} = {brief(v, 30)} is not allowed "
+                            f"(allowed {rng.text()})")
     step = float(a["step_m"])
     for name, c in (("x", hm.x), ("y", hm.y)):
         d = np.diff(c)
