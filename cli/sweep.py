@@ -178,7 +178,7 @@ def sweep(
         try:
             table_console(json_out=json_out).print(
                 *_summary_tables(res.summary, averaged_over(res.rows)))
-            _say_unreached(res.summary)
+            _say_unreached(res.summary, res.rows)
             _say_over_budget(res.rows)
             note(f"{res.ran} runs this time, {res.done_before} already recorded, {res.total} in "
                  f"all; {res.seconds:.1f} s; tables in {res.path}")
@@ -390,7 +390,7 @@ def _run(cfg, folder, resume, fields, jobs, scheduler, cache_dir, connect_timeou
                          worker_timeout=worker_timeout, keep_workers=keep_workers)
 
 
-def _say_unreached(summary: list[dict]) -> None:
+def _say_unreached(summary: list[dict], rows: list[dict]) -> None:
     """One line on stderr when some runs did not reach the drop-off, and what to change."""
     bad = [s for s in summary if s["reached_runs"] < s["runs"]]
     if not bad:
@@ -398,12 +398,15 @@ def _say_unreached(summary: list[dict]) -> None:
     n = sum(s["runs"] - s["reached_runs"] for s in bad)
     where = "; ".join(f"{s['label']} at h = {s['altitude_m']:g} m, T_th = {s['threshold_dbm']:g}"
                       for s in bad[:3]) + ("; ..." if len(bad) > 3 else "")
-    paper = all("(paper)" in s["label"] for s in bad if s["algorithm"] == "qlearning")
-    fix = ("the paper preset's literal settings rarely converge: --preset default" if paper
-           else "give more --episodes")
+    learners = [r for r in rows if r["algorithm"] == "qlearning"
+                and r["reached"] not in (True, "True")]
+    fix = ("" if not learners else
+           "; for Q-learning, the paper preset's literal settings rarely converge: --preset "
+           "default" if all(r.get("preset") == "paper" for r in learners) else
+           "; for Q-learning give more --episodes")
     runs = "1 run" if n == 1 else f"{n} runs"
     err.print(f"warning: {runs} did not reach the drop-off ({where}); their path metrics are "
-              f"left out of the means; for Q-learning {fix}.", markup=False)
+              f"left out of the means{fix}.", markup=False)
 
 
 def _say_over_budget(rows: list[dict]) -> None:
@@ -414,10 +417,11 @@ def _say_over_budget(rows: list[dict]) -> None:
         return
     where = sorted({f"{r['label']} at h = {float(r['altitude_m']):g} m" for r in over})
     runs = "1 run exceeds" if len(over) == 1 else f"{len(over)} runs exceed"
+    why = (" (Q-learning's state does not hold the energy spent)"
+           if any(r["algorithm"] == "qlearning" for r in over) else "")
     err.print(f"warning: {runs} the energy budget ({'; '.join(where[:3])}"
               f"{'; ...' if len(where) > 3 else ''}): they get no optimality gap, and their J "
-              "can lie below the optimum's, which keeps to the budget (Q-learning's state does "
-              "not hold the energy spent).", markup=False)
+              f"can lie below the optimum's, which keeps to the budget{why}.", markup=False)
 
 
 def _summary_tables(summary: list[dict], over: str = "seeds") -> list[Table]:

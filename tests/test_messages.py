@@ -89,3 +89,17 @@ def test_usage_mistakes_point_at_the_commands_own_help(cli):
     assert code == 2 and "requires an argument" in err and "(see uavho plan --help)" in err
     code, _, err = cli("sweep", "--missions", "3", "--min-separation", "-5")
     assert code == 1 and err.startswith("uavho: error: --min-separation = -5.0 is not allowed")
+
+
+def test_the_sweeps_unreached_advice_follows_the_runs_preset(capsys):
+    from uavho.cli.sweep import _say_unreached
+    summary = [{"reached_runs": 0, "runs": 2, "label": "Prop. 1", "altitude_m": 40.0,
+                "threshold_dbm": -65.0}]
+    rows = [{"algorithm": "qlearning", "reached": False, "preset": p} for p in ("paper",) * 2]
+    _say_unreached(summary, rows)
+    err = capsys.readouterr().err
+    assert "--preset default" in err and "more --episodes" not in err
+    _say_unreached(summary, [{**r, "preset": "default"} for r in rows])
+    assert "give more --episodes" in capsys.readouterr().err
+    _say_unreached(summary, [{"algorithm": "rsrp", "reached": False, "preset": None}])
+    assert "Q-learning" not in capsys.readouterr().err  # only baselines: no learner advice

@@ -88,3 +88,12 @@ def test_two_sites_of_one_name_are_refused():
     d["sites"][1]["name"] = "A"
     with pytest.raises(ScenarioError, match="sites\\[1\\] and sites\\[0\\] are both named 'A'"):
         scenario_from_dict(d)
+
+
+def test_a_short_and_a_long_row_do_not_cancel_out(tmp_path):
+    """The fast reader counts each line's fields (a short row and a long one used to add up to
+    the right total and pass)."""
+    p = tmp_path / "m.csv"
+    p.write_text("x_m,y_m,cell,rsrp_dbm\n10,10,A\n10,30,A,-60,9\n30,10,A,-61\n30,30,A,-62\n")
+    with pytest.raises(DataError, match="line 2: 3 fields, the header has 4"):
+        interop.import_heatmap(p, altitude_m=40.0)

@@ -503,6 +503,30 @@ def test_the_least_energy_weight_is_where_float32_returns_stop_holding_a_move():
         assert q - np.float32(least / math.sqrt(2)) != q
         assert q - np.float32(least / 4 / math.sqrt(2)) == q
         check_learnable(Weights(least, 0.5, 0.5 - least), moves)
-        with pytest.raises(ConfigError, match=f"needs w_en >= {least:.2g} on this mission"):
+        with pytest.raises(ConfigError, match="on this mission") as err:
             check_learnable(Weights(least / 2, 0.5, 0.5 - least / 2), moves)
+        shown = float(str(err.value).split("needs w_en >= ")[1].split()[0])
+        assert least <= shown <= 1.1 * least  # rounded up, to two digits
     check_learnable(Weights(1e-9, 0.5, 0.5 - 1e-9))  # without a mission: only w_en > 0
+
+
+def test_a_rollout_learns_nothing_so_takes_any_energy_weight():
+    """The float32 bound on w_en is the learner's: a rollout of a table (e.g. one saved by an
+    older uavho) only replays it."""
+    import dataclasses
+    mission = dataclasses.replace(random_mission(grid=6, seed=1),
+                                  weights=Weights(1e-9, 0.5, 0.5 - 1e-9))
+    cfg = AgentConfig(episodes=10)
+    with pytest.raises(ConfigError, match="float32 Q-table"):
+        train(mission, cfg, seed=0)
+    t = build_tables(mission)
+    ro = rollout(mission, initial_q(mission, cfg, t), cfg)
+    assert ro.status in ("reached", "loop", "step-limit")
+
+
+def test_the_least_energy_weight_shown_is_one_that_is_allowed():
+    least = least_w_en(130)  # 4.3158e-05: "4.3e-05" would be refused
+    with pytest.raises(ConfigError, match="needs w_en >= 4.4e-05"):
+        check_learnable(Weights(4.3e-5, 0.5, 0.5 - 4.3e-5), 130)
+    check_learnable(Weights(4.4e-5, 0.5, 0.5 - 4.4e-5), 130)
+    assert least < 4.4e-5

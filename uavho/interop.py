@@ -399,8 +399,11 @@ def _parse_csv_fast(path: Path, where: str):
     n_lines = data.count(b"\n") + (0 if data.endswith(b"\n") else 1)
     if len(df) == 0 or len(df) != n_lines - 1:  # blank lines, embedded newlines: exact path
         return None
-    if data.count(b",") != n_lines * (len(cols) - 1):  # a row of more (or quoted) fields
-        return None
+    raw = np.frombuffer(data, dtype=np.uint8)
+    ends = np.append(np.flatnonzero(raw == 0x0A), raw.size)  # each line's end
+    per_line = np.diff(np.searchsorted(np.flatnonzero(raw == 0x2C), ends), prepend=0)
+    if per_line.size and not (per_line[:n_lines] == len(cols) - 1).all():
+        return None  # a row of more or fewer fields (or a quoted comma): the exact path
     names = {u: df.columns[n] for n, u in enumerate(sorted(use))}  # usecols keep file order
     x = df[names[use[0]]].to_numpy()
     y = df[names[use[1]]].to_numpy()

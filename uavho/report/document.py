@@ -136,17 +136,20 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
         written = {name: fig_dir / f"{name}{tag}.{fmt}" for name in names}
         token = os.urandom(8).hex()  # this report's inputs, as the workers keep them
         jobs = {}
-        for name in sorted(names, key=_PARALLEL_ORDER.index) if executor else names:
-            if progress:
-                progress(name)
-            if executor is None:
-                _save(_figure(name, sweep, heatmaps, h, th), written[name], fmt)
-            else:
-                need = files if name == "coverage" else (
-                    {h: files[h]} if name in ("trajectories", "altitude") else {})
-                jobs[name] = executor.submit(draw_figure, token, str(sweep.path), name,
-                                             str(written[name]), fmt, h, th, need)
         try:
+            for name in sorted(names, key=_PARALLEL_ORDER.index) if executor else names:
+                if progress:
+                    progress(name)
+                if executor is not None:
+                    need = files if name == "coverage" else (
+                        {h: files[h]} if name in ("trajectories", "altitude") else {})
+                    try:
+                        jobs[name] = executor.submit(draw_figure, token, str(sweep.path), name,
+                                                     str(written[name]), fmt, h, th, need)
+                        continue
+                    except BrokenExecutor:  # a worker died since the runs: drawn here
+                        executor = None
+                _save(_figure(name, sweep, heatmaps, h, th), written[name], fmt)
             for name, job in jobs.items():
                 try:
                     job.result()

@@ -590,15 +590,17 @@ def training_bytes(mission: Mission | StackMission, config: AgentConfig) -> int:
     return q + tables + model + config.episodes * 17
 
 
-def check_mission(mission: Mission | StackMission, config: AgentConfig) -> None:
-    """The mission must match the agent (K) and give the learner a reason to land — raised
-    before any work."""
+def check_mission(mission: Mission | StackMission, config: AgentConfig,
+                  learning: bool = True) -> None:
+    """The mission must match the agent (K) and, to learn on it (``learning``), give the learner
+    a reason to land — raised before any work. A rollout learns nothing: it needs K only."""
     stack = as_stack(mission)
     mission = stack.base
     if mission.top_k != config.top_k:
         raise ConfigError(f"top_k = {config.top_k} does not match the mission's {mission.top_k} "
                           "ranks; build the mission with the same top_k")
-    check_learnable(mission.weights, least_moves(stack))
+    if learning:
+        check_learnable(mission.weights, least_moves(stack))
 
 
 def least_moves(mission: Mission | StackMission) -> int:
@@ -625,8 +627,12 @@ def check_learnable(weights: Weights, moves: int | None = None) -> None:
         return
     least = least_w_en(moves)
     if float(weights.w_en) < least:
+        shown = f"{least:.2g}"
+        if float(shown) < least:  # rounded up: the bound shown is one that is allowed
+            step = 10.0 ** (math.floor(math.log10(least)) - 1)
+            shown = f"{(math.floor(least / step) + 1) * step:.2g}"
         raise ConfigError(
-            f"weights {weights.text}: Q-learning needs w_en >= {least:.2g} on this mission — its "
+            f"weights {weights.text}: Q-learning needs w_en >= {shown} on this mission — its "
             f"float32 Q-table cannot hold a smaller energy term per move next to returns of "
             f"about {moves} (the {moves} moves to the drop-off), so a loop would cost nothing "
             "and the policy need not land; give a larger w_en (the training time grows about as "
@@ -822,7 +828,7 @@ def rollout(mission: Mission | StackMission, q: np.ndarray, config: AgentConfig,
     A rollout that revisits an agent state (the deterministic policy would loop) or exceeds
     ``config.max_steps`` moves has not reached the drop-off and is reported so.
     """
-    check_mission(mission, config)
+    check_mission(mission, config, learning=False)
     stack = as_stack(mission)
     t = tables if tables is not None else build_tables(stack, config.state)
     q = np.ascontiguousarray(q, dtype=np.float32)

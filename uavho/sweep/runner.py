@@ -554,7 +554,7 @@ def _load_figures() -> None:
     import matplotlib.figure  # noqa: F401
 
 
-def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
+def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool = True) -> dict:
     """The sweep's maps by altitude (built through the cache if needed), checked against the
     sweep's start, goal and K — before anything is written to the sweep folder."""
     if cfg.heatmap_file is not None:
@@ -575,7 +575,7 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning) -> dict:
                     m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm),
                     names=(f"the warehouse of mission {i}", f"the drop-off of mission {i}"))
                 moves.append(max(abs(goal[0] - start[0]), abs(goal[1] - start[1])))
-            if "qlearning" in cfg.algorithms:  # an energy term the Q-table can hold, here
+            if learning and "qlearning" in cfg.algorithms:  # an energy term the table holds
                 for w in cfg.weights:
                     for n in moves[1:] if cfg.missions else moves:
                         rl_train.check_learnable(Weights(*w), n)
@@ -606,7 +606,10 @@ def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_
 
 def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress, on_warning,
             t_start, keep_workers=False):
-    heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning)
+    # a new sweep's learners must be able to hold its energy weights; a recorded sweep made by
+    # an older uavho is finished as it is (its runs still to do check it one by one)
+    heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning,
+                         learning=not sdir.config_file.exists())
     with sdir.lock():
         # again, holding the folder: a sweep that took it since our first look wins
         now = _check(sdir, *asked)
