@@ -131,6 +131,8 @@ def test_pdf_through_the_cli_and_svg(made, tmp_path, cli):
     assert any("nearest" in n for n in res.notes)
     text = (d / "figures" / "rsrp_cdf.svg").read_text()
     assert "<svg" in text[:500]
+    write_report(d, fmt="svg", altitude_m=40.0, cache_dir=made["cache"])  # again: the same file
+    assert (d / "figures" / "rsrp_cdf.svg").read_text() == text
 
 
 # --------------------------------------------------------------------------- content

@@ -253,7 +253,8 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                     f"(Q-learning: all seeds pooled); dotted line: T_th = {th:g} dBm.",
         "optimality_gap": f"Optimality gap (J − J_opt) / J_opt in % per altitude and algorithm, "
                           f"one panel per weight set (J in the reward's units, T_th = {th:g} dBm,"
-                          f" K = {cfg.top_k}); n/r: did not reach the drop-off.",
+                          f" K = {cfg.top_k}); n/r: did not reach the drop-off within the energy "
+                          "budget.",
         "pareto": f"Handoffs against disconnectivity per altitude (T_th = {th:g} dBm) for every "
                   f"algorithm and weight set ({weights}); open diamonds: the exact optimum of "
                   "each weight set; grey staircase: non-dominated points. Baselines use the "

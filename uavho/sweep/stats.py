@@ -137,7 +137,7 @@ def summary_markdown(summary: list[dict], over: str = "seeds") -> str:
     note = (f"\nMean over {over} ± half-width of the 95 % Student-t interval. `reached`: share of "
             "runs whose trajectory ends at the drop-off; every other column is over those runs "
             "only (– when none reached); `gap %`: (J − J_opt) / J_opt on the same weights, K and "
-            "threshold.\n")
+            "threshold, over the runs within the energy budget (J_opt keeps to it).\n")
     return "\n".join(lines) + "\n" + note
 
 
