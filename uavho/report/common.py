@@ -32,8 +32,7 @@ _RC = {"font.size": 7.5, "axes.titlesize": 7.5, "axes.labelsize": 7.5, "xtick.la
        "ytick.labelsize": 6.5, "legend.fontsize": 6.5, "lines.linewidth": 1.2,
        "axes.linewidth": 0.6, "xtick.major.width": 0.6, "ytick.major.width": 0.6,
        "legend.frameon": False, "figure.dpi": 100, "savefig.bbox": "tight",
-       "savefig.pad_inches": 0.02, "svg.fonttype": "none", "pdf.fonttype": 42,
-       "svg.hashsalt": "uavho"}  # SVG ids from a fixed salt: the same figure, the same file
+       "savefig.pad_inches": 0.02, "svg.fonttype": "none", "pdf.fonttype": 42}
 
 
 # =========================================================================== series and colours

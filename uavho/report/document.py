@@ -18,7 +18,7 @@ from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_labe
 from ..sweep.stats import averaged_over
 from .altitude import altitude_figure, has_layers, stack_markdown
 from .cdf import cdf_figure
-from .common import FIGURE_ALTITUDE_M, _pick_altitude, _pick_threshold
+from .common import FIGURE_ALTITUDE_M, _mpl, _pick_altitude, _pick_threshold
 from .comparison import comparison_figure, gap_figure
 from .coverage import coverage_figure, share_text
 from .learning import learning_figure, smoothing_window
@@ -49,7 +49,10 @@ class ReportResult:
 
 
 def _save(fig, path: Path, fmt: str) -> None:
-    with atomic_path(path) as tmp:
+    matplotlib, _ = _mpl()
+    # SVG ids from a fixed salt (matplotlib draws a random one per file): the same figure, the
+    # same file, as PNG and PDF already are
+    with atomic_path(path) as tmp, matplotlib.rc_context({"svg.hashsalt": "uavho"}):
         fig.savefig(tmp, format=fmt, dpi=_PNG_DPI if fmt == "png" else None,
                     metadata=_metadata(fmt))
 
