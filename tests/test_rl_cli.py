@@ -214,7 +214,8 @@ def test_sweep_counts_runs_that_did_not_reach(cli, tiny_toml, cache, tmp_path):
                          "--weights", W, "--no-report", "--out", tmp_path / "s")
     assert code == 0, err
     assert "0/2" in out  # the reached column counts runs
-    assert "2 runs did not reach the drop-off" in err and "--episodes" in err
+    # paper-preset runs: more episodes are no cure (its rollout still loops at 50 000)
+    assert "2 runs did not reach the drop-off" in err and "--preset default" in err
 
 
 def test_sweep_takes_the_agent_options_of_train(cli, tiny_toml, cache, tmp_path):

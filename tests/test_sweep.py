@@ -422,13 +422,13 @@ def test_two_sweeps_racing_for_one_new_folder_one_wins(tiny, tmp_path, cache, mo
     a, b = planners_config(tiny, altitudes_m=(40.0,)), planners_config(tiny)
     real, holding = runner._heatmaps, contextlib.ExitStack()
 
-    def a_meanwhile(cfg, *args):
+    def a_meanwhile(cfg, *args, **kw):
         if cfg == b and not (out / ".lock").exists():
             if other == "finished":
                 run_sweep(a, out, jobs=1)
             else:
                 holding.enter_context(SweepDir(out).lock())
-        return real(cfg, *args)
+        return real(cfg, *args, **kw)
 
     monkeypatch.setattr(runner, "_heatmaps", a_meanwhile)
     needle = "holds another sweep" if other == "finished" else f"another sweep \\(pid {os.getpid()}"
