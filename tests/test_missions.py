@@ -137,3 +137,5 @@ def test_the_learning_curves_of_many_missions_draw_no_single_optimum(many):
     lines = [ln for ax in fig.axes for ln in ax.lines]
     assert any((ln.get_gid() or "").startswith("return:") for ln in lines)
     assert not any((ln.get_gid() or "").startswith("optimum:") for ln in lines)
+    legend = [t.get_text() for lg in fig.legends for t in lg.get_texts()]
+    assert legend and not any("optimum" in t for t in legend)  # no key for a line not drawn

@@ -85,7 +85,7 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
                     ax.axhline(-opt, color=colors[s], linestyle=(0, (3, 1.5)), linewidth=0.8,
                                gid=f"optimum:{s}")
             ax.set_yscale("symlog", linthresh=10)
-            ax.set_title(f"h = {h:g} m", pad=2)
+            ax.set_title(f"h = {h:g} m", pad=5)  # above the convergence marks on the edge
             ax.tick_params(length=2)
             ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
         for ax in axes.flat[len(g.altitudes):]:
@@ -95,7 +95,9 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
             ax.set_xlabel("episode")
         for ax in axes[:, 0]:
             ax.set_ylabel("episode return")
-        _legend_below(fig, axes, extra=[("optimum $-J_\\mathrm{opt}$", {"color": "0.3",
-                                                            "linestyle": (0, (3, 1.5)),
-                                                            "linewidth": 0.8})])
+        optimum = [("optimum $-J_\\mathrm{opt}$", {"color": "0.3", "linestyle": (0, (3, 1.5)),
+                                                   "linewidth": 0.8})]
+        drew = any((ln.get_gid() or "").startswith("optimum:") for ax in axes.flat
+                   for ln in ax.lines)
+        _legend_below(fig, axes, extra=optimum if drew else [])
     return fig
