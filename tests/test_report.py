@@ -437,6 +437,8 @@ def test_a_sweep_over_a_heatmap_file_is_drawn_from_that_file(made, tmp_path, cli
                          "--cache-dir", tmp_path / "empty-cache")
     assert code == 0, err
     assert (tmp_path / "s" / "figures" / "coverage.png").exists()
+    head = (tmp_path / "s" / "report.md").read_text().splitlines()[2]
+    assert head.startswith(f"Heatmap file `{tmp_path / 'map.h5'}`")  # not the scenario's map
     (tmp_path / "map.h5").unlink()
     msg = _one_line_error(cli, tmp_path / "s", "--cache-dir", tmp_path / "empty-cache")
     assert "map.h5" in msg and "put it back" in msg

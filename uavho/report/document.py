@@ -281,7 +281,9 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
               fmt: str, th: float) -> str:
     cfg = sweep.config
     lines = [f"# uavho sweep report: {sweep.path.name}", ""]
-    lines.append(f"Scenario `{cfg.scenario}`, LoS mode `{cfg.los_mode}`; altitudes "
+    source = (f"Heatmap file `{cfg.heatmap_file}`" if getattr(cfg, "heatmap_file", None)
+              else f"Scenario `{cfg.scenario}`")  # a map of one's own: not the scenario's
+    lines.append(f"{source}, LoS mode `{cfg.los_mode}`; altitudes "
                  f"{', '.join(f'{h:g}' for h in cfg.altitudes_m)} m; thresholds "
                  f"{', '.join(f'{t:g}' for t in cfg.thresholds_dbm)} dBm; weights "
                  + "; ".join(f"({w[0]:g}, {w[1]:g}, {w[2]:g})" for w in cfg.weights)
