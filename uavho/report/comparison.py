@@ -47,13 +47,15 @@ def _bars(ax, g: _Groups, series: list[str], metric: str, colors: dict, *,
         for rect, m in zip(cont.patches, means):
             rect.set_gid(f"bar:{s}")
             xc = rect.get_x() + rect.get_width() / 2
+            # the labels stand 1.5 pt clear of the bar's top (or the axis, where there is none)
             if math.isnan(m):
-                ax.text(xc, 0, "n/r", rotation=90, ha="center", va="bottom", fontsize=5,
-                        gid=f"nr:{s}")
+                ax.annotate("n/r", (xc, 0), xytext=(0, 1.5), textcoords="offset points",
+                            rotation=90, ha="center", va="bottom", fontsize=5, gid=f"nr:{s}")
             elif label_below is not None and abs(m) < label_below:
                 shown = m if abs(m) >= 0.05 else 0.0  # no "-0.0" for a rounding residue
-                ax.text(xc, max(m, 0.0), f"{shown:.1f}", rotation=90, ha="center",
-                        va="bottom", fontsize=5, gid=f"value:{s}")
+                ax.annotate(f"{shown:.1f}", (xc, max(m, 0.0)), xytext=(0, 1.5),
+                            textcoords="offset points", rotation=90, ha="center",
+                            va="bottom", fontsize=5, gid=f"value:{s}")
         ci = np.nan_to_num(cis, nan=0.0)
         if np.any(ci > 0):
             ax.errorbar(pos, np.nan_to_num(means, nan=0.0), yerr=ci, fmt="none", ecolor="black",
