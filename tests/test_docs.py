@@ -290,3 +290,17 @@ def test_the_formats_page_names_every_column_of_the_run_table():
     named = [c for c in re.findall(r"[a-z_]+", " ".join(re.findall(r"`([^`]+)`", line)))
              if c in RUN_COLUMNS]
     assert sorted(set(RUN_COLUMNS) - set(named)) == []
+
+
+def test_the_readme_counts_the_tests_it_names():
+    """Where the README's reliability table gives a test file's number of tests, it is the
+    number pytest collects there."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    claimed = {f: int(n) for f, n in re.findall(r"`tests/(test_\w+\.py)` \((\d+)", text)}
+    assert claimed
+    r = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
+                        *[f"tests/{f}" for f in claimed]], cwd=ROOT, capture_output=True,
+                       text=True, timeout=300, check=False)
+    found = {f: sum(ln.startswith(f"tests/{f}::") for ln in r.stdout.splitlines())
+             for f in claimed}
+    assert found == claimed
