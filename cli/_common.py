@@ -225,11 +225,20 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def check_outside_cache(path, option: str, cache_dir=None) -> None:
-    """Refuse, before any work, an output file inside the heatmap cache folder: the cache holds
-    the maps uavho builds and reads as inputs, and a file written there could replace one."""
+def check_not_input(path, option: str, inputs: dict, cache_dir=None) -> None:
+    """Refuse, before any work, an output ``path`` that is one of the command's inputs
+    (``inputs``: option -> path or None; compared by resolved path and by inode, so a hard link
+    or a symlink to an input is caught too; scenario presets given by name are not files), or
+    that lies in the heatmap cache folder (``cache_dir``, default the environment's), whose maps
+    are inputs of every command: a file written there could replace one."""
     if path is None or is_stdout(path):
         return
+    for opt, given in inputs.items():
+        if given is None or (opt == "--scenario" and not str(given).endswith(".toml")):
+            continue
+        if _same_file(Path(path), Path(given)):
+            raise ConfigError(f"{option} {str(path)!r} is the command's input {opt}; writing it "
+                              "would destroy the input: give another name")
     folder = resolve_cache_dir(cache_dir)
     try:
         inside = Path(folder).resolve() in Path(path).resolve().parents
@@ -239,17 +248,3 @@ def check_outside_cache(path, option: str, cache_dir=None) -> None:
         raise ConfigError(f"{option} {str(path)!r} is inside the heatmap cache {str(folder)!r}, "
                           "which holds the maps uavho builds and reads (a file written there "
                           "could replace one): give a file elsewhere")
-
-
-def check_not_input(path, option: str, inputs: dict) -> None:
-    """Refuse, before any work, an output ``path`` that is one of the command's inputs
-    (``inputs``: option -> path or None; compared by resolved path and by inode, so a hard link
-    or a symlink to an input is caught too). Scenario presets given by name are not files."""
-    if path is None or is_stdout(path):
-        return
-    for opt, given in inputs.items():
-        if given is None or (opt == "--scenario" and not str(given).endswith(".toml")):
-            continue
-        if _same_file(Path(path), Path(given)):
-            raise ConfigError(f"{option} {str(path)!r} is the command's input {opt}; writing it "
-                              "would destroy the input: give another name")

@@ -13,7 +13,6 @@ from uavho import interop, store
 from uavho.cli import options as o
 from uavho.cli._common import (
     check_not_input,
-    check_outside_cache,
     check_writable_file,
     note,
     out,
@@ -54,7 +53,6 @@ def import_heatmap(
     origin_m = parse_point(origin, "--origin") if origin is not None else None
     check_writable_file(out_path, stdout_ok=False)
     check_not_input(out_path, "--out", {"INPUT": source, "--cells": cells})
-    check_outside_cache(out_path, "--out")
     hm = interop.import_heatmap(source, altitude_m=h, step_m=step, origin_m=origin_m,
                                 dataset=dataset, cells=cells, name=name, fc_hz=fc_hz)
     try:

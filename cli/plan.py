@@ -11,7 +11,6 @@ from uavho import app, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
     check_not_input,
-    check_outside_cache,
     check_writable_file,
     note,
     parse_floats,
@@ -51,8 +50,8 @@ def plan(
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_path)
     check_writable_file(out_path)
-    check_not_input(out_path, "--out", {"--heatmap": heatmap, "--scenario": scenario})
-    check_outside_cache(out_path, "--out", cache_dir)
+    check_not_input(out_path, "--out", {"--heatmap": heatmap, "--scenario": scenario},
+                    cache_dir)
     if layers is not None:
         check_stack_options(h, heatmap)
         check_layer_options(algorithm.value, association.value)

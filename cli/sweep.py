@@ -50,7 +50,7 @@ from uavho.sweep.cluster import (
     check_address,
 )
 from uavho.sweep.missions import MIN_SEPARATION_M, MISSIONS, draw_missions, read_missions
-from uavho.sweep.stats import averaged_over
+from uavho.sweep.stats import averaged_over, reached_only
 
 _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
 
@@ -411,8 +411,7 @@ def _say_unreached(summary: list[dict], rows: list[dict]) -> None:
 
 def _say_over_budget(rows: list[dict]) -> None:
     """One line on stderr when some runs reached the drop-off over the energy budget."""
-    over = [r for r in rows if r["reached"] in (True, "True")
-            and r["feasible"] in (False, "False")]
+    over = [r for r in reached_only(rows) if r["feasible"] in (False, "False")]
     if not over:
         return
     where = sorted({f"{r['label']} at h = {float(r['altitude_m']):g} m" for r in over})

@@ -15,7 +15,6 @@ from uavho import app, interrupts, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
     check_not_input,
-    check_outside_cache,
     check_writable_file,
     err,
     note,
@@ -78,9 +77,7 @@ def train(
             replay))
     seed_rng(seed)
     check_learnable(app.weights_of(weights))
-    _check_outputs(out_file, save_q, {"--heatmap": heatmap, "--scenario": scenario})
-    check_outside_cache(out_file, "--out", cache_dir)
-    check_outside_cache(save_q, "--save-q", cache_dir)
+    _check_outputs(out_file, save_q, {"--heatmap": heatmap, "--scenario": scenario}, cache_dir)
     run = {"seed": seed, "preset": preset.value, "agent": config.to_dict()}
     if layers is not None:
         check_stack_options(h, heatmap)
@@ -119,10 +116,10 @@ def train(
             raise typer.Exit(exit_code())
 
 
-def _check_outputs(out_file, save_q, inputs: dict) -> None:
+def _check_outputs(out_file, save_q, inputs: dict, cache_dir=None) -> None:
     check_writable_file(out_file, "--out")
-    check_not_input(out_file, "--out", inputs)
-    check_not_input(save_q, "--save-q", inputs)
+    check_not_input(out_file, "--out", inputs, cache_dir)
+    check_not_input(save_q, "--save-q", inputs, cache_dir)
     if save_q is not None:
         check_writable_file(save_q, "--save-q", stdout_ok=False)
         if out_file is not None and Path(save_q).resolve() == Path(out_file).resolve():
@@ -221,8 +218,7 @@ def rollout(
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_file)
     check_writable_file(out_file, "--out")
-    check_not_input(out_file, "--out", {"QTABLE": qtable, "--heatmap": heatmap})
-    check_outside_cache(out_file, "--out", cache_dir)
+    check_not_input(out_file, "--out", {"QTABLE": qtable, "--heatmap": heatmap}, cache_dir)
     agent, cfg, _ = qfile.read_q_config(qtable)  # the table itself once its size is known right
     problem = qfile.problem_of(cfg, qtable, cache_dir=cache_dir, heatmap_file=heatmap)
     stacked = hasattr(problem, "stack")

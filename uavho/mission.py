@@ -149,6 +149,11 @@ def snap_endpoints(start_m, goal_m, step_m: float, grid_size: int, origin_m=(0.0
     return start, goal
 
 
+def grid_moves(start, goal) -> int:
+    """The fewest moves between grid points ``start`` and ``goal`` (i, j), diagonals included."""
+    return max(abs(goal[0] - start[0]), abs(goal[1] - start[1]))
+
+
 def grid_centre_m(point: tuple[int, int], step_m: float, origin_m=(0.0, 0.0)) -> list[float]:
     """The centre (x, y) in m of grid point ``point`` = (i, j): origin + ((i + ½)Δ, (j + ½)Δ)."""
     return [float(origin_m[0]) + (point[0] + 0.5) * step_m,

@@ -139,6 +139,10 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
         written = {name: fig_dir / f"{name}{tag}.{fmt}" for name in names}
         token = os.urandom(8).hex()  # this report's inputs, as the workers keep them
         jobs = {}
+
+        def here(name):  # drawn in this process
+            _save(_figure(name, sweep, heatmaps, h, th), written[name], fmt)
+
         try:
             for name in sorted(names, key=_PARALLEL_ORDER.index) if executor else names:
                 if progress:
@@ -152,12 +156,12 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
                         continue
                     except BrokenExecutor:  # a worker died since the runs: drawn here
                         executor = None
-                _save(_figure(name, sweep, heatmaps, h, th), written[name], fmt)
+                here(name)
             for name, job in jobs.items():
                 try:
                     job.result()
                 except BrokenExecutor:  # a worker died (killed): drawn here instead
-                    _save(_figure(name, sweep, heatmaps, h, th), written[name], fmt)
+                    here(name)
         except BaseException:  # Ctrl-C: the figures being drawn are finished whole, the rest
             for job in jobs.values():  # dropped, before the caller stops the workers
                 job.cancel()

@@ -51,6 +51,7 @@ from ..mission import (
     Evaluation,
     Mission,
     evaluate,
+    grid_moves,
 )
 from ..resources import check_memory
 from ..settings import PRESETS, Q_INITS, REPLAYS, STATES, STOPS, check_choice
@@ -608,7 +609,7 @@ def least_moves(mission: Mission | StackMission) -> int:
     stack = as_stack(mission)
     m = stack.base
     lift = min(abs(s - g) for s in stack.start_layers for g in stack.goal_layers)
-    return lift + max(abs(m.goal[0] - m.start[0]), abs(m.goal[1] - m.start[1]))
+    return lift + grid_moves(m.start, m.goal)
 
 
 def check_learnable(weights: Weights, moves: int | None = None) -> None:
@@ -627,10 +628,8 @@ def check_learnable(weights: Weights, moves: int | None = None) -> None:
         return
     least = least_w_en(moves)
     if float(weights.w_en) < least:
-        shown = f"{least:.2g}"
-        if float(shown) < least:  # rounded up: the bound shown is one that is allowed
-            step = 10.0 ** (math.floor(math.log10(least)) - 1)
-            shown = f"{(math.floor(least / step) + 1) * step:.2g}"
+        step = 10.0 ** (math.floor(math.log10(least)) - 1)  # two digits, rounded up: the
+        shown = f"{math.ceil(least / step) * step:.2g}"      # bound shown is one allowed
         raise ConfigError(
             f"weights {weights.text}: Q-learning needs w_en >= {shown} on this mission — its "
             f"float32 Q-table cannot hold a smaller energy term per move next to returns of "

@@ -32,7 +32,7 @@ from .._version import __version__
 from ..config import Scenario, Weights
 from ..errors import ClusterError, ConfigError, DataError, UavhoError
 from ..inputs import brief
-from ..mission import build_mission, heatmap_origin, snap_endpoints
+from ..mission import build_mission, grid_moves, heatmap_origin, snap_endpoints
 from ..stack import stack_mission
 from . import cluster
 from .folder import SweepDir
@@ -565,20 +565,21 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
         heatmaps = {float(h): app.open_map(scenario, h, los_mode=cfg.los_mode,
                                            cache_dir=cache_dir, on_warning=on_warning)[0]
                     for h in sorted({*cfg.altitudes_m, *cfg.layers_m})}
+    moves = set()  # the missions' least moves, of every map (the learners' float32 bound)
     with interrupts.deferred():  # the top-K kernel's first call
         for hm in heatmaps.values():  # K, and --start / --goal inside the map on distinct points
             mission = app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m,
                                        goal_m=cfg.goal_m)
-            moves = [rl_train.least_moves(mission)]
+            if not cfg.missions:
+                moves.add(grid_moves(mission.start, mission.goal))
             for i, m in enumerate(cfg.missions, start=1):  # the i-th row of a missions file
-                start, goal = snap_endpoints(
+                moves.add(grid_moves(*snap_endpoints(
                     m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm),
-                    names=(f"the warehouse of mission {i}", f"the drop-off of mission {i}"))
-                moves.append(max(abs(goal[0] - start[0]), abs(goal[1] - start[1])))
-            if learning and "qlearning" in cfg.algorithms:  # an energy term the table holds
-                for w in cfg.weights:
-                    for n in moves[1:] if cfg.missions else moves:
-                        rl_train.check_learnable(Weights(*w), n)
+                    names=(f"the warehouse of mission {i}", f"the drop-off of mission {i}"))))
+    if learning and "qlearning" in cfg.algorithms:
+        for w in cfg.weights:
+            for n in sorted(moves):
+                rl_train.check_learnable(Weights(*w), n)
     return heatmaps
 
 
