@@ -136,12 +136,12 @@ def _train(mission, config, seed, optimum, preset: str):
     if result.interrupted:
         err.print(f"interrupted after {result.episodes_done} of {config.episodes} episodes; "
                   "reporting what was learned")
-    for line in _warnings(config, result, preset):
+    for line in _warnings(config, result, preset, feasible=optimum is not None):
         err.print(f"warning: {line}", markup=False)
     return result
 
 
-def _warnings(config, result, preset: str) -> list[str]:
+def _warnings(config, result, preset: str, feasible: bool = True) -> list[str]:
     """What the user should know about a run that did not end on a proven optimum, and what to
     change."""
     provable = proves_optimality(config)
@@ -176,6 +176,10 @@ def _warnings(config, result, preset: str) -> list[str]:
                      "hold the energy spent, and where the budget binds it learns the path "
                      "that is best regardless of the budget; the best path within it is "
                      "uavho plan --algorithm optimal")
+    elif not result.greedy.reached and not feasible:  # no training can help
+        lines.append("the learned policy does not reach the drop-off, and no path does within "
+                     "the energy budget (the exact planner finds none): raise the budget "
+                     "(uav.energy_budget_kj in the scenario) or choose a nearer drop-off")
     elif not result.greedy.reached:
         lines.append(f"the learned policy does not reach the drop-off (its greedy rollout ends "
                      f"in a {result.greedy.status}) after {result.episodes_done} episodes"

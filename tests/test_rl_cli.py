@@ -248,6 +248,9 @@ def test_the_warnings_give_advice_that_fits_the_run():
     cut = _warnings(DEFAULT, _result(reached=False, status="loop", interrupted=True, done=900),
                     "default")
     assert "letting it run its 30000 episodes" in cut[0] and "1800" not in cut[0]
+    # no path within the energy budget at all: no number of episodes helps
+    none = _warnings(DEFAULT, _result(reached=False, status="loop"), "default", feasible=False)
+    assert "no path does within the energy budget" in none[0] and "episodes" not in none[0]
     short = _warnings(DEFAULT.replace(episodes=500), _result(reached=False, status="loop",
                                                              done=500), "default")
     assert "more --episodes (e.g. 1000)" in short[0]
