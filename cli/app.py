@@ -44,25 +44,29 @@ COMMANDS = [
 _TEXT_OPTIONS = frozenset({"scenario", "scene", "out_file", "dataset", "name", "scheduler"})
 
 
-def option_values(group, argv: list[str]) -> list[tuple[str, str]]:
-    """The values that ``argv`` gives to its command's options, except to options that take a
-    path or a name: ``uavho report 2024_12`` and ``--out 2024_12`` are folders, not numbers.
-    Positional arguments (uavho's are paths) and flags give none. (option, value) pairs."""
+def _scan(group, argv: list[str]):
+    """(option name, its parameter, value) for every option value that ``argv`` gives to its
+    command, and (None, None, token) for every positional argument; flags give none."""
     if not argv or argv[0].startswith("-"):
-        return []
+        return
     command = group.get_command(None, argv[0])
     if command is None:
-        return []
+        return
     options = {}
     for param in command.params:
         if param.param_type_name == "option":
             for name in (*param.opts, *getattr(param, "secondary_opts", ())):
                 options[name] = param
-    values, rest, i = [], argv[1:], 0
+    rest, i = argv[1:], 0
     while i < len(rest):
         token = rest[i]
         i += 1
+        if token == "--":  # the rest are positional
+            for token in rest[i:]:
+                yield None, None, token
+            return
         if not token.startswith("-") or token == "-":
+            yield None, None, token
             continue
         name, eq, value = token.partition("=")
         param = options.get(name)
@@ -70,13 +74,38 @@ def option_values(group, argv: list[str]) -> list[tuple[str, str]]:
             continue
         if not eq:
             if i >= len(rest):
-                break
+                return
             value, i = rest[i], i + 1
-        kind = param.bare_type() if callable(getattr(param, "bare_type", None)) else None
-        kind = kind if isinstance(kind, str) else getattr(kind, "__name__", "")  # 'Path' or Path
-        if "Path" not in kind and param.name not in _TEXT_OPTIONS:
-            values.append((name, value))
-    return values
+        yield name, param, value
+
+
+def _is_path(param) -> bool:
+    kind = param.bare_type() if callable(getattr(param, "bare_type", None)) else None
+    kind = kind if isinstance(kind, str) else getattr(kind, "__name__", "")  # 'Path' or Path
+    return "Path" in kind
+
+
+def option_values(group, argv: list[str]) -> list[tuple[str, str]]:
+    """The values that ``argv`` gives to its command's options, except to options that take a
+    path or a name: ``uavho report 2024_12`` and ``--out 2024_12`` are folders, not numbers.
+    Positional arguments (uavho's are paths) and flags give none. (option, value) pairs."""
+    return [(name, value) for name, param, value in _scan(group, argv)
+            if param is not None and not _is_path(param) and param.name not in _TEXT_OPTIONS]
+
+
+def empty_path(group, argv: list[str]) -> str | None:
+    """The option (or "a path argument") that ``argv`` gives an empty path: Click reads ``''``
+    as the current folder, so ``uavho report ''`` would read, and ``--out ''`` write, there."""
+    command = group.get_command(None, argv[0]) if argv else None
+    arguments = [p for p in getattr(command, "params", ()) if p.param_type_name == "argument"]
+    n = 0
+    for name, param, value in _scan(group, argv):
+        if name is None:  # the n-th positional argument
+            param, n = (arguments[n] if n < len(arguments) else None), n + 1
+            name = (param.metavar or param.name.upper()) if param is not None else None
+        if value.strip() == "" and param is not None and _is_path(param):
+            return name
+    return None
 
 
 def odd_number(values: list[tuple[str, str]]) -> tuple[str, str] | None:
@@ -217,6 +246,12 @@ def main(argv: list[str] | None = None) -> int:
     if odd is not None:
         sys.stderr.write(f"uavho: error: {odd[0]} {odd[1]!r} is not a number as uavho reads "
                          "them: write numbers in ASCII digits, e.g. 40, -65.5 or 1e-7\n")
+        return 2
+    empty = empty_path(command, argv)
+    if empty is not None:
+        where = f"uavho {argv[0]}"
+        sys.stderr.write(f"uavho: error: {empty} is an empty path: give a file or folder "
+                         f"name (see {where} --help)\n")
         return 2
     try:
         rv = command.main(args=argv or ["--help"], prog_name="uavho", standalone_mode=False)

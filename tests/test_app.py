@@ -208,6 +208,26 @@ def test_binary_outputs_refuse_stdout(cli, argv, tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []  # no file named '-' (nor anything else)
 
 
+@pytest.mark.parametrize("argv, named", [
+    (["report", ""], "DIR"),
+    (["report", "--", " "], "DIR"),
+    (["rollout", ""], "QTABLE"),
+    (["sweep", "--out", ""], "--out"),
+    (["sweep", "--out= "], "--out"),
+    (["train", "--episodes", "5", "--save-q", ""], "--save-q"),
+    (["plan", "--heatmap", ""], "--heatmap"),
+    (["import-heatmap", "", "--out", "x.h5"], "INPUT"),
+])
+def test_an_empty_path_is_refused_not_read_as_the_current_folder(capsys, argv, named,
+                                                                  tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{named} is an empty path" in err
+    assert f"uavho {argv[0]} --help" in err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_scenario_errors_name_the_toml_keys_not_options(cli, tmp_path):
     d = small_scenario_dict()
     d["radio"]["tx_powr_dbm"] = 27.0
