@@ -127,6 +127,21 @@ def test_rollout_refuses_an_altered_q_table_and_a_map_it_was_not_trained_on(cli,
     assert len(err.strip().splitlines()) == 1
 
 
+def test_a_tampered_altitude_is_refused_before_any_map_is_built(cli, tiny_toml, cache, tmp_path):
+    qf = tmp_path / "q.h5"
+    code, _, err = cli("train", "--scenario", tiny_toml, "--h", "40", "--episodes", "20",
+                       "--save-q", qf)
+    assert code == 0, err
+    maps = sorted(cache.glob("*.h5"))
+    with h5py.File(qf, "r+") as f:  # a settings change the key check must catch
+        cfg = json.loads(f.attrs["config_json"])
+        f.attrs["config_json"] = json.dumps({**cfg, "altitude_m": 41.0})
+    code, out, err = cli("rollout", qf)
+    assert code == 1 and err.count("\n") == 1 and out == ""
+    assert "is no longer the one it was trained on" in err
+    assert sorted(cache.glob("*.h5")) == maps  # no 41 m map was built to find that out
+
+
 def test_ctrl_c_between_chunks_keeps_what_was_learned():
     mission = random_mission(grid=8, seed=0)
     cfg = AgentConfig(episodes=100, chunk_episodes=10, max_steps=100)

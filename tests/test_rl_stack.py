@@ -273,6 +273,15 @@ def test_train_over_layers_reaches_the_3d_optimum_and_rollout_replays_it(
     replay = json.loads((tmp_path / "replay.json").read_text())
     for key in ("trajectory", "layers", "ranks", "metrics", "status"):
         assert replay[key] == doc[key], key
+    maps = sorted(cache.glob("*.h5"))
+    with h5py.File(qf, "r+") as f:  # one layer's altitude changed: refused, no map built
+        kept = f.attrs["config_json"]
+        f.attrs["config_json"] = json.dumps({**json.loads(kept), "layers_m": [20.0, 40.0, 90.0]})
+    code, _, err = cli("rollout", qf)
+    assert code == 1 and "maps of Q-table file" in err and "no longer the ones" in err
+    assert sorted(cache.glob("*.h5")) == maps
+    with h5py.File(qf, "r+") as f:
+        f.attrs["config_json"] = kept
     # a layer's map gone from the cache: rebuilt (the same key), and said so
     victim = next(cache.rglob("*.h5"))
     victim.unlink()

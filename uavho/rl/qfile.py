@@ -19,11 +19,12 @@ import numpy as np
 
 from .. import app
 from .._version import __version__
-from ..config import Weights
+from ..config import Weights, check_altitude, check_los_mode
 from ..errors import ConfigError, DataError
 from ..files import write_hdf5
 from ..inputs import brief, open_hdf5, path_text, read_dataset, shown
 from ..mission import grid_centre_m, heatmap_origin
+from ..radio.builder import heatmap_identity
 from .train import AgentConfig
 
 FORMAT = "uavho.qtable"
@@ -184,6 +185,8 @@ def _problem_of(config: dict, where: str, cache_dir, heatmap_file
     if file and heatmap_file is None and not os.path.lexists(file):
         raise DataError(f"{where} was trained on the heatmap file {path_text(file)}, which is no "
                         "longer there: give it with --heatmap FILE where it is now")
+    if not file:  # the key of the map it names, known before that map is read or built
+        _check_key(sc, [config["altitude_m"]], config["los_mode"], [config["heatmap_key"]], where)
     hm, built = app.open_map(sc, None if file else config["altitude_m"],
                              los_mode=config["los_mode"], heatmap_file=file, cache_dir=cache_dir)
     if hm.key != config["heatmap_key"]:
@@ -205,6 +208,17 @@ def _problem_of(config: dict, where: str, cache_dir, heatmap_file
                                weights=Weights(config["w_en"], config["w_sig"], config["w_ho"]),
                                start_m=start_m, goal_m=goal_m)
     return app.Problem(scenario=sc, heatmap=hm, mission=mission, built=built, heatmap_file=file)
+
+
+def _check_key(scenario, altitudes, los_mode, keys, where: str) -> None:
+    """The maps a table names are the ones it was trained on, decided from the scenario before
+    any is read or built: a changed scenario or a tampered altitude builds no map to refuse."""
+    check_los_mode(los_mode)
+    if [heatmap_identity(scenario, check_altitude(h), los_mode)[1] for h in altitudes] != keys:
+        maps = "maps" if len(keys) > 1 else "map"
+        raise DataError(f"the radio {maps} of {where} {'are' if len(keys) > 1 else 'is'} no "
+                        f"longer the one{'s' if len(keys) > 1 else ''} it was trained on (the "
+                        "scenario changed, or the table's settings did); train it again")
 
 
 #: The settings a Q-table of a layer stack stores instead of ``altitude_m`` / ``heatmap_key``.
@@ -233,6 +247,7 @@ def _stack_of(config: dict, where: str, cache_dir, heatmap_file) -> app.StackPro
             raise DataError(f"{where}: its stored {key} = {brief(repr(v), 40)} is not an "
                             "altitude or 'any'; train it again with uavho train --save-q")
     sc = app.scenario_of(config.get("scenario_file") or config["scenario"])
+    _check_key(sc, app.check_layers(layers), config["los_mode"], keys, where)
     first, built0 = app.open_map(sc, app.check_layers(layers)[0], los_mode=config["los_mode"],
                                  cache_dir=cache_dir)
     origin, step = heatmap_origin(first), float(config["step_m"])
