@@ -288,6 +288,28 @@ def test_learning_curves_of_runs_that_stop_at_different_episodes_run_to_the_long
     assert y[early] == pytest.approx(np.mean([c[max(0, e - w):e].mean() for c in (a, b)]))
 
 
+@pytest.mark.parametrize("corner", ["low-left", "up-right", "low-right", "up-left"])
+def test_the_mission_labels_stay_on_the_map_at_its_corners(sweep, heatmaps, monkeypatch,
+                                                            corner):
+    from uavho.report import trajectories
+    hm = heatmaps[80.0]
+    lo = (float(hm.x[0]), float(hm.y[0]))
+    hi = (float(hm.x[-1]), float(hm.y[-1]))
+    a, b = {"low-left": (lo, hi), "up-right": (hi, lo), "low-right": ((hi[0], lo[1]), (lo[0],
+            hi[1])), "up-left": ((lo[0], hi[1]), (hi[0], lo[1]))}[corner]
+    monkeypatch.setattr(trajectories, "_scenario_points", lambda sweep, hm: (a, b))
+    fig = trajectories_figure(sweep, hm, 80.0)
+    ax = fig.axes[0]
+    fig.canvas.draw()
+    box = ax.get_window_extent()
+    labels = [t for t in ax.texts if t.get_text() in ("warehouse", "drop-off")]
+    assert len(labels) == 2
+    for t in labels:
+        e = t.get_window_extent()
+        assert box.x0 <= e.x0 and e.x1 <= box.x1 and box.y0 <= e.y0 and e.y1 <= box.y1, (
+            t.get_text(), e, box)
+
+
 def test_trajectories_follow_the_records_and_mark_handoffs(sweep, heatmaps):
     hm = heatmaps[80.0]
     fig = trajectories_figure(sweep, hm, 80.0)

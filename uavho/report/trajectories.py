@@ -181,7 +181,12 @@ def trajectories_figure(sweep: Sweep, heatmap, altitude_m: float = FIGURE_ALTITU
             ax.plot(*pt, marker=mk, markersize=6 if mk == "*" else 4.5, color="white",
                     markeredgecolor="black", markeredgewidth=0.6, zorder=6, linestyle="none",
                     gid="warehouse" if txt == "W" else "dropoff")
-            ax.annotate({"W": "warehouse", "D": "drop-off"}[txt], pt, xytext=(4, -8),
+            # right of and below the point, unless that leaves the map (a mission at its edge)
+            right = (pt[0] - extent[0]) < 0.7 * (extent[1] - extent[0])
+            below = (pt[1] - extent[2]) > 0.12 * (extent[3] - extent[2])
+            ax.annotate({"W": "warehouse", "D": "drop-off"}[txt], pt,
+                        xytext=(4 if right else -4, -8 if below else 4),
+                        ha="left" if right else "right",
                         textcoords="offset points", fontsize=6.5, zorder=7,
                         bbox={"boxstyle": "round,pad=0.15", "facecolor": "white",
                               "edgecolor": "none", "alpha": 0.8})
