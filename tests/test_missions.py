@@ -129,13 +129,28 @@ def test_missions_through_the_cli(cli, tmp_path):
                           float(r["goal_y"]) - float(r["start_y"])) >= 200 for r in rows)
 
 
-def test_the_learning_curves_of_many_missions_draw_no_single_optimum(many):
-    """Averaged over missions of different optima, the curve has no one J_opt to meet."""
+def test_the_learning_curves_of_many_missions_are_drawn_against_each_mission_s_optimum(many):
+    """Missions of different optima: each run's return plus its own J_opt, one line at 0."""
     from uavho.report import learning_figure
+    from uavho.rl.train import moving_mean, smoothing_window
     cfg, _, base = many
-    fig = learning_figure(load_sweep(base / "sweep"))
-    lines = [ln for ax in fig.axes for ln in ax.lines]
-    assert any((ln.get_gid() or "").startswith("return:") for ln in lines)
-    assert not any((ln.get_gid() or "").startswith("optimum:") for ln in lines)
+    sweep = load_sweep(base / "sweep")
+    fig = learning_figure(sweep, max_points=10**6)
+    (ax,) = [a for a in fig.axes if a.get_visible()]
+    (curve,) = [ln for ln in ax.lines if ln.get_gid() == "return:Prop. 1"]
+    (zero,) = [ln for ln in ax.lines if (ln.get_gid() or "").startswith("optimum:")]
+    assert list(zero.get_ydata()) == [0, 0]
+    runs = [r for r in sweep.records if r["row"]["algorithm"] == "qlearning"]
+    opts = {r["metrics"]["optimal_objective"] for r in runs}
+    assert len(runs) == 6 and len(opts) == 3  # three missions, three optima
+    n = max(len(r["learning_curve"]["episode_return"]) for r in runs)
+    sm = np.full((len(runs), n), np.nan)
+    for i, r in enumerate(runs):
+        c = np.asarray(r["learning_curve"]["episode_return"], dtype=np.float64)
+        sm[i, :c.size] = moving_mean(c, smoothing_window(n)) + r["metrics"]["optimal_objective"]
+    np.testing.assert_allclose(curve.get_ydata(), np.nanmean(sm, axis=0))
+    assert ax.get_ylabel() == "return + $J_\\mathrm{opt}$"
     legend = [t.get_text() for lg in fig.legends for t in lg.get_texts()]
-    assert legend and not any("optimum" in t for t in legend)  # no key for a line not drawn
+    assert "each mission's optimum (0)" in legend
+
+

@@ -246,8 +246,9 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                     f"{window}-episode moving mean (at each episode over the runs still "
                     f"training: a run that settles stops), band from the lowest to the highest "
                     f"seed; dashed: the optimum's return −J_opt (of the 3-D optimum for a 3-D "
-                    f"series; none for a sweep of many missions, whose curves average over "
-                    f"missions of different optima). Symmetric-log y axis.",
+                    f"series)" + (" — of many missions: each run's return plus its own "
+                                  "mission's J_opt, 0 being its optimum" if len(cfg.missions) > 1
+                                  else "") + ". Symmetric-log y axis.",
         "comparison": f"Fig. 3 — handoffs, disconnectivity (% of distance with RSRP < {th:g} dBm)"
                       f" and battery use per altitude; Q-learning: mean over {seeds} seed(s) with "
                       f"95 % Student-t intervals; weights {weights}. Sh. Path and RSRP do not "

@@ -32,6 +32,10 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
     on the top edge marks the median episode from which the moving mean stays within 1 % of its
     final value.
 
+    A sweep of many missions draws each run's return plus its own mission's J_opt instead
+    (0: the optimum, one dashed line), so that missions of different optima average into one
+    curve; a run without an optimum (no path within the energy budget) is left out.
+
     The y axis is symmetric-log (linear within ±10) so that both the early random walks (returns
     of −10³) and the approach to −J_opt (a few units) are visible.
     """
@@ -42,18 +46,21 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
                                            for (n, _), rs in g.rows.items() if n == s
                                            for r in rs)]
     recs = {r["run_id"]: r for r in sweep.records}
+    # many missions: each run's return relative to its own mission's optimum (0 = optimal), so
+    # that missions of different optima average into one meaningful curve
+    relative = len(sweep.config.missions) > 1
     nr, nc = _grid(len(g.altitudes))
     with _rc():
         fig = _figure(height_in=0.9 + 1.35 * nr if nc > 1 else 2.4)
         axes = fig.subplots(nr, nc, squeeze=False, sharex=True, sharey=True)
-        ymin = -10.0
+        ymin, ymax = -10.0, 2.0
         for ax, h in zip(axes.flat, g.altitudes):
             drawn = set()  # one optimum per weight set, in the colour of its first series
             for s in q_series:
                 rows = [r for r in g.rows.get((s, h), []) if r["algorithm"] == "qlearning"]
-                curves = [np.asarray(recs[r["run_id"]]["learning_curve"]["episode_return"],
-                                     dtype=np.float64) for r in rows]
-                curves = [c for c in curves if c.size]
+                runs = [_curve(recs[r["run_id"]], relative) for r in rows]
+                runs = [(c, off) for c, off in runs if off is not None and c.size]
+                curves = [c for c, _ in runs]
                 if not curves:
                     continue
                 # runs that stop when settled end at different episodes: each episode is
@@ -61,8 +68,8 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
                 n = max(c.size for c in curves)
                 w = smoothing_window(n)
                 sm = np.full((len(curves), n), np.nan)
-                for i, c in enumerate(curves):
-                    sm[i, :c.size] = moving_mean(c, w)
+                for i, (c, off) in enumerate(runs):
+                    sm[i, :c.size] = moving_mean(c, w) + off
                 idx = np.unique(np.linspace(0, n - 1, min(n, max_points)).round().astype(int))
                 ep = idx + 1
                 mean = np.nanmean(sm, axis=0)[idx]
@@ -76,28 +83,39 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
                         color=colors[s], linestyle="none", transform=ax.get_xaxis_transform(),
                         clip_on=False, gid=f"stable:{s}")
                 ymin = min(ymin, float(np.nanmin(sm)))
+                ymax = max(ymax, 1.3 * float(np.nanmax(sm)))  # relative: a loop cut short
                 layers = rows[0].get("layers") or ""  # a 3-D series: the 3-D optimum
-                # many missions: the curve averages over missions, each of its own J_opt
-                opt = (None if len(sweep.config.missions) > 1
-                       else _optimum(sweep, h, th, _wkey(rows[0]), layers))
+                opt = 0.0 if relative else _optimum(sweep, h, th, _wkey(rows[0]), layers)
+                if relative and drawn:
+                    continue  # one line at 0 for every series
                 if opt is not None and (_wkey(rows[0]), layers) not in drawn:
                     drawn.add((_wkey(rows[0]), layers))
-                    ax.axhline(-opt, color=colors[s], linestyle=(0, (3, 1.5)), linewidth=0.8,
-                               gid=f"optimum:{s}")
+                    ax.axhline(-opt, color="0.3" if relative else colors[s],
+                               linestyle=(0, (3, 1.5)), linewidth=0.8, gid=f"optimum:{s}")
             ax.set_yscale("symlog", linthresh=10)
             ax.set_title(f"h = {h:g} m", pad=5)  # above the convergence marks on the edge
             ax.tick_params(length=2)
             ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
         for ax in axes.flat[len(g.altitudes):]:
             ax.set_visible(False)
-        axes.flat[0].set_ylim(ymin * 1.3, 2)
+        axes.flat[0].set_ylim(ymin * 1.3, ymax)
         for ax in axes[-1, :]:
             ax.set_xlabel("episode")
         for ax in axes[:, 0]:
-            ax.set_ylabel("episode return")
-        optimum = [("optimum $-J_\\mathrm{opt}$", {"color": "0.3", "linestyle": (0, (3, 1.5)),
-                                                   "linewidth": 0.8})]
+            ax.set_ylabel("return + $J_\\mathrm{opt}$" if relative else "episode return")
+        key = ("each mission's optimum (0)" if relative else "optimum $-J_\\mathrm{opt}$")
+        optimum = [(key, {"color": "0.3", "linestyle": (0, (3, 1.5)), "linewidth": 0.8})]
         drew = any((ln.get_gid() or "").startswith("optimum:") for ax in axes.flat
                    for ln in ax.lines)
         _legend_below(fig, axes, extra=optimum if drew else [])
     return fig
+
+
+def _curve(record: dict, relative: bool) -> tuple[np.ndarray, float | None]:
+    """A run's episode returns and the offset to draw them at: 0, or with ``relative`` its
+    mission's J_opt (None without one: an energy budget no path keeps)."""
+    curve = np.asarray(record["learning_curve"]["episode_return"], dtype=np.float64)
+    if not relative:
+        return curve, 0.0
+    opt = record["metrics"].get("optimal_objective")
+    return curve, None if opt is None else float(opt)
