@@ -604,6 +604,40 @@ def test_figures_hold_in_other_layouts(odd_sweep):
         assert_laid_out(fig, name)
 
 
+@pytest.fixture(scope="module")
+def five_sweep(tmp_path_factory):
+    """Five altitudes: a 2 x 3 grid of panels whose last row is incomplete."""
+    base = tmp_path_factory.mktemp("five")
+    scenario = write_scenario_toml(base / "tiny.toml", small_scenario_dict())
+    cfg = SweepConfig(scenario=str(scenario), altitudes_m=(20.0, 40.0, 60.0, 80.0, 100.0),
+                      seeds=(0,), episodes=150, weights=((0.025, 0.9, 0.075),),
+                      algorithms=("qlearning", "optimal", "shortest"))
+    run_sweep(cfg, base / "sweep", jobs=1, cache_dir=base / "cache")
+    sw = load_sweep(base / "sweep")
+    return sw, load_heatmaps(sw, cache_dir=base / "cache")
+
+
+def test_every_column_of_an_incomplete_grid_has_its_x_axis(five_sweep):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from uavho.report import pareto_figure
+    sweep, heatmaps = five_sweep
+    for name, fig, label in (("learning", learning_figure(sweep), "episode"),
+                             ("pareto", pareto_figure(sweep), "handoffs"),
+                             ("coverage", coverage_figure(heatmaps, THRESHOLD), "x [m]")):
+        assert_laid_out(fig, name)
+        FigureCanvasAgg(fig).draw()
+        panels = [ax for ax in fig.axes if ax.get_visible() and ax.get_title()]
+        assert len(panels) == 5, name
+        for x0 in {round(ax.get_position().x0, 3) for ax in panels}:  # each column's lowest
+            low = min((ax for ax in panels if round(ax.get_position().x0, 3) == x0),
+                      key=lambda ax: ax.get_position().y0)
+            ticks = [t for t in low.get_xticklabels() if t.get_visible() and t.get_text()]
+            assert low.get_xlabel() == label and ticks, (name, low.get_title())
+        hidden = [ax for ax in fig.axes if not ax.get_visible()]
+        assert len(hidden) == 1, name
+
+
 def test_both_presets_share_one_optimum_line_per_weight_set(odd_sweep):
     sweep, _, _ = odd_sweep
     (ax,) = learning_figure(sweep).axes

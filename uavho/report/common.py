@@ -190,6 +190,19 @@ def _grid(n: int) -> tuple[int, int]:
     return math.ceil(n / cols), cols
 
 
+def _x_labels(axes, n: int, label: str) -> None:
+    """Hide the panels of ``axes`` past the first ``n`` and give the lowest panel of each column
+    its x tick labels and ``label`` (a grid with an incomplete last row: the panel above a
+    hidden one carries that column's x axis)."""
+    nr, nc = axes.shape
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for col in range(min(nc, n)):
+        ax = axes[(n - 1 - col) // nc, col]
+        ax.xaxis.set_tick_params(labelbottom=True)
+        ax.set_xlabel(label)
+
+
 def _nonnegative_axis(ax, axis: str = "y", unit: float = 1.0, *, bars: bool = False):
     """Limits for a quantity that cannot be negative (a count, a percentage): no negative ticks,
     and an axis of only zeros spans [0, unit] instead of matplotlib's ±0.05. Bars start at 0;

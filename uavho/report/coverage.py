@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .common import _figure, _grid, _mpl, _rc
+from .common import _figure, _grid, _mpl, _rc, _x_labels
 
 #: A grid point whose scene surface stands this high above ground is drawn as a building.
 BUILDING_M = 3.0
@@ -83,12 +83,7 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
             ax.set_title(f"{h:g} m{sep}{share_text(cov)} % covered", pad=2)
             ax.set_aspect("equal")
             ax.tick_params(length=2)
-        for ax in axes.flat[len(hs):]:
-            ax.set_visible(False)
-        for col in range(nc):  # the lowest panel of each column carries its x axis
-            ax = axes[(len(hs) - 1 - col) // nc, col] if nr > 1 else axes[0, col]
-            ax.xaxis.set_tick_params(labelbottom=True)
-            ax.set_xlabel("x [m]")
+        _x_labels(axes, len(hs), "x [m]")
         for ax in axes[:, 0]:
             ax.set_ylabel("y [m]")
         cb = fig.colorbar(im, ax=axes, shrink=0.95, pad=0.02, aspect=35)

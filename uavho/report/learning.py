@@ -15,6 +15,7 @@ from .common import (
     _pick_threshold,
     _rc,
     _wkey,
+    _x_labels,
     series_colors,
 )
 
@@ -96,11 +97,8 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
             ax.set_title(f"h = {h:g} m", pad=5)  # above the convergence marks on the edge
             ax.tick_params(length=2)
             ax.grid(True, which="major", linewidth=0.3, alpha=0.5)
-        for ax in axes.flat[len(g.altitudes):]:
-            ax.set_visible(False)
+        _x_labels(axes, len(g.altitudes), "episode")
         axes.flat[0].set_ylim(ymin * 1.3, ymax)
-        for ax in axes[-1, :]:
-            ax.set_xlabel("episode")
         for ax in axes[:, 0]:
             ax.set_ylabel("return + $J_\\mathrm{opt}$" if relative else "episode return")
         key = ("each mission's optimum (0)" if relative else "optimum $-J_\\mathrm{opt}$")

@@ -12,6 +12,7 @@ from .common import (
     _nonnegative_axis,
     _pick_threshold,
     _rc,
+    _x_labels,
     is_learned,
     series_colors,
 )
@@ -80,10 +81,7 @@ def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
             _nonnegative_axis(ax, "x", unit=1.0)
             _nonnegative_axis(ax, "y", unit=1.0)
             ax.xaxis.set_major_locator(_mpl()[0].ticker.MaxNLocator(integer=True))  # counts
-        for ax in axes.flat[len(g.altitudes):]:
-            ax.set_visible(False)
-        for ax in axes[-1, :]:
-            ax.set_xlabel("handoffs")
+        _x_labels(axes, len(g.altitudes), "handoffs")
         for ax in axes[:, 0]:
             ax.set_ylabel("disconnectivity [%]")
         _legend_below(fig, axes, extra=[("non-dominated", {"color": "0.6", "linewidth": 0.7})])
