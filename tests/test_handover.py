@@ -104,3 +104,23 @@ def test_evaluate_with_cells_outside_the_top_k_has_rank_minus_one():
     assert ev.ranks.tolist() == [0 if t == 0 else -1 for t in top]
     below = rsrp[path[:, 0], 0, 0] < m.threshold_dbm
     assert ev.metrics.outage_waypoints_pct == pytest.approx(100 * below.mean())
+
+
+def test_a_cell_not_heard_is_never_the_strongest_nor_served_under_a3():
+    """NaN (no signal: imported and ray-traced maps) loses to every cell that is heard; where
+    no cell is heard the lowest id stands (the point is a hole whichever it is)."""
+    rsrp = _corridor()
+    rsrp[:6, :, 0] = np.nan  # cell 0 unheard on the first six points, where it was strongest
+    rsrp[3, :, :] = np.nan  # and one point where nothing is heard
+    path = np.stack([np.arange(12), np.zeros(12, int)], axis=1)
+    strong = strongest_cells(rsrp, path)
+    assert list(strong[:3]) == [1, 1, 1] and strong[3] == 0 and list(strong[4:6]) == [1, 1]
+    a3 = a3_cells(rsrp, path, np.full(11, 1.0), A3(offset_db=3.0, hysteresis_db=1.0, ttt_s=0.0))
+    assert a3[0] == 1  # starts on the cell it hears, not on the NaN one
+    served = rsrp[path[:, 0], path[:, 1], a3]
+    assert np.isnan(served).nonzero()[0].tolist() == [3]  # only where nothing is heard
+    from types import SimpleNamespace
+
+    from uavho.report.trajectories import best_server
+    bs = best_server(SimpleNamespace(rsrp=rsrp))
+    assert (bs[:3] == 1).all() and (bs[3] == 0).all() and (bs[4:6] == 1).all()

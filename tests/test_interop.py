@@ -608,3 +608,41 @@ def test_the_fast_csv_path_gives_what_the_exact_one_gives(tmp_path, monkeypatch,
         assert fast[1:] == exact[1:]
     assert isinstance(exact, str) == (case in ("short row", "bad number", "duplicate",
                                                "off grid", "empty cell"))
+
+
+def test_a_sweep_and_report_on_an_imported_map_with_unheard_cells(cli, tmp_path, built):
+    """An imported map whose strongest cell is missing (NaN) on half the area, and whose cells
+    CSV gives positions but no sites: the baselines never serve the unheard cell, Fig. 1 draws
+    the threshold contour, one triangle per given position, and names the file."""
+    rsrp = built.rsrp.copy()
+    strongest = np.argmax(rsrp, axis=2)
+    west = np.zeros(rsrp.shape[:2], bool)
+    west[: rsrp.shape[0] // 2] = True
+    rsrp[west & (strongest == 0), 0] = np.nan  # cell 0 unheard where it was the strongest
+    np.save(tmp_path / "m.npy", rsrp)
+    m = rsrp.shape[2]
+    pos = [(50.0 + 60 * c, 50.0 + 40 * c) for c in range(m)]
+    (tmp_path / "cells.csv").write_text("cell,x_m,y_m\n" + "".join(
+        f"{c},{x},{y}\n" for c, (x, y) in enumerate(pos)))
+    assert run_import(cli, tmp_path / "m.npy", tmp_path / "imp.h5", "--step", "20", "--cells",
+                      tmp_path / "cells.csv")[0] == 0
+    code, _, err = cli("sweep", "--heatmap", tmp_path / "imp.h5", "--algorithms",
+                       "shortest,rsrp,optimal", "--associations", "strongest,a3", "--jobs", "1",
+                       "--start", "30,30", "--goal", "370,350", "--out", tmp_path / "sw")
+    assert code == 0, err
+    for rec in (tmp_path / "sw" / "records").glob("*.json"):
+        doc = json.loads(rec.read_text())
+        traj, cells = np.asarray(doc["trajectory"]), np.asarray(doc["cells"])
+        served = rsrp[traj[:, 0], traj[:, 1], cells]
+        heard = ~np.isnan(rsrp[traj[:, 0], traj[:, 1]]).all(axis=1)
+        assert not np.isnan(served[heard]).any(), doc["row"]["label"]
+    from uavho.report import coverage_figure, load_heatmaps, load_sweep, write_report
+    sweep = load_sweep(tmp_path / "sw")
+    fig = coverage_figure(load_heatmaps(sweep), -65.0)
+    ax = fig.axes[0]
+    assert any(c.get_gid() == "threshold" for c in ax.collections)
+    (sites,) = [ln for ln in ax.lines if ln.get_gid() == "sites"]
+    assert sorted(zip(sites.get_xdata(), sites.get_ydata())) == sorted(pos)
+    res = write_report(tmp_path / "sw")
+    text = res.report.read_text()
+    assert "heatmap file imp.h5" in text and "scenario leuven" not in text

@@ -44,10 +44,17 @@ def check_association(name: str) -> str:
     return check_choice("association", name, ASSOCIATIONS)
 
 
+def heard(rsrp: np.ndarray) -> np.ndarray:
+    """``rsrp`` (its float type kept) with NaN — a cell not heard there, in imported and
+    ray-traced maps — as −inf, so that comparisons and argmax never pick it over one heard."""
+    x = np.asarray(rsrp)
+    return np.where(np.isnan(x), x.dtype.type(-np.inf), x)
+
+
 def strongest_cells(rsrp: np.ndarray, path: np.ndarray) -> np.ndarray:
     """ndarray(int64, (T,)): the strongest cell of ``rsrp`` (J, J, M) at every waypoint (the
-    lowest id on ties)."""
-    return np.argmax(rsrp[path[:, 0], path[:, 1], :], axis=1).astype(np.int64)
+    lowest id on ties; a cell not heard, NaN, is never the strongest of one that is)."""
+    return np.argmax(heard(rsrp[path[:, 0], path[:, 1], :]), axis=1).astype(np.int64)
 
 
 def a3_cells(rsrp: np.ndarray, path: np.ndarray, step_s: np.ndarray, a3: A3 = A3()) -> np.ndarray:
@@ -60,7 +67,7 @@ def a3_cells(rsrp: np.ndarray, path: np.ndarray, step_s: np.ndarray, a3: A3 = A3
     step_s : ndarray(float, (T - 1,)) the flight time of each step.
     a3 : the event's settings.
     """
-    samples = rsrp[path[:, 0], path[:, 1], :].astype(np.float64)  # (T, M)
+    samples = heard(rsrp[path[:, 0], path[:, 1], :]).astype(np.float64)  # (T, M); unheard -inf
     cells = np.empty(len(path), dtype=np.int64)
     serving = int(np.argmax(samples[0]))
     cells[0] = serving

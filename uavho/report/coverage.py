@@ -68,7 +68,7 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
             extent = (hm.x[0] - half, hm.x[-1] + half, hm.y[0] - half, hm.y[-1] + half)
             im = ax.imshow(b.T, origin="lower", extent=extent, cmap=no_signal_cmap(), vmin=vmin,
                            vmax=vmax, interpolation="nearest")
-            if b.min() < threshold_dbm < b.max():
+            if np.nanmin(b) < threshold_dbm < np.nanmax(b):  # (NaN: a point with no signal)
                 cs = ax.contour(hm.x, hm.y, b.T, levels=[threshold_dbm], colors="white",
                                 linewidths=0.35, linestyles="solid")
                 cs.set_gid("threshold")
@@ -95,7 +95,9 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
 
 
 def _site_positions(hm) -> tuple[np.ndarray, np.ndarray]:
-    """x, y (m) of each site (the cells of a site share a mast)."""
-    site = np.asarray(hm.cells["site"])
-    _, first = np.unique(site, return_index=True)
-    return np.asarray(hm.cells["x"])[first], np.asarray(hm.cells["y"])[first]
+    """x, y (m) of each site: the distinct known positions of the cells (the cells of a site
+    share a mast; an imported map may give positions without sites, or neither: NaN)."""
+    xy = np.column_stack([np.asarray(hm.cells["x"], np.float64),
+                          np.asarray(hm.cells["y"], np.float64)])
+    xy = np.unique(xy[np.isfinite(xy).all(axis=1)], axis=0)
+    return xy[:, 0], xy[:, 1]

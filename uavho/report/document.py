@@ -20,7 +20,7 @@ from .altitude import altitude_figure, has_layers, stack_markdown
 from .cdf import cdf_figure
 from .common import FIGURE_ALTITUDE_M, _mpl, _pick_altitude, _pick_threshold
 from .comparison import comparison_figure, gap_figure
-from .coverage import coverage_figure, share_text
+from .coverage import _site_positions, coverage_figure, share_text
 from .learning import learning_figure, smoothing_window
 from .loading import load_heatmaps
 from .missions import beats_shortest, missions_figure
@@ -236,11 +236,14 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
         len(r["learning_curve"]["episode_return"]) for r in sweep.records
         if r["row"]["algorithm"] == "qlearning")
     window = smoothing_window(int(n_lc or 1))
+    source = (f"heatmap file {Path(cfg.heatmap_file).name}" if getattr(cfg, "heatmap_file", None)
+              else f"scenario {Path(cfg.scenario).stem}")  # a map of one's own: not the scenario
+    sites = any(len(_site_positions(hm)[0]) for hm in heatmaps.values())
     return {
-        "coverage": f"Fig. 1 — best RSRP over all cells at h = {alts} m (scenario "
-                    f"{Path(cfg.scenario).stem}, LoS mode {cfg.los_mode}); white contour: T_th = "
-                    f"{th:g} dBm; triangles: sites; grey: no signal (no cell reaches the point). "
-                    f"Covered share: {cov}.",
+        "coverage": f"Fig. 1 — best RSRP over all cells at h = {alts} m ({source}, LoS mode "
+                    f"{cfg.los_mode}); white contour: T_th = {th:g} dBm; "
+                    + ("triangles: sites; " if sites else "") +
+                    f"grey: no signal (no cell reaches the point). Covered share: {cov}.",
         "learning": f"Fig. 2 — episode return of Q-learning ({presets} preset, {eps_txt} "
                     f"episodes) per weight set and altitude: mean over {seeds} seed(s) of a "
                     f"{window}-episode moving mean (at each episode over the runs still "

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigError
+from ..handover import heard
 from ..mission import grid_centre_m, heatmap_origin, snap_endpoints
 from ..sweep import Sweep
 from .common import (
@@ -21,8 +22,9 @@ from .common import (
 
 
 def best_server(hm) -> np.ndarray:
-    """ndarray(int64, (J, J)): the id of the strongest cell at every grid point."""
-    return np.argmax(hm.rsrp, axis=2)
+    """ndarray(int64, (J, J)): the id of the strongest cell at every grid point (of the cells
+    heard there: NaN is no signal)."""
+    return np.argmax(heard(hm.rsrp), axis=2)
 
 
 def best_server_borders(bs: np.ndarray, x: np.ndarray, y: np.ndarray, step_m: float) -> np.ndarray:
