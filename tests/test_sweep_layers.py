@@ -106,3 +106,18 @@ def test_library_sweep_without_layers_has_an_empty_layers_column(tiny, tmp_path,
     assert res.ran == 2
     with open(tmp_path / "plain" / "runs.csv") as f:
         assert {r["layers"] for r in csv.DictReader(f)} == {""}
+
+
+def test_a_3d_sweep_of_missions_off_the_grid_centres_has_its_report(tiny, tmp_path, cache):
+    """The missions' points are not grid-square centres: the runs record the grid points flown,
+    and the one-mission figures find the first mission's runs by the mission they were given."""
+    from uavho.report import write_report
+    missions = ((101.0, 105.0, 303.0, 297.0), (61.0, 355.0, 341.0, 95.0))
+    cfg = SweepConfig(scenario=str(tiny), altitudes_m=(40.0,), layers_m=(40.0, 80.0),
+                      missions=missions, algorithms=("optimal", "qlearning"), seeds=(0,),
+                      weights=((0.025, 0.9, 0.075),), episodes=300)
+    run_sweep(cfg, tmp_path / "sw", jobs=1, cache_dir=cache)
+    rows = load_sweep(tmp_path / "sw").rows
+    assert (float(rows[0]["start_x"]), float(rows[0]["start_y"])) != missions[0][:2]  # snapped
+    res = write_report(tmp_path / "sw", cache_dir=cache)
+    assert res.figures["altitude"].exists() and res.figures["trajectories"].exists()

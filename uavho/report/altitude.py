@@ -15,7 +15,7 @@ from .common import (
     _pick_threshold,
     _rc,
     _wkey,
-    first_mission,
+    of_first_mission,
 )
 from .trajectories import _representative, best_server, best_server_borders
 
@@ -26,9 +26,7 @@ def has_layers(sweep: Sweep) -> bool:
 
 
 def _mission_rows(sweep: Sweep, th: float) -> list[dict]:
-    first = first_mission(sweep)
-    return [r for r in sweep.rows if float(r["threshold_dbm"]) == th
-            and (first is None or (r["start_x"], r["start_y"], r["goal_x"], r["goal_y"]) == first)]
+    return of_first_mission(sweep, [r for r in sweep.rows if float(r["threshold_dbm"]) == th])
 
 
 def distance_along(traj: np.ndarray, step_m: float) -> np.ndarray:

@@ -127,15 +127,24 @@ def first_mission(sweep: Sweep) -> tuple | None:
     return tuple(sweep.config.missions[0]) if sweep.config.missions else None
 
 
+def of_first_mission(sweep: Sweep, rows: list[dict]) -> list[dict]:
+    """The ``rows`` of the :func:`first_mission` (all of them for a one-mission sweep), matched
+    on the mission each run was given: its recorded start and goal are the grid points flown,
+    which differ from a missions file's points off the grid-square centres."""
+    first = first_mission(sweep)
+    if first is None:
+        return rows
+    spec = {r["run_id"]: r.get("spec", {}).get("mission") for r in sweep.records}
+    return [r for r in rows if spec.get(r["run_id"]) is not None
+            and tuple(spec[r["run_id"]]) == first]
+
+
 def _groups(sweep: Sweep, threshold: float, *, dedupe: bool = True,
             one_mission: bool = False) -> _Groups:
     nw = len(sweep.config.weights)
     rows = [r for r in sweep.rows if float(r["threshold_dbm"]) == threshold]
-    first = first_mission(sweep) if one_mission else None
-    if first is not None:
-        spec = {r["run_id"]: r.get("spec", {}).get("mission") for r in sweep.records}
-        rows = [r for r in rows if spec.get(r["run_id"]) is not None
-                and tuple(spec[r["run_id"]]) == first]
+    if one_mission:
+        rows = of_first_mission(sweep, rows)
     if dedupe:
         rows = _dedupe_baselines(sweep, rows)
     g = _Groups(series=series_order(sweep),
