@@ -120,6 +120,22 @@ def test_an_energy_weight_the_learner_cannot_hold_is_refused_before_any_run(tiny
     assert res.ran == 2 * 2 and not res.interrupted
 
 
+def test_a_step_limit_below_the_farthest_mission_is_refused_before_any_run(tiny, tmp_path,
+                                                                           cache, cli):
+    cfg = tiny_config(tiny, agent=(("max_steps", 5),))
+    with pytest.raises(ConfigError, match="max_steps = 5 is too small: the drop-off is"):
+        run_sweep(cfg, tmp_path / "s")
+    assert not (tmp_path / "s" / "sweep.json").exists()
+    code, _, err = cli("sweep", "--scenario", tiny, "--max-steps", "5", "--missions", "2",
+                       "--min-separation", "200", "--out", tmp_path / "c")
+    assert code == 1 and err.count("\n") == 1
+    assert "--max-steps = 5 is too small: the farthest mission's drop-off is" in err
+    assert not (tmp_path / "c").exists()
+    res = run_sweep(tiny_config(tiny, agent=(("max_steps", 5),),
+                                algorithms=("shortest", "optimal")), tmp_path / "p")
+    assert res.ran == res.total > 0 and not res.interrupted  # the planners have no step limit
+
+
 def test_serial_and_two_workers_give_identical_tables(tiny, tmp_path, cache):
     cfg = tiny_config(tiny)
     a = run_sweep(cfg, tmp_path / "serial", jobs=1, keep_workers=True)

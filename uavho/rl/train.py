@@ -648,11 +648,17 @@ def least_w_en(moves: int) -> float:
 def check_step_limit(mission: Mission | StackMission, config: AgentConfig) -> None:
     """The step limit must allow the shortest path, or no episode can reach the drop-off (the
     CLI refuses such a run; the library runs it, e.g. to study truncation)."""
-    moves = least_moves(mission)
-    if config.max_steps < moves:
-        raise ConfigError(f"max_steps = {config.max_steps} is too small: the drop-off is "
-                          f"{moves} moves from the warehouse, so no episode could reach it; "
-                          f"allow at least {moves} (a few times more to explore)")
+    check_max_steps(config.max_steps, least_moves(mission))
+
+
+def check_max_steps(max_steps: int, moves: int, farthest: bool = False) -> None:
+    """:func:`check_step_limit` for a mission of ``moves`` least moves (``farthest``: the
+    farthest of a sweep's missions)."""
+    if max_steps < moves:
+        which = "the farthest mission's drop-off" if farthest else "the drop-off"
+        raise ConfigError(f"max_steps = {max_steps} is too small: {which} is {moves} moves from "
+                          f"the warehouse, so no episode could reach it; allow at least {moves} "
+                          "(a few times more to explore)")
 
 
 def proves_optimality(config: AgentConfig) -> bool:

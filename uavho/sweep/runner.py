@@ -580,6 +580,9 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
         for w in cfg.weights:
             for n in sorted(moves):
                 rl_train.check_learnable(Weights(*w), n)
+        for p in cfg.presets:  # (a 3-D run takes off and lands at its altitude: no more moves)
+            rl_train.check_max_steps(rl_train.preset(p).replace(**dict(cfg.agent)).max_steps,
+                                     max(moves), farthest=len(cfg.missions) > 1)
     return heatmaps
 
 
