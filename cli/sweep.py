@@ -152,6 +152,8 @@ def sweep(
                 out_dir, given, scenario, heatmap, altitudes, layers)
         ref, scene_set = o.scene_settings(scenario, source, scene, sites, lattice, isd, rooftops,
                                           area)
+        if ref.endswith(".toml"):  # recorded absolute: a resume from another folder finds it
+            ref = str(Path(ref).resolve())
         if recorded_scene is not None and not set(given) & set(_SCENE_OPTIONS):
             scene_set = recorded_scene
         agent = o.agent_changes(alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps,
@@ -365,11 +367,15 @@ def _missions(text: str, min_separation: float, scenario, heatmap, scene=()) -> 
 
 
 def default_folder(cfg: SweepConfig) -> Path:
-    """results/paper for the paper's sweep, else results/sweep-<hash of the settings>."""
+    """results/paper for the paper's sweep, results/paper-<scenario> or paper-sionna-<scene> for
+    its settings over another scenario or a bare scene, else results/sweep-<hash of the
+    settings>."""
     if cfg == SweepConfig(scenario=cfg.scenario):
         if cfg.scenario.startswith(SCENE_PREFIX):  # the paper's sweep over a bare scene
             stem = Path(cfg.scenario[len(SCENE_PREFIX):]).stem
             return Path("results") / f"paper-sionna-{stem}"
+        if cfg.scenario != SweepConfig().scenario:  # over a scenario file, or another preset
+            return Path("results") / f"paper-{Path(cfg.scenario).stem}"
         return Path("results") / "paper"
     digest = hashlib.sha256(json.dumps(cfg.to_dict(), sort_keys=True).encode())
     return Path("results") / f"sweep-{digest.hexdigest()[:8]}"

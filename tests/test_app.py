@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import small_scenario_dict, write_scenario_toml
@@ -290,6 +291,28 @@ def test_sweep_out_is_a_folder_and_resume_needs_only_the_folder(cli, tiny, cache
     assert "1 runs this time, 1 already recorded" in err and records[0].exists()
     code, _, err = cli("sweep", "--out", tmp_path / "empty", "--resume")
     assert code == 1 and "holds no sweep to resume" in err
+
+
+def test_a_sweep_of_a_scenario_file_resumes_from_any_folder_and_has_its_own_default_out(
+        cli, tiny, cache, tmp_path, monkeypatch):
+    from uavho.cli.sweep import default_folder
+    from uavho.sweep import SweepConfig
+    assert default_folder(SweepConfig()) == Path("results/paper")
+    assert default_folder(SweepConfig(scenario=str(tiny))) == Path("results/paper-tiny")
+    assert default_folder(SweepConfig(scenario=str(tiny), seeds=(0,))).name.startswith("sweep-")
+    monkeypatch.chdir(tmp_path)
+    args = ["--altitudes", "40", "--algorithms", "shortest,optimal", "--weight-sets",
+            "0.025,0.9,0.075", "--jobs", "1", "--no-report", "--out", tmp_path / "sw"]
+    assert cli("sweep", "--scenario", "tiny.toml", *args)[0] == 0  # typed relative
+    doc = json.loads((tmp_path / "sw" / "sweep.json").read_text())["config"]
+    assert doc["scenario"] == str(tiny.resolve())
+    code, _, err = cli("sweep", "--scenario", "./tiny.toml", *args)  # the same file
+    assert code == 0 and "0 runs this time" in err, err
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    next((tmp_path / "sw" / "records").glob("*.json")).unlink()
+    code, _, err = cli("sweep", "--out", tmp_path / "sw", "--resume", "--no-report")
+    assert code == 0 and "1 runs this time" in err, err
 
 
 def test_an_interrupted_training_reports_then_exits_130(cli, tiny, cache, monkeypatch):

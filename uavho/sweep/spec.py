@@ -7,6 +7,7 @@ import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass, replace
+from pathlib import Path
 
 from .. import settings as S
 from ..config import (
@@ -449,6 +450,9 @@ class SweepConfig:
             d.setdefault("layers_m", [])
             d.setdefault("scene", [])
             d.setdefault("raytracing", [])
+        for d in (a, b):  # a scenario file recorded as typed (before uavho made it absolute)
+            if str(d.get("scenario", "")).endswith(".toml"):
+                d["scenario"] = str(Path(d["scenario"]).resolve())
         if fields is not None:
             for name in ("agent", "raytracing"):  # only the settings given
                 given = {k for k, _ in b[name]}
