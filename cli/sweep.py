@@ -49,7 +49,7 @@ from uavho.sweep.cluster import (
     WORKER_TIMEOUT_S,
     check_address,
 )
-from uavho.sweep.missions import MIN_SEPARATION_M, MISSIONS, draw_missions, read_missions
+from uavho.sweep.missions import MISSIONS, draw_missions, read_missions
 from uavho.sweep.stats import averaged_over, reached_only
 
 _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
@@ -79,9 +79,10 @@ def sweep(
         help="Many missions: a count N (N seeded warehouse/drop-off pairs inside the area, at "
              "least --min-separation apart) or a CSV file with the columns start_x, start_y, "
              "goal_x, goal_y (m) [default: the one mission of --start/--goal].")] = None,
-    min_separation: Annotated[float, typer.Option(
-        "--min-separation", help="Least distance between a drawn mission's warehouse and "
-                                 "drop-off, m.")] = 1500.0,
+    min_separation: Annotated[Optional[float], typer.Option(
+        "--min-separation", show_default=False,
+        help="Least distance between a drawn mission's warehouse and drop-off, m [default: half "
+             "the map's side, 1500 on the default 3 km map].")] = None,
     associations: Annotated[str, typer.Option(
         "--associations", help="Serving cells of the baselines along their paths, comma-"
                                "separated: strongest (the paper's) and/or a3 (the LTE A3 "
@@ -305,7 +306,7 @@ def check_folder(path: Path) -> Path:
 def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset, top_k,
                  episodes, scenario, los, start, goal, heatmap, agent=None,
                  associations="strongest", missions=None,
-                 min_separation=MIN_SEPARATION_M, layers=None, scene=(),
+                 min_separation=None, layers=None, scene=(),
                  raytracing=None) -> SweepConfig:
     """The :class:`SweepConfig` of the command's options (validated by the library); ray-tracing
     settings on a model city are refused here, before any work, as build-heatmap refuses them."""
@@ -350,7 +351,7 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
     return cfg
 
 
-def _missions(text: str, min_separation: float, scenario, heatmap, scene=()) -> tuple:
+def _missions(text: str, min_separation: float | None, scenario, heatmap, scene=()) -> tuple:
     """--missions N (drawn inside the map) or --missions FILE.csv."""
     if text.strip().isdigit():
         if heatmap is not None:

@@ -18,6 +18,7 @@ from uavho.sweep.missions import draw_missions, read_missions
 
 def test_drawn_missions_are_seeded_separated_grid_centres_inside_the_area():
     a = draw_missions(40, 3000.0, 20.0, min_separation_m=1500.0, seed=4)
+    assert a == draw_missions(40, 3000.0, 20.0, seed=4)  # the default: half the side
     assert a == draw_missions(40, 3000.0, 20.0, min_separation_m=1500.0, seed=4)
     assert a != draw_missions(40, 3000.0, 20.0, min_separation_m=1500.0, seed=5)
     pts = np.array(a)
@@ -111,8 +112,19 @@ def test_the_report_shows_the_distributions_and_the_share_beating_the_shortest_p
 
 def test_missions_through_the_cli(cli, tmp_path):
     scenario = write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
-    code, _, err = cli("sweep", "--scenario", scenario, "--missions", "2", "--out", tmp_path / "a")
+    code, _, err = cli("sweep", "--scenario", scenario, "--missions", "2", "--min-separation",
+                       "1500", "--out", tmp_path / "a")
     assert code == 1 and "far apart" in err and err.count("\n") == 1
+    assert "--min-separation = 1500" in err
+    # by default half the map's side: 200 m on this 400 m map (1 500 m on the default 3 km)
+    code, _, err = cli("sweep", "--scenario", scenario, "--missions", "3", "--algorithms",
+                       "shortest", "--altitudes", "40", "--no-report", "--out", tmp_path / "e")
+    assert code == 0, err
+    rows = list(csv.DictReader(open(tmp_path / "e" / "runs.csv")))
+    assert len({(r["start_x"], r["goal_x"], r["start_y"], r["goal_y"]) for r in rows}) == 3
+    assert min(math.hypot(float(r["goal_x"]) - float(r["start_x"]),
+                                             float(r["goal_y"]) - float(r["start_y"]))
+                                  for r in rows) >= 200
     code, _, err = cli("sweep", "--scenario", scenario, "--missions", "2", "--start", "30,30",
                        "--out", tmp_path / "b")
     assert code == 1 and "--missions" in err

@@ -18,8 +18,9 @@ from ..settings import Range
 
 #: Number of missions of a sweep.
 MISSIONS = Range(1, 100_000, integer=True)
-#: Default minimum distance between a mission's warehouse and drop-off (m).
-MIN_SEPARATION_M = 1500.0
+#: Default minimum distance between a mission's warehouse and drop-off, as a share of the area's
+#: side (1 500 m on the default 3 km map).
+MIN_SEPARATION_SHARE = 0.5
 CSV_COLUMNS = ("start_x", "start_y", "goal_x", "goal_y")
 #: The largest missions file read (100 000 missions of four coordinates is about 4 MB).
 MAX_MISSIONS_BYTES = 16 << 20
@@ -27,14 +28,17 @@ MAX_MISSIONS_BYTES = 16 << 20
 Mission4 = tuple[float, float, float, float]
 
 
-def draw_missions(n: int, area_m: float, step_m: float, *, min_separation_m: float =
-                  MIN_SEPARATION_M, seed: int = 0,
+def draw_missions(n: int, area_m: float, step_m: float, *, min_separation_m: float | None =
+                  None, seed: int = 0,
                   origin_m: tuple[float, float] = (0.0, 0.0)) -> tuple[Mission4, ...]:
     """``n`` (start_x, start_y, goal_x, goal_y) pairs of grid-point centres in the square of side
-    ``area_m`` from ``origin_m``, each pair at least ``min_separation_m`` apart, seeded (the same
-    arguments give the same missions)."""
+    ``area_m`` from ``origin_m``, each pair at least ``min_separation_m`` apart (default: half
+    the side, :data:`MIN_SEPARATION_SHARE`), seeded (the same arguments give the same
+    missions)."""
     MISSIONS.check_typed("missions", n)
     grid = int(round(area_m / step_m))
+    if min_separation_m is None:
+        min_separation_m = MIN_SEPARATION_SHARE * area_m
     if not (isinstance(min_separation_m, (int, float)) and 0 <= min_separation_m
             and math.isfinite(min_separation_m)):
         raise ConfigError(f"min_separation_m = {min_separation_m!r} is not allowed: give a "
