@@ -36,3 +36,14 @@ def test_calibration_scan_agrees_with_the_built_maps_and_holds(coverage):
         assert own.coverage[h] == pytest.approx(coverage[h], abs=1e-12)
         assert own.holes_on_shortest[h] > 0
     assert all(r.ok for r in rows)
+
+
+def test_the_criteria_compare_only_the_paper_altitudes_a_scan_holds():
+    from uavho.radio.calibrate import criteria_hold
+    holes = {30.0: 2, 60.0: 1}
+    assert criteria_hold({30.0: 0.7, 60.0: 0.8}, holes)  # no paper pair: ranges and holes only
+    assert not criteria_hold({30.0: 0.7, 60.0: 0.99}, holes)  # 99 % covered: out of range
+    assert not criteria_hold({30.0: 0.7, 60.0: 0.8}, {30.0: 2, 60.0: 0})  # no hole at 60 m
+    both = {20.0: 0.8, 40.0: 0.7}  # 40 m must beat 20 m
+    assert not criteria_hold(both, {20.0: 1, 40.0: 1})
+    assert criteria_hold({20.0: 0.7, 40.0: 0.8, 55.0: 0.6}, {20.0: 1, 40.0: 1, 55.0: 3})

@@ -37,11 +37,16 @@ class CalibrationRow:
     ok: bool
 
 
+#: The paper's Fig. 1 ordering of coverage: (higher, lower) altitude pairs, m.
+ORDER = ((40.0, 20.0), (20.0, 120.0), (40.0, 80.0), (80.0, 120.0))
+
+
 def criteria_hold(coverage: dict, holes: dict) -> bool:
-    """docs/radio.md: highest at 40 m, lower at 20 m, lowest at 120 m, all in [0.5, 0.95], holes on
-    the shortest path at every altitude."""
-    c = coverage
-    return (c[40.0] > c[20.0] > c[120.0] and c[40.0] > c[80.0] > c[120.0]
+    """docs/radio.md: highest at 40 m, lower at 20 m, lowest at 120 m (each order of the paper's
+    altitudes that the scan holds both of), all in [0.5, 0.95], holes on the shortest path at
+    every altitude."""
+    c = {float(h): v for h, v in coverage.items()}
+    return (all(c[a] > c[b] for a, b in ORDER if a in c and b in c)
             and all(0.5 <= v <= 0.95 for v in c.values()) and all(n > 0 for n in holes.values()))
 
 
