@@ -88,6 +88,8 @@ def test_expansion_counts():
     (dict(altitudes_m=()), "empty"),
     (dict(weights=((0.5, 0.5, 0.5),)), "sum"),
     (dict(weights=((0.025, 0.9, 0.075), (0.0, 0.5, 0.5))), "Q-learning needs w_en > 0"),
+    (dict(weights=((0.3333333, 0.3333333, 0.3333334), (0.3333334, 0.3333333, 0.3333333))),
+     "would both show as 'w=\\(0.333333,0.333333,0.333333\\)'"),
     (dict(algorithms=("dijkstra",)), "algorithms = 'dijkstra' is not allowed"),
     (dict(seeds=(-1,)), "seeds = -1 is out of range"),
     (dict(seeds=(1.0,)), "seeds = 1.0 is not allowed: it must be an integer"),

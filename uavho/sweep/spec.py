@@ -271,8 +271,16 @@ class SweepConfig:
         for t in self.thresholds_dbm:
             check_threshold(t, "thresholds_dbm")
         distinct("weights", self.weights)
+        labels = {}
         for w in self.weights:
-            Weights(*w)
+            label = weights_label(Weights(*w))
+            if label in labels:  # a series per label: two sets shown alike would pool their runs
+                raise ConfigError(
+                    f"weights {','.join(map(repr, labels[label]))} and "
+                    f"{','.join(map(repr, w))} are two "
+                    f"sets that tables and figures would both show as {label!r} (6 significant "
+                    "digits): give weight sets that differ within 6 digits")
+            labels[label] = w
         distinct("algorithms", self.algorithms)
         for a in self.algorithms:
             check_choice("algorithms", a, ALGORITHMS)
