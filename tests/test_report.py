@@ -785,3 +785,13 @@ def test_a_symlinked_figures_folder_is_refused(made, tmp_path, cli):
     code, _, err = cli("report", d, "--cache-dir", made["cache"])
     assert code == 1 and err.count("\n") == 1 and "symbolic link" in err
     assert list((tmp_path / "elsewhere").iterdir()) == []
+
+
+@pytest.mark.parametrize("n", [1, 5, 12, 30])
+def test_every_series_of_a_large_sweep_has_its_own_colour(n):
+    names = (["Sh. Path", "RSRP", "Sh. Path (A3)", "Prop. 1", "Prop. 1 (paper)"]
+             + [f"Q-learning w=({i})" for i in range(n)]
+             + [f"Optimal · w=({i})" for i in range(n)])
+    colors = series_colors(names)
+    assert len(set(colors.values())) == len(names)
+    assert colors["Prop. 1"] == "#009E73" and colors["Optimal · w=(0)"] == "#000000"

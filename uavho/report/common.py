@@ -3,6 +3,7 @@ into series and altitudes, and the matplotlib setup (rc parameters, figure size,
 
 from __future__ import annotations
 
+import colorsys
 import math
 from dataclasses import dataclass, field
 
@@ -65,16 +66,33 @@ def series_order(sweep: Sweep) -> list[str]:
 
 
 def series_colors(names: list[str]) -> dict[str, str]:
-    """One colour per series, fixed for the paper's labels, deterministic for the others."""
+    """One colour per series, fixed for the paper's labels, deterministic for the others: the
+    palettes' colours first, then hues a golden angle apart (optima: grey levels), so that no
+    two series of a sweep share a colour however many it has."""
     colors, extra, opt = {}, iter(_EXTRA_COLORS), iter(_OPTIMAL_COLORS)
+    n_extra = n_opt = 0
     for n in names:
         if n in FIXED_COLORS:
             colors[n] = FIXED_COLORS[n]
         elif n.startswith("Optimal"):
-            colors[n] = next(opt, "#000000")
+            colors[n] = next(opt, None) or _grey(n_opt)
+            n_opt += 1
         else:
-            colors[n] = next(extra, "#777777")
+            colors[n] = next(extra, None) or _hue(n_extra)
+            n_extra += 1
     return colors
+
+
+def _hue(i: int) -> str:
+    """The i-th generated series colour: hues a golden angle apart, mid lightness."""
+    r, g, b = colorsys.hls_to_rgb((0.07 + 0.618034 * i) % 1.0, 0.45, 0.7)
+    return f"#{round(255 * r):02X}{round(255 * g):02X}{round(255 * b):02X}"
+
+
+def _grey(i: int) -> str:
+    """The i-th generated grey of an optimum, between the palette's (never black or white)."""
+    v = round(255 * (0.15 + 0.6 * ((0.618034 * i) % 1.0)))
+    return f"#{v:02X}{v:02X}{v:02X}"
 
 
 def is_learned(name: str) -> bool:
