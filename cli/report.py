@@ -19,9 +19,10 @@ def report(
         metavar="DIR")],
     fmt: Annotated[o.FigureFormat, typer.Option(
         "--format", help="Figure file format: png (300 dpi), pdf or svg.")] = o.FigureFormat.png,
-    h: Annotated[float, typer.Option(
-        "--h", "--altitude", help="Altitude in m of the trajectory and RSRP-CDF figures (the "
-                                  "nearest one in the sweep).")] = FIGURE_ALTITUDE_M,
+    h: Annotated[Optional[float], typer.Option(
+        "--h", "--altitude", show_default=False,
+        help="Altitude in m of the trajectory and RSRP-CDF figures (the nearest one in the "
+             f"sweep) [default: {FIGURE_ALTITUDE_M:g}, or the nearest swept].")] = None,
     threshold: Annotated[Optional[float], typer.Option(
         "--threshold", show_default=False,
         help="T_th in dBm of the figures, one of the sweep's thresholds [default: -65 if swept, "
@@ -30,7 +31,7 @@ def report(
 ) -> None:
     """Draw the paper's Figs. 1 to 5 (and more) from a sweep's records; write DIR/report.md."""
     set_quiet(quiet)
-    altitude = check_altitude(h, "--h")
+    altitude = None if h is None else check_altitude(h, "--h")
     with sigterm_as_ctrl_c() as exit_code:
         try:
             res = write_report(sweep_dir, fmt=fmt.value, altitude_m=altitude,

@@ -121,3 +121,9 @@ def test_a_3d_sweep_of_missions_off_the_grid_centres_has_its_report(tiny, tmp_pa
     assert (float(rows[0]["start_x"]), float(rows[0]["start_y"])) != missions[0][:2]  # snapped
     res = write_report(tmp_path / "sw", cache_dir=cache)
     assert res.figures["altitude"].exists() and res.figures["trajectories"].exists()
+    text = res.report.read_text()
+    assert "Against the shortest path" not in text  # no shortest-path runs to compare with
+    assert res.notes == [] and res.altitude_m == 40.0  # the paper's 80 m unswept: no note
+    asked = write_report(tmp_path / "sw", altitude_m=80.0, cache_dir=cache)
+    assert asked.notes == ["altitude 80 m is not in the sweep; Figs. 4 and 5 use the nearest, "
+                           "40 m"]

@@ -65,7 +65,7 @@ def _metadata(fmt: str) -> dict:
     return {"Creator": f"uavho {__version__}", "Date": None}
 
 
-def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = FIGURE_ALTITUDE_M,
+def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | None = None,
                  threshold_dbm: float | None = None, cache_dir=None,
                  on_warning: Callable[[str], None] | None = None,
                  progress: Callable[[str], None] | None = None,
@@ -77,7 +77,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
     Parameters
     ----------
     fmt : "png" (300 dpi), "pdf" or "svg".
-    altitude_m : the altitude of the trajectory and CDF figures (the nearest in the sweep).
+    altitude_m : the altitude of the trajectory and CDF figures (the nearest in the sweep; a
+        note says so when it is not swept). Default: the paper's 80 m, or the nearest swept.
     threshold_dbm : the T_th of the figures (default −65 dBm if swept, else the first threshold).
     cache_dir : heatmap cache (default ``$UAVHO_CACHE_DIR`` or the user cache); maps missing there
         are rebuilt from the sweep's scenario.
@@ -89,6 +90,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
     """
     if fmt not in FORMATS:
         raise ConfigError(f"--format {fmt!r} is not allowed: choose {', '.join(FORMATS)}")
+    asked = altitude_m is not None  # else the paper's 80 m, or the nearest swept: no note
+    altitude_m = FIGURE_ALTITUDE_M if altitude_m is None else altitude_m
     if not (isinstance(altitude_m, (int, float)) and math.isfinite(altitude_m)):
         raise ConfigError(f"--altitude {altitude_m!r} is not allowed: give a number of metres")
     sweep = load_sweep(path)
@@ -99,7 +102,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float = 
         notes.append(f"partial sweep: {len(sweep.records)} of {sweep.expected} runs are recorded; "
                      f"the figures show those (finish it with uavho sweep --out {sweep.path} "
                      "--resume)")
-    if h != float(altitude_m):
+    if asked and h != float(altitude_m):
         notes.append(f"altitude {altitude_m:g} m is not in the sweep; Figs. 4 and 5 use the "
                      f"nearest, {h:g} m")
     if progress:
@@ -342,6 +345,8 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
 
 def _beats_markdown(sweep: Sweep, th: float) -> list[str]:
     shares = beats_shortest(sweep, th)
+    if not shares:  # no shortest-path runs to compare with (or none of a mission reached)
+        return []
     alts = sorted({h for _, h in shares})
     series = [s for s in dict.fromkeys(s for s, _ in shares)]
     lines = ["## Against the shortest path, mission by mission", "",
