@@ -492,6 +492,29 @@ def test_a_map_replaced_while_the_sweep_runs_fails_the_run_and_mixes_nothing(tin
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_the_optima_are_computed_acts_after_that_one(cli, tiny, tmp_path, cache,
+                                                                    monkeypatch, sig):
+    """A sweep of many missions computes thousands of optima before its first run: a signal
+    acts after the one in progress, not after all of them."""
+    from uavho import planners
+    real, calls = planners.optimal_objective, []
+
+    def signalled(mission):
+        calls.append(mission)
+        if len(calls) == 3:
+            os.kill(os.getpid(), sig)
+        return real(mission)
+
+    monkeypatch.setattr(planners, "optimal_objective", signalled)
+    out = tmp_path / "s"
+    code, _, err = cli("sweep", "--scenario", tiny, "--altitudes", "40", "--missions", "12",
+                       "--algorithms", "shortest,optimal", "--jobs", "1", "--out", out)
+    assert code == (143 if sig == signal.SIGTERM else 130), err
+    assert len(calls) == 3  # (of 24: 12 missions x 2 weight sets)
+    assert "0 of 48 runs are recorded" in err and (out / "sweep.json").is_file()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_the_tables_are_written_does_not_lose_them(cli, tiny, tmp_path, cache,
                                                                   monkeypatch, sig):
     real = runner.write_tables

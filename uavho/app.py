@@ -131,12 +131,13 @@ def weights_of(weights) -> Weights:
 
 def make_mission(heatmap: Heatmap, scenario: Scenario, *, top_k: int = DEFAULT_TOP_K,
                  threshold_dbm: float = DEFAULT_THRESHOLD_DBM, weights=DEFAULT_WEIGHTS,
-                 start_m=None, goal_m=None) -> Mission:
+                 start_m=None, goal_m=None, tables=None) -> Mission:
     """The mission over ``heatmap`` with the UAV of ``scenario``; ``start_m`` / ``goal_m`` (x, y in
-    metres, in the map's frame) default to the scenario's warehouse and drop-off."""
+    metres, in the map's frame) default to the scenario's warehouse and drop-off; ``tables``:
+    the map's top-K tables (:func:`uavho.mission.top_k`) when already computed."""
     return mission_from_heatmap(heatmap, scenario, top_k_cells=check_top_k(top_k, heatmap.n_cells),
                                 threshold_dbm=threshold_dbm, weights=weights_of(weights),
-                                start_m=start_m, goal_m=goal_m)
+                                start_m=start_m, goal_m=goal_m, tables=tables)
 
 
 def prepare(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO,

@@ -164,14 +164,18 @@ def build_mission(rsrp: np.ndarray, *, step_m: float, altitude_m: float, top_k_c
                   threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
                   weights: Weights = PAPER_WEIGHTS["Prop. 1"],
                   start_m=(300.0, 500.0), goal_m=(2700.0, 2500.0), uav: UavConfig = UavConfig(),
-                  heatmap_key: str = "", origin_m=(0.0, 0.0)) -> Mission:
+                  heatmap_key: str = "", origin_m=(0.0, 0.0), tables=None) -> Mission:
     """Make a :class:`Mission` from a full RSRP tensor ``rsrp`` (J, J, M) in dBm.
 
-    ``start_m`` and ``goal_m`` are in the map's frame, whose south-west corner is ``origin_m``."""
+    ``start_m`` and ``goal_m`` are in the map's frame, whose south-west corner is ``origin_m``.
+    ``tables``: ``top_k(rsrp, top_k_cells)`` when already computed (the missions of one map and
+    K share them: a sweep of many missions builds them once)."""
     if rsrp.ndim != 3 or rsrp.shape[0] != rsrp.shape[1]:
         raise ConfigError(f"the RSRP tensor must have shape (J, J, M), got {rsrp.shape}")
     start, goal = snap_endpoints(start_m, goal_m, step_m, rsrp.shape[0], origin_m)
-    ids, vals = top_k(rsrp, top_k_cells)
+    ids, vals = top_k(rsrp, top_k_cells) if tables is None else tables
+    if ids.shape != (*rsrp.shape[:2], top_k_cells) or vals.shape != ids.shape:
+        raise ValueError(f"top-K tables of shape {ids.shape} do not fit the map and K")
     return Mission(top_ids=ids, top_rsrp=vals, step_m=float(step_m), start=start, goal=goal,
                    threshold_dbm=check_threshold(threshold_dbm), weights=weights,
                    energy=EnergyModel(uav, float(altitude_m)), heatmap_key=heatmap_key)
@@ -368,7 +372,7 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
 def mission_from_heatmap(heatmap, scenario, *, top_k_cells: int = 3,
                          threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
                          weights: Weights = PAPER_WEIGHTS["Prop. 1"], start_m=None,
-                         goal_m=None) -> Mission:
+                         goal_m=None, tables=None) -> Mission:
     """The mission over a heatmap (built or imported) with the UAV of ``scenario``, and its
     warehouse and drop-off unless ``start_m`` / ``goal_m`` (x, y in metres, in the map's frame)
     are given."""
@@ -384,7 +388,8 @@ def mission_from_heatmap(heatmap, scenario, *, top_k_cells: int = 3,
                          top_k_cells=top_k_cells, threshold_dbm=threshold_dbm, weights=weights,
                          start_m=scenario.warehouse_m if start_m is None else start_m,
                          goal_m=scenario.dropoff_m if goal_m is None else goal_m,
-                         uav=scenario.uav, heatmap_key=heatmap.key, origin_m=origin)
+                         uav=scenario.uav, heatmap_key=heatmap.key, origin_m=origin,
+                         tables=tables)
 
 
 def heatmap_origin(heatmap) -> tuple[float, float]:

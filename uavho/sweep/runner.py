@@ -33,6 +33,7 @@ from ..config import Scenario, Weights
 from ..errors import ClusterError, ConfigError, DataError, UavhoError
 from ..inputs import brief
 from ..mission import build_mission, grid_moves, heatmap_origin, snap_endpoints
+from ..mission import top_k as top_k_tables
 from ..stack import stack_mission
 from . import cluster
 from .folder import SweepDir
@@ -68,14 +69,20 @@ def _read_map(path: str, key: str, mtime_ns: int, size: int):
 
 
 @functools.lru_cache(maxsize=8)
+def _tables_of(path: str, key: str, mtime_ns: int, size: int, top_k: int):
+    """A worker builds a map's top-K tables once: every mission over it shares them."""
+    return top_k_tables(_read_map(path, key, mtime_ns, size).rsrp, top_k)
+
+
+@functools.lru_cache(maxsize=8)
 def _mission_of(path: str, key: str, mtime_ns: int, size: int, scenario: Scenario, top_k: int,
                 threshold_dbm: float, weights, start_m, goal_m):
-    """A worker builds each mission (its top-K tables) once, not once per run: the runs of one
-    altitude, threshold, K and weight set (the seeds, the planners) share it. Missions are only
+    """A worker builds each mission once, not once per run: the runs of one altitude,
+    threshold, K, weight set and mission (the seeds, the planners) share it. Missions are only
     read after they are built."""
     return app.make_mission(_read_map(path, key, mtime_ns, size), scenario, top_k=top_k,
                             threshold_dbm=threshold_dbm, weights=weights, start_m=start_m,
-                            goal_m=goal_m)
+                            goal_m=goal_m, tables=_tables_of(path, key, mtime_ns, size, top_k))
 
 
 def _stat(path: str):
@@ -653,8 +660,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
             if local is not None:
                 pool = local
                 local.ready(planners_only=True)  # the optima below load them, not compile
-            with interrupts.deferred():  # loading the planners, and their searches
-                tasks = _tasks(cfg, scenario, heatmaps, todo)
+            tasks = _tasks(cfg, scenario, heatmaps, todo)
             if local is not None:
                 local.ready()  # and the learner's, before any run may need it
             if progress:
@@ -745,21 +751,28 @@ def _tasks(cfg, scenario, heatmaps, todo: list[RunSpec]) -> list[Task]:
     """The tasks of the runs ``todo``, with the optimum of each of their problems (altitude,
     threshold, weights, mission; for a 3-D run, over its layer stack) over the sweep's top-K."""
     optima: dict[tuple, float | None] = {}
+    tables: dict[float, tuple] = {}  # each map's top-K tables, shared by its missions
+
+    def mission(h, s, start_m, goal_m):
+        if h not in tables:
+            tables[h] = top_k_tables(heatmaps[h].rsrp, cfg.top_k)
+        return app.make_mission(heatmaps[h], scenario, top_k=cfg.top_k,
+                                threshold_dbm=s.threshold_dbm, weights=s.weights,
+                                start_m=start_m, goal_m=goal_m, tables=tables[h])
+
     for s in todo:
         if s.problem not in optima:
             start_m, goal_m = _endpoints(cfg, s)
-            if s.layers is None:
-                m = app.make_mission(heatmaps[s.altitude_m], scenario, top_k=cfg.top_k,
-                                     threshold_dbm=s.threshold_dbm, weights=s.weights,
-                                     start_m=start_m, goal_m=goal_m)
-                optima[s.problem] = planners.optimal_objective(m)
-            else:
-                ms = [app.make_mission(heatmaps[h], scenario, top_k=cfg.top_k,
-                                       threshold_dbm=s.threshold_dbm, weights=s.weights,
-                                       start_m=start_m, goal_m=goal_m) for h in s.layers]
-                ev = planners.plan_stack(stack_mission(ms, s.altitude_m, s.altitude_m))
-                optima[s.problem] = (None if ev.extra["budget"] == "infeasible"
-                                     else ev.metrics.objective)
+            # Ctrl-C and SIGTERM act between problems (thousands of missions take minutes)
+            with interrupts.deferred():  # loading the planners, and their searches
+                if s.layers is None:
+                    optima[s.problem] = planners.optimal_objective(
+                        mission(s.altitude_m, s, start_m, goal_m))
+                else:
+                    ms = [mission(h, s, start_m, goal_m) for h in s.layers]
+                    ev = planners.plan_stack(stack_mission(ms, s.altitude_m, s.altitude_m))
+                    optima[s.problem] = (None if ev.extra["budget"] == "infeasible"
+                                         else ev.metrics.objective)
     return [Task(spec=s, scenario=scenario, heatmap_path=heatmaps[s.altitude_m].path,
                  heatmap_key=heatmaps[s.altitude_m].key, optimum=optima[s.problem],
                  start_m=_endpoints(cfg, s)[0], goal_m=_endpoints(cfg, s)[1],
