@@ -61,3 +61,22 @@ def test_cli_end_to_end_on_the_default_scenario(cli, shared_cache, tmp_path):
     assert run["trajectory"][0] == [15, 25] and run["trajectory"][-1] == [135, 125]
     assert run["metrics"]["reached"] and run["metrics"]["optimality_gap_pct"] == 0.0
     assert len(run["config"]["heatmap_key"]) == 64 and run["config"]["scenario"] == "leuven"
+
+
+def test_the_planners_page_results_table_is_what_the_planners_give(missions):
+    """docs/planners.md#results: J; handoffs; disconnectivity %; path length, per algorithm."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parent.parent / "docs" / "planners.md").read_text()
+    section = text[text.index("## Results on the default scenario {#results}"):]
+    header = re.search(r"^\| h \|(.*)\|$", section, re.M).group(1)
+    algorithms = [a.strip().strip("`") for a in header.split("|")]
+    rows = re.findall(r"^\| (\d+) m \|(.*)\|$", section, re.M)
+    assert algorithms == ["shortest", "rsrp", "rsrp-distance", "optimal"] and len(rows) == 4
+    for h, cells in rows:
+        m = missions[float(h), "Prop. 1"]
+        for a, cell in zip(algorithms, cells.split("|")):
+            r = plan(m, a).metrics
+            got = (f"{r.objective:.2f}; {r.handoffs}; {r.disconnectivity_pct:.1f}; "
+                   f"{r.path_length_m:.0f}")
+            assert cell.strip() == got, (h, a)
