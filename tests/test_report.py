@@ -114,6 +114,16 @@ def test_every_figure_is_a_valid_png_and_report_md_embeds_them(made, tmp_path):
         assert caption.startswith("*") and len(caption) > 40
     assert "h = 80 m" in res.captions["trajectories"] and "-65 dBm" in res.captions["rsrp_cdf"]
     assert not list((d / "figures").glob(".*tmp"))  # atomic writes leave no temporaries
+    # Fig. 2's window is the figure's: 1 % of each curve's longest run
+    from uavho.rl.train import smoothing_window
+    longest = {}
+    for r in load_sweep(d).records:
+        if r["row"]["algorithm"] == "qlearning":
+            key = (r["row"]["label"], r["row"]["altitude_m"])
+            longest[key] = max(longest.get(key, 0), len(r["learning_curve"]["episode_return"]))
+    ws = sorted({smoothing_window(n) for n in longest.values()})
+    shown = f"{ws[0]}" if len(ws) == 1 else f"{ws[0]}–{ws[-1]}"
+    assert f"a {shown}-episode moving mean (1 % of the longest run" in res.captions["learning"]
 
 
 def test_pdf_through_the_cli_and_svg(made, tmp_path, cli):

@@ -123,6 +123,7 @@ def test_a_3d_sweep_of_missions_off_the_grid_centres_has_its_report(tiny, tmp_pa
     assert res.figures["altitude"].exists() and res.figures["trajectories"].exists()
     text = res.report.read_text()
     assert "Against the shortest path" not in text  # no shortest-path runs to compare with
+    assert "the first of the 2 missions, warehouse (101, 105) m, drop-off (303, 297) m" in text
     assert res.notes == [] and res.altitude_m == 40.0  # the paper's 80 m unswept: no note
     asked = write_report(tmp_path / "sw", altitude_m=80.0, cache_dir=cache)
     assert asked.notes == ["altitude 80 m is not in the sweep; Figs. 4 and 5 use the nearest, "

@@ -235,10 +235,13 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
     weights = "; ".join(f"{weights_label(Weights(*w))} = ({w[0]:g}, {w[1]:g}, {w[2]:g})"
                         for w in cfg.weights)
     first_w = cfg.weights[0]
-    n_lc = sweep.rows and len(q_rows) and min(
-        len(r["learning_curve"]["episode_return"]) for r in sweep.records
-        if r["row"]["algorithm"] == "qlearning")
-    window = smoothing_window(int(n_lc or 1))
+    longest: dict[tuple, int] = {}  # each curve of Fig. 2 is smoothed over 1 % of its longest run
+    for r in sweep.records:
+        if r["row"]["algorithm"] == "qlearning" and float(r["row"]["threshold_dbm"]) == th:
+            key = (r["row"]["label"], float(r["row"]["altitude_m"]))
+            longest[key] = max(longest.get(key, 1), len(r["learning_curve"]["episode_return"]))
+    windows = sorted({smoothing_window(n) for n in longest.values()}) or [1]
+    window = (f"{windows[0]}" if len(windows) == 1 else f"{windows[0]}–{windows[-1]}")
     source = (f"heatmap file {Path(cfg.heatmap_file).name}" if getattr(cfg, "heatmap_file", None)
               else f"scenario {Path(cfg.scenario).stem}")  # a map of one's own: not the scenario
     sites = any(len(_site_positions(hm)[0]) for hm in heatmaps.values())
@@ -249,7 +252,8 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                     f"grey: no signal (no cell reaches the point). Covered share: {cov}.",
         "learning": f"Fig. 2 — episode return of Q-learning ({presets} preset, {eps_txt} "
                     f"episodes) per weight set and altitude: mean over {seeds} seed(s) of a "
-                    f"{window}-episode moving mean (at each episode over the runs still "
+                    f"{window}-episode moving mean (1 % of the longest run of the curve; at "
+                    f"each episode over the runs still "
                     f"training: a run that settles stops), band from the lowest to the highest "
                     f"seed; dashed: the optimum's return −J_opt (of the 3-D optimum for a 3-D "
                     f"series)" + (" — of many missions: each run's return plus its own "
@@ -315,7 +319,11 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
         lines += _beats_markdown(sweep, th)
     if has_layers(sweep):
         lines += ["## Altitude as a decision: the best fixed altitude against 3-D", "",
-                  f"Per weight set and take-off/landing altitude (T_th = {th:g} dBm): J; "
+                  f"Per weight set and take-off/landing altitude (T_th = {th:g} dBm"
+                  + (f"; the first of the {len(cfg.missions)} missions, warehouse "
+                     f"({cfg.missions[0][0]:g}, {cfg.missions[0][1]:g}) m, drop-off "
+                     f"({cfg.missions[0][2]:g}, {cfg.missions[0][3]:g}) m, as in Figs. 4 "
+                     "and 5" if len(cfg.missions) > 1 else "") + "): J; "
                   "handoffs; disconnectivity in % of the distance; energy in kJ (take-off and "
                   "landing included). The 3-D optimum contains the fixed optimum at its take-off "
                   "altitude, so its J is never higher than that one's (a negative change is a "
