@@ -481,6 +481,12 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
         raise DataError(f"{where} line {lines[r]}: point ({xs[r]:g}, {ys[r]:g}) makes the grid "
                         f"{max(nx, ny)} points per side at step {step_m:g} m; at most "
                         f"{int(settings.GRID_SIZE.hi)} are allowed (check step_m and origin_m)")
+    lattice = math.gcd(*(np.unique(ii) - ii.min()).tolist(), *(np.unique(jj) - jj.min()).tolist())
+    if lattice > 1:  # the points lie on every n-th grid point: the spacing is n steps
+        raise DataError(f"{where}: step_m = {step_m:g} is {lattice} times finer than the points' "
+                        f"spacing of {lattice * step_m:g} m: all but one in {lattice ** 2} grid "
+                        f"points would be missing (NaN, read as no signal); give "
+                        f"{lattice * step_m:g} as step_m, or leave it out")
     if nx != ny:
         raise DataError(f"{where}: the grid is not square ({nx} x {ny} points of {step_m:g} m); "
                         "uavho needs a J x J grid (add rows with an empty rsrp_dbm to pad)")
