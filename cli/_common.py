@@ -187,9 +187,11 @@ def progress_bar(description: str, total: float | None = None, extra: str = ""):
         yield update
 
 
-def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = True) -> Path:
+def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = True,
+                        kind: str | None = None) -> Path:
     """Fail early (before any work) if ``path`` cannot be written (``-``: stdout, for the JSON
-    outputs that allow it)."""
+    outputs that allow it), or holds a file of another kind that it would destroy (``kind``:
+    what the output is; default an HDF5 file without ``stdout_ok``, else a JSON record)."""
     if path is None or (stdout_ok and is_stdout(path)):
         return path
     if is_stdout(path):
@@ -205,6 +207,12 @@ def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = Tru
             "a symbolic link" if path.is_symlink() else "not a regular file")
         raise ConfigError(f"{option} {str(path)!r} is {kind}; give the name of a regular file "
                           "(it is replaced as a whole)")
+    other = _other_kind(path, binary=not stdout_ok)
+    if other:
+        kind = kind or ("an HDF5 file" if not stdout_ok else "a JSON record")
+        raise ConfigError(f"{option} {str(path)!r} is {other}, and this output is {kind}: "
+                          "writing it would destroy that file; give another name, or remove "
+                          "the file first")
     if not parent.is_dir():
         what = "is a file, not a folder" if parent.exists() else "does not exist"
         raise ConfigError(f"{option} {str(path)!r}: {str(parent)!r} {what}")
@@ -214,6 +222,27 @@ def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = Tru
         raise ConfigError(f"{option} {str(path)!r}: cannot write in folder {str(parent)!r} "
                           f"({exc.strerror or exc})") from None
     return path
+
+
+#: the first bytes of every HDF5 file (heatmaps, Q-tables)
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _other_kind(path: Path, binary: bool) -> str | None:
+    """What an existing, non-empty ``path`` holds that an output of the other kind would destroy:
+    an HDF5 file (a heatmap, a Q-table) under a JSON output, or any other file under an HDF5
+    output (``binary``); None when the file is absent, empty or of the output's own kind."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(8)
+    except OSError:  # absent (or unreadable: the write will say so)
+        return None
+    if not head:
+        return None
+    hdf5 = head == HDF5_SIGNATURE
+    if binary:
+        return None if hdf5 else "a file that is not HDF5"
+    return "an HDF5 file (a heatmap or a Q-table?)" if hdf5 else None
 
 
 def _same_file(a: Path, b: Path) -> bool:

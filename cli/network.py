@@ -59,7 +59,7 @@ def _toml_path(text: str) -> Path:
     if not text.endswith(".toml"):
         raise ConfigError(f"--out {text!r} is not allowed: give a file name ending in .toml "
                           "(--scenario reads only .toml files), or '-' for stdout")
-    return check_writable_file(Path(text), "--out")
+    return check_writable_file(Path(text), "--out", kind="a scenario file (TOML)")
 
 
 def calibrate(

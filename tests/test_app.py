@@ -284,6 +284,24 @@ def test_outputs_never_replace_what_is_not_a_regular_file(cli, tiny, cache, tmp_
         assert stat.S_ISFIFO(os.stat(out).st_mode)
 
 
+@pytest.mark.parametrize("argv, existing, words", [
+    (["plan", "--algorithm", "shortest", "--out"], b"\x89HDF\r\n\x1a\n...", "is an HDF5 file"),
+    (["train", "--episodes", "5", "--save-q"], b'{"run": 1}', "is a file that is not HDF5"),
+    (["import-heatmap", "m.npy", "--h", "80", "--step", "20", "--out"], b"x_m,y_m\n",
+     "is a file that is not HDF5"),
+])
+def test_an_output_never_replaces_a_file_of_another_kind(cli, tiny, cache, tmp_path, argv,
+                                                        existing, words):
+    import numpy as np
+    np.save(tmp_path / "m.npy", np.full((4, 4, 2), -70.0, np.float32))
+    target = tmp_path / "target"
+    target.write_bytes(existing)
+    code, _, err = cli(*[str(tmp_path / a) if a == "m.npy" else a for a in argv], target,
+                       *(["--scenario", tiny] if argv[0] != "import-heatmap" else []))
+    assert code == 1 and err.count("\n") == 1 and words in err and "destroy" in err, err
+    assert target.read_bytes() == existing
+
+
 def test_sweep_out_is_a_folder_and_resume_needs_only_the_folder(cli, tiny, cache, tmp_path):
     assert cli("sweep", "--out", "-")[0] == 1
     (tmp_path / "f").write_text("")
