@@ -679,6 +679,33 @@ def test_a_terminal_ctrl_c_while_the_workers_start_is_one_line(tiny, tmp_path, c
         assert done.returncode == 0, done.stderr
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="process groups")
+@pytest.mark.parametrize("after_s", [0.3, 0.7])
+def test_a_sigterm_to_the_process_group_while_the_workers_draw_the_report_ends_it(
+        tiny, tmp_path, cache, after_s):
+    """timeout(1) and batch schedulers signal the whole group: the workers drawing the figures
+    die with the sweep. It ends (it hung 4 times in 6 on Python 3.11's pool race), exits 143,
+    keeps every record and its tables, and prints no traceback."""
+    out = tmp_path / "s"
+    proc = subprocess.Popen(_uavho("sweep", "--scenario", tiny, "--altitudes", "40,80",
+                                   "--seeds", "2", "--weights", "0.025,0.9,0.075", "--jobs", "2",
+                                   "--out", out), cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        seen = ""
+        while "tables in" not in seen and proc.poll() is None:
+            seen += proc.stderr.readline()
+        time.sleep(after_s)
+        os.killpg(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(OSError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode in (143, 0), seen + err  # 0: the report was done before the signal
+    assert "Traceback" not in seen + err and "Error" not in seen + err, seen + err
+    assert len(_rows(out)) == 10
+
+
 @pytest.mark.parametrize("with_tmp", [True, False])
 @pytest.mark.parametrize("resume", [False, True])
 def test_a_folder_holding_only_a_killed_sweeps_leftovers_is_recoverable(tiny, tmp_path, cache,

@@ -141,7 +141,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
         fig_dir.mkdir(exist_ok=True)
         written = {name: fig_dir / f"{name}{tag}.{fmt}" for name in names}
         token = os.urandom(8).hex()  # this report's inputs, as the workers keep them
-        jobs = {}
+        jobs, pool = {}, executor
 
         def here(name):  # drawn in this process
             _save(_figure(name, sweep, heatmaps, h, th), written[name], fmt)
@@ -168,7 +168,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
         except BaseException:  # Ctrl-C: the figures being drawn are finished whole, the rest
             for job in jobs.values():  # dropped, before the caller stops the workers
                 job.cancel()
-            wait(list(jobs.values()))
+            _settle(list(jobs.values()), pool)
             raise
         write_text(report, _markdown(sweep, written, captions, notes, fmt, th))
     except OSError as exc:
@@ -178,6 +178,28 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
                         captions={k: captions[k] for k in written}, altitude_m=h,
                         threshold_dbm=th, runs=len(sweep.records), expected=sweep.expected,
                         notes=notes)
+
+
+def _settle(jobs: list, executor) -> None:
+    """Wait for the figures in progress to be written — while the pool can still finish them.
+    A SIGTERM to the whole process group (``timeout``, a batch scheduler) kills the workers as
+    well: the pool breaks, and Python's pool thread (3.11), racing the cancels, can die before it
+    settles the futures it was running, which then never complete. Each figure is written
+    atomically, so what is dropped leaves nothing half-written."""
+    pending = set(jobs)
+    while pending:
+        _, pending = wait(pending, timeout=0.1)
+        if pending and not _pool_alive(executor):
+            return
+
+
+def _pool_alive(executor) -> bool:
+    """Whether a process pool's thread and some worker still run (other executors: True)."""
+    thread = getattr(executor, "_executor_manager_thread", None)  # no public way to ask
+    procs = getattr(executor, "_processes", None)
+    if thread is None or procs is None:
+        return True
+    return thread.is_alive() and any(p.is_alive() for p in list(procs.values()))
 
 
 def _figure(name: str, sweep: Sweep, heatmaps: dict, h: float, th: float):

@@ -254,6 +254,7 @@ class LocalPool:
 
     def __init__(self, jobs: int):
         import multiprocessing
+        _quiet_pool_race()
         ctx = multiprocessing.get_context("spawn")
         self.jobs = jobs
         self.executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
@@ -297,6 +298,26 @@ class LocalPool:
             with contextlib.suppress(OSError):
                 proc.terminate()
         ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _quiet_pool_race() -> None:
+    """Silence one known race of Python 3.11's process pool (fixed in 3.12): when its workers die
+    (a SIGTERM to the whole process group) while the sweep cancels the futures it no longer
+    needs, the pool's thread sets an exception on a cancelled future and dies with an
+    InvalidStateError traceback. What it would have settled is given up by the caller anyway
+    (:func:`uavho.report.document._settle`); everything else keeps Python's hook."""
+    if getattr(threading.excepthook, "uavho_pool_race", False):
+        return
+    previous = threading.excepthook
+
+    def hook(args):
+        if (args.exc_type is cf.InvalidStateError
+                and type(args.thread).__name__ == "_ExecutorManagerThread"):
+            return
+        previous(args)
+
+    hook.uavho_pool_race = True
+    threading.excepthook = hook
 
 
 def make_executor(jobs: int, scheduler: str | None, *,
