@@ -222,8 +222,11 @@ def rollout(
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_file)
     check_writable_file(out_file, "--out")
-    check_not_input(out_file, "--out", {"QTABLE": qtable, "--heatmap": heatmap}, cache_dir)
     agent, cfg, _ = qfile.read_q_config(qtable)  # the table itself once its size is known right
+    recorded = cfg.get("heatmap_file") if heatmap is None else None  # the map it names
+    check_not_input(out_file, "--out", {"QTABLE": qtable, "--heatmap": heatmap,
+                                        "(the table's heatmap file)": recorded
+                                        if isinstance(recorded, str) else None}, cache_dir)
     problem = qfile.problem_of(cfg, qtable, cache_dir=cache_dir, heatmap_file=heatmap)
     stacked = hasattr(problem, "stack")
     for hm, built in (zip(problem.heatmaps, problem.built) if stacked

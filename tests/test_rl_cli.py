@@ -281,6 +281,9 @@ def test_rollout_of_a_table_whose_heatmap_file_moved_or_was_tampered_with(cli, t
     code, _, err = cli("train", "--heatmap", mapfile, "--episodes", "50", "--save-q", qf,
                        "--start", "30,30", "--goal", "370,350")
     assert code == 0, err
+    kept = mapfile.read_bytes()
+    code, _, err = cli("rollout", qf, "--out", mapfile)  # the map the table names: an input
+    assert code == 1 and err.count("\n") == 1 and mapfile.read_bytes() == kept, err
     mapfile.rename(tmp_path / "moved.h5")
     code, _, err = cli("rollout", qf)
     assert code == 1 and err.count("\n") == 1, err
