@@ -51,8 +51,8 @@ def import_heatmap(
     check_altitude(h, "--h")
     thr = check_threshold(threshold, "--threshold")
     origin_m = parse_point(origin, "--origin") if origin is not None else None
-    check_writable_file(out_path, stdout_ok=False)
     check_not_input(out_path, "--out", {"INPUT": source, "--cells": cells})
+    check_writable_file(out_path, stdout_ok=False)
     hm = interop.import_heatmap(source, altitude_m=h, step_m=step, origin_m=origin_m,
                                 dataset=dataset, cells=cells, name=name, fc_hz=fc_hz)
     try:

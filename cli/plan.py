@@ -49,9 +49,9 @@ def plan(
     """Plan a trajectory and its serving cells; print its metrics and the gap to the optimum."""
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_path)
-    check_writable_file(out_path)
     check_not_input(out_path, "--out", {"--heatmap": heatmap, "--scenario": scenario},
-                    cache_dir)
+                    cache_dir)  # (first: an input is named as such, not as a file of a kind)
+    check_writable_file(out_path)
     if layers is not None:
         check_stack_options(h, heatmap)
         check_layer_options(algorithm.value, association.value)

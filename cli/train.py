@@ -117,9 +117,9 @@ def train(
 
 
 def _check_outputs(out_file, save_q, inputs: dict, cache_dir=None) -> None:
-    check_writable_file(out_file, "--out")
     check_not_input(out_file, "--out", inputs, cache_dir)
     check_not_input(save_q, "--save-q", inputs, cache_dir)
+    check_writable_file(out_file, "--out")
     if save_q is not None:
         check_writable_file(save_q, "--save-q", stdout_ok=False)
         if out_file is not None and Path(save_q).resolve() == Path(out_file).resolve():
@@ -221,12 +221,12 @@ def rollout(
     """Replay a saved policy greedily (no training) and print its metrics."""
     set_quiet(quiet)
     console = table_console(json_out=json_out, out_path=out_file)
-    check_writable_file(out_file, "--out")
+    check_not_input(out_file, "--out", {"QTABLE": qtable, "--heatmap": heatmap}, cache_dir)
     agent, cfg, _ = qfile.read_q_config(qtable)  # the table itself once its size is known right
     recorded = cfg.get("heatmap_file") if heatmap is None else None  # the map it names
-    check_not_input(out_file, "--out", {"QTABLE": qtable, "--heatmap": heatmap,
-                                        "(the table's heatmap file)": recorded
+    check_not_input(out_file, "--out", {"(the table's heatmap file)": recorded
                                         if isinstance(recorded, str) else None}, cache_dir)
+    check_writable_file(out_file, "--out")
     problem = qfile.problem_of(cfg, qtable, cache_dir=cache_dir, heatmap_file=heatmap)
     stacked = hasattr(problem, "stack")
     for hm, built in (zip(problem.heatmaps, problem.built) if stacked

@@ -284,6 +284,7 @@ def test_rollout_of_a_table_whose_heatmap_file_moved_or_was_tampered_with(cli, t
     kept = mapfile.read_bytes()
     code, _, err = cli("rollout", qf, "--out", mapfile)  # the map the table names: an input
     assert code == 1 and err.count("\n") == 1 and mapfile.read_bytes() == kept, err
+    assert "is the command's input (the table's heatmap file)" in err
     mapfile.rename(tmp_path / "moved.h5")
     code, _, err = cli("rollout", qf)
     assert code == 1 and err.count("\n") == 1, err

@@ -303,11 +303,26 @@ def _flip_x0(x):
     (_replace("cells/site", lambda c: c - 5), "cells/site"),
     (_replace("los", lambda a: a.astype(np.float32)), "los"),
     (_replace("x", lambda x: x.astype("S8")), "x"),
+    # in range, but not the configuration's that the key is the digest of
+    (_set_attr("altitude_m", 300.0), "attrs.altitude_m = 300.0 is not the 80.0 of its conf"),
+    (_set_attr("los_mode", "expected"), "attrs.los_mode = expected is not the geometric"),
 ])
 def test_every_field_a_computation_uses_is_checked(heatmap_file, change, needle):
     _mutate(heatmap_file, change)
     with pytest.raises(DataError, match=needle):
         store.read_heatmap(heatmap_file)
+
+
+def test_an_imported_map_shifted_off_its_recorded_origin_is_refused(cli, tmp_path):
+    np.save(tmp_path / "m.npy", np.full((4, 4, 2), -70.0, np.float32))
+    out = tmp_path / "imp.h5"
+    assert cli("import-heatmap", tmp_path / "m.npy", "--h", "80", "--step", "20", "--origin",
+               "100,-40", "--out", out)[0] == 0
+    assert store.read_heatmap(out).x[0] == 110.0
+    _mutate(out, _replace("x", lambda x: x + 20.0))
+    _mutate(out, _replace("y", lambda y: y + 20.0))
+    with pytest.raises(DataError, match="do not start half a step from the origin"):
+        store.read_heatmap(out)
 
 
 def test_an_infinite_rsrp_is_refused_through_heatmap_as_on_import(tmp_path, built):

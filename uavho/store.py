@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import math
 import os
 from collections.abc import Callable
@@ -211,7 +212,40 @@ def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
                  y=y.astype(np.float64), cells=cells, attrs=attrs, path=str(path),
                  buildings=buildings)
     check_heatmap_fields(hm, where)
+    _check_against_config(attrs, cfg, x, y, where)
     return hm
+
+
+def _check_against_config(attrs: dict, config_json: str, x, y, where: str) -> None:
+    """The attributes a computation reads (altitude, step, LoS mode; an imported map's origin)
+    are those of the configuration its key is the digest of: one changed alone (the altitude of
+    a cached map, say) would give other energies under the same key."""
+    try:
+        cfg = json.loads(config_json)
+    except ValueError:
+        raise DataError(f"{where} is damaged: its configuration is not JSON") from None
+    if not isinstance(cfg, dict):
+        raise DataError(f"{where} is damaged: its configuration is not a JSON object")
+    for name in ("altitude_m", "step_m", "los_mode"):
+        want = cfg.get(name)
+        if want is None:
+            continue
+        got = attrs.get(name)
+        same = (got == want if isinstance(want, str) else
+                isinstance(got, (int, float)) and not isinstance(got, bool)
+                and float(got) == float(want))
+        if not same:
+            raise DataError(f"{where} is damaged: its attribute attrs.{name} = "
+                            f"{brief(got, 30)} is not the {brief(want, 30)} of its configuration "
+                            "(which its key is the digest of)")
+    origin = cfg.get("origin_m")
+    if isinstance(origin, list) and len(origin) == 2 and len(x) and len(y):
+        half = float(cfg.get("step_m", attrs.get("step_m", 0.0))) / 2
+        if not (math.isclose(float(x[0]), float(origin[0]) + half, rel_tol=0, abs_tol=1e-6)
+                and math.isclose(float(y[0]), float(origin[1]) + half, rel_tol=0,
+                                 abs_tol=1e-6)):
+            raise DataError(f"{where} is damaged: its x and y do not start half a step from the "
+                            f"origin {origin} of its configuration")
 
 
 def _equals(value, want) -> bool:
