@@ -198,6 +198,8 @@ BAD_INPUTS = [
     ("text.csv", lambda p: write_csv(p, grid_rows() + [(10, 10, 3, "strong")]), [], "number"),
     ("mw.csv", lambda p: write_csv(p, [(x, y, c, 1e-9) for x, y, c, _ in grid_rows()]), [],
      "mW"),
+    ("latin1.csv", lambda p: p.write_bytes(b"x_m,y_m,cell,rsrp_dbm\n10,10,\xe9,-60\n"), [],
+     "is not a text CSV file (UTF-8)"),
     ("fine.csv", lambda p: write_csv(p, grid_rows()), ["--step", "10"],
      "--step = 10 is 2 times finer than the points' spacing of 20 m: all but one in 4"),
     ("fine3.csv", lambda p: write_csv(p, grid_rows(n=4, step=30.0)), ["--step", "10"],

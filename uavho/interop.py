@@ -380,8 +380,11 @@ def _parse_csv_fast(path: Path, where: str):
         import pandas as pd
     except ImportError:
         return None
-    with open(path, newline="", encoding="utf-8-sig") as f:
-        header = next(csv.reader(f), None)
+    try:  # (the text is decoded in blocks: a bad byte in the first one is seen here)
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            header = next(csv.reader(f), None)
+    except (UnicodeDecodeError, csv.Error):  # the exact path names the line
+        return None
     if header is None:
         return None
     cols = [c.strip().lower() for c in header]
