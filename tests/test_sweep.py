@@ -92,6 +92,7 @@ def test_expansion_counts():
      "would both show as 'w=\\(0.333333,0.333333,0.333333\\)'"),
     (dict(algorithms=("dijkstra",)), "algorithms = 'dijkstra' is not allowed"),
     (dict(seeds=(-1,)), "seeds = -1 is out of range"),
+    (dict(seeds=tuple(range(100_000))), "seeds lists 100000 seeds; at most 10000"),  # at once
     (dict(seeds=(1.0,)), "seeds = 1.0 is not allowed: it must be an integer"),
     (dict(presets=("fast",)), "presets = 'fast' is not allowed"),
     (dict(top_k=0), "top_k = 0 is out of range"),

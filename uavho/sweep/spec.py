@@ -250,14 +250,15 @@ class SweepConfig:
         def distinct(name, values):
             if len(values) == 0:
                 raise ConfigError(f"{name} is empty: give at least one value")
-            if len(set(values)) != len(values) or any(
-                    isinstance(a, float) and isinstance(b, float)
-                    and math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
-                    for i, a in enumerate(values) for b in values[i + 1:]):
+            floats = sorted(v for v in values if isinstance(v, float) and math.isfinite(v))
+            if len(set(values)) != len(values) or any(  # close values are neighbours sorted
+                    math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+                    for a, b in zip(floats, floats[1:])):
                 numbers = all(isinstance(v, (int, float)) for v in values)
                 why = " (values within 1e-9 of each other are one)" if numbers else ""
-                raise ConfigError(f"{name} lists a value twice{why}: "
-                                  f"{', '.join(map(str, values))}; give each value once")
+                shown = ", ".join(map(str, values[:8])) + (", …" if len(values) > 8 else "")
+                raise ConfigError(f"{name} lists a value twice{why}: {shown}; give each value "
+                                  "once")
 
         distinct("altitudes_m", self.altitudes_m)
         if (self.heatmap_file is None) != (self.heatmap_key is None):
@@ -287,6 +288,9 @@ class SweepConfig:
         if "qlearning" in self.algorithms:
             for w in self.weights:
                 check_learnable(Weights(*w))
+        if len(self.seeds) > S.SEED_COUNT.hi:  # (before the check of each, which is per seed)
+            raise ConfigError(f"seeds lists {len(self.seeds)} seeds; at most "
+                              f"{int(S.SEED_COUNT.hi)} are allowed")
         distinct("seeds", self.seeds)
         for seed in self.seeds:
             S.SEED.check_typed("seeds", seed)
