@@ -246,3 +246,19 @@ def test_long_sweep_folder_names(cli, world, tmp_path):
     code, _, err = _sweep(cli, world, tmp_path / ("s" * 300), "--algorithms", "shortest")
     _one_line((code, err), "a folder name is 300 bytes long; a file or folder name may have at "
                            "most 255")
+
+
+def test_a_full_numba_cache_folder_is_a_warning_not_a_failure(world, full_disk):
+    """The kernels compile, cannot be saved, and the command does its work (it failed in one
+    line naming no path): one warning naming the folder."""
+    import os
+    base, toml = world
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(full_disk)}
+    r = subprocess.run([sys.executable, "-m", "uavho", "plan", "--algorithm", "shortest",
+                        "--scenario", str(toml), "--h", "80", "--cache-dir", str(base / "cache"),
+                        "--json", "-q"], capture_output=True, text=True, cwd=base, timeout=600,
+                       env=env)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
+    assert f"cannot save compiled kernels to Numba's cache {str(full_disk)!r}" in r.stderr
+    assert '"reached": true' in r.stdout

@@ -11,7 +11,11 @@ fastmath policy are decided here and nowhere else (docs/development.md#layout).
 
 from __future__ import annotations
 
+import errno
+import sys
+
 import numba
+from numba.core import caching
 
 # fastmath flags allowed in radio kernels: everything except 'nnan' and 'ninf'.
 RADIO_FASTMATH = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
@@ -27,3 +31,38 @@ jit_radio_parallel = numba.njit(cache=True, nogil=True, parallel=True, fastmath=
 jit_parallel = numba.njit(cache=True, nogil=True, parallel=True)
 
 prange = numba.prange
+
+
+#: errors of a cache folder that is full, over quota or not writable: the machine's state
+_CACHE_FULL = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM})
+_warned: set[str] = set()
+
+
+def _tolerate_unwritable_cache() -> None:
+    """A compiled kernel that cannot be saved to Numba's cache (the folder full or over quota)
+    is still compiled and in memory: Numba raises the OSError, and with it any command would
+    fail (``NUMBA_CACHE_DIR`` on a full disk). Say so and go on; the next run
+    compiles again. (Said once per process.)"""
+    save = caching.Cache.save_overload
+    if getattr(save, "uavho_tolerant", False):
+        return
+
+    def save_overload(self, sig, data):
+        try:
+            save(self, sig, data)
+        except OSError as exc:
+            if exc.errno not in _CACHE_FULL:
+                raise
+            folder = numba.config.CACHE_DIR or str(getattr(self, "cache_path", "") or "?")
+            if not _warned:  # once per process
+                _warned.add(folder)
+                sys.stderr.write(f"uavho: warning: cannot save compiled kernels to Numba's cache "
+                                 f"{folder!r} ({exc.strerror or exc}): they are compiled again "
+                                 "in every run; free space there or set NUMBA_CACHE_DIR to "
+                                 "another folder\n")
+
+    save_overload.uavho_tolerant = True
+    caching.Cache.save_overload = save_overload
+
+
+_tolerate_unwritable_cache()
