@@ -69,6 +69,12 @@ def note(message: str) -> None:
         err.print(message, markup=False)
 
 
+def say(message: str) -> None:
+    """A line on stderr that ``--quiet`` does not silence: what an interrupted command kept and
+    what finishes it (the only word on it, as an error's line is)."""
+    err.print(message, markup=False)
+
+
 def warn(message: str) -> None:
     """A warning on stderr (silenced by ``--quiet``)."""
     note(f"warning: {message}")

@@ -242,18 +242,17 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (never raises for user mistakes)."""
     command = typer.main.get_command(app)
     argv = sys.argv[1:] if argv is None else argv
-    odd = odd_number(option_values(command, argv))
-    if odd is not None:
-        sys.stderr.write(f"uavho: error: {odd[0]} {odd[1]!r} is not a number as uavho reads "
-                         "them: write numbers in ASCII digits, e.g. 40, -65.5 or 1e-7\n")
-        return 2
-    empty = empty_path(command, argv)
-    if empty is not None:
-        where = f"uavho {argv[0]}"
-        sys.stderr.write(f"uavho: error: {empty} is an empty path: give a file or folder "
-                         f"name (see {where} --help)\n")
-        return 2
-    try:
+    try:  # (reading the options imports the command's module: a Ctrl-C may come meanwhile)
+        odd = odd_number(option_values(command, argv))
+        if odd is not None:
+            sys.stderr.write(f"uavho: error: {odd[0]} {odd[1]!r} is not a number as uavho reads "
+                             "them: write numbers in ASCII digits, e.g. 40, -65.5 or 1e-7\n")
+            return 2
+        empty = empty_path(command, argv)
+        if empty is not None:
+            sys.stderr.write(f"uavho: error: {empty} is an empty path: give a file or folder "
+                             f"name (see uavho {argv[0]} --help)\n")
+            return 2
         rv = command.main(args=argv or ["--help"], prog_name="uavho", standalone_mode=False)
     except UavhoError as exc:
         sys.stderr.write(f"uavho: error: {user_message(exc, argv)}\n")

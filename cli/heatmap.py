@@ -11,11 +11,11 @@ from rich.table import Table
 from uavho import app, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
-    note,
     out,
     parse_floats,
     print_json,
     progress_bar,
+    say,
     set_quiet,
     sigterm_as_ctrl_c,
     table_console,
@@ -74,9 +74,9 @@ def build_heatmap(
         except KeyboardInterrupt:  # the maps done are cached whole; the one in progress is not
             done = ", ".join(f"{r['altitude_m']:g}" for r in rows)
             rest = "" if force else "; the same command builds the rest"
-            note(f"interrupted: {len(rows)} of the {len(altitudes)} maps done and cached (h = "
-                 f"{done} m){rest}" if rows else
-                 f"interrupted before the first of the {len(altitudes)} maps was done{rest}")
+            say(f"interrupted: {len(rows)} of the {len(altitudes)} maps done and cached (h = "
+                f"{done} m){rest}" if rows else
+                f"interrupted before the first of the {len(altitudes)} maps was done{rest}")
             raise typer.Exit(exit_code()) from None
     table_console(json_out=json_out).print(_table(sc, los.value, thresholds, rows))
     if json_out:

@@ -158,7 +158,8 @@ Out = Annotated[Optional[Path], typer.Option(
 Json = Annotated[bool, typer.Option(
     "--json", help="Print a machine-readable summary (JSON) on stdout instead of the table.")]
 Quiet = Annotated[bool, typer.Option(
-    "--quiet", "-q", help="No progress bars or notes on stderr (errors are still shown).")]
+    "--quiet", "-q", help="No progress bars or notes on stderr (errors, and what an interrupted "
+                          "command kept, are still shown).")]
 
 DEFAULTS = {"scenario": settings.DEFAULT_SCENARIO, "los": LosMode(settings.DEFAULT_LOS_MODE),
             "threshold": DEFAULT_THRESHOLD_DBM, "weights": PAPER_WEIGHTS["Prop. 1"].text,

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from shlex import quote
 from typing import Annotated, Optional
 
 import typer
 
 from uavho.cli import options as o
-from uavho.cli._common import note, out, set_quiet, sigterm_as_ctrl_c, warn
+from uavho.cli._common import note, out, say, set_quiet, sigterm_as_ctrl_c, warn
 from uavho.config import check_altitude
 from uavho.report import FIGURE_ALTITUDE_M, write_report
 
@@ -37,8 +38,8 @@ def report(
             res = write_report(sweep_dir, fmt=fmt.value, altitude_m=altitude,
                                threshold_dbm=threshold, cache_dir=cache_dir, on_warning=warn)
         except KeyboardInterrupt:  # each figure is written whole or not at all
-            note(f"interrupted: the figures written so far are whole, report.md was not "
-                 f"written; uavho report {sweep_dir} draws them all again")
+            say(f"interrupted: the figures written so far are whole, report.md was not "
+                 f"written; uavho report {quote(str(sweep_dir))} draws them all again")
             raise typer.Exit(exit_code()) from None
     render(res, to_stdout=True)
 

@@ -7,6 +7,7 @@ import json
 import os
 import time
 from pathlib import Path
+from shlex import quote
 from typing import Annotated, Optional
 
 import typer
@@ -22,6 +23,7 @@ from uavho.cli._common import (
     parse_seeds,
     print_json,
     progress_bar,
+    say,
     set_quiet,
     sigterm_as_ctrl_c,
     table_console,
@@ -196,7 +198,7 @@ def sweep(
             if res.workers is not None:  # the workers that drew the figures
                 res.workers.close(stop=res.interrupted)
         if res.interrupted:
-            note(_interrupted(res, no_report))
+            say(_interrupted(res, no_report))
             raise typer.Exit(exit_code())
 
 
@@ -271,8 +273,8 @@ def _interrupted(res, no_report: bool) -> str:
     done = res.done_before + res.ran
     if done < res.total:
         return (f"interrupted: {done} of {res.total} runs are recorded and their tables written "
-                f"to {res.path}; finish with: uavho sweep --out {res.path} --resume")
-    tail = "" if no_report else f"; the report was not drawn: uavho report {res.path}"
+                f"to {res.path}; finish with: uavho sweep --out {quote(str(res.path))} --resume")
+    tail = "" if no_report else f"; the report was not drawn: uavho report {quote(str(res.path))}"
     return (f"interrupted: all {res.total} runs are recorded and their tables written to "
             f"{res.path}{tail}")
 

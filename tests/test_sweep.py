@@ -525,13 +525,13 @@ def test_a_signal_while_the_tables_are_written_does_not_lose_them(cli, tiny, tmp
         return real(sdir, specs)
 
     monkeypatch.setattr(runner, "write_tables", signalled)
-    out = tmp_path / "s"
+    out = tmp_path / "s s"  # a path the printed command must quote
     code, _, err = cli("sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms",
-                       "shortest,optimal", "--jobs", "1", "--out", out)
+                       "shortest,optimal", "--jobs", "1", "--out", out, "-q")
     assert code == (143 if sig == signal.SIGTERM else 130), err  # handed on after the tables
     assert len(_rows(out)) == 4 and (out / "runs.h5").is_file() and (out / "summary.md").is_file()
     assert (f"interrupted: all 4 runs are recorded and their tables written to {out}; the report "
-            f"was not drawn: uavho report {out}") in err
+            f"was not drawn: uavho report '{out}'") in err  # said even with --quiet
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

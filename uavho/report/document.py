@@ -8,6 +8,7 @@ from collections.abc import Callable
 from concurrent.futures import BrokenExecutor, Executor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
+from shlex import quote
 
 from .. import __version__
 from ..config import Weights
@@ -100,8 +101,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
     notes = []
     if not sweep.complete:
         notes.append(f"partial sweep: {len(sweep.records)} of {sweep.expected} runs are recorded; "
-                     f"the figures show those (finish it with uavho sweep --out {sweep.path} "
-                     "--resume)")
+                     f"the figures show those (finish it with uavho sweep --out "
+                     f"{quote(str(sweep.path))} --resume)")
     if asked and h != float(altitude_m):
         notes.append(f"altitude {altitude_m:g} m is not in the sweep; Figs. 4 and 5 use the "
                      f"nearest, {h:g} m")
@@ -330,7 +331,8 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
                  f"preset(s) {', '.join(cfg.presets)}; K = {cfg.top_k}"
                  + (f"; {cfg.episodes} episodes" if cfg.episodes else "") + ". "
                  f"{len(sweep.records)} of {sweep.expected} runs recorded. "
-                 f"Drawn by uavho {__version__} from `records/` (`uavho report {sweep.path}`).")
+                 f"Drawn by uavho {__version__} from `records/` (`uavho report "
+                 f"{quote(str(sweep.path))}`).")
     lines.append("")
     for n in notes:
         lines.append(f"> **Note:** {n}")

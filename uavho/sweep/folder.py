@@ -26,6 +26,7 @@ import stat
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from shlex import quote
 
 from .. import __version__
 from .. import settings as S
@@ -409,8 +410,8 @@ def check_record(p: Path, spec: RunSpec) -> dict:
     except _NotJson as exc:
         raise damaged_record(p, str(exc)) from None
     except DataError as exc:  # not a regular file, too large, not UTF-8
-        raise DataError(f"{exc}; move it away, then uavho sweep --out {p.parent.parent} "
-                        "--resume re-runs that point") from None
+        raise DataError(f"{exc}; move it away, then uavho sweep --out "
+                        f"{quote(str(p.parent.parent))} --resume re-runs that point") from None
     if not isinstance(rec, dict) or rec.get("format") != RUN_FORMAT:
         raise damaged_record(p, "not a uavho run record")
     if rec.get("run_id") != spec.run_id:
@@ -465,5 +466,5 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
     records = sdir.read_records(specs)
     if not records:
         raise DataError(f"{root} holds no finished run yet; run or resume the sweep first "
-                        f"(uavho sweep --out {root} --resume)")
+                        f"(uavho sweep --out {quote(str(root))} --resume)")
     return Sweep(path=root, config=cfg, records=records, expected=len(specs))

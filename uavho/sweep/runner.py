@@ -23,6 +23,7 @@ from collections.abc import Callable
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from shlex import quote
 
 import numpy as np
 
@@ -718,26 +719,26 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
         s = failed.spec
         raise type(failed.error)(_stopped(
             f"run {s.label} at h = {s.altitude_m:g} m failed: {failed.error}", sdir, n,
-            len(specs), unwritten, f"uavho sweep --out {sdir.path} --resume checks the maps "
-                                   "again and runs the rest"))
+            len(specs), unwritten, f"uavho sweep --out {quote(str(sdir.path))} --resume checks "
+                                   "the maps again and runs the rest"))
     if stopped is not None:
         where = getattr(pool, "address", "ADDRESS")
         if isinstance(stopped.error, cluster.SchedulerLost):
             then = (f"start the scheduler again (or give another --scheduler, or none to run "
-                    f"here), then uavho sweep --out {sdir.path} --resume runs the rest")
+                    f"here), then uavho sweep --out {quote(str(sdir.path))} --resume runs the rest")
         elif isinstance(stopped.error, ClusterError):
             then = (f"start Dask workers (dask worker {where}), or give another --scheduler or "
-                    f"none, then uavho sweep --out {sdir.path} --resume runs the rest")
+                    f"none, then uavho sweep --out {quote(str(sdir.path))} --resume runs the rest")
         else:
-            then = (f"with space again (or a writable folder), uavho sweep --out {sdir.path} "
-                    "--resume finishes the sweep")
+            then = (f"with space again (or a writable folder), uavho sweep --out "
+                    f"{quote(str(sdir.path))} --resume finishes the sweep")
         raise type(stopped.error)(_stopped(str(stopped.error), sdir, n, len(specs),
                                            False if not tables else unwritten, then))
     if unwritten is not None:
         head = "interrupted" if interrupted or late else "the tables cannot be written"
         raise DataError(_stopped(head, sdir, n, len(specs), unwritten,
                                  f"with space again (or a writable folder), uavho sweep --out "
-                                 f"{sdir.path} --resume writes them"
+                                 f"{quote(str(sdir.path))} --resume writes them"
                                  + (" and runs the rest" if n < len(specs) else "")))
     return SweepResult(path=sdir.path, total=len(specs), done_before=n_done, ran=ran,
                        interrupted=interrupted or late, rows=rows, summary=summary,
