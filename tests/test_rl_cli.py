@@ -142,6 +142,24 @@ def test_a_tampered_altitude_is_refused_before_any_map_is_built(cli, tiny_toml, 
     assert sorted(cache.glob("*.h5")) == maps  # no 41 m map was built to find that out
 
 
+@pytest.mark.parametrize("key, value, words", [
+    ("top_k", 99, "(config.top_k = 99 is out of range"),
+    ("los_mode", "unknown", "(config.los_mode = 'unknown' is not allowed"),
+    ("threshold_dbm", 5000.0, "(config.threshold_dbm = 5000.0 is out of range"),
+    ("w_en", 0.5, "(config weights 0.5,0.9,0.075 sum to 1.475"),
+    ("step_m", 7.0, "its stored config.step_m = 7 is not the 20 m step of its map"),
+])
+def test_a_stored_setting_is_named_as_the_table_s_not_as_an_option(cli, tiny_toml, cache,
+                                                                   tmp_path, key, value, words):
+    qf = tmp_path / "q.h5"
+    assert cli("train", "--scenario", tiny_toml, "--episodes", "20", "--save-q", qf)[0] == 0
+    with h5py.File(qf, "r+") as f:
+        f.attrs["config_json"] = json.dumps({**json.loads(f.attrs["config_json"]), key: value})
+    code, out, err = cli("rollout", qf)
+    assert code == 1 and err.count("\n") == 1 and out == "" and words in err, err
+    assert "--" not in err.split("train it again")[0]  # no option the user did not give
+
+
 def test_ctrl_c_between_chunks_keeps_what_was_learned():
     mission = random_mission(grid=8, seed=0)
     cfg = AgentConfig(episodes=100, chunk_episodes=10, max_steps=100)

@@ -11,6 +11,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -20,7 +21,7 @@ import numpy as np
 from .. import app
 from .._version import __version__
 from ..config import Weights, check_altitude, check_los_mode
-from ..errors import ConfigError, DataError
+from ..errors import ConfigError, DataError, ScenarioError
 from ..files import write_hdf5
 from ..inputs import brief, open_hdf5, path_text, read_dataset, shown
 from ..mission import grid_centre_m, heatmap_origin
@@ -143,6 +144,21 @@ def problem_of(config: dict, path: str | os.PathLike, cache_dir=None,
     except (TypeError, AttributeError, KeyError, IndexError) as exc:
         raise DataError(f"{where}: its stored settings are malformed ({brief(exc, 80)}); train "
                         "it again with uavho train --save-q") from None
+    except ScenarioError:  # the scenario named in the table: said as the scenario's
+        raise
+    except ConfigError as exc:  # a stored value the mission refuses: the file's, not an option
+        raise DataError(f"{where}: its stored settings are refused ({_stored(exc, config)}); "
+                        "train it again with uavho train --save-q") from None
+
+
+def _stored(exc: Exception, config: dict) -> str:
+    """The message of ``exc`` with the setting names it uses as the table's (``config.top_k``),
+    which the CLI does not mistake for its own options."""
+    text = str(exc)
+    for key in sorted(config, key=len, reverse=True):
+        if "_" in key:
+            text = re.sub(rf"(?<![\w.-]){re.escape(key)}(?![\w-])", f"config.{key}", text)
+    return re.sub(r"^weights ", "config weights ", text)
 
 
 def _check_types(config: dict, where: str) -> None:
@@ -201,6 +217,10 @@ def _problem_of(config: dict, where: str, cache_dir, heatmap_file
         if not all(0 <= c < n for c in config[key]):
             raise DataError(f"{where}: its stored {what} {config[key]} is not a grid point of "
                             f"its {n} x {n} map; train it again with uavho train --save-q")
+    if not math.isclose(float(config["step_m"]), hm.step_m, rel_tol=1e-9):
+        raise DataError(f"{where}: its stored config.step_m = {config['step_m']:g} is not the "
+                        f"{hm.step_m:g} m step of its map; train it again with uavho train "
+                        "--save-q")
     origin, step = heatmap_origin(hm), float(config["step_m"])
     start_m, goal_m = (grid_centre_m(config[key], step, origin) for key in ("start", "goal"))
     mission = app.make_mission(hm, sc, top_k=config["top_k"],
@@ -250,6 +270,10 @@ def _stack_of(config: dict, where: str, cache_dir, heatmap_file) -> app.StackPro
     _check_key(sc, app.check_layers(layers), config["los_mode"], keys, where)
     first, built0 = app.open_map(sc, app.check_layers(layers)[0], los_mode=config["los_mode"],
                                  cache_dir=cache_dir)
+    if not math.isclose(float(config["step_m"]), first.step_m, rel_tol=1e-9):
+        raise DataError(f"{where}: its stored config.step_m = {config['step_m']:g} is not the "
+                        f"{first.step_m:g} m step of its maps; train it again with uavho train "
+                        "--save-q")
     origin, step = heatmap_origin(first), float(config["step_m"])
     start_m, goal_m = (grid_centre_m(config[key], step, origin) for key in ("start", "goal"))
     problem = app.prepare_stack(sc, layers, start_h=config["start_h"], goal_h=config["goal_h"],
