@@ -15,6 +15,7 @@ import pytest
 from conftest import assert_laid_out, small_scenario_dict, write_scenario_toml
 from matplotlib.colors import to_rgba
 
+from uavho.errors import ConfigError
 from uavho.report import (
     FIGURES,
     best_server_borders,
@@ -667,6 +668,15 @@ def test_a_report_at_another_threshold_does_not_overwrite_the_main_one(odd_sweep
     for f in list(main.figures.values()) + list(other.figures.values()):
         assert f.exists()
     assert "-70 dBm" in other.report.read_text() and "_T-70dBm.png" in other.report.read_text()
+
+
+def test_a_report_threshold_must_be_one_of_the_sweep_s(odd_sweep):
+    from uavho.report.common import _pick_threshold
+    sweep, _, _ = odd_sweep
+    assert _pick_threshold(sweep, -70.0) == -70.0 == _pick_threshold(sweep, -70.0 + 1e-12)
+    with pytest.raises(ConfigError, match=r"--threshold -65.0000001 is not in this sweep: "
+                                          r"choose from -65, -70"):
+        _pick_threshold(sweep, -65.0000001)
 
 
 def test_learning_figure_marks_where_each_curve_settles(sweep, csv_rows):

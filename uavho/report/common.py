@@ -119,10 +119,11 @@ def _pick_threshold(sweep: Sweep, threshold_dbm: float | None) -> float:
     ths = [float(t) for t in sweep.config.thresholds_dbm]
     if threshold_dbm is None:
         return DEFAULT_THRESHOLD_DBM if DEFAULT_THRESHOLD_DBM in ths else ths[0]
-    if float(threshold_dbm) not in ths:
-        raise ConfigError(f"--threshold {threshold_dbm:g} is not in this sweep: choose from "
-                          f"{', '.join(f'{t:g}' for t in ths)}")
-    return float(threshold_dbm)
+    near = [t for t in ths if math.isclose(t, float(threshold_dbm), rel_tol=0, abs_tol=1e-9)]
+    if not near:  # (as given, not rounded: -65.0000001 is not -65)
+        raise ConfigError(f"--threshold {float(threshold_dbm)!r} is not in this sweep: choose "
+                          f"from {', '.join(f'{t:g}' for t in ths)}")
+    return near[0]
 
 
 def _pick_altitude(sweep: Sweep, altitude_m: float) -> float:
