@@ -492,6 +492,25 @@ def test_a_map_replaced_while_the_sweep_runs_fails_the_run_and_mixes_nothing(tin
     assert all(r["heatmap_key"] == maps[float(r["altitude_m"])].key for r in rows)
 
 
+def test_tables_that_fail_part_way_name_only_the_ones_not_written(cli, tiny, tmp_path, cache,
+                                                                   monkeypatch):
+    import errno
+
+    import uavho.sweep.stats as stats
+
+    def full(path, records):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(stats, "write_runs_h5", full)
+    out = tmp_path / "s"
+    code, _, err = cli("sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms",
+                       "shortest,optimal", "--jobs", "1", "--no-report", "--out", out)
+    assert code == 1 and err.count("\n") == 1, err
+    assert ("recorded in " + str(out / "records") + " and their tables written except runs.h5 "
+            "(No space left on device); with space again") in err
+    assert (out / "runs.csv").is_file() and not (out / "runs.h5").exists()
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_the_optima_are_computed_acts_after_that_one(cli, tiny, tmp_path, cache,
                                                                     monkeypatch, sig):

@@ -39,7 +39,7 @@ from ..stack import stack_mission
 from . import cluster
 from .folder import SweepDir
 from .spec import CONFIG_COLUMNS, LAYERS_COLUMN, LEARNING_COLUMNS, RunSpec, SweepConfig
-from .stats import write_tables
+from .stats import TABLES, write_tables
 
 #: The training module (``uavho.rl`` exports a function of the same name), looked up at call time.
 rl_train = importlib.import_module("uavho.rl.train")
@@ -758,14 +758,19 @@ def _why(exc: OSError) -> str:
 
 def _stopped(reason: str, sdir: SweepDir, done: int, total: int, unwritten, then: str) -> str:
     """The one line a sweep that stopped ends with: why, which runs are recorded, whether their
-    tables are written (``unwritten``: None if they are, False if they were not tried, else why
-    they cannot be), and what finishes the sweep."""
+    tables are written (``unwritten``: None if they are, False if they were not tried, else
+    (the tables not written, why)), and what finishes the sweep."""
     kept = (f"all {total} runs recorded" if done == total else
             f"{done} of {total} runs recorded")
-    tables = ("and their tables written" if unwritten is None else
-              "(the tables were not rewritten: --resume writes them)" if unwritten is False else
-              f"but their tables (runs.csv, summary.csv, summary.md, runs.h5) not written "
-              f"({unwritten})")
+    if unwritten is None:
+        tables = "and their tables written"
+    elif unwritten is False:
+        tables = "(the tables were not rewritten: --resume writes them)"
+    else:
+        names, why = unwritten
+        tables = (f"but their tables ({', '.join(names)}) not written ({why})"
+                  if list(names) == list(TABLES) else
+                  f"and their tables written except {', '.join(names)} ({why})")
     return f"{reason}; the sweep stopped with {kept} in {sdir.records} {tables}; {then}"
 
 
@@ -822,7 +827,8 @@ def _wind_up(sdir: SweepDir, specs, close, stop: bool, tables: bool = True):
                         rows, summary = write_tables(sdir, specs)
                         unwritten = None
                     except OSError as exc:
-                        unwritten = _why(exc)
+                        names = getattr(exc, "uavho_unwritten", None) or list(TABLES)
+                        unwritten = (names, _why(exc))  # (those before were written anew)
             with contextlib.suppress(KeyboardInterrupt):
                 held.replay()  # tell the handlers (the sweep stops either way)
             return rows, summary, caught or bool(held.caught), unwritten

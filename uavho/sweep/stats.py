@@ -141,17 +141,28 @@ def summary_markdown(summary: list[dict], over: str = "seeds") -> str:
     return "\n".join(lines) + "\n" + note
 
 
+#: the tables a sweep writes from its records, in the order it writes them
+TABLES = ("runs.csv", "summary.csv", "summary.md", "runs.h5")
+
+
 def write_tables(sdir: SweepDir, specs: list[RunSpec]) -> tuple[list[dict], list[dict]]:
-    """Regenerate ``runs.csv``, ``summary.csv``, ``summary.md`` and ``runs.h5`` from the records."""
+    """Regenerate :data:`TABLES` from the records (an OSError names, in ``uavho_unwritten``, the
+    tables it left unwritten)."""
     records = sdir.read_records(specs)
     rows = [r["row"] for r in records]
     summary = summarize(rows)
-    write_text(sdir.path / "runs.csv", _csv_text(rows, RUN_COLUMNS))
     scols = SUMMARY_KEYS + ["runs", "reached_runs"] + [f"{m}_{s}" for m in SUMMARY_METRICS
                                                        for s in ("mean", "ci95")]
-    write_text(sdir.path / "summary.csv", _csv_text(summary, scols))
-    write_text(sdir.path / "summary.md", summary_markdown(summary, averaged_over(rows)))
-    write_runs_h5(sdir.path / "runs.h5", records)
+    writers = (lambda p: write_text(p, _csv_text(rows, RUN_COLUMNS)),
+               lambda p: write_text(p, _csv_text(summary, scols)),
+               lambda p: write_text(p, summary_markdown(summary, averaged_over(rows))),
+               lambda p: write_runs_h5(p, records))
+    for n, (name, write) in enumerate(zip(TABLES, writers)):
+        try:
+            write(sdir.path / name)
+        except OSError as exc:  # a full disk: which tables are new, which not written
+            exc.uavho_unwritten = list(TABLES[n:])
+            raise
     return rows, summary
 
 
