@@ -80,6 +80,9 @@ def test_free_take_off_is_drawn_or_chosen():
     fixed = CargoUavEnv(random_stack(grid=4, n_layers=3, seed=2, start_h=40.0))
     with pytest.raises(ConfigError, match="take-off layer"):
         fixed.reset(options={"start_h": 80.0})
+    with pytest.raises(ConfigError, match="reset options 'start' is not allowed"):
+        env.reset(options={"start": 80.0})  # a misspelt option is not ignored
+    assert env.reset(options={})[1]["steps"] == 0 == env.reset(options=None)[1]["steps"]
 
 
 def test_features_see_the_layers_up_and_down():

@@ -255,6 +255,10 @@ class CargoUavEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start a new episode at (q_w, k = 0). Returns (observation, info)."""
         super().reset(seed=seed)
+        unknown = sorted(set(options or {}) - {"start_h"}, key=str)
+        if unknown:  # a misspelt option would be ignored without a word
+            raise ConfigError(f"reset options {unknown[0]!r} is not allowed: the env takes "
+                              "options={'start_h': altitude in m}")
         t = self.tables
         u = 0
         if options and options.get("start_h") is not None:
