@@ -97,6 +97,17 @@ def test_sweep_with_layers_end_to_end(tiny, tmp_path, cache, cli):
         assert code != 0 and "holds another sweep (--layers" in err and err.count("\n") == 1, err
     sweep = load_sweep(out)
     assert sweep.complete and len(sweep.records) == len(rows)
+    # a climb of two layers at one point shares one marker: the figure says x2
+    from uavho.report import load_heatmaps
+    from uavho.report.altitude import altitude_figure
+    (rec,) = [r for r in sweep.records if r["row"]["algorithm"] == "optimal"
+              and r["row"]["layers"] and r["row"]["altitude_m"] == 20.0]
+    t = rec["trajectory"]
+    rec["trajectory"] = [t[0], t[0], t[0], *t[1:]]
+    rec["altitudes_m"] = [20.0, 40.0, 80.0, *[80.0] * (len(t) - 2), 20.0]
+    fig = altitude_figure(sweep, load_heatmaps(sweep, cache_dir=cache)[20.0], 20.0)
+    counts = [a for a in fig.axes[0].texts if (a.get_gid() or "").startswith("layer-changes-c")]
+    assert [c.get_text() for c in counts] == ["×2"]
 
 
 def test_library_sweep_without_layers_has_an_empty_layers_column(tiny, tmp_path, cache):

@@ -96,6 +96,15 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
                         top.plot(px[change], py[change], linestyle="none", marker="^",
                                  markersize=3, color="black", markerfacecolor="white",
                                  markeredgewidth=0.5, zorder=6, gid=f"layer-changes:{col}")
+                        # several layers changed at one point (a climb of two layers) share a
+                        # marker: say how many
+                        where, count = np.unique(np.column_stack([px[change], py[change]]),
+                                                 axis=0, return_counts=True)
+                        for (x, y), n in zip(where, count):
+                            if n > 1:
+                                top.annotate(f"×{n}", (x, y), xytext=(2.5, 1.5), fontsize=5.5,
+                                             textcoords="offset points", zorder=7,
+                                             gid=f"layer-changes-count:{col}")
                         top.plot(px[0], py[0], marker="s", markersize=4, color="white",
                                  markeredgecolor="black", zorder=5, linestyle="none")
                         top.plot(px[-1], py[-1], marker="*", markersize=6, color="white",
