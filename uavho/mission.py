@@ -174,7 +174,8 @@ def build_mission(rsrp: np.ndarray, *, step_m: float, altitude_m: float, top_k_c
         raise ConfigError(f"the RSRP tensor must have shape (J, J, M), got {rsrp.shape}")
     start, goal = snap_endpoints(start_m, goal_m, step_m, rsrp.shape[0], origin_m)
     ids, vals = top_k(rsrp, top_k_cells) if tables is None else tables
-    if ids.shape != (*rsrp.shape[:2], top_k_cells) or vals.shape != ids.shape:
+    if ids.shape != (*rsrp.shape[:2], min(top_k_cells, rsrp.shape[2])) or \
+            vals.shape != ids.shape:  # (K larger than M: M ranks, as top_k gives)
         raise ValueError(f"top-K tables of shape {ids.shape} do not fit the map and K")
     return Mission(top_ids=ids, top_rsrp=vals, step_m=float(step_m), start=start, goal=goal,
                    threshold_dbm=check_threshold(threshold_dbm), weights=weights,
