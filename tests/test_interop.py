@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -652,3 +653,17 @@ def test_a_sweep_and_report_on_an_imported_map_with_unheard_cells(cli, tmp_path,
     res = write_report(tmp_path / "sw")
     text = res.report.read_text()
     assert "heatmap file imp.h5" in text and "scenario leuven" not in text
+
+
+def test_a_sweep_of_missions_on_an_imported_map_far_from_the_scenario_s_area(cli, tmp_path):
+    """The missions give the warehouses and drop-offs: the scenario's defaults (outside this
+    map) are not asked for (they were, and refused the sweep)."""
+    np.save(tmp_path / "m.npy", holey(n=12, m=3))
+    assert run_import(cli, tmp_path / "m.npy", tmp_path / "m.h5", "--step", "25", "--origin",
+                      "1000,2000")[0] == 0
+    code, _, err = cli("sweep", "--heatmap", tmp_path / "m.h5", "--missions", "3", "--algorithms",
+                       "shortest,optimal", "--jobs", "1", "--no-report", "--out", tmp_path / "sw")
+    assert code == 0, err
+    rows = list(csv.DictReader(open(tmp_path / "sw" / "runs.csv")))
+    assert len({(r["start_x"], r["start_y"]) for r in rows}) == 3
+    assert all(1000 <= float(r["start_x"]) <= 1300 for r in rows)

@@ -596,9 +596,12 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
                     for h in sorted({*cfg.altitudes_m, *cfg.layers_m})}
     moves = set()  # the missions' least moves, of every map (the learners' float32 bound)
     with interrupts.deferred():  # the top-K kernel's first call
-        for hm in heatmaps.values():  # K, and --start / --goal inside the map on distinct points
-            mission = app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=cfg.start_m,
-                                       goal_m=cfg.goal_m)
+        # K, and --start / --goal (or the first mission's) inside the map on distinct points
+        start_m, goal_m = ((cfg.missions[0][:2], cfg.missions[0][2:]) if cfg.missions
+                           else (cfg.start_m, cfg.goal_m))
+        for hm in heatmaps.values():
+            mission = app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=start_m,
+                                       goal_m=goal_m)
             if not cfg.missions:
                 moves.add(grid_moves(mission.start, mission.goal))
             for i, m in enumerate(cfg.missions, start=1):  # the i-th row of a missions file
