@@ -321,6 +321,17 @@ def test_the_mission_labels_stay_on_the_map_at_its_corners(sweep, heatmaps, monk
             t.get_text(), e, box)
 
 
+def test_records_of_one_altitude_naming_two_maps_are_refused(made, tmp_path):
+    from uavho.errors import DataError
+    d = _copy(made, tmp_path)
+    rec_path = sorted((d / "records").glob("*.json"))[-1]
+    rec = json.loads(rec_path.read_text())
+    rec["row"]["heatmap_key"] = "0" * 64
+    rec_path.write_text(json.dumps(rec))
+    with pytest.raises(DataError, match=r"at h = \d+ m name two radio maps"):
+        write_report(d, cache_dir=made["cache"])
+
+
 def test_trajectories_follow_the_records_and_mark_handoffs(sweep, heatmaps):
     hm = heatmaps[80.0]
     fig = trajectories_figure(sweep, hm, 80.0)

@@ -28,7 +28,12 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
     for r in sweep.rows:
         if r.get("layers"):  # a 3-D run's key is its layers' digest, not one map's
             continue
-        keys.setdefault(float(r["altitude_m"]), r.get("heatmap_key"))
+        h = float(r["altitude_m"])
+        key = keys.setdefault(h, r.get("heatmap_key"))
+        if r.get("heatmap_key") != key:  # figures of two maps in one panel
+            raise DataError(f"the records of {sweep.path} at h = {h:g} m name two radio maps "
+                            f"(keys {str(key)[:16]} and {str(r.get('heatmap_key'))[:16]}): a "
+                            "record was altered, or copied from another sweep; move it away")
     folder = resolve_cache_dir(cache_dir)
     out: dict[float, object] = {}
     file = getattr(cfg, "heatmap_file", None)

@@ -667,7 +667,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                 raise ConfigError(
                     f"the radio map at h = {row['altitude_m']:g} m is not the one the recorded "
                     f"runs used (key {hm.key[:16]}, recorded {row['heatmap_key'][:16]}): the "
-                    "scenario changed since; use another --out")
+                    "scenario changed since (or the record was altered); use another --out")
         try:
             sdir.write_config(cfg)
         except OSError as exc:
