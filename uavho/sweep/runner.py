@@ -62,11 +62,36 @@ class Task:
     layer_keys: tuple[str, ...] = ()
 
 
-@functools.lru_cache(maxsize=8)
+#: the sweep's own maps, by file identity, while its runs execute in its process (a serial
+#: sweep): they are not read again (:func:`_sharing`)
+_SHARED: dict[tuple, object] = {}
+
+
 def _read_map(path: str, key: str, mtime_ns: int, size: int):
     """A worker reads each map once, not once per run (keyed by the file's identity, so a file
-    replaced since is read again), and refuses one whose key is not ``key``."""
+    replaced since is read again), and refuses one whose key is not ``key``; a serial sweep's
+    runs take the maps the sweep read."""
+    shared = _SHARED.get((path, key, mtime_ns, size))
+    return shared if shared is not None else _read_map_file(path, key, mtime_ns, size)
+
+
+@functools.lru_cache(maxsize=8)
+def _read_map_file(path: str, key: str, mtime_ns: int, size: int):
     return app.open_map(None, heatmap_file=path, expect_key=key)[0]
+
+
+@contextlib.contextmanager
+def _sharing(maps):
+    """:data:`_SHARED` holds ``maps`` (read by the sweep, validated, keyed) meanwhile."""
+    for hm in maps:
+        if getattr(hm, "path", None):
+            with contextlib.suppress(OSError):
+                st = os.stat(hm.path)
+                _SHARED[(hm.path, hm.key, st.st_mtime_ns, st.st_size)] = hm
+    try:
+        yield
+    finally:
+        _SHARED.clear()
 
 
 @functools.lru_cache(maxsize=8)
@@ -419,19 +444,20 @@ def _outcome(fut, task: Task, remote: bool) -> dict:
             f"({type(exc).__name__}: {brief(exc, 120)})")) from None
 
 
-def _results(tasks: list[Task], pool, after=()):
+def _results(tasks: list[Task], pool, after=(), maps=()):
     """Yield (task, record) as runs finish: in this process when ``pool`` is None, else through
     the pool's concurrent.futures executor (worker processes or Dask), watching a Dask cluster
     while waiting. A run that raises a UavhoError raises :class:`_RunFailed`; a cluster that
     cannot go on, :class:`_Stopped`. ``after``: functions handed to the pool behind the runs
-    (not waited for)."""
+    (not waited for); ``maps``: the sweep's maps, which runs in this process share."""
     if pool is None:
-        for t in tasks:
-            try:
-                rec = execute(t)
-            except UavhoError as exc:
-                raise _RunFailed(t.spec, exc) from None
-            yield t, rec
+        with _sharing(maps):
+            for t in tasks:
+                try:
+                    rec = execute(t)
+                except UavhoError as exc:
+                    raise _RunFailed(t.spec, exc) from None
+                yield t, rec
         return
     # the learner's runs first: they take 10-100 times longer than a planner's, so the workers
     # end together instead of one finishing a long run alone (records are written as they come)
@@ -691,7 +717,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
             if progress:
                 progress(n_done, len(specs), "")
             after = (_load_figures,) * local.jobs if keep_workers and local is not None else ()
-            for task, rec in _results(tasks, pool, after):
+            for task, rec in _results(tasks, pool, after, heatmaps.values()):
                 with interrupts.held() as held:  # a finished run is recorded whole
                     try:
                         sdir.write_record(rec)
