@@ -51,6 +51,7 @@ from uavho.sweep.cluster import (
     WORKER_TIMEOUT_S,
     check_address,
 )
+from uavho.sweep.folder import resume_command
 from uavho.sweep.missions import MISSIONS, draw_missions, read_missions
 from uavho.sweep.stats import averaged_over, reached_only
 
@@ -155,8 +156,8 @@ def sweep(
                 out_dir, given, scenario, heatmap, altitudes, layers)
         ref, scene_set = o.scene_settings(scenario, source, scene, sites, lattice, isd, rooftops,
                                           area)
-        if ref.endswith(".toml"):  # recorded absolute: a resume from another folder finds it
-            ref = str(Path(ref).resolve())
+        if ref.endswith(".toml") and Path(ref).is_file():  # recorded absolute: a resume from
+            ref = str(Path(ref).resolve())  # another folder finds it (a missing one: as typed)
         if recorded_scene is not None and not set(given) & set(_SCENE_OPTIONS):
             scene_set = recorded_scene
         agent = o.agent_changes(alpha, discount, epsilon, epsilon_min, epsilon_decay, max_steps,
@@ -273,7 +274,7 @@ def _interrupted(res, no_report: bool) -> str:
     done = res.done_before + res.ran
     if done < res.total:
         return (f"interrupted: {done} of {res.total} runs are recorded and their tables written "
-                f"to {res.path}; finish with: uavho sweep --out {quote(str(res.path))} --resume")
+                f"to {res.path}; finish with: {resume_command(res.path)}")
     tail = "" if no_report else f"; the report was not drawn: uavho report {quote(str(res.path))}"
     return (f"interrupted: all {res.total} runs are recorded and their tables written to "
             f"{res.path}{tail}")

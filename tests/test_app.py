@@ -31,9 +31,9 @@ def no_build(monkeypatch):
     monkeypatch.setattr(store, "load_or_build", refuse)
 
 
-def test_a_default_k_above_the_cells_says_it_is_the_default():
-    with pytest.raises(ConfigError, match=r"top_k = 3 \(the default\) is not allowed: the "
-                                          r"radio map has only 2 cells \(give 1 to 2\)"):
+def test_a_k_above_the_cells_says_that_3_is_the_default():
+    with pytest.raises(ConfigError, match=r"top_k = 3 is not allowed: the radio map has only 2 "
+                                          r"cells \(give 1 to 2; 3 is the default K\)"):
         app.check_top_k(3, 2)
     with pytest.raises(ConfigError, match=r"top_k = 2 is not allowed: the radio map has only 1 "
                                           r"cell \(give 1\)"):

@@ -47,3 +47,4 @@ def test_the_criteria_compare_only_the_paper_altitudes_a_scan_holds():
     both = {20.0: 0.8, 40.0: 0.7}  # 40 m must beat 20 m
     assert not criteria_hold(both, {20.0: 1, 40.0: 1})
     assert criteria_hold({20.0: 0.7, 40.0: 0.8, 55.0: 0.6}, {20.0: 1, 40.0: 1, 55.0: 3})
+    assert not criteria_hold({40.0: 0.6, 120.0: 0.9}, {40.0: 1, 120.0: 1})  # 120 m lowest

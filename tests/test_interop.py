@@ -202,9 +202,15 @@ BAD_INPUTS = [
     ("latin1.csv", lambda p: p.write_bytes(b"x_m,y_m,cell,rsrp_dbm\n10,10,\xe9,-60\n"), [],
      "is not a text CSV file (UTF-8)"),
     ("fine.csv", lambda p: write_csv(p, grid_rows()), ["--step", "10"],
-     "--step = 10 is 2 times finer than the points' spacing of 20 m: all but one in 4"),
+     "--step = 10 is finer than the points' spacing of 20 m: grid points between them would be "
+     "missing (NaN, read as no signal); give 20 as --step"),
     ("fine3.csv", lambda p: write_csv(p, grid_rows(n=4, step=30.0)), ["--step", "10"],
      "give 30 as --step"),
+    ("fine-x.csv", lambda p: write_csv(p, [(10 + 20 * i, 5 + 10 * j, 0, -70) for i in range(3)
+                                           for j in range(6)]), ["--step", "10"],
+     "spacing of 20 m in x and 10 m in y"),
+    ("fine-origin.csv", lambda p: write_csv(p, grid_rows(n=4, step=20.0, origin=(5.0, 5.0))),
+     ["--step", "10", "--origin", "0,0"], "give 20 as --step and an --origin on that grid"),
 ]
 
 

@@ -700,7 +700,7 @@ def test_a_terminal_ctrl_c_while_the_workers_start_is_one_line(tiny, tmp_path, c
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="process groups")
-@pytest.mark.parametrize("after_s", [0.3, 0.7])
+@pytest.mark.parametrize("after_s", [0.05, 0.3])
 def test_a_sigterm_to_the_process_group_while_the_workers_draw_the_report_ends_it(
         tiny, tmp_path, cache, after_s):
     """timeout(1) and batch schedulers signal the whole group: the workers drawing the figures
@@ -721,7 +721,9 @@ def test_a_sigterm_to_the_process_group_while_the_workers_draw_the_report_ends_i
     finally:
         with contextlib.suppress(OSError):
             os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode in (143, 0), seen + err  # 0: the report was done before the signal
+    # the report takes seconds (the workers import matplotlib, then draw seven figures): the
+    # signal comes while they draw
+    assert proc.returncode == 143, seen + err
     assert "Traceback" not in seen + err and "Error" not in seen + err, seen + err
     assert len(_rows(out)) == 10
 

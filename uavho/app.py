@@ -110,10 +110,10 @@ def check_top_k(top_k: int, n_cells: int) -> int:
     """``top_k`` if it is allowed for a map of ``n_cells`` cells (1 <= K <= M)."""
     k = TOP_K.check("top_k", top_k)
     if k > n_cells:
-        default = " (the default)" if k == DEFAULT_TOP_K else ""
         cells = f"only {n_cells} cell" + ("s" if n_cells > 1 else "")
-        raise ConfigError(f"top_k = {k}{default} is not allowed: the radio map has {cells} "
-                          f"(give {'1' if n_cells == 1 else f'1 to {n_cells}'})")
+        default = f"; {DEFAULT_TOP_K} is the default K" if k == DEFAULT_TOP_K else ""
+        raise ConfigError(f"top_k = {k} is not allowed: the radio map has {cells} "
+                          f"(give {'1' if n_cells == 1 else f'1 to {n_cells}'}{default})")
     return k
 
 

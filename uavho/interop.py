@@ -461,6 +461,7 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
         if math.isfinite(sx) and math.isfinite(sy) and not math.isclose(sx, sy, rel_tol=1e-6):
             raise DataError(f"{where}: the grid is not regular: the spacing is {sx:g} m in x "
                             f"and {sy:g} m in y (give step_m if points are missing)")
+    given_origin = origin_m is not None
     if origin_m is None:
         origin_m = (float(ux[0]) - step_m / 2, float(uy[0]) - step_m / 2)
     ox, oy = origin_m
@@ -484,12 +485,18 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
         raise DataError(f"{where} line {lines[r]}: point ({xs[r]:g}, {ys[r]:g}) makes the grid "
                         f"{max(nx, ny)} points per side at step {step_m:g} m; at most "
                         f"{int(settings.GRID_SIZE.hi)} are allowed (check step_m and origin_m)")
-    lattice = math.gcd(*(np.unique(ii) - ii.min()).tolist(), *(np.unique(jj) - jj.min()).tolist())
-    if lattice > 1:  # the points lie on every n-th grid point: the spacing is n steps
-        raise DataError(f"{where}: step_m = {step_m:g} is {lattice} times finer than the points' "
-                        f"spacing of {lattice * step_m:g} m: all but one in {lattice ** 2} grid "
-                        f"points would be missing (NaN, read as no signal); give "
-                        f"{lattice * step_m:g} as step_m, or leave it out")
+    gx = math.gcd(*(np.unique(ii) - ii.min()).tolist())
+    gy = math.gcd(*(np.unique(jj) - jj.min()).tolist())
+    if max(gx, gy) > 1:  # the points lie on every n-th grid point of an axis: n steps apart
+        spacing = (f"{gx * step_m:g} m" if gx == gy else
+                   f"{gx * step_m:g} m in x and {gy * step_m:g} m in y")
+        advice = (f"give {min(gx, gy) * step_m:g} as step_m" if min(gx, gy) > 1 else
+                  "give the points every step_m in x and in y")
+        if min(gx, gy) > 1 and given_origin:
+            advice += " and an origin_m on that grid (or leave origin_m out)"
+        raise DataError(f"{where}: step_m = {step_m:g} is finer than the points' spacing of "
+                        f"{spacing}: grid points between them would be missing (NaN, read as "
+                        f"no signal); {advice}")
     if nx != ny:
         raise DataError(f"{where}: the grid is not square ({nx} x {ny} points of {step_m:g} m); "
                         "uavho needs a J x J grid (add rows with an empty rsrp_dbm to pad)")

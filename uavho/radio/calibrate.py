@@ -38,7 +38,7 @@ class CalibrationRow:
 
 
 #: The paper's Fig. 1 ordering of coverage: (higher, lower) altitude pairs, m.
-ORDER = ((40.0, 20.0), (20.0, 120.0), (40.0, 80.0), (80.0, 120.0))
+ORDER = ((40.0, 20.0), (20.0, 120.0), (40.0, 80.0), (80.0, 120.0), (40.0, 120.0))
 
 
 def criteria_hold(coverage: dict, holes: dict) -> bool:

@@ -16,6 +16,7 @@ from ..errors import ConfigError, DataError
 from ..settings import FIGURE_FORMATS
 from ..store import atomic_path, read_heatmap, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
+from ..sweep.folder import resume_command
 from ..sweep.stats import averaged_over
 from .altitude import altitude_figure, has_layers, stack_markdown
 from .cdf import cdf_figure
@@ -101,8 +102,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
     notes = []
     if not sweep.complete:
         notes.append(f"partial sweep: {len(sweep.records)} of {sweep.expected} runs are recorded; "
-                     f"the figures show those (finish it with uavho sweep --out "
-                     f"{quote(str(sweep.path))} --resume)")
+                     f"the figures show those (finish it with {resume_command(sweep.path)})")
     if asked and h != float(altitude_m):
         notes.append(f"altitude {altitude_m:g} m is not in the sweep; Figs. 4 and 5 use the "
                      f"nearest, {h:g} m")

@@ -151,6 +151,14 @@ def problem_of(config: dict, path: str | os.PathLike, cache_dir=None,
                         "train it again with uavho train --save-q") from None
 
 
+def _check_step(config: dict, hm, where: str) -> None:
+    """The stored step is the map's: the warehouse and drop-off are stored as grid points."""
+    if not math.isclose(float(config["step_m"]), hm.step_m, rel_tol=1e-9):
+        raise DataError(f"{where}: its stored config.step_m = {config['step_m']:g} is not the "
+                        f"{hm.step_m:g} m step of its map; train it again with uavho train "
+                        "--save-q")
+
+
 def _stored(exc: Exception, config: dict) -> str:
     """The message of ``exc`` with the setting names it uses as the table's (``config.top_k``),
     which the CLI does not mistake for its own options."""
@@ -217,10 +225,7 @@ def _problem_of(config: dict, where: str, cache_dir, heatmap_file
         if not all(0 <= c < n for c in config[key]):
             raise DataError(f"{where}: its stored {what} {config[key]} is not a grid point of "
                             f"its {n} x {n} map; train it again with uavho train --save-q")
-    if not math.isclose(float(config["step_m"]), hm.step_m, rel_tol=1e-9):
-        raise DataError(f"{where}: its stored config.step_m = {config['step_m']:g} is not the "
-                        f"{hm.step_m:g} m step of its map; train it again with uavho train "
-                        "--save-q")
+    _check_step(config, hm, where)
     origin, step = heatmap_origin(hm), float(config["step_m"])
     start_m, goal_m = (grid_centre_m(config[key], step, origin) for key in ("start", "goal"))
     mission = app.make_mission(hm, sc, top_k=config["top_k"],
@@ -270,10 +275,7 @@ def _stack_of(config: dict, where: str, cache_dir, heatmap_file) -> app.StackPro
     _check_key(sc, app.check_layers(layers), config["los_mode"], keys, where)
     first, built0 = app.open_map(sc, app.check_layers(layers)[0], los_mode=config["los_mode"],
                                  cache_dir=cache_dir)
-    if not math.isclose(float(config["step_m"]), first.step_m, rel_tol=1e-9):
-        raise DataError(f"{where}: its stored config.step_m = {config['step_m']:g} is not the "
-                        f"{first.step_m:g} m step of its maps; train it again with uavho train "
-                        "--save-q")
+    _check_step(config, first, where)
     origin, step = heatmap_origin(first), float(config["step_m"])
     start_m, goal_m = (grid_centre_m(config[key], step, origin) for key in ("start", "goal"))
     problem = app.prepare_stack(sc, layers, start_h=config["start_h"], goal_h=config["goal_h"],

@@ -233,9 +233,14 @@ def read_json(path: Path, where: str, max_bytes: int):
         raise _NotJson(f"not readable JSON: {brief(exc, 80)}") from None
 
 
+def resume_command(folder) -> str:
+    """The command that finishes the sweep in ``folder``, ready to paste (the path quoted)."""
+    return f"uavho sweep --out {quote(str(folder))} --resume"
+
+
 def _refused(path: Path, why: str) -> DataError:
-    return DataError(f"record {path} {why}; move it away, then uavho sweep --out "
-                     f"{path.parent.parent} --resume re-runs that point")
+    return DataError(f"record {path} {why}; move it away, then "
+                     f"{resume_command(path.parent.parent)} re-runs that point")
 
 
 def damaged_record(path: Path, why: str) -> DataError:
@@ -410,8 +415,8 @@ def check_record(p: Path, spec: RunSpec) -> dict:
     except _NotJson as exc:
         raise damaged_record(p, str(exc)) from None
     except DataError as exc:  # not a regular file, too large, not UTF-8
-        raise DataError(f"{exc}; move it away, then uavho sweep --out "
-                        f"{quote(str(p.parent.parent))} --resume re-runs that point") from None
+        raise DataError(f"{exc}; move it away, then {resume_command(p.parent.parent)} "
+                        "re-runs that point") from None
     if not isinstance(rec, dict) or rec.get("format") != RUN_FORMAT:
         raise damaged_record(p, "not a uavho run record")
     if rec.get("run_id") != spec.run_id:
@@ -466,5 +471,5 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
     records = sdir.read_records(specs)
     if not records:
         raise DataError(f"{root} holds no finished run yet; run or resume the sweep first "
-                        f"(uavho sweep --out {quote(str(root))} --resume)")
+                        f"({resume_command(root)})")
     return Sweep(path=root, config=cfg, records=records, expected=len(specs))

@@ -23,7 +23,6 @@ from collections.abc import Callable
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from shlex import quote
 
 import numpy as np
 
@@ -37,7 +36,7 @@ from ..mission import build_mission, grid_moves, heatmap_origin, snap_endpoints
 from ..mission import top_k as top_k_tables
 from ..stack import stack_mission
 from . import cluster
-from .folder import SweepDir
+from .folder import SweepDir, resume_command
 from .spec import CONFIG_COLUMNS, LAYERS_COLUMN, LEARNING_COLUMNS, RunSpec, SweepConfig
 from .stats import TABLES, write_tables
 
@@ -609,9 +608,12 @@ def _load_figures() -> None:
     import matplotlib.figure  # noqa: F401
 
 
-def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool = True) -> dict:
+def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool = True,
+              tables: dict | None = None) -> dict:
     """The sweep's maps by altitude (built through the cache if needed), checked against the
-    sweep's start, goal and K — before anything is written to the sweep folder."""
+    sweep's start, goal and K — before anything is written to the sweep folder. ``tables``
+    receives each map's top-K tables by altitude (the check builds them; :func:`_tasks` uses
+    them)."""
     if cfg.heatmap_file is not None:
         hm, _ = app.open_map(scenario, cfg.altitudes_m[0], heatmap_file=cfg.heatmap_file,
                              expect_key=cfg.heatmap_key)
@@ -625,9 +627,11 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
         # K, and --start / --goal (or the first mission's) inside the map on distinct points
         start_m, goal_m = ((cfg.missions[0][:2], cfg.missions[0][2:]) if cfg.missions
                            else (cfg.start_m, cfg.goal_m))
-        for hm in heatmaps.values():
+        for h, hm in heatmaps.items():
             mission = app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=start_m,
                                        goal_m=goal_m)
+            if tables is not None:
+                tables[h] = (mission.top_ids, mission.top_rsrp)
             if not cfg.missions:
                 moves.add(grid_moves(mission.start, mission.goal))
             for i, m in enumerate(cfg.missions, start=1):  # the i-th row of a missions file
@@ -670,8 +674,9 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
             t_start, keep_workers=False):
     # a new sweep's learners must be able to hold its energy weights; a recorded sweep made by
     # an older uavho is finished as it is (its runs still to do check it one by one)
+    tables: dict[float, tuple] = {}  # each map's top-K tables: built once, by the check
     heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning,
-                         learning=not sdir.config_file.exists())
+                         learning=not sdir.config_file.exists(), tables=tables)
     with sdir.lock():
         # again, holding the folder: a sweep that took it since our first look wins
         now = _check(sdir, *asked)
@@ -711,7 +716,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
             if local is not None:
                 pool = local
                 local.ready(planners_only=True)  # the optima below load them, not compile
-            tasks = _tasks(cfg, scenario, heatmaps, todo)
+            tasks = _tasks(cfg, scenario, heatmaps, todo, tables)
             if local is not None:
                 local.ready()  # and the learner's, before any run may need it
             if progress:
@@ -748,26 +753,26 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
         s = failed.spec
         raise type(failed.error)(_stopped(
             f"run {s.label} at h = {s.altitude_m:g} m failed: {failed.error}", sdir, n,
-            len(specs), unwritten, f"uavho sweep --out {quote(str(sdir.path))} --resume checks "
+            len(specs), unwritten, f"{resume_command(sdir.path)} checks "
                                    "the maps again and runs the rest"))
     if stopped is not None:
         where = getattr(pool, "address", "ADDRESS")
         if isinstance(stopped.error, cluster.SchedulerLost):
             then = (f"start the scheduler again (or give another --scheduler, or none to run "
-                    f"here), then uavho sweep --out {quote(str(sdir.path))} --resume runs the rest")
+                    f"here), then {resume_command(sdir.path)} runs the rest")
         elif isinstance(stopped.error, ClusterError):
             then = (f"start Dask workers (dask worker {where}), or give another --scheduler or "
-                    f"none, then uavho sweep --out {quote(str(sdir.path))} --resume runs the rest")
+                    f"none, then {resume_command(sdir.path)} runs the rest")
         else:
-            then = (f"with space again (or a writable folder), uavho sweep --out "
-                    f"{quote(str(sdir.path))} --resume finishes the sweep")
+            then = (f"with space again (or a writable folder), {resume_command(sdir.path)} "
+                    "finishes the sweep")
         raise type(stopped.error)(_stopped(str(stopped.error), sdir, n, len(specs),
                                            False if not tables else unwritten, then))
     if unwritten is not None:
         head = "interrupted" if interrupted or late else "the tables cannot be written"
         raise DataError(_stopped(head, sdir, n, len(specs), unwritten,
-                                 f"with space again (or a writable folder), uavho sweep --out "
-                                 f"{quote(str(sdir.path))} --resume writes them"
+                                 f"with space again (or a writable folder), "
+                                 f"{resume_command(sdir.path)} writes them"
                                  + (" and runs the rest" if n < len(specs) else "")))
     return SweepResult(path=sdir.path, total=len(specs), done_before=n_done, ran=ran,
                        interrupted=interrupted or late, rows=rows, summary=summary,
@@ -803,11 +808,11 @@ def _stopped(reason: str, sdir: SweepDir, done: int, total: int, unwritten, then
     return f"{reason}; the sweep stopped with {kept} in {sdir.records} {tables}; {then}"
 
 
-def _tasks(cfg, scenario, heatmaps, todo: list[RunSpec]) -> list[Task]:
+def _tasks(cfg, scenario, heatmaps, todo: list[RunSpec], tables=None) -> list[Task]:
     """The tasks of the runs ``todo``, with the optimum of each of their problems (altitude,
     threshold, weights, mission; for a 3-D run, over its layer stack) over the sweep's top-K."""
     optima: dict[tuple, float | None] = {}
-    tables: dict[float, tuple] = {}  # each map's top-K tables, shared by its missions
+    tables = {} if tables is None else tables  # each map's top-K tables, shared by its missions
 
     def mission(h, s, start_m, goal_m):
         if h not in tables:
