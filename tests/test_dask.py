@@ -248,6 +248,8 @@ def _closed_port():
     (lambda: contextlib.nullcontext("not a url"), "is not a scheduler address"),
     (lambda: contextlib.nullcontext("tcp://scheduler-host"), "is not a scheduler address"),
     (lambda: contextlib.nullcontext("tcp://scheduler-host:99999"), "a port in 1-65535"),
+    (lambda: contextlib.nullcontext("tls://127.0.0.1:1"), "a tls:// address needs Dask's TLS "
+                                                          "settings"),
 ])
 def test_an_address_that_is_no_dask_scheduler_is_one_line_in_bounded_time(cli, tiny, tmp_path,
                                                                            cache, server, needle):

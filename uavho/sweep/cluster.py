@@ -150,6 +150,10 @@ def probe(address: str, timeout: float = CONNECT_TIMEOUT_S) -> dict:
         raise ClusterError(f"{where}: cannot reach a Dask scheduler there "
                            f"({brief(exc, 120)})") from None
     except Exception as exc:  # a foreign service's reply is no Dask message
+        if address.startswith("tls://") and "ssl" in str(exc).lower():  # before any reply
+            raise ClusterError(f"{where}: a tls:// address needs Dask's TLS settings (the "
+                               "certificates, in the Dask configuration's distributed.comm.tls "
+                               "keys); give them, or the scheduler's tcp:// address") from None
         raise ClusterError(f"{where}: what answers there is not a Dask scheduler (its reply "
                            f"is no Dask message: {type(exc).__name__}: {brief(exc, 80)})") from None
     kind = info.get("type") if isinstance(info, dict) else None
