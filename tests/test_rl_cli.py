@@ -160,6 +160,17 @@ def test_a_stored_setting_is_named_as_the_table_s_not_as_an_option(cli, tiny_tom
     assert "--" not in err.split("train it again")[0]  # no option the user did not give
 
 
+def test_a_table_of_a_scenario_file_given_relative_replays_from_another_folder(
+        cli, tiny_toml, cache, tmp_path, monkeypatch):
+    monkeypatch.chdir(tiny_toml.parent)
+    assert cli("train", "--scenario", tiny_toml.name, "--episodes", "20", "--save-q",
+               "q.h5")[0] == 0
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    code, _, err = cli("rollout", tmp_path / "q.h5")
+    assert code == 0, err
+
+
 def test_ctrl_c_between_chunks_keeps_what_was_learned():
     mission = random_mission(grid=8, seed=0)
     cfg = AgentConfig(episodes=100, chunk_episodes=10, max_steps=100)

@@ -243,12 +243,18 @@ def prepare_stack(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO, lay
 # --------------------------------------------------------------------------- run records
 
 
+def _absolute(path) -> str | None:
+    """A scenario file's path made absolute, so that a record or Q-table names it from any
+    folder (a path as typed is relative to where the command ran)."""
+    return str(Path(path).resolve()) if path else None
+
+
 def problem_config(problem: Problem, *, algorithm: str, seed: int | None = None,
                    preset: str | None = None, agent: dict | None = None) -> dict:
     """The settings of a run: everything needed to reproduce it (record key ``config``)."""
     sc, hm, mission = problem.scenario, problem.heatmap, problem.mission
     return {"algorithm": algorithm, "scenario": sc.name,
-            "scenario_file": sc.source or None, "heatmap_file": problem.heatmap_file,
+            "scenario_file": _absolute(sc.source), "heatmap_file": problem.heatmap_file,
             "los_mode": str(hm.attrs.get("los_mode", DEFAULT_LOS_MODE)),
             **mission.config(),
             "start_m": grid_centre_m(mission.start, hm.step_m, heatmap_origin(hm)),
