@@ -128,6 +128,13 @@ def test_missions_through_the_cli(cli, tmp_path):
     code, _, err = cli("sweep", "--scenario", scenario, "--missions", "2", "--start", "30,30",
                        "--out", tmp_path / "b")
     assert code == 1 and "--missions" in err
+    (tmp_path / "dup.csv").write_text("start_x,start_y,goal_x,goal_y\n30,30,370,370\n"
+                                      "100,100,300,300\n31,32,365,371\n")
+    code, _, err = cli("sweep", "--scenario", scenario, "--missions", tmp_path / "dup.csv",
+                       "--altitudes", "40", "--algorithms", "shortest", "--out", tmp_path / "f")
+    assert code == 1 and err.count("\n") == 1 and not (tmp_path / "f").exists(), err
+    assert ("missions 1 and 3 fly between the same grid points (warehouse (30, 30) m, drop-off "
+            "(370, 370) m on the 20 m grid); keep one of them") in err
     code, _, err = cli("sweep", "--scenario", scenario, "--missions", "no.csv", "--out",
                        tmp_path / "c")
     assert code == 1 and "neither a count nor a CSV file" in err

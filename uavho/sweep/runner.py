@@ -32,7 +32,7 @@ from .._version import __version__
 from ..config import Scenario, Weights
 from ..errors import ClusterError, ConfigError, DataError, UavhoError
 from ..inputs import brief
-from ..mission import build_mission, grid_moves, heatmap_origin, snap_endpoints
+from ..mission import build_mission, grid_centre_m, grid_moves, heatmap_origin, snap_endpoints
 from ..mission import top_k as top_k_tables
 from ..stack import stack_mission
 from . import cluster
@@ -634,10 +634,20 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
                 tables[h] = (mission.top_ids, mission.top_rsrp)
             if not cfg.missions:
                 moves.add(grid_moves(mission.start, mission.goal))
+            flown: dict[tuple, int] = {}
             for i, m in enumerate(cfg.missions, start=1):  # the i-th row of a missions file
-                moves.add(grid_moves(*snap_endpoints(
+                ends = snap_endpoints(
                     m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm),
-                    names=(f"the warehouse of mission {i}", f"the drop-off of mission {i}"))))
+                    names=(f"the warehouse of mission {i}", f"the drop-off of mission {i}"))
+                if ends in flown:  # one mission flown twice would count twice in every mean
+                    (wx, wy), (dx, dy) = (grid_centre_m(e, hm.step_m, heatmap_origin(hm))
+                                          for e in ends)
+                    raise ConfigError(
+                        f"missions {flown[ends]} and {i} fly between the same grid points "
+                        f"(warehouse ({wx:g}, {wy:g}) m, drop-off ({dx:g}, {dy:g}) m on the "
+                        f"{hm.step_m:g} m grid); keep one of them")
+                flown[ends] = i
+                moves.add(grid_moves(*ends))
     if learning and "qlearning" in cfg.algorithms:
         for w in cfg.weights:
             for n in sorted(moves):
