@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
 
 import numpy as np
 import typer
 from rich.table import Table
 
-from uavho import app, settings
+from uavho import app, settings, store
 from uavho.cli import options as o
 from uavho.cli._common import (
     out,
@@ -22,7 +23,7 @@ from uavho.cli._common import (
     warn,
 )
 from uavho.config import check_altitude, check_threshold, with_raytracing
-from uavho.errors import ConfigError
+from uavho.errors import ConfigError, UavhoError
 from uavho.radio import city_raster
 from uavho.radio.builder import check_fits
 
@@ -61,10 +62,11 @@ def build_heatmap(
     check_fits(sc)  # before the city raster, which is as large as the area
     raster = (city_raster(sc.area_m, sc.city)
               if los.value == "geometric" and sc.city.source == "model" else None)
-    rows = []
+    rows, started = [], {}
     with sigterm_as_ctrl_c() as exit_code:
         try:
             for alt in altitudes:
+                started[alt] = time.time()
                 t0 = time.perf_counter()
                 with progress_bar(f"h = {alt:g} m") as update:
                     hm, built = app.open_map(sc, alt, los_mode=los.value, cache_dir=cache_dir,
@@ -72,7 +74,16 @@ def build_heatmap(
                                              on_warning=warn, raster=raster)
                 rows.append(_row(hm, built, thresholds, time.perf_counter() - t0))
         except KeyboardInterrupt:  # the maps done are cached whole; the one in progress is not
-            done = ", ".join(f"{r['altitude_m']:g}" for r in rows)
+            done_alts = [r["altitude_m"] for r in rows]
+            last = list(started)[-1] if started else None
+            if last is not None and last not in done_alts:  # cached as the signal came
+                with contextlib.suppress(OSError, UavhoError):  # (written whole, or not at all)
+                    path = store.cache_path(sc, last, los.value, cache_dir)
+                    if path.is_file() and (not force or
+                                           path.stat().st_mtime >= started[last] - 1.0):
+                        done_alts.append(last)
+            done = ", ".join(f"{a:g}" for a in done_alts)
+            rows = done_alts
             rest = "" if force else "; the same command builds the rest"
             say(f"interrupted: {len(rows)} of the {len(altitudes)} maps done and cached (h = "
                 f"{done} m){rest}" if rows else

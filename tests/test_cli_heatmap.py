@@ -56,3 +56,27 @@ def test_unwritable_cache_folder(cli, tmp_path, tiny_toml):
     code, _, err = cli("build-heatmap", "--h", "40", "--scenario", tiny_toml,
                        "--cache-dir", blocker / "cache")
     assert code == 1 and "not writable" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("after", [1, 2])
+def test_an_interrupted_build_counts_the_map_cached_as_the_signal_came(cli, cache, tiny_toml,
+                                                                       monkeypatch, after):
+    """The signal is held to the end of a map's write and raised there: that map is cached
+    (whole) although its build did not return, and the line counts it."""
+    from uavho import app
+    real, calls = app.open_map, []
+
+    def open_map(*args, **kwargs):
+        hm = real(*args, **kwargs)  # built and cached
+        calls.append(hm)
+        if len(calls) == after:
+            raise KeyboardInterrupt
+        return hm
+
+    monkeypatch.setattr(app, "open_map", open_map)
+    code, _, err = cli("build-heatmap", "--scenario", tiny_toml, "--h", "20,40,80")
+    assert code == 130, err
+    done = ", ".join(("20", "40")[:after])
+    assert (f"interrupted: {after} of the 3 maps done and cached (h = {done} m); the same "
+            "command builds the rest") in err
+    assert len(list(cache.glob("*.h5"))) == after

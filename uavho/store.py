@@ -340,6 +340,14 @@ def idle_raytracing(rt) -> str | None:
     return None
 
 
+def cache_path(scenario, altitude_m: float, los_mode: str = "geometric",
+               cache_dir: str | os.PathLike | None = None) -> Path:
+    """Where the cache keeps (or would keep) the map of ``scenario`` at ``altitude_m``."""
+    key = heatmap_identity(scenario, check_altitude(altitude_m), los_mode)[1]
+    return resolve_cache_dir(cache_dir) / heatmap_filename(scenario.name, altitude_m, los_mode,
+                                                           key)
+
+
 def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
                   cache_dir: str | os.PathLike | None = None, force: bool = False,
                   progress: Callable[[int, int], None] | None = None,
