@@ -87,6 +87,12 @@ def plan(
         config["association"] = association.value
     record = app.run_record(config, ev, optimum=optimum, extra=ev.extra)
     console.print(_table(record))
+    gap = record["metrics"]["optimality_gap_pct"]
+    if association.value != "strongest" and gap is not None and gap < -1e-9:
+        warn(f"J lies below the optimum's (gap {gap:.2f} %): --association "
+             f"{association.value} may serve any cell of the map, the optimum chooses among "
+             f"the top K = {mission.top_k} of each point; a larger --top-k lets it choose among "
+             "more cells")
     write_output(out_path, record)
     if json_out:
         print_json(summary(record))

@@ -186,6 +186,7 @@ def sweep(
                 *_summary_tables(res.summary, averaged_over(res.rows)))
             _say_unreached(res.summary, res.rows)
             _say_over_budget(res.rows)
+            _say_below_optimum(res.rows)
             note(f"{res.ran} runs this time, {res.done_before} already recorded, {res.total} in "
                  f"all; {res.seconds:.1f} s; tables in {res.path}")
             if json_out:
@@ -431,6 +432,21 @@ def _say_over_budget(rows: list[dict]) -> None:
     err.print(f"warning: {runs} the energy budget ({'; '.join(where[:3])}"
               f"{'; ...' if len(where) > 3 else ''}): they get no optimality gap, and their J "
               f"can lie below the optimum's, which keeps to the budget{why}.", markup=False)
+
+
+def _say_below_optimum(rows: list[dict]) -> None:
+    """One line on stderr when an A3 baseline's J lies below the optimum's: A3 may serve any
+    cell of the map, the optimum chooses among the top K."""
+    below = [r for r in rows if str(r.get("label", "")).endswith("(A3)")
+             and r.get("optimality_gap_pct") not in (None, "")
+             and float(r["optimality_gap_pct"]) < -1e-9]
+    if not below:
+        return
+    where = sorted({f"{r['label']} at h = {float(r['altitude_m']):g} m" for r in below})
+    err.print(f"warning: {len(below)} A3 run(s) lie below the optimum ({'; '.join(where[:3])}"
+              f"{'; ...' if len(where) > 3 else ''}): A3 may serve any cell of the map, the "
+              "optimum chooses among the top K of each point, so their gaps are negative; a "
+              "larger --top-k lets the optimum choose among more cells.", markup=False)
 
 
 def _summary_tables(summary: list[dict], over: str = "seeds") -> list[Table]:

@@ -266,3 +266,21 @@ def test_one_layer_is_not_a_stack_on_the_command_line(cli, command):
     code, out, err = cli(command, *extra, "--layers", "40")
     assert code == 1 and err.count("\n") == 1
     assert "--layers needs two or more altitudes" in err and "--h" in err
+
+
+def test_an_a3_baseline_below_the_top_k_optimum_says_why(cli, cache, tmp_path, capsys):
+    """A3 may serve any cell; the optimum chooses among the top K: J can lie below J_opt."""
+    toml = tmp_path / "c20.toml"
+    assert cli("layout", "--sites", "20", "--isd", "200", "--area", "1000", "--step", "50",
+               "--out", toml)[0] == 0
+    code, out, err = cli("plan", "--algorithm", "rsrp", "--association", "a3", "--scenario",
+                         toml, "--h", "250", "--threshold", "-50", "--json")
+    assert code == 0, err
+    import json
+    gap = json.loads(out)["metrics"]["optimality_gap_pct"]
+    assert gap < 0 and "J lies below the optimum's" in err and "top K = 3" in err
+    from uavho.cli.sweep import _say_below_optimum
+    _say_below_optimum([{"label": "RSRP (A3)", "altitude_m": 250.0, "optimality_gap_pct": gap},
+                        {"label": "RSRP", "altitude_m": 250.0, "optimality_gap_pct": 1.0}])
+    said = capsys.readouterr().err
+    assert "1 A3 run(s) lie below the optimum (RSRP (A3) at h = 250 m)" in said
