@@ -35,7 +35,7 @@ from uavho.cli.plan import (
     title,
 )
 from uavho.errors import ConfigError, DataError
-from uavho.planners import optimal_objective, plan_stack
+from uavho.planners import optimal_objective, plan, plan_stack
 from uavho.rl import qfile
 from uavho.rl.train import check_learnable, check_step_limit, proves_optimality, seed_rng
 from uavho.rl.train import preset as get_preset
@@ -92,11 +92,13 @@ def train(
         problem = open_problem(scenario, h, los.value, heatmap, cache_dir, top_k, threshold,
                                weights, start, goal)
         mission = problem.mission
-        optimum = optimal_objective(mission)
+        exact = plan(mission, "optimal")
+        optimum = None if exact.extra["budget"] == "infeasible" else exact.metrics.objective
         run_config = app.problem_config(problem, algorithm="qlearning", **run)
+    binding = exact.extra["budget"] == "binding"  # the optimum needs the budget
     check_step_limit(mission, config)
     with sigterm_as_ctrl_c() as exit_code:
-        result = _train(mission, config, seed, optimum, preset.value)
+        result = _train(mission, config, seed, optimum, preset.value, binding)
         record = app.run_record(run_config, result.greedy.evaluation, optimum=optimum,
                                 training=result, status=result.greedy.status)
         console.print(_table(record, best=result.best))
@@ -127,7 +129,7 @@ def _check_outputs(out_file, save_q, inputs: dict, cache_dir=None) -> None:
                               "two files (run record and Q-table)")
 
 
-def _train(mission, config, seed, optimum, preset: str):
+def _train(mission, config, seed, optimum, preset: str, binding: bool = False):
     with progress_bar("training", total=config.episodes) as update:
         def progress(p):
             update(p["episodes"], info=f"eps {p['epsilon']:.3f}  return {p['mean_return']:.2f}  "
@@ -136,12 +138,14 @@ def _train(mission, config, seed, optimum, preset: str):
     if result.interrupted:
         err.print(f"interrupted after {result.episodes_done} of {config.episodes} episodes; "
                   "reporting what was learned")
-    for line in _warnings(config, result, preset, feasible=optimum is not None):
+    for line in _warnings(config, result, preset, feasible=optimum is not None,
+                          binding=binding):
         err.print(f"warning: {line}", markup=False)
     return result
 
 
-def _warnings(config, result, preset: str, feasible: bool = True) -> list[str]:
+def _warnings(config, result, preset: str, feasible: bool = True,
+              binding: bool = False) -> list[str]:
     """What the user should know about a run that did not end on a proven optimum, and what to
     change."""
     provable = proves_optimality(config)
@@ -180,6 +184,13 @@ def _warnings(config, result, preset: str, feasible: bool = True) -> list[str]:
         lines.append("the learned policy does not reach the drop-off, and no path does within "
                      "the energy budget (the exact planner finds none): raise the budget "
                      "(uav.energy_budget_kj in the scenario) or choose a nearer drop-off")
+    elif not result.greedy.reached and binding:  # more episodes do not teach it the budget
+        lines.append("the learned policy does not reach the drop-off within the energy budget, "
+                     "which binds (the exact optimum needs it: uavho plan --algorithm optimal): "
+                     "Q-learning's state (i, j, k) does not hold the energy spent, so its "
+                     "episodes end at the budget wherever they are, and more episodes are "
+                     "unlikely to help; raise uav.energy_budget_kj in the scenario, or fly the "
+                     "exact optimum")
     elif not result.greedy.reached:
         lines.append(f"the learned policy does not reach the drop-off (its greedy rollout ends "
                      f"in a {result.greedy.status}) after {result.episodes_done} episodes"

@@ -295,6 +295,10 @@ def test_the_warnings_give_advice_that_fits_the_run():
     # no path within the energy budget at all: no number of episodes helps
     none = _warnings(DEFAULT, _result(reached=False, status="loop"), "default", feasible=False)
     assert "no path does within the energy budget" in none[0] and "episodes" not in none[0]
+    # a budget that binds: the state does not hold the energy spent, episodes do not help
+    tight = _warnings(DEFAULT, _result(reached=False, status="loop"), "default", binding=True)
+    assert "within the energy budget, which binds" in tight[0]
+    assert "more episodes are unlikely to help" in tight[0] and "--episodes" not in tight[0]
     short = _warnings(DEFAULT.replace(episodes=500), _result(reached=False, status="loop",
                                                              done=500), "default")
     assert "more --episodes (e.g. 1000)" in short[0]
