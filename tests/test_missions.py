@@ -110,6 +110,21 @@ def test_the_report_shows_the_distributions_and_the_share_beating_the_shortest_p
     assert w.get_ydata()[0] == pytest.approx(cfg.missions[0][1])
 
 
+def test_a_summary_of_seeds_of_many_missions_has_its_interval_over_the_missions():
+    from uavho.sweep import mean_ci95, summarize
+    base = {"algorithm": "qlearning", "label": "Prop. 1", "altitude_m": 40.0,
+            "threshold_dbm": -65.0, "w_en": 0.025, "w_sig": 0.9, "w_ho": 0.075, "top_k": 3,
+            "reached": True}
+    rows = [{**base, "start_x": m, "start_y": 0.0, "goal_x": 9.0, "goal_y": 9.0, "seed": s,
+             "objective": 10.0 * m + s} for m in (1.0, 2.0, 3.0) for s in (0, 1)]
+    (summary,) = summarize(rows)
+    per_mission = [10.0 * m + 0.5 for m in (1.0, 2.0, 3.0)]  # each mission's mean over seeds
+    assert (summary["objective_mean"], summary["objective_ci95"]) == mean_ci95(per_mission)
+    assert summary["runs"] == 6
+    one = [r for r in rows if r["start_x"] == 1.0]  # one mission: the seeds are the samples
+    assert summarize(one)[0]["objective_ci95"] == mean_ci95([10.0, 11.0])[1]
+
+
 def test_missions_through_the_cli(cli, tmp_path):
     scenario = write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
     code, _, err = cli("sweep", "--scenario", scenario, "--missions", "2", "--min-separation",

@@ -61,7 +61,8 @@ def reached_only(rows: list[dict]) -> list[dict]:
 def summarize(rows: list[dict]) -> list[dict]:
     """Per configuration: the share of runs that reached the drop-off, the mean and 95 % interval
     of the training cost (episodes, steps) over all runs, and of every other metric over the
-    runs that reached (NaN when none reached)."""
+    runs that reached (NaN when none reached); over missions, when the runs are seeds of several
+    (:func:`_samples`)."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault(tuple(r[k] for k in SUMMARY_KEYS), []).append(r)
@@ -73,10 +74,29 @@ def summarize(rows: list[dict]) -> list[dict]:
         s["reached_runs"] = len(ok)
         for m in SUMMARY_METRICS:
             over = rs if m in ALL_RUN_METRICS else ok
-            vals = [float(r[m]) if r.get(m) is not None else None for r in over]
-            s[f"{m}_mean"], s[f"{m}_ci95"] = mean_ci95(vals)
+            s[f"{m}_mean"], s[f"{m}_ci95"] = mean_ci95(_samples(over, m))
         out.append(s)
     return out
+
+
+def _mission(r: dict) -> tuple:
+    return tuple(r.get(k) for k in ("start_x", "start_y", "goal_x", "goal_y"))
+
+
+def _samples(rows: list[dict], metric: str) -> list[float | None]:
+    """The values of ``metric`` whose mean and interval a summary gives: one per run, or, when
+    the runs are several seeds of several missions, one per mission (the mean over its seeds:
+    the seeds of one mission are no independent draws of the missions, and counting them as such
+    would narrow the interval)."""
+    vals = [(float(r[metric]) if r.get(metric) is not None else None, _mission(r)) for r in rows]
+    missions = {m for _, m in vals}
+    if len(missions) < 2 or len(missions) == len(vals):
+        return [v for v, _ in vals]
+    per: dict[tuple, list[float]] = {}
+    for v, m in vals:
+        if v is not None and not math.isnan(v):
+            per.setdefault(m, []).append(v)
+    return [sum(v) / len(v) for v in per.values()]
 
 
 def _fmt(v, column: str = "") -> str:
