@@ -150,6 +150,12 @@ def test_missions_through_the_cli(cli, tmp_path):
     assert code == 1 and err.count("\n") == 1 and not (tmp_path / "f").exists(), err
     assert ("missions 1 and 3 fly between the same grid points (warehouse (30, 30) m, drop-off "
             "(370, 370) m on the 20 m grid); keep one of them") in err
+    (tmp_path / "out.csv").write_text("start_x,start_y,goal_x,goal_y\n30,30,370,370\n"
+                                      "-1,0,370,370\n")
+    code, _, err = cli("sweep", "--scenario", scenario, "--missions", tmp_path / "out.csv",
+                       "--altitudes", "40", "--algorithms", "shortest", "--out", tmp_path / "g")
+    assert code == 1 and "the warehouse of mission 2 = -1,0 is outside the area" in err, err
+    assert "--start" not in err
     code, _, err = cli("sweep", "--scenario", scenario, "--missions", "no.csv", "--out",
                        tmp_path / "c")
     assert code == 1 and "neither a count nor a CSV file" in err

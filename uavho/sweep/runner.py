@@ -628,13 +628,7 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
         start_m, goal_m = ((cfg.missions[0][:2], cfg.missions[0][2:]) if cfg.missions
                            else (cfg.start_m, cfg.goal_m))
         for h, hm in heatmaps.items():
-            mission = app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=start_m,
-                                       goal_m=goal_m)
-            if tables is not None:
-                tables[h] = (mission.top_ids, mission.top_rsrp)
-            if not cfg.missions:
-                moves.add(grid_moves(mission.start, mission.goal))
-            flown: dict[tuple, int] = {}
+            flown: dict[tuple, int] = {}  # (first: a bad row is named as the file's)
             for i, m in enumerate(cfg.missions, start=1):  # the i-th row of a missions file
                 ends = snap_endpoints(
                     m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm),
@@ -648,6 +642,12 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
                         f"{hm.step_m:g} m grid); keep one of them")
                 flown[ends] = i
                 moves.add(grid_moves(*ends))
+            mission = app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=start_m,
+                                       goal_m=goal_m)
+            if tables is not None:
+                tables[h] = (mission.top_ids, mission.top_rsrp)
+            if not cfg.missions:
+                moves.add(grid_moves(mission.start, mission.goal))
     if learning and "qlearning" in cfg.algorithms:
         for w in cfg.weights:
             for n in sorted(moves):
