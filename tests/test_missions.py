@@ -40,7 +40,9 @@ def test_missions_csv(tmp_path):
     bad = tmp_path / "bad.csv"
     for text, needle in (("x,y\n1,2\n", "lacks the column"), ("", "no missions"),
                          ("start_x,start_y,goal_x,goal_y\n1,2,three,4\n", "line 2"),
-                         ("start_x,start_y,goal_x,goal_y\n1,2,nan,4\n", "finite")):
+                         ("start_x,start_y,goal_x,goal_y\n1,2,nan,4\n", "finite"),
+                         ("start_x,start_y,goal_x,goal_y\n1,2,3,4\n25,25,975,975,1\n",
+                          "line 3: more fields than the header's 4")):
         bad.write_text(text)
         with pytest.raises(DataError, match=needle):
             read_missions(bad)

@@ -85,6 +85,9 @@ def read_missions(path: str | os.PathLike) -> tuple[Mission4, ...]:
                         f"it needs {','.join(CSV_COLUMNS)} (m)")
     out = []
     for n, row in enumerate(rows, start=2):
+        if None in row:  # more fields than the header names (csv keys the rest under None)
+            raise DataError(f"missions file {path_text(p)}, line {n}: more fields than the "
+                            f"header's {len(row) - 1}; give {','.join(CSV_COLUMNS)} (m) only")
         try:
             vals = tuple(read_float(row[c]) for c in CSV_COLUMNS)
         except (TypeError, ValueError, AttributeError):
