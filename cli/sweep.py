@@ -367,6 +367,10 @@ def _missions(text: str, min_separation: float | None, scenario, heatmap, scene=
         return draw_missions(MISSIONS.check("--missions", text.strip()), area, step,
                              min_separation_m=min_separation, origin_m=origin)
     if not Path(text).is_file():
+        if Path(text).is_dir():
+            raise ConfigError(f"--missions {text!r} is a folder: give a count or a CSV file")
+        if text.lower().endswith(".csv") or "/" in text or os.sep in text:
+            raise ConfigError(f"--missions {text!r}: the missions file does not exist")
         raise ConfigError(f"--missions {text!r} is neither a count nor a CSV file")
     return read_missions(text)
 

@@ -158,9 +158,12 @@ def test_missions_through_the_cli(cli, tmp_path):
                        "--altitudes", "40", "--algorithms", "shortest", "--out", tmp_path / "g")
     assert code == 1 and "the warehouse of mission 2 = -1,0 is outside the area" in err, err
     assert "--start" not in err
-    code, _, err = cli("sweep", "--scenario", scenario, "--missions", "no.csv", "--out",
-                       tmp_path / "c")
-    assert code == 1 and "neither a count nor a CSV file" in err
+    for given, words in (("no.csv", "'no.csv': the missions file does not exist"),
+                         (str(tmp_path), "is a folder: give a count or a CSV file"),
+                         ("many", "'many' is neither a count nor a CSV file")):
+        code, _, err = cli("sweep", "--scenario", scenario, "--missions", given, "--out",
+                           tmp_path / "c")
+        assert code == 1 and words in err and err.count("\n") == 1, err
     code, out, err = cli("sweep", "--scenario", scenario, "--missions", "2", "--min-separation",
                          "200", "--algorithms", "shortest,optimal", "--altitudes", "40",
                          "--no-report", "--out", tmp_path / "d")
