@@ -10,11 +10,19 @@ import typer
 from rich.table import Table
 
 from uavho.cli import options as o
-from uavho.cli._common import check_writable_file, out, parse_floats, progress_bar, set_quiet
+from uavho.cli._common import (
+    check_writable_file,
+    out,
+    parse_floats,
+    progress_bar,
+    set_quiet,
+    warn,
+)
 from uavho.config import check_threshold, load_scenario
 from uavho.errors import ConfigError
 from uavho.radio import calibrate as cal
 from uavho.radio import layout as lay
+from uavho.settings import DEFAULT_TOP_K
 from uavho.store import write_text
 
 MAX_VALUES = 1000  # tilts or powers in one scan
@@ -53,6 +61,9 @@ def layout(
     sc = load_scenario(path)
     out.print(f"{sc.name}: {len(sc.sites)} sites / {sc.n_cells} cells in {sc.area_m:g} m x "
               f"{sc.area_m:g} m, grid {sc.grid_size}x{sc.grid_size} -> {path}", soft_wrap=True)
+    if sc.n_cells < DEFAULT_TOP_K:  # the default K cannot be used on it
+        warn(f"{sc.n_cells} cells are fewer than the default K = {DEFAULT_TOP_K} serving ranks: "
+             f"give --top-k {sc.n_cells} (or less) to plan, train and sweep on it")
 
 
 def _toml_path(text: str) -> Path:

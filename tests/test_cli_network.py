@@ -116,10 +116,13 @@ def test_the_library_never_prints(capsys, monkeypatch, small_scenario):
     assert capsys.readouterr() == ("", "")
 
 
-def test_layout_of_one_site_takes_its_default_two_sector_count(cli):
+def test_layout_of_one_site_takes_its_default_two_sector_count(cli, tmp_path):
     """--two-sector defaults to 2, or to N when there are fewer sites (it was refused for N = 1
     although never given)."""
     code, out, err = cli("layout", "--sites", "1")
     assert code == 0, err
     assert "--two-sector 1" in out and out.count("[[sites]]") == 1
     assert cli("layout", "--sites", "1", "--two-sector", "2")[0] == 1
+    code, _, err = cli("layout", "--sites", "1", "--out", tmp_path / "one.toml")
+    assert code == 0 and "2 cells are fewer than the default K = 3 serving ranks: give --top-k 2" \
+        in err, err
