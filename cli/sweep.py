@@ -335,6 +335,9 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
         if start or goal:
             raise ConfigError("--missions and --start/--goal both choose the missions; give one")
         kw["missions"] = _missions(missions, min_separation, scenario, heatmap, scene)
+    if min_separation is not None and (missions is None or not missions.strip().isdigit()):
+        raise ConfigError("--min-separation shapes the missions that --missions N draws; "
+                          "give --missions N, or leave --min-separation out")
     if seed is not None:
         seeds = f"{settings.SEED.check('--seed', seed)},"
     if layers is not None:

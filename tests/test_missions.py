@@ -158,6 +158,9 @@ def test_missions_through_the_cli(cli, tmp_path):
                        "--altitudes", "40", "--algorithms", "shortest", "--out", tmp_path / "g")
     assert code == 1 and "the warehouse of mission 2 = -1,0 is outside the area" in err, err
     assert "--start" not in err
+    code, _, err = cli("sweep", "--scenario", scenario, "--min-separation", "100", "--out",
+                       tmp_path / "h")
+    assert code == 1 and "--min-separation shapes the missions that --missions N draws" in err
     for given, words in (("no.csv", "'no.csv': the missions file does not exist"),
                          (str(tmp_path), "is a folder: give a count or a CSV file"),
                          ("many", "'many' is neither a count nor a CSV file")):

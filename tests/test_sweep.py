@@ -91,6 +91,8 @@ def test_expansion_counts():
     (dict(weights=((0.3333333, 0.3333333, 0.3333334), (0.3333334, 0.3333333, 0.3333333))),
      "would both show as 'w=\\(0.333333,0.333333,0.333333\\)'"),
     (dict(algorithms=("dijkstra",)), "algorithms = 'dijkstra' is not allowed"),
+    (dict(algorithms=("optimal", "qlearning"), associations=("strongest", "a3")),
+     "apply to the baselines"),
     (dict(seeds=(-1,)), "seeds = -1 is out of range"),
     (dict(seeds=tuple(range(100_000))), "seeds lists 100000 seeds; at most 10000"),  # at once
     (dict(seeds=(1.0,)), "seeds = 1.0 is not allowed: it must be an integer"),

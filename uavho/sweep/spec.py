@@ -316,6 +316,10 @@ class SweepConfig:
                                                       f"{name} is (x, y) in m"))
         for a in self.associations:
             check_choice("associations", a, ASSOCIATIONS)
+        if set(self.associations) != {"strongest"} and not set(self.algorithms) & set(WEIGHT_FREE):
+            raise ConfigError(f"associations = {','.join(self.associations)} apply to the "
+                              "baselines (shortest, rsrp, rsrp-distance), and algorithms has "
+                              "none: add one, or leave associations out")
         if self.layers_m:
             distinct("layers_m", self.layers_m)
             for h in self.layers_m:
