@@ -826,3 +826,5 @@ def test_every_series_of_a_large_sweep_has_its_own_colour(n):
     colors = series_colors(names)
     assert len(set(colors.values())) == len(names)
     assert colors["Prop. 1"] == "#009E73" and colors["Optimal · w=(0)"] == "#000000"
+    three_d = series_colors(["Sh. Path", "Prop. 1", "Optimal", "Optimal (3-D)"])
+    assert three_d["Optimal"] == "#000000" != three_d["Optimal (3-D)"]  # not both black

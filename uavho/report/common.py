@@ -74,11 +74,11 @@ def series_colors(names: list[str]) -> dict[str, str]:
     for n in names:
         if n in FIXED_COLORS:
             colors[n] = FIXED_COLORS[n]
-        elif n.startswith("Optimal"):
-            colors[n] = next(opt, None) or _grey(n_opt)
+        elif n.startswith("Optimal"):  # (a colour a fixed series has is skipped)
+            colors[n] = next((c for c in opt if c not in colors.values()), None) or _grey(n_opt)
             n_opt += 1
         else:
-            colors[n] = next(extra, None) or _hue(n_extra)
+            colors[n] = next((c for c in extra if c not in colors.values()), None) or _hue(n_extra)
             n_extra += 1
     return colors
 
