@@ -23,7 +23,7 @@ from .cdf import cdf_figure
 from .common import FIGURE_ALTITUDE_M, _mpl, _pick_altitude, _pick_threshold
 from .comparison import comparison_figure, gap_figure
 from .coverage import _site_positions, coverage_figure, share_text
-from .learning import learning_figure, smoothing_window
+from .learning import learning_figure, smoothing_windows
 from .loading import load_heatmaps
 from .missions import beats_shortest, missions_figure
 from .pareto import pareto_figure
@@ -258,12 +258,7 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
     weights = "; ".join(f"{weights_label(Weights(*w))} = ({w[0]:g}, {w[1]:g}, {w[2]:g})"
                         for w in cfg.weights)
     first_w = cfg.weights[0]
-    longest: dict[tuple, int] = {}  # each curve of Fig. 2 is smoothed over 1 % of its longest run
-    for r in sweep.records:
-        if r["row"]["algorithm"] == "qlearning" and float(r["row"]["threshold_dbm"]) == th:
-            key = (r["row"]["label"], float(r["row"]["altitude_m"]))
-            longest[key] = max(longest.get(key, 1), len(r["learning_curve"]["episode_return"]))
-    windows = sorted({smoothing_window(n) for n in longest.values()}) or [1]
+    windows = smoothing_windows(sweep, th) or [1]  # the figure's own
     window = (f"{windows[0]}" if len(windows) == 1 else f"{windows[0]}–{windows[-1]}")
     source = (f"heatmap file {Path(cfg.heatmap_file).name}" if getattr(cfg, "heatmap_file", None)
               else f"scenario {Path(cfg.scenario).stem}")  # a map of one's own: not the scenario

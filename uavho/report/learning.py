@@ -43,13 +43,9 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
     th = _pick_threshold(sweep, threshold_dbm)
     g = _groups(sweep, th)
     colors = series_colors(g.series)
-    q_series = [s for s in g.series if any(r["algorithm"] == "qlearning"
-                                           for (n, _), rs in g.rows.items() if n == s
-                                           for r in rs)]
-    recs = {r["run_id"]: r for r in sweep.records}
-    # many missions: each run's return relative to its own mission's optimum (0 = optimal), so
-    # that missions of different optima average into one meaningful curve
+    q_series = _q_series(g)
     relative = len(sweep.config.missions) > 1
+    curves_of = _curves(sweep, g)
     nr, nc = _grid(len(g.altitudes))
     with _rc():
         fig = _figure(height_in=0.9 + 1.35 * nr if nc > 1 else 2.4)
@@ -58,9 +54,7 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
         for ax, h in zip(axes.flat, g.altitudes):
             drawn = set()  # one optimum per weight set, in the colour of its first series
             for s in q_series:
-                rows = [r for r in g.rows.get((s, h), []) if r["algorithm"] == "qlearning"]
-                runs = [_curve(recs[r["run_id"]], relative) for r in rows]
-                runs = [(c, off) for c, off in runs if off is not None and c.size]
+                rows, runs = curves_of(s, h)
                 curves = [c for c, _ in runs]
                 if not curves:
                     continue
@@ -107,6 +101,38 @@ def learning_figure(sweep: Sweep, threshold_dbm: float | None = None, max_points
                    for ln in ax.lines)
         _legend_below(fig, axes, extra=optimum if drew else [])
     return fig
+
+
+def _q_series(g) -> list[str]:
+    """The Q-learning series of the groups ``g``, in their order."""
+    return [s for s in g.series if any(r["algorithm"] == "qlearning"
+                                       for (n, _), rs in g.rows.items() if n == s for r in rs)]
+
+
+def _curves(sweep: Sweep, g):
+    """``(series, altitude) -> (rows, [(returns, offset)])``: the Q-learning runs of a curve of
+    Fig. 2 and what it draws of each (many missions: each run's return relative to its own
+    mission's optimum, 0 = optimal, so that missions of different optima average into one
+    meaningful curve; a run without an optimum is left out)."""
+    recs = {r["run_id"]: r for r in sweep.records}
+    relative = len(sweep.config.missions) > 1
+
+    def of(s, h):
+        rows = [r for r in g.rows.get((s, h), []) if r["algorithm"] == "qlearning"]
+        runs = [_curve(recs[r["run_id"]], relative) for r in rows]
+        return rows, [(c, off) for c, off in runs if off is not None and c.size]
+
+    return of
+
+
+def smoothing_windows(sweep: Sweep, threshold_dbm: float | None = None) -> list[int]:
+    """The moving-mean windows of Fig. 2's curves (1 % of each curve's longest run), sorted."""
+    th = _pick_threshold(sweep, threshold_dbm)
+    g = _groups(sweep, th)
+    of = _curves(sweep, g)
+    return sorted({smoothing_window(max(c.size for c, _ in runs))
+                   for s in _q_series(g) for h in g.altitudes
+                   for runs in [of(s, h)[1]] if runs})
 
 
 def _curve(record: dict, relative: bool) -> tuple[np.ndarray, float | None]:
