@@ -53,8 +53,8 @@ def p_los(d2, h):
         if d2 <= 18:
             return 1.0
         c = 0.0 if h <= 13 else ((h - 13) / 10) ** 1.5
-        return (18 / d2 + math.exp(-d2 / 63) * (1 - 18 / d2)) * (
-            1 + c * 5 / 4 * (d2 / 100) ** 3 * math.exp(-d2 / 150))
+        return min((18 / d2 + math.exp(-d2 / 63) * (1 - 18 / d2)) * (
+            1 + c * 5 / 4 * (d2 / 100) ** 3 * math.exp(-d2 / 150)), 1.0)  # a probability
     if h > 100:
         return 1.0
     d1 = max(460 * math.log10(h) - 700, 18)

@@ -33,6 +33,8 @@ def test_default_scenario_matches_spec():
     (lambda d: d["sites"][0].update(x_m=5000.0), "sites[0].x_m"),
     (lambda d: d["sites"][1].pop("azimuths_deg"), "azimuths_deg"),
     (lambda d: d["scenario"].update(step_m=30.0), "whole number"),
+    (lambda d: d["scenario"].update(step_m=400.0), "at least 2 are needed"),
+    (lambda d: d["city"].update(resolution_m=25.0), "city.resolution_m"),
     (lambda d: d["scenario"].update(warehouse_m=[-5.0, 10.0]), "warehouse_m"),
     (lambda d: d["radio"]["shadowing"].update(enabled="yes"), "radio.shadowing.enabled"),
     (lambda d: d.update(sites=[]), "[[sites]]"),
@@ -46,6 +48,18 @@ def test_bad_scenario_fields_name_the_field(edit, needle):
         scenario_from_dict(d)
     assert needle in str(exc.value)
     assert "\n" not in str(exc.value)
+
+
+def test_the_building_raster_is_never_coarser_than_the_grid():
+    d = copy.deepcopy(small_scenario_dict())
+    d["scenario"].update(area_m=40.0, step_m=2.0, warehouse_m=[3.0, 3.0], dropoff_m=[37.0, 37.0])
+    d["sites"] = [{"x_m": 20.0, "y_m": 20.0, "azimuths_deg": [0.0]}]
+    d["city"].pop("resolution_m")
+    assert scenario_from_dict(d).city.resolution_m == 2.0  # not the 5 m default
+    d["scenario"].update(step_m=4.0)
+    assert scenario_from_dict(d).city.resolution_m == 4.0
+    d["scenario"].update(step_m=10.0)
+    assert scenario_from_dict(d).city.resolution_m == 5.0
 
 
 def test_malformed_toml_and_unknown_preset(tmp_path):

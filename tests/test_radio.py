@@ -159,6 +159,34 @@ def test_gaussian_field_statistics():
     assert corr == pytest.approx(math.exp(-20 / 50), abs=0.06)
 
 
+def test_los_probability_is_a_probability_where_38901_exceeds_one():
+    # 13 < h <= 22.5 m just beyond 18 m: the product reaches 1.004 (stored as round(256) = 0)
+    assert K.los_probability(18.111, 22.0) == 1.0 == naive.p_los(18.111, 22.0)
+    d = np.linspace(18.0, 60.0, 400)
+    assert max(K.los_probability(float(x), h) for x in d for h in (14.0, 18.0, 22.0)) <= 1.0
+
+
+def test_expected_map_next_to_a_mast_stores_los_one():
+    d = small_scenario_dict(shadowing={"enabled": False})
+    d["sites"] = [{"name": "A", "x_m": 100.0, "y_m": 94.9, "height_m": 25.0,
+                   "azimuths_deg": [0.0]}]
+    hm = build_heatmap(scenario_from_dict(d), 22.0, "expected")
+    # point (5, 5) at (110, 110) m lies 18.11 m away, where P_LoS uncapped is 1.004
+    assert naive.p_los(18.11, 22.0) == 1.0
+    assert hm.los[5, 5, 0] == 255
+
+
+@pytest.mark.parametrize("mode", ["geometric", "expected", "sampled"])
+def test_masts_stand_on_roofs_in_every_los_mode(mode, tmp_path):
+    raster = np.zeros((80, 80), np.float32)
+    raster[22, 26] = 40.0  # site A at (110, 130) sits on a 40 m roof, B on the ground
+    np.save(tmp_path / "roofs.npy", raster)
+    d = small_scenario_dict()
+    d["city"] = {"raster": str(tmp_path / "roofs.npy"), "resolution_m": 5.0}
+    hm = build_heatmap(scenario_from_dict(d), 40.0, mode)
+    np.testing.assert_allclose(hm.cells["height_m"], [43.0] * 3 + [25.0] * 2)
+
+
 def test_mast_below_a_roof_is_raised(small_scenario):
     raster = np.zeros((80, 80), np.float32)
     raster[22, 26] = 40.0  # site A at (110, 130) sits on a 40 m roof

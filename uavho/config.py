@@ -340,6 +340,10 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
         raise ScenarioError(f"scenario.area_m / scenario.step_m = {ratio:g} grid points per side; "
                             f"at most {int(settings.GRID_SIZE.hi)} are allowed (the planners and "
                             "the learner work on J² states per serving cell): use a larger step")
+    if round(ratio) < settings.GRID_SIZE.lo:
+        raise ScenarioError(f"scenario.area_m / scenario.step_m = {ratio:g} grid point per side; "
+                            f"at least {int(settings.GRID_SIZE.lo)} are needed (a mission flies "
+                            "between two points): use a smaller step")
 
     rraw = dict(_table("radio", raw.get("radio", {})))
     antenna = _from_table(AntennaConfig, "radio.antenna", rraw.pop("antenna", {}),
@@ -369,6 +373,8 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                        gamma_m=_rng(0.0, 500.0, lo_open=True),
                        seed=_rng(0, 2**63 - 1, integer=True),
                        resolution_m=_rng(0.5, step))
+    if "resolution_m" not in craw and city.resolution_m > step:  # the raster is never coarser
+        city = dataclasses.replace(city, resolution_m=step)  # than the grid (a 2 m step: 2 m)
     if city.raster is not None:
         if not isinstance(city.raster, str):
             raise ScenarioError(f"city.raster = {city.raster!r} must be a path string")

@@ -70,8 +70,9 @@ def los_probability(d2d, h):
         if d2d <= 18.0:
             return 1.0
         c = 0.0 if h <= 13.0 else ((h - 13.0) / 10.0) ** 1.5
-        return ((18.0 / d2d + math.exp(-d2d / 63.0) * (1.0 - 18.0 / d2d))
-                * (1.0 + c * 1.25 * (d2d / 100.0) ** 3 * math.exp(-d2d / 150.0)))
+        # TR 38.901's product exceeds 1 (by up to 0.6 %) just beyond 18 m for 13 < h <= 22.5 m
+        return min((18.0 / d2d + math.exp(-d2d / 63.0) * (1.0 - 18.0 / d2d))
+                   * (1.0 + c * 1.25 * (d2d / 100.0) ** 3 * math.exp(-d2d / 150.0)), 1.0)
     if h > 100.0:
         return 1.0
     lh = math.log10(h)

@@ -95,6 +95,7 @@ def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
     if scenario.city.source == "sionna":  # the scene's content and how it is ray-traced
         d["sionna"] = {"version": raytrace.sionna_version(), "tx_batch": raytrace.TX_BATCH,
                        "scene": raytrace.scene_digest(scenario.city.scene)}
+        d["city"].pop("scene")  # by its content above, not by where it lies
     else:  # a model city's key is that of uavho before ray tracing
         for k in CityConfig.SCENE_FIELDS:
             d["city"].pop(k)
@@ -108,6 +109,10 @@ def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
             raise DataError(f"{where} cannot be read ({exc.strerror or exc})") from None
     d["altitude_m"] = float(altitude_m)
     d["los_mode"] = los_mode
+    if los_mode != "geometric" and scenario.city.source != "sionna":
+        # 2: the masts raised onto roofs and P_LoS at most 1 in these modes too (revision 1 —
+        # no field — kept masts inside buildings and could store P_LoS > 1 as 0)
+        d["revision"] = 2
     return d
 
 
@@ -176,9 +181,9 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     step = scenario.step_m
     xs = (np.arange(n) + 0.5) * step
     ys = xs.copy()
-    if raster is None and mode == K.LOS_GEOMETRIC:
+    if raster is None:  # the LoS of a geometric map, and in every mode the masts' roofs
         raster = city_raster(scenario.area_m, scenario.city)
-    cells = cell_table(scenario, raster if mode == K.LOS_GEOMETRIC else None)
+    cells = cell_table(scenario, raster)
     n_sites = len(scenario.sites)
     site_xyz = np.zeros((n_sites, 3), np.float64)
     for c in range(len(cells["site"])):
