@@ -91,6 +91,12 @@ def calibrate(
     power_values = _values(powers, "--powers", -50.0, 80.0, "dBm")
     t_th = check_threshold(threshold, "--threshold")
     sc = load_scenario(scenario)
+    own = cal.overridden_sites(sc)
+    if own:
+        warn(f"{len(own)} of the {len(sc.sites)} sites {'gives' if len(own) == 1 else 'give'} "
+             "their own tilt_deg or tx_power_dbm "
+             f"({', '.join(own[:5])}{', ...' if len(own) > 5 else ''}): the scan gives every "
+             "cell each tilt and P_T, so a row holds for the scenario without those overrides")
     with progress_bar("map builds") as update:
         rows = cal.scan(sc, tilt_values, power_values, t_th, progress=lambda d, n: update(d, n))
     out.print(_scan_table(sc.name, t_th, rows))

@@ -48,3 +48,31 @@ def test_the_criteria_compare_only_the_paper_altitudes_a_scan_holds():
     assert not criteria_hold(both, {20.0: 1, 40.0: 1})
     assert criteria_hold({20.0: 0.7, 40.0: 0.8, 55.0: 0.6}, {20.0: 1, 40.0: 1, 55.0: 3})
     assert not criteria_hold({40.0: 0.6, 120.0: 0.9}, {40.0: 1, 120.0: 1})  # 120 m lowest
+
+
+def test_a_scan_gives_every_cell_the_pair_sites_with_their_own_values_too():
+    """A site's own tilt and P_T are set aside: each row is the network with every cell at the
+    scanned pair (before, such a site kept its tilt and had its own power shifted)."""
+    import dataclasses
+
+    from conftest import small_scenario_dict
+
+    from uavho.config import scenario_from_dict
+    from uavho.radio import build_heatmap
+    from uavho.radio.calibrate import overridden_sites, scan
+
+    d = small_scenario_dict(shadowing={"enabled": False})
+    d["sites"][1].update(tilt_deg=2.0, tx_power_dbm=20.0)
+    sc = scenario_from_dict(d)
+    assert overridden_sites(sc) == ["B"]
+    row, = scan(sc, [12.0], [33.0], threshold_dbm=-60.0, altitudes=(40.0,))
+    uniform = dataclasses.replace(
+        sc, sites=tuple(dataclasses.replace(s, tilt_deg=12.0, tx_power_dbm=33.0)
+                        for s in sc.sites))
+    want = build_heatmap(uniform, 40.0).coverage(-60.0)
+    assert row.coverage[40.0] == pytest.approx(want, abs=1e-12)
+    assert row.coverage[40.0] != pytest.approx(
+        build_heatmap(dataclasses.replace(sc, radio=dataclasses.replace(
+            sc.radio, tx_power_dbm=33.0, antenna=dataclasses.replace(sc.radio.antenna,
+                                                                     tilt_deg=12.0))),
+                      40.0).coverage(-60.0), abs=1e-3)  # the pair with B's overrides kept

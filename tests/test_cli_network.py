@@ -104,6 +104,15 @@ def test_calibrate_renders_the_scan(cli, tiny_toml):
         assert line.rstrip("│ ").endswith("yes" if r.ok else "no")
 
 
+def test_calibrate_says_which_sites_lose_their_own_tilt_or_power(cli, tmp_path):
+    d = small_scenario_dict()
+    d["sites"][0]["tilt_deg"] = 4.0
+    toml = write_scenario_toml(tmp_path / "own.toml", d)
+    code, _, err = cli("calibrate", "--scenario", toml, "--tilts", "8", "--powers", "27")
+    assert code == 0, err
+    assert "1 of the 2 sites gives their own tilt_deg or tx_power_dbm (A)" in " ".join(err.split())
+
+
 @pytest.mark.filterwarnings("ignore:.*found in sys.modules:RuntimeWarning")
 def test_the_library_never_prints(capsys, monkeypatch, small_scenario):
     from uavho.radio.calibrate import scan

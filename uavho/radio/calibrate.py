@@ -50,13 +50,22 @@ def criteria_hold(coverage: dict, holes: dict) -> bool:
             and all(0.5 <= v <= 0.95 for v in c.values()) and all(n > 0 for n in holes.values()))
 
 
+def overridden_sites(scenario: Scenario) -> list[str]:
+    """The names of the sites that give their own tilt or transmit power (a scan sets them
+    aside)."""
+    return [s.name for s in scenario.sites if s.tilt_deg is not None or s.tx_power_dbm is not None]
+
+
 def scan(scenario: Scenario, tilts, powers, threshold_dbm: float = DEFAULT_THRESHOLD_DBM,
          altitudes=PAPER_ALTITUDES_M,
          progress: Callable[[int, int], None] | None = None) -> list[CalibrationRow]:
     """Coverage and criteria for every (tilt, P_T) pair (see the module docstring), in the order
     tilts × powers. ``progress(done, total)`` is called after each of the tilts × altitudes
-    builds."""
+    builds. Every cell takes the pair: a site's own ``tilt_deg`` / ``tx_power_dbm``
+    (:func:`overridden_sites`) is set aside, so each row is the scenario with those removed."""
     raster = city_raster(scenario.area_m, scenario.city)
+    scenario = dataclasses.replace(scenario, sites=tuple(
+        dataclasses.replace(s, tilt_deg=None, tx_power_dbm=None) for s in scenario.sites))
     start = snap_to_grid(scenario.warehouse_m, scenario.step_m, scenario.grid_size, "warehouse")
     goal = snap_to_grid(scenario.dropoff_m, scenario.step_m, scenario.grid_size, "dropoff")
     path = shortest_path(start, goal)
