@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import signal
 import subprocess
@@ -16,7 +17,7 @@ import pytest
 from conftest import dead_pid, small_scenario_dict
 
 from uavho.config import scenario_from_dict
-from uavho.errors import CacheError, DataError
+from uavho.errors import CacheError, ConfigError, DataError
 from uavho.files import _host, write_text
 from uavho.radio.builder import heatmap_identity
 from uavho.store import (
@@ -316,3 +317,43 @@ def test_a_cache_folder_that_is_a_file_is_named_so(tmp_path):
     f.write_text("x")
     with pytest.raises(CacheError, match="is a file, not a folder"):
         ensure_writable(f)
+
+
+def test_a_map_the_reader_would_refuse_is_refused_before_it_is_cached(cache):
+    """P_T + gains the scenario allows can give RSRP above the 50 dBm the reader accepts: one
+    ConfigError naming the settings, no file (not a map rebuilt on every read)."""
+    d = small_scenario_dict(tx_power_dbm=80.0, ue_gain_dbi=30.0)
+    d["radio"]["antenna"]["g_max_dbi"] = 20.0
+    with pytest.raises(ConfigError, match=r"RSRP of \d+\.\d dBm at h = 40 m, above the 50 dBm "
+                                          r".*radio\.tx_power_dbm"):
+        load_or_build(scenario_from_dict(d), 40.0)
+    assert not list(Path(cache).glob("*.h5"))
+
+
+def test_expected_and_sampled_keys_carry_their_model_revision(small_scenario):
+    for mode in ("expected", "sampled"):
+        assert json.loads(heatmap_identity(small_scenario, 40.0, mode)[0])["revision"] == 2
+    assert "revision" not in json.loads(heatmap_identity(small_scenario, 40.0, "geometric")[0])
+
+
+def _scene(folder: Path, mesh: bytes = b"ply 1", included: bytes = b"ply 2") -> Path:
+    folder.mkdir(parents=True)
+    (folder / "meshes").mkdir()
+    (folder / "meshes" / "a.ply").write_bytes(mesh)
+    (folder / "meshes" / "b.ply").write_bytes(included)
+    (folder / "part.xml").write_text('<scene version="2.1.0"><shape type="ply"><string '
+                                     'name="filename" value="meshes/b.ply"/></shape></scene>')
+    (folder / "city.xml").write_text(
+        '<scene version="2.1.0"><include filename="part.xml"/><shape type="ply">'
+        '<string name="filename" value="meshes/a.ply"/></shape></scene>')
+    return folder / "city.xml"
+
+
+def test_a_scene_is_identified_by_its_meshes_and_not_by_where_it_lies(tmp_path):
+    """Mitsuba names meshes as <string name="filename" value=...>: editing one (or one of an
+    included file) changes the digest; a copy of the folder elsewhere does not."""
+    from uavho.raytrace import scene_digest
+    base = scene_digest(str(_scene(tmp_path / "a")))
+    assert scene_digest(str(_scene(tmp_path / "copy"))) == base
+    assert scene_digest(str(_scene(tmp_path / "mesh", mesh=b"ply 1 moved"))) != base
+    assert scene_digest(str(_scene(tmp_path / "incl", included=b"ply 2 moved"))) != base

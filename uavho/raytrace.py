@@ -17,6 +17,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 
@@ -173,9 +174,29 @@ def scene_path(ref: str) -> Path | None:
     return path.resolve()
 
 
+def scene_files(text: bytes) -> list[str]:
+    """The files a Mitsuba scene's XML references, sorted: meshes, textures and included XML,
+    named as ``<string name="filename" value="..."/>`` (Mitsuba 3, Sionna's scenes) or as a
+    ``filename="..."`` attribute (``<include>``, older files). Unparsable XML is searched as
+    text (Mitsuba refuses it when the scene loads)."""
+    try:
+        root = ElementTree.fromstring(text)
+    except ElementTree.ParseError:
+        return sorted({m.decode("utf-8", "replace") for m in re.findall(
+            rb'(?:filename\s*=\s*|name\s*=\s*"filename"\s+value\s*=\s*)"([^"]+)"', text)})
+    names = set()
+    for el in root.iter():
+        if el.get("filename"):
+            names.add(el.get("filename"))
+        if el.get("name") == "filename" and el.get("value"):
+            names.add(el.get("value"))
+    return sorted(names)
+
+
 def scene_digest(ref: str) -> str:
     """What identifies a scene's content: ``builtin:<name>`` (the Sionna version pins it), or the
-    sha256 of the XML file and every file it references (meshes, by ``filename="..."``)."""
+    sha256 of the XML file and every file it references (:func:`scene_files`, by their names
+    relative to it: a copy of the scene's folder elsewhere has the same digest)."""
     path = scene_path(ref)
     if path is None:
         return f"builtin:{ref}"
@@ -183,10 +204,20 @@ def scene_digest(ref: str) -> str:
     try:
         text = path.read_bytes()
         h.update(text)
-        for name in sorted(set(re.findall(rb'filename\s*=\s*"([^"]+)"', text))):
-            dep = path.parent / name.decode("utf-8", "replace")
-            h.update(name)
-            h.update(dep.read_bytes() if dep.is_file() else b"<missing>")
+        seen, todo = set(), [(path.parent, text)]
+        while todo:  # an included XML's own files too
+            folder, text = todo.pop()
+            for name in scene_files(text):
+                dep = (folder / name).resolve()
+                h.update(name.encode("utf-8", "replace"))
+                if dep in seen or not dep.is_file():
+                    h.update(b"<seen>" if dep in seen else b"<missing>")
+                    continue
+                seen.add(dep)
+                data = dep.read_bytes()
+                h.update(data)
+                if dep.suffix.lower() == ".xml":
+                    todo.append((dep.parent, data))
     except OSError as exc:
         raise DataError(f"scene file {path_text(path)} cannot be read "
                         f"({exc.strerror or exc})") from None

@@ -26,7 +26,7 @@ import platformdirs
 
 from . import interrupts, settings
 from .config import check_altitude, check_los_mode
-from .errors import CacheError, DataError
+from .errors import CacheError, ConfigError, DataError
 from .files import atomic_path, json_safe, probe_folder, write_hdf5, write_json, write_text
 from .heatmap import (
     CELL_FIELDS,
@@ -398,7 +398,16 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
 
 
 def _cache(hm, path: Path):
-    """``hm`` written to the cache file ``path`` (atomically), as read back: with its path."""
+    """``hm`` written to the cache file ``path`` (atomically), as read back: with its path. A map
+    whose RSRP the reader would refuse as implausible (its settings allow it) is refused here,
+    before it is written and rebuilt on every later read."""
+    hi = float(np.nanmax(hm.rsrp))
+    if hi > MAX_PLAUSIBLE_DBM:
+        raise ConfigError(
+            f"scenario {hm.attrs.get('scenario', '')!r} gives an RSRP of {hi:.3g} dBm at h = "
+            f"{hm.altitude_m:g} m, above the {MAX_PLAUSIBLE_DBM:g} dBm no cell delivers: lower "
+            "radio.tx_power_dbm (or a site's), radio.ue_gain_dbi or "
+            "radio.antenna.g_max_dbi")
     try:
         write_heatmap(hm, path)
     except OSError as exc:
