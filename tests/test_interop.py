@@ -673,3 +673,21 @@ def test_a_sweep_of_missions_on_an_imported_map_far_from_the_scenario_s_area(cli
     rows = list(csv.DictReader(open(tmp_path / "sw" / "runs.csv")))
     assert len({(r["start_x"], r["start_y"]) for r in rows}) == 3
     assert all(1000 <= float(r["start_x"]) <= 1300 for r in rows)
+
+
+@pytest.mark.parametrize("step,origin", [(0.3, (0.0, 0.0)), (7.3, (123.4, 0.0)),
+                                         (20.0, (612345.0, 5643210.0))])
+def test_an_imported_map_exported_and_imported_again_keeps_its_key(tmp_path, step, origin):
+    """Its cell labels are written back, and the step and origin inferred from written
+    coordinates do not take their floating-point rounding into the key."""
+    n, labels = 6, [101, 102, 205]
+    src = write_csv(tmp_path / "drive.csv", grid_rows(n, step, labels, origin))
+    first = interop.import_heatmap(src, altitude_m=40.0)
+    assert first.step_m == step
+    assert json.loads(first.attrs["cell_labels_json"]) == ["101", "102", "205"]
+    interop.export_long_csv(first, tmp_path / "back.csv")
+    again = interop.import_heatmap(tmp_path / "back.csv", altitude_m=40.0)
+    assert again.key == first.key and again.step_m == step
+    assert tuple(again.attrs["origin_m"]) == tuple(first.attrs["origin_m"])
+    np.testing.assert_array_equal(again.x, first.x)
+    np.testing.assert_array_equal(again.rsrp, first.rsrp)

@@ -455,15 +455,14 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
         if diffs.size == 0:
             raise DataError(f"{where}: all rows are at one point; a map needs at least 2 x 2 "
                             "grid points")
-        sx = float(np.diff(ux).min()) if ux.size > 1 else math.inf
-        sy = float(np.diff(uy).min()) if uy.size > 1 else math.inf
+        sx, sy = _spacing(ux), _spacing(uy)
         step_m = min(sx, sy)
         if math.isfinite(sx) and math.isfinite(sy) and not math.isclose(sx, sy, rel_tol=1e-6):
             raise DataError(f"{where}: the grid is not regular: the spacing is {sx:g} m in x "
                             f"and {sy:g} m in y (give step_m if points are missing)")
     given_origin = origin_m is not None
-    if origin_m is None:
-        origin_m = (float(ux[0]) - step_m / 2, float(uy[0]) - step_m / 2)
+    if origin_m is None:  # (to 12 digits: the rounding of a written x - step / 2 is not kept)
+        origin_m = tuple(float(f"{v - step_m / 2:.12g}") for v in (ux[0], uy[0]))
     ox, oy = origin_m
     gi = (x - ox) / step_m - 0.5
     gj = (y - oy) / step_m - 0.5
@@ -632,15 +631,34 @@ def _wrap(rsrp, meta, labels, *, altitude_m, step_m, origin_m, name, fc_hz, sour
 # --------------------------------------------------------------------------- export
 
 
+def _spacing(u: np.ndarray) -> float:
+    """The grid step of sorted coordinates ``u`` (inf for one): the least difference, taken as the
+    span over its whole number of steps and to 10 digits, so that the floating-point rounding of
+    written coordinates (0.3 m steps read as 0.2999999999999998) does not change the map's key."""
+    if u.size < 2:
+        return math.inf
+    least = float(np.diff(u).min())
+    span = float(u[-1] - u[0])
+    n = round(span / least)
+    step = span / n if math.isclose(span / n, least, rel_tol=1e-6) else least
+    return float(f"{step:.10g}")
+
+
 def export_long_csv(heatmap, path: str | Path) -> Path:
     """Write a heatmap's RSRP as a long-format CSV (``x_m, y_m, cell, rsrp_dbm``), atomically.
 
     The inverse of the CSV import: values are written with ``repr`` of float32 (exact round trip),
-    NaN as an empty field. Cell labels are the cell indices 0..M-1.
+    NaN as an empty field. Cells are named by an imported map's own labels (so that the map
+    imports back under its key), else by their indices 0..M-1.
     """
     path = Path(path)
     rsrp = heatmap.rsrp
     n, _, m = rsrp.shape
+    labels = [str(c) for c in range(m)]
+    if heatmap.attrs.get("cell_labels_json"):
+        given = json.loads(heatmap.attrs["cell_labels_json"])
+        if isinstance(given, list) and len(given) == m:
+            labels = [str(c) for c in given]
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f, lineterminator="\n")
@@ -651,5 +669,5 @@ def export_long_csv(heatmap, path: str | Path) -> Path:
                     y = repr(float(heatmap.y[j]))
                     for c in range(m):
                         v = rsrp[i, j, c]
-                        w.writerow((x, y, c, "" if np.isnan(v) else repr(float(v))))
+                        w.writerow((x, y, labels[c], "" if np.isnan(v) else repr(float(v))))
     return path
