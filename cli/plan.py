@@ -210,15 +210,22 @@ def _fmt_h(value) -> str:
 def _fixed_table(record: dict) -> Table:
     """The exact optimum of every layer flown alone, for comparison with the 3-D optimum."""
     rows = record["extra"]["fixed_altitude"]
-    best = min((r for r in rows if r["feasible"]), key=lambda r: r["objective"], default=None)
+    best = min((r for r in rows if r["feasible"]),  # equal J: the one of less energy
+               key=lambda r: (r["objective"], r["battery_pct"]), default=None)
+    over = any(not r["feasible"] for r in rows)
     table = Table(title="fixed altitude (the exact optimum of each layer alone, taking off and "
                         "landing on it)")
-    for name in ("h [m]", "objective J", "handoffs", "disconnectivity [%]", "battery [%]"):
+    names = ["h [m]", "objective J", "handoffs", "disconnectivity [%]", "battery [%]"]
+    for name in names + (["within E_A"] if over else []):
         table.add_column(escape(name), justify="right")
     for r in rows:
         mark = " (best)" if r is best else ""
-        table.add_row(f"{r['altitude_m']:g}{mark}", _fmt(r["objective"]), _fmt(r["handoffs"]),
-                      _fmt(r["disconnectivity_pct"]), _fmt(r["battery_pct"]))
+        cells = [f"{r['altitude_m']:g}{mark}", _fmt(r["objective"]), _fmt(r["handoffs"]),
+                 _fmt(r["disconnectivity_pct"]), _fmt(r["battery_pct"])]
+        table.add_row(*cells, *(["yes" if r["feasible"] else "NO"] if over else []))
+    if over:
+        table.caption = ("NO: no path of that layer alone is within the energy budget (its row is "
+                         "the path of least J, over the budget); (best): the least J within it")
     return table
 
 

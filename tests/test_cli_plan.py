@@ -242,6 +242,36 @@ def test_plan_over_layers_says_why_a_fixed_altitude_can_beat_the_3d_optimum(
     assert ("the best fixed altitude's J is below this J" in out) == below
 
 
+def test_plan_over_layers_marks_the_fixed_altitudes_over_the_budget(cli, tmp_path,
+                                                                   fake_layer_maps):
+    """A budget between the least energy of a 20 m flight and of an 80 m one (its take-off and
+    landing cost more): the 80 m row says NO, and (best) is among the rows within it."""
+    sc = load_scenario(_write(tmp_path / "free.toml", TOML))
+    least = {h: plan(build_mission(synthetic_rsrp(20, 5, h), step_m=20.0, altitude_m=h,
+                                   top_k_cells=2, start_m=sc.warehouse_m, goal_m=sc.dropoff_m,
+                                   uav=sc.uav), "shortest").metrics.energy_kj for h in (20, 80)}
+    assert least[20] < least[80]
+    budget = (least[20] + least[80]) / 2
+    toml = _write(tmp_path / "tight.toml", TOML + f"\n[uav]\nenergy_budget_kj = {budget}\n")
+    out_file = tmp_path / "run.json"
+    code, out, err = cli("plan", "--algorithm", "optimal", "--layers", "20,40,80",
+                         "--start-h", "20", "--goal-h", "20", "--scenario", toml, "--top-k", "2",
+                         "--out", out_file)
+    assert code == 0, err
+    rows = {r["altitude_m"]: r for r in json.loads(out_file.read_text())["extra"]["fixed_altitude"]}
+    assert rows[20.0]["feasible"] and not rows[80.0]["feasible"]
+    table = out[out.index("fixed altitude ("):]
+    line80 = next(ln for ln in table.splitlines() if ln.strip("│ ").startswith("80"))
+    assert line80.rstrip("│ ").endswith("NO") and "(best)" not in line80
+    assert "within E_A" in table and "no path of that layer alone is within the energy" in \
+        " ".join(table.split())
+
+
+def _write(path, text):
+    path.write_text(text)
+    return path
+
+
 @pytest.mark.parametrize("args", [
     ("plan", "--algorithm", "shortest", "--out", "{cache}/leuven_h80m_geometric.h5"),
     ("train", "--episodes", "5", "--save-q", "{cache}/sub/q.h5"),
