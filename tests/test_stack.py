@@ -217,3 +217,17 @@ def test_layers_on_different_grids_are_refused():
     b = make_mission(synthetic_rsrp(5, 3, 0), (0, 0), (3, 3), altitude_m=40.0)
     with pytest.raises(ConfigError, match="grid size"):
         stack_mission([a, b])
+
+
+def test_a_planner_given_the_other_kind_of_problem_says_which_to_use():
+    from uavho.planners import optimal_objective, optimal_stack_path
+    stack = make_stack(4, 2, 0)
+    mission = stack.missions[0]
+    for fn in (plan, optimal_path, optimal_objective):
+        with pytest.raises(ConfigError, match="this is a StackMission .*use plan_stack"):
+            fn(stack, "optimal") if fn is plan else fn(stack)
+    for fn in (plan_stack, optimal_stack_path, fixed_altitude_optima):
+        with pytest.raises(ConfigError, match=r"this is a Mission .*single_layer\(mission\)"):
+            fn(mission)
+    assert plan_stack(single_layer(mission)).metrics.objective == pytest.approx(
+        plan(mission, "optimal").metrics.objective)

@@ -119,6 +119,20 @@ def _layer_mask(layers: tuple[int, ...], n_layers: int) -> np.ndarray:
     return mask
 
 
+def _expect(mission, kind: type, fn: str) -> None:
+    """A planning entry point given the other kind of problem: one ConfigError saying which."""
+    if isinstance(mission, kind):
+        return
+    if isinstance(mission, StackMission):
+        raise ConfigError(f"{fn} takes a Mission (one altitude); this is a StackMission (a layer "
+                          "stack): use plan_stack, optimal_stack_path or fixed_altitude_optima")
+    if isinstance(mission, Mission):
+        raise ConfigError(f"{fn} takes a StackMission (a layer stack); this is a Mission (one "
+                          "altitude): use plan, optimal_path or optimal_objective, or "
+                          "uavho.stack.single_layer(mission)")
+    raise ConfigError(f"{fn} takes a {kind.__name__}, not {type(mission).__name__}")
+
+
 def _search_inputs(stack: StackMission) -> dict:
     """The kernel's energy arrays of a stack (docs/planners.md#stack), every resource in grid steps
     of horizontal flight energy, every cost in |W_mo| (the energy over a diagonal move's)."""
@@ -225,6 +239,7 @@ def optimal_stack_path(stack: StackMission) -> tuple[np.ndarray, np.ndarray, np.
         ``unconstrained_objective`` (J of the unconstrained optimum, by :func:`evaluate`),
         ``labels`` (search labels created, summed over the searches run).
     """
+    _expect(stack, StackMission, "optimal_stack_path")
     arrays = _search_inputs(stack)
     max_path_m = stack.max_path_m
     max_len_steps = max_path_m / stack.base.step_m
@@ -260,6 +275,7 @@ def optimal_path(mission: Mission) -> tuple[np.ndarray, np.ndarray, dict]:
     ranks : ndarray(int64, (T,)), serving ranks among the top-K.
     extra : as :func:`optimal_stack_path`'s.
     """
+    _expect(mission, Mission, "optimal_path")
     path, _, ranks, extra = optimal_stack_path(single_layer(mission))
     return path, ranks, extra
 
@@ -270,6 +286,7 @@ def optimal_objective(mission: Mission) -> float | None:
     The value is :func:`evaluate`'s objective of the optimal path, so an optimal trajectory has a
     gap of exactly 0.
     """
+    _expect(mission, Mission, "optimal_objective")
     path, ranks, extra = optimal_path(mission)
     if extra["budget"] == "infeasible":
         return None
@@ -280,6 +297,7 @@ def plan_stack(stack: StackMission) -> Evaluation:
     """The exact optimum of a layer stack, measured (docs/planners.md#stack): an Evaluation with
     ``layers`` and ``altitudes_m`` per waypoint, its gap 0 (None when no path fits the budget),
     and in ``extra`` the budget handling of :func:`optimal_stack_path` and ``layer_changes``."""
+    _expect(stack, StackMission, "plan_stack")
     path, layers, ranks, extra = optimal_stack_path(stack)
     ev = evaluate_stack(stack, path, layers, ranks)
     if extra["budget"] != "infeasible":
@@ -292,6 +310,7 @@ def plan_stack(stack: StackMission) -> Evaluation:
 def fixed_altitude_optima(stack: StackMission) -> list[Evaluation]:
     """The exact optimum of every layer flown alone (take-off to it, no layer change, landing from
     it): ``plan(stack.missions[l], 'optimal')`` for l = 0..L-1."""
+    _expect(stack, StackMission, "fixed_altitude_optima")
     return [plan(m, "optimal") for m in stack.missions]
 
 
@@ -319,6 +338,7 @@ def plan(mission: Mission, algorithm: str, optimum: float | None = None,
     -------
     Evaluation, with planner facts in ``extra`` (``budget`` etc. for 'optimal', ``association``).
     """
+    _expect(mission, Mission, "plan")
     check_algorithm(algorithm)
     check_association(association)
     if association != "strongest":
