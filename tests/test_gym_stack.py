@@ -61,11 +61,13 @@ def test_layer_changes_and_their_blocked_forms():
     assert r <= -(w_en * stack.descent_j[0] / stack.diagonal_move_j) + 1e-12
     _, r, term, _, info = env.step(climb * k)
     assert not info["blocked"] and info["layer"] == 1 and info["altitude_m"] == 40.0
-    assert info["path_length_m"] == pytest.approx(
+    assert info["budget_length_m"] == pytest.approx(
         stack.descent_j[0] / stack.base.energy.j_per_m + stack.climb_j[0]
         / stack.base.energy.j_per_m)
+    assert info["path_length_m"] == 0.0  # nothing flown horizontally yet
     _, _, term, _, info = env.step(2 * k)  # N to the drop-off at the landing layer
     assert term and info["position"] == (0, 1)
+    assert info["path_length_m"] == stack.base.step_m
 
 
 def test_free_take_off_is_drawn_or_chosen():

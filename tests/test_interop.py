@@ -16,7 +16,7 @@ from conftest import small_scenario_dict, write_scenario_toml
 from uavho import interop, store
 from uavho.config import UavConfig, Weights, scenario_from_dict
 from uavho.energy import EnergyModel
-from uavho.errors import DataError
+from uavho.errors import ConfigError, DataError
 from uavho.mission import build_mission, mission_from_heatmap, top_k
 from uavho.radio.builder import build_heatmap
 
@@ -403,6 +403,9 @@ def test_env_info_matches_the_mission_tables():
         expected = -w.w_en * MOVE_COST[1] - w.w_sig * (rsrp < m.threshold_dbm) \
             - w.w_ho * (cell != prev)
         assert r == pytest.approx(expected) and not (term or trunc)
+        # flown: one step W (the blocked one flies none); charged to the budget: both
+        assert info["path_length_m"] == m.step_m
+        assert info["budget_length_m"] == pytest.approx(m.step_m * (2 if blocked else 1))
     env2 = CargoUavEnv(m, max_steps=1)
     env2.reset()
     assert env2.step(0)[3] is True
@@ -421,6 +424,13 @@ def test_env_from_a_heatmap_file_and_the_id(tmp_path, tiny_toml, built):
     mission = env.unwrapped.mission
     assert mission.heatmap_key == built.key and mission.top_k == 2
     assert mission.start == (1, 1) and mission.goal == (18, 17)  # the tiny scenario's q_w, q_d
+    for source in (str(tmp_path / "b.h5"), built):  # another altitude than the map's: refused
+        with pytest.raises(ConfigError,
+                           match=f"differs from the altitude of .*{built.altitude_m:g} m"):
+            uavho.gym.CargoUavEnv(heatmap=source, scenario=str(tiny_toml),
+                                  altitude_m=built.altitude_m + 40.0)
+    assert uavho.gym.CargoUavEnv(heatmap=built, scenario=str(tiny_toml),
+                                 altitude_m=built.altitude_m).mission.heatmap_key == built.key
 
 
 def test_train_and_rollout_on_an_imported_map_with_an_origin(cli, tmp_path, built, tiny_toml):

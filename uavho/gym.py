@@ -27,7 +27,7 @@ from . import app
 from .app import DEFAULT_WEIGHTS
 from .config import DEFAULT_THRESHOLD_DBM
 from .errors import ConfigError
-from .mission import MOVE_NAMES, Mission
+from .mission import MOVE_DI, MOVE_DJ, MOVE_NAMES, Mission
 from .rl.train import as_stack, build_tables
 from .settings import DEFAULT_ALTITUDE_M, DEFAULT_LOS_MODE, DEFAULT_TOP_K, STATES, check_choice
 from .stack import StackMission, layer_of
@@ -114,9 +114,12 @@ class CargoUavEnv(gymnasium.Env):
     id), ``rank`` (its rank k), ``rsrp_dbm`` (serving RSRP, −inf where there is no signal),
     ``connected`` (RSRP ≥ T_th), ``handoff`` (the serving cell changed on this step; False on
     reset), ``move`` (its name; None on reset), ``blocked`` (the move hit the border),
-    ``path_length_m`` and ``steps`` so far, ``layer`` and ``altitude_m`` (0 and the map's
-    altitude for a single map). Over a layer stack ``path_length_m`` counts a layer change as the
-    level flight of the same energy, as the core's budget does.
+    ``path_length_m`` (the horizontal distance flown so far, m: a blocked move or a layer change
+    adds none, as in the run's metrics) and ``budget_length_m`` (what the energy budget has been
+    charged so far, as the level flight of the same energy: every move taken, blocked or not,
+    and over a layer stack the take-off to its layer and every layer change; the episode is
+    truncated when it passes ``mission.energy.max_path_m``), ``steps`` so far, ``layer`` and
+    ``altitude_m`` (0 and the map's altitude for a single map).
 
     ## Arguments
     mission : Mission or StackMission, optional. The problem to solve; when given, the arguments
@@ -126,7 +129,8 @@ class CargoUavEnv(gymnasium.Env):
         (built on first use, a few seconds for ``leuven``).
     scenario : str. Scenario preset or TOML file: the UAV, the default start and goal and (without
         ``heatmap``) the radio map. Default ``"leuven"``.
-    altitude_m : float. h in m when the map is built. Default 40 (not with ``layers``).
+    altitude_m : float. h in m when the map is built. Default 40 (not with ``layers``); with
+        ``heatmap``, the map's altitude (another one is refused).
     los_mode : str. LoS mode when the map is built. Default ``"geometric"``.
     threshold_dbm : float. T_th in dBm. Default −65.
     weights : (w_en, w_sig, w_ho). Default the paper's Prop. 1, (0.025, 0.9, 0.075).
@@ -187,7 +191,8 @@ class CargoUavEnv(gymnasium.Env):
             if start_h is not None or goal_h is not None:
                 raise ConfigError("start_h and goal_h apply to a layer stack: give layers too")
             mission = _mission(heatmap=heatmap, scenario=scenario,
-                               altitude_m=DEFAULT_ALTITUDE_M if altitude_m is None else altitude_m,
+                               altitude_m=DEFAULT_ALTITUDE_M if altitude_m is None and heatmap
+                               is None else altitude_m,  # with a map: its own, or refused
                                los_mode=los_mode, threshold_dbm=threshold_dbm, weights=weights,
                                top_k=top_k, start_m=start_m, goal_m=goal_m, cache_dir=cache_dir)
         self.stack = stack = as_stack(mission)
@@ -220,7 +225,11 @@ class CargoUavEnv(gymnasium.Env):
         self._rsrp = stack.top_rsrp.reshape(-1).astype(np.float64).tolist()
         self._connected = stack.covered().reshape(-1).tolist()
         self._p = self._k = self._c = self._t = self._l = 0
-        self._length = 0.0
+        self._length = 0.0  # the budget's resource (level-flight metres of the energy spent)
+        self._flown = 0.0  # the horizontal distance flown
+        # a move's horizontal metres (a layer change: none)
+        self._move_m = [float(np.hypot(di, dj)) * self.mission.step_m
+                        for di, dj in zip(MOVE_DI, MOVE_DJ)] + [0.0] * (t.n_moves - len(MOVE_DI))
         self._done = True
         self._started = False
         self._path: list[tuple[int, int, int]] = []  # (i, j, serving cell) so far
@@ -249,7 +258,8 @@ class CargoUavEnv(gymnasium.Env):
         return {"position": (q // grid, q % grid), "cell": self._cell[pk], "rank": k,
                 "rsrp_dbm": rsrp, "connected": self._connected[pk],
                 "handoff": handoff, "move": move, "blocked": blocked,
-                "path_length_m": self._length, "steps": self._t, "layer": self._l,
+                "path_length_m": self._flown, "budget_length_m": self._length,
+                "steps": self._t, "layer": self._l,
                 "altitude_m": float(self.stack.altitudes_m[self._l])}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -275,6 +285,7 @@ class CargoUavEnv(gymnasium.Env):
         self._c = self._cell[self._p * t.n_ranks]
         self._t = 0
         self._length = float(t.start_len[u])
+        self._flown = 0.0
         self._done = False
         self._started = True
         grid = self.mission.grid_size
@@ -304,6 +315,8 @@ class CargoUavEnv(gymnasium.Env):
             r = r + t.r_ho
         self._t += 1
         self._length += self._step_len[mi]
+        if not blocked:
+            self._flown += self._move_m[m]
         terminated = self._terminal[p2]
         truncated = (not terminated) and (self._t >= self.max_steps
                                           or self._length > t.max_len_m)
@@ -447,10 +460,13 @@ def _mission(*, heatmap, scenario, altitude_m, los_mode, threshold_dbm, weights,
     missing map is built with the serial kernels: vector envs fork their workers, and a process
     that has started GNU OpenMP's thread pool cannot fork safely."""
     if heatmap is None or isinstance(heatmap, (str, bytes)) or hasattr(heatmap, "__fspath__"):
-        return app.prepare(scenario, None if heatmap is not None else altitude_m,
+        return app.prepare(scenario, altitude_m,
                            los_mode=los_mode, heatmap_file=heatmap, cache_dir=cache_dir,
                            top_k=top_k, threshold_dbm=threshold_dbm, weights=weights,
                            start_m=start_m, goal_m=goal_m, parallel=False).mission
+    if altitude_m is not None and float(altitude_m) != heatmap.altitude_m:
+        raise ConfigError(f"altitude_m = {altitude_m:g} differs from the altitude of the heatmap "
+                          f"({heatmap.altitude_m:g} m); leave it out")
     return app.make_mission(heatmap, app.scenario_of(scenario), top_k=top_k,
                             threshold_dbm=threshold_dbm, weights=weights, start_m=start_m,
                             goal_m=goal_m)
