@@ -173,10 +173,17 @@ def _warnings(config, result, preset: str, feasible: bool = True,
     caveat = f" ({'; '.join(why)})" if why else ""
     lines = []
     over_budget = result.greedy.reached and not result.greedy.evaluation.metrics.feasible
-    if over_budget:
+    state = "(i, j, k)" if result.greedy.evaluation.layers is None else "(i, j, l, k)"
+    if over_budget and not feasible:  # no path is within it: no planner can do better
         m = result.greedy.evaluation.metrics
         lines.append(f"the learned path exceeds the energy budget (battery {m.battery_pct:.1f} "
-                     "%), so it gets no optimality gap: Q-learning's state (i, j, k) does not "
+                     "%), and no path is within it (the exact planner finds none), so it gets "
+                     "no optimality gap: raise the budget (uav.energy_budget_kj in the "
+                     "scenario) or choose a nearer drop-off")
+    elif over_budget:
+        m = result.greedy.evaluation.metrics
+        lines.append(f"the learned path exceeds the energy budget (battery {m.battery_pct:.1f} "
+                     f"%), so it gets no optimality gap: Q-learning's state {state} does not "
                      "hold the energy spent, and where the budget binds it learns the path "
                      "that is best regardless of the budget; the best path within it is "
                      "uavho plan --algorithm optimal")
@@ -187,7 +194,7 @@ def _warnings(config, result, preset: str, feasible: bool = True,
     elif not result.greedy.reached and binding:  # more episodes do not teach it the budget
         lines.append("the learned policy does not reach the drop-off within the energy budget, "
                      "which binds (the exact optimum needs it: uavho plan --algorithm optimal): "
-                     "Q-learning's state (i, j, k) does not hold the energy spent, so its "
+                     f"Q-learning's state {state} does not hold the energy spent, so its "
                      "episodes end at the budget wherever they are, and more episodes are "
                      "unlikely to help; raise uav.energy_budget_kj in the scenario, or fly the "
                      "exact optimum")

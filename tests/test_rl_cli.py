@@ -273,10 +273,12 @@ def test_sweep_takes_the_agent_options_of_train(cli, tiny_toml, cache, tmp_path)
     assert "Prop. 1 (discount=0.9)" in o
 
 
-def _result(reached=True, feasible=True, interrupted=False, done=300, status="reached"):
+def _result(reached=True, feasible=True, interrupted=False, done=300, status="reached",
+            layers=None):
     from types import SimpleNamespace as NS
     metrics = NS(feasible=feasible, battery_pct=101.7)
-    return NS(greedy=NS(reached=reached, status=status, evaluation=NS(metrics=metrics)),
+    return NS(greedy=NS(reached=reached, status=status,
+                        evaluation=NS(metrics=metrics, layers=layers)),
               interrupted=interrupted, episodes_done=done, converged_episode=None)
 
 
@@ -285,6 +287,15 @@ def test_the_warnings_give_advice_that_fits_the_run():
     over = _warnings(DEFAULT, _result(feasible=False), "default")
     assert len(over) == 1 and "exceeds the energy budget (battery 101.7 %)" in over[0]
     assert "more" not in over[0] and "uavho plan --algorithm optimal" in over[0]
+    assert "state (i, j, k)" in over[0]
+    over3d = _warnings(DEFAULT, _result(feasible=False, layers=[0, 1]), "default")
+    assert "state (i, j, l, k)" in over3d[0]
+    # over the budget, and no path is within it: the exact planner cannot help either
+    for layers in (None, [0, 1]):
+        lost = _warnings(DEFAULT, _result(feasible=False, layers=layers), "default",
+                         feasible=False)
+        assert len(lost) == 1 and "no path is within it (the exact planner finds none)" in lost[0]
+        assert "uavho plan" not in lost[0] and "raise the budget" in lost[0]
     # the paper preset: more episodes do not help it, the default preset does
     paper = _warnings(PAPER, _result(reached=False, status="loop", done=10_000), "paper")
     assert "--preset default" in paper[0] and "more --episodes" not in paper[0]
