@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 from rich.markup import escape
 from rich.table import Table
 
-from uavho import app, settings
+from uavho import app, settings, store
 from uavho.cli import options as o
 from uavho.cli._common import (
     check_not_input,
@@ -17,12 +18,13 @@ from uavho.cli._common import (
     parse_point,
     print_json,
     progress_bar,
+    say,
     set_quiet,
     table_console,
     warn,
     write_output,
 )
-from uavho.errors import ConfigError
+from uavho.errors import ConfigError, UavhoError
 from uavho.planners import fixed_altitude_optima, optimal_objective, plan_stack
 from uavho.planners import plan as run_planner
 
@@ -104,7 +106,8 @@ def open_problem(scenario, h, los, heatmap, cache_dir, top_k, threshold, weights
     goal_m = parse_point(goal, "--goal") if goal is not None else None
     shown = settings.DEFAULT_ALTITUDE_M if h is None and heatmap is None else h
     label = "radio map" if shown is None else f"radio map h = {shown:g} m"
-    with progress_bar(label) as update:
+    with progress_bar(label) as update, _saying_what_is_cached(
+            scenario, [] if heatmap is not None else [shown], los, cache_dir):
         problem = app.prepare(scenario, h, los_mode=los, heatmap_file=heatmap,
                               cache_dir=cache_dir, top_k=top_k, threshold_dbm=threshold,
                               weights=weights, start_m=start_m, goal_m=goal_m,
@@ -112,6 +115,30 @@ def open_problem(scenario, h, los, heatmap, cache_dir, top_k, threshold, weights
     if problem.built:
         note(f"built and cached {problem.heatmap.path}")
     return problem
+
+
+@contextlib.contextmanager
+def _saying_what_is_cached(scenario, altitudes, los: str, cache_dir):
+    """Ctrl-C or SIGTERM while the radio maps open (a build takes seconds to minutes): one line
+    saying which maps are cached whole (the same command reads them) before the exit."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        if altitudes:
+            try:
+                sc = app.scenario_of(scenario)
+                done = [h for h in altitudes
+                        if store.cache_path(sc, h, los, cache_dir).is_file()]
+            except (UavhoError, OSError):  # (the scenario itself was still being read)
+                done = []
+            n = len(altitudes)
+            what = "the radio map" if n == 1 else f"the {n} radio maps"
+            say(f"interrupted while opening {what}: {len(done)} of {n} cached (h = "
+                f"{', '.join(f'{h:g}' for h in done)} m); the same command reads "
+                f"{'it' if n == 1 else 'them'}" + (" and builds the rest" if len(done) < n
+                                                   else "")
+                if done else f"interrupted while opening {what}: none was cached yet")
+        raise
 
 
 def check_stack_options(h, heatmap) -> None:
@@ -151,7 +178,8 @@ def open_stack(scenario, layers_m, start_h, goal_h, los, cache_dir, top_k, thres
                           "fixed altitude: give it with --h)")
     start_m = parse_point(start, "--start") if start is not None else None
     goal_m = parse_point(goal, "--goal") if goal is not None else None
-    with progress_bar("radio maps") as update:
+    with progress_bar("radio maps") as update, _saying_what_is_cached(scenario, layers_m, los,
+                                                                     cache_dir):
         problem = app.prepare_stack(scenario, layers_m, start_h=start_h, goal_h=goal_h,
                                     los_mode=los, cache_dir=cache_dir, top_k=top_k,
                                     threshold_dbm=threshold, weights=weights, start_m=start_m,

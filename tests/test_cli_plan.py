@@ -267,6 +267,36 @@ def test_plan_over_layers_marks_the_fixed_altitudes_over_the_budget(cli, tmp_pat
         " ".join(table.split())
 
 
+@pytest.mark.parametrize("command, extra", [
+    ("plan", ["--algorithm", "optimal", "--layers", "20,40,80"]),
+    ("train", ["--episodes", "5", "--layers", "20,40,80"]),
+    ("plan", ["--algorithm", "shortest", "--h", "40"]),
+])
+def test_an_interrupt_while_the_maps_open_says_which_are_cached(cli, tmp_path, scenario_file,
+                                                                cache, monkeypatch, command,
+                                                                extra):
+    """Ctrl-C during the second map's build: one line saying the first is cached (it was an
+    exit without a word)."""
+    real = store.load_or_build
+    opened = []
+
+    def load_or_build(scenario, altitude_m, *args, **kwargs):
+        opened.append(altitude_m)
+        if len(opened) == 2 or "--h" in extra:
+            raise KeyboardInterrupt
+        return real(scenario, altitude_m, *args, **kwargs)
+
+    monkeypatch.setattr(store, "load_or_build", load_or_build)
+    code, out, err = cli(command, *extra, "--scenario", scenario_file, "--top-k", "2", "--quiet",
+                         "--out", tmp_path / "run.json")
+    assert code == 130 and not (tmp_path / "run.json").exists()
+    if "--h" in extra:
+        assert err == "interrupted while opening the radio map: none was cached yet\n"
+    else:
+        assert err == ("interrupted while opening the 3 radio maps: 1 of 3 cached (h = 20 m); "
+                       "the same command reads them and builds the rest\n"), err
+
+
 def _write(path, text):
     path.write_text(text)
     return path
