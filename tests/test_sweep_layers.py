@@ -139,3 +139,37 @@ def test_a_3d_sweep_of_missions_off_the_grid_centres_has_its_report(tiny, tmp_pa
     asked = write_report(tmp_path / "sw", altitude_m=80.0, cache_dir=cache)
     assert asked.notes == ["altitude 80 m is not in the sweep; Figs. 4 and 5 use the nearest, "
                            "40 m"]
+
+
+def test_the_3d_comparison_and_figure_keep_presets_apart(tiny, tmp_path, cache):
+    """Two presets' 3-D Q-learning runs: one entry each in the report's table (they were pooled
+    into one), and the figure draws the default preset's rollout — with × n/r where a rollout
+    that does not reach stops."""
+    from uavho.report import load_heatmaps
+    from uavho.report.altitude import altitude_figure, stack_comparison, stack_markdown
+    cfg = SweepConfig(scenario=tiny, altitudes_m=(40.0,), layers_m=(20.0, 40.0),
+                      algorithms=("qlearning", "optimal"), presets=("default", "paper"),
+                      weights=((0.04, 0.8, 0.16),), seeds=(0, 1), episodes=3)
+    run_sweep(cfg, tmp_path / "both")
+    sweep = load_sweep(tmp_path / "both")
+    (row,) = stack_comparison(sweep)
+    assert [(s["label"], s["runs"]) for s in row["q3d"]] == [
+        ("Prop. 2 (3-D)", 2), ("Prop. 2 (paper) (3-D)", 2)]
+    line = stack_markdown(sweep)[-1]
+    assert "Prop. 2 (3-D): " in line and "; Prop. 2 (paper) (3-D): " in line
+    drawn = [r for r in sweep.rows if r["layers"] and r["algorithm"] == "qlearning"
+             and r["preset"] == "default" and r["seed"] == 0]
+    fig = altitude_figure(sweep, load_heatmaps(sweep, cache_dir=cache)[40.0], 40.0)
+    marks = [ln for ln in fig.axes[1].lines if (ln.get_gid() or "").startswith("not-reached")]
+    assert len(marks) == (0 if drawn[0]["reached"] else 1)
+    rl = next(ln for ln in fig.axes[1].lines if (ln.get_gid() or "").startswith(
+        "profile:Q-learning"))
+    rec = next(r for r in sweep.records if r["run_id"] == drawn[0]["run_id"])
+    assert len(rl.get_xdata()) == len(rec["trajectory"])  # the default preset's, not the paper's
+
+
+def test_layers_without_the_default_altitudes_name_them_as_defaults(cli, tiny, tmp_path):
+    code, _, err = cli("sweep", "--scenario", tiny, "--layers", "30,50", "--out", tmp_path / "s")
+    assert code == 1 and err.count("\n") == 1 and not (tmp_path / "s").exists()
+    assert "the default altitudes 20, 40, 80, 120 m are not layers of --layers 30,50" in \
+        " ".join(err.split()) and "give --altitudes among the layers" in " ".join(err.split())

@@ -84,7 +84,14 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
                     kind = "optimum" if style == "-" else "Q-learning"
                     bottom.plot(dist / 1000.0, alts, linestyle=style, color=cmap(norm(s_h)),
                                 linewidth=1.1 if style == "-" else 0.9, drawstyle="default",
-                                gid=f"profile:{kind}:{s_h:g}:{col}")
+                                gid=f"profile:{kind}:{s_h:g}:{col}", zorder=2 if style == "-"
+                                else 3)
+                    if style == "--" and not _reached(row):  # where the rollout stopped
+                        bottom.plot(dist[-1] / 1000.0, alts[-1], marker="x", markersize=4,
+                                    color="black", linestyle="none", zorder=4,
+                                    gid=f"not-reached:{s_h:g}:{col}")
+                        bottom.annotate("n/r", (dist[-1] / 1000.0, alts[-1]), fontsize=5.5,
+                                        xytext=(3, 2), textcoords="offset points", zorder=4)
                     if style == "-" and s_h == altitude_m and len(traj) > 1:
                         px, py = hm.x[traj[:, 0]], hm.y[traj[:, 1]]
                         segs = np.stack([np.column_stack([px[:-1], py[:-1]]),
@@ -130,37 +137,58 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
                   ("Q-learning (3-D)", {"color": "0.2", "linestyle": "--"}),
                   ("layer change", {"color": "black", "marker": "^", "linestyle": "none",
                                     "markerfacecolor": "white", "markersize": 3})]
+        if any(not _reached(r) for r in (_pick(rows, w, s_h, "qlearning") for w in weight_sets
+                                          for s_h in takeoffs) if r is not None):
+            extra.append(("n/r: did not reach (stops there)",
+                          {"color": "black", "marker": "x", "linestyle": "none",
+                           "markersize": 4}))
         _legend_below(fig, list(axes.flat), extra=extra, ncols=3)
     return fig
 
 
 def _pick(rows, w, h, algorithm) -> dict | None:
-    return _representative([r for r in rows if r.get(LAYERS_COLUMN) and _wkey(r) == w
-                            and float(r["altitude_m"]) == h and r["algorithm"] == algorithm])
+    """The run drawn for a 3-D series: the lowest seed; of Q-learning's series (a sweep of
+    several presets), the default preset's (else the first label's), never a mix of them."""
+    runs = [r for r in rows if r.get(LAYERS_COLUMN) and _wkey(r) == w
+            and float(r["altitude_m"]) == h and r["algorithm"] == algorithm]
+    labels = sorted({r["label"] for r in runs}, key=lambda lab: (
+        not any(r["label"] == lab and r.get("preset") == "default" for r in runs), lab))
+    return _representative([r for r in runs if r["label"] == labels[0]]) if runs else None
+
+
+def _reached(row: dict) -> bool:
+    return row["reached"] in (True, "True")
 
 
 def stack_comparison(sweep: Sweep, threshold_dbm: float | None = None) -> list[dict]:
     """Per weight set and take-off/landing altitude: the 3-D optimum against the best fixed
-    altitude (the lowest J among the sweep's fixed-altitude optima) and against the fixed
-    optimum at that altitude — J, handoffs, disconnectivity, energy — and the mean of Q-learning's
-    3-D runs. Rows are dicts; values None where a run is missing."""
+    altitude (the lowest J among the sweep's fixed-altitude optima, at its ``--altitudes``; equal
+    J: less energy) and against the fixed optimum at that altitude — J, handoffs,
+    disconnectivity, energy — and per Q-learning 3-D series (``q3d``: label, runs, reached, mean
+    gap). Rows are dicts; values None where a run is missing."""
     th = _pick_threshold(sweep, threshold_dbm)
     rows = _mission_rows(sweep, th)
     out = []
     for w in sorted({_wkey(r) for r in rows if r.get(LAYERS_COLUMN)}):
         fixed = [r for r in rows if r["algorithm"] == "optimal" and not r.get(LAYERS_COLUMN)
                  and _wkey(r) == w and r["reached"] and r["feasible"]]
-        best = min(fixed, key=lambda r: r["objective"], default=None)
+        # equal J: the one of less energy (as plan --layers' table), not the first swept
+        best = min(fixed, key=lambda r: (r["objective"], r["energy_kj"]), default=None)
         for h in sorted({float(r["altitude_m"]) for r in rows if r.get(LAYERS_COLUMN)}):
             opt = _pick(rows, w, h, "optimal")
             here = next((r for r in fixed if float(r["altitude_m"]) == h), None)
             rl = [r for r in rows if r.get(LAYERS_COLUMN) and _wkey(r) == w
                   and float(r["altitude_m"]) == h and r["algorithm"] == "qlearning"]
-            gaps = [r["optimality_gap_pct"] for r in rl if r["optimality_gap_pct"] is not None]
+            q3d = []  # per Q-learning series (its preset and settings): never pooled
+            for label in sorted({r["label"] for r in rl}):
+                runs = [r for r in rl if r["label"] == label]
+                gaps = [r["optimality_gap_pct"] for r in runs
+                        if r["optimality_gap_pct"] is not None]
+                q3d.append({"label": label, "runs": len(runs),
+                            "reached": sum(bool(r["reached"]) for r in runs),
+                            "gap_mean": float(np.mean(gaps)) if gaps else None})
             out.append({"weights": weights_label(Weights(*w)), "altitude_m": h,
-                        "opt3d": opt, "fixed_here": here, "best_fixed": best,
-                        "q3d_runs": len(rl), "q3d_reached": sum(bool(r["reached"]) for r in rl),
-                        "q3d_gap_mean": float(np.mean(gaps)) if gaps else None})
+                        "opt3d": opt, "fixed_here": here, "best_fixed": best, "q3d": q3d})
     return out
 
 
@@ -183,8 +211,10 @@ def stack_markdown(sweep: Sweep, threshold_dbm: float | None = None) -> list[str
     for c in stack_comparison(sweep, threshold_dbm):
         o, b = c["opt3d"], c["best_fixed"]
         best_text = "–" if b is None else f"{cell(b)} ({float(b['altitude_m']):g} m)"
-        q = ("–" if not c["q3d_runs"] else f"{c['q3d_reached']}/{c['q3d_runs']}, "
-             + ("–" if c["q3d_gap_mean"] is None else f"{c['q3d_gap_mean']:.2f} %"))
+        q = "; ".join((f"{s['label']}: " if len(c["q3d"]) > 1 else "")
+                      + f"{s['reached']}/{s['runs']}, "
+                      + ("–" if s["gap_mean"] is None else f"{s['gap_mean']:.2f} %")
+                      for s in c["q3d"]) or "–"
         lines.append(f"| {c['weights']} | {c['altitude_m']:g} m | {cell(o)} | "
                      f"{cell(c['fixed_here'])} | {change(o, c['fixed_here'])} | {best_text} | "
                      f"{change(o, b)} | {q} |")

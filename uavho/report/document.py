@@ -284,7 +284,10 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
         "trajectories": f"Fig. 4 — trajectories at h = {h:g} m over the best-server map (dark: "
                         f"best RSRP < {th:g} dBm; white lines: borders between best-server "
                         "regions); dots: handoffs; legend: number of handoffs (HO), n/r: did "
-                        "not reach the drop-off. Q-learning: greedy rollout of the lowest seed.",
+                        "not reach the drop-off. Q-learning: greedy rollout of the lowest seed."
+                        + (" A (3-D) series changes altitude on its way: its path is drawn over "
+                           f"this {h:g} m map, but flies the layers of the altitude figure."
+                           if has_layers(sweep) else ""),
         "rsrp_cdf": f"Fig. 5 — CDF of the serving RSRP along each trajectory at h = {h:g} m "
                     f"(Q-learning: all seeds pooled); dotted line: T_th = {th:g} dBm.",
         "optimality_gap": f"Optimality gap (J − J_opt) / J_opt in % per altitude and algorithm, "
@@ -301,8 +304,10 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                     "the best-server map at that altitude, coloured by the altitude h it flies at "
                     "(triangles: layer changes, drawn over the warehouse and drop-off markers); "
                     "bottom, the altitude profile of the 3-D optimum (solid) and of Q-learning's "
-                    "3-D greedy rollout (dashed, lowest seed) from every take-off altitude of the "
-                    "sweep, coloured by that take-off and landing altitude.",
+                    "3-D greedy rollout (dashed, lowest seed; of the default preset's series when "
+                    "the sweep has several; × n/r: where a rollout that does not reach the "
+                    "drop-off stops) from every take-off altitude of the sweep, coloured by that "
+                    "take-off and landing altitude.",
         "missions": f"Across the {len(cfg.missions)} missions (T_th = {th:g} dBm): handoffs, "
                     "disconnectivity and battery use per altitude and algorithm, one value per "
                     "mission (its mean over seeds); boxes: quartiles, whiskers: 1.5 IQR, white "
@@ -346,9 +351,11 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
                   "handoffs; disconnectivity in % of the distance; energy in kJ (take-off and "
                   "landing included). The 3-D optimum contains the fixed optimum at its take-off "
                   "altitude, so its J is never higher than that one's (a negative change is a "
-                  "gain); the best fixed altitude (lowest J) may take off and land elsewhere. "
-                  "Q-learning 3-D: runs that reached the drop-off, and their mean gap to the 3-D "
-                  "optimum.",
+                  "gain); the best fixed altitude is the lowest J among the sweep's altitudes "
+                  f"({', '.join(f'{h:g}' for h in cfg.altitudes_m)} m; a layer not swept is not "
+                  "among them; equal J: less energy), and it may take off and land elsewhere. "
+                  "Q-learning 3-D: per series, runs that reached the drop-off, and their mean "
+                  "gap to the 3-D optimum.",
                   "", *stack_markdown(sweep, th), ""]
     lines += ["## Figures", ""]
     titles = {"coverage": "Coverage (Fig. 1)", "learning": "Learning (Fig. 2)",
