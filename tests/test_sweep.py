@@ -771,7 +771,8 @@ def test_resume_alone_finishes_the_recorded_sweep_and_given_options_must_agree(c
                        "--no-report", "--out", out)
     assert code == 0, err
     for given in ([], ["--altitudes", "40,80"], ["--algorithms", "shortest,optimal", "--scenario",
-                                                 tiny, "--seeds", "5", "--top-k", "3"]):
+                                                 tiny, "--seeds", "5", "--top-k", "3"],
+                  ["--altitudes", "80,40", "--algorithms", "optimal,shortest"]):  # any order
         sorted((out / "records").glob("*.json"))[0].unlink()  # lost when the sweep was killed
         code, stdout, err = cli("sweep", "--out", out, "--resume", "--no-report", *given)
         assert code == 0, (given, err)

@@ -451,6 +451,10 @@ class SweepConfig:
 
     #: fields that do not change a result (where the heatmap file is does not; its key does)
     _NOT_COMPARED = ("heatmap_file",)
+    #: fields whose order changes no run (a folder resumed keeps its recorded order); missions
+    #: are ordered (the first is the figures' mission)
+    _UNORDERED = ("altitudes_m", "thresholds_dbm", "weights", "algorithms", "seeds", "presets",
+                  "associations")
 
     def differences(self, other: SweepConfig, fields=None) -> list[str]:
         """What differs from ``other``, one 'field: this vs other' each (where a heatmap file lies
@@ -473,6 +477,10 @@ class SweepConfig:
             for name in ("agent", "raytracing"):  # only the settings given
                 given = {k for k, _ in b[name]}
                 a[name] = [entry for entry in a[name] if entry[0] in given]
+        for d in (a, b):  # the same values in another order are the same runs
+            for k in self._UNORDERED:
+                if isinstance(d.get(k), list):
+                    d[k] = sorted(d[k])
         return [f"{k}: {a.get(k)} vs {b.get(k)}" for k in a
                 if k not in self._NOT_COMPARED and (fields is None or k in fields)
                 and a.get(k) != b.get(k)]
