@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -342,6 +343,14 @@ def sweep_config(altitudes, thresholds, weights, algorithms, seeds, seed, preset
         seeds = f"{settings.SEED.check('--seed', seed)},"
     if layers is not None:
         kw["layers_m"] = tuple(parse_floats(layers, "--layers"))
+        if "altitudes_m" not in kw:  # the default altitudes: say so, not "--altitudes ..."
+            off = [h for h in SweepConfig.altitudes_m
+                   if not any(math.isclose(h, x, abs_tol=1e-9) for x in kw["layers_m"])]
+            if off:
+                raise ConfigError(
+                    f"the default altitudes {', '.join(f'{h:g}' for h in off)} m are not layers "
+                    f"of --layers {layers}: the 3-D runs take off and land at each sweep altitude;"
+                    " give --altitudes among the layers")
     cfg = SweepConfig(scenario=scenario, los_mode=los,
                       thresholds_dbm=tuple(parse_floats(thresholds, "--thresholds")),
                       algorithms=tuple(p.strip() for p in algorithms.split(",")),

@@ -701,3 +701,18 @@ def test_an_imported_map_exported_and_imported_again_keeps_its_key(tmp_path, ste
     assert tuple(again.attrs["origin_m"]) == tuple(first.attrs["origin_m"])
     np.testing.assert_array_equal(again.x, first.x)
     np.testing.assert_array_equal(again.rsrp, first.rsrp)
+
+
+def test_an_hdf5_file_that_is_no_map_is_named_for_what_it_is(cli, tmp_path):
+    with h5py.File(tmp_path / "q.h5", "w") as f:
+        f.attrs["format"] = "uavho.qtable"
+        f.create_dataset("q", data=np.zeros((4, 6), np.float32))
+    with h5py.File(tmp_path / "flat.h5", "w") as f:
+        f.create_dataset("rsrp", data=np.zeros((4, 4), np.float32))
+    for name, needle in (("q.h5", "is a uavho Q-table (format 'uavho.qtable'), not a radio map"),
+                         ("flat.h5", "holds no three-dimensional dataset (it holds: 'rsrp'); a "
+                                     "radio map is an (x, y, cell) array")):
+        code, _, err = run_import(cli, tmp_path / name, tmp_path / "out.h5")
+        assert code == 1 and needle in " ".join(err.split()) and err.count("\n") == 1, err
+        assert "--dataset" not in err and "choose one" not in err
+    assert not (tmp_path / "out.h5").exists()

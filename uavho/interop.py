@@ -284,19 +284,28 @@ def _read_npz(path: Path, dataset: str | None, where: str) -> np.ndarray:
 def _read_hdf5(path: Path, dataset: str | None) -> np.ndarray:
     where = f"input {path_text(path)}"
     with open_hdf5(path, where) as f:
-        if f.attrs.get("format") == FORMAT:
+        kind = f.attrs.get("format")
+        if kind == FORMAT:
             raise ConfigError(f"{where} is already a uavho heatmap; use it directly "
                               "(heatmap_file)")
+        if isinstance(kind, str) and kind.startswith("uavho."):  # a Q-table, a sweep's runs
+            what = {"uavho.qtable": "a uavho Q-table",
+                    "uavho.sweep-runs": "a sweep's runs.h5"}.get(kind, f"a uavho {kind[6:]} file")
+            raise DataError(f"{where} is {what} (format {kind!r}), not a radio map: give the "
+                            "RSRP array of a map to import")
         if dataset is None:
             found: list[tuple[str, int]] = []
             f.visititems(lambda n, o: found.append((n, o.ndim))
                          if isinstance(o, h5py.Dataset) else None)
             three = [n for n, nd in found if nd == 3]
-            if len(three) != 1:
-                listed = ", ".join(shown(n, 60) for n, _ in found[:8]) + (
-                    " …" if len(found) > 8 else "")
+            listed = ", ".join(shown(n, 60) for n, _ in found[:8]) + (
+                " …" if len(found) > 8 else "")
+            if not three:
+                raise DataError(f"{where} holds no three-dimensional dataset (it holds: "
+                                f"{listed or 'nothing'}); a radio map is an (x, y, cell) array")
+            if len(three) > 1:
                 raise ConfigError(f"dataset: {where} holds {len(three)} three-dimensional "
-                                  f"datasets ({listed or 'none'}); choose one")
+                                  f"datasets ({listed}); choose one")
             dataset = three[0]
         obj = f.get(dataset)
         if not isinstance(obj, h5py.Dataset):
