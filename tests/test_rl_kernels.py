@@ -359,6 +359,9 @@ def test_greedy_rollout_reports_loops_as_not_reached():
     # a policy that never repeats a state but is cut by the step limit
     short = rollout(mission, initial_q(mission, AgentConfig(top_k=2)), cfg.replace(max_steps=2))
     assert short.status == "step-limit" and not short.evaluation.metrics.reached
+    q[3, 5] = np.nan  # NaN never compares: refused, as a saved table holding one is
+    with pytest.raises(ConfigError, match="holds nan at state 3, action 5"):
+        rollout(mission, q, cfg)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -840,6 +840,10 @@ def rollout(mission: Mission | StackMission, q: np.ndarray, config: AgentConfig,
     if q.shape != (t.n_states, t.n_actions):
         raise ConfigError(f"the Q-table has shape {q.shape}; this mission and state need "
                           f"{(t.n_states, t.n_actions)}")
+    if not np.isfinite(q).all():  # as a saved table's (uavho.rl.qfile): NaN never compares
+        s, a = np.argwhere(~np.isfinite(q))[0]
+        raise ConfigError(f"the Q-table holds {q[s, a]} at state {s}, action {a}; the greedy "
+                          "policy needs finite values")
     m1 = config.max_steps + 1
     out_p, out_k = np.zeros(m1, np.int64), np.zeros(m1, np.int64)
     visited = np.zeros(t.n_states, dtype=np.bool_)
