@@ -59,7 +59,7 @@ def build_heatmap(
                           f"(city.source = {sc.city.source!r}); leave --source out")
     sc = with_raytracing(sc, **o.raytracing_changes(samples, max_depth, reflection, diffraction,
                                                     scattering, refraction))
-    check_fits(sc)  # before the city raster, which is as large as the area
+    check_fits(sc, los_mode=los.value)  # before the city raster, which is as large as the area
     raster = (city_raster(sc.area_m, sc.city)
               if los.value == "geometric" and sc.city.source == "model" else None)
     rows, started = [], {}

@@ -235,11 +235,18 @@ def test_user_raster_is_used(tmp_path):
 def test_a_map_too_big_for_memory_is_refused_before_allocation(small_scenario):
     from uavho.errors import ConfigError
     from uavho.radio.builder import check_fits, map_bytes
-    need = map_bytes(small_scenario.grid_size, small_scenario.n_cells, 2)
-    assert need == 20 * 20 * (5 * 9 + 2)
-    check_fits(small_scenario, available=10 * need)
+    assert map_bytes(small_scenario.grid_size, small_scenario.n_cells, 2) == 20 * 20 * (5 * 9 + 2)
+    # shadowing on: one field's circulant embedding; an 80 x 80 raster of 5 m pixels
+    need = map_bytes(small_scenario.grid_size, small_scenario.n_cells, 2, fields=True,
+                     raster_pixels=80 * 80)
+    assert need == 20 * 20 * (5 * 9 + 2 + 384) + 4 * 6400
+    assert map_bytes(20, 5, 2, "sampled") == 20 * 20 * (5 * 9 + 2 + 8 + 384)
+    enough = int(need / 0.8) + 1  # a build may take 80 % of the free memory
+    check_fits(small_scenario, available=enough)
     with pytest.raises(ConfigError, match="would need .* GiB"):
-        check_fits(small_scenario, available=need)
+        check_fits(small_scenario, available=enough - 2)
+    with pytest.raises(ConfigError, match="would need .* GiB"):  # + the sites' uniform fields
+        check_fits(small_scenario, available=enough, los_mode="sampled")
     huge = dataclasses.replace(small_scenario, area_m=400_000.0, step_m=1.0)  # J = 400 000
     with pytest.raises(ConfigError, match="coarser step_m"):
         build_heatmap(huge, 40.0)

@@ -116,15 +116,24 @@ def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
     return d
 
 
-def map_bytes(grid_size: int, n_cells: int, n_sites: int) -> int:
-    """Bytes a build allocates: rsrp + shadow (float32) and los (uint8) per (point, cell), plus the
-    per-site LoS table (uint8)."""
-    return grid_size * grid_size * (n_cells * 9 + n_sites)
+def map_bytes(grid_size: int, n_cells: int, n_sites: int, los_mode: str = "geometric",
+              fields: bool = False, raster_pixels: int = 0) -> int:
+    """Bytes a build allocates: rsrp + shadow (float32) and los (uint8) per (point, cell), the
+    per-site LoS table (uint8); in ``sampled`` mode the per-site uniform field (float32); with
+    random ``fields`` (shadowing, or the sampled LoS), the circulant embedding of one field at a
+    time (about six complex (2J)² arrays); and the building raster (float32 pixels)."""
+    per_point = n_cells * 9 + n_sites + (4 * n_sites if los_mode == "sampled" else 0)
+    scratch = 6 * 16 * 4 if fields or los_mode == "sampled" else 0
+    return grid_size * grid_size * (per_point + scratch) + 4 * raster_pixels
 
 
-def check_fits(scenario: Scenario, available: int | None = None) -> None:
+def check_fits(scenario: Scenario, available: int | None = None,
+               los_mode: str = "geometric") -> None:
     """Refuse, before any allocation, a map that would not fit in the available memory."""
-    check_memory(map_bytes(scenario.grid_size, scenario.n_cells, len(scenario.sites)),
+    pixels = round(scenario.area_m / scenario.city.resolution_m) ** 2 \
+        if scenario.city.source == "model" else 0
+    check_memory(map_bytes(scenario.grid_size, scenario.n_cells, len(scenario.sites), los_mode,
+                           scenario.radio.shadowing.enabled, pixels),
                  f"the radio map of scenario {scenario.name!r} ({scenario.grid_size}x"
                  f"{scenario.grid_size} points x {scenario.n_cells} cells)",
                  "use a coarser step_m, a smaller area or fewer cells", available)
@@ -176,7 +185,7 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     """
     h = check_altitude(altitude_m)
     mode = _MODE_CODE[check_los_mode(los_mode)]
-    check_fits(scenario)
+    check_fits(scenario, los_mode=los_mode)
     n = scenario.grid_size
     step = scenario.step_m
     xs = (np.arange(n) + 0.5) * step
