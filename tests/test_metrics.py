@@ -1,6 +1,7 @@
 """The one metrics function (docs/metrics.md#definitions): a hand-worked trajectory and a naive
 reference."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -133,3 +134,16 @@ def test_one_definition_of_below_the_threshold():
     for algo in ("shortest", "rsrp", "optimal"):
         assert plan(m, algo).metrics.disconnectivity_pct == 0.0
     assert not build_tables(m).r_sig.any()
+
+
+@pytest.mark.parametrize("n_steps", [1, 3, 7, 10, 19, 31, 44])
+def test_a_path_wholly_below_the_threshold_is_exactly_100_percent_disconnected(n_steps):
+    """100 · disc / flown rounded to 100 + 1 ulp on some lengths (a sweep then refused its own
+    record as out of [0, 100]): the share is taken first."""
+    n = n_steps + 1
+    rsrp = np.full((n, n, 3), -90.0, np.float32)
+    m = make_mission(rsrp, (0, 0), (n - 1, n_steps // 2), k=2)
+    traj = [(i, min(i, n_steps // 2)) for i in range(n)]
+    for step in (20.0, 7.3, 0.3, 41.0):
+        ev = evaluate(dataclasses.replace(m, step_m=step), traj, [0] * n)
+        assert ev.metrics.disconnectivity_pct == 100.0

@@ -357,7 +357,8 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
     metrics = Metrics(
         reached=reached, feasible=feasible, waypoints=int(len(path)),
         handoffs=int(handoff.sum()), ping_pongs=count_ping_pongs(cells, times, min_stay_s),
-        disconnectivity_pct=100.0 * disc / flown_m if flown_m > 0 else 0.0,
+        # (a share first: 100 * disc / flown can round to 100 + 1 ulp when every step is below)
+        disconnectivity_pct=100.0 * (disc / flown_m) if flown_m > 0 else 0.0,
         outage_waypoints_pct=100.0 * float(below.mean()),
         path_length_m=total, flight_time_s=flight_s,
         energy_kj=energy_j / 1e3, battery_pct=100.0 * energy_j / en.budget_j,
