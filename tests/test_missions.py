@@ -127,6 +127,48 @@ def test_a_summary_of_seeds_of_many_missions_has_its_interval_over_the_missions(
     assert summarize(one)[0]["objective_ci95"] == mean_ci95([10.0, 11.0])[1]
 
 
+def test_the_figures_intervals_of_many_missions_are_the_summary_s(many):
+    """Fig. 3's whiskers and the Pareto figure's error bars are over the missions (each its mean
+    over the seeds), as summary.csv's: pooling the seeds made Q-learning's half as wide."""
+    from uavho.report import comparison_figure, pareto_figure
+    _, _, base = many
+    sweep = load_sweep(base / "sweep")
+    summary = {s["label"]: s for s in csv.DictReader(open(base / "sweep" / "summary.csv"))}
+    fig = comparison_figure(sweep)
+    (ci,) = [c for c in fig.axes[0].collections if c.get_gid() == "ci:Prop. 1"]
+    (seg,) = ci.get_segments()
+    half = (seg[1][1] - seg[0][1]) / 2
+    assert half == pytest.approx(float(summary["Prop. 1"]["handoffs_ci95"]), rel=1e-9)
+    fig = pareto_figure(sweep)
+    (bars,) = [c for c in fig.axes[0].containers if c.get_label() == "Prop. 1"]
+    _, _, (xerr, *_) = bars
+    (seg,) = xerr.get_segments()
+    assert (seg[1][0] - seg[0][0]) / 2 == pytest.approx(
+        float(summary["Prop. 1"]["handoffs_ci95"]), rel=1e-9)
+
+
+def test_the_share_against_the_shortest_path_is_over_missions_per_weight_set(tmp_path):
+    """A baseline run with two weight sets: one share per weight set, each over the missions
+    (pooled, 4 missions gave 88 %: 7 of 8 mission × weight-set pairs)."""
+    scenario = write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
+    missions = draw_missions(4, 400.0, 20.0, min_separation_m=200.0, seed=3)
+    w1, w2 = (0.025, 0.9, 0.075), (0.3, 0.4, 0.3)
+    cfg = SweepConfig(scenario=str(scenario), altitudes_m=(40.0,), seeds=(0,),
+                      algorithms=("shortest", "rsrp"), weights=(w1, w2), missions=missions)
+    run_sweep(cfg, tmp_path / "s", jobs=1, cache_dir=tmp_path / "cache")
+    sweep = load_sweep(tmp_path / "s")
+    shares = beats_shortest(sweep)
+    assert set(shares) == {("RSRP · Prop. 1", 40.0), ("RSRP · w=(0.3,0.4,0.3)", 40.0)}
+    for w, name in ((w1, "RSRP · Prop. 1"), (w2, "RSRP · w=(0.3,0.4,0.3)")):
+        def j(label, m, w=w):
+            (r,) = [r for r in sweep.rows if r["label"] == label and tuple(
+                (r["start_x"], r["start_y"], r["goal_x"], r["goal_y"])) == m
+                    and (r["w_en"], r["w_sig"], r["w_ho"]) == w]
+            return float(r["objective"])
+        wins = sum(j("RSRP", m) < j("Sh. Path", m) for m in missions)
+        assert shares[(name, 40.0)] == wins / 4  # a share of the 4 missions
+
+
 def test_missions_through_the_cli(cli, tmp_path):
     scenario = write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
     code, _, err = cli("sweep", "--scenario", scenario, "--missions", "2", "--min-separation",

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from ..config import Weights
-from ..sweep import Sweep, mean_ci95, reached_only, weights_label
+from ..sweep import Sweep, mean_ci95, reached_only, samples, weights_label
 from .common import (
     _figure,
     _Groups,
@@ -37,7 +37,7 @@ def _bars(ax, g: _Groups, series: list[str], metric: str, colors: dict, *,
         means, cis = [], []
         for h in g.altitudes:
             rows = reached_only(g.rows.get((s, h), []))  # a run that went nowhere has no bar
-            m, ci = mean_ci95([None if r[metric] is None else float(r[metric]) for r in rows])
+            m, ci = mean_ci95(samples(rows, metric))  # over missions, as the summary's
             means.append(m)
             cis.append(ci)
         pos = x - 0.4 + width * (k + 0.5)
@@ -68,7 +68,8 @@ def _bars(ax, g: _Groups, series: list[str], metric: str, colors: dict, *,
 
 def comparison_figure(sweep: Sweep, threshold_dbm: float | None = None):
     """Handoffs, disconnectivity % and battery % per altitude for every algorithm (the paper's
-    Fig. 3): grouped bars, mean over seeds with 95 % Student-t intervals (uavho.sweep.mean_ci95).
+    Fig. 3): grouped bars, mean over seeds with 95 % Student-t intervals (uavho.sweep.mean_ci95;
+    of many missions: over the missions, each its mean over the seeds, as the summary's).
     """
     th = _pick_threshold(sweep, threshold_dbm)
     g = _groups(sweep, th)
@@ -112,12 +113,16 @@ def gap_figure(sweep: Sweep, threshold_dbm: float | None = None):
             series = [s for s in allseries if any((s, h) in g.rows for h in g.altitudes)]
             _bars(ax, g, series, "optimality_gap_pct", colors, label_below=1.0)
             ax.set_yscale("symlog", linthresh=1.0)
-            top = max([float(r["optimality_gap_pct"]) for rs in g.rows.values() for r in rs
-                       if r["optimality_gap_pct"] is not None] + [1.0])
-            ax.set_ylim(0, top * 2.5)
-            ax.set_ylabel("gap to optimum [%]")
-            ax.set_title(f"weights {weights_label(Weights(*w))}: "
-                         f"w = ({w[0]:g}, {w[1]:g}, {w[2]:g})", pad=2)
+            gaps = [float(r["optimality_gap_pct"]) for rs in g.rows.values() for r in rs
+                    if r["optimality_gap_pct"] is not None]
+            # a negative gap (an A3 baseline may serve a cell outside the optimum's top K) is
+            # drawn below 0, not cut off
+            ax.set_ylim(min(gaps + [0.0]) * 2.5, max(gaps + [1.0]) * 2.5)
+            # (a short label: the long one of each of several short panels overlapped)
+            ax.set_ylabel("gap to optimum [%]" if nw == 1 else "gap [%]")
+            name = weights_label(Weights(*w))
+            ax.set_title(("" if name.startswith("w=") else f"{name}: ")
+                         + f"w = ({w[0]:g}, {w[1]:g}, {w[2]:g})", pad=2)
         axes[-1].set_xlabel("altitude h [m]")
         _legend_below(fig, axes)
     return fig

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..sweep import Sweep, reached_only
+from ..config import Weights
+from ..sweep import Sweep, reached_only, weights_label
 from .common import (
     _figure,
     _groups,
@@ -81,7 +82,9 @@ def missions_figure(sweep: Sweep, threshold_dbm: float | None = None):
 def beats_shortest(sweep: Sweep, threshold_dbm: float | None = None) -> dict:
     """{(series, altitude): share of missions on which its objective J (mean over seeds) is
     lower than Sh. Path's on the same mission and weights}; shares over the missions both
-    reached."""
+    reached. A series run with several weight sets (the baselines: their paths do not depend on
+    the weights, their J does) is one entry per weight set, ``"RSRP · Prop. 1"``, so that every
+    share is over the missions."""
     th = _pick_threshold(sweep, threshold_dbm)
     g = _groups(sweep, th, dedupe=False)
     mission_of = {r["run_id"]: tuple(r.get("spec", {}).get("mission") or ()) for r in
@@ -103,8 +106,11 @@ def beats_shortest(sweep: Sweep, threshold_dbm: float | None = None) -> dict:
                 continue
             mine = per_mission(g.rows.get((s, h), []))
             both = [k for k in mine if k in base]
-            if both:
-                out[(s, h)] = sum(mine[k] < base[k] for k in both) / len(both)
+            sets = sorted({k[1:] for k in both})
+            for w in sets:
+                on = [k for k in both if k[1:] == w]
+                name = s if len(sets) == 1 else f"{s} · {weights_label(Weights(*w))}"
+                out[(name, h)] = sum(mine[k] < base[k] for k in on) / len(on)
     return out
 
 

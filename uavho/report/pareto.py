@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..sweep import Sweep, mean_ci95, reached_only
+from ..sweep import Sweep, mean_ci95, reached_only, samples
 from .common import (
     _figure,
     _grid,
@@ -52,8 +52,8 @@ def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
                 rows = reached_only(g.rows.get((s, h), []))  # only runs that delivered
                 if not rows:
                     continue
-                mx, cx = mean_ci95([float(r["handoffs"]) for r in rows])
-                my, cy = mean_ci95([float(r["disconnectivity_pct"]) for r in rows])
+                mx, cx = mean_ci95(samples(rows, "handoffs"))  # (as the summary's)
+                my, cy = mean_ci95(samples(rows, "disconnectivity_pct"))
                 pts.append((mx, my))
                 names.append(s)
                 opt = s.startswith("Optimal")
@@ -84,5 +84,11 @@ def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
         _x_labels(axes, len(g.altitudes), "handoffs")
         for ax in axes[:, 0]:
             ax.set_ylabel("disconnectivity [%]")
-        _legend_below(fig, axes, extra=[("non-dominated", {"color": "0.6", "linewidth": 0.7})])
+        # a series none of whose runs reached has no point: named, not left out without a word
+        unreached = [(f"{s}: n/r (no run reached)", {"color": colors[s], "marker": "x",
+                                                      "linestyle": "none", "markersize": 3})
+                     for s in g.series if not any(reached_only(g.rows.get((s, h), []))
+                                                  for h in g.altitudes)]
+        _legend_below(fig, axes, extra=[("non-dominated", {"color": "0.6", "linewidth": 0.7}),
+                                        *unreached])
     return fig

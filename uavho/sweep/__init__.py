@@ -50,6 +50,7 @@ from .stats import (
     format_mean_ci,
     mean_ci95,
     reached_only,
+    samples,
     summarize,
     summary_markdown,
     write_tables,
@@ -60,6 +61,6 @@ __all__ = [
     "RUN_FORMAT", "SUMMARY_KEYS", "SUMMARY_METRICS", "SWEEP_FORMAT", "SWEEP_FORMAT_VERSION",
     "TAIL_COLUMNS", "TIMING_COLUMNS", "RunSpec", "Sweep", "SweepConfig", "SweepDir",
     "SweepResult", "Task", "check_record", "display_label", "execute", "format_mean_ci",
-    "load_sweep", "make_executor", "mean_ci95", "prepare", "reached_only", "run_sweep",
+    "load_sweep", "make_executor", "mean_ci95", "prepare", "reached_only", "run_sweep", "samples",
     "summarize", "summary_markdown", "weights_label", "write_tables",
 ]

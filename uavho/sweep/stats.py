@@ -62,7 +62,7 @@ def summarize(rows: list[dict]) -> list[dict]:
     """Per configuration: the share of runs that reached the drop-off, the mean and 95 % interval
     of the training cost (episodes, steps) over all runs, and of every other metric over the
     runs that reached (NaN when none reached); over missions, when the runs are seeds of several
-    (:func:`_samples`)."""
+    (:func:`samples`)."""
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault(tuple(r[k] for k in SUMMARY_KEYS), []).append(r)
@@ -74,7 +74,7 @@ def summarize(rows: list[dict]) -> list[dict]:
         s["reached_runs"] = len(ok)
         for m in SUMMARY_METRICS:
             over = rs if m in ALL_RUN_METRICS else ok
-            s[f"{m}_mean"], s[f"{m}_ci95"] = mean_ci95(_samples(over, m))
+            s[f"{m}_mean"], s[f"{m}_ci95"] = mean_ci95(samples(over, m))
         out.append(s)
     return out
 
@@ -83,7 +83,23 @@ def _mission(r: dict) -> tuple:
     return tuple(r.get(k) for k in ("start_x", "start_y", "goal_x", "goal_y"))
 
 
-def _samples(rows: list[dict], metric: str) -> list[float | None]:
+def below_optimum(rows: list[dict]) -> str | None:
+    """What to say when A3 baselines' J lies below the optimum's (A3 may serve any cell of the
+    map, the optimum chooses among the top K of each point), or None: the sweep's warning and
+    the report's note."""
+    below = [r for r in rows if str(r.get("label", "")).endswith("(A3)")
+             and r.get("optimality_gap_pct") not in (None, "")
+             and float(r["optimality_gap_pct"]) < -1e-9]
+    if not below:
+        return None
+    where = sorted({f"{r['label']} at h = {float(r['altitude_m']):g} m" for r in below})
+    return (f"{len(below)} A3 run(s) lie below the optimum ({'; '.join(where[:3])}"
+            f"{'; ...' if len(where) > 3 else ''}): A3 may serve any cell of the map, the "
+            "optimum chooses among the top K of each point, so their gaps are negative; a "
+            "larger --top-k lets the optimum choose among more cells")
+
+
+def samples(rows: list[dict], metric: str) -> list[float | None]:
     """The values of ``metric`` whose mean and interval a summary gives: one per run, or, when
     the runs are several seeds of several missions, one per mission (the mean over its seeds:
     the seeds of one mission are no independent draws of the missions, and counting them as such
