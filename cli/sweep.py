@@ -54,7 +54,7 @@ from uavho.sweep.cluster import (
 )
 from uavho.sweep.folder import resume_command
 from uavho.sweep.missions import MISSIONS, draw_missions, read_missions
-from uavho.sweep.stats import averaged_over, reached_only
+from uavho.sweep.stats import averaged_over, below_optimum, reached_only
 
 _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "paper")}
 
@@ -451,18 +451,10 @@ def _say_over_budget(rows: list[dict]) -> None:
 
 
 def _say_below_optimum(rows: list[dict]) -> None:
-    """One line on stderr when an A3 baseline's J lies below the optimum's: A3 may serve any
-    cell of the map, the optimum chooses among the top K."""
-    below = [r for r in rows if str(r.get("label", "")).endswith("(A3)")
-             and r.get("optimality_gap_pct") not in (None, "")
-             and float(r["optimality_gap_pct"]) < -1e-9]
-    if not below:
-        return
-    where = sorted({f"{r['label']} at h = {float(r['altitude_m']):g} m" for r in below})
-    err.print(f"warning: {len(below)} A3 run(s) lie below the optimum ({'; '.join(where[:3])}"
-              f"{'; ...' if len(where) > 3 else ''}): A3 may serve any cell of the map, the "
-              "optimum chooses among the top K of each point, so their gaps are negative; a "
-              "larger --top-k lets the optimum choose among more cells.", markup=False)
+    """One line on stderr when an A3 baseline's J lies below the optimum's."""
+    text = below_optimum(rows)
+    if text:
+        err.print(f"warning: {text}.", markup=False)
 
 
 def _summary_tables(summary: list[dict], over: str = "seeds") -> list[Table]:

@@ -344,3 +344,11 @@ def test_an_a3_baseline_below_the_top_k_optimum_says_why(cli, cache, tmp_path, c
                         {"label": "RSRP", "altitude_m": 250.0, "optimality_gap_pct": 1.0}])
     said = capsys.readouterr().err
     assert "1 A3 run(s) lie below the optimum (RSRP (A3) at h = 250 m)" in said
+    # a sweep of the same: the warning, and the report's note
+    code, _, err = cli("sweep", "--scenario", toml, "--altitudes", "250", "--thresholds", "-50",
+                       "--algorithms", "rsrp,optimal", "--associations", "a3", "--weights",
+                       "0.025,0.9,0.075", "--jobs", "1", "--out", tmp_path / "s")
+    assert code == 0, err
+    assert "1 A3 run(s) lie below the optimum" in " ".join(err.split())
+    report = " ".join((tmp_path / "s" / "report.md").read_text().split())
+    assert "1 A3 run(s) lie below the optimum (RSRP (A3) at h = 250 m)" in report

@@ -385,6 +385,20 @@ def test_cdf_has_one_line_per_series_and_the_threshold_line(sweep):
     assert "RSRP [dBm]" in ax.get_xlabel() and ax.get_ylabel() == "CDF"
 
 
+def test_a_negative_gap_is_drawn_below_zero(sweep):
+    """An A3 baseline can lie below the top-K optimum: its bar goes below 0, not off the axis."""
+    row = next(r["row"] for r in sweep.records if r["row"]["label"] == "RSRP"
+               and r["row"]["w_sig"] == 0.9)  # (sweep.rows are made from the records)
+    kept = row["optimality_gap_pct"]
+    row["optimality_gap_pct"] = -4.0
+    try:
+        ax = gap_figure(sweep).axes[0]
+    finally:
+        row["optimality_gap_pct"] = kept
+    assert ax.get_ylim()[0] == -10.0
+    assert min(b.get_height() for b in _by_gid(ax.patches, "bar:RSRP")) < 0
+
+
 def test_gap_panels_per_weight_set_without_the_optimum(sweep, csv_rows):
     fig = gap_figure(sweep)
     assert len(fig.axes) == 2
@@ -397,7 +411,9 @@ def test_gap_panels_per_weight_set_without_the_optimum(sweep, csv_rows):
             for bar, h in zip(mine, ALTITUDES):
                 want = _csv_mean(csv_rows, s, h, "optimality_gap_pct", w)
                 assert bar.get_height() == pytest.approx(want)
-        assert ax.get_ylabel() == "gap to optimum [%]"
+        assert ax.get_ylabel() == "gap [%]"  # short: two panels' long labels overlapped
+        assert ax.get_title() == f"{q}: w = ({w[0]:g}, {w[1]:g}, {w[2]:g})"
+        assert ax.get_ylim()[0] == 0.0  # no negative gap in this sweep
 
 
 def test_pareto_points_and_front(sweep, csv_rows):

@@ -243,6 +243,10 @@ def _nonnegative_axis(ax, axis: str = "y", unit: float = 1.0, *, bars: bool = Fa
         put(0.0 if bars else -0.04 * top, top)
 
 
+#: legend rows a figure's height allows for, and the height of one more row (6.5 pt text), in
+LEGEND_ROWS, LEGEND_ROW_IN = 2, 0.14
+
+
 def _legend_below(fig, axes, extra=(), ncols: int = 4):
     from matplotlib.lines import Line2D
     handles, labels = [], []
@@ -259,5 +263,11 @@ def _legend_below(fig, axes, extra=(), ncols: int = 4):
         # a handle with its padding and the column spacing about 0.35 in
         longest = max(len(lab.replace("$", "").replace("\\mathrm", "")) for lab in labels)
         fit = max(1, int(fig.get_figwidth() // (0.05 * longest + 0.35)))
-        fig.legend(handles, labels, loc="outside lower center",
-                   ncols=min(ncols, fit, len(labels)), handlelength=1.8, columnspacing=1.0)
+        cols = min(ncols, fit, len(labels))
+        # the figures' heights allow two rows of legend; a longer one (many series: variants,
+        # presets, weight sets) makes the figure taller instead of squashing its axes
+        rows = -(-len(labels) // cols)
+        if rows > LEGEND_ROWS:
+            fig.set_figheight(fig.get_figheight() + LEGEND_ROW_IN * (rows - LEGEND_ROWS))
+        fig.legend(handles, labels, loc="outside lower center", ncols=cols, handlelength=1.8,
+                   columnspacing=1.0)

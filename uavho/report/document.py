@@ -17,7 +17,7 @@ from ..settings import FIGURE_FORMATS
 from ..store import atomic_path, read_heatmap, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
 from ..sweep.folder import resume_command
-from ..sweep.stats import averaged_over
+from ..sweep.stats import averaged_over, below_optimum
 from .altitude import altitude_figure, has_layers, stack_markdown
 from .cdf import cdf_figure
 from .common import FIGURE_ALTITUDE_M, _mpl, _pick_altitude, _pick_threshold
@@ -122,6 +122,9 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
     elif all(r["algorithm"] == "optimal" for r in sweep.rows):
         skip.add("optimality_gap")
         notes.append("only optimal runs: no optimality gaps to draw")
+    below = below_optimum([r for r in sweep.rows if float(r["threshold_dbm"]) == th])
+    if below:
+        notes.append(below)
     if len(sweep.config.missions) < 2:
         skip.add("missions")  # one mission: nothing to distribute
     if not has_layers(sweep):
@@ -260,8 +263,12 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
     first_w = cfg.weights[0]
     windows = smoothing_windows(sweep, th) or [1]  # the figure's own
     window = (f"{windows[0]}" if len(windows) == 1 else f"{windows[0]}–{windows[-1]}")
+    # a map of one's own: not the scenario; a scenario file: its name, as the maps record it
+    named = next((str(hm.attrs.get("scenario")) for hm in heatmaps.values()
+                  if hm.attrs.get("scenario")), Path(cfg.scenario).stem)
     source = (f"heatmap file {Path(cfg.heatmap_file).name}" if getattr(cfg, "heatmap_file", None)
-              else f"scenario {Path(cfg.scenario).stem}")  # a map of one's own: not the scenario
+              else f"scenario {named}" + (f" ({Path(cfg.scenario).name})"
+                                          if cfg.scenario.endswith(".toml") else ""))
     sites = any(len(_site_positions(hm)[0]) for hm in heatmaps.values())
     return {
         "coverage": f"Fig. 1 — best RSRP over all cells at h = {alts} m ({source}, LoS mode "
@@ -278,9 +285,12 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                                   "mission's J_opt, 0 being its optimum" if len(cfg.missions) > 1
                                   else "") + ". Symmetric-log y axis.",
         "comparison": f"Fig. 3 — handoffs, disconnectivity (% of distance with RSRP < {th:g} dBm)"
-                      f" and battery use per altitude; Q-learning: mean over {seeds} seed(s) with "
-                      f"95 % Student-t intervals; weights {weights}. Sh. Path and RSRP do not "
-                      "depend on the weights.",
+                      " and battery use per altitude; "
+                      + (f"mean over the {len(cfg.missions)} missions (each its mean over "
+                         f"{seeds} seed(s) for Q-learning) with 95 % Student-t intervals over "
+                         "the missions" if len(cfg.missions) > 1 else
+                         f"Q-learning: mean over {seeds} seed(s) with 95 % Student-t intervals")
+                      + f"; weights {weights}. Sh. Path and RSRP do not depend on the weights.",
         "trajectories": f"Fig. 4 — trajectories at h = {h:g} m over the best-server map (dark: "
                         f"best RSRP < {th:g} dBm; white lines: borders between best-server "
                         "regions); dots: handoffs; legend: number of handoffs (HO), n/r: did "
