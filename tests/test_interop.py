@@ -686,7 +686,9 @@ def test_a_sweep_of_missions_on_an_imported_map_far_from_the_scenario_s_area(cli
 
 
 @pytest.mark.parametrize("step,origin", [(0.3, (0.0, 0.0)), (7.3, (123.4, 0.0)),
-                                         (20.0, (612345.0, 5643210.0))])
+                                         (20.0, (612345.0, 5643210.0)),
+                                         (0.5, (612345.8372619381, 5643210.837261938)),
+                                         (1.0, (612345.8372619381, 5643210.837261938))])
 def test_an_imported_map_exported_and_imported_again_keeps_its_key(tmp_path, step, origin):
     """Its cell labels are written back, and the step and origin inferred from written
     coordinates do not take their floating-point rounding into the key."""
@@ -694,6 +696,7 @@ def test_an_imported_map_exported_and_imported_again_keeps_its_key(tmp_path, ste
     src = write_csv(tmp_path / "drive.csv", grid_rows(n, step, labels, origin))
     first = interop.import_heatmap(src, altitude_m=40.0)
     assert first.step_m == step
+    assert tuple(first.attrs["origin_m"]) == pytest.approx(origin, abs=1e-9 * step)
     assert json.loads(first.attrs["cell_labels_json"]) == ["101", "102", "205"]
     interop.export_long_csv(first, tmp_path / "back.csv")
     again = interop.import_heatmap(tmp_path / "back.csv", altitude_m=40.0)
@@ -704,12 +707,18 @@ def test_an_imported_map_exported_and_imported_again_keeps_its_key(tmp_path, ste
 
 
 def test_an_hdf5_file_that_is_no_map_is_named_for_what_it_is(cli, tmp_path):
+    from uavho.rl.qfile import FORMAT as QTABLE
+    from uavho.sweep.stats import RUNS_H5_FORMAT
     with h5py.File(tmp_path / "q.h5", "w") as f:
-        f.attrs["format"] = "uavho.qtable"
+        f.attrs["format"] = QTABLE
         f.create_dataset("q", data=np.zeros((4, 6), np.float32))
+    with h5py.File(tmp_path / "runs.h5", "w") as f:
+        f.attrs["format"] = RUNS_H5_FORMAT
+        f.create_dataset("x", data=np.zeros((4, 4, 4), np.float32))
     with h5py.File(tmp_path / "flat.h5", "w") as f:
         f.create_dataset("rsrp", data=np.zeros((4, 4), np.float32))
     for name, needle in (("q.h5", "is a uavho Q-table (format 'uavho.qtable'), not a radio map"),
+                         ("runs.h5", "is a sweep's runs.h5 (format 'uavho.sweep-runs'), not a"),
                          ("flat.h5", "holds no three-dimensional dataset (it holds: 'rsrp'); a "
                                      "radio map is an (x, y, cell) array")):
         code, _, err = run_import(cli, tmp_path / name, tmp_path / "out.h5")

@@ -289,6 +289,8 @@ def _read_hdf5(path: Path, dataset: str | None) -> np.ndarray:
             raise ConfigError(f"{where} is already a uavho heatmap; use it directly "
                               "(heatmap_file)")
         if isinstance(kind, str) and kind.startswith("uavho."):  # a Q-table, a sweep's runs
+            # (uavho.rl.qfile.FORMAT, uavho.sweep.stats.RUNS_H5_FORMAT: their modules import
+            # the kernels; tests/test_interop.py holds the names to them)
             what = {"uavho.qtable": "a uavho Q-table",
                     "uavho.sweep-runs": "a sweep's runs.h5"}.get(kind, f"a uavho {kind[6:]} file")
             raise DataError(f"{where} is {what} (format {kind!r}), not a radio map: give the "
@@ -470,8 +472,8 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
             raise DataError(f"{where}: the grid is not regular: the spacing is {sx:g} m in x "
                             f"and {sy:g} m in y (give step_m if points are missing)")
     given_origin = origin_m is not None
-    if origin_m is None:  # (to 12 digits: the rounding of a written x - step / 2 is not kept)
-        origin_m = tuple(float(f"{v - step_m / 2:.12g}") for v in (ux[0], uy[0]))
+    if origin_m is None:  # (the rounding of a written x - step / 2 is not kept)
+        origin_m = tuple(_tidy(v - step_m / 2, NOISE * step_m) for v in (ux[0], uy[0]))
     ox, oy = origin_m
     gi = (x - ox) / step_m - 0.5
     gj = (y - oy) / step_m - 0.5
@@ -640,17 +642,33 @@ def _wrap(rsrp, meta, labels, *, altitude_m, step_m, origin_m, name, fc_hz, sour
 # --------------------------------------------------------------------------- export
 
 
+#: What an inferred step or origin may move by to drop floating-point noise, in steps: far below
+#: what the lattice check allows over 4096 points (1e-6 of a step at each point).
+NOISE = 1e-10
+
+
+def _tidy(value: float, tol: float) -> float:
+    """The shortest decimal within ``tol`` of ``value`` (``value`` itself if none is): 0.3 for
+    0.2999999999999998, 0 for 8e-17, while 612345.8372619381 stays as it is."""
+    for digits in range(1, 18):
+        short = float(f"{value:.{digits}g}")
+        if abs(short - value) <= tol:
+            return short
+    return value
+
+
 def _spacing(u: np.ndarray) -> float:
     """The grid step of sorted coordinates ``u`` (inf for one): the least difference, taken as the
-    span over its whole number of steps and to 10 digits, so that the floating-point rounding of
-    written coordinates (0.3 m steps read as 0.2999999999999998) does not change the map's key."""
+    span over its whole number of steps, without floating-point noise (:func:`_tidy`), so that
+    the rounding of written coordinates (0.3 m steps read as 0.2999999999999998) does not change
+    the map's key."""
     if u.size < 2:
         return math.inf
     least = float(np.diff(u).min())
     span = float(u[-1] - u[0])
     n = round(span / least)
     step = span / n if math.isclose(span / n, least, rel_tol=1e-6) else least
-    return float(f"{step:.10g}")
+    return _tidy(step, NOISE * step)
 
 
 def export_long_csv(heatmap, path: str | Path) -> Path:
