@@ -50,7 +50,7 @@ def test_bad_scenario_fields_name_the_field(edit, needle):
     assert "\n" not in str(exc.value)
 
 
-def test_the_building_raster_is_never_coarser_than_the_grid():
+def test_the_building_raster_is_never_coarser_than_the_grid(tmp_path):
     d = copy.deepcopy(small_scenario_dict())
     d["scenario"].update(area_m=40.0, step_m=2.0, warehouse_m=[3.0, 3.0], dropoff_m=[37.0, 37.0])
     d["sites"] = [{"x_m": 20.0, "y_m": 20.0, "azimuths_deg": [0.0]}]
@@ -59,6 +59,12 @@ def test_the_building_raster_is_never_coarser_than_the_grid():
     d["scenario"].update(step_m=4.0)
     assert scenario_from_dict(d).city.resolution_m == 4.0
     d["scenario"].update(step_m=10.0)
+    assert scenario_from_dict(d).city.resolution_m == 5.0
+    # a raster file of one's own keeps the documented 5 m default (its shape says so)
+    import numpy as np
+    np.save(tmp_path / "roofs.npy", np.zeros((8, 8), np.float32))
+    d["scenario"].update(step_m=2.0)
+    d["city"] = {"raster": str(tmp_path / "roofs.npy")}
     assert scenario_from_dict(d).city.resolution_m == 5.0
 
 

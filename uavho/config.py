@@ -373,8 +373,10 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                        gamma_m=_rng(0.0, 500.0, lo_open=True),
                        seed=_rng(0, 2**63 - 1, integer=True),
                        resolution_m=_rng(0.5, step))
-    if "resolution_m" not in craw and city.resolution_m > step:  # the raster is never coarser
-        city = dataclasses.replace(city, resolution_m=step)  # than the grid (a 2 m step: 2 m)
+    if "resolution_m" not in craw and not craw.get("raster") and city.resolution_m > step:
+        # a generated city's raster is never coarser than the grid (a 2 m step: 2 m pixels); a
+        # raster file keeps the 5 m of its documented default
+        city = dataclasses.replace(city, resolution_m=step)
     if city.raster is not None:
         if not isinstance(city.raster, str):
             raise ScenarioError(f"city.raster = {city.raster!r} must be a path string")
