@@ -60,8 +60,8 @@ def build_heatmap(
     sc = with_raytracing(sc, **o.raytracing_changes(samples, max_depth, reflection, diffraction,
                                                     scattering, refraction))
     check_fits(sc, los_mode=los.value)  # before the city raster, which is as large as the area
-    raster = (city_raster(sc.area_m, sc.city)
-              if los.value == "geometric" and sc.city.source == "model" else None)
+    # built once for every altitude: the LoS of geometric maps, the masts' roofs in every mode
+    raster = city_raster(sc.area_m, sc.city) if sc.city.source == "model" else None
     rows, started = [], {}
     with sigterm_as_ctrl_c() as exit_code:
         try:

@@ -324,10 +324,17 @@ def test_a_map_the_reader_would_refuse_is_refused_before_it_is_cached(cache):
     ConfigError naming the settings, no file (not a map rebuilt on every read)."""
     d = small_scenario_dict(tx_power_dbm=80.0, ue_gain_dbi=30.0)
     d["radio"]["antenna"]["g_max_dbi"] = 20.0
-    with pytest.raises(ConfigError, match=r"RSRP of \d+\.\d dBm at h = 40 m, above the 50 dBm "
-                                          r".*radio\.tx_power_dbm"):
+    with pytest.raises(ConfigError, match=r"at h = 40 m cannot be used: rsrp reaches \d+\.\d dBm; "
+                                          r"at most 50 dBm .*: lower radio\.tx_power_dbm"):
         load_or_build(scenario_from_dict(d), 40.0)
     assert not list(Path(cache).glob("*.h5"))
+    # a map no cell is heard on (a ray-traced scene no ray leaves) is refused as well
+    from uavho.store import _cache
+    hm, _ = load_or_build(scenario_from_dict(small_scenario_dict()), 40.0)
+    deaf = dataclasses.replace(hm, rsrp=np.full_like(hm.rsrp, np.nan))
+    with pytest.raises(ConfigError, match="rsrp holds no finite value .*no cell is heard"):
+        _cache(deaf, Path(cache) / "deaf.h5")
+    assert not (Path(cache) / "deaf.h5").exists()
 
 
 def test_expected_and_sampled_keys_carry_their_model_revision(small_scenario):
@@ -357,3 +364,31 @@ def test_a_scene_is_identified_by_its_meshes_and_not_by_where_it_lies(tmp_path):
     assert scene_digest(str(_scene(tmp_path / "copy"))) == base
     assert scene_digest(str(_scene(tmp_path / "mesh", mesh=b"ply 1 moved"))) != base
     assert scene_digest(str(_scene(tmp_path / "incl", included=b"ply 2 moved"))) != base
+
+
+def test_a_scene_s_files_are_found_as_mitsuba_finds_them(tmp_path):
+    """<path> folders, names relative to the scene's folder from an included file, and $name
+    defaults: an edit of any mesh so named changes the digest (each was hashed as missing)."""
+    from uavho.raytrace import scene_digest
+
+    def make(folder, c=b"ply c", b=b"ply b", d=b"ply d"):
+        (folder / "meshes").mkdir(parents=True)
+        (folder / "parts").mkdir()
+        (folder / "meshes" / "c.ply").write_bytes(c)
+        (folder / "meshes" / "b.ply").write_bytes(b)
+        (folder / "meshes" / "d.ply").write_bytes(d)
+        (folder / "parts" / "part.xml").write_text(
+            '<scene version="3.0.0"><shape type="ply"><string name="filename" '
+            'value="meshes/b.ply"/></shape></scene>')
+        (folder / "city.xml").write_text(
+            '<scene version="3.0.0"><default name="mesh" value="d"/><path value="meshes"/>'
+            '<include filename="parts/part.xml"/>'
+            '<shape type="ply"><string name="filename" value="c.ply"/></shape>'
+            '<shape type="ply"><string name="filename" value="meshes/$mesh.ply"/></shape>'
+            '</scene>')
+        return str(folder / "city.xml")
+
+    base = scene_digest(make(tmp_path / "a"))
+    assert scene_digest(make(tmp_path / "copy")) == base
+    for edit in ({"c": b"moved"}, {"b": b"moved"}, {"d": b"moved"}):
+        assert scene_digest(make(tmp_path / next(iter(edit)), **edit)) != base, edit

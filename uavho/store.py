@@ -283,19 +283,9 @@ def check_heatmap_fields(hm, where: str) -> None:
                         f"{', '.join((*settings.LOS_MODES, 'unknown'))}")
     if not isinstance(a.get("scenario", ""), str):
         raise DataError(f"{where}: attribute scenario is not a text")
-    r = hm.rsrp
-    if np.isinf(r).any():
-        raise DataError(f"{where}: rsrp holds infinite values; RSRP must be finite dBm or NaN "
-                        "(no signal)")
-    if np.isnan(r).all():
-        raise DataError(f"{where}: rsrp holds no finite value")
-    hi, lo = float(np.nanmax(r)), float(np.nanmin(r))
-    if lo < MIN_PLAUSIBLE_DBM:
-        raise DataError(f"{where}: rsrp goes down to {lo:.3g} dBm; at least "
-                        f"{MIN_PLAUSIBLE_DBM:g} dBm is a plausible RSRP (NaN = no signal)")
-    if hi > MAX_PLAUSIBLE_DBM:
-        raise DataError(f"{where}: rsrp reaches {hi:.3g} dBm; at most {MAX_PLAUSIBLE_DBM:g} dBm "
-                        "is a plausible RSRP")
+    problem = rsrp_problem(hm.rsrp)
+    if problem:
+        raise DataError(f"{where}: {problem}")
     if not np.isfinite(hm.shadow_db).all():
         raise DataError(f"{where}: shadow_db holds non-finite values")
     for name, v in hm.cells.items():
@@ -397,17 +387,36 @@ def load_or_build(scenario, altitude_m: float, los_mode: str = "geometric",
         return _cache(hm, path), True
 
 
+def rsrp_problem(r: np.ndarray) -> str | None:
+    """What makes an RSRP tensor one uavho does not read (no finite value, an infinite one, a
+    value outside the plausible dBm range), or None: the reader's check, and the cache's before
+    it writes a map it would then refuse."""
+    if np.isinf(r).any():
+        return "rsrp holds infinite values; RSRP must be finite dBm or NaN (no signal)"
+    if np.isnan(r).all():
+        return "rsrp holds no finite value"
+    hi, lo = float(np.nanmax(r)), float(np.nanmin(r))
+    if lo < MIN_PLAUSIBLE_DBM:
+        return (f"rsrp goes down to {lo:.3g} dBm; at least {MIN_PLAUSIBLE_DBM:g} dBm is a "
+                "plausible RSRP (NaN = no signal)")
+    if hi > MAX_PLAUSIBLE_DBM:
+        return (f"rsrp reaches {hi:.3g} dBm; at most {MAX_PLAUSIBLE_DBM:g} dBm is a plausible "
+                "RSRP")
+    return None
+
+
 def _cache(hm, path: Path):
     """``hm`` written to the cache file ``path`` (atomically), as read back: with its path. A map
-    whose RSRP the reader would refuse as implausible (its settings allow it) is refused here,
-    before it is written and rebuilt on every later read."""
-    hi = float(np.nanmax(hm.rsrp))
-    if hi > MAX_PLAUSIBLE_DBM:
-        raise ConfigError(
-            f"scenario {hm.attrs.get('scenario', '')!r} gives an RSRP of {hi:.3g} dBm at h = "
-            f"{hm.altitude_m:g} m, above the {MAX_PLAUSIBLE_DBM:g} dBm no cell delivers: lower "
-            "radio.tx_power_dbm (or a site's), radio.ue_gain_dbi or "
-            "radio.antenna.g_max_dbi")
+    the reader would refuse (:func:`rsrp_problem`; its settings allow it) is refused here, before
+    it is written and rebuilt on every later read."""
+    problem = rsrp_problem(hm.rsrp)
+    if problem:
+        hi = float(np.nanmax(hm.rsrp)) if not np.isnan(hm.rsrp).all() else math.nan
+        advice = (": lower radio.tx_power_dbm (or a site's), radio.ue_gain_dbi or "
+                  "radio.antenna.g_max_dbi" if hi > MAX_PLAUSIBLE_DBM else
+                  " (no cell is heard anywhere: check the sites and the scene)")
+        raise ConfigError(f"the map of scenario {hm.attrs.get('scenario', '')!r} at h = "
+                          f"{hm.altitude_m:g} m cannot be used: {problem}{advice}")
     try:
         write_heatmap(hm, path)
     except OSError as exc:

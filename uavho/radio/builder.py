@@ -136,7 +136,8 @@ def check_fits(scenario: Scenario, available: int | None = None,
                            scenario.radio.shadowing.enabled, pixels),
                  f"the radio map of scenario {scenario.name!r} ({scenario.grid_size}x"
                  f"{scenario.grid_size} points x {scenario.n_cells} cells)",
-                 "use a coarser step_m, a smaller area or fewer cells", available)
+                 "use a coarser step_m (and city.resolution_m, the building raster's pixel), a "
+                 "smaller area or fewer cells", available)
 
 
 def heatmap_identity(scenario: Scenario, altitude_m: float, los_mode: str) -> tuple[str, str]:
@@ -210,10 +211,10 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
             field = _site_field(scenario, s, h, SHADOW_SALT, sh.corr_m)
             shadow[:, :, cells["site"] == s] = field[:, :, None]
     u_site = np.zeros((n_sites, 1, 1), np.float32)
-    if mode == K.LOS_SAMPLED:
-        u_site = np.stack([_site_field(scenario, s, h, LOS_FIELD_SALT,
-                                         scenario.radio.los_corr_m)
-                           for s in range(n_sites)]).astype(np.float32)
+    if mode == K.LOS_SAMPLED:  # one float64 field at a time (as map_bytes counts)
+        u_site = np.empty((n_sites, n, n), np.float32)
+        for s in range(n_sites):
+            u_site[s] = _site_field(scenario, s, h, LOS_FIELD_SALT, scenario.radio.los_corr_m)
 
     rsrp = np.empty((n, n, m), np.float32)
     los = np.empty((n, n, m), np.uint8)

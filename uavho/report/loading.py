@@ -65,8 +65,9 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
             if key and hit.key != key:
                 raise DataError(f"the heatmap of h = {h:g} m rebuilt from {cfg.scenario} has key "
                                 f"{hit.key[:16]}, but the sweep's runs used {key[:16]}: the "
-                                "scenario changed since the sweep; give the cache that holds the "
-                                "original maps with --cache-dir")
+                                "scenario changed since the sweep (or this uavho models its maps "
+                                "otherwise); give the cache that holds the original maps with "
+                                "--cache-dir")
         out[h] = hit
     return check_on_maps(sweep, out)
 

@@ -702,13 +702,14 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                 if row["heatmap_key"] != now_key:
                     raise ConfigError(
                         f"the radio maps of the layers {row[LAYERS_COLUMN]} m are not the ones "
-                        "the recorded 3-D runs used: the scenario changed since; use another "
-                        "--out")
+                        "the recorded 3-D runs used: the scenario changed since (or this uavho "
+                        "models its maps otherwise); use another --out")
             elif hm is not None and row["heatmap_key"] != hm.key:
                 raise ConfigError(
                     f"the radio map at h = {row['altitude_m']:g} m is not the one the recorded "
                     f"runs used (key {hm.key[:16]}, recorded {row['heatmap_key'][:16]}): the "
-                    "scenario changed since (or the record was altered); use another --out")
+                    "scenario changed since (or this uavho models its maps otherwise, or the "
+                    "record was altered); use another --out")
         try:
             sdir.write_config(cfg)
         except OSError as exc:
