@@ -174,50 +174,68 @@ def scene_path(ref: str) -> Path | None:
     return path.resolve()
 
 
-def scene_files(text: bytes) -> list[str]:
-    """The files a Mitsuba scene's XML references, sorted: meshes, textures and included XML,
-    named as ``<string name="filename" value="..."/>`` (Mitsuba 3, Sionna's scenes) or as a
-    ``filename="..."`` attribute (``<include>``, older files). Unparsable XML is searched as
-    text (Mitsuba refuses it when the scene loads)."""
+def scene_files(text: bytes) -> tuple[list[str], list[str]]:
+    """(files, folders) a Mitsuba scene's XML names, each sorted: the meshes, textures and
+    included XML — ``<string name="filename" value="..."/>`` (Mitsuba 3, Sionna's scenes) or a
+    ``filename="..."`` attribute (``<include>``, older files) —, with ``$name`` replaced by its
+    ``<default name=... value=...>``; and the ``<path value="..."/>`` folders Mitsuba searches
+    them in. Unparsable XML is searched as text (Mitsuba refuses it when the scene loads)."""
     try:
         root = ElementTree.fromstring(text)
     except ElementTree.ParseError:
         return sorted({m.decode("utf-8", "replace") for m in re.findall(
-            rb'(?:filename\s*=\s*|name\s*=\s*"filename"\s+value\s*=\s*)"([^"]+)"', text)})
-    names = set()
+            rb'(?:filename\s*=\s*|name\s*=\s*"filename"\s+value\s*=\s*)"([^"]+)"', text)}), []
+    defaults = {el.get("name"): el.get("value", "") for el in root.iter("default")
+                if el.get("name")}
+
+    def expand(value: str) -> str:
+        return re.sub(r"\$(\w+)", lambda m: defaults.get(m.group(1), m.group(0)), value)
+
+    names, folders = set(), set()
     for el in root.iter():
         if el.get("filename"):
-            names.add(el.get("filename"))
+            names.add(expand(el.get("filename")))
         if el.get("name") == "filename" and el.get("value"):
-            names.add(el.get("value"))
-    return sorted(names)
+            names.add(expand(el.get("value")))
+        if el.tag == "path" and el.get("value"):
+            folders.add(expand(el.get("value")))
+    return sorted(names), sorted(folders)
 
 
 def scene_digest(ref: str) -> str:
     """What identifies a scene's content: ``builtin:<name>`` (the Sionna version pins it), or the
-    sha256 of the XML file and every file it references (:func:`scene_files`, by their names
-    relative to it: a copy of the scene's folder elsewhere has the same digest)."""
+    sha256 of the XML file and every file it references (:func:`scene_files`), by their names:
+    a copy of the scene's folder elsewhere has the same digest. A name is looked up as Mitsuba's
+    file resolver does — in the ``<path>`` folders (relative to the scene's folder), then the
+    scene's folder — and, failing those, beside the file that names it."""
     path = scene_path(ref)
     if path is None:
         return f"builtin:{ref}"
     h = hashlib.sha256()
+    main = path.parent
     try:
         text = path.read_bytes()
         h.update(text)
-        seen, todo = set(), [(path.parent, text)]
+        seen, todo, search = {path.resolve()}, [(main, text)], []
         while todo:  # an included XML's own files too
             folder, text = todo.pop()
-            for name in scene_files(text):
-                dep = (folder / name).resolve()
+            names, folders = scene_files(text)
+            search = [*(main / f for f in reversed(folders)), *search]
+            for name in names:
+                dep = next((d for d in (base / name for base in (*search, main, folder))
+                            if d.is_file()), folder / name).resolve()
                 h.update(name.encode("utf-8", "replace"))
                 if dep in seen or not dep.is_file():
                     h.update(b"<seen>" if dep in seen else b"<missing>")
                     continue
                 seen.add(dep)
-                data = dep.read_bytes()
-                h.update(data)
                 if dep.suffix.lower() == ".xml":
+                    data = dep.read_bytes()
+                    h.update(data)
                     todo.append((dep.parent, data))
+                else:  # a mesh may be large: streamed
+                    with open(dep, "rb") as f:
+                        h.update(hashlib.file_digest(f, "sha256").digest())
     except OSError as exc:
         raise DataError(f"scene file {path_text(path)} cannot be read "
                         f"({exc.strerror or exc})") from None
