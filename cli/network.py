@@ -93,8 +93,8 @@ def calibrate(
     sc = load_scenario(scenario)
     own = cal.overridden_sites(sc)
     if own:
-        warn(f"{len(own)} of the {len(sc.sites)} sites {'gives' if len(own) == 1 else 'give'} "
-             "their own tilt_deg or tx_power_dbm "
+        warn(f"{len(own)} of the {len(sc.sites)} sites "
+             f"{'gives its' if len(own) == 1 else 'give their'} own tilt_deg or tx_power_dbm "
              f"({', '.join(own[:5])}{', ...' if len(own) > 5 else ''}): the scan gives every "
              "cell each tilt and P_T, so a row holds for the scenario without those overrides")
     with progress_bar("map builds") as update:

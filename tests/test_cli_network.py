@@ -110,7 +110,7 @@ def test_calibrate_says_which_sites_lose_their_own_tilt_or_power(cli, tmp_path):
     toml = write_scenario_toml(tmp_path / "own.toml", d)
     code, _, err = cli("calibrate", "--scenario", toml, "--tilts", "8", "--powers", "27")
     assert code == 0, err
-    assert "1 of the 2 sites gives their own tilt_deg or tx_power_dbm (A)" in " ".join(err.split())
+    assert "1 of the 2 sites gives its own tilt_deg or tx_power_dbm (A)" in " ".join(err.split())
 
 
 @pytest.mark.filterwarnings("ignore:.*found in sys.modules:RuntimeWarning")

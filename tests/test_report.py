@@ -368,6 +368,24 @@ def test_trajectories_follow_the_records_and_mark_handoffs(sweep, heatmaps):
     assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
 
 
+@pytest.mark.parametrize("n", [2, 8, 16])
+def test_a_legend_of_more_rows_makes_the_figure_taller_not_its_axes_smaller(n):
+    from uavho.report.common import LEGEND_ROW_IN, LEGEND_ROWS, _figure, _legend_below, _rc
+    with _rc():
+        fig = _figure(height_in=2.0)
+        ax = fig.subplots()
+        for k in range(n):
+            ax.plot([0, 1], [k, k], label=f"series {k}")
+        _legend_below(fig, [ax])
+        (leg,) = fig.legends
+        rows = -(-n // leg._ncols)
+        assert fig.get_figheight() == pytest.approx(2.0 + LEGEND_ROW_IN
+                                                    * max(0, rows - LEGEND_ROWS))
+        fig.canvas.draw()
+        axes_in = ax.get_position().height * fig.get_figheight()
+    assert axes_in > 0.9  # the plot keeps its height (a legend of 16 rows squashed it to 0.2 in)
+
+
 def test_cdf_has_one_line_per_series_and_the_threshold_line(sweep):
     fig = cdf_figure(sweep, 40.0)
     ax = fig.axes[0]

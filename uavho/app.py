@@ -75,6 +75,13 @@ def scenario_of(scenario: str | os.PathLike | Scenario, scene=()) -> Scenario:
     return scenario if isinstance(scenario, Scenario) else load_scenario(scenario, scene)
 
 
+def check_map_altitude(altitude_m: float | None, hm: Heatmap, what: str) -> None:
+    """An altitude given with a map of one's own must be the map's (None: nothing given)."""
+    if altitude_m is not None and abs(check_altitude(altitude_m) - hm.altitude_m) > 1e-9:
+        raise ConfigError(f"altitude_m = {altitude_m:g} differs from the altitude of {what} "
+                          f"({hm.altitude_m:g} m); leave it out")
+
+
 def open_map(scenario: Scenario, altitude_m: float | None = None, *,
              los_mode: str = DEFAULT_LOS_MODE, heatmap_file: str | os.PathLike | None = None,
              expect_key: str | None = None, cache_dir: str | os.PathLike | None = None,
@@ -89,9 +96,7 @@ def open_map(scenario: Scenario, altitude_m: float | None = None, *,
     """
     if heatmap_file is not None:
         hm = store.read_heatmap(heatmap_file, expect_key=expect_key)
-        if altitude_m is not None and abs(check_altitude(altitude_m) - hm.altitude_m) > 1e-9:
-            raise ConfigError(f"altitude_m = {altitude_m:g} differs from the altitude of heatmap "
-                              f"file {str(heatmap_file)!r} ({hm.altitude_m:g} m); leave it out")
+        check_map_altitude(altitude_m, hm, f"heatmap file {str(heatmap_file)!r}")
         file_mode = hm.attrs.get("los_mode")
         if los_mode != DEFAULT_LOS_MODE and file_mode is not None and los_mode != file_mode:
             raise ConfigError(f"los_mode = {los_mode!r} differs from the LoS mode of heatmap file "

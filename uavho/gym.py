@@ -464,9 +464,7 @@ def _mission(*, heatmap, scenario, altitude_m, los_mode, threshold_dbm, weights,
                            los_mode=los_mode, heatmap_file=heatmap, cache_dir=cache_dir,
                            top_k=top_k, threshold_dbm=threshold_dbm, weights=weights,
                            start_m=start_m, goal_m=goal_m, parallel=False).mission
-    if altitude_m is not None and float(altitude_m) != heatmap.altitude_m:
-        raise ConfigError(f"altitude_m = {altitude_m:g} differs from the altitude of the heatmap "
-                          f"({heatmap.altitude_m:g} m); leave it out")
+    app.check_map_altitude(altitude_m, heatmap, "the heatmap")
     return app.make_mission(heatmap, app.scenario_of(scenario), top_k=top_k,
                             threshold_dbm=threshold_dbm, weights=weights, start_m=start_m,
                             goal_m=goal_m)
