@@ -150,9 +150,10 @@ Seed = Annotated[int, typer.Option(
 Episodes = Annotated[Optional[str], typer.Option(
     "--episodes", show_default=False,
     help="Training episodes: a number (exactly that many), or auto (until the greedy rollout "
-         "settles, checked every 100 episodes, at most the preset's number; needs --discount 1 "
-         "and --state position-cell to stop early) [default preset: auto, at most 30000; paper: "
-         "10000].")]
+         "settles, checked every 100 episodes, at most the preset's number per 67 500 states — "
+         "150 x 150 points x K = 3 — and never fewer; needs --discount 1 and --state "
+         "position-cell to stop early) [default preset: auto, at most 30000 on a problem of "
+         "that size; paper: 10000].")]
 Out = Annotated[Optional[Path], typer.Option(
     "--out", show_default=False, help="Write the run record (JSON) to this file; - for stdout.")]
 Json = Annotated[bool, typer.Option(

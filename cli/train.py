@@ -37,7 +37,13 @@ from uavho.cli.plan import (
 from uavho.errors import ConfigError, DataError
 from uavho.planners import optimal_objective, plan, plan_stack
 from uavho.rl import qfile
-from uavho.rl.train import check_learnable, check_step_limit, proves_optimality, seed_rng
+from uavho.rl.train import (
+    check_learnable,
+    check_step_limit,
+    episode_cap,
+    proves_optimality,
+    seed_rng,
+)
 from uavho.rl.train import preset as get_preset
 from uavho.rl.train import rollout as greedy_rollout
 from uavho.rl.train import train as run_training
@@ -132,11 +138,13 @@ def _check_outputs(out_file, save_q, inputs: dict, cache_dir=None) -> None:
 def _train(mission, config, seed, optimum, preset: str, binding: bool = False):
     with progress_bar("training", total=config.episodes) as update:
         def progress(p):
-            update(p["episodes"], info=f"eps {p['epsilon']:.3f}  return {p['mean_return']:.2f}  "
-                                       f"reached {100 * p['reached_share']:.0f}%")
+            update(p["episodes"], p["total"],
+                   info=f"eps {p['epsilon']:.3f}  return {p['mean_return']:.2f}  "
+                        f"reached {100 * p['reached_share']:.0f}%")
         result = run_training(mission, config, seed=seed, progress=progress, optimum=optimum)
     if result.interrupted:
-        err.print(f"interrupted after {result.episodes_done} of {config.episodes} episodes; "
+        err.print(f"interrupted after {result.episodes_done} of {result.episodes_allowed} "
+                  "episodes; "
                   "reporting what was learned")
     for line in _warnings(config, result, preset, feasible=optimum is not None,
                           binding=binding):
@@ -164,15 +172,18 @@ def _warnings(config, result, preset: str, feasible: bool = True,
         fixes += [f for bad, f in ((config.discount < 1.0, "--discount 1"),
                                    (config.state != "position-cell", "--state position-cell"),
                                    (config.alpha < 1.0, "--alpha 1")) if bad]
+    auto = episode_cap(get_preset(preset).replace(stop="converged"), result.q.shape[0])
     if result.interrupted:  # cut short: running what was asked for is the first thing to try
-        fixes.insert(0, f"letting it run its {config.episodes} episodes")
-    elif config.stop == "episodes" and provable:
-        fixes.append("--episodes auto (train until the greedy rollout settles)")
+        fixes.insert(0, f"letting it run its {result.episodes_allowed} episodes")
+    elif config.stop == "episodes" and provable and config.episodes < auto:
+        fixes.append(f"--episodes auto (train until the greedy rollout settles, at most {auto} "
+                     "episodes here)")
     elif preset == "default":  # the paper preset's rollout still loops after 50 000 episodes
         fixes.append(f"more --episodes (e.g. {2 * result.episodes_done})")
     caveat = f" ({'; '.join(why)})" if why else ""
     lines = []
     over_budget = result.greedy.reached and not result.greedy.evaluation.metrics.feasible
+    gap = getattr(result.greedy.evaluation.metrics, "optimality_gap_pct", None)
     state = "(i, j, k)" if result.greedy.evaluation.layers is None else "(i, j, l, k)"
     if over_budget and not feasible:  # no path is within it: no planner can do better
         m = result.greedy.evaluation.metrics
@@ -207,11 +218,16 @@ def _warnings(config, result, preset: str, feasible: bool = True,
                      f"which needs --discount 1 and --state position-cell; here "
                      f"{'; '.join(why)}, so all {result.episodes_done} episodes ran and the "
                      f"rollout may not be optimal")
-    elif config.stop == "converged" and result.converged_episode is None \
-            and not result.interrupted and not over_budget:
-        lines.append(f"the greedy rollout reaches the drop-off but had not settled after the "
-                     f"{config.episodes} episodes allowed, so it may not be optimal{caveat}; "
-                     f"allow more (e.g. --episodes {2 * config.episodes})")
+    elif not result.interrupted and not over_budget and not result.settled and (
+            config.stop == "converged" or (gap is not None and gap > 1.0)):
+        # not settled: say by how much it misses the optimum, when that is known
+        off = (f" its J is {gap:.1f} % above the exact optimum's," if gap is not None and gap > 0
+               else "")
+        allowed = (f"the {result.episodes_allowed} episodes allowed" if config.stop == "converged"
+                   else f"{result.episodes_done} episodes")
+        lines.append(f"the greedy rollout reaches the drop-off but had not settled after "
+                     f"{allowed}:{off} so it may not be optimal{caveat}; allow more (e.g. "
+                     f"--episodes {2 * result.episodes_done})")
     return lines
 
 

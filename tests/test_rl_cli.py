@@ -274,12 +274,13 @@ def test_sweep_takes_the_agent_options_of_train(cli, tiny_toml, cache, tmp_path)
 
 
 def _result(reached=True, feasible=True, interrupted=False, done=300, status="reached",
-            layers=None):
+            layers=None, gap=None, settled=False, allowed=30_000, states=150 * 150 * 3):
     from types import SimpleNamespace as NS
-    metrics = NS(feasible=feasible, battery_pct=101.7)
+    metrics = NS(feasible=feasible, battery_pct=101.7, optimality_gap_pct=gap)
     return NS(greedy=NS(reached=reached, status=status,
                         evaluation=NS(metrics=metrics, layers=layers)),
-              interrupted=interrupted, episodes_done=done, converged_episode=None)
+              interrupted=interrupted, episodes_done=done, converged_episode=None,
+              settled=settled, episodes_allowed=allowed, q=np.zeros((states, 1), np.float32))
 
 
 def test_the_warnings_give_advice_that_fits_the_run():
@@ -313,6 +314,25 @@ def test_the_warnings_give_advice_that_fits_the_run():
     short = _warnings(DEFAULT.replace(episodes=500), _result(reached=False, status="loop",
                                                              done=500), "default")
     assert "more --episodes (e.g. 1000)" in short[0]
+    # an explicit count at or above what auto allows: auto is no advice, more episodes are
+    explicit = DEFAULT.replace(episodes=60_000, stop="episodes")
+    loop = _warnings(explicit, _result(reached=False, status="loop", done=60_000), "default")
+    assert "more --episodes (e.g. 120000)" in loop[0] and "auto" not in loop[0]
+    few = _warnings(DEFAULT.replace(episodes=500, stop="episodes"),
+                    _result(reached=False, status="loop", done=500), "default")
+    assert "--episodes auto (train until the greedy rollout settles, at most 30000 episodes " \
+        "here)" in few[0]
+    big = _warnings(DEFAULT.replace(episodes=60_000, stop="episodes"),
+                    _result(reached=False, status="loop", done=60_000, states=4 * 150 * 150 * 5),
+                    "default")  # a 4-layer stack with K = 5: auto allows 200 000
+    assert "at most 200000 episodes here" in big[0]
+    # an explicit count that reached without settling, far from the optimum: said, with the gap
+    far = _warnings(explicit, _result(done=60_000, gap=407.3), "default")
+    assert len(far) == 1 and "had not settled after 60000 episodes: its J is 407.3 % above" in \
+        far[0] and "--episodes 120000" in far[0]
+    assert _warnings(explicit, _result(done=60_000, gap=0.0), "default") == []
+    cap = _warnings(DEFAULT, _result(done=200_000, gap=43.7, allowed=200_000), "default")
+    assert "after the 200000 episodes allowed: its J is 43.7 % above" in cap[0]
 
 
 def test_rollout_of_a_table_whose_heatmap_file_moved_or_was_tampered_with(cli, tiny_toml, cache,

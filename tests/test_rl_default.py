@@ -68,3 +68,22 @@ def test_paper_preset_runs_end_to_end(heatmaps):
     assert res.episodes_done == PAPER.episodes
     # whatever it gives is reported honestly: a loop or step limit is "not reached"
     assert res.greedy.evaluation.metrics.reached == (res.greedy.status == "reached")
+
+
+def test_a_3d_stack_with_k_5_settles_within_its_scaled_cap(shared_cache):
+    """Four layers at K = 5 (6.7 times the default problem's states): the default preset did not
+    settle in 30 000 episodes (a loop on every seed; +48 % on another mission), and settles
+    within the cap scaled to the states (docs/qlearning.md#presets)."""
+    from uavho import app
+    from uavho.planners import plan_stack
+    from uavho.rl.train import REFERENCE_STATES, episode_cap
+    problem = app.prepare_stack("leuven", (20.0, 40.0, 80.0, 120.0), start_h=120.0, goal_h=20.0,
+                                threshold_dbm=-75.0, weights=(0.3, 0.3, 0.4), top_k=5,
+                                cache_dir=shared_cache)
+    j_opt = plan_stack(problem.stack).metrics.objective
+    cfg = DEFAULT.replace(top_k=5)
+    res = train(problem.stack, cfg, seed=0, optimum=j_opt)
+    assert res.episodes_allowed == episode_cap(cfg, 4 * 150 * 150 * 5) == 200_000
+    assert res.episodes_allowed == round(30_000 * 4 * 150 * 150 * 5 / REFERENCE_STATES)
+    assert res.settled and res.greedy.status == "reached" and 30_000 < res.episodes_done
+    assert res.greedy.evaluation.metrics.optimality_gap_pct <= 1e-9

@@ -67,7 +67,9 @@ class AgentConfig:
 
     Attributes
     ----------
-    episodes : number of training episodes; with ``stop = "converged"`` the most it may run.
+    episodes : number of training episodes; with ``stop = "converged"`` the most it may run on
+        a problem of the default size or smaller, and proportionally more on a larger one
+        (:func:`episode_cap`: a 4-layer stack with K = 5 has 6.7 times the states).
     alpha : learning rate α of eq. (5), in (0, 1].
     discount : discount factor β of eq. (5), in [0, 1].
     epsilon : initial exploration rate ε₀, in [0, 1].
@@ -530,6 +532,7 @@ class TrainResult:
         the greedy rollout's (None when none did, or the rollout does not reach), and the
         environment steps up to and including it.
     planning_updates : states popped by the model sweeps (``replay = "sweep"``), 0 otherwise.
+    episodes_allowed : the episodes the run could take (:func:`episode_cap`).
     """
 
     q: np.ndarray
@@ -550,11 +553,26 @@ class TrainResult:
     first_final_episode: int | None = None
     steps_to_first_final: int | None = None
     planning_updates: int = 0
+    episodes_allowed: int = 0
 
 
 
 #: With ``stop = "converged"``, the greedy rollout is checked after every CHECK_EVERY episodes.
 CHECK_EVERY = 100
+#: The states of the problem ``episodes`` is the cap of (150 x 150 points, K = 3, one layer);
+#: a larger problem may run proportionally more before it settles (:func:`episode_cap`).
+REFERENCE_STATES = 150 * 150 * 3
+
+
+def episode_cap(config: AgentConfig, n_states: int) -> int:
+    """The episodes a run may take: ``config.episodes``, or with ``stop = "converged"`` that
+    many per :data:`REFERENCE_STATES` states of the problem (never fewer): a settled run stops
+    before (on the default problem by about 7 200), and a 3-D stack with K = 5, of 6.7 times
+    the states, took up to 120 000 to settle where 30 000 stopped it unsettled."""
+    if config.stop != "converged":
+        return config.episodes
+    return min(max(config.episodes, math.ceil(config.episodes * n_states / REFERENCE_STATES)),
+               int(S.EPISODES.hi))
 #: Seconds a jitted training call should take at most: fewer episodes per call when episodes are
 #: slow (Ctrl-C, SIGTERM and the progress bar act between calls; the results do not depend on it)
 CALL_S = 0.25
@@ -588,7 +606,7 @@ def training_bytes(mission: Mission | StackMission, config: AgentConfig) -> int:
     if config.replay == "sweep":  # tried-transition bits, prev_pos, vprop/queue/in_q
         words = (moves * config.top_k + 63) // 64
         model = states * 2 * words * 8 + points * moves * 8 + states * 13
-    return q + tables + model + config.episodes * 17
+    return q + tables + model + episode_cap(config, states) * 17
 
 
 def check_mission(mission: Mission | StackMission, config: AgentConfig,
@@ -707,7 +725,7 @@ def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: 
         if q.shape != (t.n_states, t.n_actions):
             raise ConfigError(f"the initial Q-table has shape {q.shape}; this mission and state "
                               f"need {(t.n_states, t.n_actions)}")
-    n = config.episodes
+    n = episode_cap(config, t.n_states)
     ep_return = np.zeros(n, dtype=np.float64)
     ep_steps = np.zeros(n, dtype=np.int64)
     ep_reached = np.zeros(n, dtype=np.bool_)
@@ -777,7 +795,7 @@ def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: 
                        converged_episode=converged_at, first_final_episode=first,
                        steps_to_first_final=None if first is None
                        else int(curve.episode_steps[:first + 1].sum()),
-                       planning_updates=int(model.info[2]))
+                       planning_updates=int(model.info[2]), episodes_allowed=n)
 
 
 class _Model:
