@@ -402,7 +402,8 @@ def test_a_city_too_large_for_memory_is_refused_before_any_allocation(cli, tmp_p
     d["scenario"].update(warehouse_m=[100.0, 100.0], dropoff_m=[900.0, 900.0])
     code, _, err = cli("build-heatmap", "--scenario",
                        write_scenario_toml(tmp_path / "huge.toml", d), "--h", "40")
-    assert code == 1 and "city raster" in err and "GiB" in err and err.count("\n") == 1
+    assert code == 1 and "building raster of 200000x200000 pixels of 5 m" in err and "GiB" in err
+    assert err.count("\n") == 1
 
 
 @pytest.mark.parametrize("argv, words", [

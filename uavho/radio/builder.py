@@ -130,12 +130,14 @@ def map_bytes(grid_size: int, n_cells: int, n_sites: int, los_mode: str = "geome
 def check_fits(scenario: Scenario, available: int | None = None,
                los_mode: str = "geometric") -> None:
     """Refuse, before any allocation, a map that would not fit in the available memory."""
-    pixels = round(scenario.area_m / scenario.city.resolution_m) ** 2 \
-        if scenario.city.source == "model" else 0
+    side = round(scenario.area_m / scenario.city.resolution_m)
+    pixels = side ** 2 if scenario.city.source == "model" else 0
+    raster = (f", with a building raster of {side}x{side} pixels of "
+              f"{scenario.city.resolution_m:g} m" if pixels else "")
     check_memory(map_bytes(scenario.grid_size, scenario.n_cells, len(scenario.sites), los_mode,
                            scenario.radio.shadowing.enabled, pixels),
                  f"the radio map of scenario {scenario.name!r} ({scenario.grid_size}x"
-                 f"{scenario.grid_size} points x {scenario.n_cells} cells)",
+                 f"{scenario.grid_size} points x {scenario.n_cells} cells{raster})",
                  "use a coarser step_m (and city.resolution_m, the building raster's pixel), a "
                  "smaller area or fewer cells", available)
 
