@@ -49,7 +49,9 @@ def cdf_figure(sweep: Sweep, altitude_m: float = FIGURE_ALTITUDE_M,
             ax.step(x, y, where="post", color=colors[s], label=s, gid=f"cdf:{s}", **st)
         ax.axvline(th, color="0.35", linewidth=0.8, linestyle=":", gid="threshold", zorder=1)
         ax.annotate(f"$T_\\mathrm{{th}}$ = {th:g} dBm", (th, 0.98), xytext=(3, 0),
-                    textcoords="offset points", va="top", fontsize=6.5)
+                    textcoords="offset points", va="top", fontsize=6.5, zorder=5,
+                    bbox={"boxstyle": "square,pad=0.1", "facecolor": "white", "edgecolor": "none",
+                          "alpha": 0.85})  # readable over the curves it crosses
         ax.set_xlabel(f"serving RSRP [dBm] (h = {h:g} m)")
         ax.set_ylabel("CDF")
         ax.set_ylim(0, 1.0)
