@@ -60,11 +60,12 @@ def build_heatmap(
     sc = with_raytracing(sc, **o.raytracing_changes(samples, max_depth, reflection, diffraction,
                                                     scattering, refraction))
     check_fits(sc, los_mode=los.value)  # before the city raster, which is as large as the area
-    # built once for every altitude: the LoS of geometric maps, the masts' roofs in every mode
-    raster = city_raster(sc.area_m, sc.city) if sc.city.source == "model" else None
     rows, started = [], {}
     with sigterm_as_ctrl_c() as exit_code:
         try:
+            # built once for every altitude (the LoS of geometric maps, the masts' roofs in
+            # every mode); a signal while it is drawn is an interrupt like any other
+            raster = city_raster(sc.area_m, sc.city) if sc.city.source == "model" else None
             for alt in altitudes:
                 started[alt] = time.time()
                 t0 = time.perf_counter()
@@ -84,10 +85,13 @@ def build_heatmap(
                         done_alts.append(last)
             done = ", ".join(f"{a:g}" for a in done_alts)
             rows = done_alts
-            rest = "" if force else "; the same command builds the rest"
+            rest = "" if force or len(rows) == len(altitudes) else \
+                "; the same command builds the rest"
             say(f"interrupted: {len(rows)} of the {len(altitudes)} maps done and cached (h = "
                 f"{done} m){rest}" if rows else
-                f"interrupted before the first of the {len(altitudes)} maps was done{rest}")
+                (f"interrupted before the first of the {len(altitudes)} maps was done{rest}"
+                 if len(altitudes) > 1 else "interrupted before the map was done"
+                 + ("" if force else "; the same command builds it")))
             raise typer.Exit(exit_code()) from None
     table_console(json_out=json_out).print(_table(sc, los.value, thresholds, rows))
     if json_out:

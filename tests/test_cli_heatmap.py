@@ -80,3 +80,16 @@ def test_an_interrupted_build_counts_the_map_cached_as_the_signal_came(cli, cach
     assert (f"interrupted: {after} of the 3 maps done and cached (h = {done} m); the same "
             "command builds the rest") in err
     assert len(list(cache.glob("*.h5"))) == after
+
+
+def test_build_heatmap_interrupted_while_its_raster_is_drawn_says_so(cli, cache, tiny_toml,
+                                                                     monkeypatch):
+    import uavho.cli.heatmap as h
+
+    def raster(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(h, "city_raster", raster)
+    code, _, err = cli("build-heatmap", "--scenario", tiny_toml, "--h", "40")
+    assert code == 130 and err == "interrupted before the map was done; the same command " \
+        "builds it\n", err

@@ -392,3 +392,25 @@ def test_a_scene_s_files_are_found_as_mitsuba_finds_them(tmp_path):
     assert scene_digest(make(tmp_path / "copy")) == base
     for edit in ({"c": b"moved"}, {"b": b"moved"}, {"d": b"moved"}):
         assert scene_digest(make(tmp_path / next(iter(edit)), **edit)) != base, edit
+
+
+def test_a_signal_held_around_a_build_stops_its_raster_and_its_blocks(small_scenario):
+    """A Ctrl-C held by an enclosing hold (load_or_build defers the whole build) is heard by the
+    city raster's lots and the builder's blocks: the build stops instead of finishing a map the
+    user stopped (a 400 km city ran 3 minutes on after the signal)."""
+    import signal as sig
+
+    from uavho import interrupts
+    from uavho.config import CityConfig
+    from uavho.radio import build_heatmap, p1410_city
+    with interrupts.held() as outer:
+        assert not interrupts.pending()
+        outer.caught.append(sig.SIGINT)  # as its handler notes a Ctrl-C
+        assert interrupts.pending()
+        with pytest.raises(KeyboardInterrupt):
+            p1410_city(2000.0, CityConfig(seed=1))
+        with pytest.raises(KeyboardInterrupt):
+            build_heatmap(small_scenario, 40.0, "expected")
+        outer.caught.clear()
+    assert not interrupts.pending()
+

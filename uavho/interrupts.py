@@ -56,11 +56,24 @@ def held():
         yield h
         return
     old = h.handlers
+    _ACTIVE.append(h)
     try:
         for sig in (signal.SIGINT, signal.SIGTERM):
             if callable(signal.getsignal(sig)):
                 old[sig] = signal.signal(sig, h.note)
         yield h
     finally:
+        _ACTIVE.remove(h)
         for sig, handler in old.items():
             signal.signal(sig, handler)
+
+
+#: The holds in force (the main thread's, innermost last).
+_ACTIVE: list[Held] = []
+
+
+def pending() -> bool:
+    """Whether a Ctrl-C or SIGTERM came while a hold in force (this one's or an enclosing one's)
+    held it: long Python work inside a hold (a city raster of millions of lots, the builder's row
+    blocks) checks it to stop early instead of finishing what the user stopped."""
+    return any(h.caught for h in _ACTIVE)

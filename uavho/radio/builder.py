@@ -210,6 +210,8 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
     shadow = np.zeros((n, n, m), np.float32)  # unit fields in, shadowing [dB] out (see kernel)
     if sh.enabled:
         for s in range(n_sites):
+            if interrupts.pending():  # a signal held around the build: stop before the next
+                raise KeyboardInterrupt
             field = _site_field(scenario, s, h, SHADOW_SALT, sh.corr_m)
             shadow[:, :, cells["site"] == s] = field[:, :, None]
     u_site = np.zeros((n_sites, 1, 1), np.float32)
@@ -238,14 +240,14 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
                 done += 1
                 if progress:
                     progress(done, total)
-                if held.caught:
+                if held.caught or interrupts.pending():  # (or held around the whole build)
                     break
         else:
             los_site = np.zeros((1, 1, 1), np.uint8)
         rsrp_fn = K.rsrp_map if parallel else K.rsrp_map_serial
         fc_ghz = scenario.radio.fc_hz / 1e9
         for lo, hi in blocks:
-            if held.caught:
+            if held.caught or interrupts.pending():
                 break
             rsrp_fn(xs, ys, h, site_xyz, cells["site"], cells["azimuth_deg"], cells["tilt_deg"],
                     cells["tx_power_dbm"], ant, fc_ghz, scenario.radio.ue_gain_dbi, mode,
@@ -254,6 +256,8 @@ def build_heatmap(scenario: Scenario, altitude_m: float, los_mode: str = "geomet
             if progress:
                 progress(done, total)
     held.replay()  # KeyboardInterrupt if a signal came
+    if interrupts.pending():  # one held around the whole build: the map is not finished
+        raise KeyboardInterrupt
 
     attrs = root_attrs(scenario, h, step, los_mode, identity)
     if mode == K.LOS_EXPECTED:

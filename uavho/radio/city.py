@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import interrupts
 from ..config import CityConfig
 from ..errors import ConfigError, DataError
 from ..inputs import check_size, open_hdf5, path_text, read_npy
@@ -57,6 +58,8 @@ def p1410_city(area_m: float, cfg: CityConfig) -> np.ndarray:
     b_lo = np.ceil(y0 / res - 0.5).astype(np.int64)
     b_hi = np.ceil((y0 + width) / res - 0.5).astype(np.int64)
     for p in range(lots):
+        if interrupts.pending():  # a signal held by the build around us: stop here
+            raise KeyboardInterrupt
         for q in range(lots):
             raster[max(a_lo[p, q], 0):a_hi[p, q], max(b_lo[p, q], 0):b_hi[p, q]] = heights[p, q]
     return raster
