@@ -467,8 +467,10 @@ def _summary_tables(summary: list[dict], over: str = "seeds") -> list[Table]:
 
 
 def _summary_table(thr: float, weights: Weights, rows: list[dict], over: str) -> Table:
-    table = Table(title=f"T_th = {thr:g} dBm, weights {weights.text} "
-                        f"({weights_label(weights)}): mean ± 95 % interval over {over}",
+    name = weights_label(weights)  # (a paper name, or w=(…) which would repeat the weights)
+    table = Table(title=f"T_th = {thr:g} dBm, weights {weights.text}"
+                        + ("" if name.startswith("w=") else f" ({name})")
+                        + f": mean ± 95 % interval over {over}",
                   caption="path metrics over the runs that reached the drop-off")
     for name in ("algorithm", "runs", "reached", "handoffs", "disc. %", "battery %", "J",
                  "gap %"):

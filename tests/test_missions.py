@@ -141,10 +141,12 @@ def test_the_figures_intervals_of_many_missions_are_the_summary_s(many):
     assert half == pytest.approx(float(summary["Prop. 1"]["handoffs_ci95"]), rel=1e-9)
     fig = pareto_figure(sweep)
     (bars,) = [c for c in fig.axes[0].containers if c.get_label() == "Prop. 1"]
-    _, _, (xerr, *_) = bars
+    point, _, (xerr, *_) = bars
     (seg,) = xerr.get_segments()
-    assert (seg[1][0] - seg[0][0]) / 2 == pytest.approx(
-        float(summary["Prop. 1"]["handoffs_ci95"]), rel=1e-9)
+    mean = point.get_xdata()[0]
+    half = float(summary["Prop. 1"]["handoffs_ci95"])
+    assert seg[1][0] - mean == pytest.approx(half, rel=1e-9)  # (the lower end stops at 0)
+    assert mean - seg[0][0] == pytest.approx(min(half, mean), rel=1e-9)
 
 
 def test_the_share_against_the_shortest_path_is_over_missions_per_weight_set(tmp_path):
@@ -167,6 +169,29 @@ def test_the_share_against_the_shortest_path_is_over_missions_per_weight_set(tmp
             return float(r["objective"])
         wins = sum(j("RSRP", m) < j("Sh. Path", m) for m in missions)
         assert shares[(name, 40.0)] == wins / 4  # a share of the 4 missions
+
+
+def test_a_series_that_reached_fewer_missions_is_named_in_the_report(tmp_path):
+    """Q-learning cut to 3 episodes reaches few missions: its means are over those only (a J
+    below Optimal's is no better path), which the report says, and the share against the
+    shortest path says over how many missions it is."""
+    from uavho.report.document import _beats_markdown, _fewer_missions
+    scenario = write_scenario_toml(tmp_path / "tiny.toml", small_scenario_dict())
+    missions = draw_missions(3, 400.0, 20.0, min_separation_m=250.0, seed=1)
+    cfg = SweepConfig(scenario=str(scenario), altitudes_m=(40.0,), seeds=(0, 1),
+                      weights=((0.025, 0.9, 0.075),), missions=missions, episodes=3)
+    run_sweep(cfg, tmp_path / "s", jobs=1, cache_dir=tmp_path / "cache")
+    sweep = load_sweep(tmp_path / "s")
+    got = {}
+    for r in sweep.rows:
+        if r["label"] == "Prop. 1" and r["reached"]:
+            got[(r["start_x"], r["start_y"], r["goal_x"], r["goal_y"])] = True
+    assert len(got) < 3  # 3 episodes do not reach every mission (else the test tests nothing)
+    text = " ".join(_fewer_missions(sweep))
+    assert f"Prop. 1 at 40 m, -65 dBm: {len(got)} of 3" in text and "compare their gaps" in text
+    assert "Optimal at" not in text and "Sh. Path at" not in text  # they reached every mission
+    if got:  # the share against the shortest path is over the missions both reached
+        assert f"(of {len(got)})" in "\n".join(_beats_markdown(sweep, -65.0))
 
 
 def test_missions_through_the_cli(cli, tmp_path):

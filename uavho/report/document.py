@@ -17,7 +17,8 @@ from ..settings import FIGURE_FORMATS
 from ..store import atomic_path, read_heatmap, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
 from ..sweep.folder import resume_command
-from ..sweep.stats import averaged_over, below_optimum
+from ..sweep.spec import display_label
+from ..sweep.stats import averaged_over, below_optimum, mission_key
 from .altitude import altitude_figure, has_layers, stack_markdown
 from .cdf import cdf_figure
 from .common import FIGURE_ALTITUDE_M, _mpl, _pick_altitude, _pick_threshold
@@ -25,7 +26,7 @@ from .comparison import comparison_figure, gap_figure
 from .coverage import _site_positions, coverage_figure, share_text
 from .learning import learning_figure, smoothing_windows
 from .loading import load_heatmaps
-from .missions import beats_shortest, missions_figure
+from .missions import beats_shortest_counted, missions_figure
 from .pareto import pareto_figure
 from .trajectories import trajectories_figure
 
@@ -350,6 +351,7 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
     lines += ["## Summary", "", summary_markdown(summarize(sweep.rows),
                                                     averaged_over(sweep.rows)).rstrip(), ""]
     if len(cfg.missions) > 1:
+        lines += _fewer_missions(sweep)
         lines += _beats_markdown(sweep, th)
     if has_layers(sweep):
         lines += ["## Altitude as a decision: the best fixed altitude against 3-D", "",
@@ -387,8 +389,32 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
     return "\n".join(lines)
 
 
+def _fewer_missions(sweep: Sweep) -> list[str]:
+    """Of a many-missions sweep: the series that reached only some of the missions, whose means
+    of J and of the path metrics are then over other missions than the optimum's (a J below
+    Optimal's is no better path): compare their gaps, each to its own mission's optimum."""
+    n = len(sweep.config.missions)
+    reached: dict[tuple, set] = {}
+    for r in sweep.rows:
+        key = (display_label(r["algorithm"], r["label"]), float(r["altitude_m"]),
+               float(r["threshold_dbm"]))
+        mine = reached.setdefault(key, set())
+        if r["reached"] in (True, "True"):
+            mine.add(mission_key(r))
+    short = [(k, len(v)) for k, v in reached.items() if len(v) < n]
+    if not short:
+        return []
+    listed = "; ".join(f"{s} at {h:g} m, {th:g} dBm: {m} of {n}" for (s, h, th), m in
+                       sorted(short)[:6]) + ("; …" if len(short) > 6 else "")
+    return [f"Some series reached only some of the {n} missions (a mission counts when one of "
+            f"its runs reached it): {listed}. Their means of J, handoffs, disconnectivity and "
+            "battery are over those missions only, not over all of the optimum's, so a J below "
+            "Optimal's is no better path: compare their gaps, each taken to its own mission's "
+            "optimum.", ""]
+
+
 def _beats_markdown(sweep: Sweep, th: float) -> list[str]:
-    shares = beats_shortest(sweep, th)
+    shares = beats_shortest_counted(sweep, th)
     if not shares:  # no shortest-path runs to compare with (or none of a mission reached)
         return []
     alts = sorted({h for _, h in shares})
@@ -396,10 +422,14 @@ def _beats_markdown(sweep: Sweep, th: float) -> list[str]:
     lines = ["## Against the shortest path, mission by mission", "",
              f"Share of the {len(sweep.config.missions)} missions on which each algorithm's "
              f"objective J (mean over seeds) is lower than Sh. Path's on the same mission and "
-             f"weights (T_th = {th:g} dBm; missions both reached).", "",
+             f"weights (T_th = {th:g} dBm; over the missions both reached: \"(of m)\" where "
+             f"they are fewer).", "",
              "| algorithm | " + " | ".join(f"h = {h:g} m" for h in alts) + " |",
              "|---|" + "---|" * len(alts)]
-    for s in series:
-        cells = [f"{100 * shares[(s, h)]:.0f} %" if (s, h) in shares else "–" for h in alts]
+    n = len(sweep.config.missions)
+    for s in series:  # (of fewer missions than all: those both reached, counted)
+        cells = [("–" if (s, h) not in shares else f"{100 * shares[(s, h)][0]:.0f} %"
+                  + ("" if shares[(s, h)][1] == n else f" (of {shares[(s, h)][1]})"))
+                 for h in alts]
         lines.append(f"| {s} | " + " | ".join(cells) + " |")
     return lines + [""]

@@ -80,11 +80,16 @@ def missions_figure(sweep: Sweep, threshold_dbm: float | None = None):
 
 
 def beats_shortest(sweep: Sweep, threshold_dbm: float | None = None) -> dict:
-    """{(series, altitude): share of missions on which its objective J (mean over seeds) is
-    lower than Sh. Path's on the same mission and weights}; shares over the missions both
-    reached. A series run with several weight sets (the baselines: their paths do not depend on
-    the weights, their J does) is one entry per weight set, ``"RSRP · Prop. 1"``, so that every
-    share is over the missions."""
+    """{(series, altitude): share} of :func:`beats_shortest_counted`."""
+    return {k: share for k, (share, _) in beats_shortest_counted(sweep, threshold_dbm).items()}
+
+
+def beats_shortest_counted(sweep: Sweep, threshold_dbm: float | None = None) -> dict:
+    """{(series, altitude): (share of missions on which its objective J (mean over seeds) is
+    lower than Sh. Path's on the same mission and weights, the missions it is over)}; shares
+    over the missions both reached. A series run with several weight sets (the baselines: their
+    paths do not depend on the weights, their J does) is one entry per weight set,
+    ``"RSRP · Prop. 1"``, so that every share is over the missions."""
     th = _pick_threshold(sweep, threshold_dbm)
     g = _groups(sweep, th, dedupe=False)
     mission_of = {r["run_id"]: tuple(r.get("spec", {}).get("mission") or ()) for r in
@@ -110,7 +115,7 @@ def beats_shortest(sweep: Sweep, threshold_dbm: float | None = None) -> dict:
             for w in sets:
                 on = [k for k in both if k[1:] == w]
                 name = s if len(sets) == 1 else f"{s} · {weights_label(Weights(*w))}"
-                out[(name, h)] = sum(mine[k] < base[k] for k in on) / len(on)
+                out[(name, h)] = (sum(mine[k] < base[k] for k in on) / len(on), len(on))
     return out
 
 

@@ -62,8 +62,10 @@ def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
                 # learned series one size smaller each (Prop. 1 and Prop. 2 often coincide)
                 size = (5.2 + 1.6 * optima.index(s) if opt else
                         max(2.4, 4.4 - 1.0 * learned.index(s)) if s in learned else 3.6)
-                ax.errorbar([mx], [my], xerr=[cx] if cx > 0 else None,
-                            yerr=[cy] if cy > 0 else None, linestyle="none", marker=markers[s],
+                # whiskers end at 0 (counts and shares), as Fig. 3's bars do
+                ax.errorbar([mx], [my], xerr=[[min(cx, mx)], [cx]] if cx > 0 else None,
+                            yerr=[[min(cy, my)], [cy]] if cy > 0 else None,
+                            linestyle="none", marker=markers[s],
                             markersize=size, color=colors[s],
                             markerfacecolor="none" if opt else colors[s],
                             markeredgecolor=colors[s] if opt else "white",

@@ -79,7 +79,8 @@ def summarize(rows: list[dict]) -> list[dict]:
     return out
 
 
-def _mission(r: dict) -> tuple:
+def mission_key(r: dict) -> tuple:
+    """The mission of a run's row: (start_x, start_y, goal_x, goal_y)."""
     return tuple(r.get(k) for k in ("start_x", "start_y", "goal_x", "goal_y"))
 
 
@@ -104,7 +105,7 @@ def samples(rows: list[dict], metric: str) -> list[float | None]:
     the runs are several seeds of several missions, one per mission (the mean over its seeds:
     the seeds of one mission are no independent draws of the missions, and counting them as such
     would narrow the interval)."""
-    vals = [(float(r[metric]) if r.get(metric) is not None else None, _mission(r)) for r in rows]
+    vals = [(float(r[metric]) if r.get(metric) is not None else None, mission_key(r)) for r in rows]
     missions = {m for _, m in vals}
     if len(missions) < 2 or len(missions) == len(vals):
         return [v for v, _ in vals]
