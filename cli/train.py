@@ -221,13 +221,13 @@ def _warnings(config, result, preset: str, feasible: bool = True,
     elif not result.interrupted and not over_budget and not result.settled and (
             config.stop == "converged" or (gap is not None and gap > 1.0)):
         # not settled: say by how much it misses the optimum, when that is known
-        off = (f" its J is {gap:.1f} % above the exact optimum's," if gap is not None and gap > 0
-               else "")
+        off = (f": its J is {gap:.1f} % above the exact optimum's" if gap is not None and gap > 0
+               else ", so it may not be optimal")
         allowed = (f"the {result.episodes_allowed} episodes allowed" if config.stop == "converged"
                    else f"{result.episodes_done} episodes")
         lines.append(f"the greedy rollout reaches the drop-off but had not settled after "
-                     f"{allowed}:{off} so it may not be optimal{caveat}; allow more (e.g. "
-                     f"--episodes {2 * result.episodes_done})")
+                     f"{allowed}{off}{caveat}; allow more (e.g. --episodes "
+                     f"{2 * result.episodes_done})")
     return lines
 
 
