@@ -9,6 +9,7 @@ import numpy as np
 from ..config import Weights
 from ..sweep import Sweep, weights_label
 from ..sweep.spec import LAYERS_COLUMN
+from ..sweep.stats import reached
 from .common import (
     _figure,
     _legend_below,
@@ -86,7 +87,7 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
                                 linewidth=1.1 if style == "-" else 0.9, drawstyle="default",
                                 gid=f"profile:{kind}:{s_h:g}:{col}", zorder=2 if style == "-"
                                 else 3)
-                    if style == "--" and not _reached(row):  # where the rollout stopped
+                    if style == "--" and not reached(row):  # where the rollout stopped
                         bottom.plot(dist[-1] / 1000.0, alts[-1], marker="x", markersize=4,
                                     color="black", linestyle="none", zorder=4,
                                     gid=f"not-reached:{s_h:g}:{col}")
@@ -137,7 +138,7 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
                   ("Q-learning (3-D)", {"color": "0.2", "linestyle": "--"}),
                   ("layer change", {"color": "black", "marker": "^", "linestyle": "none",
                                     "markerfacecolor": "white", "markersize": 3})]
-        if any(not _reached(r) for r in (_pick(rows, w, s_h, "qlearning") for w in weight_sets
+        if any(not reached(r) for r in (_pick(rows, w, s_h, "qlearning") for w in weight_sets
                                           for s_h in takeoffs) if r is not None):
             extra.append(("n/r: did not reach (stops there)",
                           {"color": "black", "marker": "x", "linestyle": "none",
@@ -154,10 +155,6 @@ def _pick(rows, w, h, algorithm) -> dict | None:
     labels = sorted({r["label"] for r in runs}, key=lambda lab: (
         not any(r["label"] == lab and r.get("preset") == "default" for r in runs), lab))
     return _representative([r for r in runs if r["label"] == labels[0]]) if runs else None
-
-
-def _reached(row: dict) -> bool:
-    return row["reached"] in (True, "True")
 
 
 def stack_comparison(sweep: Sweep, threshold_dbm: float | None = None) -> list[dict]:

@@ -18,7 +18,7 @@ from ..store import atomic_path, read_heatmap, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
 from ..sweep.folder import resume_command
 from ..sweep.spec import display_label
-from ..sweep.stats import averaged_over, below_optimum, mission_key
+from ..sweep.stats import averaged_over, below_optimum, mission_key, reached
 from .altitude import altitude_figure, has_layers, stack_markdown
 from .cdf import cdf_figure
 from .common import FIGURE_ALTITUDE_M, _mpl, _pick_altitude, _pick_threshold
@@ -394,14 +394,14 @@ def _fewer_missions(sweep: Sweep) -> list[str]:
     of J and of the path metrics are then over other missions than the optimum's (a J below
     Optimal's is no better path): compare their gaps, each to its own mission's optimum."""
     n = len(sweep.config.missions)
-    reached: dict[tuple, set] = {}
+    by_series: dict[tuple, set] = {}
     for r in sweep.rows:
         key = (display_label(r["algorithm"], r["label"]), float(r["altitude_m"]),
                float(r["threshold_dbm"]))
-        mine = reached.setdefault(key, set())
-        if r["reached"] in (True, "True"):
+        mine = by_series.setdefault(key, set())
+        if reached(r):
             mine.add(mission_key(r))
-    short = [(k, len(v)) for k, v in reached.items() if len(v) < n]
+    short = [(k, len(v)) for k, v in by_series.items() if len(v) < n]
     if not short:
         return []
     listed = "; ".join(f"{s} at {h:g} m, {th:g} dBm: {m} of {n}" for (s, h, th), m in

@@ -52,10 +52,15 @@ ALL_RUN_METRICS = ("reached", "episodes", "total_steps", "first_final_episode", 
                    "best_objective", "best_handoffs")
 
 
+def reached(row: dict) -> bool:
+    """Whether a run's row reached the drop-off (a row read back from runs.csv says "True")."""
+    return row["reached"] in (True, "True")
+
+
 def reached_only(rows: list[dict]) -> list[dict]:
     """The runs whose trajectory ended at the drop-off: the only ones whose path metrics mean
     anything (a loop cut short has a small J and battery use because it went nowhere)."""
-    return [r for r in rows if r["reached"] in (True, "True")]
+    return [r for r in rows if reached(r)]
 
 
 def summarize(rows: list[dict]) -> list[dict]:
