@@ -149,11 +149,11 @@ Seed = Annotated[int, typer.Option(
     "--seed", help="Master seed (same seed, same result, bit for bit).")]
 Episodes = Annotated[Optional[str], typer.Option(
     "--episodes", show_default=False,
-    help="Training episodes: a number (exactly that many), or auto (until the greedy rollout "
+    help="Training episodes: a number (exactly that many), auto (until the greedy rollout "
          "settles, checked every 100 episodes, at most the preset's number per 67 500 states — "
-         "150 x 150 points x K = 3 — and never fewer; needs --discount 1 and --state "
-         "position-cell to stop early) [default preset: auto, at most 30000 on a problem of "
-         "that size; paper: 10000].")]
+         "150 x 150 points x K = 3 — and never fewer), or auto:N (until it settles, at most N); "
+         "stopping early needs --discount 1 and --state position-cell [default preset: auto, "
+         "at most 30000 on a problem of that size; paper: 10000].")]
 Out = Annotated[Optional[Path], typer.Option(
     "--out", show_default=False, help="Write the run record (JSON) to this file; - for stdout.")]
 Json = Annotated[bool, typer.Option(

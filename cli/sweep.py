@@ -430,7 +430,7 @@ def _say_unreached(summary: list[dict], rows: list[dict]) -> None:
     fix = ("" if not learners else
            "; for Q-learning, the paper preset's literal settings rarely converge: --preset "
            "default" if all(r.get("preset") == "paper" for r in learners) else
-           "; for Q-learning give more --episodes")
+           "; for Q-learning give more --episodes (auto:N: until each run settles, at most N)")
     runs = "1 run" if n == 1 else f"{n} runs"
     err.print(f"warning: {runs} did not reach the drop-off ({where}); their path metrics are "
               f"left out of the means{fix}.", markup=False)

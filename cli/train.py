@@ -173,13 +173,17 @@ def _warnings(config, result, preset: str, feasible: bool = True,
                                    (config.state != "position-cell", "--state position-cell"),
                                    (config.alpha < 1.0, "--alpha 1")) if bad]
     auto = episode_cap(get_preset(preset).replace(stop="converged"), result.q.shape[0])
+    # more episodes: with an early stop that can act, a larger cap keeps it (auto:N)
+    more = (f"--episodes auto:{2 * result.episodes_allowed}"
+            if config.stop == "converged" and provable
+            else f"--episodes {2 * result.episodes_done}")
     if result.interrupted:  # cut short: running what was asked for is the first thing to try
         fixes.insert(0, f"letting it run its {result.episodes_allowed} episodes")
     elif config.stop == "episodes" and provable and config.episodes < auto:
         fixes.append(f"--episodes auto (train until the greedy rollout settles, at most {auto} "
                      "episodes here)")
     elif preset == "default":  # the paper preset's rollout still loops after 50 000 episodes
-        fixes.append(f"more --episodes (e.g. {2 * result.episodes_done})")
+        fixes.append(f"more episodes (e.g. {more})")
     caveat = f" ({'; '.join(why)})" if why else ""
     lines = []
     over_budget = result.greedy.reached and not result.greedy.evaluation.metrics.feasible
@@ -226,8 +230,7 @@ def _warnings(config, result, preset: str, feasible: bool = True,
         allowed = (f"the {result.episodes_allowed} episodes allowed" if config.stop == "converged"
                    else f"{result.episodes_done} episodes")
         lines.append(f"the greedy rollout reaches the drop-off but had not settled after "
-                     f"{allowed}{off}{caveat}; allow more (e.g. --episodes "
-                     f"{2 * result.episodes_done})")
+                     f"{allowed}{off}{caveat}; allow more (e.g. {more})")
     return lines
 
 

@@ -231,6 +231,32 @@ def test_episodes_auto_stops_when_the_rollout_settles(cli, tiny_toml, cache, tmp
     assert err.count("warning:") == 1 and ("not settled" in err or "does not reach" in err)
 
 
+def test_episodes_auto_n_stops_when_settled_and_never_runs_past_n(cli, tiny_toml, cache,
+                                                                   tmp_path):
+    from uavho.rl.train import REFERENCE_STATES, episode_cap
+    run = tmp_path / "run.json"
+    code, out, err = cli("train", "--scenario", tiny_toml, "--episodes", "auto:5000",
+                         "--out", run)
+    assert code == 0, err
+    doc = json.loads(run.read_text())
+    tr, agent = doc["training"], doc["config"]["agent"]
+    assert tr["settled"] and tr["converged_episode"] == tr["episodes"] < 5000
+    assert agent["stop"] == "converged" and agent["episodes"] == 5000 and not agent["scale_cap"]
+    # cut at N on a run that cannot settle in N: says so, and offers a larger cap
+    code, out, err = cli("train", "--scenario", tiny_toml, "--episodes", " AUTO:3 ",
+                         "--q-init", "zero", "--out", run)
+    assert code == 0, err
+    assert json.loads(run.read_text())["training"]["episodes"] == 3
+    assert "--episodes auto:6" in err and err.count("warning:") == 1
+    # N is the cap on every problem; plain auto scales its cap with the states
+    fixed = DEFAULT.replace(episodes=1000, scale_cap=False)
+    assert episode_cap(fixed, 10 * REFERENCE_STATES) == 1000
+    assert episode_cap(fixed.replace(scale_cap=True), 10 * REFERENCE_STATES) == 10_000
+    for bad in ("auto:0", "auto:", "auto:1.5", "auto:\u0663", "auto:many", "autox:5"):
+        code, _, err = cli("train", "--scenario", tiny_toml, "--episodes", bad, "--out", run)
+        assert code == 1 and err.count("\n") == 1 and "episodes" in err, (bad, err)
+
+
 def test_a_policy_that_does_not_reach_says_what_to_change(cli, tiny_toml, cache):
     code, out, err = cli("train", "--scenario", tiny_toml, "--episodes", "1", "--q-init", "zero")
     assert code == 0, err
@@ -299,7 +325,7 @@ def test_the_warnings_give_advice_that_fits_the_run():
         assert "uavho plan" not in lost[0] and "raise the budget" in lost[0]
     # the paper preset: more episodes do not help it, the default preset does
     paper = _warnings(PAPER, _result(reached=False, status="loop", done=10_000), "paper")
-    assert "--preset default" in paper[0] and "more --episodes" not in paper[0]
+    assert "--preset default" in paper[0] and "more episodes" not in paper[0]
     # cut short: run what was asked for, not twice what was done
     cut = _warnings(DEFAULT, _result(reached=False, status="loop", interrupted=True, done=900),
                     "default")
@@ -311,13 +337,18 @@ def test_the_warnings_give_advice_that_fits_the_run():
     tight = _warnings(DEFAULT, _result(reached=False, status="loop"), "default", binding=True)
     assert "within the energy budget, which binds" in tight[0]
     assert "more episodes are unlikely to help" in tight[0] and "--episodes" not in tight[0]
+    # auto cut at its cap: a larger cap that keeps the early stop (auto:N), not N exact episodes
     short = _warnings(DEFAULT.replace(episodes=500), _result(reached=False, status="loop",
-                                                             done=500), "default")
-    assert "more --episodes (e.g. 1000)" in short[0]
+                                                             done=500, allowed=500), "default")
+    assert "more episodes (e.g. --episodes auto:1000)" in short[0]
+    # ... unless the early stop cannot act (β < 1): then exactly more episodes
+    disc = _warnings(DEFAULT.replace(episodes=500, discount=0.9),
+                     _result(reached=False, status="loop", done=500, allowed=500), "default")
+    assert "(e.g. --episodes 1000)" in disc[0] and "auto:" not in disc[0]
     # an explicit count at or above what auto allows: auto is no advice, more episodes are
     explicit = DEFAULT.replace(episodes=60_000, stop="episodes")
     loop = _warnings(explicit, _result(reached=False, status="loop", done=60_000), "default")
-    assert "more --episodes (e.g. 120000)" in loop[0] and "auto" not in loop[0]
+    assert "more episodes (e.g. --episodes 120000)" in loop[0] and "auto" not in loop[0]
     few = _warnings(DEFAULT.replace(episodes=500, stop="episodes"),
                     _result(reached=False, status="loop", done=500), "default")
     assert "--episodes auto (train until the greedy rollout settles, at most 30000 episodes " \
@@ -333,6 +364,7 @@ def test_the_warnings_give_advice_that_fits_the_run():
     assert _warnings(explicit, _result(done=60_000, gap=0.0), "default") == []
     cap = _warnings(DEFAULT, _result(done=200_000, gap=43.7, allowed=200_000), "default")
     assert "after the 200000 episodes allowed: its J is 43.7 % above" in cap[0]
+    assert "allow more (e.g. --episodes auto:400000)" in cap[0]
 
 
 def test_rollout_of_a_table_whose_heatmap_file_moved_or_was_tampered_with(cli, tiny_toml, cache,

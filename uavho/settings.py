@@ -13,6 +13,7 @@ import numbers
 from dataclasses import dataclass
 
 from .errors import ConfigError
+from .numbers import FLOAT_TEXT
 
 
 def shown_value(value) -> str:
@@ -163,16 +164,21 @@ def check_choice(name: str, value, choices: tuple[str, ...]) -> str:
 
 def episodes_of(value) -> int | str | None:
     """An ``episodes`` setting as given by a user: ``None`` (the preset's), ``"auto"`` (until the
-    greedy rollout settles, at most the preset's number) or a whole number of episodes."""
-    if value is None or (isinstance(value, str) and value.strip().lower() == "auto"):
-        return None if value is None else "auto"
-    if isinstance(value, str):
-        try:
-            value = int(value.strip())
-        except ValueError:
-            raise ConfigError(f"episodes = {value!r} is not allowed: give a whole number of "
-                              f"episodes in {EPISODES.text()} or auto") from None
-    return EPISODES.check_typed("episodes", value)
+    greedy rollout settles, at most the preset's number per 67 500 states), ``"auto:N"`` (until it
+    settles, at most N episodes on any problem) or a whole number of episodes."""
+    if not isinstance(value, str):
+        return None if value is None else EPISODES.check_typed("episodes", value)
+    text = value.strip().lower()
+    if text == "auto":
+        return "auto"
+    head, colon, cap = text.partition(":")
+    capped = bool(colon) and head.strip() == "auto"
+    count = cap if capped else text
+    if not FLOAT_TEXT.fullmatch(count.strip()):
+        raise ConfigError(f"episodes = {value!r} is not allowed: give a whole number of episodes "
+                          f"in {EPISODES.text()}, auto, or auto:N (at most N)")
+    n = EPISODES.check("episodes", count.strip())
+    return f"auto:{n}" if capped else n
 
 
 def episodes_changes(value) -> dict:
@@ -182,4 +188,6 @@ def episodes_changes(value) -> dict:
         return {}
     if value == "auto":
         return {"stop": "converged"}
+    if isinstance(value, str):  # auto:N
+        return {"episodes": int(value.partition(":")[2]), "stop": "converged", "scale_cap": False}
     return {"episodes": value, "stop": "episodes"}

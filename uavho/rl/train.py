@@ -69,7 +69,8 @@ class AgentConfig:
     ----------
     episodes : number of training episodes; with ``stop = "converged"`` the most it may run on
         a problem of the default size or smaller, and proportionally more on a larger one
-        (:func:`episode_cap`: a 4-layer stack with K = 5 has 6.7 times the states).
+        (:func:`episode_cap`: a 4-layer stack with K = 5 has 6.7 times the states) unless
+        ``scale_cap`` is false.
     alpha : learning rate α of eq. (5), in (0, 1].
     discount : discount factor β of eq. (5), in [0, 1].
     epsilon : initial exploration rate ε₀, in [0, 1].
@@ -97,6 +98,8 @@ class AgentConfig:
         is optimistic, so max Q(start) ≥ V*); otherwise nothing proves it and the check is not
         made (:func:`proves_optimality`). It needs α = 1 in practice: with α < 1 values approach
         their targets without reaching them. "episodes": run exactly ``episodes`` episodes.
+    scale_cap : with ``stop = "converged"``, whether ``episodes`` grows with the problem's states
+        as above (the CLI's ``--episodes auto``) or is the cap on every problem (``auto:N``).
     chunk_episodes : episodes per jitted call at most (only the progress granularity; results do
         not depend on it); fewer, down to one, when episodes are so slow that a call would take
         more than :data:`CALL_S`, so that Ctrl-C acts within about that.
@@ -114,6 +117,7 @@ class AgentConfig:
     q_init: str = "relaxed"
     replay: str = "sweep"
     stop: str = "converged"
+    scale_cap: bool = True
     chunk_episodes: int = 500
 
     def __post_init__(self):
@@ -129,6 +133,8 @@ class AgentConfig:
         check_choice("q_init", self.q_init, Q_INITS)
         check_choice("replay", self.replay, REPLAYS)
         check_choice("stop", self.stop, STOPS)
+        if not isinstance(self.scale_cap, bool):
+            raise ConfigError(f"scale_cap = {self.scale_cap!r} is not allowed: give true or false")
         if self.replay == "sweep" and self.state != "position-cell":
             raise ConfigError("state = position cannot use replay = sweep (the default preset's): "
                               "only in the Markov state (i, j, k) is a tried transition its own "
@@ -569,7 +575,7 @@ def episode_cap(config: AgentConfig, n_states: int) -> int:
     many per :data:`REFERENCE_STATES` states of the problem (never fewer): a settled run stops
     before (on the default problem by about 7 200), and a 3-D stack with K = 5, of 6.7 times
     the states, took up to 120 000 to settle where 30 000 stopped it unsettled."""
-    if config.stop != "converged":
+    if config.stop != "converged" or not config.scale_cap:
         return config.episodes
     return min(max(config.episodes, math.ceil(config.episodes * n_states / REFERENCE_STATES)),
                int(S.EPISODES.hi))

@@ -151,7 +151,7 @@ class RunSpec:
     top_k: int
     seed: int | None = None
     preset: str | None = None
-    episodes: int | str | None = None  # a number, "auto" or None (the preset's)
+    episodes: int | str | None = None  # a number, "auto", "auto:N" or None (the preset's)
     #: Q-learning settings changed on top of the preset, ((name, value), ...) sorted by name
     agent: tuple[tuple[str, object], ...] = ()
     #: a baseline's serving-cell policy when not the paper's strongest cell (uavho.handover)
@@ -218,7 +218,7 @@ class SweepConfig:
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     presets: tuple[str, ...] = ("default",)
     top_k: int = 3
-    episodes: int | str | None = None  # a number, "auto" or None (the preset's)
+    episodes: int | str | None = None  # a number, "auto", "auto:N" or None (the preset's)
     #: Q-learning settings changed on top of every preset (as ``uavho train`` takes them), e.g.
     #: (("replay", "backward"), ("state", "position")); the runs are labelled with them
     agent: tuple[tuple[str, object], ...] = ()
@@ -298,8 +298,8 @@ class SweepConfig:
         for p in self.presets:
             check_choice("presets", p, S.PRESETS)
         S.TOP_K.check_typed("top_k", self.top_k)
-        if self.episodes is not None:
-            S.episodes_of(self.episodes)
+        if self.episodes is not None:  # one spelling of each: "auto:N", not " AUTO: N"
+            object.__setattr__(self, "episodes", S.episodes_of(self.episodes))
         distinct("associations", self.associations)
         for name in ("scenario", "los_mode", "heatmap_file", "heatmap_key"):
             v = getattr(self, name)
@@ -371,7 +371,7 @@ class SweepConfig:
                 raise ConfigError("agent is a list of (setting name, value) pairs")
             names = [k for k, _ in self.agent]
             distinct("agent", names)
-            if "top_k" in names or "episodes" in names or "stop" in names:
+            if {"top_k", "episodes", "stop", "scale_cap"} & set(names):
                 raise ConfigError("agent sets the Q-learning hyperparameters; give top_k and "
                                   "episodes as the sweep's own settings")
             for p in self.presets:  # every variant must be a valid agent
