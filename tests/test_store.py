@@ -82,6 +82,27 @@ def test_inputs_that_do_not_change_the_tensor_share_the_key(cache):
     b, built = load_or_build(scenario_from_dict(d), 40.0)
     assert not built and a.key == b.key
 
+    # nor do the settings a map of its kind does not read, or how a number is written
+    def key(mode="geometric", **radio):
+        d = small_scenario_dict(**radio)
+        for name, change in _site_changes.items():
+            d["sites"][0][name] = change
+        return heatmap_identity(scenario_from_dict(d), 40.0, mode)[1]
+
+    _site_changes = {}
+    base = key()
+    assert key(tx_power_dbm=27) == base  # 27 and 27.0
+    assert key(los_corr_m=80.0) == base and key("sampled", los_corr_m=80.0) != key("sampled")
+    off = {"enabled": False, "corr_m": 50.0, "seed": 3}
+    assert key(shadowing={**off, "seed": 4, "corr_m": 90.0}) == key(shadowing=off) != base
+    assert key(shadowing={"enabled": True, "corr_m": 50.0, "seed": 4}) != base  # when on, it is
+    _site_changes.update(tilt_deg=8, tx_power_dbm=27.0)  # the scenario's own values
+    assert key() == base
+    _site_changes.update(azimuths_deg=[-350.0, 130.0, -110.0])  # 10, 130, 250 degrees
+    assert key() == base
+    _site_changes.update(tilt_deg=9.0)
+    assert key() != base
+
 
 @pytest.mark.parametrize("damage", ["truncate", "flip", "version", "foreign"])
 def test_damaged_file_is_reported_and_rebuilt(small_scenario, cache, damage):

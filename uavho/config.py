@@ -249,6 +249,13 @@ class Site:
     tilt_deg: float | None = None  # None: the scenario's antenna tilt
     tx_power_dbm: float | None = None  # None: the scenario's transmit power
 
+    def __post_init__(self):
+        # one spelling of each direction, degrees in [0, 360) from +x: -90 and 360 are 270 and 0
+        # (the same map, built from the same number, under the same key)
+        turns = (float(a) % 360.0 + 0.0 for a in self.azimuths_deg)  # (+ 0.0: no -0.0)
+        object.__setattr__(self, "azimuths_deg",
+                           tuple(0.0 if a == 360.0 else a for a in turns))  # (-1e-20 % 360)
+
 
 @dataclass(frozen=True)
 class Scenario:

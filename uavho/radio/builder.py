@@ -10,13 +10,24 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+import typing
 from collections.abc import Callable
 
 import numpy as np
 
 from .. import interrupts, raytrace
 from .._version import __version__
-from ..config import CityConfig, Scenario, check_altitude, check_los_mode
+from ..config import (
+    AntennaConfig,
+    CityConfig,
+    RadioConfig,
+    RayTracingConfig,
+    Scenario,
+    ShadowingConfig,
+    Site,
+    check_altitude,
+    check_los_mode,
+)
 from ..errors import DataError
 from ..heatmap import FORMAT, FORMAT_VERSION, Heatmap, heatmap_key
 from ..inputs import check_regular, path_text
@@ -87,11 +98,51 @@ def _site_field(scenario: Scenario, site: int, altitude_m: float, salt: int, cor
     return gaussian_field(scenario.grid_size, scenario.step_m, corr_m, np.random.default_rng(seq))
 
 
+#: Fields of the scenario's settings that hold whole numbers (seeds, counts); every other number
+#: is a float in the key, so that ``tx_power_dbm = 27`` and ``27.0`` are one map.
+_WHOLE_FIELDS = frozenset(name for cls in (AntennaConfig, ShadowingConfig, RadioConfig,
+                                           RayTracingConfig, CityConfig, Site)
+                          for name, hint in typing.get_type_hints(cls).items() if hint is int)
+
+
+def _as_floats(value, name: str = ""):
+    """``value`` with every whole number of a float setting written as a float (recursively)."""
+    if isinstance(value, dict):
+        return {k: _as_floats(v, k) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_as_floats(v, name) for v in value]
+    if isinstance(value, int) and not isinstance(value, bool) and name not in _WHOLE_FIELDS:
+        return float(value)
+    return value
+
+
 def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
-    """Every input that changes the tensor: the canonical config behind the cache key."""
+    """Every input that changes the tensor, and nothing else: the canonical config behind the
+    cache key. Settings a map of this kind does not read are left out (shadowing when it is off,
+    and for a ray-traced map, whose RSRP has no shadowing term; the LoS field's correlation
+    outside ``sampled`` mode; the city generator's statistics when the buildings come from a
+    raster file or a scene), a site's tilt or power equal to the scenario's is the scenario's,
+    and every number of a float setting is a float."""
     d = scenario.to_dict()
     for k in ("name", "description", "uav", "warehouse_m", "dropoff_m"):
         d.pop(k)
+    radio, city = d["radio"], d["city"]
+    sionna = scenario.city.source == "sionna"
+    if sionna or not scenario.radio.shadowing.enabled:
+        radio["shadowing"] = {"enabled": False}
+    if sionna or los_mode != "sampled":
+        radio.pop("los_corr_m")
+    if sionna or scenario.city.raster:
+        for k in ("environment", "alpha", "beta_per_km2", "gamma_m", "seed"):
+            city.pop(k)
+    if sionna:
+        city.pop("resolution_m")
+    for site in d["sites"]:
+        if site["tilt_deg"] == scenario.radio.antenna.tilt_deg:
+            site["tilt_deg"] = None
+        if site["tx_power_dbm"] == scenario.radio.tx_power_dbm:
+            site["tx_power_dbm"] = None
+    d = _as_floats(d)
     if scenario.city.source == "sionna":  # the scene's content and how it is ray-traced
         d["sionna"] = {"version": raytrace.sionna_version(), "tx_batch": raytrace.TX_BATCH,
                        "scene": raytrace.scene_digest(scenario.city.scene)}
