@@ -28,6 +28,10 @@ def report(
         "--threshold", show_default=False,
         help="T_th in dBm of the figures, one of the sweep's thresholds [default: -65 if swept, "
              "else the first].")] = None,
+    heatmap: Annotated[Optional[Path], typer.Option(
+        "--heatmap", show_default=False,
+        help="For a sweep over one given map (sweep --heatmap FILE) whose file has moved: its "
+             "new place (the recorded key is checked).")] = None,
     cache_dir: o.CacheDir = None, quiet: o.Quiet = False,
 ) -> None:
     """Draw the paper's Figs. 1 to 5 (and more) from a sweep's records; write DIR/report.md."""
@@ -36,7 +40,8 @@ def report(
     with sigterm_as_ctrl_c() as exit_code:
         try:
             res = write_report(sweep_dir, fmt=fmt.value, altitude_m=altitude,
-                               threshold_dbm=threshold, cache_dir=cache_dir, on_warning=warn)
+                               threshold_dbm=threshold, cache_dir=cache_dir, on_warning=warn,
+                               heatmap_file=heatmap)
         except KeyboardInterrupt:  # each figure is written whole or not at all
             say(f"interrupted: the figures written so far are whole, report.md was not "
                  f"written; uavho report {quote(str(sweep_dir))} draws them all again")
@@ -52,5 +57,8 @@ def render(res, to_stdout: bool = False) -> None:
     lines.append(f"{'report':<15} {res.report}")
     for line in lines:
         out.print(line, soft_wrap=True, markup=False) if to_stdout else note(line)
-    note(f"{len(res.figures)} figures from {res.runs} of {res.expected} runs "
-         f"(Figs. 4-5 at h = {res.altitude_m:g} m, T_th = {res.threshold_dbm:g} dBm)")
+    drawn = (f"{res.runs} of {res.expected} runs" if res.threshold_runs is None else
+             f"the {res.threshold_runs} runs at T_th = {res.threshold_dbm:g} dBm ({res.runs} of "
+             f"{res.expected} runs recorded)")
+    note(f"{len(res.figures)} figures from {drawn} (Figs. 4-5 at h = {res.altitude_m:g} m, "
+         f"T_th = {res.threshold_dbm:g} dBm)")

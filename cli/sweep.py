@@ -60,7 +60,7 @@ _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "p
 
 
 def sweep(
-    altitudes: o.Altitudes = None, thresholds: o.Thresholds = f"{o.DEFAULTS['threshold']:g}",
+    altitudes: o.SweepAltitudes = None, thresholds: o.Thresholds = f"{o.DEFAULTS['threshold']:g}",
     weights: Annotated[Optional[list[str]], typer.Option(
         "--weight-sets", "--weights", show_default=False, metavar="W_EN,W_SIG,W_HO",
         help="One or several weight sets w_en,w_sig,w_ho (repeat the option for several) "

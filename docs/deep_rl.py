@@ -45,8 +45,14 @@ try:
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
 except ImportError as exc:  # pragma: no cover - the message is the point
-    sys.exit(f"deep_rl.py needs stable-baselines3 ({exc}): install a CPU build of PyTorch, then "
-             "pip install -e '.[sb3]' (docs/install.md#sb3)")
+    _MISSING = (f"deep_rl.py needs stable-baselines3 ({exc}): install a CPU build of PyTorch, "
+                "then pip install -e '.[sb3]' (docs/install.md#sb3)")
+    if not {"-h", "--help"} & set(sys.argv[1:]):  # --help shows the options without them
+        sys.exit(_MISSING)
+    gym = torch = DQN = PPO = make_vec_env = None
+    BaseCallback = object
+else:
+    _MISSING = None
 
 import uavho.gym  # noqa: F401  (registers "uavho/CargoUav-v0")
 from uavho import app, store
@@ -238,6 +244,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     ap.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = ap.parse_args(argv)
+    if _MISSING:
+        sys.exit(_MISSING)
     learners = [n for n in args.learners.split(",") if n]
     if any(n not in LEARNERS for n in learners):
         ap.error(f"--learners: choose from {', '.join(LEARNERS)}")

@@ -293,10 +293,13 @@ def test_the_formats_page_names_every_column_of_the_run_table():
 
 
 def test_the_readme_counts_the_tests_it_names():
-    """Where the README's reliability table gives a test file's number of tests, it is the
-    number pytest collects there."""
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    claimed = {f: int(n) for f, n in re.findall(r"`tests/(test_\w+\.py)` \((\d+)", text)}
+    """Where the README's reliability table (or docs/reliability.md) gives a test file's number
+    of tests, it is the number pytest collects there."""
+    claimed = {}
+    for page in ("README.md", "docs/reliability.md"):
+        text = (ROOT / page).read_text(encoding="utf-8")
+        for f, n in re.findall(r"`tests/(test_\w+\.py)` \((\d+)", text):
+            assert claimed.setdefault(f, int(n)) == int(n), (page, f)  # the pages agree
     assert claimed
     r = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q",
                         *[f"tests/{f}" for f in claimed]], cwd=ROOT, capture_output=True,

@@ -517,9 +517,24 @@ def test_a_sweep_over_a_heatmap_file_is_drawn_from_that_file(made, tmp_path, cli
     assert (tmp_path / "s" / "figures" / "coverage.png").exists()
     head = (tmp_path / "s" / "report.md").read_text().splitlines()[2]
     assert head.startswith(f"Heatmap file `{tmp_path / 'map.h5'}`")  # not the scenario's map
-    (tmp_path / "map.h5").unlink()
+    (tmp_path / "map.h5").rename(tmp_path / "moved.h5")
     msg = _one_line_error(cli, tmp_path / "s", "--cache-dir", tmp_path / "empty-cache")
-    assert "map.h5" in msg and "put it back" in msg
+    assert "map.h5" in msg and "put it back, or give its new place with --heatmap FILE" in msg
+    # its new place, given: drawn from it, the key checked
+    code, out, err = cli("report", tmp_path / "s", "--heatmap", tmp_path / "moved.h5",
+                         "--cache-dir", tmp_path / "empty-cache")
+    assert code == 0, err
+    other = sorted(Path(made["cache"]).glob("*_h40m_*.h5"))[0]
+    msg = _one_line_error(cli, tmp_path / "s", "--heatmap", other,
+                          "--cache-dir", tmp_path / "empty-cache")
+    assert "key" in msg, msg
+    # the sweep's resume names the option too
+    code, out, err = cli("sweep", "--out", tmp_path / "s", "--resume")
+    assert code == 1 and err.count("\n") == 1, err
+    assert "is no longer there: give its new place with --heatmap FILE" in err
+    code, out, err = cli("sweep", "--out", tmp_path / "s", "--resume", "--heatmap",
+                         tmp_path / "moved.h5", "--no-report")
+    assert code == 0 and "0 runs this time" in err, err
 
 
 def test_a_partial_sweep_is_drawn_and_says_so(made, tmp_path):
@@ -704,7 +719,7 @@ def test_both_presets_share_one_optimum_line_per_weight_set(odd_sweep):
         assert gids[g].get_color() == gids["return:" + g.split(":", 1)[1]].get_color()
 
 
-def test_a_report_at_another_threshold_does_not_overwrite_the_main_one(odd_sweep):
+def test_a_report_at_another_threshold_does_not_overwrite_the_main_one(odd_sweep, capsys):
     _, _, base = odd_sweep
     main = write_report(base / "sweep", cache_dir=base / "cache")
     other = write_report(base / "sweep", threshold_dbm=-70.0, cache_dir=base / "cache")
@@ -713,6 +728,14 @@ def test_a_report_at_another_threshold_does_not_overwrite_the_main_one(odd_sweep
     for f in list(main.figures.values()) + list(other.figures.values()):
         assert f.exists()
     assert "-70 dBm" in other.report.read_text() and "_T-70dBm.png" in other.report.read_text()
+    # the runs it draws are that threshold's, and the summary line says so
+    at = [r for r in load_sweep(base / "sweep").rows if float(r["threshold_dbm"]) == -70.0]
+    assert other.threshold_runs == len(at) < other.runs
+    from uavho.cli.report import render
+    capsys.readouterr()
+    render(other)
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert f"from the {len(at)} runs at T_th = -70 dBm ({other.runs} of " in last, last
 
 
 def test_a_report_threshold_must_be_one_of_the_sweep_s(odd_sweep):

@@ -49,6 +49,7 @@ class ReportResult:
     runs: int
     expected: int
     notes: list[str] = field(default_factory=list)
+    threshold_runs: int | None = None  #: runs at ``threshold_dbm``, if the sweep has others
 
 
 def _save(fig, path: Path, fmt: str) -> None:
@@ -72,7 +73,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
                  threshold_dbm: float | None = None, cache_dir=None,
                  on_warning: Callable[[str], None] | None = None,
                  progress: Callable[[str], None] | None = None,
-                 executor: Executor | None = None) -> ReportResult:
+                 executor: Executor | None = None, heatmap_file=None) -> ReportResult:
     """Draw every figure of the sweep in ``path`` into ``path/figures`` and write ``report.md``
     (for a threshold other than the sweep's main one, ``figures/<name>_T<T_th>dBm.<fmt>`` and
     ``report_T<T_th>dBm.md``, so that one threshold's report never overwrites another's).
@@ -87,6 +88,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
         are rebuilt from the sweep's scenario.
     progress : called with the name of each figure before it is drawn (with ``executor``: when
         it is handed out).
+    heatmap_file : for a sweep over one given map that has moved since, its new place (its key
+        must be the recorded one).
     executor : a ``concurrent.futures`` executor of local processes (the sweep's workers) that
         draw the figures side by side, each reading the sweep and the maps it needs from their
         files; the same files as drawn here, byte for byte.
@@ -109,7 +112,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
                      f"nearest, {h:g} m")
     if progress:
         progress("heatmaps")
-    heatmaps = load_heatmaps(sweep, cache_dir=cache_dir, on_warning=on_warning)
+    heatmaps = load_heatmaps(sweep, cache_dir=cache_dir, on_warning=on_warning,
+                             heatmap_file=heatmap_file)
     captions = _captions(sweep, heatmaps, th, h)
     has_q = any(r["algorithm"] == "qlearning" for r in sweep.rows)
     has_opt = any(r["algorithm"] == "optimal" for r in sweep.rows)
@@ -182,7 +186,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
     return ReportResult(path=sweep.path, report=report, figures=written,
                         captions={k: captions[k] for k in written}, altitude_m=h,
                         threshold_dbm=th, runs=len(sweep.records), expected=sweep.expected,
-                        notes=notes)
+                        notes=notes, threshold_runs=None if len(sweep.config.thresholds_dbm) < 2
+                        else sum(float(r["threshold_dbm"]) == th for r in sweep.rows))
 
 
 def _settle(jobs: list, executor) -> None:
@@ -285,7 +290,8 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                     f"series)" + (" — of many missions: each run's return plus its own "
                                   "mission's J_opt, 0 being its optimum" if len(cfg.missions) > 1
                                   else "") + ". Symmetric-log y axis.",
-        "comparison": f"Fig. 3 — handoffs, disconnectivity (% of distance with RSRP < {th:g} dBm)"
+        "comparison": f"Fig. 3 — handoffs, disconnectivity (% of the distance flown in steps "
+                      f"with RSRP < {th:g} dBm at both ends)"
                       " and battery use per altitude; "
                       + (f"mean over the {len(cfg.missions)} missions (each its mean over "
                          f"{seeds} seed(s) for Q-learning) with 95 % Student-t intervals over "

@@ -13,15 +13,16 @@ from ..sweep.folder import damaged_record
 
 
 def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None] | None = None,
-                  progress: Callable[[int, int], None] | None = None) -> dict[float, object]:
+                  progress: Callable[[int, int], None] | None = None,
+                  heatmap_file=None) -> dict[float, object]:
     """The heatmap of every altitude of the sweep, the very ones its runs used.
 
     A sweep over a given heatmap file (``uavho sweep --heatmap FILE``) reads that file (or, if it
-    moved, the cache's copy with the same key). Otherwise looks first in the cache for the file
-    whose key the records carry; when it is not there, rebuilds it from the sweep's scenario (the
-    key must then match, else the scenario changed since the sweep and the maps would not be the
-    ones the runs saw: DataError). Every record's trajectory must lie on the map of its altitude
-    (:func:`check_on_maps`).
+    moved, ``heatmap_file``, its new place, or the cache's copy with the same key). Otherwise
+    looks first in the cache for the file whose key the records carry; when it is not there,
+    rebuilds it from the sweep's scenario (the key must then match, else the scenario changed
+    since the sweep and the maps would not be the ones the runs saw: DataError). Every record's
+    trajectory must lie on the map of its altitude (:func:`check_on_maps`).
     """
     cfg = sweep.config
     keys: dict[float, str] = {}
@@ -37,8 +38,14 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
     folder = resolve_cache_dir(cache_dir)
     out: dict[float, object] = {}
     file = getattr(cfg, "heatmap_file", None)
+    if heatmap_file is not None and file is None:
+        raise ConfigError("--heatmap names the map of a sweep over one given map (uavho sweep "
+                          "--heatmap FILE); this sweep's maps are its scenario's: leave it out")
     if file is not None:  # a sweep over one given (built or imported) heatmap file
         key = cfg.heatmap_key
+        if heatmap_file is not None:  # its new place: the very map, or nothing
+            hm, _ = app.open_map(None, heatmap_file=str(heatmap_file), expect_key=key)
+            return check_on_maps(sweep, {hm.altitude_m: hm})
         try:
             hm, _ = app.open_map(None, heatmap_file=file, expect_key=key)
             return check_on_maps(sweep, {hm.altitude_m: hm})
@@ -47,8 +54,8 @@ def load_heatmaps(sweep: Sweep, cache_dir=None, on_warning: Callable[[str], None
             if copy is not None:
                 return check_on_maps(sweep, {float(cfg.altitudes_m[0]): copy})
             raise DataError(f"the sweep ran over the heatmap file {file!r}, which cannot be used "
-                            f"now ({exc}); put it back, or give with --cache-dir a cache that "
-                            f"holds the map of key {key[:16]}") from None
+                            f"now ({exc}); put it back, or give its new place with --heatmap "
+                            f"FILE (its key {key[:16]} is checked)") from None
     scenario = None
     for h in sorted(float(x) for x in cfg.altitudes_m):
         key = keys.get(h)

@@ -615,6 +615,10 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
     receives each map's top-K tables by altitude (the check builds them; :func:`_tasks` uses
     them)."""
     if cfg.heatmap_file is not None:
+        if not os.path.lexists(cfg.heatmap_file):  # moved since: say how to name its new place
+            raise DataError(f"the sweep ran over the heatmap file {cfg.heatmap_file!r}, which "
+                            "is no longer there: give its new place with --heatmap FILE (the "
+                            "same map: its key is checked)")
         hm, _ = app.open_map(scenario, cfg.altitudes_m[0], heatmap_file=cfg.heatmap_file,
                              expect_key=cfg.heatmap_key)
         heatmaps = {hm.altitude_m: hm}
