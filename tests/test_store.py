@@ -95,6 +95,9 @@ def test_inputs_that_do_not_change_the_tensor_share_the_key(cache):
     assert key(los_corr_m=80.0) == base and key("sampled", los_corr_m=80.0) != key("sampled")
     off = {"enabled": False, "corr_m": 50.0, "seed": 3}
     assert key(shadowing={**off, "seed": 4, "corr_m": 90.0}) == key(shadowing=off) != base
+    # ... but for the seed of a sampled map: its LoS field is drawn from it
+    assert key("sampled", shadowing={**off, "seed": 4}) != key("sampled", shadowing=off) == \
+        key("sampled", shadowing={**off, "corr_m": 90.0})
     assert key(shadowing={"enabled": True, "corr_m": 50.0, "seed": 4}) != base  # when on, it is
     _site_changes.update(tilt_deg=8, tx_power_dbm=27.0)  # the scenario's own values
     assert key() == base

@@ -118,8 +118,9 @@ def _as_floats(value, name: str = ""):
 
 def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
     """Every input that changes the tensor, and nothing else: the canonical config behind the
-    cache key. Settings a map of this kind does not read are left out (shadowing when it is off,
-    and for a ray-traced map, whose RSRP has no shadowing term; the LoS field's correlation
+    cache key. Settings a map of this kind does not read are left out (shadowing when it is off
+    — but for its seed in ``sampled`` mode, whose LoS field it seeds —, and for a ray-traced map,
+    whose RSRP has no shadowing term; the LoS field's correlation
     outside ``sampled`` mode; the city generator's statistics when the buildings come from a
     raster file or a scene), a site's tilt or power equal to the scenario's is the scenario's,
     and every number of a float setting is a float."""
@@ -130,6 +131,8 @@ def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
     sionna = scenario.city.source == "sionna"
     if sionna or not scenario.radio.shadowing.enabled:
         radio["shadowing"] = {"enabled": False}
+        if not sionna and los_mode == "sampled":  # its LoS field is drawn from the same seed
+            radio["shadowing"]["seed"] = scenario.radio.shadowing.seed
     if sionna or los_mode != "sampled":
         radio.pop("los_corr_m")
     if sionna or scenario.city.raster:

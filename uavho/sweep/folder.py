@@ -87,11 +87,30 @@ class SweepDir:
         except (ValueError, TypeError, AttributeError, RecursionError) as exc:
             raise DataError(f"{where} is damaged or not a uavho sweep ({brief(exc)})") from None
 
-    def write_config(self, cfg: SweepConfig) -> None:
+    def write_config(self, cfg: SweepConfig, uav: dict | None = None) -> None:
+        """Write ``sweep.json``: the sweep's settings, and ``uav``, the scenario's UAV settings its
+        runs flew with (checked on resume: they are in no map's key or run's id)."""
         self.records.mkdir(parents=True, exist_ok=True)
         doc = {"format": SWEEP_FORMAT, "format_version": SWEEP_FORMAT_VERSION,
                "uavho_version": __version__, "config": cfg.to_dict()}
+        if uav is not None:
+            doc["uav"] = uav
         write_text(self.config_file, json.dumps(doc, indent=2, sort_keys=True) + "\n")
+
+    def read_uav(self) -> dict | None:
+        """The UAV settings ``sweep.json`` recorded (None: none, a sweep of an older uavho)."""
+        if not os.path.lexists(self.config_file):
+            return None
+        try:
+            doc = read_json(self.config_file, str(self.config_file), MAX_SWEEP_JSON_BYTES)
+        except _NotJson as exc:
+            raise DataError(f"{self.config_file} is damaged or not a uavho sweep ({exc})") from None
+        uav = doc.get("uav") if isinstance(doc, dict) else None
+        if uav is not None and not (isinstance(uav, dict) and all(
+                isinstance(k, str) and isinstance(v, (int, float, str)) for k, v in uav.items())):
+            raise DataError(f"{self.config_file} is damaged (its uav field is not a table of "
+                            "settings)")
+        return uav
 
     # -- records
     def record_path(self, run_id: str) -> Path:

@@ -13,6 +13,7 @@ import ctypes
 import functools
 import hashlib
 import importlib
+import json
 import os
 import re
 import signal
@@ -609,11 +610,12 @@ def _load_figures() -> None:
 
 
 def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool = True,
-              tables: dict | None = None) -> dict:
+              tables: dict | None = None, ends: dict | None = None) -> dict:
     """The sweep's maps by altitude (built through the cache if needed), checked against the
     sweep's start, goal and K — before anything is written to the sweep folder. ``tables``
     receives each map's top-K tables by altitude (the check builds them; :func:`_tasks` uses
-    them)."""
+    them); ``ends``, in a sweep of one mission, its warehouse and drop-off centres by altitude
+    (what every record's row must hold)."""
     if cfg.heatmap_file is not None:
         if not os.path.lexists(cfg.heatmap_file):  # moved since: say how to name its new place
             raise DataError(f"the sweep ran over the heatmap file {cfg.heatmap_file!r}, which "
@@ -650,6 +652,9 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
                                        goal_m=goal_m)
             if tables is not None:
                 tables[h] = (mission.top_ids, mission.top_rsrp)
+            if ends is not None and not cfg.missions:
+                ends[h] = tuple(c for p in (mission.start, mission.goal)
+                                for c in grid_centre_m(p, hm.step_m, heatmap_origin(hm)))
             if not cfg.missions:
                 moves.add(grid_moves(mission.start, mission.goal))
     if learning and "qlearning" in cfg.algorithms:
@@ -689,8 +694,9 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
     # a new sweep's learners must be able to hold its energy weights; a recorded sweep made by
     # an older uavho is finished as it is (its runs still to do check it one by one)
     tables: dict[float, tuple] = {}  # each map's top-K tables: built once, by the check
+    ends: dict[float, tuple] = {}
     heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning,
-                         learning=not sdir.config_file.exists(), tables=tables)
+                         learning=not sdir.config_file.exists(), tables=tables, ends=ends)
     with sdir.lock():
         # again, holding the folder: a sweep that took it since our first look wins
         now = _check(sdir, *asked)
@@ -698,6 +704,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
             raise ConfigError(f"--out {str(sdir.path)!r} changed while this sweep prepared "
                               f"({'; '.join(now.differences(cfg))}); run the command again")
         records = sdir.read_records(specs)  # a damaged record stops us here
+        _check_world(sdir, records, scenario, ends)
         for rec in records:  # resuming over another map would mix two worlds in one table
             row = rec["row"]
             hm = heatmaps.get(float(row["altitude_m"]))
@@ -715,7 +722,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                     "scenario changed since (or this uavho models its maps otherwise, or the "
                     "record was altered); use another --out")
         try:
-            sdir.write_config(cfg)
+            sdir.write_config(cfg, uav=asdict(scenario.uav))
         except OSError as exc:
             raise DataError(f"cannot write {sdir.config_file} ({_why(exc)}); no run was started "
                             f"and {len(records)} of {len(specs)} runs are recorded; with space "
@@ -792,6 +799,35 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
     return SweepResult(path=sdir.path, total=len(specs), done_before=n_done, ran=ran,
                        interrupted=interrupted or late, rows=rows, summary=summary,
                        seconds=time.perf_counter() - t_start, workers=kept.pool)
+
+
+def _check_world(sdir: SweepDir, records: list[dict], scenario, ends: dict) -> None:
+    """Refuse to add runs to recorded ones of another mission or UAV: the scenario file's
+    warehouse, drop-off and ``[uav]`` are not part of a map's key nor of a run's id, so an edit
+    since the recorded runs would otherwise pool two experiments in one table."""
+    uav = json.loads(json.dumps(asdict(scenario.uav)))
+    then = sdir.read_uav()
+    changed = sorted(k for k in set(uav) | set(then or {}) if then is not None
+                     and then.get(k) != uav.get(k))
+    for rec in records if not changed else ():  # a folder recorded before sweep.json held it
+        cf = rec.get("config") or {}
+        changed = [k for k in ("speed_mps", "energy_budget_kj") if k in cf and cf[k] != uav[k]]
+        if changed:
+            break
+    if changed:
+        raise ConfigError(f"the scenario's UAV changed since the recorded runs "
+                          f"({', '.join(changed)}): new runs would pool with them in one table; "
+                          "use another --out (or undo the change in the scenario file)")
+    for rec in records:
+        row = rec["row"]
+        want = ends.get(float(row["altitude_m"]))
+        have = tuple(row[k] for k in ("start_x", "start_y", "goal_x", "goal_y"))
+        if want is not None and have != want:
+            raise ConfigError(
+                f"the recorded runs flew from ({have[0]:g}, {have[1]:g}) m to ({have[2]:g}, "
+                f"{have[3]:g}) m, and the scenario's warehouse and drop-off are now ({want[0]:g}, "
+                f"{want[1]:g}) m and ({want[2]:g}, {want[3]:g}) m: new runs would pool with them "
+                "in one table; use another --out (or undo the change in the scenario file)")
 
 
 def _why(exc: OSError) -> str:
