@@ -45,7 +45,8 @@ def sigterm_as_ctrl_c():
 
     def on_term(signum, frame):
         came.append(signum)
-        raise Terminated
+        if len(came) == 1:  # the first stops the command; more, while it winds up, change nothing
+            raise Terminated
 
     old = signal.signal(signal.SIGTERM, on_term)
     try:
@@ -54,7 +55,14 @@ def sigterm_as_ctrl_c():
         sys.stderr.write("uavho: interrupted\n")
         raise typer.Exit(128 + signal.SIGTERM) from None
     finally:
-        signal.signal(signal.SIGTERM, old)
+        # after a SIGTERM the command is exiting: a repeated one must not kill it by the default
+        # action before it returns 143 (a batch system may send several). A handler that does
+        # nothing, not SIG_IGN: children started later (in-process callers) must not inherit it
+        signal.signal(signal.SIGTERM, _ignore_term if came else old)
+
+
+def _ignore_term(signum, frame) -> None:
+    """SIGTERM once the command is exiting after one: nothing more to do."""
 
 
 def set_quiet(quiet: bool) -> None:

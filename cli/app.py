@@ -296,6 +296,8 @@ def run() -> None:
     """Console-script entry point."""
     code = main()
     # the command is done and its files are written: a Ctrl-C now would only interrupt the
-    # interpreter's exit (a traceback from whatever finaliser it lands in, and exit code 0)
+    # interpreter's exit (a traceback from whatever finaliser it lands in, and exit code 0), a
+    # SIGTERM turn its exit code into death by the signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     sys.exit(code)

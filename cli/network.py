@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ from uavho.cli._common import (
     set_quiet,
     warn,
 )
-from uavho.config import check_threshold, load_scenario
+from uavho.config import check_threshold, load_scenario, scenario_from_dict
 from uavho.errors import ConfigError
 from uavho.radio import calibrate as cal
 from uavho.radio import layout as lay
@@ -54,11 +55,14 @@ def layout(
     if two_sector is None:  # the leuven plan's two, as far as the sites go
         two_sector = min(2, sites) if isinstance(sites, int) and sites >= 0 else 2
     text = lay.city_toml(sites, isd, seed, area, step, two_sector, tx_power, tilt, name)
+    # read back as a command would read the file, before a byte is written: a scenario no
+    # command could load (too many cells for its grid, ...) is one line, and no file
+    sc = scenario_from_dict(tomllib.loads(text), source="the layout",
+                            base_dir=None if path is None else path.parent)
     if path is None:
         typer.echo(text, nl=False)
         return
     write_text(path, text)
-    sc = load_scenario(path)
     out.print(f"{sc.name}: {len(sc.sites)} sites / {sc.n_cells} cells in {sc.area_m:g} m x "
               f"{sc.area_m:g} m, grid {sc.grid_size}x{sc.grid_size} -> {path}", soft_wrap=True)
     if sc.n_cells < DEFAULT_TOP_K:  # the default K cannot be used on it

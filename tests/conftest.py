@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import pytest
 
@@ -42,8 +44,9 @@ def write_scenario_toml(path, d):
             if isinstance(v, dict):
                 emit(f"{prefix}.{k}", v)
 
-    for section in ("scenario", "radio", "city"):
-        emit(section, d[section])
+    for section in ("scenario", "radio", "city", "uav"):
+        if section in d:
+            emit(section, d[section])
     for site in d["sites"]:
         lines.append("[[sites]]")
         lines += [f"{k} = {_toml(v)}" for k, v in site.items()]
@@ -98,7 +101,11 @@ def cli(capsys):
     from uavho.cli.app import main
 
     def run(*args):
-        code = main([str(a) for a in args])
+        term = signal.getsignal(signal.SIGTERM)
+        try:
+            code = main([str(a) for a in args])
+        finally:  # a command that heard SIGTERM keeps ignoring more until its process exits
+            signal.signal(signal.SIGTERM, term)
         captured = capsys.readouterr()
         return code, captured.out, captured.err
 

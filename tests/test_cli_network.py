@@ -30,6 +30,8 @@ def tiny_toml(tmp_path):
     (["--layout-seed", "-1"], "--layout-seed"),
     (["--name", 'a"b'], "--name"),
     (["--out", "city.txt"], ".toml"),
+    # a layout that is valid as a layout but that no command could load: refused unwritten
+    (["--sites", "1400", "--isd", "200"], "cells and"),
 ])
 def test_layout_bad_input_is_one_line_and_writes_nothing(cli, tmp_path, monkeypatch, args,
                                                          needle):

@@ -275,6 +275,27 @@ def test_resume_refuses_runs_recorded_on_another_map(tmp_path, cache):
     write_scenario_toml(toml, d)
     with pytest.raises(ConfigError, match="not the one the recorded runs used"):
         run_sweep(cfg, out, jobs=1, resume=True)
+    # nor another mission or UAV: in no map's key, they would pool two experiments in a table
+    for part, change, needle in (
+            ("scenario", {"warehouse_m": [150.0, 90.0]},
+             r"the recorded runs flew from \(30, 30\) m to \(370, 350\) m, and the scenario's "
+             r"warehouse and drop-off are now \(150, 90\)"),
+            ("uav", {"rotor_radius_m": 0.5}, r"the scenario's UAV changed since the recorded "
+                                             r"runs \(rotor_radius_m\)")):
+        edited = small_scenario_dict()
+        edited.setdefault(part, {}).update(change)
+        write_scenario_toml(toml, edited)
+        with pytest.raises(ConfigError, match=needle):
+            run_sweep(cfg, out, jobs=1, resume=True)
+    # a folder of an older uavho (no uav in sweep.json): its records' speed and budget are checked
+    doc = json.loads((out / "sweep.json").read_text())
+    del doc["uav"]
+    (out / "sweep.json").write_text(json.dumps(doc))
+    write_scenario_toml(toml, {**small_scenario_dict(), "uav": {"speed_mps": 20.0}})
+    with pytest.raises(ConfigError, match=r"UAV changed since the recorded runs \(speed_mps\)"):
+        run_sweep(cfg, out, jobs=1, resume=True)
+    write_scenario_toml(toml, small_scenario_dict())  # undone: the resume finishes
+    assert run_sweep(cfg, out, jobs=1, resume=True).ran == 1
 
 
 def test_a_damaged_record_stops_the_resume_and_is_kept(tiny, tmp_path, cache):
@@ -566,6 +587,10 @@ def test_a_signal_after_the_last_run_leaves_the_tables_and_says_so(tiny, tmp_pat
                             stderr=subprocess.PIPE, text=True)
     _wait_for_records(proc, out, 4)
     proc.send_signal(sig)
+    for _ in range(10 if sig == signal.SIGTERM else 0):  # a batch system may send several
+        time.sleep(0.02)
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == (143 if sig == signal.SIGTERM else 130), err
     assert len(_rows(out)) == 4 and (out / "runs.h5").is_file()
