@@ -117,10 +117,6 @@ Altitudes = Annotated[Optional[str], typer.Option(
     "--altitudes", "--h", show_default=False,
     help="One or several UAV altitudes in m, comma-separated, e.g. 20,40,80,120 "
          "(1.5 < h <= 300).")]
-SweepAltitudes = Annotated[Optional[str], typer.Option(
-    "--altitudes", "--h", show_default=False,
-    help="The sweep's UAV altitudes in m, comma-separated (1.5 < h <= 300) [default: "
-         "20,40,80,120, the paper's; with --heatmap, the file's].")]
 Layers = Annotated[Optional[str], typer.Option(
     "--layers", show_default=False,
     help="Altitude as a decision: the layer altitudes in m, comma-separated, e.g. 20,40,80,120; "

@@ -60,7 +60,7 @@ _PRESETS = {"default": ("default",), "paper": ("paper",), "both": ("default", "p
 
 
 def sweep(
-    altitudes: o.SweepAltitudes = None, thresholds: o.Thresholds = f"{o.DEFAULTS['threshold']:g}",
+    altitudes: o.Altitudes = None, thresholds: o.Thresholds = f"{o.DEFAULTS['threshold']:g}",
     weights: Annotated[Optional[list[str]], typer.Option(
         "--weight-sets", "--weights", show_default=False, metavar="W_EN,W_SIG,W_HO",
         help="One or several weight sets w_en,w_sig,w_ho (repeat the option for several) "
@@ -140,7 +140,8 @@ def sweep(
 ) -> None:
     """Sweep altitude x threshold x weights x algorithm (x seeds): Fig. 3 of the paper.
 
-    The same command again runs only what is missing (nothing, if the sweep is complete). uavho
+    The altitudes default to the paper's 20,40,80,120 m (with --heatmap, the file's). The same
+    command again runs only what is missing (nothing, if the sweep is complete). uavho
     sweep --out DIR --resume finishes the sweep recorded in DIR; options given with it must agree
     with the recorded ones."""
     set_quiet(quiet)

@@ -155,6 +155,7 @@ _DIFFERENT_ON_PURPOSE = {("sweep", "--out"), ("import-heatmap", "--out"), ("swee
                          ("layout", "--out"), ("layout", "--step"), ("layout", "--name"),
                          ("report", "--h"),  # the figures' altitude: 80 m, the paper's Figs. 4-5
                          ("rollout", "--heatmap"),  # where the table's map file is now
+                         ("report", "--heatmap"),  # where a sweep's given map file is now
                          ("report", "--threshold"), ("import-heatmap", "--h"),
                          ("sweep", "--layers"),  # adds a 3-D series beside each altitude
                          # layout writes a new scenario of N sites; the others read a sites file

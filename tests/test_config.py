@@ -66,6 +66,11 @@ def test_the_building_raster_is_never_coarser_than_the_grid(tmp_path):
     d["scenario"].update(step_m=2.0)
     d["city"] = {"raster": str(tmp_path / "roofs.npy")}
     assert scenario_from_dict(d).city.resolution_m == 5.0
+    # a pixel coarser than the grid: the bound is the step, and the message says so
+    d["city"]["resolution_m"] = 3.0
+    with pytest.raises(ConfigError, match=r"allowed is \[0.5, 2.0\] \(a pixel is at most the grid "
+                                          r"step, scenario.step_m = 2 m"):
+        scenario_from_dict(d)
 
 
 def test_malformed_toml_and_unknown_preset(tmp_path):

@@ -12,6 +12,7 @@ import pytest
 from conftest import small_scenario_dict
 
 from uavho.config import ENVIRONMENTS, CityConfig, scenario_from_dict
+from uavho.errors import DataError
 from uavho.radio import _kernels as K
 from uavho.radio import build_heatmap, cell_table, gaussian_field, p1410_city
 
@@ -230,6 +231,11 @@ def test_user_raster_is_used(tmp_path):
     west = hm.los[:6, :, 3:].astype(bool)
     assert not west.any()
     assert dataclasses.replace(sc.city).raster == str(path.resolve())
+    # heights in centimetres would raise the masts to kilometres: refused, with the likely cause
+    np.save(path, raster * 100)
+    with pytest.raises(DataError, match=r"holds a building of 20000 m; heights are in metres, "
+                                        r"at most 1000 m \(is it in centimetres\?\)"):
+        build_heatmap(scenario_from_dict(d), 40.0)
 
 
 def test_a_map_too_big_for_memory_is_refused_before_allocation(small_scenario):

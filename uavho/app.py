@@ -136,6 +136,15 @@ def weights_of(weights) -> Weights:
     return Weights(w_en, w_sig, w_ho)
 
 
+def _check_ends(sc: Scenario, start_m, goal_m) -> None:
+    """The start and goal inside the scenario's grid and distinct; named as the user gave them
+    (the scenario file's warehouse and drop-off, or --start / --goal)."""
+    snap_endpoints(sc.warehouse_m if start_m is None else start_m,
+                   sc.dropoff_m if goal_m is None else goal_m, sc.step_m, sc.grid_size,
+                   names=("scenario.warehouse_m" if start_m is None else "start_m",
+                          "scenario.dropoff_m" if goal_m is None else "goal_m"))
+
+
 def make_mission(heatmap: Heatmap, scenario: Scenario, *, top_k: int = DEFAULT_TOP_K,
                  threshold_dbm: float = DEFAULT_THRESHOLD_DBM, weights=DEFAULT_WEIGHTS,
                  start_m=None, goal_m=None, tables=None) -> Mission:
@@ -166,8 +175,7 @@ def prepare(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO,
     if heatmap_file is None:
         altitude_m = DEFAULT_ALTITUDE_M if altitude_m is None else altitude_m
         check_top_k(top_k, sc.n_cells)
-        snap_endpoints(sc.warehouse_m if start_m is None else start_m,
-                       sc.dropoff_m if goal_m is None else goal_m, sc.step_m, sc.grid_size)
+        _check_ends(sc, start_m, goal_m)
     hm, built = open_map(sc, altitude_m, los_mode=los_mode, heatmap_file=heatmap_file,
                          cache_dir=cache_dir, progress=progress, on_warning=on_warning,
                          parallel=parallel)
@@ -230,8 +238,7 @@ def prepare_stack(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO, lay
     check_threshold(threshold_dbm)
     check_los_mode(los_mode)
     check_top_k(top_k, sc.n_cells)
-    snap_endpoints(sc.warehouse_m if start_m is None else start_m,
-                   sc.dropoff_m if goal_m is None else goal_m, sc.step_m, sc.grid_size)
+    _check_ends(sc, start_m, goal_m)
     heatmaps, built, missions = [], [], []
     for h in alts:
         report = None if progress is None else (lambda d, n, h=h: progress(d, n, h))

@@ -113,6 +113,20 @@ def _rng(lo=None, hi=None, lo_open=False, integer=False):
     return lambda s, k, v: _number(s, k, v, lo, hi, lo_open, integer)
 
 
+def _pixel(step: float):
+    """The check of a raster's pixel size: 0.5 m to the grid step (a coarser raster would hide
+    buildings between grid points)."""
+    check = _rng(0.5, step)
+
+    def pixel(section, key, value):
+        try:
+            return check(section, key, value)
+        except ScenarioError as exc:
+            raise ScenarioError(f"{exc} (a pixel is at most the grid step, scenario.step_m = "
+                                f"{step:g} m: give a finer raster, or a coarser step)") from None
+    return pixel
+
+
 def _bool(section, key, value):
     if not isinstance(value, bool):
         raise ScenarioError(f"{section}.{key} = {value!r} is not allowed: it must be true or false")
@@ -379,7 +393,7 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
                        alpha=_rng(0.0, 0.95), beta_per_km2=_rng(0.0, 1e5, lo_open=True),
                        gamma_m=_rng(0.0, 500.0, lo_open=True),
                        seed=_rng(0, 2**63 - 1, integer=True),
-                       resolution_m=_rng(0.5, step))
+                       resolution_m=_pixel(step))
     if "resolution_m" not in craw and not craw.get("raster") and city.resolution_m > step:
         # a generated city's raster is never coarser than the grid (a 2 m step: 2 m pixels); a
         # raster file keeps the 5 m of its documented default
@@ -461,7 +475,10 @@ def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None
     def inside(key, default):
         p = _point("scenario", key, top.get(key, list(default)))
         if not (0.0 <= p[0] <= area and 0.0 <= p[1] <= area):
-            raise ScenarioError(f"scenario.{key} = {list(p)} is outside the area [0, {area:g}] m")
+            given = "" if key in top else (" (the default, for a 3 km area: give scenario."
+                                           f"{key} inside this one)")
+            raise ScenarioError(f"scenario.{key} = {list(p)} is outside the area [0, {area:g}] "
+                                f"m{given}")
         return p
 
     # a scene's default endpoints: two points far apart, a tenth of the side in from two corners

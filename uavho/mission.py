@@ -74,8 +74,9 @@ def snap_to_grid(point_m, step_m: float, grid_size: int, name: str,
     area = step_m * grid_size
     if not (math.isfinite(x) and math.isfinite(y) and ox <= x <= ox + area
             and oy <= y <= oy + area):
-        raise ConfigError(f"{name} = {x:g},{y:g} is outside the area: x must be in "
-                          f"[{ox:g}, {ox + area:g}] m and y in [{oy:g}, {oy + area:g}] m")
+        raise ConfigError(f"{name} = {x:.10g},{y:.10g} is outside the area: x must be in "
+                          f"[{ox:.10g}, {ox + area:.10g}] m and y in [{oy:.10g}, "
+                          f"{oy + area:.10g}] m")
     i = min(int((x - ox) // step_m), grid_size - 1)
     j = min(int((y - oy) // step_m), grid_size - 1)
     return i, j

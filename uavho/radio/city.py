@@ -96,7 +96,14 @@ def load_raster(path: str | Path, area_m: float, resolution_m: float) -> np.ndar
     arr = np.asarray(arr, dtype=np.float32)
     if not np.all(np.isfinite(arr)) or arr.min() < 0:
         raise DataError(f"{where} must hold finite heights >= 0 m")
+    if arr.max() > MAX_BUILDING_M:  # centimetres, or feet times ten: no building is that tall
+        raise DataError(f"{where} holds a building of {float(arr.max()):.6g} m; heights are in "
+                        f"metres, at most {MAX_BUILDING_M:g} m (is it in centimetres?)")
     return np.ascontiguousarray(arr)
+
+
+#: The tallest building a raster may hold, m (the tallest one standing is 828 m).
+MAX_BUILDING_M = 1000.0
 
 
 def city_raster(area_m: float, cfg: CityConfig) -> np.ndarray:
