@@ -32,6 +32,16 @@ _piped_width = None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160
 out = Console(highlight=False, width=_piped_width)
 err = Console(stderr=True, highlight=False, soft_wrap=True)  # no hard wraps in logs
 _quiet = False
+#: set when a command has said how it was interrupted (:func:`exit_interrupted`): the CLI adds
+#: its own line only to an interrupt no command explained
+explained = False
+
+
+def exit_interrupted(code: int):
+    """Exit with ``code`` (130, 143) after the command said what its interrupt kept."""
+    global explained
+    explained = True
+    raise typer.Exit(code)
 
 
 @contextlib.contextmanager
@@ -53,7 +63,7 @@ def sigterm_as_ctrl_c():
         yield lambda: 128 + signal.SIGTERM if came else 130
     except Terminated:  # it escaped the command (Typer would exit 130 for any interrupt)
         sys.stderr.write("uavho: interrupted\n")
-        raise typer.Exit(128 + signal.SIGTERM) from None
+        exit_interrupted(128 + signal.SIGTERM)
     finally:
         # after a SIGTERM the command is exiting: a repeated one must not kill it by the default
         # action before it returns 143 (a batch system may send several). A handler that does
@@ -80,6 +90,8 @@ def note(message: str) -> None:
 def say(message: str) -> None:
     """A line on stderr that ``--quiet`` does not silence: what an interrupted command kept and
     what finishes it (the only word on it, as an error's line is)."""
+    global explained
+    explained = True
     err.print(message, markup=False)
 
 

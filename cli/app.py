@@ -242,6 +242,18 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (never raises for user mistakes)."""
     command = typer.main.get_command(app)
     argv = sys.argv[1:] if argv is None else argv
+    common = sys.modules.get("uavho.cli._common")
+    if common is not None:  # (an earlier in-process call's)
+        common.explained = False
+    code = _main(command, argv)
+    common = sys.modules.get("uavho.cli._common")
+    if code in (130, 143) and not (common is not None and common.explained):
+        # an interrupt no command explained (Typer turns one it sees into a silent 130)
+        sys.stderr.write("uavho: interrupted\n")
+    return code
+
+
+def _main(command, argv: list[str]) -> int:
     try:  # (reading the options imports the command's module: a Ctrl-C may come meanwhile)
         odd = odd_number(option_values(command, argv))
         if odd is not None:
@@ -261,11 +273,9 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write(f"uavho: error: {usage_message(exc, argv)}\n")
         return exc.exit_code or 2
     except (typer.Abort, KeyboardInterrupt) as exc:  # (inside a command, Typer exits 130)
-        sys.stderr.write("uavho: interrupted\n")
-        return _interrupted_code(exc)
+        return _interrupted_code(exc)  # (main says it)
     except SystemError as exc:  # Ctrl-C that landed inside a jitted call
         if isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
-            sys.stderr.write("uavho: interrupted\n")
             return _interrupted_code(exc)
         raise
     except typer.Exit as exc:

@@ -12,6 +12,7 @@ from rich.table import Table
 from uavho import app, settings, store
 from uavho.cli import options as o
 from uavho.cli._common import (
+    exit_interrupted,
     out,
     parse_floats,
     print_json,
@@ -92,7 +93,7 @@ def build_heatmap(
                 (f"interrupted before the first of the {len(altitudes)} maps was done{rest}"
                  if len(altitudes) > 1 else "interrupted before the map was done"
                  + ("" if force else "; the same command builds it")))
-            raise typer.Exit(exit_code()) from None
+            exit_interrupted(exit_code())
     table_console(json_out=json_out).print(_table(sc, los.value, thresholds, rows))
     if json_out:
         print_json({"scenario": sc.name, "los_mode": los.value, "maps": rows})

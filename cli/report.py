@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from uavho.cli import options as o
-from uavho.cli._common import note, out, say, set_quiet, sigterm_as_ctrl_c, warn
+from uavho.cli._common import exit_interrupted, note, out, say, set_quiet, sigterm_as_ctrl_c, warn
 from uavho.config import check_altitude
 from uavho.report import FIGURE_ALTITUDE_M, write_report
 
@@ -45,7 +45,7 @@ def report(
         except KeyboardInterrupt:  # each figure is written whole or not at all
             say(f"interrupted: the figures written so far are whole, report.md was not "
                  f"written; uavho report {quote(str(sweep_dir))} draws them all again")
-            raise typer.Exit(exit_code()) from None
+            exit_interrupted(exit_code())
     render(res, to_stdout=True)
 
 

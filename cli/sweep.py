@@ -18,6 +18,7 @@ from uavho import app, settings
 from uavho.cli import options as o
 from uavho.cli._common import (
     err,
+    exit_interrupted,
     note,
     parse_floats,
     parse_point,
@@ -174,6 +175,9 @@ def sweep(
     settings.TIMEOUT_S.check("--connect-timeout", connect_timeout)
     settings.TIMEOUT_S.check("--worker-timeout", worker_timeout)
     if scheduler is not None:
+        if jobs is not None:
+            raise ConfigError("--jobs sets the local worker processes and --scheduler runs on a "
+                              "Dask cluster's workers instead: give one of them")
         scheduler = check_address(scheduler)
     folder = check_folder(out_dir or default_folder(cfg))
     if resume and not (Path(folder) / "sweep.json").exists():
@@ -202,8 +206,9 @@ def sweep(
             if res.workers is not None:  # the workers that drew the figures
                 res.workers.close(stop=res.interrupted)
         if res.interrupted:
-            say(_interrupted(res, no_report))
-            raise typer.Exit(exit_code())
+            lost = res.worker_lost and exit_code() == 130  # no signal came to the sweep itself
+            say(_interrupted(res, no_report, lost))
+            exit_interrupted(1 if lost else exit_code())
 
 
 #: The options that define a sweep and the SweepConfig fields each sets (what --resume compares);
@@ -271,10 +276,14 @@ def _report(res, cache_dir):
                         f"recorded and their tables written to {res.path}") from None
 
 
-def _interrupted(res, no_report: bool) -> str:
+def _interrupted(res, no_report: bool, lost: bool = False) -> str:
     """The line an interrupted sweep ends with: what is recorded, that its tables are written,
-    and the command that finishes it."""
+    and the command that finishes it (``lost``: stopped because a worker process was killed)."""
     done = res.done_before + res.ran
+    if lost:
+        return (f"a worker process died (killed from outside, or by the out-of-memory killer: "
+                f"fewer --jobs need less memory); {done} of {res.total} runs are recorded and "
+                f"their tables written to {res.path}; finish with: {resume_command(res.path)}")
     if done < res.total:
         return (f"interrupted: {done} of {res.total} runs are recorded and their tables written "
                 f"to {res.path}; finish with: {resume_command(res.path)}")

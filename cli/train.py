@@ -17,6 +17,7 @@ from uavho.cli._common import (
     check_not_input,
     check_writable_file,
     err,
+    exit_interrupted,
     note,
     parse_floats,
     print_json,
@@ -121,7 +122,7 @@ def train(
         if json_out:
             print_json(summary(record))
         if result.interrupted:  # what was learned is reported and saved, but training was cut
-            raise typer.Exit(exit_code())
+            exit_interrupted(exit_code())
 
 
 def _check_outputs(out_file, save_q, inputs: dict, cache_dir=None) -> None:

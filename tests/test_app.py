@@ -422,3 +422,19 @@ def test_weights_sum_to_one_within_a_tolerance():
     assert Weights.parse("0.333333,0.333333,0.333333").w_en == 0.333333
     with pytest.raises(ConfigError, match="sum to"):
         Weights.parse("0.3,0.3,0.3")
+
+
+def test_a_ctrl_c_while_the_command_line_loads_is_one_line(monkeypatch, capsys):
+    """The console script guards the import of Typer and the commands (the first tenth of a
+    second): a Ctrl-C there is exit code 130 and one line, not a traceback."""
+    import importlib
+
+    from uavho.cli import entry
+
+    def interrupted(name):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(importlib, "import_module", interrupted)
+    with pytest.raises(SystemExit) as exc:
+        entry.run()
+    assert exc.value.code == 130 and capsys.readouterr().err == "uavho: interrupted\n"

@@ -295,6 +295,19 @@ def test_an_interrupt_while_the_maps_open_says_which_are_cached(cli, tmp_path, s
     else:
         assert err == ("interrupted while opening the 3 radio maps: 1 of 3 cached (h = 20 m); "
                        "the same command reads them and builds the rest\n"), err
+    # where no command says what the interrupt kept (Typer alone would exit 130 silently): the
+    # CLI's one line
+    from uavho import app
+
+    def run_record(*a, **k):  # after the maps, while the result is put together
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(store, "load_or_build", real)
+    monkeypatch.setattr(app, "run_record", run_record)
+    code, out, err = cli(command, *extra, "--scenario", scenario_file, "--top-k", "2",
+                         "--quiet")
+    assert code == 130 and err.endswith("\nuavho: interrupted\n" if command == "train" else
+                                        "uavho: interrupted\n"), err  # (train: its warning)
 
 
 def _write(path, text):

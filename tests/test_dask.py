@@ -156,9 +156,12 @@ def test_a_resume_on_a_cluster_without_workers_is_one_line_after_the_timeout(cli
                                                                              tmp_path, cache):
     out = tmp_path / "s"
     args = ["sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms", "shortest,optimal",
-            "--jobs", "1", "--no-report", "--out", out]
-    assert cli(*args)[0] == 0
+            "--no-report", "--out", out]
+    assert cli(*args, "--jobs", "1")[0] == 0
     (out / "records").joinpath(sorted(os.listdir(out / "records"))[0]).unlink()
+    # --jobs (local workers) and --scheduler (the cluster's) together: one line, nothing run
+    code, _, err = cli(*args, "--resume", "--jobs", "2", "--scheduler", dask.address)
+    assert code == 1 and err.count("\n") == 1 and "give one of them" in err, err
     t0 = time.time()
     code, _, err = cli(*args, "--resume", "--scheduler", dask.address, "--worker-timeout", "2")
     took = time.time() - t0

@@ -89,7 +89,11 @@ def test_expansion_counts():
     (dict(weights=((0.5, 0.5, 0.5),)), "sum"),
     (dict(weights=((0.025, 0.9, 0.075), (0.0, 0.5, 0.5))), "Q-learning needs w_en > 0"),
     (dict(weights=((0.3333333, 0.3333333, 0.3333334), (0.3333334, 0.3333333, 0.3333333))),
-     "would both show as 'w=\\(0.333333,0.333333,0.333333\\)'"),
+     "read alike to 6 significant digits \\(0.333333,0.333333,0.333333\\)"),
+    # near a paper set, a custom one would pass for it (its label, w=(0.025,0.9,0.075))
+    (dict(weights=((0.025, 0.9, 0.075), (0.0250000001, 0.8999999999, 0.075))),
+     "read alike to 6 significant digits \\(0.025,0.9,0.075\\)"),
+    (dict(thresholds_dbm=(-65.0, -65.0000001)), "would both show as -65 dBm"),
     (dict(algorithms=("dijkstra",)), "algorithms = 'dijkstra' is not allowed"),
     (dict(algorithms=("optimal", "qlearning"), associations=("strongest", "a3")),
      "apply to the baselines"),
@@ -693,6 +697,35 @@ def test_the_workers_die_with_a_killed_sweep(tiny, tmp_path, cache):
                 os.kill(k, signal.SIGKILL)
         proc.kill()
         proc.wait()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_worker_killed_from_outside_is_said_and_the_resume_finishes(tiny, tmp_path, cache):
+    """The out-of-memory killer (here SIGKILL) takes one local worker: the sweep stops as after
+    Ctrl-C, keeping what finished, but says what happened and exits 1, not 130."""
+    out = tmp_path / "s"
+    args = ("sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms",
+            "shortest,qlearning", "--seeds", "4", "--episodes", "30000", "--jobs", "2",
+            "--no-report", "--out", out)
+    proc = subprocess.Popen(_uavho(*args), cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for_records(proc, out, 1)
+        workers = [k for k in _children(proc.pid)
+                   if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()]
+        assert workers
+        os.kill(workers[0], signal.SIGKILL)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == 1, err
+    assert "a worker process died (killed from outside, or by the out-of-memory killer" in err
+    assert "interrupted" not in err and "Traceback" not in err, err
+    done = subprocess.run(_uavho("sweep", "--out", out, "--resume", "--no-report"), cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert len(_rows(out)) == 10  # 2 weight sets: Sh. Path twice, 4 seeds of Q-learning each
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")

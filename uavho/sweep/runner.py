@@ -269,6 +269,9 @@ class SweepResult:
     #: with ``run_sweep(keep_workers=True)``, the sweep's local worker processes, still running
     #: (None without them): the caller closes them (``workers.close()``)
     workers: LocalPool | None = None
+    #: interrupted because a local worker process died (killed from outside: by a user, the
+    #: out-of-memory killer), not by a signal to the sweep
+    worker_lost: bool = False
 
 
 class LocalPool:
@@ -276,7 +279,6 @@ class LocalPool:
     sweep uses them: ``executor``, :meth:`close`; nothing to watch."""
 
     remote = False
-    watch = None
 
     def __init__(self, jobs: int):
         import multiprocessing
@@ -285,6 +287,20 @@ class LocalPool:
         self.jobs = jobs
         self.executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
                                                initializer=_worker_init, initargs=(os.getpid(),))
+        self._dead_since = None
+
+    def watch(self) -> None:
+        """Raise BrokenProcessPool when a worker has died and the pool has not noticed within
+        :data:`LOST_WORKER_S`: killed (SIGKILL, the out-of-memory killer) half-way through
+        sending a result, it leaves the pool's reader waiting for the rest forever."""
+        dead = [p for p in list((self.executor._processes or {}).values())
+                if p.exitcode is not None]
+        if not dead:
+            self._dead_since = None
+        elif self._dead_since is None:
+            self._dead_since = time.monotonic()
+        elif time.monotonic() - self._dead_since > LOST_WORKER_S:
+            raise BrokenProcessPool(f"worker process {dead[0].pid} died")
 
     def warm_up(self, top_k: int | None) -> None:
         """Start the workers now, while the sweep prepares: one loads (with an empty Numba cache:
@@ -320,10 +336,29 @@ class LocalPool:
         LLVM, 0.3–0.7 s — would only delay the sweep's tables. Workers write no file of a run
         (the sweep process writes the records), so ending them loses nothing."""
         ex = self.executor
-        for proc in list((ex._processes or {}).values()):  # no public way before 3.14
+        # (no public way before 3.14; shutdown drops these attributes, so they are kept first)
+        procs = ex._processes if ex._processes is not None else {}
+        thread = getattr(ex, "_executor_manager_thread", None)
+        results = getattr(ex, "_result_queue", None)
+        for proc in list(procs.values()):
             with contextlib.suppress(OSError):
                 proc.terminate()
-        ex.shutdown(wait=True, cancel_futures=True)
+        ex.shutdown(wait=False, cancel_futures=True)
+        if thread is not None:
+            thread.join(LOST_WORKER_S)
+            if thread.is_alive():  # its reader waits for the rest of a killed worker's result:
+                for proc in list(procs.values()):  # with every writer of the pipe closed, it
+                    with contextlib.suppress(OSError):  # reads the end and gives up
+                        proc.kill()
+                    proc.join(LOST_WORKER_S)
+                with contextlib.suppress(AttributeError, OSError):
+                    results._writer.close()
+                thread.join(LOST_WORKER_S)
+
+
+#: Seconds a dead local worker may go unnoticed by the pool before the sweep stops (the pool
+#: itself notices within milliseconds, unless the worker died half-way through a result).
+LOST_WORKER_S = 3.0
 
 
 def _quiet_pool_race() -> None:
@@ -466,7 +501,7 @@ def _results(tasks: list[Task], pool, after=(), maps=()):
     for fn in after:  # queued behind the runs: run by each worker that has no run left
         pool.executor.submit(fn)
     pending = set(futures)
-    timeout = None if pool.watch is None else cluster.WATCH_INTERVAL_S
+    timeout = None if getattr(pool, "watch", None) is None else cluster.WATCH_INTERVAL_S
     while pending:
         done, pending = cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
         for fut in done:
@@ -730,7 +765,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
         done = {r["run_id"] for r in records}
         todo = [s for s in specs if s.run_id not in done]
         n_done = len(specs) - len(todo)
-        interrupted, failed, stopped, ran = False, None, None, 0
+        interrupted, failed, stopped, ran, lost = False, None, None, 0, False
         if local is not None and len(todo) < 2:  # nothing to share between workers
             local.close(stop=True)
             local = None
@@ -757,8 +792,10 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                     s = task.spec
                     progress(n_done + ran, len(specs), f"{s.label} h={s.altitude_m:g}")
                 held.replay()
-        except (KeyboardInterrupt, BrokenProcessPool):
-            interrupted = True  # Ctrl-C, SIGTERM, or a worker killed: keep what finished
+        except KeyboardInterrupt:
+            interrupted = True  # Ctrl-C, SIGTERM: keep what finished
+        except BrokenProcessPool:  # a worker killed (from outside, or out of memory): the same
+            interrupted = lost = True
         except _RunFailed as exc:
             failed = exc
         except _Stopped as exc:
@@ -798,7 +835,8 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                                  + (" and runs the rest" if n < len(specs) else "")))
     return SweepResult(path=sdir.path, total=len(specs), done_before=n_done, ran=ran,
                        interrupted=interrupted or late, rows=rows, summary=summary,
-                       seconds=time.perf_counter() - t_start, workers=kept.pool)
+                       seconds=time.perf_counter() - t_start, workers=kept.pool,
+                       worker_lost=lost)
 
 
 def _check_world(sdir: SweepDir, records: list[dict], scenario, ends: dict) -> None:

@@ -269,18 +269,25 @@ class SweepConfig:
         for h in self.altitudes_m:
             check_altitude(h, "altitudes_m")
         distinct("thresholds_dbm", self.thresholds_dbm)
+        shown_as: dict[str, float] = {}
         for t in self.thresholds_dbm:
             check_threshold(t, "thresholds_dbm")
+            text = f"{float(t):g}"  # as tables, figures and report file names show it
+            if shown_as.setdefault(text, t) != t:
+                raise ConfigError(f"thresholds_dbm {shown_as[text]!r} and {t!r} would both show "
+                                  f"as {text} dBm (6 significant digits) in the tables, figures "
+                                  "and report names: give thresholds that differ within 6 digits")
         distinct("weights", self.weights)
         labels = {}
         for w in self.weights:
-            label = weights_label(Weights(*w))
+            label = f"w=({Weights(*w).text})"  # a paper set's too: near it, one would pass for it
             if label in labels:  # a series per label: two sets shown alike would pool their runs
                 raise ConfigError(
                     f"weights {','.join(map(repr, labels[label]))} and "
                     f"{','.join(map(repr, w))} are two "
-                    f"sets that tables and figures would both show as {label!r} (6 significant "
-                    "digits): give weight sets that differ within 6 digits")
+                    f"sets that read alike to 6 significant digits ({label[3:-1]}): tables and "
+                    "figures would not tell them apart; give weight sets that differ within 6 "
+                    "digits")
             labels[label] = w
         distinct("algorithms", self.algorithms)
         for a in self.algorithms:
