@@ -188,8 +188,10 @@ def user_message(exc: UavhoError, argv: list[str] | None = None) -> str:
     for setting, option in OPTION_OF.items():
         if "_" in setting:  # top_k, altitude_m: unambiguous anywhere in the text
             msg = re.sub(rf"(?<![\w.-]){setting}(?![\w-])", option, msg)
-        else:  # plain words (seed, weights): only as the subject or after "set" / "use"
+        else:  # plain words (seed, weights): only as the subject, after "set" / "use", or
+            # as an item of a list of differences, "(seeds: ...; episodes: ...)"
             msg = re.sub(rf"(?:^|(?<=set )|(?<=use )){setting}(?= =|:| )", option, msg)
+            msg = re.sub(rf"(?:(?<=\()|(?<=; )){setting}(?=: )", option, msg)
     return msg
 
 

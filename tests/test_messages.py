@@ -33,6 +33,12 @@ def test_a_files_field_is_not_renamed_to_an_option(tmp_path):
     assert "attribute attrs.altitude_m = nan is not allowed" in user_message(err.value)
     assert user_message(ConfigError("altitude_m = 900 is not allowed")).startswith("--h = 900")
     assert "--cache-dir" in user_message(CacheError("choose another with cache_dir"))
+    # a resume's list of differences names every option alike, plain words as well
+    diff = user_message(ConfigError("--out 's' holds another sweep (altitudes_m: [40.0] vs "
+                                    "[80.0]; seeds: [0] vs [1]; episodes: auto vs 5): recorded "
+                                    "vs given"))
+    assert "(--altitudes: [40.0] vs [80.0]; --seeds: [0] vs [1]; --episodes: auto vs 5)" in diff
+    assert user_message(ConfigError("the run (seed 3) failed")) == "the run (seed 3) failed"
 
 
 def test_a_damaged_map_in_a_read_only_cache_says_both(tmp_path, monkeypatch):
