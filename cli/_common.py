@@ -55,8 +55,7 @@ def sigterm_as_ctrl_c():
 
     def on_term(signum, frame):
         came.append(signum)
-        if len(came) == 1:  # the first stops the command; more, while it winds up, change nothing
-            raise Terminated
+        raise Terminated
 
     old = signal.signal(signal.SIGTERM, on_term)
     try:
@@ -64,15 +63,8 @@ def sigterm_as_ctrl_c():
     except Terminated:  # it escaped the command (Typer would exit 130 for any interrupt)
         sys.stderr.write("uavho: interrupted\n")
         exit_interrupted(128 + signal.SIGTERM)
-    finally:
-        # after a SIGTERM the command is exiting: a repeated one must not kill it by the default
-        # action before it returns 143 (a batch system may send several). A handler that does
-        # nothing, not SIG_IGN: children started later (in-process callers) must not inherit it
-        signal.signal(signal.SIGTERM, _ignore_term if came else old)
-
-
-def _ignore_term(signum, frame) -> None:
-    """SIGTERM once the command is exiting after one: nothing more to do."""
+    finally:  # (the console script ignores SIGTERM once the command returned: uavho.cli.app.run)
+        signal.signal(signal.SIGTERM, old)
 
 
 def set_quiet(quiet: bool) -> None:

@@ -175,7 +175,7 @@ def _warnings(config, result, preset: str, feasible: bool = True,
                                    (config.alpha < 1.0, "--alpha 1")) if bad]
     auto = episode_cap(get_preset(preset).replace(stop="converged"), result.q.shape[0])
     # more episodes: with an early stop that can act, a larger cap keeps it (auto:N)
-    more = (f"--episodes auto:{2 * result.episodes_allowed}"
+    more = (f"--episodes auto:{min(2 * result.episodes_allowed, int(settings.EPISODES.hi))}"
             if config.stop == "converged" and provable
             else f"--episodes {2 * result.episodes_done}")
     if result.interrupted:  # cut short: running what was asked for is the first thing to try

@@ -54,7 +54,8 @@ except ImportError as exc:  # pragma: no cover - the message is the point
 else:
     _MISSING = None
 
-import uavho.gym  # noqa: F401  (registers "uavho/CargoUav-v0")
+if _MISSING is None:  # (--help without the extras: gymnasium may be missing too)
+    import uavho.gym  # noqa: F401  (registers "uavho/CargoUav-v0")
 from uavho import app, store
 from uavho.cli.app import main as uavho_cli
 from uavho.mission import evaluate, heatmap_origin

@@ -300,6 +300,19 @@ def test_resume_refuses_runs_recorded_on_another_map(tmp_path, cache):
         run_sweep(cfg, out, jobs=1, resume=True)
     write_scenario_toml(toml, small_scenario_dict())  # undone: the resume finishes
     assert run_sweep(cfg, out, jobs=1, resume=True).ran == 1
+    # what is no change: a UAV setting one uavho records and another does not; records of an
+    # older uavho without the mission columns (nothing to compare: resumed as before)
+    doc = json.loads((out / "sweep.json").read_text())
+    doc["uav"]["a_later_setting"] = 1.0
+    (out / "sweep.json").write_text(json.dumps(doc))
+    victims = sorted((out / "records").glob("*.json"))
+    victims[0].unlink()
+    for path in victims[1:]:
+        rec = json.loads(path.read_text())
+        for k in ("start_x", "start_y", "goal_x", "goal_y"):
+            del rec["row"][k]
+        path.write_text(json.dumps(rec))
+    assert run_sweep(cfg, out, jobs=1, resume=True).ran == 1
 
 
 def test_a_damaged_record_stops_the_resume_and_is_kept(tiny, tmp_path, cache):

@@ -177,7 +177,13 @@ def episodes_of(value) -> int | str | None:
     if not FLOAT_TEXT.fullmatch(count.strip()):
         raise ConfigError(f"episodes = {value!r} is not allowed: give a whole number of episodes "
                           f"in {EPISODES.text()}, auto, or auto:N (at most N)")
-    n = EPISODES.check("episodes", count.strip())
+    try:
+        n = EPISODES.check("episodes", count.strip())
+    except ConfigError as exc:  # (its words name the number; the user typed auto:N)
+        if not capped:
+            raise
+        raise ConfigError(f"episodes = {value!r} is not allowed: in auto:N, N must be a whole "
+                          f"number of episodes in {EPISODES.text()}") from exc
     return f"auto:{n}" if capped else n
 
 

@@ -671,18 +671,18 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
         for h, hm in heatmaps.items():
             flown: dict[tuple, int] = {}  # (first: a bad row is named as the file's)
             for i, m in enumerate(cfg.missions, start=1):  # the i-th row of a missions file
-                ends = snap_endpoints(
+                pair = snap_endpoints(
                     m[:2], m[2:], hm.step_m, hm.rsrp.shape[0], heatmap_origin(hm),
                     names=(f"the warehouse of mission {i}", f"the drop-off of mission {i}"))
-                if ends in flown:  # one mission flown twice would count twice in every mean
+                if pair in flown:  # one mission flown twice would count twice in every mean
                     (wx, wy), (dx, dy) = (grid_centre_m(e, hm.step_m, heatmap_origin(hm))
-                                          for e in ends)
+                                          for e in pair)
                     raise ConfigError(
-                        f"missions {flown[ends]} and {i} fly between the same grid points "
+                        f"missions {flown[pair]} and {i} fly between the same grid points "
                         f"(warehouse ({wx:g}, {wy:g}) m, drop-off ({dx:g}, {dy:g}) m on the "
                         f"{hm.step_m:g} m grid); keep one of them")
-                flown[ends] = i
-                moves.add(grid_moves(*ends))
+                flown[pair] = i
+                moves.add(grid_moves(*pair))
             mission = app.make_mission(hm, scenario, top_k=cfg.top_k, start_m=start_m,
                                        goal_m=goal_m)
             if tables is not None:
@@ -739,7 +739,6 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
             raise ConfigError(f"--out {str(sdir.path)!r} changed while this sweep prepared "
                               f"({'; '.join(now.differences(cfg))}); run the command again")
         records = sdir.read_records(specs)  # a damaged record stops us here
-        _check_world(sdir, records, scenario, ends)
         for rec in records:  # resuming over another map would mix two worlds in one table
             row = rec["row"]
             hm = heatmaps.get(float(row["altitude_m"]))
@@ -756,6 +755,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                     f"runs used (key {hm.key[:16]}, recorded {row['heatmap_key'][:16]}): the "
                     "scenario changed since (or this uavho models its maps otherwise, or the "
                     "record was altered); use another --out")
+        _check_world(sdir, records, scenario, ends)  # (after the maps: their change says more)
         try:
             sdir.write_config(cfg, uav=asdict(scenario.uav))
         except OSError as exc:
@@ -843,10 +843,12 @@ def _check_world(sdir: SweepDir, records: list[dict], scenario, ends: dict) -> N
     """Refuse to add runs to recorded ones of another mission or UAV: the scenario file's
     warehouse, drop-off and ``[uav]`` are not part of a map's key nor of a run's id, so an edit
     since the recorded runs would otherwise pool two experiments in one table."""
+    if not records:  # nothing recorded to pool with
+        return
     uav = json.loads(json.dumps(asdict(scenario.uav)))
     then = sdir.read_uav()
-    changed = sorted(k for k in set(uav) | set(then or {}) if then is not None
-                     and then.get(k) != uav.get(k))
+    # (a setting one of them lacks — of another uavho — is not a change)
+    changed = sorted(k for k in set(uav) & set(then or {}) if then[k] != uav[k])
     for rec in records if not changed else ():  # a folder recorded before sweep.json held it
         cf = rec.get("config") or {}
         changed = [k for k in ("speed_mps", "energy_budget_kj") if k in cf and cf[k] != uav[k]]
@@ -859,8 +861,8 @@ def _check_world(sdir: SweepDir, records: list[dict], scenario, ends: dict) -> N
     for rec in records:
         row = rec["row"]
         want = ends.get(float(row["altitude_m"]))
-        have = tuple(row[k] for k in ("start_x", "start_y", "goal_x", "goal_y"))
-        if want is not None and have != want:
+        have = tuple(row.get(k) for k in ("start_x", "start_y", "goal_x", "goal_y"))
+        if want is not None and None not in have and have != want:  # (older rows lack them)
             raise ConfigError(
                 f"the recorded runs flew from ({have[0]:g}, {have[1]:g}) m to ({have[2]:g}, "
                 f"{have[3]:g}) m, and the scenario's warehouse and drop-off are now ({want[0]:g}, "
