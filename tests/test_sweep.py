@@ -313,6 +313,10 @@ def test_resume_refuses_runs_recorded_on_another_map(tmp_path, cache):
             del rec["row"][k]
         path.write_text(json.dumps(rec))
     assert run_sweep(cfg, out, jobs=1, resume=True).ran == 1
+    # a killed writer's temporary record is cleaned by a resume that has nothing to write there
+    stale = out / "records" / f".0123456789abcdef.json.{_host()}-{dead_pid()}.abcd1234.tmp"
+    stale.write_text("{")
+    assert run_sweep(cfg, out, jobs=1, resume=True).ran == 0 and not stale.exists()
 
 
 def test_a_damaged_record_stops_the_resume_and_is_kept(tiny, tmp_path, cache):
@@ -684,6 +688,61 @@ def test_stopping_a_worker_while_it_sends_its_result_does_not_hang(tmp_path):
                           capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     assert done.stdout.count("closed") == 3
+
+
+_KILLED_MID_RESULT = """
+import concurrent.futures as cf, multiprocessing.connection as mpc, os, signal, sys, time
+import uavho.sweep.runner as r
+
+MARK = sys.argv[1] if len(sys.argv) > 1 else os.environ["MARK"]
+os.environ["MARK"] = MARK  # (the spawned worker imports this file without the arguments)
+_send = mpc.Connection.send_bytes
+
+
+def send_bytes(self, buf, *a, **k):  # in the worker: say when the big result starts to go out
+    if len(buf) > 1 << 20:
+        open(MARK, "w").close()
+    return _send(self, buf, *a, **k)
+
+
+mpc.Connection.send_bytes = send_bytes
+
+
+def big():
+    return b"x" * (768 << 20)
+
+
+if __name__ == "__main__":
+    for delay in (0.02, 0.1):
+        if os.path.exists(MARK):
+            os.remove(MARK)
+        pool = r.LocalPool(1)
+        fut = pool.executor.submit(big)
+        while not os.path.exists(MARK):
+            time.sleep(0.001)
+        time.sleep(delay)  # half-way through sending its result
+        os.kill(next(iter(pool.executor._processes)), signal.SIGKILL)
+        t0 = time.time()
+        try:  # the pool notices, or the sweep's watch does
+            while not fut.done():
+                cf.wait([fut], timeout=1.0)
+                pool.watch()
+        except cf.process.BrokenProcessPool:
+            pass
+        pool.close(stop=True)
+        print("stopped", delay, round(time.time() - t0, 1), flush=True)
+"""
+
+
+def test_a_worker_killed_while_it_sends_its_result_stops_the_sweep(tmp_path):
+    """SIGKILL half-way through a result leaves the pool's reader waiting for the rest forever
+    (the sweep hung): the watch notices the dead worker, and the close unblocks the reader."""
+    script = tmp_path / "killed.py"
+    script.write_text(_KILLED_MID_RESULT)
+    done = subprocess.run([sys.executable, str(script), str(tmp_path / "sending")],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("stopped") == 2, done.stdout + done.stderr
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")

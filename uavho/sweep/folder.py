@@ -32,6 +32,7 @@ from .. import __version__
 from .. import settings as S
 from ..app import RUN_FORMAT
 from ..errors import ConfigError, DataError
+from ..files import remove_stale_temps
 from ..inputs import brief, read_text, shown
 from ..store import write_json, write_text
 from .spec import (
@@ -125,6 +126,8 @@ class SweepDir:
 
         Raises DataError when ``records/`` holds a file of no run of ``specs`` or a damaged record
         (reported, never silently replaced)."""
+        if self.records.is_dir():  # a killed writer's leftovers, also where nothing is written
+            remove_stale_temps(self.records)  # now (a complete sweep's resume)
         files = sorted(self.records.glob("*.json")) if self.records.is_dir() else []
         ids = {s.run_id for s in specs}
         foreign = [p.name for p in files if p.stem not in ids]
