@@ -146,7 +146,7 @@ def tensor_config(scenario: Scenario, altitude_m: float, los_mode: str) -> dict:
         if site["tx_power_dbm"] == scenario.radio.tx_power_dbm:
             site["tx_power_dbm"] = None
     d = _as_floats(d)
-    if scenario.city.source == "sionna":  # the scene's content and how it is ray-traced
+    if sionna:  # the scene's content and how it is ray-traced
         d["sionna"] = {"version": raytrace.sionna_version(), "tx_batch": raytrace.TX_BATCH,
                        "scene": raytrace.scene_digest(scenario.city.scene)}
         d["city"].pop("scene")  # by its content above, not by where it lies

@@ -39,7 +39,7 @@ from ..stack import stack_mission
 from . import cluster
 from .folder import SweepDir, resume_command
 from .spec import CONFIG_COLUMNS, LAYERS_COLUMN, LEARNING_COLUMNS, RunSpec, SweepConfig
-from .stats import TABLES, write_tables
+from .stats import TABLES, mission_key, write_tables
 
 #: The training module (``uavho.rl`` exports a function of the same name), looked up at call time.
 rl_train = importlib.import_module("uavho.rl.train")
@@ -849,9 +849,10 @@ def _check_world(sdir: SweepDir, records: list[dict], scenario, ends: dict) -> N
     then = sdir.read_uav()
     # (a setting one of them lacks — of another uavho — is not a change)
     changed = sorted(k for k in set(uav) & set(then or {}) if then[k] != uav[k])
-    for rec in records if not changed else ():  # a folder recorded before sweep.json held it
-        cf = rec.get("config") or {}
-        changed = [k for k in ("speed_mps", "energy_budget_kj") if k in cf and cf[k] != uav[k]]
+    for rec in records if then is None else ():  # a folder recorded before sweep.json held it
+        conf = rec.get("config") or {}
+        changed = [k for k in ("speed_mps", "energy_budget_kj")
+                   if k in conf and conf[k] != uav[k]]
         if changed:
             break
     if changed:
@@ -861,7 +862,7 @@ def _check_world(sdir: SweepDir, records: list[dict], scenario, ends: dict) -> N
     for rec in records:
         row = rec["row"]
         want = ends.get(float(row["altitude_m"]))
-        have = tuple(row.get(k) for k in ("start_x", "start_y", "goal_x", "goal_y"))
+        have = mission_key(row)
         if want is not None and None not in have and have != want:  # (older rows lack them)
             raise ConfigError(
                 f"the recorded runs flew from ({have[0]:g}, {have[1]:g}) m to ({have[2]:g}, "
