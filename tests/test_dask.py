@@ -62,9 +62,10 @@ class Cluster:
         self.address = json.loads(file.read_text())["address"]
 
     def _start(self, *args):
-        log = open(self.folder / f"{args[0]}-{len(self.procs)}.log", "w")
-        proc = subprocess.Popen([sys.executable, "-m", "dask", *map(str, args)], cwd=ROOT,
-                                stdout=log, stderr=subprocess.STDOUT)
+        log = open(self.folder / f"{args[0].strip('-')}-{len(self.procs)}.log", "w")
+        command = list(map(str, args)) if args[0] == "-c" else ["-m", "dask", *map(str, args)]
+        proc = subprocess.Popen([sys.executable, *command], cwd=ROOT, stdout=log,
+                                stderr=subprocess.STDOUT)
         log.close()
         self.procs.append(proc)
         return proc
@@ -72,14 +73,23 @@ class Cluster:
     def n_workers(self) -> int:
         return dask_cluster.probe(self.address, 10)["n_workers"]
 
-    def add_workers(self, n: int) -> None:
+    def add_workers(self, n: int, before: str | None = None, wait: bool = True) -> None:
+        """``n`` workers; ``before``: Python run in each before it starts (to cripple it)."""
         for _ in range(n):
-            self.workers.append(self._start("worker", self.address, "--host", "127.0.0.1",
-                                            "--nthreads", "1", "--no-nanny", "--no-dashboard"))
+            args = ["worker", self.address, "--host", "127.0.0.1", "--nthreads", "1",
+                    "--no-nanny", "--no-dashboard"]
+            if before is not None:
+                args = ["-c", f"{before}\nimport sys\nsys.argv = {['dask-worker', *args[1:]]!r}\n"
+                        "from distributed.cli.dask_worker import main\nmain()"]
+            self.workers.append(self._start(*args))
+        if wait:
+            self.wait_for(len(self.workers))
+
+    def wait_for(self, n: int) -> None:
         deadline = time.time() + 90
-        while self.n_workers() < len(self.workers) and time.time() < deadline:
+        while self.n_workers() < n and time.time() < deadline:
             time.sleep(0.1)
-        assert self.n_workers() == len(self.workers), "the workers should have joined"
+        assert self.n_workers() == n, "the workers should have joined"
 
     def kill(self, proc) -> None:
         with contextlib.suppress(OSError):
@@ -190,6 +200,69 @@ def test_the_scheduler_killed_mid_sweep_is_one_line_with_the_tables(dask, tiny, 
     assert time.time() - t0 < 120 and "\n" not in str(err.value)
     n = _recorded(out)
     assert n >= 1 and len(_rows(out)) == n
+
+
+#: a worker that cannot import uavho (as one on a machine where it is not installed)
+NO_UAVHO = "import sys\nsys.modules['uavho'] = None"
+#: a worker whose uavho names another version
+OTHER_UAVHO = "import uavho\nuavho.__version__ = '0.0.1'"
+
+
+@pytest.mark.parametrize("before, said", [
+    (NO_UAVHO, r"cannot import uavho \(ModuleNotFoundError: .*\); install uavho \S+ where the "
+               r"workers run"),
+    (OTHER_UAVHO, r"runs uavho 0\.0\.1, this sweep uavho \S+ \(one table would mix the runs of "
+                  r"two versions\)")])
+def test_a_worker_that_cannot_run_uavho_is_named_before_any_run(dask, tiny, tmp_path, cache,
+                                                                before, said):
+    """A worker without uavho died reading its first run; the sweep said only, 60 s later,
+    that the cluster had no workers. It is now named at once, and nothing runs."""
+    dask.add_workers(1, before=before)
+    out = tmp_path / "s"
+    t0 = time.time()
+    with pytest.raises(ClusterError, match=r"the Dask worker tcp://127\.0\.0\.1:\d+ " + said):
+        run_sweep(slow_config(tiny), out, scheduler=dask.address, worker_timeout=30)
+    assert time.time() - t0 < 60
+    assert _recorded(out) == 0
+    assert dask.workers[0].poll() is None, "the worker was only asked, not sent a run"
+
+
+def test_a_worker_of_another_version_joining_mid_sweep_stops_it(dask, tiny, tmp_path, cache):
+    cfg = slow_config(tiny)
+    dask.add_workers(1)
+    out = tmp_path / "s"
+
+    def progress(done, total, info):  # the stranger joins after the first record, while the
+        if done == 1 and len(dask.workers) == 1:  # other worker is held (runs stay pending)
+            good = dask.workers[0]
+            os.kill(good.pid, signal.SIGSTOP)
+            try:
+                dask.add_workers(1, before=OTHER_UAVHO)
+            finally:
+                os.kill(good.pid, signal.SIGCONT)
+    with pytest.raises(ClusterError, match=r"the Dask worker \S+ runs uavho 0\.0\.1.*; the sweep "
+                                           r"stopped with \d+ of 8 runs recorded") as err:
+        run_sweep(cfg, out, scheduler=dask.address, progress=progress)
+    assert "\n" not in str(err.value)
+    n = _recorded(out)
+    assert 1 <= n < 8 and len(_rows(out)) == n
+
+
+def test_the_version_table_of_distributed_is_one_line():
+    table = ("Mismatched versions found\n\n+---------+--------+-----------+---------+\n"
+             "| Package | Client | Scheduler | Workers |\n"
+             "+---------+--------+-----------+---------+\n"
+             "| numpy   | 2.4.6  | 2.4.6     | 2.3.0   |\n"
+             "| python  | 3.11.7 | 3.11.7    | {'3.12.1', '3.11.7'} |\n"
+             "+---------+--------+-----------+---------+")
+    line = dask_cluster.version_mismatch(table)
+    assert line == ("the Dask cluster runs other package versions than this machine (numpy: "
+                    "client 2.4.6, scheduler 2.4.6, workers 2.3.0; python: client 3.11.7, "
+                    "scheduler 3.11.7, workers {'3.12.1', '3.11.7'}); runs may differ from "
+                    "local ones")
+    assert dask_cluster.version_mismatch("no table") == (
+        "the Dask cluster runs other package versions than this machine; runs may differ "
+        "from local ones")
 
 
 # --------------------------------------------------------------------------- bad addresses

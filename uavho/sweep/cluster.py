@@ -14,6 +14,12 @@ lost workers (docs/sweeps.md#dask).
   many workers it has (once a second): none for ``worker_timeout`` seconds, or a scheduler that
   does not answer for ``connect_timeout`` seconds, stops the sweep with one line; the sweep keeps
   every recorded run and writes their tables.
+- **Workers that can run uavho.** Every worker is asked, before the first run and whenever the
+  number of workers changes, to import uavho and name its version: a worker without uavho (it
+  would die reading its first run, and the sweep would only see its workers vanish) or with
+  another version (the table would mix two versions' runs) stops the sweep with one line naming
+  the worker. distributed's table of package versions that differ between this machine and the
+  cluster becomes one warning.
 
 distributed's own log lines (reconnection attempts, tasks of lost workers, cancelled futures) are
 silenced while the pool is open: what happens is said in that one line.
@@ -26,8 +32,10 @@ import contextlib
 import logging
 import threading
 import time
+import warnings
 from collections.abc import Callable
 
+from .._version import __version__
 from ..errors import ClusterError, ConfigError
 from ..inputs import brief
 
@@ -39,8 +47,14 @@ WORKER_TIMEOUT_S = 60.0
 RETRIES = 2
 #: Seconds between two looks at the cluster while a sweep waits.
 WATCH_INTERVAL_S = 1.0
+#: Seconds a worker may take to import uavho when asked (:meth:`DaskPool.check_workers`).
+IMPORT_TIMEOUT_S = 120.0
 #: The placeholder of an address in messages and help texts.
 EXAMPLE_ADDRESS = "tcp://scheduler-host:8786"
+#: What a worker evaluates to show it can run a sweep: it imports the module a run is unpickled
+#: from and names the version (a string for the builtin ``eval``, so that asking needs no
+#: uavho on the worker to unpickle)
+_WORKER_PROBE = "__import__('uavho.sweep.runner').__version__"
 _LOGGERS = ("distributed", "tornado", "asyncio")
 
 
@@ -165,6 +179,18 @@ def probe(address: str, timeout: float = CONNECT_TIMEOUT_S) -> dict:
     return info
 
 
+def version_mismatch(table: str) -> str:
+    """One line of distributed's ``VersionMismatchWarning`` table (``| package | client |
+    scheduler | workers |`` rows)."""
+    rows = [[c.strip() for c in line.strip().strip("|").split("|")]
+            for line in table.splitlines() if line.lstrip().startswith("|")]
+    head, rows = (rows[0], rows[1:]) if rows else ([], [])
+    said = "; ".join(f"{r[0]}: " + ", ".join(f"{h.lower()} {v}" for h, v in zip(head[1:], r[1:]))
+                     for r in rows if len(r) == len(head) and len(r) > 1)
+    return ("the Dask cluster runs other package versions than this machine"
+            + (f" ({brief(said, 300)})" if said else "") + "; runs may differ from local ones")
+
+
 class DaskPool:
     """A Dask cluster as a sweep uses it: a concurrent.futures executor whose runs are retried,
     :meth:`watch` to call while waiting, :meth:`close`. ``dashboard`` is the scheduler's
@@ -182,13 +208,16 @@ class DaskPool:
         from distributed import Client
         self._restore_logs = silence_logs()
         try:
-            self.client = _bounded(lambda: Client(self.address, timeout=self.connect_timeout,
-                                                  set_as_default=False),
-                                   self.connect_timeout + 5, "connecting the Dask client")
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                self.client = _bounded(lambda: Client(self.address, timeout=self.connect_timeout,
+                                                      set_as_default=False),
+                                       self.connect_timeout + 5, "connecting the Dask client")
         except Exception as exc:  # the cluster's state, not a bug
             self._restore_logs()
             raise ClusterError(f"--scheduler {_shown(self.address)}: the Dask client cannot "
                                f"connect ({type(exc).__name__}: {brief(exc, 100)})") from None
+        self._pass_on(caught)
         self.executor = self.client.get_executor(retries=RETRIES, pure=False)
         self.dashboard = None
         if "dashboard" in (info.get("services") or {}):
@@ -197,6 +226,47 @@ class DaskPool:
         self._next_look = 0.0
         self._no_workers_since: float | None = None
         self._silent_since: float | None = None
+        self._checked: set[str] = set()
+        self._workers_seen = -1
+        try:
+            self.check_workers()
+        except BaseException:
+            self.close(stop=True)
+            raise
+
+    def _pass_on(self, caught) -> None:
+        """distributed's warnings while connecting: its table of package versions that differ
+        between here, the scheduler and the workers as one warning line, the others as they
+        were."""
+        for w in caught:
+            if type(w.message).__name__ == "VersionMismatchWarning":
+                self._warn(version_mismatch(str(w.message)))
+            else:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+
+    def check_workers(self) -> None:
+        """Ask every worker not asked before to import uavho and name its version; raise
+        ClusterError naming a worker that cannot, or that runs another version than this one.
+        A cluster that does not answer within IMPORT_TIMEOUT_S is not held against it (the watch
+        notices a lost scheduler)."""
+        try:
+            answers = _bounded(lambda: self.client.run(eval, _WORKER_PROBE, on_error="return"),
+                               IMPORT_TIMEOUT_S, "asking the Dask workers for uavho")
+        except Exception:  # no answer, or the cluster changed under the question
+            return
+        for worker in sorted(set(answers) - self._checked):
+            found = answers[worker]
+            if isinstance(found, BaseException):
+                raise ClusterError(f"the Dask worker {worker} cannot import uavho "
+                                   f"({type(found).__name__}: {brief(found, 80)}); install "
+                                   f"uavho {__version__} where the workers run (the same "
+                                   f"package or source as here)")
+            if found != __version__:
+                raise ClusterError(f"the Dask worker {worker} runs uavho {brief(found, 20)}, "
+                                   f"this sweep uavho {__version__} (one table would mix the "
+                                   f"runs of two versions); install uavho {__version__} on "
+                                   f"every worker")
+            self._checked.add(worker)
 
     def lost(self) -> SchedulerLost:
         return SchedulerLost(f"lost the Dask scheduler at {self.address} (no answer for "
@@ -224,7 +294,11 @@ class DaskPool:
         self._silent_since = None
         if n > 0:
             self._no_workers_since = None
+            if n != self._workers_seen:  # joined (or left): ask the new ones
+                self._workers_seen = n
+                self.check_workers()
             return
+        self._workers_seen = 0
         if self._no_workers_since is None:
             self._no_workers_since = now
             self._warn(f"the Dask scheduler at {self.address} has no workers; waiting up to "
