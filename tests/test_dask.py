@@ -324,6 +324,7 @@ def _closed_port():
     (lambda: contextlib.nullcontext("not a url"), "is not a scheduler address"),
     (lambda: contextlib.nullcontext("tcp://scheduler-host"), "is not a scheduler address"),
     (lambda: contextlib.nullcontext("tcp://scheduler-host:99999"), "a port in 1-65535"),
+    (lambda: contextlib.nullcontext("tcp://:8786"), "'tcp://:8786' names no host"),
     (lambda: contextlib.nullcontext("tls://127.0.0.1:1"), "a tls:// address needs Dask's TLS "
                                                           "settings"),
 ])

@@ -82,8 +82,11 @@ def check_address(address) -> str:
         raise ConfigError(f"--scheduler {_shown(address)} is not a scheduler address "
                           f"({brief(exc, 80)}); give tcp://HOST:PORT, e.g. {EXAMPLE_ADDRESS}"
                           ) from None
-    if not host or any(c.isspace() for c in host) or not 0 < int(port) < 65536:
-        raise ConfigError(f"--scheduler {_shown(address)} is not a scheduler address; give "
+    if not host or any(c.isspace() for c in host):
+        raise ConfigError(f"--scheduler {_shown(address)} names no host; give tcp://HOST:PORT, "
+                          f"e.g. {EXAMPLE_ADDRESS}")
+    if not 0 < int(port) < 65536:
+        raise ConfigError(f"--scheduler {_shown(address)}: the port {port} is out of range; give "
                           f"tcp://HOST:PORT with a port in 1-65535, e.g. {EXAMPLE_ADDRESS}")
     return text if "://" in text else f"{scheme}://{text}"
 
