@@ -32,6 +32,10 @@ def test_default_scenario_matches_spec():
     (lambda d: d["city"].update(raster="/no/such/file.npy"), "city.raster"),
     (lambda d: d["sites"][0].update(x_m=5000.0), "sites[0].x_m"),
     (lambda d: d["sites"][1].pop("azimuths_deg"), "azimuths_deg"),
+    (lambda d: d["sites"][0].update(azimuths_deg=[0.0, 120.0, 360.0]),
+     "sites[0].azimuths_deg = [0.0, 120.0, 360.0] points two sectors the same way (0 and 360 "
+     "degrees: two identical cells)"),
+    (lambda d: d["sites"][1].update(azimuths_deg=[-90.0, 270.0]), "(-90 and 270 degrees"),
     (lambda d: d["scenario"].update(step_m=30.0), "whole number"),
     (lambda d: d["scenario"].update(step_m=400.0), "at least 2 are needed"),
     (lambda d: d["city"].update(resolution_m=25.0), "city.resolution_m"),

@@ -320,7 +320,7 @@ def _site(i: int, raw: Any, area: float, sec: str | None = None) -> Site:
     if not isinstance(az, list) or not 1 <= len(az) <= 12:
         raise ScenarioError(f"{sec}.azimuths_deg = {az!r} is not allowed: it must be a list of "
                           "1 to 12 sector azimuths in degrees")
-    return Site(
+    site = Site(
         name=str(raw.get("name", f"site{i}")),
         x_m=float(_number(sec, "x_m", raw["x_m"], 0.0, area)),
         y_m=float(_number(sec, "y_m", raw["y_m"], 0.0, area)),
@@ -332,6 +332,14 @@ def _site(i: int, raw: Any, area: float, sec: str | None = None) -> Site:
         tx_power_dbm=None if raw.get("tx_power_dbm") is None else float(
             _number(sec, "tx_power_dbm", raw["tx_power_dbm"], -50.0, 80.0)),
     )
+    seen: dict[float, float] = {}
+    for given, turned in zip(az, site.azimuths_deg):  # 0 and 360, -90 and 270: one direction
+        if turned in seen:
+            raise ScenarioError(f"{sec}.azimuths_deg = {az!r} points two sectors the same way "
+                                f"({seen[turned]:g} and {float(given):g} degrees: two identical "
+                                "cells); give each sector its own azimuth")
+        seen[turned] = float(given)
+    return site
 
 
 def scenario_from_dict(raw: dict, source: str = "", base_dir: Path | None = None) -> Scenario:
