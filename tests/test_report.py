@@ -197,6 +197,7 @@ def test_coverage_draws_each_altitudes_best_rsrp_with_the_threshold_contour(heat
         sites = _by_gid(ax.lines, "sites")[0]
         assert len(sites.get_xdata()) == 2  # the tiny scenario's two sites
         np.testing.assert_allclose(sorted(sites.get_xdata()), [110.0, 300.0])
+        assert not sites.get_clip_on()  # a mast on the area's edge is drawn whole
     assert len(clims) == 1  # one shared colour scale
     assert panels[-1].get_xlabel() == "x [m]" and panels[0].get_ylabel() == "y [m]"
     assert "dBm" in fig.axes[-1].get_ylabel()  # the colour bar

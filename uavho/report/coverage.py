@@ -77,7 +77,8 @@ def coverage_figure(heatmaps: dict[float, object], threshold_dbm: float):
                            levels=[0.5], colors="black", linewidths=0.3).set_gid("buildings")
             sx, sy = _site_positions(hm)
             ax.plot(sx, sy, linestyle="none", marker="^", markersize=3.2, markerfacecolor="white",
-                    markeredgecolor="black", markeredgewidth=0.4, gid="sites")
+                    markeredgecolor="black", markeredgewidth=0.4, gid="sites",
+                    clip_on=False)  # a mast on the area's edge whole, not its half
             cov = 100 * float((b >= threshold_dbm).mean())
             sep = "\n" if nc >= 3 else ": "
             ax.set_title(f"{h:g} m{sep}{share_text(cov)} % covered", pad=2)
