@@ -244,6 +244,8 @@ def test_a_worker_of_another_version_joining_mid_sweep_stops_it(dask, tiny, tmp_
                                            r"stopped with \d+ of 8 runs recorded") as err:
         run_sweep(cfg, out, scheduler=dask.address, progress=progress)
     assert "\n" not in str(err.value)
+    assert str(err.value).endswith("their tables written; then uavho sweep --out "
+                                   f"{out} --resume runs the rest"), err.value
     n = _recorded(out)
     assert 1 <= n < 8 and len(_rows(out)) == n
 

@@ -62,6 +62,10 @@ class SchedulerLost(ClusterError):
     """The scheduler stopped answering while the sweep ran (or cancelled its runs)."""
 
 
+class WorkerUnfit(ClusterError):
+    """A worker cannot import uavho, or runs another version of it."""
+
+
 def _shown(address) -> str:
     return repr(brief(address, 80))
 
@@ -260,12 +264,12 @@ class DaskPool:
         for worker in sorted(set(answers) - self._checked):
             found = answers[worker]
             if isinstance(found, BaseException):
-                raise ClusterError(f"the Dask worker {worker} cannot import uavho "
+                raise WorkerUnfit(f"the Dask worker {worker} cannot import uavho "
                                    f"({type(found).__name__}: {brief(found, 80)}); install "
                                    f"uavho {__version__} where the workers run (the same "
                                    f"package or source as here)")
             if found != __version__:
-                raise ClusterError(f"the Dask worker {worker} runs uavho {brief(found, 20)}, "
+                raise WorkerUnfit(f"the Dask worker {worker} runs uavho {brief(found, 20)}, "
                                    f"this sweep uavho {__version__} (one table would mix the "
                                    f"runs of two versions); install uavho {__version__} on "
                                    f"every worker")

@@ -819,6 +819,8 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
         if isinstance(stopped.error, cluster.SchedulerLost):
             then = (f"start the scheduler again (or give another --scheduler, or none to run "
                     f"here), then {resume_command(sdir.path)} runs the rest")
+        elif isinstance(stopped.error, cluster.WorkerUnfit):
+            then = f"then {resume_command(sdir.path)} runs the rest"
         elif isinstance(stopped.error, ClusterError):
             then = (f"start Dask workers (dask worker {where}), or give another --scheduler or "
                     f"none, then {resume_command(sdir.path)} runs the rest")
