@@ -185,6 +185,7 @@ def user_message(exc: UavhoError, argv: list[str] | None = None) -> str:
                                            for a in argv or ()):
                 return option + msg[len(key):]
         return msg
+    msg, damaged, fields = msg.partition(" is damaged (")  # a file's fields are no options
     for setting, option in OPTION_OF.items():
         if "_" in setting:  # top_k, altitude_m: unambiguous anywhere in the text
             msg = re.sub(rf"(?<![\w.-]){setting}(?![\w-])", option, msg)
@@ -192,7 +193,7 @@ def user_message(exc: UavhoError, argv: list[str] | None = None) -> str:
             # as an item of a list of differences, "(seeds: ...; episodes: ...)"
             msg = re.sub(rf"(?:^|(?<=set )|(?<=use )){setting}(?= =|:| )", option, msg)
             msg = re.sub(rf"(?:(?<=\()|(?<=; )){setting}(?=: )", option, msg)
-    return msg
+    return msg + damaged + fields
 
 
 def usage_message(exc: typer.TyperException, argv: list[str] | None = None) -> str:

@@ -169,6 +169,45 @@ def test_a_record_with_a_field_of_the_wrong_type_or_range_is_one_line(cli, folde
     _one_line(code, err, f"record {recs[algorithm]} is damaged ({field}", "--resume re-runs")
 
 
+@pytest.fixture(scope="module")
+def made3d(made):
+    """A finished 3-D sweep: the optimum over the layers 20 and 40 m, from 40 m."""
+    cfg = SweepConfig(scenario=made["config"].scenario, altitudes_m=(40.0,),
+                      layers_m=(20.0, 40.0), algorithms=("optimal",), seeds=(0,),
+                      weights=((0.025, 0.9, 0.075),))
+    out = made["base"] / "sweep3d"
+    run_sweep(cfg, out, jobs=1, cache_dir=made["cache"])
+    (rec,) = [p for p in sorted((out / "records").glob("*.json"))
+              if json.loads(p.read_text())["row"]["layers"]]
+    return out, rec
+
+
+def _shorten(key):
+    def change(rec):
+        rec[key] = rec[key][:-1]
+    return change
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda rec: rec.update(altitudes_m=[55.0] * len(rec["altitudes_m"])),
+     "altitudes_m is not the altitude of each point's layer (20, 40 m)"),
+    (_set("layers", 0, value=9), "layers is not a list of "),
+    (_shorten("layers"), "layers is not a list of "),
+    (_set("config", "layers_m", value=[20.0, 80.0]), "config.layers_m is a list, not this "
+                                                     "run's [20.0, 40.0]"),
+    (_set("extra", "layer_changes", value=99), "extra.layer_changes is 99, not the "),
+])
+def test_a_3d_record_with_damaged_layers_is_one_line(cli, made3d, tmp_path, change, field):
+    """The layers flown were read unchecked: the report drew a path at 55 m, no layer."""
+    src, rec = made3d
+    out = tmp_path / "s"
+    shutil.copytree(src, out)
+    victim = out / "records" / rec.name
+    _edit(victim, change)
+    code, _, err = cli("report", out)
+    _one_line(code, err, f"record {victim} is damaged ({field}", "--resume re-runs")
+
+
 @pytest.mark.parametrize("column", RUN_COLUMNS)
 def test_every_column_of_a_row_is_checked(folder, column):
     """Each column declared in spec.COLUMNS is checked when a record is read back: its type

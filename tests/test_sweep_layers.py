@@ -173,3 +173,26 @@ def test_layers_without_the_default_altitudes_name_them_as_defaults(cli, tiny, t
     assert code == 1 and err.count("\n") == 1 and not (tmp_path / "s").exists()
     assert "the default altitudes 20, 40, 80, 120 m are not layers of --layers 30,50" in \
         " ".join(err.split()) and "give --altitudes among the layers" in " ".join(err.split())
+
+
+def test_the_3d_comparison_compares_only_paths_within_the_budget(tiny, tmp_path, cache):
+    """A 3-D optimum over the energy budget read as beating the best fixed altitude (−7.6 %),
+    and the fixed optimum over budget at its altitude as a missing run ("–")."""
+    from uavho.report.altitude import stack_comparison, stack_markdown
+    cfg = SweepConfig(scenario=tiny, altitudes_m=(20.0, 40.0), layers_m=(20.0, 40.0),
+                      algorithms=("optimal",), weights=((0.025, 0.9, 0.075),), seeds=(0,))
+    run_sweep(cfg, tmp_path / "s")
+    sweep = load_sweep(tmp_path / "s")
+    for rec in sweep.records:  # as with a budget that no path from 40 m fits into
+        if float(rec["row"]["altitude_m"]) == 40.0:
+            rec["row"]["feasible"] = False
+    rows = {c["altitude_m"]: c for c in stack_comparison(sweep)}
+    assert float(rows[40.0]["best_fixed"]["altitude_m"]) == 20.0
+    assert rows[40.0]["fixed_here"] is not None  # the run is there, over budget
+    lines = {float(ln.split("|")[2].strip().removesuffix(" m")): ln.split("|")
+             for ln in stack_markdown(sweep)[2:]}
+    at40 = [c.strip() for c in lines[40.0]]
+    assert at40[3].endswith(" (over budget)") and at40[4].endswith(" (over budget)")
+    assert at40[5] == "–" and at40[7] == "–"  # no change in J against an unflyable path
+    at20 = [c.strip() for c in lines[20.0]]
+    assert "over budget" not in "".join(at20) and at20[7].endswith(" %")

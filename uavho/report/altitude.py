@@ -168,9 +168,11 @@ def stack_comparison(sweep: Sweep, threshold_dbm: float | None = None) -> list[d
     out = []
     for w in sorted({_wkey(r) for r in rows if r.get(LAYERS_COLUMN)}):
         fixed = [r for r in rows if r["algorithm"] == "optimal" and not r.get(LAYERS_COLUMN)
-                 and _wkey(r) == w and r["reached"] and r["feasible"]]
-        # equal J: the one of less energy (as plan --layers' table), not the first swept
-        best = min(fixed, key=lambda r: (r["objective"], r["energy_kj"]), default=None)
+                 and _wkey(r) == w]
+        # equal J: the one of less energy (as plan --layers' table), not the first swept; only
+        # a path within the energy budget is a best altitude
+        best = min((r for r in fixed if flown(r)), key=lambda r: (r["objective"], r["energy_kj"]),
+                   default=None)
         for h in sorted({float(r["altitude_m"]) for r in rows if r.get(LAYERS_COLUMN)}):
             opt = _pick(rows, w, h, "optimal")
             here = next((r for r in fixed if float(r["altitude_m"]) == h), None)
@@ -189,16 +191,24 @@ def stack_comparison(sweep: Sweep, threshold_dbm: float | None = None) -> list[d
     return out
 
 
+def flown(row) -> bool:
+    """A run whose path reaches the drop-off within the energy budget: one whose J may be
+    compared (an optimum over budget is the least J of a path the UAV cannot fly)."""
+    return bool(row["reached"]) and bool(row["feasible"])
+
+
 def stack_markdown(sweep: Sweep, threshold_dbm: float | None = None) -> list[str]:
     """The report's table "best fixed altitude vs 3-D" (:func:`stack_comparison`)."""
     def cell(r):
         if r is None:
             return "–"
+        if not r["reached"]:
+            return "not reached"
         return (f"{r['objective']:.3f}; {r['handoffs']}; {r['disconnectivity_pct']:.1f}; "
-                f"{r['energy_kj']:.1f}")
+                f"{r['energy_kj']:.1f}" + ("" if r["feasible"] else " (over budget)"))
 
     def change(o, ref):
-        if o is None or ref is None or not ref["objective"]:
+        if o is None or ref is None or not flown(o) or not flown(ref) or not ref["objective"]:
             return "–"
         return f"{100 * (o['objective'] - ref['objective']) / ref['objective']:+.1f} %"
 

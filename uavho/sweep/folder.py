@@ -348,6 +348,31 @@ def _list_of(v, test, lo=-MAX_VALUE, hi=MAX_VALUE) -> bool:
     return not vals or (min(vals) >= lo and max(vals) <= hi)
 
 
+def _stack_problem(rec: dict, spec: RunSpec, n: int) -> str | None:
+    """What is wrong with the 3-D fields of the record ``rec`` of a 3-D run ``spec`` whose
+    trajectory has ``n`` points, or None: its layers (``config.layers_m``), the layer index of
+    every point, the altitude of every point (its layer's), the count of layer changes."""
+    cfg = rec.get("config", {})
+    layers_m = [float(h) for h in spec.layers]
+    if "layers_m" in cfg and not _same(cfg["layers_m"], layers_m):
+        return f"config.layers_m is {_what(cfg['layers_m'])}, not this run's {layers_m}"
+    index, alts = rec.get("layers"), rec.get("altitudes_m")
+    if not (_list_of(index, {int}, 0, len(layers_m) - 1) and len(index) == n):
+        return (f"layers is not a list of {n} layer indices (integers in [0, "
+                f"{len(layers_m) - 1}]), one per point of the trajectory")
+    if not (_list_of(alts, {int, float}) and len(alts) == n
+            and all(float(a) == layers_m[i] for a, i in zip(alts, index))):
+        return ("altitudes_m is not the altitude of each point's layer "
+                f"({', '.join(f'{h:g}' for h in layers_m)} m)")
+    extra = rec.get("extra")
+    if isinstance(extra, dict) and "layer_changes" in extra:
+        changes = sum(a != b for a, b in zip(index, index[1:]))
+        if not (type(extra["layer_changes"]) is int and extra["layer_changes"] == changes):
+            return (f"extra.layer_changes is {_what(extra['layer_changes'])}, not the "
+                    f"{changes} changes of its layers")
+    return None
+
+
 def _problem(rec: dict, spec: RunSpec) -> str | None:
     """What is wrong with record ``rec`` of run ``spec`` ('field: why'), or None."""
     row = rec.get("row")
@@ -404,6 +429,10 @@ def _problem(rec: dict, spec: RunSpec) -> str | None:
         return f"rsrp_dbm is not a list of numbers in ±{MAX_ABS_DBM:g} dBm or null"
     if not len(traj) == len(cells) == len(rsrp):
         return "trajectory, cells and rsrp_dbm have different lengths"
+    if spec.layers is not None:
+        why = _stack_problem(rec, spec, len(traj))
+        if why is not None:
+            return why
     lc = rec.get("learning_curve")
     if row["algorithm"] == "qlearning" and lc is None:
         return "a Q-learning record without learning_curve"
