@@ -498,9 +498,10 @@ def test_sweep_ends_by_writing_the_report_unless_told_not_to(made, tmp_path, cli
     code, out, err = cli(*args, "--out", tmp_path / "a")
     assert code == 0, err
     figs = sorted(p.name for p in (tmp_path / "a" / "figures").iterdir())
-    # no Q-learning and no optimum in this sweep: no learning curves, no gaps
-    assert figs == sorted(f"{n}.png" for n in FIGURES if n not in ("learning", "optimality_gap",
-                                                                       "missions", "altitude"))
+    # no Q-learning in this sweep: no learning curves; no optimal runs, but the gaps to the
+    # optimum every run is measured against are drawn
+    assert figs == sorted(f"{n}.png" for n in FIGURES if n not in ("learning", "missions",
+                                                                       "altitude"))
     assert "report.md" in err and (tmp_path / "a" / "report.md").exists()
     code, out, err = cli(*args, "--out", tmp_path / "b", "--no-report")
     assert code == 0, err
@@ -886,3 +887,39 @@ def test_every_series_of_a_large_sweep_has_its_own_colour(n):
     assert colors["Prop. 1"] == "#009E73" and colors["Optimal · w=(0)"] == "#000000"
     three_d = series_colors(["Sh. Path", "Prop. 1", "Optimal", "Optimal (3-D)"])
     assert three_d["Optimal"] == "#000000" != three_d["Optimal (3-D)"]  # not both black
+
+
+def test_bars_say_which_runs_they_stand_for(made):
+    """A bar of 1 of 2 reached runs was drawn as if both had (no mark); a series not run yet in
+    a partial sweep was marked "n/r", as if it had failed."""
+    import copy as _copy_module
+    sweep = _copy_module.deepcopy(load_sweep(made["dir"]))
+    q = sorted((r for r in sweep.records if r["row"]["algorithm"] == "qlearning"
+                and r["row"]["altitude_m"] == ALTITUDES[0]), key=lambda r: r["row"]["seed"])
+    q[0]["row"]["reached"] = False  # one seed of one series at the first altitude failed
+    label = q[0]["row"]["label"]
+    sweep.records = [r for r in sweep.records if not (r["row"]["algorithm"] == "shortest"
+                                                      and r["row"]["altitude_m"] == ALTITUDES[1])]
+    fig = comparison_figure(sweep)
+    texts = {(t.get_gid(), t.get_text()) for t in fig.axes[0].texts}
+    assert (f"part:{label}", "1/2") in texts
+    assert ("norun:Sh. Path", "not run") in texts
+    assert not any(g.startswith("nr:") for g, _ in texts)  # nothing is marked as not reached
+    assert "not run: no run recorded yet (a partial sweep)" in _captions_of(sweep)["comparison"]
+
+
+def _captions_of(sweep):
+    from uavho.report.document import _captions
+    return _captions(sweep, {}, float(sweep.config.thresholds_dbm[0]), ALTITUDES[0])
+
+
+def test_one_value_has_no_interval_and_reached_is_a_count(sweep):
+    from uavho.sweep import mean_ci95, summarize, summary_markdown
+    m, ci = mean_ci95([3.0])
+    assert m == 3.0 and np.isnan(ci)
+    assert mean_ci95([3.0, 5.0])[1] > 0
+    rows = [dict(r) for r in sweep.rows if r["algorithm"] == "qlearning"]
+    rows[0]["reached"] = False
+    text = summary_markdown(summarize(rows))
+    assert "| 1/2 |" in text and "| 2/2 |" in text
+    assert "± " not in text.split("| 1/2 |")[1].split("\n")[0]  # one reached run: no interval

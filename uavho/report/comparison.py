@@ -34,28 +34,36 @@ def _bars(ax, g: _Groups, series: list[str], metric: str, colors: dict, *,
     width = 0.8 / n
     x = np.arange(len(g.altitudes))
     for k, s in enumerate(series):
-        means, cis = [], []
+        means, cis, counts = [], [], []
         for h in g.altitudes:
-            rows = reached_only(g.rows.get((s, h), []))  # a run that went nowhere has no bar
+            every = g.rows.get((s, h), [])
+            rows = reached_only(every)  # a run that went nowhere has no bar
             m, ci = mean_ci95(samples(rows, metric))  # over missions, as the summary's
             means.append(m)
             cis.append(ci)
+            counts.append((len(rows), len(every)))
         pos = x - 0.4 + width * (k + 0.5)
         cont = ax.bar(pos, np.nan_to_num(means, nan=0.0), width, color=colors[s], label=s,
                       linewidth=0, gid=f"bars:{s}")
         cont.set_label(s)
-        for rect, m in zip(cont.patches, means):
+        for rect, m, (got, runs) in zip(cont.patches, means, counts):
             rect.set_gid(f"bar:{s}")
             xc = rect.get_x() + rect.get_width() / 2
-            # the labels stand 1.5 pt clear of the bar's top (or the axis, where there is none)
-            if math.isnan(m):
-                ax.annotate("n/r", (xc, 0), xytext=(0, 1.5), textcoords="offset points",
-                            rotation=90, ha="center", va="bottom", fontsize=5, gid=f"nr:{s}")
-            elif label_below is not None and abs(m) < label_below:
-                shown = m if abs(m) >= 0.05 else 0.0  # no "-0.0" for a rounding residue
-                ax.annotate(f"{shown:.1f}", (xc, max(m, 0.0)), xytext=(0, 1.5),
+            # the labels stand 1.5 pt clear of the bar's top (or the axis, where there is none):
+            # "not run" (a partial sweep), "n/r" (none reached), "k/n" (only k of n reached: the
+            # bar is their mean), a low bar's value
+            mark = ("not run" if runs == 0 else "n/r" if math.isnan(m)
+                    else f"{got}/{runs}" if got < runs else None)
+            kind = ("norun" if runs == 0 else "nr" if math.isnan(m) else "part")
+            if mark is None and label_below is not None and abs(m) < label_below:
+                mark, kind = f"{m if abs(m) >= 0.05 else 0.0:.1f}", "value"  # (no "-0.0")
+            if mark is not None:  # (k/n at the bar's foot: clear of its whisker and the top)
+                foot = math.isnan(m) or kind == "part"
+                ax.annotate(mark, (xc, 0.0 if foot else max(m, 0.0)), xytext=(0, 1.5),
                             textcoords="offset points", rotation=90, ha="center",
-                            va="bottom", fontsize=5, gid=f"value:{s}")
+                            va="bottom", fontsize=5, gid=f"{kind}:{s}", zorder=4,
+                            bbox=dict(boxstyle="square,pad=0.15", facecolor="white",
+                                      edgecolor="none") if kind == "part" else None)
         ci = np.nan_to_num(cis, nan=0.0)
         if np.any(ci > 0):
             ax.errorbar(pos, np.nan_to_num(means, nan=0.0), yerr=ci, fmt="none", ecolor="black",

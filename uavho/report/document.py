@@ -116,17 +116,19 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
                              heatmap_file=heatmap_file)
     captions = _captions(sweep, heatmaps, th, h)
     has_q = any(r["algorithm"] == "qlearning" for r in sweep.rows)
-    has_opt = any(r["algorithm"] == "optimal" for r in sweep.rows)
+    # every run's gap is measured against the optimum, swept as a series or not
+    has_gap = any(r["algorithm"] != "optimal" and r.get("optimality_gap_pct") is not None
+                  for r in sweep.rows)
     skip = set()
     if not has_q:
         skip.add("learning")
         notes.append("no Q-learning runs: no learning curves")
-    if not has_opt:
-        skip.add("optimality_gap")
-        notes.append("no optimal runs: no optimality gaps")
-    elif all(r["algorithm"] == "optimal" for r in sweep.rows):
+    if all(r["algorithm"] == "optimal" for r in sweep.rows):
         skip.add("optimality_gap")
         notes.append("only optimal runs: no optimality gaps to draw")
+    elif not has_gap:
+        skip.add("optimality_gap")
+        notes.append("no run reached the drop-off within the energy budget: no optimality gaps")
     below = below_optimum([r for r in sweep.rows if float(r["threshold_dbm"]) == th])
     if below:
         notes.append(below)
@@ -255,6 +257,13 @@ def draw_figure(token: str, sweep_path: str, name: str, target: str, fmt: str,
 _worker_inputs: dict = {}
 
 
+def _bar_marks(sweep: Sweep, within: str = "") -> str:
+    """What the marks over the bars of Fig. 3 and the gap figure mean."""
+    partial = "; not run: no run recorded yet (a partial sweep)" if not sweep.complete else ""
+    return (f"n/r: no run reached the drop-off{within}; k/n over a bar: only k of its n runs "
+            f"reached it, the bar is their mean{partial}.")
+
+
 def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, str]:
     cfg = sweep.config
     alts = ", ".join(f"{a:g}" for a in sorted(heatmaps))
@@ -296,8 +305,10 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                       + (f"mean over the {len(cfg.missions)} missions (each its mean over "
                          f"{seeds} seed(s) for Q-learning) with 95 % Student-t intervals over "
                          "the missions" if len(cfg.missions) > 1 else
+                         "Q-learning: one seed (no interval)" if seeds == 1 else
                          f"Q-learning: mean over {seeds} seed(s) with 95 % Student-t intervals")
-                      + f"; weights {weights}. Sh. Path and RSRP do not depend on the weights.",
+                      + f"; weights {weights}. Sh. Path and RSRP do not depend on the weights. "
+                      + _bar_marks(sweep),
         "trajectories": f"Fig. 4 — trajectories at h = {h:g} m over the best-server map (dark: "
                         f"best RSRP < {th:g} dBm; white lines: borders between best-server "
                         "regions); dots: handoffs; legend: number of handoffs (HO), n/r: did "
@@ -309,11 +320,12 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                     f"(Q-learning: all seeds pooled); dotted line: T_th = {th:g} dBm.",
         "optimality_gap": f"Optimality gap (J − J_opt) / J_opt in % per altitude and algorithm, "
                           f"one panel per weight set (J in the reward's units, T_th = {th:g} dBm,"
-                          f" K = {cfg.top_k}); n/r: did not reach the drop-off within the energy "
-                          "budget.",
+                          f" K = {cfg.top_k}). " + _bar_marks(sweep, " within the energy budget"),
         "pareto": f"Handoffs against disconnectivity per altitude (T_th = {th:g} dBm) for every "
-                  f"algorithm and weight set ({weights}); open diamonds: the exact optimum of "
-                  "each weight set; grey staircase: non-dominated points. Baselines use the "
+                  f"algorithm and weight set ({weights}); "
+                  + ("open diamonds: the exact optimum of each weight set; "
+                     if any(r["algorithm"] == "optimal" for r in sweep.rows) else "")
+                  + "grey staircase: non-dominated points. Baselines use the "
                   f"first weight set's runs ({weights_label(Weights(*first_w))}).",
         "altitude": f"Altitude as a decision (layers "
                     f"{', '.join(f'{v:g}' for v in getattr(cfg, 'layers_m', ()))} m, T_th = "

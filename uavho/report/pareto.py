@@ -82,13 +82,19 @@ def pareto_figure(sweep: Sweep, threshold_dbm: float | None = None):
             ax.margins(0.12)
             _nonnegative_axis(ax, "x", unit=1.0)
             _nonnegative_axis(ax, "y", unit=1.0)
-            ax.xaxis.set_major_locator(_mpl()[0].ticker.MaxNLocator(integer=True))  # counts
+            # counts: whole ticks, at most 4 (narrow panels), one even when the points span
+            # less than a handoff (its default of two fell back to fractions)
+            ax.xaxis.set_major_locator(_mpl()[0].ticker.MaxNLocator(nbins=4, integer=True,
+                                                                    min_n_ticks=1))
         _x_labels(axes, len(g.altitudes), "handoffs")
         for ax in axes[:, 0]:
             ax.set_ylabel("disconnectivity [%]")
         # a series none of whose runs reached has no point: named, not left out without a word
-        unreached = [(f"{s}: n/r (no run reached)", {"color": colors[s], "marker": "x",
-                                                      "linestyle": "none", "markersize": 3})
+        # (and one with no run yet, in a partial sweep, as such)
+        unreached = [(f"{s}: " + ("not run yet" if not any(g.rows.get((s, h))
+                                                            for h in g.altitudes)
+                                  else "n/r (no run reached)"),
+                      {"color": colors[s], "marker": "x", "linestyle": "none", "markersize": 3})
                      for s in g.series if not any(reached_only(g.rows.get((s, h), []))
                                                   for h in g.altitudes)]
         _legend_below(fig, axes, extra=[("non-dominated", {"color": "0.6", "linewidth": 0.7}),

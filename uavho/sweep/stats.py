@@ -26,13 +26,14 @@ from .spec import (
 
 
 def mean_ci95(values) -> tuple[float, float]:
-    """Mean and half-width of the 95 % Student-t interval (0 for a single value; NaNs dropped)."""
+    """Mean and half-width of the 95 % Student-t interval (NaNs dropped; NaN for a single value:
+    one sample gives no interval)."""
     v = np.array([x for x in values if x is not None and not (isinstance(x, float)
                                                               and math.isnan(x))], dtype=float)
     if v.size == 0:
         return math.nan, math.nan
     if v.size == 1:
-        return float(v[0]), 0.0
+        return float(v[0]), math.nan
     t = float(stdtrit(v.size - 1, 0.975))  # the exact 97.5 % quantile, n - 1 degrees of freedom
     return float(v.mean()), float(t * v.std(ddof=1) / math.sqrt(v.size))
 
@@ -174,12 +175,14 @@ def summary_markdown(summary: list[dict], over: str = "seeds") -> str:
         cells = [display_label(s["algorithm"], s["label"]), f"{s['altitude_m']:g}",
                  f"{s['threshold_dbm']:g}",
                  f"{s['w_en']:g}, {s['w_sig']:g}, {s['w_ho']:g}", str(s["runs"])]
-        cells += [format_mean_ci(s, key, nd) for _, key, nd in mets]
+        cells += [f"{s['reached_runs']}/{s['runs']}" if key == "reached" else
+                  format_mean_ci(s, key, nd) for _, key, nd in mets]
         lines.append("| " + " | ".join(cells) + " |")
-    note = (f"\nMean over {over} ± half-width of the 95 % Student-t interval. `reached`: share of "
-            "runs whose trajectory ends at the drop-off; every other column is over those runs "
-            "only (– when none reached); `gap %`: (J − J_opt) / J_opt on the same weights, K and "
-            "threshold, over the runs within the energy budget (J_opt keeps to it).\n")
+    note = (f"\nMean over {over} ± half-width of the 95 % Student-t interval (none from one "
+            "value). `reached`: runs whose trajectory ends at the drop-off, of all runs; every "
+            "other column is over those runs only (– when none reached); `gap %`: (J − J_opt) "
+            "/ J_opt on the same weights, K and threshold, over the runs within the energy "
+            "budget (J_opt keeps to it).\n")
     return "\n".join(lines) + "\n" + note
 
 
