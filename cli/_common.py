@@ -23,14 +23,38 @@ from rich.progress import (
 
 from uavho import settings
 from uavho.errors import ConfigError, DataError, Terminated
-from uavho.files import probe_folder, strict_json, write_json
+from uavho.files import name_bytes, probe_folder, strict_json, write_json
 from uavho.store import resolve_cache_dir
+
 
 #: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped
 #: output gets a wide page so that tables stay one row per line in files and logs.
-_piped_width = None if sys.stdout.isatty() or os.environ.get("COLUMNS") else 160
-out = Console(highlight=False, width=_piped_width)
-err = Console(stderr=True, highlight=False, soft_wrap=True)  # no hard wraps in logs
+def _columns() -> int | None:
+    """``COLUMNS`` when it is a width to print in (20 or more), else None: Rich printed nothing at
+    all at ``COLUMNS=0`` and one character per line at 1."""
+    text = os.environ.get("COLUMNS", "")
+    return int(text) if text.isdigit() and int(text) >= 20 else None
+
+
+def _width(stream, piped: int | None) -> int | None:
+    """The width a console on ``stream`` prints in: a usable ``COLUMNS``; else a terminal's own
+    (None: Rich asks it); else ``piped`` (None: Rich's 80)."""
+    cols = _columns()
+    if cols is not None:
+        return cols
+    bad = os.environ.get("COLUMNS") is not None  # set, but no width: Rich would take it
+    if stream is not None and stream.isatty():  # (None: the stream is closed)
+        if not bad:
+            return None
+        with contextlib.suppress(OSError):
+            return max(20, os.get_terminal_size(stream.fileno()).columns)
+        return 80
+    return piped if piped is not None or not bad else 80
+
+
+out = Console(highlight=False, width=_width(sys.stdout, 160))
+err = Console(stderr=True, highlight=False, soft_wrap=True,  # no hard wraps in logs
+              width=_width(sys.stderr, None))
 _quiet = False
 #: set when a command has said how it was interrupted (:func:`exit_interrupted`): the CLI adds
 #: its own line only to an interrupt no command explained
@@ -217,9 +241,9 @@ def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = Tru
                           "stdout; give a file name")
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
-    if len(path.name.encode()) > 255:
-        raise ConfigError(f"{option}: the file name is {len(path.name.encode())} bytes long; a "
-                          "file name may have at most 255")
+    if name_bytes(path.name, option) > 255:
+        raise ConfigError(f"{option}: the file name is {name_bytes(path.name, option)} bytes "
+                          "long; a file name may have at most 255")
     if path.is_symlink() or (path.exists() and not path.is_file()):
         kind = "a directory" if path.is_dir() and not path.is_symlink() else (
             "a symbolic link" if path.is_symlink() else "not a regular file")

@@ -7,9 +7,12 @@ traceback.
 
 from __future__ import annotations
 
+import codecs
+import contextlib
 import difflib
 import errno
 import importlib
+import os
 import re
 import signal
 import sys
@@ -241,8 +244,55 @@ SYSTEM_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES
                            errno.ENAMETOOLONG, errno.EMFILE, errno.ENFILE, errno.EIO})
 
 
+#: what a character no stream's encoding holds is written as (an ASCII terminal, a C locale)
+_PLAIN = {"±": "+/-", "–": "-", "—": "--", "−": "-", "×": "x", "…": "...", "≤": "<=", "≥": ">=",
+          "→": "->", "·": "*", "°": " deg", "²": "^2", "³": "^3", "√": "sqrt", "≈": "~"}
+
+
+def _plain(exc: UnicodeError):
+    if not isinstance(exc, UnicodeEncodeError):
+        raise exc
+    return "".join(_PLAIN.get(c, "?") for c in exc.object[exc.start:exc.end]), exc.end
+
+
+codecs.register_error("uavho-plain", _plain)
+
+
+def _usable_streams() -> None:
+    """A closed stdout or stderr (``>&-``) discards what the command prints, instead of failing
+    it; a stream whose encoding cannot hold the tables' ± or – (``PYTHONIOENCODING=ascii``, an
+    uncoerced C locale) gets them in ASCII."""
+    for name in ("stdout", "stderr"):
+        stream = getattr(sys, name)
+        if stream is None:
+            setattr(sys, name, open(os.devnull, "w", encoding="utf-8"))
+            continue
+        try:
+            "±–−×…".encode(getattr(stream, "encoding", None) or "ascii")
+        except (UnicodeEncodeError, LookupError):
+            with contextlib.suppress(AttributeError, ValueError, OSError):
+                stream.reconfigure(errors="uavho-plain")
+
+
+def _raised_in(exc: BaseException, package: str, innermost: bool = True) -> bool:
+    """Whether ``exc`` was raised inside ``package`` (in its innermost frame, or in any)."""
+    tb, names = exc.__traceback__, []
+    while tb is not None:
+        names.append(str(tb.tb_frame.f_globals.get("__name__", "")))
+        tb = tb.tb_next
+    return any(n == package or n.startswith(package + ".")
+               for n in (names[-1:] if innermost else names))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (never raises for user mistakes)."""
+    _usable_streams()
+    try:
+        os.getcwd()
+    except FileNotFoundError:
+        sys.stderr.write("uavho: error: the current folder no longer exists (it was removed "
+                         "after this shell entered it); cd into a folder that exists\n")
+        return 1
     command = typer.main.get_command(app)
     argv = sys.argv[1:] if argv is None else argv
     common = sys.modules.get("uavho.cli._common")
@@ -287,10 +337,31 @@ def _main(command, argv: list[str]) -> int:
         if exc.errno not in SYSTEM_ERRNOS:
             raise
         where = f" {exc.filename!r}" if exc.filename else ""
+        if not where and (_raised_in(exc, "rich", innermost=False) or _stdout_fails()):
+            where = " standard output"  # (the console's write failed: > /dev/full)
         sys.stderr.write(f"uavho: error: cannot write or read{where}: "
                          f"{exc.strerror or exc}; what was already written is kept\n")
         return 1
+    except ValueError as exc:  # a NUMBA_* setting Numba refuses when it first runs threads
+        if not _raised_in(exc, "numba"):
+            raise
+        sys.stderr.write(f"uavho: error: Numba cannot run with this environment ({exc}); fix "
+                         "or unset the NUMBA_* variable (NUMBA_THREADING_LAYER: default, "
+                         "workqueue, omp or tbb, the last two only where installed)\n")
+        return 1
     return rv if isinstance(rv, int) else 0
+
+
+def _stdout_fails() -> bool:
+    """Whether what the command printed cannot be written out (a full disk behind stdout:
+    ``> /dev/full``); what is left unwritten is dropped."""
+    try:
+        sys.stdout.flush()
+    except OSError:
+        with contextlib.suppress(OSError, ValueError):
+            sys.stdout = open(os.devnull, "w", encoding="utf-8")  # (the exit's flush would fail)
+        return True
+    return False
 
 
 def _interrupted_code(exc: BaseException) -> int:

@@ -34,7 +34,7 @@ from uavho.cli._common import (
 from uavho.cli.report import render
 from uavho.config import RT_OPTIONS, SCENE_PREFIX, Weights
 from uavho.errors import ConfigError, UavhoError
-from uavho.files import probe_folder
+from uavho.files import name_bytes, probe_folder
 from uavho.inputs import path_text
 from uavho.mission import heatmap_origin
 from uavho.report import write_report
@@ -299,11 +299,11 @@ def check_folder(path: Path) -> Path:
         raise ConfigError("--out - is not allowed: a sweep writes a folder of tables and records; "
                           "give a folder name")
     shown = path_text(path)
-    long = [p for p in Path(path).parts if len(p.encode()) > 255]
+    long = [p for p in Path(path).parts if name_bytes(p, "--out") > 255]
     if long:
-        raise ConfigError(f"--out {shown}: a folder name is {len(long[0].encode())} bytes long; "
-                          "a file or folder name may have at most 255")
-    if len(str(Path(path).absolute()).encode()) > 3800:  # PATH_MAX 4096, less the files inside
+        raise ConfigError(f"--out {shown}: a folder name is {name_bytes(long[0], '--out')} bytes "
+                          "long; a file or folder name may have at most 255")
+    if name_bytes(str(Path(path).absolute()), "--out") > 3800:  # PATH_MAX 4096, less the files
         raise ConfigError(f"--out {shown}: the path is longer than the 3800 bytes allowed")
     target = Path(path).absolute()
     while not target.exists() and not target.is_symlink():

@@ -189,7 +189,7 @@ def _warnings(config, result, preset: str, feasible: bool = True,
     lines = []
     over_budget = result.greedy.reached and not result.greedy.evaluation.metrics.feasible
     gap = getattr(result.greedy.evaluation.metrics, "optimality_gap_pct", None)
-    state = "(i, j, k)" if result.greedy.evaluation.layers is None else "(i, j, l, k)"
+    state = "(i, j, k)" if result.greedy.evaluation.layers is None else "(l, i, j, k)"
     if over_budget and not feasible:  # no path is within it: no planner can do better
         m = result.greedy.evaluation.metrics
         lines.append(f"the learned path exceeds the energy budget (battery {m.battery_pct:.1f} "

@@ -316,7 +316,7 @@ def test_the_warnings_give_advice_that_fits_the_run():
     assert "more" not in over[0] and "uavho plan --algorithm optimal" in over[0]
     assert "state (i, j, k)" in over[0]
     over3d = _warnings(DEFAULT, _result(feasible=False, layers=[0, 1]), "default")
-    assert "state (i, j, l, k)" in over3d[0]
+    assert "state (l, i, j, k)" in over3d[0]
     # over the budget, and no path is within it: the exact planner cannot help either
     for layers in (None, [0, 1]):
         lost = _warnings(DEFAULT, _result(feasible=False, layers=layers), "default",

@@ -196,3 +196,26 @@ def test_the_3d_comparison_compares_only_paths_within_the_budget(tiny, tmp_path,
     assert at40[5] == "–" and at40[7] == "–"  # no change in J against an unflyable path
     at20 = [c.strip() for c in lines[20.0]]
     assert "over budget" not in "".join(at20) and at20[7].endswith(" %")
+
+
+def test_the_altitude_figure_keeps_a_long_title_clear_of_the_axis(tiny, tmp_path, cache):
+    """A weight set of its own ("w=(…)") is a long title: it ran into the top y tick's label."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from uavho.report import load_heatmaps
+    from uavho.report.altitude import altitude_figure
+    cfg = SweepConfig(scenario=tiny, altitudes_m=(40.0,), layers_m=(20.0, 40.0),
+                      algorithms=("optimal",), weights=((0.02, 0.01, 0.97),), seeds=(0,))
+    run_sweep(cfg, tmp_path / "s")
+    sweep = load_sweep(tmp_path / "s")
+    fig = altitude_figure(sweep, load_heatmaps(sweep, cache_dir=cache)[40.0], 40.0)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    top = fig.axes[0]
+    title = top.title.get_window_extent(canvas.get_renderer())
+    assert top.get_title().startswith("w=(0.02,0.01,0.97)\n")
+    for label in top.get_yticklabels():
+        box = label.get_window_extent(canvas.get_renderer())
+        if label.get_text():
+            assert box.y1 <= title.y0 or box.x1 <= title.x0, (label.get_text(), box, title)
+    assert top.get_window_extent().y1 <= title.y0  # the title above the map

@@ -14,8 +14,19 @@ from __future__ import annotations
 import errno
 import sys
 
-import numba
+from .errors import ConfigError
+
+try:
+    import numba
+except ValueError as exc:  # a NUMBA_* variable Numba refuses (NUMBA_NUM_THREADS=0)
+    raise ConfigError(f"Numba cannot start with this environment ({exc}); fix or unset the "
+                      "NUMBA_* variable") from None
 from numba.core import caching
+
+if numba.config.DISABLE_JIT:  # the kernels have no pure-Python version that gives their bits
+    raise ConfigError("NUMBA_DISABLE_JIT is set: uavho's kernels need Numba's compiler (the "
+                      "Q-learning step has no Python version, and a radio map built without it "
+                      "would differ in its last bits under the same cache key); unset it")
 
 # fastmath flags allowed in radio kernels: everything except 'nnan' and 'ninf'.
 RADIO_FASTMATH = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import h5py
 
+from .errors import ConfigError
+
 
 def probe_folder(folder: Path) -> None:
     """Raise OSError unless a new file can be created in ``folder`` (which must exist)."""
@@ -97,10 +99,13 @@ def atomic_path(path: Path):
     and is neither a regular file nor a symlink (a device, a FIFO, a folder) is never replaced
     (FileExistsError); a symlink is replaced itself, its target left alone."""
     path = Path(path)
+    keep = None  # the permissions of the file replaced: an owner-only file stays so
     with contextlib.suppress(FileNotFoundError):
         mode = os.lstat(path).st_mode
         if not (stat.S_ISREG(mode) or stat.S_ISLNK(mode)):  # never replace a device, FIFO, folder
             raise FileExistsError(errno.EEXIST, "exists and is not a regular file", str(path))
+        if stat.S_ISREG(mode):
+            keep = stat.S_IMODE(mode)
     folder = os.path.abspath(path.parent)
     if folder not in _cleaned:
         remove_stale_temps(path.parent)
@@ -108,17 +113,30 @@ def atomic_path(path: Path):
     # keep the temporary name within the 255 bytes a file name may have, whatever the final
     # name's length: ".<stem>.<host>-<pid>." + 8 random characters + ".tmp"
     writer = f"{_host()}-{os.getpid()}"
-    stem = path.name.encode()[:255 - len(writer) - 16].decode(errors="ignore")
+    stem = os.fsdecode(os.fsencode(path.name)[:255 - len(writer) - 16])  # (bytes: any locale)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{stem}.{writer}.", suffix=".tmp")
     os.close(fd)
     try:
         yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, 0o666 & ~_umask() if keep is None else keep)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+def name_bytes(name: str, option: str) -> int:
+    """The length in bytes of the file or folder name ``name`` on this system (its file-name
+    encoding: a name typed under a non-UTF-8 locale arrives as surrogates of its bytes), or
+    ConfigError naming ``option`` when that encoding cannot hold the name."""
+    try:
+        return len(os.fsencode(name))
+    except UnicodeEncodeError:
+        import sys
+        raise ConfigError(f"{option}: the name {name!r} cannot be written in this system's "
+                          f"file-name encoding ({sys.getfilesystemencoding()}); use a UTF-8 "
+                          "locale (LC_ALL=C.UTF-8) or a name in ASCII") from None
 
 
 def json_safe(v):

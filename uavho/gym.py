@@ -117,9 +117,10 @@ class CargoUavEnv(gymnasium.Env):
     ``path_length_m`` (the horizontal distance flown so far, m: a blocked move or a layer change
     adds none, as in the run's metrics) and ``budget_length_m`` (what the energy budget has been
     charged so far, as the level flight of the same energy: every move taken, blocked or not,
-    and over a layer stack the take-off to its layer and every layer change; the episode is
-    truncated when it passes ``mission.energy.max_path_m``), ``steps`` so far, ``layer`` and
-    ``altitude_m`` (0 and the map's altitude for a single map).
+    and over a layer stack every layer change and a take-off above the cheapest allowed one:
+    the take-off and landing every path pays are off the budget beforehand; the episode is
+    truncated when it passes ``max_path_m`` of the mission or stack), ``steps`` so far,
+    ``layer`` and ``altitude_m`` (0 and the map's altitude for a single map).
 
     ## Arguments
     mission : Mission or StackMission, optional. The problem to solve; when given, the arguments

@@ -1,8 +1,8 @@
 """Altitude as a decision: the mission over a stack of per-altitude radio maps
 (docs/planners.md#stack, docs/energy.md#layers).
 
-The state of the 3-D problem is (i, j, l, k): the grid point, the altitude layer l (0 = the
-lowest) and the serving rank k among that point's top-K cells *at that layer*. Besides the 8
+The state of the 3-D problem is (l, i, j, k): the altitude layer l (0 = the lowest), the grid
+point and the serving rank k among that point's top-K cells *at that layer*. Besides the 8
 horizontal moves, a UAV may climb or descend to the next layer at the same (i, j), with a serving
 rank there. Every layer is one :class:`uavho.mission.Mission` on the same grid, with the same
 warehouse, drop-off, weights, threshold, K and UAV; a handoff is a change of the serving cell *id*

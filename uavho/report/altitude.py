@@ -122,8 +122,9 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
             top.set_aspect("equal")
             top.set_xlabel("x [m]")
             top.set_ylabel("y [m]" if col == 0 else "")
-            top.set_title(f"{weights_label(Weights(*w))}: 3-D optimum from {altitude_m:g} m",
-                          pad=2)
+            name = weights_label(Weights(*w))  # (w=(…) is long: then on a line of its own)
+            top.set_title(f"{name}{chr(10) if name.startswith('w=') else ': '}3-D optimum from "
+                          f"{altitude_m:g} m", pad=6)  # (clear of the top y tick's label)
             top.tick_params(length=2)
             bottom.set_yticks(layers)
             bottom.set_ylim(lo - 0.08 * (hi - lo + 1), hi + 0.08 * (hi - lo + 1))

@@ -1,0 +1,115 @@
+"""The command line in hostile environments (found by a tester of the environment): a closed
+stdout, a deleted current folder, an ASCII-only stdout or file-name encoding, an unusable
+``COLUMNS``, NUMBA_* settings Numba refuses, a full disk behind stdout. Each either works or is
+one line and a non-zero exit, never a traceback. Run in subprocesses: the environment is the
+process's."""
+
+from __future__ import annotations
+
+import os
+import shlex
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import small_scenario_dict, write_scenario_toml
+
+from uavho.files import write_text
+
+ROOT = Path(__file__).resolve().parent.parent
+UAVHO = f"{shlex.quote(sys.executable)} -m uavho"
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """A tiny scenario whose 40 m map is in a cache (built once)."""
+    base = tmp_path_factory.mktemp("env")
+    toml = write_scenario_toml(base / "tiny.toml", small_scenario_dict())
+    env = {**os.environ, "UAVHO_CACHE_DIR": str(base / "cache")}
+    r = subprocess.run([sys.executable, "-m", "uavho", "build-heatmap", "--scenario", str(toml),
+                        "--h", "40", "-q"], env=env, capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    return {"base": base, "toml": str(toml), "env": env}
+
+
+def _sh(world, script: str, cwd: Path, **env):
+    return subprocess.run(["sh", "-c", script], cwd=cwd, capture_output=True, text=True,
+                          env={**world["env"], **env}, timeout=300)
+
+
+def _one_line(r, *needles):
+    assert r.returncode == 1 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, (
+        r.returncode, r.stderr)
+    for n in needles:
+        assert n in r.stderr, (n, r.stderr)
+
+
+def _plan(world, out: str = "") -> str:
+    return (f"{UAVHO} plan --scenario {shlex.quote(world['toml'])} --h 40 --algorithm optimal"
+            + (f" --out {out}" if out else ""))
+
+
+def test_a_closed_stdout_still_writes_the_record(world, tmp_path):
+    r = _sh(world, f"{_plan(world, 'p.json')} >&-", tmp_path)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert (tmp_path / "p.json").stat().st_size > 0
+
+
+def test_a_deleted_current_folder_is_one_line(world, tmp_path):
+    r = _sh(world, f"mkdir gone && cd gone && rmdir ../gone && {_plan(world, 'p.json')}",
+            tmp_path)
+    _one_line(r, "the current folder no longer exists")
+
+
+def test_an_ascii_stdout_gets_the_tables_in_ascii(world, tmp_path):
+    r = _sh(world, f"{UAVHO} sweep --scenario {shlex.quote(world['toml'])} --altitudes 40 "
+                   "--algorithms shortest --no-report --jobs 1 --out s", tmp_path,
+            PYTHONIOENCODING="ascii")
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert "mean +/- 95 % interval" in r.stdout, r.stdout
+
+
+def test_a_name_outside_an_ascii_file_name_encoding_is_written_as_given(world, tmp_path):
+    r = _sh(world, _plan(world, shlex.quote("ünï ✈.json")), tmp_path, LC_ALL="C",
+            PYTHONCOERCECLOCALE="0", PYTHONUTF8="0")
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert os.listdir(tmp_path) == ["ünï ✈.json"]
+
+
+@pytest.mark.parametrize("columns", ["0", "1", "abc"])
+def test_an_unusable_columns_still_prints_the_result(world, tmp_path, columns):
+    r = _sh(world, _plan(world), tmp_path, COLUMNS=columns)
+    assert r.returncode == 0, r.stderr
+    assert "handoffs" in r.stdout and max(map(len, r.stdout.splitlines())) >= 20, r.stdout
+
+
+@pytest.mark.parametrize("var, value, said", [
+    ("NUMBA_DISABLE_JIT", "1", "NUMBA_DISABLE_JIT is set: uavho's kernels need Numba's compiler"),
+    ("NUMBA_NUM_THREADS", "0", "Numba cannot start with this environment (Number of threads"),
+])
+def test_numba_settings_it_refuses_are_one_line(world, tmp_path, var, value, said):
+    _one_line(_sh(world, _plan(world), tmp_path, **{var: value}), said)
+
+
+def test_an_unknown_threading_layer_is_one_line(world, tmp_path):
+    """Numba refuses it only when a parallel kernel first runs: building a map."""
+    r = _sh(world, f"{UAVHO} build-heatmap --scenario {shlex.quote(world['toml'])} --h 40 "
+                   "--force -q", tmp_path, NUMBA_THREADING_LAYER="bogus")
+    _one_line(r, "Numba cannot run with this environment (The threading layer requested "
+                 "'bogus' is unknown", "NUMBA_THREADING_LAYER")
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+def test_a_full_disk_behind_stdout_is_named(world, tmp_path):
+    _one_line(_sh(world, f"{_plan(world)} > /dev/full", tmp_path),
+              "cannot write or read standard output: No space left on device")
+
+
+def test_replacing_an_output_keeps_its_permissions(tmp_path):
+    path = tmp_path / "private.json"
+    write_text(path, "{}")
+    path.chmod(0o600)
+    write_text(path, "{\"a\": 1}")
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600 and path.read_text() == "{\"a\": 1}"
