@@ -38,7 +38,7 @@ from uavho.files import name_bytes, probe_folder
 from uavho.inputs import path_text
 from uavho.mission import heatmap_origin
 from uavho.report import write_report
-from uavho.store import read_heatmap
+from uavho.store import read_heatmap, resolve_cache_dir
 from uavho.sweep import (
     SweepConfig,
     SweepDir,
@@ -180,6 +180,7 @@ def sweep(
                               "Dask cluster's workers instead: give one of them")
         scheduler = check_address(scheduler)
     folder = check_folder(out_dir or default_folder(cfg))
+    _apart_from_cache(folder, cache_dir)
     if resume and not (Path(folder) / "sweep.json").exists():
         default = " (the default --out of these options)" if out_dir is None else ""
         raise ConfigError(f"--out {str(folder)!r}{default} holds no sweep to resume: give the "
@@ -290,6 +291,22 @@ def _interrupted(res, no_report: bool, lost: bool = False) -> str:
     tail = "" if no_report else f"; the report was not drawn: uavho report {quote(str(res.path))}"
     return (f"interrupted: all {res.total} runs are recorded and their tables written to "
             f"{res.path}{tail}")
+
+
+def _apart_from_cache(folder, cache_dir) -> None:
+    """Refuse a sweep folder that is, lies in or holds the heatmap cache folder (whose maps are
+    every command's inputs; a sweep folder takes only its own files), before any map is built."""
+    cache = resolve_cache_dir(cache_dir)
+    try:
+        here, there = Path(folder).resolve(), Path(cache).resolve()
+    except (OSError, RuntimeError):  # a symlink loop: the folder checks say so
+        return
+    how = ("is" if here == there else "is inside" if there in here.parents
+           else "holds" if here in there.parents else None)
+    if how is not None:
+        raise ConfigError(f"--out {str(folder)!r} {how} the heatmap cache {str(cache)!r}; a "
+                          "sweep folder and the cache of the maps are kept apart: give a folder "
+                          "elsewhere (or another --cache-dir)")
 
 
 def check_folder(path: Path) -> Path:

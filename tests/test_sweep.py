@@ -1089,3 +1089,16 @@ def test_resume_refuses_a_folder_without_a_sweep(cli, tmp_path, monkeypatch):
         assert code == 1 and err.count("\n") == 1, err
         assert "holds no sweep to resume" in err and "leave out --resume" in err
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("where", ["is", "is inside", "holds"])
+def test_a_sweep_folder_apart_from_the_heatmap_cache(cli, tiny, tmp_path, where):
+    """--out in the cache was accepted (the cache's maps are every command's inputs), and --out
+    of the cache folder itself built the maps there, then refused it for holding them."""
+    cache = tmp_path / "c" / "maps"
+    out = {"is": cache, "is inside": cache / "sweep", "holds": tmp_path / "c"}[where]
+    code, _, err = cli("sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms",
+                       "shortest", "--out", out, "--cache-dir", cache)
+    assert code == 1 and err.count("\n") == 1, err
+    assert f"--out '{out}' {where} the heatmap cache '{cache}'" in err, err
+    assert not (tmp_path / "c").exists()  # checked before any map is built
