@@ -1102,3 +1102,21 @@ def test_a_sweep_folder_apart_from_the_heatmap_cache(cli, tiny, tmp_path, where)
     assert code == 1 and err.count("\n") == 1, err
     assert f"--out '{out}' {where} the heatmap cache '{cache}'" in err, err
     assert not (tmp_path / "c").exists()  # checked before any map is built
+
+
+def test_a_sweep_folder_removed_mid_sweep_is_said_so(tiny, tmp_path, cache):
+    """The advice was to free space and resume a folder that was no longer there."""
+    import shutil
+
+    out = tmp_path / "s"
+    cfg = SweepConfig(scenario=tiny, altitudes_m=(40.0, 80.0), algorithms=("shortest", "rsrp"),
+                      weights=((0.025, 0.9, 0.075),), seeds=(0,))
+
+    def progress(done, total, info):
+        if done == 1:
+            shutil.rmtree(out)
+    with pytest.raises(DataError, match=r"the sweep folder .* was removed while the sweep ran "
+                                        r"\(cannot write record .*\); no record of it is left to "
+                                        r"resume: run the sweep again") as err:
+        run_sweep(cfg, out, jobs=1, progress=progress)
+    assert "\n" not in str(err.value)

@@ -814,6 +814,10 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
             f"run {s.label} at h = {s.altitude_m:g} m failed: {failed.error}", sdir, n,
             len(specs), unwritten, f"{resume_command(sdir.path)} checks "
                                    "the maps again and runs the rest"))
+    if stopped is not None and not sdir.records.is_dir():  # the folder removed meanwhile
+        raise DataError(f"the sweep folder {sdir.path} (or its records/) was removed while the "
+                        f"sweep ran ({stopped.error}); no record of it is left to resume: run "
+                        "the sweep again")
     if stopped is not None:
         where = getattr(pool, "address", "ADDRESS")
         if isinstance(stopped.error, cluster.SchedulerLost):
