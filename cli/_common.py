@@ -52,7 +52,22 @@ def _width(stream, piped: int | None) -> int | None:
     return piped if piped is not None or not bad else 80
 
 
-out = Console(highlight=False, width=_width(sys.stdout, 160))
+class _Results(Console):
+    """The results' console: when its reader goes away (``| head -1``) the rest of what it
+    prints is dropped and the command goes on to write its files and exit as it would (Rich's
+    own exits 1 at once, silently)."""
+
+    def on_broken_pipe(self) -> None:
+        self.quiet = True
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            with contextlib.suppress(OSError, ValueError):
+                os.dup2(devnull, sys.stdout.fileno())
+        finally:
+            os.close(devnull)
+
+
+out = _Results(highlight=False, width=_width(sys.stdout, 160))
 err = Console(stderr=True, highlight=False, soft_wrap=True,  # no hard wraps in logs
               width=_width(sys.stderr, None))
 _quiet = False

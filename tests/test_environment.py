@@ -113,3 +113,15 @@ def test_replacing_an_output_keeps_its_permissions(tmp_path):
     path.chmod(0o600)
     write_text(path, "{\"a\": 1}")
     assert stat.S_IMODE(path.stat().st_mode) == 0o600 and path.read_text() == "{\"a\": 1}"
+
+
+def test_a_report_piped_into_head_exits_as_it_would(world, tmp_path):
+    """Rich exited 1 without a word when stdout's reader went away after the first line."""
+    r = subprocess.run(["bash", "-c", f"{UAVHO} sweep --scenario {shlex.quote(world['toml'])} "
+                        "--altitudes 40 --algorithms shortest --no-report -q --jobs 1 --out s && "
+                        f"{UAVHO} report s | head -1; echo rc=${{PIPESTATUS[0]}}"],
+                       cwd=tmp_path, capture_output=True, text=True, env=world["env"],
+                       timeout=300)
+    *_, first, code = r.stdout.splitlines()  # (after the sweep's table)
+    assert code == "rc=0" and first.startswith("coverage "), (r.stdout, r.stderr)
+    assert (tmp_path / "s" / "report.md").exists()
