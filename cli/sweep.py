@@ -201,6 +201,9 @@ def sweep(
                             "interrupted": res.interrupted, "summary": res.summary})
             if not res.interrupted and not no_report:
                 render(_report(res, cache_dir))
+            elif no_report and res.ran and any(res.path.glob("report*.md")):
+                warn(f"{res.path}'s report.md was drawn before {res.ran} of its runs; uavho "
+                     f"report {quote(str(res.path))} draws it again with them")
         except KeyboardInterrupt:  # the tables were written before: say so
             res.interrupted = True
         finally:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -507,6 +508,10 @@ def test_sweep_ends_by_writing_the_report_unless_told_not_to(made, tmp_path, cli
     assert code == 0, err
     assert not (tmp_path / "b" / "figures").exists() and not (tmp_path / "b" / "report.md").exists()
     assert (tmp_path / "b" / "summary.md").exists()
+    assert "drawn before" not in err
+    sorted((tmp_path / "a" / "records").glob("*.json"))[0].unlink()  # a resume without report:
+    code, out, err = cli(*args, "--out", tmp_path / "a", "--resume", "--no-report")  # the old
+    assert code == 0 and "report.md was drawn before 1 of its runs; uavho report " in err, err
 
 
 def test_a_sweep_over_a_heatmap_file_is_drawn_from_that_file(made, tmp_path, cli):
@@ -923,3 +928,16 @@ def test_one_value_has_no_interval_and_reached_is_a_count(sweep):
     text = summary_markdown(summarize(rows))
     assert "| 1/2 |" in text and "| 2/2 |" in text
     assert "± " not in text.split("| 1/2 |")[1].split("\n")[0]  # one reached run: no interval
+
+
+def test_a_report_of_a_folder_a_sweep_still_writes_says_so(made, tmp_path):
+    """It advised a --resume, which the running sweep's lock would refuse."""
+    from uavho.sweep import SweepDir
+    d = _copy(made, tmp_path)
+    sorted((d / "records").glob("*.json"))[0].unlink()
+    with SweepDir(d).lock():  # as a sweep in another process holds it
+        res = write_report(d, cache_dir=made["cache"])
+    (partial,) = [n for n in res.notes if n.startswith("partial sweep")]
+    assert f"a sweep, pid {os.getpid()}, is still writing them" in partial
+    assert "--resume" not in partial
+    assert "--resume" in write_report(d, cache_dir=made["cache"]).notes[0]  # once it has ended

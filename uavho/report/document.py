@@ -16,7 +16,7 @@ from ..errors import ConfigError, DataError
 from ..settings import FIGURE_FORMATS
 from ..store import atomic_path, read_heatmap, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
-from ..sweep.folder import resume_command
+from ..sweep.folder import SweepDir, resume_command
 from ..sweep.spec import display_label
 from ..sweep.stats import averaged_over, below_optimum, mission_key, reached
 from .altitude import altitude_figure, has_layers, stack_markdown
@@ -105,8 +105,12 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
     h = _pick_altitude(sweep, float(altitude_m))
     notes = []
     if not sweep.complete:
+        writer = SweepDir(sweep.path).writer()
         notes.append(f"partial sweep: {len(sweep.records)} of {sweep.expected} runs are recorded; "
-                     f"the figures show those (finish it with {resume_command(sweep.path)})")
+                     f"the figures show those ("
+                     + (f"finish it with {resume_command(sweep.path)})" if writer is None else
+                        f"a sweep, pid {writer}, is still writing them: draw the report again "
+                        "when it has ended)"))
     if asked and h != float(altitude_m):
         notes.append(f"altitude {altitude_m:g} m is not in the sweep; Figs. 4 and 5 use the "
                      f"nearest, {h:g} m")

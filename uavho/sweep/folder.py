@@ -178,16 +178,24 @@ class SweepDir:
     def check_free(self) -> None:
         """Raise ConfigError naming its pid when another sweep is writing this folder now (a probe
         that creates nothing; :meth:`lock` is what holds the folder)."""
+        pid = self.writer()
+        if pid is not None:
+            raise ConfigError(_busy(self.path, pid))
+
+    def writer(self) -> str | None:
+        """The pid of the sweep writing this folder now, or None (a probe that creates
+        nothing)."""
         import fcntl
         fd = self._open_lock(create=False)
         if fd is None:
-            return
+            return None
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise ConfigError(_busy(self.path, fd)) from None
+            return os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
         finally:
             os.close(fd)  # releases the probe at once
+        return None
 
     @contextlib.contextmanager
     def lock(self):
@@ -212,7 +220,8 @@ class SweepDir:
                     break
                 except BlockingIOError:
                     if attempt == _LOCK_ATTEMPTS - 1:
-                        raise ConfigError(_busy(self.path, fd)) from None
+                        owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                        raise ConfigError(_busy(self.path, owner)) from None
                     time.sleep(0.05)
             os.ftruncate(fd, 0)
             os.pwrite(fd, str(os.getpid()).encode(), 0)
@@ -224,8 +233,7 @@ class SweepDir:
 _LOCK_ATTEMPTS = 10  #: 50 ms apart
 
 
-def _busy(path: Path, lock_fd: int) -> str:
-    owner = os.pread(lock_fd, 32, 0).decode(errors="replace").strip() or "?"
+def _busy(path: Path, owner: str) -> str:
     return (f"another sweep (pid {owner}) is writing to {path}; wait for it to end or use "
             "another --out")
 
