@@ -125,3 +125,15 @@ def test_a_report_piped_into_head_exits_as_it_would(world, tmp_path):
     *_, first, code = r.stdout.splitlines()  # (after the sweep's table)
     assert code == "rc=0" and first.startswith("coverage "), (r.stdout, r.stderr)
     assert (tmp_path / "s" / "report.md").exists()
+
+
+def test_a_numba_cache_dir_that_is_a_file_is_a_warning(tmp_path):
+    """Numba then keeps no kernel and compiles all of them again in every run, silently."""
+    (tmp_path / "file").write_text("")
+    r = subprocess.run([sys.executable, "-c", "import uavho._jit"], capture_output=True,
+                       text=True, env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "file")},
+                       timeout=120)
+    assert r.returncode == 0
+    assert r.stderr == (f"uavho: warning: NUMBA_CACHE_DIR '{tmp_path / 'file'}' is not a folder: "
+                        "Numba keeps no compiled kernels, so every run compiles them again; set "
+                        "it to a writable folder or unset it\n")

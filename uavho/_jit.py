@@ -77,3 +77,27 @@ def _tolerate_unwritable_cache() -> None:
 
 
 _tolerate_unwritable_cache()
+
+
+def _check_cache_dir() -> None:
+    """Say once when ``NUMBA_CACHE_DIR`` names a folder Numba cannot keep kernels in (a file, a
+    folder it cannot write): it then compiles every kernel again in every run (15-20 s), without
+    a word of its own."""
+    import os
+    folder = numba.config.CACHE_DIR
+    if not folder:
+        return
+    probe = folder
+    while probe and not os.path.exists(probe):  # (Numba creates a missing folder)
+        probe = os.path.dirname(probe.rstrip(os.sep)) or ""
+    bad = ("is not a folder" if probe == folder and not os.path.isdir(folder) else
+           "cannot be written" if probe and (not os.path.isdir(probe)
+                                             or not os.access(probe, os.W_OK | os.X_OK))
+           else None)
+    if bad is not None:
+        sys.stderr.write(f"uavho: warning: NUMBA_CACHE_DIR {folder!r} {bad}: Numba keeps no "
+                         "compiled kernels, so every run compiles them again; set it to a "
+                         "writable folder or unset it\n")
+
+
+_check_cache_dir()
