@@ -104,6 +104,9 @@ def test_the_report_shows_the_distributions_and_the_share_beating_the_shortest_p
     assert "missions" in res.figures and res.figures["missions"].exists()
     text = res.report.read_text()
     assert "Against the shortest path" in text and "3 missions" in text
+    # Fig. 2's curves run over missions and seeds, its band over those runs
+    assert "mean over the 3 missions × 2 seed(s) of a" in text
+    assert "band from the lowest to the highest run;" in text
     # Figs. 4 and 5 show the first mission: its warehouse is where the paths start
     from uavho.report import load_heatmaps, trajectories_figure
     traj = trajectories_figure(sweep, load_heatmaps(sweep, cache_dir=base / "cache")[40.0], 40.0)

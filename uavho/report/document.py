@@ -275,7 +275,8 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
     seeds = len(cfg.seeds)
     q_rows = [r for r in sweep.rows if r["algorithm"] == "qlearning"]
     eps = sorted({int(r.get("episodes") or 0) for r in q_rows})
-    eps_txt = "/".join(str(e) for e in eps) if eps else "–"
+    eps_txt = ("/".join(str(e) for e in eps) if len(eps) <= 3 else  # (auto: one per run)
+               f"{eps[0]}–{eps[-1]}") if eps else "–"
     presets = ", ".join(cfg.presets)
     weights = "; ".join(f"{weights_label(Weights(*w))} = ({w[0]:g}, {w[1]:g}, {w[2]:g})"
                         for w in cfg.weights)
@@ -295,11 +296,14 @@ def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, st
                     + ("triangles: sites; " if sites else "") +
                     f"grey: no signal (no cell reaches the point). Covered share: {cov}.",
         "learning": f"Fig. 2 — episode return of Q-learning ({presets} preset, {eps_txt} "
-                    f"episodes) per weight set and altitude: mean over {seeds} seed(s) of a "
+                    f"episodes) per weight set and altitude: mean over "
+                    + (f"the {len(cfg.missions)} missions × {seeds} seed(s)"
+                       if len(cfg.missions) > 1 else f"{seeds} seed(s)") + " of a "
                     f"{window}-episode moving mean (1 % of the longest run of the curve; at "
                     f"each episode over the runs still "
                     f"training: a run that settles stops), band from the lowest to the highest "
-                    f"seed; dashed: the optimum's return −J_opt (of the 3-D optimum for a 3-D "
+                    f"{'run' if len(cfg.missions) > 1 else 'seed'}; dashed: the optimum's "
+                    f"return −J_opt (of the 3-D optimum for a 3-D "
                     f"series)" + (" — of many missions: each run's return plus its own "
                                   "mission's J_opt, 0 being its optimum" if len(cfg.missions) > 1
                                   else "") + ". Symmetric-log y axis.",
