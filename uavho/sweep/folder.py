@@ -129,7 +129,7 @@ class SweepDir:
         if self.records.is_dir():  # a killed writer's leftovers, also where nothing is written
             remove_stale_temps(self.records)  # now (a complete sweep's resume)
         files = sorted(self.records.glob("*.json")) if self.records.is_dir() else []
-        ids = {s.run_id for s in specs}
+        ids = {s.run_id: s for s in specs}
         foreign = [p.name for p in files if p.stem not in ids]
         if foreign:
             names = ", ".join(brief(n, 40) for n in foreign[:3]) + (", …" if len(foreign) > 3
@@ -137,7 +137,7 @@ class SweepDir:
             raise DataError(f"{self.records} holds {len(foreign)} file(s) of no run of this sweep "
                             f"({names}); move them away")
         found = {p.stem: p for p in files}
-        return [check_record(found[s.run_id], s) for s in specs if s.run_id in found]
+        return [check_record(found[i], s) for i, s in ids.items() if i in found]
 
     # -- what else is in the folder
     def foreign_files(self) -> list[str]:

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -166,7 +167,7 @@ class RunSpec:
     def weights(self) -> Weights:
         return Weights(self.w_en, self.w_sig, self.w_ho)
 
-    @property
+    @functools.cached_property  # (a sweep of a million runs asked for each id several times)
     def run_id(self) -> str:
         d = asdict(self)
         for key, unset in (("agent", ()), ("association", None), ("mission", None),
