@@ -33,23 +33,25 @@ def _columns() -> int | None:
     """``COLUMNS`` when it is a width to print in (20 or more), else None: Rich printed nothing at
     all at ``COLUMNS=0`` and one character per line at 1."""
     text = os.environ.get("COLUMNS", "")
-    return int(text) if text.isdigit() and int(text) >= 20 else None
+    return int(text) if text.isascii() and text.isdigit() and int(text) >= 20 else None
+
+
+for _name in ("COLUMNS", "LINES"):  # a value Rich cannot read ("²" passes its isdigit, then
+    _text = os.environ.get(_name)  # int() raises) or would print in (0, 1) is no setting
+    if _text is not None and not (_text.isascii() and _text.isdigit() and int(_text) >= 1
+                                  and (_name == "LINES" or int(_text) >= 20)):
+        os.environ.pop(_name)
 
 
 def _width(stream, piped: int | None) -> int | None:
     """The width a console on ``stream`` prints in: a usable ``COLUMNS``; else a terminal's own
     (None: Rich asks it); else ``piped`` (None: Rich's 80)."""
-    cols = _columns()
+    cols = _columns()  # (an unusable COLUMNS is gone from the environment: see above)
     if cols is not None:
         return cols
-    bad = os.environ.get("COLUMNS") is not None  # set, but no width: Rich would take it
     if stream is not None and stream.isatty():  # (None: the stream is closed)
-        if not bad:
-            return None
-        with contextlib.suppress(OSError):
-            return max(20, os.get_terminal_size(stream.fileno()).columns)
-        return 80
-    return piped if piped is not None or not bad else 80
+        return None
+    return piped
 
 
 class _Results(Console):
@@ -155,9 +157,16 @@ def table_console(*, json_out: bool, out_path=None):
 
 
 def print_json(doc) -> None:
-    """``doc`` as strict JSON on stdout (non-finite numbers as null)."""
-    sys.stdout.write(strict_json(doc) + "\n")
-    sys.stdout.flush()
+    """``doc`` as strict JSON on stdout (non-finite numbers as null). A reader that went away
+    (``| head -c0``) drops it, as for the tables; a full disk behind stdout is said as such."""
+    try:
+        sys.stdout.write(strict_json(doc) + "\n")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        out.on_broken_pipe()
+    except OSError as exc:
+        exc.uavho_where = "standard output"  # (the CLI's message names it)
+        raise
 
 
 def write_output(path, doc, what: str = "run record") -> None:

@@ -252,7 +252,10 @@ _PLAIN = {"±": "+/-", "–": "-", "—": "--", "−": "-", "×": "x", "…": ".
 def _plain(exc: UnicodeError):
     if not isinstance(exc, UnicodeEncodeError):
         raise exc
-    return "".join(_PLAIN.get(c, "?") for c in exc.object[exc.start:exc.end]), exc.end
+    text = exc.object[exc.start:exc.end]
+    if all("\udc80" <= c <= "\udcff" for c in text):  # a name's bytes under an ASCII locale
+        return bytes(ord(c) - 0xDC00 for c in text), exc.end
+    return "".join(_PLAIN.get(c, "?") for c in text), exc.end
 
 
 codecs.register_error("uavho-plain", _plain)
@@ -337,31 +340,21 @@ def _main(command, argv: list[str]) -> int:
         if exc.errno not in SYSTEM_ERRNOS:
             raise
         where = f" {exc.filename!r}" if exc.filename else ""
-        if not where and (_raised_in(exc, "rich", innermost=False) or _stdout_fails()):
-            where = " standard output"  # (the console's write failed: > /dev/full)
+        if not where and (getattr(exc, "uavho_where", None)
+                          or _raised_in(exc, "rich", innermost=False)):
+            where = " standard output"  # (> /dev/full: stderr's failure could not be said)
         sys.stderr.write(f"uavho: error: cannot write or read{where}: "
                          f"{exc.strerror or exc}; what was already written is kept\n")
         return 1
     except ValueError as exc:  # a NUMBA_* setting Numba refuses when it first runs threads
-        if not _raised_in(exc, "numba"):
+        if not _raised_in(exc, "numba.np.ufunc.parallel"):
             raise
-        sys.stderr.write(f"uavho: error: Numba cannot run with this environment ({exc}); fix "
+        why = " ".join(str(exc).split())  # (its threading layers' text runs over lines)
+        sys.stderr.write(f"uavho: error: Numba cannot run with this environment ({why}); fix "
                          "or unset the NUMBA_* variable (NUMBA_THREADING_LAYER: default, "
                          "workqueue, omp or tbb, the last two only where installed)\n")
         return 1
     return rv if isinstance(rv, int) else 0
-
-
-def _stdout_fails() -> bool:
-    """Whether what the command printed cannot be written out (a full disk behind stdout:
-    ``> /dev/full``); what is left unwritten is dropped."""
-    try:
-        sys.stdout.flush()
-    except OSError:
-        with contextlib.suppress(OSError, ValueError):
-            sys.stdout = open(os.devnull, "w", encoding="utf-8")  # (the exit's flush would fail)
-        return True
-    return False
 
 
 def _interrupted_code(exc: BaseException) -> int:

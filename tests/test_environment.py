@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from conftest import small_scenario_dict, write_scenario_toml
 
-from uavho.files import write_text
+from uavho.files import atomic_path, write_text
 
 ROOT = Path(__file__).resolve().parent.parent
 UAVHO = f"{shlex.quote(sys.executable)} -m uavho"
@@ -78,7 +78,7 @@ def test_a_name_outside_an_ascii_file_name_encoding_is_written_as_given(world, t
     assert os.listdir(tmp_path) == ["ünï ✈.json"]
 
 
-@pytest.mark.parametrize("columns", ["0", "1", "abc"])
+@pytest.mark.parametrize("columns", ["0", "1", "abc", "²"])
 def test_an_unusable_columns_still_prints_the_result(world, tmp_path, columns):
     r = _sh(world, _plan(world), tmp_path, COLUMNS=columns)
     assert r.returncode == 0, r.stderr
@@ -137,3 +137,23 @@ def test_a_numba_cache_dir_that_is_a_file_is_a_warning(tmp_path):
     assert r.stderr == (f"uavho: warning: NUMBA_CACHE_DIR '{tmp_path / 'file'}' is not a folder: "
                         "Numba keeps no compiled kernels, so every run compiles them again; set "
                         "it to a writable folder or unset it\n")
+
+
+def test_json_into_a_pipe_that_closes_or_a_full_disk(world, tmp_path):
+    """JSON went past the tables' handling: | head -c0 exited 1 without a word (a sweep's report
+    was then not drawn), > /dev/full did not say it was stdout."""
+    r = subprocess.run(["bash", "-c", f"{_plan(world)} --json | head -c0; "
+                        "echo rc=${PIPESTATUS[0]}"], cwd=tmp_path, capture_output=True,
+                       text=True, env=world["env"], timeout=300)
+    assert r.stdout.strip() == "rc=0" and r.stderr == "", (r.stdout, r.stderr)
+    if os.path.exists("/dev/full"):
+        _one_line(_sh(world, f"{_plan(world)} --json > /dev/full", tmp_path),
+                  "cannot write or read standard output: No space left on device")
+
+
+def test_a_temporary_name_never_splits_a_character(tmp_path):
+    name = "✈" * 80 + ".json"  # 240 bytes: its temporary name is cut inside the characters
+    with atomic_path(tmp_path / name) as tmp:
+        tmp.write_text("{}")
+        tmp.name.encode("utf-8")  # (a cut character would be a surrogate: UnicodeEncodeError)
+    assert (tmp_path / name).read_text() == "{}"

@@ -83,10 +83,12 @@ def _check_cache_dir() -> None:
     """Say once when ``NUMBA_CACHE_DIR`` names a folder Numba cannot keep kernels in (a file, a
     folder it cannot write): it then compiles every kernel again in every run (15-20 s), without
     a word of its own."""
+    import multiprocessing
     import os
     folder = numba.config.CACHE_DIR
-    if not folder:
+    if not folder or multiprocessing.parent_process() is not None:  # (once: not per worker)
         return
+    folder = os.path.abspath(folder)
     probe = folder
     while probe and not os.path.exists(probe):  # (Numba creates a missing folder)
         probe = os.path.dirname(probe.rstrip(os.sep)) or ""

@@ -21,6 +21,7 @@ import os
 import re
 import socket
 import stat
+import sys
 import tempfile
 from pathlib import Path
 
@@ -113,7 +114,9 @@ def atomic_path(path: Path):
     # keep the temporary name within the 255 bytes a file name may have, whatever the final
     # name's length: ".<stem>.<host>-<pid>." + 8 random characters + ".tmp"
     writer = f"{_host()}-{os.getpid()}"
-    stem = os.fsdecode(os.fsencode(path.name)[:255 - len(writer) - 16])  # (bytes: any locale)
+    # (cut as bytes, in any locale, and never inside a character)
+    stem = os.fsencode(path.name)[:255 - len(writer) - 16].decode(
+        sys.getfilesystemencoding(), errors="ignore")
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{stem}.{writer}.", suffix=".tmp")
     os.close(fd)
     try:
@@ -133,7 +136,6 @@ def name_bytes(name: str, option: str) -> int:
     try:
         return len(os.fsencode(name))
     except UnicodeEncodeError:
-        import sys
         raise ConfigError(f"{option}: the name {name!r} cannot be written in this system's "
                           f"file-name encoding ({sys.getfilesystemencoding()}); use a UTF-8 "
                           "locale (LC_ALL=C.UTF-8) or a name in ASCII") from None

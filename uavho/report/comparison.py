@@ -40,8 +40,8 @@ def _bars(ax, g: _Groups, series: list[str], metric: str, colors: dict, *,
             rows = reached_only(every)  # a run that went nowhere has no bar
             m, ci = mean_ci95(samples(rows, metric))  # over missions, as the summary's
             means.append(m)
-            cis.append(ci)
-            counts.append((len(rows), len(every)))
+            cis.append(ci)  # (a run that reached over the budget has no gap: not counted)
+            counts.append((sum(r.get(metric) is not None for r in rows), len(every)))
         pos = x - 0.4 + width * (k + 0.5)
         cont = ax.bar(pos, np.nan_to_num(means, nan=0.0), width, color=colors[s], label=s,
                       linewidth=0, gid=f"bars:{s}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 from collections.abc import Callable
@@ -105,7 +106,9 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
     h = _pick_altitude(sweep, float(altitude_m))
     notes = []
     if not sweep.complete:
-        writer = SweepDir(sweep.path).writer()
+        writer = None
+        with contextlib.suppress(DataError):  # a lock file it may not read: no word of it
+            writer = SweepDir(sweep.path).writer()
         notes.append(f"partial sweep: {len(sweep.records)} of {sweep.expected} runs are recorded; "
                      f"the figures show those ("
                      + (f"finish it with {resume_command(sweep.path)})" if writer is None else
@@ -122,7 +125,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
     has_q = any(r["algorithm"] == "qlearning" for r in sweep.rows)
     # every run's gap is measured against the optimum, swept as a series or not
     has_gap = any(r["algorithm"] != "optimal" and r.get("optimality_gap_pct") is not None
-                  for r in sweep.rows)
+                  and float(r["threshold_dbm"]) == th for r in sweep.rows)
     skip = set()
     if not has_q:
         skip.add("learning")
@@ -264,8 +267,8 @@ _worker_inputs: dict = {}
 def _bar_marks(sweep: Sweep, within: str = "") -> str:
     """What the marks over the bars of Fig. 3 and the gap figure mean."""
     partial = "; not run: no run recorded yet (a partial sweep)" if not sweep.complete else ""
-    return (f"n/r: no run reached the drop-off{within}; k/n over a bar: only k of its n runs "
-            f"reached it, the bar is their mean{partial}.")
+    return (f"n/r: no run reached the drop-off{within}; k/n at a bar's foot: only k of its n "
+            f"runs reached it{within}, the bar is their mean{partial}.")
 
 
 def _captions(sweep: Sweep, heatmaps: dict, th: float, h: float) -> dict[str, str]:

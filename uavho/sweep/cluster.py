@@ -87,7 +87,8 @@ def check_address(address) -> str:
                           f"({brief(exc, 80)}); give tcp://HOST:PORT, e.g. {EXAMPLE_ADDRESS}"
                           ) from None
     if not host or any(c.isspace() for c in host):
-        raise ConfigError(f"--scheduler {_shown(address)} names no host; give tcp://HOST:PORT, "
+        what = "names no host" if not host else "has a space in its host name"
+        raise ConfigError(f"--scheduler {_shown(address)} {what}; give tcp://HOST:PORT, "
                           f"e.g. {EXAMPLE_ADDRESS}")
     if not 0 < int(port) < 65536:
         raise ConfigError(f"--scheduler {_shown(address)}: the port {port} is out of range; give "
@@ -251,18 +252,23 @@ class DaskPool:
             else:
                 warnings.showwarning(w.message, w.category, w.filename, w.lineno)
 
-    def check_workers(self) -> None:
+    def check_workers(self) -> bool:
         """Ask every worker not asked before to import uavho and name its version; raise
         ClusterError naming a worker that cannot, or that runs another version than this one.
-        A cluster that does not answer within IMPORT_TIMEOUT_S is not held against it (the watch
-        notices a lost scheduler)."""
+        A cluster that does not answer within IMPORT_TIMEOUT_S, or a worker that cannot be
+        reached (it died meanwhile: a lost worker changes nothing), is not held against it: the
+        watch asks again at its next look. True when every worker answered."""
         try:
             answers = _bounded(lambda: self.client.run(eval, _WORKER_PROBE, on_error="return"),
                                IMPORT_TIMEOUT_S, "asking the Dask workers for uavho")
         except Exception:  # no answer, or the cluster changed under the question
-            return
+            return False
+        whole = True
         for worker in sorted(set(answers) - self._checked):
             found = answers[worker]
+            if isinstance(found, (OSError, TimeoutError)):  # (CommClosedError is an OSError)
+                whole = False
+                continue
             if isinstance(found, BaseException):
                 raise WorkerUnfit(f"the Dask worker {worker} cannot import uavho "
                                    f"({type(found).__name__}: {brief(found, 80)}); install "
@@ -274,6 +280,7 @@ class DaskPool:
                                    f"runs of two versions); install uavho {__version__} on "
                                    f"every worker")
             self._checked.add(worker)
+        return whole
 
     def lost(self) -> SchedulerLost:
         return SchedulerLost(f"lost the Dask scheduler at {self.address} (no answer for "
@@ -301,9 +308,8 @@ class DaskPool:
         self._silent_since = None
         if n > 0:
             self._no_workers_since = None
-            if n != self._workers_seen:  # joined (or left): ask the new ones
-                self._workers_seen = n
-                self.check_workers()
+            if n != self._workers_seen and self.check_workers():  # joined (or left): ask the
+                self._workers_seen = n  # new ones (again at the next look if one did not answer)
             return
         self._workers_seen = 0
         if self._no_workers_since is None:
