@@ -157,3 +157,16 @@ def test_a_temporary_name_never_splits_a_character(tmp_path):
         tmp.write_text("{}")
         tmp.name.encode("utf-8")  # (a cut character would be a surrogate: UnicodeEncodeError)
     assert (tmp_path / name).read_text() == "{}"
+
+
+@pytest.mark.parametrize("link", ["loop", "dangling"])
+def test_a_cache_folder_that_is_a_broken_link_is_said_so(world, tmp_path, link):
+    """It read "is not writable (File exists)"."""
+    if link == "loop":
+        (tmp_path / "a").symlink_to(tmp_path / "b")
+        (tmp_path / "b").symlink_to(tmp_path / "a")
+    else:
+        (tmp_path / "a").symlink_to(tmp_path / "gone")
+    r = _sh(world, f"{UAVHO} build-heatmap --scenario {shlex.quote(world['toml'])} --h 40",
+            tmp_path, UAVHO_CACHE_DIR=str(tmp_path / "a"))
+    _one_line(r, f"cache folder '{tmp_path / 'a'}' is a symbolic link that leads nowhere")

@@ -72,6 +72,10 @@ def ensure_writable(folder: Path) -> Path:
     if folder.exists() and not folder.is_dir():
         raise CacheError(f"cache folder {str(folder)!r} is a file, not a folder; choose a folder "
                          "with cache_dir or UAVHO_CACHE_DIR")
+    if folder.is_symlink() and not folder.exists():  # (mkdir would say "File exists")
+        raise CacheError(f"cache folder {str(folder)!r} is a symbolic link that leads nowhere (a "
+                         "loop, or its target is gone); choose another with cache_dir or "
+                         "UAVHO_CACHE_DIR")
     try:
         folder.mkdir(parents=True, exist_ok=True)
         probe_folder(folder)
