@@ -96,16 +96,21 @@ def sigterm_as_ctrl_c():
 
     def on_term(signum, frame):
         came.append(signum)
-        raise Terminated
+        stop = Terminated()
+        stop.signum = signum
+        raise stop
 
-    old = signal.signal(signal.SIGTERM, on_term)
+    # SIGHUP: the terminal closed (a sweep started without nohup or tmux) — as SIGTERM, exit 129
+    signals = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
+    old = {sig: signal.signal(sig, on_term) for sig in signals}
     try:
-        yield lambda: 128 + signal.SIGTERM if came else 130
-    except Terminated:  # it escaped the command (Typer would exit 130 for any interrupt)
+        yield lambda: 128 + came[0] if came else 130
+    except Terminated as exc:  # it escaped the command (Typer would exit 130 for any interrupt)
         sys.stderr.write("uavho: interrupted\n")
-        exit_interrupted(128 + signal.SIGTERM)
-    finally:  # (the console script ignores SIGTERM once the command returned: uavho.cli.app.run)
-        signal.signal(signal.SIGTERM, old)
+        exit_interrupted(128 + exc.signum)
+    finally:  # (the console script ignores them once the command returned: uavho.cli.app.run)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def set_quiet(quiet: bool) -> None:

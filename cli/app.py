@@ -303,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
         common.explained = False
     code = _main(command, argv)
     common = sys.modules.get("uavho.cli._common")
-    if code in (130, 143) and not (common is not None and common.explained):
+    if code in (129, 130, 143) and not (common is not None and common.explained):
         # an interrupt no command explained (Typer turns one it sees into a silent 130)
         sys.stderr.write("uavho: interrupted\n")
     return code
@@ -363,7 +363,7 @@ def _interrupted_code(exc: BaseException) -> int:
     seen = set()
     while exc is not None and id(exc) not in seen:
         if isinstance(exc, Terminated):
-            return 128 + signal.SIGTERM
+            return 128 + exc.signum
         seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__
     return 130
@@ -377,4 +377,6 @@ def run() -> None:
     # SIGTERM turn its exit code into death by the signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
     sys.exit(code)

@@ -597,7 +597,7 @@ def test_a_signal_while_the_tables_are_written_does_not_lose_them(cli, tiny, tmp
             f"was not drawn: uavho report '{out}'") in err  # said even with --quiet
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
 def test_a_signal_after_the_last_run_leaves_the_tables_and_says_so(tiny, tmp_path, cache, sig):
     """The real thing: the signal lands right after the last record appears (while the tables
     are written, or the report drawn)."""
@@ -613,7 +613,7 @@ def test_a_signal_after_the_last_run_leaves_the_tables_and_says_so(tiny, tmp_pat
         with contextlib.suppress(ProcessLookupError):
             proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == (143 if sig == signal.SIGTERM else 130), err
+    assert proc.returncode == (128 + sig if sig != signal.SIGINT else 130), err  # SIGHUP: 129
     assert len(_rows(out)) == 4 and (out / "runs.h5").is_file()
     assert f"interrupted: all 4 runs are recorded and their tables written to {out}" in err
 

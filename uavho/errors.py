@@ -36,6 +36,9 @@ class BackendError(UavhoError):
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised as a KeyboardInterrupt where a command stops on it as on Ctrl-C (a sweep
-    keeps its finished runs and writes its tables); the CLI then exits 143 (128 + SIGTERM, as a
-    shell reports a process that SIGTERM ended) instead of Ctrl-C's 130."""
+    """SIGTERM (or SIGHUP: the terminal closed), raised as a KeyboardInterrupt where a command
+    stops on it as on Ctrl-C (a sweep keeps its finished runs and writes its tables); the CLI then
+    exits 128 + the signal's number (143, 129), as a shell reports a process that signal ended,
+    instead of Ctrl-C's 130."""
+
+    signum = 15  #: the signal (SIGTERM unless set)

@@ -400,8 +400,11 @@ def _main_thread() -> bool:
 def _worker_init(parent: int) -> None:
     """Workers leave Ctrl-C to the sweep process, which stops them and keeps what finished, and
     die with it: a sweep killed with SIGKILL leaves no worker behind (on Linux the kernel sends
-    SIGKILL when the parent dies, ``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watches it)."""
+    SIGKILL when the parent dies, ``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watches it).
+    A closed terminal's SIGHUP, which reaches them too, is the sweep's to act on as well."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
     _whole_results()
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
