@@ -212,7 +212,10 @@ OTHER_UAVHO = "import uavho\nuavho.__version__ = '0.0.1'"
     (NO_UAVHO, r"cannot import uavho \(ModuleNotFoundError: .*\); install uavho \S+ where the "
                r"workers run"),
     (OTHER_UAVHO, r"runs uavho 0\.0\.1, this sweep uavho \S+ \(one table would mix the runs of "
-                  r"two versions\)")])
+                  r"two versions\)"),
+    ("import os\nos.environ['NUMBA_DISABLE_JIT'] = '1'",  # uavho there refuses its environment
+     r"cannot run uavho \(ConfigError: NUMBA_DISABLE_JIT is set: .*\); fix that where the "
+     r"worker runs")])
 def test_a_worker_that_cannot_run_uavho_is_named_before_any_run(dask, tiny, tmp_path, cache,
                                                                 before, said):
     """A worker without uavho died reading its first run; the sweep said only, 60 s later,

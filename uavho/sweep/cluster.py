@@ -269,11 +269,15 @@ class DaskPool:
             if isinstance(found, (OSError, TimeoutError)):  # (CommClosedError is an OSError)
                 whole = False
                 continue
-            if isinstance(found, BaseException):
+            if isinstance(found, ImportError):  # (ModuleNotFoundError: not installed there)
                 raise WorkerUnfit(f"the Dask worker {worker} cannot import uavho "
-                                   f"({type(found).__name__}: {brief(found, 80)}); install "
-                                   f"uavho {__version__} where the workers run (the same "
-                                   f"package or source as here)")
+                                  f"({type(found).__name__}: {brief(found, 80)}); install "
+                                  f"uavho {__version__} where the workers run (the same "
+                                  f"package or source as here)")
+            if isinstance(found, BaseException):  # uavho there refuses its environment
+                raise WorkerUnfit(f"the Dask worker {worker} cannot run uavho "
+                                  f"({type(found).__name__}: {brief(found, 160)}); fix that "
+                                  "where the worker runs")
             if found != __version__:
                 raise WorkerUnfit(f"the Dask worker {worker} runs uavho {brief(found, 20)}, "
                                    f"this sweep uavho {__version__} (one table would mix the "
