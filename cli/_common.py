@@ -24,32 +24,28 @@ from rich.progress import (
 from uavho import settings
 from uavho.errors import ConfigError, DataError, Terminated
 from uavho.files import name_bytes, probe_folder, strict_json, write_json
+from uavho.interrupts import HANGUP
 from uavho.store import resolve_cache_dir
 
 
-#: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped
-#: output gets a wide page so that tables stay one row per line in files and logs.
-def _columns() -> int | None:
-    """``COLUMNS`` when it is a width to print in (20 or more), else None: Rich printed nothing at
-    all at ``COLUMNS=0`` and one character per line at 1."""
-    text = os.environ.get("COLUMNS", "")
-    return int(text) if text.isascii() and text.isdigit() and int(text) >= 20 else None
+def _usable(name: str, text: str) -> bool:
+    """Whether ``COLUMNS`` or ``LINES`` holds a size Rich can read and print in: Rich printed
+    nothing at ``COLUMNS=0``, one character per line at 1, and "²" passed its isdigit, then
+    int() raised."""
+    return (text.isascii() and text.isdigit()
+            and int(text) >= (20 if name == "COLUMNS" else 1))
 
 
-for _name in ("COLUMNS", "LINES"):  # a value Rich cannot read ("²" passes its isdigit, then
-    _text = os.environ.get(_name)  # int() raises) or would print in (0, 1) is no setting
-    if _text is not None and not (_text.isascii() and _text.isdigit() and int(_text) >= 1
-                                  and (_name == "LINES" or int(_text) >= 20)):
+for _name in ("COLUMNS", "LINES"):  # an unusable value is no setting
+    if _name in os.environ and not _usable(_name, os.environ[_name]):
         os.environ.pop(_name)
 
 
 def _width(stream, piped: int | None) -> int | None:
-    """The width a console on ``stream`` prints in: a usable ``COLUMNS``; else a terminal's own
-    (None: Rich asks it); else ``piped`` (None: Rich's 80)."""
-    cols = _columns()  # (an unusable COLUMNS is gone from the environment: see above)
-    if cols is not None:
-        return cols
-    if stream is not None and stream.isatty():  # (None: the stream is closed)
+    """The width a console on ``stream`` prints in: None (Rich's choice: ``COLUMNS``, which is
+    usable when set, or a terminal's own) for a terminal or with ``COLUMNS``; else ``piped``
+    (None: Rich's 80)."""
+    if os.environ.get("COLUMNS") or (stream is not None and stream.isatty()):  # (None: closed)
         return None
     return piped
 
@@ -69,6 +65,8 @@ class _Results(Console):
             os.close(devnull)
 
 
+#: Results go to stdout; progress and diagnostics to stderr (docs/reliability.md#errors). Piped
+#: output gets a wide page so that tables stay one row per line in files and logs.
 out = _Results(highlight=False, width=_width(sys.stdout, 160))
 err = Console(stderr=True, highlight=False, soft_wrap=True,  # no hard wraps in logs
               width=_width(sys.stderr, None))
@@ -101,8 +99,7 @@ def sigterm_as_ctrl_c():
         raise stop
 
     # SIGHUP: the terminal closed (a sweep started without nohup or tmux) — as SIGTERM, exit 129
-    signals = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
-    old = {sig: signal.signal(sig, on_term) for sig in signals}
+    old = {sig: signal.signal(sig, on_term) for sig in (signal.SIGTERM, *HANGUP)}
     try:
         yield lambda: 128 + came[0] if came else 130
     except Terminated as exc:  # it escaped the command (Typer would exit 130 for any interrupt)

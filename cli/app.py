@@ -23,6 +23,7 @@ from typer.core import TyperGroup
 from uavho import __version__
 from uavho.cli.names import OPTION_OF
 from uavho.errors import ScenarioError, Terminated, UavhoError
+from uavho.interrupts import HANGUP
 from uavho.numbers import FLOAT_TEXT
 
 #: (name, "module:function" of uavho.cli, one-line summary for the command list: whole
@@ -377,6 +378,6 @@ def run() -> None:
     # SIGTERM turn its exit code into death by the signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    if hasattr(signal, "SIGHUP"):
-        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    for sig in HANGUP:
+        signal.signal(sig, signal.SIG_IGN)
     sys.exit(code)

@@ -58,7 +58,7 @@ def held():
     old = h.handlers
     _ACTIVE.append(h)
     try:
-        for sig in (signal.SIGINT, signal.SIGTERM, *_HANGUP):
+        for sig in (signal.SIGINT, signal.SIGTERM, *HANGUP):
             if callable(signal.getsignal(sig)):
                 old[sig] = signal.signal(sig, h.note)
         yield h
@@ -70,8 +70,8 @@ def held():
 
 #: The holds in force (the main thread's, innermost last).
 _ACTIVE: list[Held] = []
-#: SIGHUP where there is one (the CLI stops on it as on SIGTERM)
-_HANGUP = (signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ()
+#: SIGHUP where there is one (a closed terminal: the CLI stops on it as on SIGTERM)
+HANGUP = (signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ()
 
 
 def pending() -> bool:

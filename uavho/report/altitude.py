@@ -195,7 +195,7 @@ def stack_comparison(sweep: Sweep, threshold_dbm: float | None = None) -> list[d
 def flown(row) -> bool:
     """A run whose path reaches the drop-off within the energy budget: one whose J may be
     compared (an optimum over budget is the least J of a path the UAV cannot fly)."""
-    return bool(row["reached"]) and bool(row["feasible"])
+    return reached(row) and row["feasible"] in (True, "True")
 
 
 def stack_markdown(sweep: Sweep, threshold_dbm: float | None = None) -> list[str]:

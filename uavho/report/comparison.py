@@ -52,11 +52,10 @@ def _bars(ax, g: _Groups, series: list[str], metric: str, colors: dict, *,
             # the labels stand 1.5 pt clear of the bar's top (or the axis, where there is none):
             # "not run" (a partial sweep), "n/r" (none reached), "k/n" (only k of n reached: the
             # bar is their mean), a low bar's value
-            mark = ("not run" if runs == 0 else "n/r" if math.isnan(m)
-                    else f"{got}/{runs}" if got < runs else None)
-            kind = ("norun" if runs == 0 else "nr" if math.isnan(m) else "part")
-            if mark is None and label_below is not None and abs(m) < label_below:
-                mark, kind = f"{m if abs(m) >= 0.05 else 0.0:.1f}", "value"  # (no "-0.0")
+            mark, kind = (("not run", "norun") if runs == 0 else ("n/r", "nr") if math.isnan(m)
+                          else (f"{got}/{runs}", "part") if got < runs
+                          else (f"{m if abs(m) >= 0.05 else 0.0:.1f}", "value")  # (no "-0.0")
+                          if label_below is not None and abs(m) < label_below else (None, None))
             if mark is not None:  # (k/n at the bar's foot: clear of its whisker and the top)
                 foot = math.isnan(m) or kind == "part"
                 ax.annotate(mark, (xc, 0.0 if foot else max(m, 0.0)), xytext=(0, 1.5),

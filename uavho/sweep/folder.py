@@ -192,7 +192,7 @@ class SweepDir:
         try:
             fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
         except BlockingIOError:
-            return os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            return _owner(fd)
         finally:
             os.close(fd)  # releases the probe at once
         return None
@@ -220,8 +220,7 @@ class SweepDir:
                     break
                 except BlockingIOError:
                     if attempt == _LOCK_ATTEMPTS - 1:
-                        owner = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
-                        raise ConfigError(_busy(self.path, owner)) from None
+                        raise ConfigError(_busy(self.path, _owner(fd))) from None
                     time.sleep(0.05)
             os.ftruncate(fd, 0)
             os.pwrite(fd, str(os.getpid()).encode(), 0)
@@ -231,6 +230,11 @@ class SweepDir:
 
 
 _LOCK_ATTEMPTS = 10  #: 50 ms apart
+
+
+def _owner(lock_fd: int) -> str:
+    """The pid the sweep holding the lock wrote into it ("?" if none yet)."""
+    return os.pread(lock_fd, 32, 0).decode(errors="replace").strip() or "?"
 
 
 def _busy(path: Path, owner: str) -> str:

@@ -403,8 +403,8 @@ def _worker_init(parent: int) -> None:
     SIGKILL when the parent dies, ``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watches it).
     A closed terminal's SIGHUP, which reaches them too, is the sweep's to act on as well."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if hasattr(signal, "SIGHUP"):
-        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    for sig in interrupts.HANGUP:
+        signal.signal(sig, signal.SIG_IGN)
     _whole_results()
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
