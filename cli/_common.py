@@ -98,14 +98,23 @@ def sigterm_as_ctrl_c():
         stop.signum = signum
         raise stop
 
+    def unraisable(info):  # a signal that landed in a finaliser (a weakref's callback, a
+        if not isinstance(info.exc_value, KeyboardInterrupt):  # __del__), which Python
+            hook(info)  # swallows with an "Exception ignored ... Traceback": said below instead
+
     # SIGHUP: the terminal closed (a sweep started without nohup or tmux) — as SIGTERM, exit 129
     old = {sig: signal.signal(sig, on_term) for sig in (signal.SIGTERM, *HANGUP)}
+    hook, sys.unraisablehook = sys.unraisablehook, unraisable
     try:
         yield lambda: 128 + came[0] if came else 130
     except Terminated as exc:  # it escaped the command (Typer would exit 130 for any interrupt)
         sys.stderr.write("uavho: interrupted\n")
         exit_interrupted(128 + exc.signum)
+    else:
+        if came:  # swallowed by a finaliser: the command ran on to its end; it still exits so
+            raise typer.Exit(128 + came[0])  # (the CLI adds "uavho: interrupted")
     finally:  # (the console script ignores them once the command returned: uavho.cli.app.run)
+        sys.unraisablehook = hook
         for sig, handler in old.items():
             signal.signal(sig, handler)
 

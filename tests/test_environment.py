@@ -170,3 +170,25 @@ def test_a_cache_folder_that_is_a_broken_link_is_said_so(world, tmp_path, link):
     r = _sh(world, f"{UAVHO} build-heatmap --scenario {shlex.quote(world['toml'])} --h 40",
             tmp_path, UAVHO_CACHE_DIR=str(tmp_path / "a"))
     _one_line(r, f"cache folder '{tmp_path / 'a'}' is a symbolic link that leads nowhere")
+
+
+def test_a_sigterm_that_a_finaliser_swallows_still_ends_the_command(capsys):
+    """A SIGTERM landing in a finaliser (a weakref callback while the report is drawn) was
+    printed as "Exception ignored ... Traceback" and lost: the command ran on and exited 0."""
+    import signal
+
+    import typer
+
+    from uavho.cli._common import sigterm_as_ctrl_c
+
+    class Dying:
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(10_000):  # the handler runs here, inside the finaliser
+                pass
+
+    with pytest.raises(typer.Exit) as stop:
+        with sigterm_as_ctrl_c():
+            Dying()  # (collected at once)
+    assert stop.value.exit_code == 143
+    assert "Exception ignored" not in capsys.readouterr().err
