@@ -21,20 +21,25 @@ class DefaultSweep:
     number = 1
     repeat = 1
 
-    def setup(self, jobs):
-        self.cache = tempfile.mkdtemp(prefix="uavho-asv-cache-")
+    def setup_cache(self):
+        """The four maps, built once in a process of their own: the sweeps below run, as `uavho
+        sweep` over a warm cache does, in a process that never started Numba's threads, and so
+        fork their workers (a process that built a map spawns them)."""
+        cache = str(Path("heatmaps").resolve())
         sc = load_scenario("leuven")
-        for h in PAPER_ALTITUDES_M:  # warm heatmap cache (and JIT of the radio kernels)
-            load_or_build(sc, h, cache_dir=self.cache)
+        for h in PAPER_ALTITUDES_M:
+            load_or_build(sc, h, cache_dir=cache)
+        return cache
+
+    def setup(self, cache, jobs):
         warm = tempfile.mkdtemp(prefix="uavho-asv-warm-")
         run_sweep(SweepConfig(altitudes_m=(40.0,), seeds=(0,)), Path(warm) / "s",
-                  cache_dir=self.cache)  # warm the planner and Q-learning JIT caches
+                  cache_dir=cache)  # warm the planner and Q-learning JIT caches
         shutil.rmtree(warm, ignore_errors=True)
         self.out = tempfile.mkdtemp(prefix="uavho-asv-sweep-")
 
-    def teardown(self, jobs):
-        shutil.rmtree(self.cache, ignore_errors=True)
+    def teardown(self, cache, jobs):
         shutil.rmtree(self.out, ignore_errors=True)
 
-    def time_default_sweep(self, jobs):
-        run_sweep(SweepConfig(), Path(self.out) / f"run-{jobs}", jobs=jobs, cache_dir=self.cache)
+    def time_default_sweep(self, cache, jobs):
+        run_sweep(SweepConfig(), Path(self.out) / f"run-{jobs}", jobs=jobs, cache_dir=cache)

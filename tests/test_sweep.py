@@ -669,7 +669,8 @@ def big(path):
 if __name__ == "__main__":
     for i, delay in enumerate((0.35, 0.5, 0.65)):
         marker = f"{sys.argv[1]}.{i}"
-        pool = r.LocalPool(1)
+        pool = r.LocalPool(1, fork=sys.argv[2] == "fork")
+        pool.warm_up(None)  # (a forked pool starts here)
         pool.executor.submit(big, marker)
         while not os.path.exists(marker):
             time.sleep(0.001)
@@ -679,15 +680,74 @@ if __name__ == "__main__":
 """
 
 
-def test_stopping_a_worker_while_it_sends_its_result_does_not_hang(tmp_path):
+@pytest.mark.parametrize("start", ["spawn", "fork"])
+def test_stopping_a_worker_while_it_sends_its_result_does_not_hang(tmp_path, start):
     """Ctrl-C stops the workers with SIGTERM; one that is writing its result to the pool's pipe
-    finishes the write first (else the half-written message hangs the sweep's shutdown)."""
+    finishes the write first (else the half-written message hangs the sweep's shutdown) — also
+    a worker forked from the sweep, which took over its handler of SIGTERM."""
     script = tmp_path / "big.py"
     script.write_text(_BIG_RESULT)
-    done = subprocess.run([sys.executable, str(script), str(tmp_path / "marker")],
+    done = subprocess.run([sys.executable, str(script), str(tmp_path / "marker"), start],
                           capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     assert done.stdout.count("closed") == 3
+
+
+_FORKED = """
+import sys
+from pathlib import Path
+import uavho.sweep.runner as r
+from uavho.config import load_scenario
+from uavho.store import load_or_build
+from uavho.sweep import SweepConfig, SweepDir, run_sweep
+
+def reads():
+    return r._read_map_file.cache_info().misses
+
+def sweep(scenario, out, h):
+    cfg = SweepConfig(scenario=scenario, altitudes_m=(h,), seeds=(0, 1), episodes=400,
+                      algorithms=("shortest", "qlearning"))
+    res = run_sweep(cfg, out, jobs=2, keep_workers=True)
+    try:  # the workers kept for the report: the sweep's lock is not theirs
+        ex = res.workers.executor
+        read = sum(f.result() for f in [ex.submit(reads) for _ in range(4)])
+        print(ex._mp_context.get_start_method(), SweepDir(out).writer(), len(res.rows),
+              "read" if read else "shared", flush=True)
+    finally:
+        res.workers.close()
+
+if __name__ == "__main__":
+    scenario, out, step = sys.argv[1], Path(sys.argv[2]), sys.argv[3]
+    if step == "cold":  # its map is built here
+        sweep(scenario, out / "cold", 40.0)
+    else:
+        print(r.fork_safe(), flush=True)
+        sweep(scenario, out / "warm", 40.0)  # read from the cache
+        load_or_build(load_scenario(scenario), 80.0)  # built with Numba's threads
+        print(r.fork_safe(), flush=True)
+        sweep(scenario, out / "after", 80.0)
+"""
+
+
+def test_a_warm_sweep_forks_its_workers_and_a_process_with_numba_threads_spawns_them(
+        tiny, tmp_path, cache):
+    """Workers forked from a sweep that read its maps start with its library, kernels and maps
+    (no import, no load, no read: about a second of two cores); a sweep that builds a map,
+    whose parallel kernels start Numba's threads (which a fork would copy broken), spawns them.
+    Either way the same tables, and the kept workers do not hold the sweep folder's lock."""
+    script = tmp_path / "forked.py"
+    script.write_text(_FORKED)
+
+    def step(name):
+        done = subprocess.run([sys.executable, str(script), tiny, str(tmp_path), name],
+                              capture_output=True, text=True, timeout=300, cwd=ROOT)
+        assert done.returncode == 0, done.stderr
+        return done.stdout.split()
+
+    assert step("cold") == ["spawn", "None", "6", "read"]
+    assert step("warm") == ["True", "fork", "None", "6", "shared",
+                            "False", "spawn", "None", "6", "read"]
+    assert _without_timings(_rows(tmp_path / "cold")) == _without_timings(_rows(tmp_path / "warm"))
 
 
 _KILLED_MID_RESULT = """
@@ -745,9 +805,24 @@ def test_a_worker_killed_while_it_sends_its_result_stops_the_sweep(tmp_path):
     assert done.stdout.count("stopped") == 2, done.stdout + done.stderr
 
 
+def _warm(scenario, *altitudes) -> None:
+    """Build the maps into the cache first: the sweep then forks its workers."""
+    for h in altitudes:
+        load_or_build(load_scenario(scenario), h)
+
+
+def _workers(pid: int) -> list[int]:
+    """The sweep's worker processes (spawned or forked; not multiprocessing's resource tracker)."""
+    return [k for k in _children(pid)
+            if b"resource_tracker" not in Path(f"/proc/{k}/cmdline").read_bytes()]
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_the_workers_die_with_a_killed_sweep(tiny, tmp_path, cache):
+@pytest.mark.parametrize("warm", [False, True])
+def test_the_workers_die_with_a_killed_sweep(tiny, tmp_path, cache, warm):
     out = tmp_path / "s"
+    if warm:
+        _warm(tiny, 40.0)
     proc = subprocess.Popen(_uavho("sweep", "--scenario", tiny, "--altitudes", "40",
                                    "--algorithms", "shortest,qlearning", "--seeds", "4",
                                    "--episodes", "30000", "--jobs", "2", "--out", out),
@@ -756,7 +831,7 @@ def test_the_workers_die_with_a_killed_sweep(tiny, tmp_path, cache):
     try:
         _wait_for_records(proc, out, 1)
         kids = _children(proc.pid)
-        assert len(kids) >= 2  # the two workers (and multiprocessing's resource tracker)
+        assert len(_workers(proc.pid)) == 2  # (and multiprocessing's resource tracker)
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)  # nothing holds the sweep's stderr open any more
         deadline = time.time() + 10
@@ -772,10 +847,14 @@ def test_the_workers_die_with_a_killed_sweep(tiny, tmp_path, cache):
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_a_worker_killed_from_outside_is_said_and_the_resume_finishes(tiny, tmp_path, cache):
+@pytest.mark.parametrize("warm", [False, True])
+def test_a_worker_killed_from_outside_is_said_and_the_resume_finishes(tiny, tmp_path, cache,
+                                                                       warm):
     """The out-of-memory killer (here SIGKILL) takes one local worker: the sweep stops as after
     Ctrl-C, keeping what finished, but says what happened and exits 1, not 130."""
     out = tmp_path / "s"
+    if warm:
+        _warm(tiny, 40.0)
     args = ("sweep", "--scenario", tiny, "--altitudes", "40", "--algorithms",
             "shortest,qlearning", "--seeds", "4", "--episodes", "30000", "--jobs", "2",
             "--no-report", "--out", out)
@@ -783,8 +862,7 @@ def test_a_worker_killed_from_outside_is_said_and_the_resume_finishes(tiny, tmp_
                             stderr=subprocess.PIPE, text=True)
     try:
         _wait_for_records(proc, out, 1)
-        workers = [k for k in _children(proc.pid)
-                   if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()]
+        workers = _workers(proc.pid)
         assert workers
         os.kill(workers[0], signal.SIGKILL)
         _, err = proc.communicate(timeout=60)
@@ -801,12 +879,15 @@ def test_a_worker_killed_from_outside_is_said_and_the_resume_finishes(tiny, tmp_
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-@pytest.mark.parametrize("after_s", [0.0, 0.6])
-def test_a_terminal_ctrl_c_while_the_workers_start_is_one_line(tiny, tmp_path, cache, after_s):
+@pytest.mark.parametrize("after_s, warm", [(0.0, False), (0.6, False), (0.0, True)])
+def test_a_terminal_ctrl_c_while_the_workers_start_is_one_line(tiny, tmp_path, cache, after_s,
+                                                              warm):
     """A terminal's Ctrl-C reaches the whole process group: the workers, still importing the
     library, and the sweep preparing its optima. One line, exit 130, no traceback anywhere, and
     the printed command (if the folder was made) finishes the sweep."""
     out = tmp_path / "s"
+    if warm:
+        _warm(tiny, 40.0)
     proc = subprocess.Popen(_uavho("sweep", "--scenario", tiny, "--altitudes", "40",
                                    "--algorithms", "shortest,qlearning", "--seeds", "2",
                                    "--episodes", "3000", "--jobs", "2", "--no-report", "--out",
@@ -814,8 +895,8 @@ def test_a_terminal_ctrl_c_while_the_workers_start_is_one_line(tiny, tmp_path, c
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         deadline = time.time() + 60
-        while len(_children(proc.pid)) < 3 and proc.poll() is None and time.time() < deadline:
-            time.sleep(0.005)  # the two workers and multiprocessing's resource tracker
+        while len(_workers(proc.pid)) < 2 and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.005)
         time.sleep(after_s)
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=120)
@@ -832,13 +913,15 @@ def test_a_terminal_ctrl_c_while_the_workers_start_is_one_line(tiny, tmp_path, c
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="process groups")
-@pytest.mark.parametrize("after_s", [0.05, 0.3])
+@pytest.mark.parametrize("after_s, warm", [(0.05, False), (0.3, False), (0.3, True)])
 def test_a_sigterm_to_the_process_group_while_the_workers_draw_the_report_ends_it(
-        tiny, tmp_path, cache, after_s):
+        tiny, tmp_path, cache, after_s, warm):
     """timeout(1) and batch schedulers signal the whole group: the workers drawing the figures
     die with the sweep. It ends (it hung 4 times in 6 on Python 3.11's pool race), exits 143,
     keeps every record and its tables, and prints no traceback."""
     out = tmp_path / "s"
+    if warm:
+        _warm(tiny, 40.0, 80.0)
     proc = subprocess.Popen(_uavho("sweep", "--scenario", tiny, "--altitudes", "40,80",
                                    "--seeds", "2", "--weights", "0.025,0.9,0.075", "--jobs", "2",
                                    "--out", out), cwd=ROOT, stdout=subprocess.DEVNULL,

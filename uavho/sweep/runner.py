@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import app, interrupts, planners
+from .. import app, interrupts, planners, store
 from .. import settings as S
 from .._version import __version__
 from ..config import Scenario, Weights
@@ -63,14 +63,14 @@ class Task:
 
 
 #: the sweep's own maps, by file identity, while its runs execute in its process (a serial
-#: sweep): they are not read again (:func:`_sharing`)
+#: sweep) or in workers forked from it: they are not read again (:func:`_sharing`)
 _SHARED: dict[tuple, object] = {}
 
 
 def _read_map(path: str, key: str, mtime_ns: int, size: int):
     """A worker reads each map once, not once per run (keyed by the file's identity, so a file
     replaced since is read again), and refuses one whose key is not ``key``; a serial sweep's
-    runs take the maps the sweep read."""
+    runs, and workers forked from the sweep, take the maps the sweep read."""
     shared = _SHARED.get((path, key, mtime_ns, size))
     return shared if shared is not None else _read_map_file(path, key, mtime_ns, size)
 
@@ -275,25 +275,43 @@ class SweepResult:
 
 
 class LocalPool:
-    """Local worker processes (spawned, so that no process holding Numba threads is forked) as a
-    sweep uses them: ``executor``, :meth:`close`; nothing to watch."""
+    """Local worker processes as a sweep uses them: ``executor``, :meth:`close`; nothing to watch.
+
+    They are forked from the sweep process when it can be (``fork``, and :func:`fork_safe` when
+    they start): they then begin with everything it has loaded — the library, Numba and the
+    kernels — instead of importing and loading them again (about a second of two cores at the
+    start of every sweep). Otherwise (a process holding Numba's threads, which must not be
+    forked; another platform) they are spawned."""
 
     remote = False
 
-    def __init__(self, jobs: int):
-        import multiprocessing
+    def __init__(self, jobs: int, fork: bool = False):
         _quiet_pool_race()
-        ctx = multiprocessing.get_context("spawn")
         self.jobs = jobs
-        self.executor = cf.ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
-                                               initializer=_worker_init, initargs=(os.getpid(),))
+        self.fork = fork
+        self.executor = None  # (forked: made when they start, to fork from that moment's state)
         self._dead_since = None
+        if not fork:
+            self._start()
+
+    @property
+    def started(self) -> bool:
+        return self.executor is not None
+
+    def _start(self) -> None:
+        import multiprocessing
+        forked = self.fork and fork_safe()
+        ctx = multiprocessing.get_context("fork" if forked else "spawn")
+        self.executor = cf.ProcessPoolExecutor(
+            max_workers=self.jobs, mp_context=ctx, initializer=_worker_init,
+            initargs=(os.getpid(), forked))
 
     def watch(self) -> None:
         """Raise BrokenProcessPool when a worker has died and the pool has not noticed within
         :data:`LOST_WORKER_S`: killed (SIGKILL, the out-of-memory killer) half-way through
         sending a result, it leaves the pool's reader waiting for the rest forever."""
-        dead = [p for p in list((self.executor._processes or {}).values())
+        procs = getattr(self.executor, "_processes", None) or {}
+        dead = [p for p in list(procs.values())
                 if p.exitcode is not None]
         if not dead:
             self._dead_since = None
@@ -305,8 +323,9 @@ class LocalPool:
     def warm_up(self, top_k: int | None) -> None:
         """Start the workers now, while the sweep prepares: one loads (with an empty Numba cache:
         compiles) the planners' kernels, another the learner's at ``top_k`` (if given), the
-        others only import the library. On a fresh install the two compiles run side by side
-        with the sweep building its maps; :meth:`ready` waits for them."""
+        others only import the library (forked, they have it). On a fresh install the two
+        compiles run side by side with the sweep building its maps; :meth:`ready` waits for
+        them."""
         # the workers are started here (on submit), with Ctrl-C ignored from their first line:
         # a terminal's Ctrl-C reaches the whole process group, and a worker still importing
         # the library would print a traceback (their initializer comes only after the imports)
@@ -314,6 +333,8 @@ class LocalPool:
         if ctrl_c is not None:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
         try:
+            if self.executor is None:
+                self._start()
             jobs = [self.executor.submit(_warm_planners)]
             if top_k is not None:
                 jobs.append(self.executor.submit(_compile_learner, top_k))
@@ -336,6 +357,8 @@ class LocalPool:
         LLVM, 0.3–0.7 s — would only delay the sweep's tables. Workers write no file of a run
         (the sweep process writes the records), so ending them loses nothing."""
         ex = self.executor
+        if ex is None:  # never started
+            return
         # (no public way before 3.14; shutdown drops these attributes, so they are kept first)
         procs = ex._processes if ex._processes is not None else {}
         thread = getattr(ex, "_executor_manager_thread", None)
@@ -397,14 +420,34 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def _worker_init(parent: int) -> None:
+def fork_safe() -> bool:
+    """Whether this process may fork its workers: on Linux (where ``fork`` is what it says; macOS
+    spawns by default for good reasons), holding no thread pool that would be copied in a broken
+    state — Numba's (started by a parallel kernel: a map built here), or a ray tracer's."""
+    import multiprocessing
+    if not (sys.platform.startswith("linux")
+            and "fork" in multiprocessing.get_all_start_methods()):
+        return False
+    if any(m in sys.modules for m in ("tensorflow", "drjit", "mitsuba", "torch")):
+        return False
+    par = sys.modules.get("numba.np.ufunc.parallel")
+    return par is None or getattr(par, "_is_initialized", True) is False
+
+
+def _worker_init(parent: int, forked: bool = False) -> None:
     """Workers leave Ctrl-C to the sweep process, which stops them and keeps what finished, and
     die with it: a sweep killed with SIGKILL leaves no worker behind (on Linux the kernel sends
     SIGKILL when the parent dies, ``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watches it).
-    A closed terminal's SIGHUP, which reaches them too, is the sweep's to act on as well."""
+    A closed terminal's SIGHUP, which reaches them too, is the sweep's to act on as well. A
+    forked worker also drops the sweep's handling of SIGTERM (a worker told to stop ends) and
+    takes its own standard streams (the sweep's may have been held by its progress display's
+    thread at the fork, locked for ever in the copy)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for sig in interrupts.HANGUP:
         signal.signal(sig, signal.SIG_IGN)
+    if forked:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        sys.stdout, sys.stderr = _own_stream(sys.stdout), _own_stream(sys.stderr)
     _whole_results()
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
@@ -413,6 +456,18 @@ def _worker_init(parent: int) -> None:
                     os._exit(1)
                 return
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+
+
+def _own_stream(stream):
+    """A new text stream on ``stream``'s file descriptor, with its encoding and error handler
+    (``stream`` itself when it has none: closed, or not a file)."""
+    import io
+    try:
+        fd = stream.fileno()
+    except (AttributeError, OSError, ValueError):
+        return stream
+    return io.TextIOWrapper(io.FileIO(fd, "w", closefd=False), encoding=stream.encoding,
+                            errors=stream.errors, line_buffering=True)
 
 
 def _whole_results() -> None:
@@ -705,6 +760,23 @@ def _heatmaps(cfg: SweepConfig, scenario, cache_dir, on_warning, learning: bool 
     return heatmaps
 
 
+def _learner_k(cfg: SweepConfig, specs) -> int | None:
+    """The K of the learner's kernels a sweep's workers load first (None: no Q-learning run)."""
+    return cfg.top_k if any(s.algorithm == "qlearning" for s in specs) else None
+
+
+def _maps_cached(cfg: SweepConfig, scenario, cache_dir) -> bool:
+    """Whether the sweep reads all its maps (from the cache, or the given file) and builds none:
+    its workers can then be forked once the maps are read (:class:`LocalPool`)."""
+    if cfg.heatmap_file is not None:
+        return True
+    try:
+        return all(store.cache_path(scenario, h, cfg.los_mode, cache_dir).is_file()
+                   for h in {*cfg.altitudes_m, *cfg.layers_m})
+    except (UavhoError, OSError):  # (said by the map's own check next)
+        return False
+
+
 def _endpoints(cfg: SweepConfig, spec: RunSpec):
     """The warehouse and drop-off of a run (m): its mission's, or the sweep's."""
     if spec.mission is not None:
@@ -715,9 +787,10 @@ def _endpoints(cfg: SweepConfig, spec: RunSpec):
 def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_warning,
          t_start, keep_workers=False):
     local = None
-    if pool is None and jobs > 1 and len(specs) > 1:  # the workers start while we prepare
-        local = make_executor(min(jobs, len(specs)), None)
-        local.warm_up(cfg.top_k if any(s.algorithm == "qlearning" for s in specs) else None)
+    if pool is None and jobs > 1 and len(specs) > 1:
+        local = LocalPool(min(jobs, len(specs)), fork=_maps_cached(cfg, scenario, cache_dir))
+        if not local.fork:  # spawned, they start while we build the maps
+            local.warm_up(_learner_k(cfg, specs))
     try:
         return _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
                        on_warning, t_start, keep_workers)
@@ -735,6 +808,9 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
     ends: dict[float, tuple] = {}
     heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning,
                          learning=not sdir.config_file.exists(), tables=tables, ends=ends)
+    if local is not None and not local.started:  # forked now, with the maps' checks done,
+        with _sharing(heatmaps.values()):  # and the maps read: a worker reads none again
+            local.warm_up(_learner_k(cfg, specs))  # (unless its file changes meanwhile)
     with sdir.lock():
         # again, holding the folder: a sweep that took it since our first look wins
         now = _check(sdir, *asked)
