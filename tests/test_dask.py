@@ -253,6 +253,30 @@ def test_a_worker_of_another_version_joining_mid_sweep_stops_it(dask, tiny, tmp_
     assert 1 <= n < 8 and len(_rows(out)) == n
 
 
+def test_a_worker_swapped_for_one_of_another_version_mid_sweep_stops_it(dask, tiny, tmp_path,
+                                                                         cache):
+    """A worker that leaves and another that joins between two looks at the cluster: the same
+    number of workers, and the newcomer is asked all the same."""
+    cfg = slow_config(tiny)
+    dask.add_workers(2)
+    out = tmp_path / "s"
+
+    def progress(done, total, info):  # (the sweep looks at its cluster only between these)
+        if done == 1 and len(dask.workers) == 2:
+            dask.kill(dask.workers[1])
+            deadline = time.time() + 30
+            while dask.n_workers() != 1 and time.time() < deadline:
+                time.sleep(0.05)
+            dask.add_workers(1, before=OTHER_UAVHO, wait=False)
+            dask.wait_for(2)
+    with pytest.raises(ClusterError, match=r"the Dask worker \S+ runs uavho 0\.0\.1.*; the sweep "
+                                           r"stopped with \d+ of 8 runs recorded") as err:
+        run_sweep(cfg, out, scheduler=dask.address, progress=progress)
+    assert "\n" not in str(err.value)
+    n = _recorded(out)
+    assert 1 <= n < 8 and len(_rows(out)) == n
+
+
 def test_the_version_table_of_distributed_is_one_line():
     table = ("Mismatched versions found\n\n+---------+--------+-----------+---------+\n"
              "| Package | Client | Scheduler | Workers |\n"

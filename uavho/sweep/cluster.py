@@ -234,8 +234,7 @@ class DaskPool:
         self._next_look = 0.0
         self._no_workers_since: float | None = None
         self._silent_since: float | None = None
-        self._checked: set[str] = set()
-        self._workers_seen = -1
+        self._checked: set[str] = set()  # the workers that answered check_workers
         try:
             self.check_workers()
         except BaseException:
@@ -300,22 +299,20 @@ class DaskPool:
         self._next_look = now + WATCH_INTERVAL_S
         if self.client.status in ("closing", "closed"):
             raise self.lost()
-        try:
-            info = self.client.sync(self.client.scheduler.identity, n_workers=0,
-                                    callback_timeout=min(self.connect_timeout, 5.0))
-            n = int(info["n_workers"])
+        try:  # the workers' addresses (and their threads: the lightest question naming them)
+            workers = set(self.client.sync(self.client.scheduler.ncores, workers=None,
+                                           callback_timeout=min(self.connect_timeout, 5.0)))
         except Exception:  # no answer, whatever the reason
             self._silent_since = self._silent_since or now
             if now - self._silent_since >= self.connect_timeout:
                 raise self.lost() from None
             return
         self._silent_since = None
-        if n > 0:
+        if workers:
             self._no_workers_since = None
-            if n != self._workers_seen and self.check_workers():  # joined (or left): ask the
-                self._workers_seen = n  # new ones (again at the next look if one did not answer)
+            if workers - self._checked:  # one joined (also in place of one that left): ask it
+                self.check_workers()  # (again at the next look if it did not answer)
             return
-        self._workers_seen = 0
         if self._no_workers_since is None:
             self._no_workers_since = now
             self._warn(f"the Dask scheduler at {self.address} has no workers; waiting up to "
