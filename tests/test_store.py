@@ -25,6 +25,7 @@ from uavho.store import (
     heatmap_filename,
     load_or_build,
     read_heatmap,
+    resolve_cache_dir,
     write_heatmap,
 )
 
@@ -33,6 +34,21 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _files(folder):
     return sorted(p.name for p in Path(folder).iterdir()) if Path(folder).exists() else []
+
+
+def test_a_relative_cache_folder_is_the_one_it_names_when_read(small_scenario, tmp_path,
+                                                               monkeypatch):
+    """A map's path goes into records, JSON outputs and Dask runs (which start in other
+    folders): a relative UAVHO_CACHE_DIR or cache_dir is made absolute, symbolic links kept."""
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("UAVHO_CACHE_DIR", "link/cache")
+    assert resolve_cache_dir() == tmp_path / "link" / "cache"
+    assert resolve_cache_dir("other") == tmp_path / "other"
+    hm, built = load_or_build(small_scenario, 40.0)
+    assert built and Path(hm.path).is_absolute()
+    assert Path(hm.path).parent == tmp_path / "link" / "cache"
 
 
 def test_hit_returns_the_same_map(small_scenario, cache):

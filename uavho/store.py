@@ -58,13 +58,16 @@ __all__ = ["resolve_cache_dir", "ensure_writable", "find_heatmap", "read_heatmap
 
 
 def resolve_cache_dir(explicit: str | os.PathLike | None = None) -> Path:
-    """The cache folder: ``explicit``, else ``$UAVHO_CACHE_DIR``, else the user cache folder."""
-    if explicit:
-        return Path(explicit)
+    """The cache folder: ``explicit``, else ``$UAVHO_CACHE_DIR``, else the user cache folder —
+    as an absolute path (a relative one names the folder it means now: the paths of its maps
+    go into records, JSON outputs and runs on Dask workers, which start elsewhere)."""
     env = os.environ.get("UAVHO_CACHE_DIR")
-    if env:
-        return Path(env)
-    return Path(platformdirs.user_cache_dir("uavho")) / "heatmaps"
+    folder = (Path(explicit) if explicit else Path(env) if env else
+              Path(platformdirs.user_cache_dir("uavho")) / "heatmaps")
+    try:
+        return folder.absolute()
+    except OSError:  # the current folder was deleted: the relative path is all there is
+        return folder
 
 
 def ensure_writable(folder: Path) -> Path:
