@@ -544,6 +544,19 @@ def test_a_sweep_over_a_heatmap_file_is_drawn_from_that_file(made, tmp_path, cli
     assert code == 0 and "0 runs this time" in err, err
 
 
+def test_the_header_names_the_learners_settings_only_when_it_ran(made, tmp_path):
+    """Seeds, presets and episodes are Q-learning's: a sweep of the planners alone does not
+    list them (its header said '5 seed(s)' of runs that have none)."""
+    text = write_report(_copy(made, tmp_path), cache_dir=made["cache"]).report.read_text()
+    assert "; 2 Q-learning seed(s), preset(s) default, 2000 episodes; K = 3." in text
+    cfg = SweepConfig(scenario=str(made["scenario"]), altitudes_m=(40.0,),
+                      algorithms=("shortest", "optimal"))
+    run_sweep(cfg, tmp_path / "planners", cache_dir=made["cache"])
+    text = write_report(tmp_path / "planners", cache_dir=made["cache"]).report.read_text()
+    header = next(line for line in text.splitlines() if line.startswith("Scenario"))
+    assert "; algorithms shortest, optimal; K = 3. " in header and "seed" not in header
+
+
 def test_a_partial_sweep_is_drawn_and_says_so(made, tmp_path):
     d = _copy(made, tmp_path)
     victim = sorted((d / "records").glob("*.json"))[0]

@@ -359,6 +359,7 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
               fmt: str, th: float) -> str:
     cfg = sweep.config
     lines = [f"# uavho sweep report: {sweep.path.name}", ""]
+    learner = "qlearning" in cfg.algorithms  # (seeds, presets, episodes: its settings only)
     source = (f"Heatmap file `{cfg.heatmap_file}`" if getattr(cfg, "heatmap_file", None)
               else f"Scenario `{cfg.scenario}`")  # a map of one's own: not the scenario's
     lines.append(f"{source}, LoS mode `{cfg.los_mode}`; altitudes "
@@ -367,9 +368,11 @@ def _markdown(sweep: Sweep, figures: dict[str, Path], captions: dict, notes: lis
                  + "; ".join(f"({w[0]:g}, {w[1]:g}, {w[2]:g})" for w in cfg.weights)
                  + (f"; layers {', '.join(f'{h:g}' for h in cfg.layers_m)} m (3-D runs)"
                     if getattr(cfg, "layers_m", ()) else "")
-                 + f"; algorithms {', '.join(cfg.algorithms)}; {len(cfg.seeds)} seed(s); "
-                 f"preset(s) {', '.join(cfg.presets)}; K = {cfg.top_k}"
-                 + (f"; {cfg.episodes} episodes" if cfg.episodes else "") + ". "
+                 + f"; algorithms {', '.join(cfg.algorithms)}"
+                 + (f"; {len(cfg.seeds)} Q-learning seed(s), preset(s) "
+                    f"{', '.join(cfg.presets)}" + (f", {cfg.episodes} episodes" if cfg.episodes
+                                                   else "") if learner else "")
+                 + f"; K = {cfg.top_k}. "
                  f"{len(sweep.records)} of {sweep.expected} runs recorded. "
                  f"Drawn by uavho {__version__} from `records/` (`uavho report "
                  f"{quote(str(sweep.path))}`).")
