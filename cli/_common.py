@@ -244,13 +244,16 @@ def parse_point(text: str, option: str) -> tuple[float, float]:
 
 
 @contextlib.contextmanager
-def progress_bar(description: str, total: float | None = None, extra: str = ""):
+def progress_bar(description: str, total: float | None = None, extra: str = "",
+                 thread: bool = True):
     """A Rich progress bar on stderr, shown only on a terminal. Yields
-    ``update(done, total, info)``."""
+    ``update(done, total, info)``. Without ``thread`` it is drawn at each update instead of by
+    Rich's refresh thread (10 times a second): a sweep forks its workers only from a process
+    that runs no other thread."""
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn(), TimeRemainingColumn(), TextColumn("{task.fields[info]}")]
     with Progress(*columns, console=err, disable=_quiet or not err.is_terminal,
-                  transient=False) as prog:
+                  transient=False, auto_refresh=thread) as prog:
         task = prog.add_task(description, total=total, info=extra)
 
         def update(done: float, total_now: float | None = None, info: str | None = None) -> None:
@@ -259,7 +262,7 @@ def progress_bar(description: str, total: float | None = None, extra: str = ""):
                 kw["total"] = total_now
             if info is not None:
                 kw["info"] = info
-            prog.update(task, **kw)
+            prog.update(task, **kw, refresh=not thread)
 
         yield update
 

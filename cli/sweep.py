@@ -435,7 +435,7 @@ def default_folder(cfg: SweepConfig) -> Path:
 def _run(cfg, folder, resume, fields, jobs, scheduler, cache_dir, connect_timeout,
          worker_timeout, keep_workers=False):
     t0 = time.perf_counter()
-    with progress_bar("sweep") as update:
+    with progress_bar("sweep", thread=False) as update:
         def progress(done, total, info):
             minutes = (time.perf_counter() - t0) / 60
             rate = f"{done / minutes:.0f} runs/min" if minutes > 0 and done else ""

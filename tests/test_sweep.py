@@ -658,7 +658,7 @@ def _running(pid: int) -> bool:  # a zombie nobody reaps has died
 
 
 _BIG_RESULT = """
-import os, sys, time
+import os, signal, sys, time
 import uavho.sweep.runner as r
 
 def big(path):
@@ -666,7 +666,11 @@ def big(path):
     open(path, "w").close()
     return data
 
+def stop(*_):  # as the command's handler: raises
+    raise KeyboardInterrupt
+
 if __name__ == "__main__":
+    signal.signal(signal.SIGTERM, stop)
     for i, delay in enumerate((0.35, 0.5, 0.65)):
         marker = f"{sys.argv[1]}.{i}"
         pool = r.LocalPool(1, fork=sys.argv[2] == "fork")
@@ -691,10 +695,11 @@ def test_stopping_a_worker_while_it_sends_its_result_does_not_hang(tmp_path, sta
                           capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     assert done.stdout.count("closed") == 3
+    assert "Traceback" not in done.stderr, done.stderr
 
 
 _FORKED = """
-import sys
+import os, sys, time
 from pathlib import Path
 import uavho.sweep.runner as r
 from uavho.config import load_scenario
@@ -702,7 +707,8 @@ from uavho.store import load_or_build
 from uavho.sweep import SweepConfig, SweepDir, run_sweep
 
 def reads():
-    return r._read_map_file.cache_info().misses
+    time.sleep(0.3)  # (so that each worker takes one)
+    return os.getpid(), r._read_map_file.cache_info().misses
 
 def sweep(scenario, out, h):
     cfg = SweepConfig(scenario=scenario, altitudes_m=(h,), seeds=(0, 1), episodes=400,
@@ -710,8 +716,10 @@ def sweep(scenario, out, h):
     res = run_sweep(cfg, out, jobs=2, keep_workers=True)
     try:  # the workers kept for the report: the sweep's lock is not theirs
         ex = res.workers.executor
-        read = sum(f.result() for f in [ex.submit(reads) for _ in range(4)])
-        print(ex._mp_context.get_start_method(), SweepDir(out).writer(), len(res.rows),
+        answers = [f.result() for f in [ex.submit(reads) for _ in range(2)]]
+        assert len({pid for pid, _ in answers}) == 2, answers  # both workers
+        read = sum(n for _, n in answers)
+        print("fork" if res.workers.forked else "spawn", SweepDir(out).writer(), len(res.rows),
               "read" if read else "shared", flush=True)
     finally:
         res.workers.close()
@@ -721,10 +729,10 @@ if __name__ == "__main__":
     if step == "cold":  # its map is built here
         sweep(scenario, out / "cold", 40.0)
     else:
-        print(r.fork_safe(), flush=True)
+        print(r._fork_safe(), flush=True)
         sweep(scenario, out / "warm", 40.0)  # read from the cache
         load_or_build(load_scenario(scenario), 80.0)  # built with Numba's threads
-        print(r.fork_safe(), flush=True)
+        print(r._fork_safe(), flush=True)
         sweep(scenario, out / "after", 80.0)
 """
 
@@ -748,6 +756,60 @@ def test_a_warm_sweep_forks_its_workers_and_a_process_with_numba_threads_spawns_
     assert step("warm") == ["True", "fork", "None", "6", "shared",
                             "False", "spawn", "None", "6", "read"]
     assert _without_timings(_rows(tmp_path / "cold")) == _without_timings(_rows(tmp_path / "warm"))
+
+
+_SIGNALLED_AT_BIRTH = """
+import os, signal, sys
+import uavho.sweep.runner as r
+
+def stop(*_):  # as the command's handler: raises
+    raise KeyboardInterrupt
+
+if __name__ == "__main__":
+    signal.signal(signal.SIGTERM, stop)
+    forked = 0
+    for _ in range(int(sys.argv[1])):
+        pool = r.LocalPool(2, fork=True)
+        pool.warm_up(None)
+        procs = list(pool.executor._processes.values())
+        for p in procs:  # the moment they are born: before their initializer, or in it
+            os.kill(p.pid, signal.SIGTERM)
+        for p in procs:
+            p.join(30)
+        forked += pool.forked
+        pool.close(stop=True)
+    print(forked, flush=True)
+"""
+
+
+def test_a_map_file_touched_after_the_sweep_read_it_is_read_again_not_shared(tiny, cache):
+    """The maps a sweep shares with its runs (serial, or forked workers) are keyed by what their
+    files were when read: a file changed since is read again (and its key checked)."""
+    hm, _ = load_or_build(load_scenario(tiny), 40.0)
+    path = Path(hm.path)
+    st = os.stat(path)
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # (replaced, as it looks)
+    st = os.stat(path)
+    now = (str(path), hm.key, st.st_mtime_ns, st.st_size)
+    with runner._sharing([hm]):
+        again = runner._read_map(*now)
+    assert again is not hm and again.identity == now[2:]
+    with runner._sharing([again]):
+        assert runner._read_map(*now) is again
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork")
+def test_a_sigterm_to_workers_being_forked_ends_them_without_a_word(tmp_path):
+    """A forked worker is born with the sweep's handler of SIGTERM (which raises): a SIGTERM
+    before its initializer has reset it waits, blocked, and then ends it quietly. (Unblocked,
+    about one worker in ten printed 'Process ForkProcess-2: Traceback ... Terminated'.)"""
+    script = tmp_path / "born.py"
+    script.write_text(_SIGNALLED_AT_BIRTH)
+    done = subprocess.run([sys.executable, str(script), "20"], capture_output=True, text=True,
+                          timeout=300, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["20"]  # every pool forked
+    assert "Traceback" not in done.stderr and "Error" not in done.stderr, done.stderr
 
 
 _KILLED_MID_RESULT = """
@@ -811,6 +873,11 @@ def _warm(scenario, *altitudes) -> None:
         load_or_build(load_scenario(scenario), h)
 
 
+def _spawned(worker: int) -> bool:
+    """Whether a worker was spawned (a new interpreter) rather than forked from the sweep."""
+    return b"spawn_main" in Path(f"/proc/{worker}/cmdline").read_bytes()
+
+
 def _workers(pid: int) -> list[int]:
     """The sweep's worker processes (spawned or forked; not multiprocessing's resource tracker)."""
     return [k for k in _children(pid)
@@ -832,6 +899,7 @@ def test_the_workers_die_with_a_killed_sweep(tiny, tmp_path, cache, warm):
         _wait_for_records(proc, out, 1)
         kids = _children(proc.pid)
         assert len(_workers(proc.pid)) == 2  # (and multiprocessing's resource tracker)
+        assert [_spawned(k) for k in _workers(proc.pid)] == [not warm] * 2
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=30)  # nothing holds the sweep's stderr open any more
         deadline = time.time() + 10
@@ -844,6 +912,43 @@ def test_the_workers_die_with_a_killed_sweep(tiny, tmp_path, cache, warm):
                 os.kill(k, signal.SIGKILL)
         proc.kill()
         proc.wait()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_sweep_on_a_terminal_forks_its_workers_and_draws_its_progress(tiny, tmp_path, cache):
+    """On a terminal the progress bar is drawn at each update, not by Rich's refresh thread:
+    the sweep process runs no other thread when it forks its workers (a fork copies the locks
+    another thread holds, locked for ever)."""
+    import pty
+    import select
+    _warm(tiny, 40.0)
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(_uavho("sweep", "--scenario", tiny, "--altitudes", "40",
+                                   "--algorithms", "shortest,qlearning", "--seeds", "3",
+                                   "--episodes", "30000", "--jobs", "2", "--no-report", "--out",
+                                   tmp_path / "s"), cwd=ROOT, stdin=slave, stdout=slave,
+                            stderr=slave, env={**os.environ, "COLUMNS": "120", "TERM": "xterm"})
+    os.close(slave)
+    seen, spawned = b"", None
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:
+            if spawned is None and len(_workers(proc.pid)) == 2:
+                spawned = [_spawned(k) for k in _workers(proc.pid)]
+            if select.select([master], [], [], 0.01)[0]:
+                try:
+                    seen += os.read(master, 65536)
+                except OSError:  # the sweep closed the terminal: it has ended
+                    break
+            elif proc.poll() is not None:
+                break
+        proc.wait(timeout=60)
+    finally:
+        proc.kill()
+        os.close(master)
+    assert proc.returncode == 0, seen.decode(errors="replace")
+    assert spawned == [False, False]
+    assert b"sweep" in seen and b"8/8" in seen  # the progress bar, drawn to its end
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
@@ -863,7 +968,7 @@ def test_a_worker_killed_from_outside_is_said_and_the_resume_finishes(tiny, tmp_
     try:
         _wait_for_records(proc, out, 1)
         workers = _workers(proc.pid)
-        assert workers
+        assert workers and all(_spawned(k) != warm for k in workers)
         os.kill(workers[0], signal.SIGKILL)
         _, err = proc.communicate(timeout=60)
     finally:

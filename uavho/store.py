@@ -160,7 +160,7 @@ def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
     every field a computation uses (:func:`check_heatmap_fields`)."""
     path = Path(path)
     where = f"heatmap file {path_text(path)}"
-    check_regular(path, where)  # before is_hdf5, which would block on a FIFO
+    st = check_regular(path, where)  # before is_hdf5, which would block on a FIFO
     if not h5py.is_hdf5(path):
         raise DataError(f"{where} is not an HDF5 file; to use your own RSRP data, convert it with "
                         "uavho import-heatmap")
@@ -217,7 +217,7 @@ def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
     attrs.pop("rsrp_sha256", None)
     hm = Heatmap(rsrp=rsrp, los=los, shadow_db=shadow, x=x.astype(np.float64),
                  y=y.astype(np.float64), cells=cells, attrs=attrs, path=str(path),
-                 buildings=buildings)
+                 buildings=buildings, identity=(st.st_mtime_ns, st.st_size))
     check_heatmap_fields(hm, where)
     _check_against_config(attrs, cfg, x, y, where)
     return hm
@@ -426,6 +426,7 @@ def _cache(hm, path: Path):
                           f"{hm.altitude_m:g} m cannot be used: {problem}{advice}")
     try:
         write_heatmap(hm, path)
+        st = os.stat(path)
     except OSError as exc:
         raise CacheError(f"cannot write {str(path)!r}: {exc}") from None
-    return dataclasses.replace(hm, path=str(path))
+    return dataclasses.replace(hm, path=str(path), identity=(st.st_mtime_ns, st.st_size))

@@ -82,12 +82,11 @@ def _read_map_file(path: str, key: str, mtime_ns: int, size: int):
 
 @contextlib.contextmanager
 def _sharing(maps):
-    """:data:`_SHARED` holds ``maps`` (read by the sweep, validated, keyed) meanwhile."""
+    """:data:`_SHARED` holds ``maps`` (read by the sweep, validated, keyed by the identity their
+    files had when read: a file replaced since is another) meanwhile."""
     for hm in maps:
-        if getattr(hm, "path", None):
-            with contextlib.suppress(OSError):
-                st = os.stat(hm.path)
-                _SHARED[(hm.path, hm.key, st.st_mtime_ns, st.st_size)] = hm
+        if getattr(hm, "path", None) and getattr(hm, "identity", None):
+            _SHARED[(hm.path, hm.key, *hm.identity)] = hm
     try:
         yield
     finally:
@@ -277,11 +276,13 @@ class SweepResult:
 class LocalPool:
     """Local worker processes as a sweep uses them: ``executor``, :meth:`close`; nothing to watch.
 
-    They are forked from the sweep process when it can be (``fork``, and :func:`fork_safe` when
-    they start): they then begin with everything it has loaded — the library, Numba and the
-    kernels — instead of importing and loading them again (about a second of two cores at the
-    start of every sweep). Otherwise (a process holding Numba's threads, which must not be
-    forked; another platform) they are spawned."""
+    With ``fork`` they are forked from the sweep process when they start (:meth:`warm_up`; until
+    then ``executor`` is None), if it can be then (:func:`_fork_safe`): they begin with what it
+    has loaded — the library, Numba and its target, the maps it shares (:func:`_sharing`) —
+    instead of importing and reading them again (about a second of two cores at the start of
+    every sweep), and load the kernels from Numba's cache in a few hundredths of a second.
+    Otherwise (a process holding threads, which a fork would copy broken; another platform)
+    they are spawned; ``forked`` says which."""
 
     remote = False
 
@@ -289,8 +290,10 @@ class LocalPool:
         _quiet_pool_race()
         self.jobs = jobs
         self.fork = fork
-        self.executor = None  # (forked: made when they start, to fork from that moment's state)
+        self.forked = False
+        self.executor = None
         self._dead_since = None
+        self._warming: list = []
         if not fork:
             self._start()
 
@@ -300,11 +303,11 @@ class LocalPool:
 
     def _start(self) -> None:
         import multiprocessing
-        forked = self.fork and fork_safe()
-        ctx = multiprocessing.get_context("fork" if forked else "spawn")
+        self.forked = self.fork and _fork_safe()
+        ctx = multiprocessing.get_context("fork" if self.forked else "spawn")
         self.executor = cf.ProcessPoolExecutor(
             max_workers=self.jobs, mp_context=ctx, initializer=_worker_init,
-            initargs=(os.getpid(), forked))
+            initargs=(os.getpid(), self.forked))
 
     def watch(self) -> None:
         """Raise BrokenProcessPool when a worker has died and the pool has not noticed within
@@ -329,9 +332,15 @@ class LocalPool:
         # the workers are started here (on submit), with Ctrl-C ignored from their first line:
         # a terminal's Ctrl-C reaches the whole process group, and a worker still importing
         # the library would print a traceback (their initializer comes only after the imports)
+        # forked, they are born with this process's handlers of SIGTERM and SIGHUP, which
+        # would raise in them (a traceback) until their initializer resets them: blocked over
+        # the fork, those signals wait in them until then, and here until the workers are born
         ctrl_c = signal.getsignal(signal.SIGINT) if _main_thread() else None
         if ctrl_c is not None:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
+        held = _TERMINATING if self.executor is None and self.fork else set()
+        if held:
+            signal.pthread_sigmask(signal.SIG_BLOCK, held)
         try:
             if self.executor is None:
                 self._start()
@@ -342,6 +351,8 @@ class LocalPool:
         finally:
             if ctrl_c is not None:
                 signal.signal(signal.SIGINT, ctrl_c)
+            if held:  # (last: a signal that waited is acted on now)
+                signal.pthread_sigmask(signal.SIG_UNBLOCK, held)
         self._warming = jobs
 
     def ready(self, planners_only: bool = False) -> None:
@@ -420,13 +431,18 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def fork_safe() -> bool:
-    """Whether this process may fork its workers: on Linux (where ``fork`` is what it says; macOS
-    spawns by default for good reasons), holding no thread pool that would be copied in a broken
-    state — Numba's (started by a parallel kernel: a map built here), or a ray tracer's."""
+def _fork_safe() -> bool:
+    """Whether this process may fork its workers now: on Linux (where ``fork`` is what it says;
+    macOS spawns by default for good reasons), with no other thread running (a fork copies the
+    locks another thread holds, locked for ever: Rich's progress display, a caller's threads)
+    and no thread pool started that a fork would copy broken — Numba's (started by a parallel
+    kernel: a map built here; ``numba.np.ufunc.parallel`` sets ``_is_initialized`` when it
+    starts its threads), or a ray tracer's."""
     import multiprocessing
     if not (sys.platform.startswith("linux")
             and "fork" in multiprocessing.get_all_start_methods()):
+        return False
+    if threading.active_count() > 1:
         return False
     if any(m in sys.modules for m in ("tensorflow", "drjit", "mitsuba", "torch")):
         return False
@@ -434,19 +450,23 @@ def fork_safe() -> bool:
     return par is None or getattr(par, "_is_initialized", True) is False
 
 
+#: the signals a sweep stops on, besides Ctrl-C: blocked while its workers are forked
+_TERMINATING = {signal.SIGTERM, *interrupts.HANGUP}
+
+
 def _worker_init(parent: int, forked: bool = False) -> None:
     """Workers leave Ctrl-C to the sweep process, which stops them and keeps what finished, and
     die with it: a sweep killed with SIGKILL leaves no worker behind (on Linux the kernel sends
     SIGKILL when the parent dies, ``prctl(PR_SET_PDEATHSIG)``; elsewhere a thread watches it).
     A closed terminal's SIGHUP, which reaches them too, is the sweep's to act on as well. A
-    forked worker also drops the sweep's handling of SIGTERM (a worker told to stop ends) and
-    takes its own standard streams (the sweep's may have been held by its progress display's
-    thread at the fork, locked for ever in the copy)."""
+    forked worker also drops the sweep's handling of SIGTERM (a worker told to stop ends; the
+    signal was blocked from the fork until here) and takes standard streams of its own."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for sig in interrupts.HANGUP:
         signal.signal(sig, signal.SIG_IGN)
     if forked:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _TERMINATING)
         sys.stdout, sys.stderr = _own_stream(sys.stdout), _own_stream(sys.stderr)
     _whole_results()
     if sys.platform.startswith("linux"):
@@ -461,13 +481,12 @@ def _worker_init(parent: int, forked: bool = False) -> None:
 def _own_stream(stream):
     """A new text stream on ``stream``'s file descriptor, with its encoding and error handler
     (``stream`` itself when it has none: closed, or not a file)."""
-    import io
     try:
         fd = stream.fileno()
     except (AttributeError, OSError, ValueError):
         return stream
-    return io.TextIOWrapper(io.FileIO(fd, "w", closefd=False), encoding=stream.encoding,
-                            errors=stream.errors, line_buffering=True)
+    return open(fd, "w", buffering=1, encoding=stream.encoding, errors=stream.errors,
+                closefd=False)  # (line-buffered)
 
 
 def _whole_results() -> None:
@@ -788,7 +807,8 @@ def _run(cfg, asked, sdir, scenario, specs, pool, jobs, cache_dir, progress, on_
          t_start, keep_workers=False):
     local = None
     if pool is None and jobs > 1 and len(specs) > 1:
-        local = LocalPool(min(jobs, len(specs)), fork=_maps_cached(cfg, scenario, cache_dir))
+        local = LocalPool(min(jobs, len(specs)),
+                          fork=_maps_cached(cfg, scenario, cache_dir) and _fork_safe())
         if not local.fork:  # spawned, they start while we build the maps
             local.warm_up(_learner_k(cfg, specs))
     try:
