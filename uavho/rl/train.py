@@ -32,6 +32,7 @@ every episode (``replay = "sweep"``) and stops once its greedy rollout has settl
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -224,6 +225,12 @@ class Tables:
     def goal_p(self) -> int:
         """The lowest landing place (the only one for a single map)."""
         return int(np.flatnonzero(self.terminal)[0])
+
+    @functools.cached_property
+    def prev_pos(self) -> np.ndarray:
+        """:func:`prev_positions` of these tables, built once for the runs that share them (a
+        sweep's seeds; the model sweeps only read it)."""
+        return prev_positions(self.next_pos, self.n_moves)
 
 
 #: The layer change of each move of a stack: the 8 horizontal moves, climb, descend.
@@ -816,8 +823,7 @@ class _Model:
         self.queue = np.zeros(n_states, np.int64)
         self.in_q = np.zeros(n_states, np.uint8)
         self.info = np.zeros(3, np.int64)
-        self.prev_pos = (prev_positions(t.next_pos, t.n_moves) if sweep
-                         else np.zeros(1, np.int64))
+        self.prev_pos = t.prev_pos if sweep else np.zeros(1, np.int64)
 
     def arrays(self) -> tuple:
         """The kernel's ``seen, vprop, queue, in_q, qinfo, prev_pos`` arguments."""
