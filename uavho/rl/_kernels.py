@@ -685,6 +685,12 @@ def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below
     n_words = (2 * n_moves * n_ranks + 63) >> 6
     one_minus_alpha = 1.0 - alpha
     n_states = vprop.shape[0]
+    # no integer division in the loops (tens of cycles each): b // K as a multiply and a shift
+    # (exact while b K < 2^20: b < 2 n_moves K + 63), s // K through the reciprocal in float64,
+    # set right by one where it is off (exact while s < 2^52)
+    k_magic = ((1 << 20) + n_ranks - 1) // n_ranks
+    inv_k = 1.0 / n_ranks
+    inv_plane = 1.0 / n_plane  # (p // J², the layer, the same way)
     done = 0
     # the ring's head and length in variables (a store to q could alias qinfo), written back once
     head = qinfo[0]
@@ -701,19 +707,24 @@ def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below
         if v == vprop[s2]:
             continue
         vprop[s2] = v
-        p2 = s2 // n_ranks
+        p2 = np.int64(s2 * inv_k)
+        p2 += (p2 + 1) * n_ranks <= s2
+        p2 -= p2 * n_ranks > s2
         k2 = s2 - p2 * n_ranks
         code2 = code[p2 * n_ranks + k2]
         c2 = code2 >> 1
         sig = r_below if code2 & 1 else 0.0
-        l2n = (p2 // n_plane) * n_moves
+        lay2 = np.int64(p2 * inv_plane)
+        lay2 += (lay2 + 1) * n_plane <= p2
+        lay2 -= lay2 * n_plane > p2
+        l2n = lay2 * n_moves
         base = s2 * n_words
         for wi in range(n_words):
             word = seen[base + wi]
             while word != 0:  # the set bits, lowest first: (move, blocked, rank) in order
                 b = (wi << 6) + np.int64(trailing_zeros(word))
                 word &= word - np.uint64(1)
-                mw = b // n_ranks
+                mw = (b * k_magic) >> 20
                 k = b - mw * n_ranks
                 m = mw >> 1
                 p = p2 if mw & 1 else prev_pos[p2 * n_moves + m]
