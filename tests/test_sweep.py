@@ -657,6 +657,26 @@ def _running(pid: int) -> bool:  # a zombie nobody reaps has died
         return False
 
 
+def test_a_pool_whose_start_a_signal_stopped_closes_quietly(monkeypatch):
+    """A SIGTERM inside the start of the pool's thread (it lands anywhere): the pool is closed
+    with the sweep's other ends, and closing it raised 'cannot join thread before it is
+    started' (a 69-line traceback, exit 1, instead of one line and 143)."""
+    import threading
+    pool = runner.LocalPool(1)
+
+    def stopped(self):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(threading.Thread, "start", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        pool.executor.submit(int)
+    monkeypatch.undo()
+    procs = list(pool.executor._processes.values())
+    assert len(procs) == 1  # the worker it had started
+    pool.close(stop=True)
+    procs[0].join(10)
+    assert procs[0].exitcode is not None  # is ended
+
+
 _BIG_RESULT = """
 import os, signal, sys, time
 import uavho.sweep.runner as r

@@ -378,7 +378,7 @@ class LocalPool:
             with contextlib.suppress(OSError):
                 proc.terminate()
         ex.shutdown(wait=False, cancel_futures=True)
-        if thread is not None:
+        if thread is not None and thread.ident is not None:  # (a signal can stop its start)
             thread.join(LOST_WORKER_S)
             if thread.is_alive():  # its reader waits for the rest of a killed worker's result:
                 for proc in list(procs.values()):  # with every writer of the pipe closed, it
