@@ -694,7 +694,8 @@ if __name__ == "__main__":
     for i, delay in enumerate((0.35, 0.5, 0.65)):
         marker = f"{sys.argv[1]}.{i}"
         pool = r.LocalPool(1, fork=sys.argv[2] == "fork")
-        pool.warm_up(None)  # (a forked pool starts here)
+        if pool.executor is None:  # a forked pool starts here (a spawned one on the submit
+            pool.warm_up(None)  # below: warm_up would start it without this script's big)
         pool.executor.submit(big, marker)
         while not os.path.exists(marker):
             time.sleep(0.001)
@@ -726,9 +727,7 @@ from uavho.config import load_scenario
 from uavho.store import load_or_build
 from uavho.sweep import SweepConfig, SweepDir, run_sweep
 
-def reads():
-    time.sleep(0.3)  # (so that each worker takes one)
-    return os.getpid(), r._read_map_file.cache_info().misses
+from probe import reads  # (a module of its own: spawned workers start without this script)
 
 def sweep(scenario, out, h):
     cfg = SweepConfig(scenario=scenario, altitudes_m=(h,), seeds=(0, 1), episodes=400,
@@ -765,6 +764,10 @@ def test_a_warm_sweep_forks_its_workers_and_a_process_with_numba_threads_spawns_
     Either way the same tables, and the kept workers do not hold the sweep folder's lock."""
     script = tmp_path / "forked.py"
     script.write_text(_FORKED)
+    (tmp_path / "probe.py").write_text(
+        "import os, time\nimport uavho.sweep.runner as r\n\ndef reads():\n"
+        "    time.sleep(0.3)  # (so that each worker takes one)\n"
+        "    return os.getpid(), r._read_map_file.cache_info().misses\n")
 
     def step(name):
         done = subprocess.run([sys.executable, str(script), tiny, str(tmp_path), name],
@@ -800,6 +803,33 @@ if __name__ == "__main__":
         pool.close(stop=True)
     print(forked, flush=True)
 """
+
+
+_UNGUARDED = """
+import sys, threading, time
+from uavho.sweep import SweepConfig, run_sweep
+
+threading.Thread(target=time.sleep, args=(600,), daemon=True).start()  # (so: spawned)
+cfg = SweepConfig(scenario=sys.argv[1], altitudes_m=(40.0,), seeds=(0, 1), episodes=300,
+                  algorithms=("shortest", "qlearning"))
+res = run_sweep(cfg, sys.argv[2], jobs=2)
+print(res.ran, res.interrupted, flush=True)
+"""
+
+
+def test_a_script_without_a_main_guard_can_run_a_sweep_on_spawned_workers(tiny, tmp_path,
+                                                                            cache):
+    """The spawn start method imports the calling script in every worker: unguarded, its
+    ``run_sweep`` ran once more in each, which died, and the sweep stopped saying its workers
+    had been killed. The workers need only uavho: they start without the script."""
+    _warm(tiny, 40.0)
+    script = tmp_path / "unguarded.py"
+    script.write_text(_UNGUARDED)
+    done = subprocess.run([sys.executable, str(script), tiny, str(tmp_path / "s")],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["6", "False"]
+    assert "Traceback" not in done.stderr, done.stderr
 
 
 def test_a_map_file_touched_after_the_sweep_read_it_is_read_again_not_shared(tiny, cache):

@@ -344,10 +344,11 @@ class LocalPool:
         try:
             if self.executor is None:
                 self._start()
-            jobs = [self.executor.submit(_warm_planners)]
-            if top_k is not None:
-                jobs.append(self.executor.submit(_compile_learner, top_k))
-            jobs += [self.executor.submit(int) for _ in range(self.jobs - len(jobs))]
+            with _main_left_alone():
+                jobs = [self.executor.submit(_warm_planners)]
+                if top_k is not None:
+                    jobs.append(self.executor.submit(_compile_learner, top_k))
+                jobs += [self.executor.submit(int) for _ in range(self.jobs - len(jobs))]
         finally:
             if ctrl_c is not None:
                 signal.signal(signal.SIGINT, ctrl_c)
@@ -448,6 +449,25 @@ def _fork_safe() -> bool:
         return False
     par = sys.modules.get("numba.np.ufunc.parallel")
     return par is None or getattr(par, "_is_initialized", True) is False
+
+
+@contextlib.contextmanager
+def _main_left_alone():
+    """Meanwhile, spawned workers start without running the caller's script again: the spawn
+    start method imports the main script in each worker, where its code outside ``if __name__
+    == "__main__":`` runs once more (a script calling ``run_sweep`` unguarded started a sweep
+    in every worker, which died, and the sweep said its workers were killed). The workers need
+    only uavho's functions; a script run as a module (``python -m``) is imported by name, as
+    multiprocessing does."""
+    main = sys.modules.get("__main__")
+    path = None
+    if main is not None and getattr(main, "__spec__", None) is None:
+        path = vars(main).pop("__file__", None)
+    try:
+        yield
+    finally:
+        if path is not None:
+            main.__file__ = path
 
 
 #: the signals a sweep stops on, besides Ctrl-C: blocked while its workers are forked
