@@ -1,6 +1,8 @@
-"""asv benchmark of the main job: the default sweep (`uavho sweep`) end to end with warm caches.
+"""asv benchmarks of the main job: the default sweep (`uavho sweep`) end to end with warm caches,
+without its report and with it.
 
-Targets (issue 5, 2-core machine): <= 2 minutes; 2 workers at least 1.7x faster than 1.
+Targets (2-core machine): <= 2 minutes; 2 workers at least 1.85x faster than 1; the sweep with
+its report <= 8 s.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ import tempfile
 from pathlib import Path
 
 from uavho.config import PAPER_ALTITUDES_M, load_scenario
+from uavho.report import write_report
 from uavho.store import load_or_build
 from uavho.sweep import SweepConfig, run_sweep
 
@@ -43,3 +46,29 @@ class DefaultSweep:
 
     def time_default_sweep(self, cache, jobs):
         run_sweep(SweepConfig(), Path(self.out) / f"run-{jobs}", jobs=jobs, cache_dir=cache)
+
+
+class DefaultSweepAndReport:
+    """`uavho sweep --jobs 2` as the command runs it, its start-up aside: the runs on two
+    workers kept for the report, which draw its figures, the report taking the sweep's maps."""
+
+    timeout = 600
+    number = 1
+    repeat = 1
+
+    setup_cache = DefaultSweep.setup_cache
+
+    def setup(self, cache):
+        DefaultSweep.setup(self, cache, 2)
+
+    def teardown(self, cache):
+        DefaultSweep.teardown(self, cache, 2)
+
+    def time_sweep_and_report(self, cache):
+        res = run_sweep(SweepConfig(), Path(self.out) / "run", jobs=2, cache_dir=cache,
+                        keep_workers=True)
+        try:
+            write_report(res.path, cache_dir=cache, executor=res.workers.executor,
+                         maps=res.heatmaps.values())
+        finally:
+            res.workers.close()

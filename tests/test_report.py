@@ -54,7 +54,8 @@ def made(tmp_path_factory):
     cfg = SweepConfig(scenario=str(scenario), altitudes_m=ALTITUDES, seeds=(0, 1), episodes=2000)
     res = run_sweep(cfg, base / "sweep", jobs=1, cache_dir=cache)
     assert res.ran == len(cfg.expand()) and not res.interrupted
-    return {"dir": base / "sweep", "cache": cache, "scenario": scenario, "base": base}
+    return {"dir": base / "sweep", "cache": cache, "scenario": scenario, "base": base,
+            "maps": res.heatmaps}
 
 
 @pytest.fixture(scope="module")
@@ -126,6 +127,27 @@ def test_every_figure_is_a_valid_png_and_report_md_embeds_them(made, tmp_path):
     ws = sorted({smoothing_window(n) for n in longest.values()})
     shown = f"{ws[0]}" if len(ws) == 1 else f"{ws[0]}–{ws[-1]}"
     assert f"a {shown}-episode moving mean (1 % of the longest run" in res.captions["learning"]
+
+
+def test_a_report_takes_the_maps_its_sweep_read_instead_of_reading_them_again(
+        made, tmp_path, monkeypatch):
+    """``uavho sweep`` hands its report the maps it read (``SweepResult.heatmaps``): the same
+    figures without a read; a report without them reads the files (which the patch refuses)."""
+    import uavho.store as store
+    d = _copy(made, tmp_path)
+    maps = made["maps"]
+    assert sorted(maps) == list(ALTITUDES) and all(hm.path and hm.identity for hm in maps.values())
+    reference = write_report(_copy(made, tmp_path, "reference"), cache_dir=made["cache"])
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a map file was read again")
+
+    monkeypatch.setattr(store, "open_hdf5", refuse)
+    res = write_report(d, cache_dir=made["cache"], maps=maps.values())
+    assert list(res.figures) == list(reference.figures)
+    assert res.report.read_text() == reference.report.read_text().replace("reference", "copy")
+    with pytest.raises(AssertionError, match="read again"):
+        write_report(d, cache_dir=made["cache"])
 
 
 def test_pdf_through_the_cli_and_svg(made, tmp_path, cli):

@@ -26,6 +26,7 @@ from uavho.store import (
     load_or_build,
     read_heatmap,
     resolve_cache_dir,
+    sharing,
     write_heatmap,
 )
 
@@ -65,6 +66,33 @@ def test_hit_returns_the_same_map(small_scenario, cache):
         for attr in ("altitude_m", "step_m", "fc_hz", "scenario", "los_mode", "config_json", "key",
                      "uavho_version", "created"):
             assert attr in f.attrs
+
+
+def test_a_lent_map_is_returned_for_its_unchanged_file_only_within_the_block(
+        small_scenario, cache, tmp_path):
+    """What a sweep lends its report and forked workers (:func:`uavho.store.sharing`): the very
+    map for the very file, by another spelling of its path too; not outside the block, not for
+    a file touched since, not under another key (read, and refused as usual)."""
+    hm, _ = load_or_build(small_scenario, 40.0)
+    link = tmp_path / "link.h5"
+    link.symlink_to(hm.path)
+    assert read_heatmap(hm.path) is not hm
+    with sharing([hm]):
+        assert read_heatmap(hm.path) is hm and read_heatmap(hm.path, hm.key) is hm
+        other = read_heatmap(link)
+        assert other.path == str(link) and other.rsrp is hm.rsrp
+        with pytest.raises(DataError, match="holds another configuration"):
+            read_heatmap(hm.path, expect_key="0" * 64)
+        with sharing([]):  # blocks nest
+            assert read_heatmap(hm.path) is hm
+        assert read_heatmap(hm.path) is hm
+    assert read_heatmap(hm.path) is not hm
+    st = os.stat(hm.path)
+    os.utime(hm.path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    with sharing([hm]):  # its file is no longer the one it was read from
+        again = read_heatmap(hm.path)
+        assert again is not hm
+        np.testing.assert_array_equal(again.rsrp, hm.rsrp)
 
 
 @pytest.mark.parametrize("change", [

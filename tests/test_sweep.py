@@ -18,6 +18,7 @@ import pytest
 from conftest import dead_pid, small_scenario_dict, write_scenario_toml
 
 import uavho.sweep.runner as runner
+from uavho import store
 from uavho.config import PAPER_ALTITUDES_M, PAPER_WEIGHTS, load_scenario
 from uavho.errors import ConfigError, DataError
 from uavho.files import _host
@@ -765,9 +766,10 @@ def test_a_warm_sweep_forks_its_workers_and_a_process_with_numba_threads_spawns_
     script = tmp_path / "forked.py"
     script.write_text(_FORKED)
     (tmp_path / "probe.py").write_text(
-        "import os, time\nimport uavho.sweep.runner as r\n\ndef reads():\n"
+        "import os, time\nimport uavho.sweep.runner as r\nfrom uavho import store\n\n"
+        "def reads():\n"
         "    time.sleep(0.3)  # (so that each worker takes one)\n"
-        "    return os.getpid(), r._read_map_file.cache_info().misses\n")
+        "    return os.getpid(), r._read_map.cache_info().misses * (not store._SHARED)\n")
 
     def step(name):
         done = subprocess.run([sys.executable, str(script), tiny, str(tmp_path), name],
@@ -841,11 +843,11 @@ def test_a_map_file_touched_after_the_sweep_read_it_is_read_again_not_shared(tin
     os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # (replaced, as it looks)
     st = os.stat(path)
     now = (str(path), hm.key, st.st_mtime_ns, st.st_size)
-    with runner._sharing([hm]):
+    with store.sharing([hm]):
         again = runner._read_map(*now)
     assert again is not hm and again.identity == now[2:]
-    with runner._sharing([again]):
-        assert runner._read_map(*now) is again
+    with store.sharing([again]):
+        assert store.read_heatmap(path, hm.key) is again
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork")

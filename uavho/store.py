@@ -12,12 +12,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import h5py
@@ -53,7 +54,7 @@ from .radio.builder import build_heatmap, heatmap_identity
 from .radio.sionna_map import build_sionna_heatmap
 
 __all__ = ["resolve_cache_dir", "ensure_writable", "find_heatmap", "read_heatmap",
-           "write_heatmap", "load_or_build", "atomic_path", "json_safe", "write_json",
+           "write_heatmap", "load_or_build", "sharing", "atomic_path", "json_safe", "write_json",
            "write_text", "heatmap_key", "heatmap_filename", "FORMAT", "FORMAT_VERSION"]
 
 
@@ -150,6 +151,47 @@ def write_heatmap(hm, path: Path) -> Path:
     return write_hdf5(Path(path), fill)
 
 
+#: maps read and checked in this process that their owner lends to its later reads (a sweep to
+#: its report, and to the workers it forks, which inherit them): :func:`sharing`. Keyed by the
+#: file each was read from as it was then (device, inode, mtime, size)
+_SHARED: dict[tuple, Heatmap] = {}
+
+
+@contextlib.contextmanager
+def sharing(maps: Iterable[Heatmap]):
+    """Within the block, :func:`read_heatmap` of a file that is still the one a map of ``maps``
+    was read from (the same device, inode, modification time and size) returns that map instead
+    of reading and checking it again; a file replaced or touched since is read as usual. Maps
+    that are not from a file, or whose file has changed since they were read, are not lent.
+    Blocks nest; a process forked inside one keeps the maps lent to it.
+
+    The lent maps are the owner's very objects: a reader must not change their arrays."""
+    before = dict(_SHARED)
+    for hm in maps:
+        identity = getattr(hm, "identity", None)
+        if not getattr(hm, "path", None) or not identity:
+            continue
+        try:
+            st = os.stat(hm.path)
+        except OSError:
+            continue
+        if (st.st_mtime_ns, st.st_size) == tuple(identity):
+            _SHARED[(st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size)] = hm
+    try:
+        yield
+    finally:
+        _SHARED.clear()
+        _SHARED.update(before)
+
+
+def _lent(path: Path, st, expect_key: str | None):
+    """The map :func:`sharing` lends for the file ``path`` of status ``st``, or None."""
+    hm = _SHARED.get((st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size))
+    if hm is None or (expect_key is not None and hm.key != expect_key):
+        return None  # (a map of another key: read, to say what is wrong)
+    return hm if hm.path == str(path) else dataclasses.replace(hm, path=str(path))
+
+
 def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
     """Read and validate a heatmap file; raise :class:`DataError` saying what is wrong.
 
@@ -157,10 +199,14 @@ def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
     regular file whose HDF5 tree refers to no other file (:func:`uavho.inputs.open_hdf5`); format,
     version and key; every dataset's dtype and shape before it is read (J and M within
     ``settings.GRID_SIZE`` / ``N_CELLS``, the tensors within free memory); the RSRP checksum; and
-    every field a computation uses (:func:`check_heatmap_fields`)."""
+    every field a computation uses (:func:`check_heatmap_fields`). Within :func:`sharing`, a map
+    lent for the very file is returned as it is."""
     path = Path(path)
     where = f"heatmap file {path_text(path)}"
     st = check_regular(path, where)  # before is_hdf5, which would block on a FIFO
+    lent = _lent(path, st, expect_key)
+    if lent is not None:
+        return lent
     if not h5py.is_hdf5(path):
         raise DataError(f"{where} is not an HDF5 file; to use your own RSRP data, convert it with "
                         "uavho import-heatmap")

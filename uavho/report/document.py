@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import BrokenExecutor, Executor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +15,7 @@ from .. import __version__
 from ..config import Weights
 from ..errors import ConfigError, DataError
 from ..settings import FIGURE_FORMATS
-from ..store import atomic_path, read_heatmap, write_text
+from ..store import atomic_path, read_heatmap, sharing, write_text
 from ..sweep import Sweep, load_sweep, summarize, summary_markdown, weights_label
 from ..sweep.folder import SweepDir, resume_command
 from ..sweep.spec import display_label
@@ -74,7 +74,8 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
                  threshold_dbm: float | None = None, cache_dir=None,
                  on_warning: Callable[[str], None] | None = None,
                  progress: Callable[[str], None] | None = None,
-                 executor: Executor | None = None, heatmap_file=None) -> ReportResult:
+                 executor: Executor | None = None, heatmap_file=None,
+                 maps: Iterable = ()) -> ReportResult:
     """Draw every figure of the sweep in ``path`` into ``path/figures`` and write ``report.md``
     (for a threshold other than the sweep's main one, ``figures/<name>_T<T_th>dBm.<fmt>`` and
     ``report_T<T_th>dBm.md``, so that one threshold's report never overwrites another's).
@@ -91,6 +92,9 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
         it is handed out).
     heatmap_file : for a sweep over one given map that has moved since, its new place (its key
         must be the recorded one).
+    maps : maps already read and checked (the sweep's own, ``SweepResult.heatmaps``): the
+        report and workers forked while they were lent take them for their unchanged files
+        instead of reading them again (:func:`uavho.store.sharing`).
     executor : a ``concurrent.futures`` executor of local processes (the sweep's workers) that
         draw the figures side by side, each reading the sweep and the maps it needs from their
         files; the same files as drawn here, byte for byte.
@@ -119,8 +123,9 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
                      f"nearest, {h:g} m")
     if progress:
         progress("heatmaps")
-    heatmaps = load_heatmaps(sweep, cache_dir=cache_dir, on_warning=on_warning,
-                             heatmap_file=heatmap_file)
+    with sharing(maps):
+        heatmaps = load_heatmaps(sweep, cache_dir=cache_dir, on_warning=on_warning,
+                                 heatmap_file=heatmap_file)
     captions = _captions(sweep, heatmaps, th, h)
     has_q = any(r["algorithm"] == "qlearning" for r in sweep.rows)
     # every run's gap is measured against the optimum, swept as a series or not

@@ -62,35 +62,13 @@ class Task:
     layer_keys: tuple[str, ...] = ()
 
 
-#: the sweep's own maps, by file identity, while its runs execute in its process (a serial
-#: sweep) or in workers forked from it: they are not read again (:func:`_sharing`)
-_SHARED: dict[tuple, object] = {}
-
-
+@functools.lru_cache(maxsize=8)
 def _read_map(path: str, key: str, mtime_ns: int, size: int):
     """A worker reads each map once, not once per run (keyed by the file's identity, so a file
     replaced since is read again), and refuses one whose key is not ``key``; a serial sweep's
-    runs, and workers forked from the sweep, take the maps the sweep read."""
-    shared = _SHARED.get((path, key, mtime_ns, size))
-    return shared if shared is not None else _read_map_file(path, key, mtime_ns, size)
-
-
-@functools.lru_cache(maxsize=8)
-def _read_map_file(path: str, key: str, mtime_ns: int, size: int):
+    runs, and workers forked from the sweep, take the maps the sweep read
+    (:func:`uavho.store.sharing`)."""
     return app.open_map(None, heatmap_file=path, expect_key=key)[0]
-
-
-@contextlib.contextmanager
-def _sharing(maps):
-    """:data:`_SHARED` holds ``maps`` (read by the sweep, validated, keyed by the identity their
-    files had when read: a file replaced since is another) meanwhile."""
-    for hm in maps:
-        if getattr(hm, "path", None) and getattr(hm, "identity", None):
-            _SHARED[(hm.path, hm.key, *hm.identity)] = hm
-    try:
-        yield
-    finally:
-        _SHARED.clear()
 
 
 @functools.lru_cache(maxsize=8)
@@ -271,6 +249,9 @@ class SweepResult:
     #: interrupted because a local worker process died (killed from outside: by a user, the
     #: out-of-memory killer), not by a signal to the sweep
     worker_lost: bool = False
+    #: the maps the sweep read and checked, by altitude: its report takes them instead of reading
+    #: them again (``write_report(..., maps=res.heatmaps.values())``)
+    heatmaps: dict = field(default_factory=dict, repr=False)
 
 
 class LocalPool:
@@ -278,11 +259,11 @@ class LocalPool:
 
     With ``fork`` they are forked from the sweep process when they start (:meth:`warm_up`; until
     then ``executor`` is None), if it can be then (:func:`_fork_safe`): they begin with what it
-    has loaded — the library, Numba and its target, the maps it shares (:func:`_sharing`) —
-    instead of importing and reading them again (about a second of two cores at the start of
-    every sweep), and load the kernels from Numba's cache in a few hundredths of a second.
-    Otherwise (a process holding threads, which a fork would copy broken; another platform)
-    they are spawned; ``forked`` says which."""
+    has loaded — the library, Numba and its target, the maps it lends them
+    (:func:`uavho.store.sharing`) — instead of importing and reading them again (about a
+    second of two cores at the start of every sweep), and load the kernels from Numba's cache
+    in a few hundredths of a second. Otherwise (a process holding threads, which a fork would
+    copy broken; another platform) they are spawned; ``forked`` says which."""
 
     remote = False
 
@@ -583,7 +564,7 @@ def _results(tasks: list[Task], pool, after=(), maps=()):
     cannot go on, :class:`_Stopped`. ``after``: functions handed to the pool behind the runs
     (not waited for); ``maps``: the sweep's maps, which runs in this process share."""
     if pool is None:
-        with _sharing(maps):
+        with store.sharing(maps):
             for t in tasks:
                 try:
                     rec = execute(t)
@@ -849,7 +830,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
     heatmaps = _heatmaps(cfg, scenario, cache_dir, on_warning,
                          learning=not sdir.config_file.exists(), tables=tables, ends=ends)
     if local is not None and not local.started:  # forked now, with the maps' checks done,
-        with _sharing(heatmaps.values()):  # and the maps read: a worker reads none again
+        with store.sharing(heatmaps.values()):  # and the maps read: a worker reads none again
             local.warm_up(_learner_k(cfg, specs))  # (unless its file changes meanwhile)
     with sdir.lock():
         # again, holding the folder: a sweep that took it since our first look wins
@@ -961,7 +942,7 @@ def _run_in(cfg, asked, sdir, scenario, specs, pool, local, cache_dir, progress,
     return SweepResult(path=sdir.path, total=len(specs), done_before=n_done, ran=ran,
                        interrupted=interrupted or late, rows=rows, summary=summary,
                        seconds=time.perf_counter() - t_start, workers=kept.pool,
-                       worker_lost=lost)
+                       worker_lost=lost, heatmaps=heatmaps)
 
 
 def _check_world(sdir: SweepDir, records: list[dict], scenario, ends: dict) -> None:
