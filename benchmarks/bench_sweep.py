@@ -69,6 +69,6 @@ class DefaultSweepAndReport:
                         keep_workers=True)
         try:
             write_report(res.path, cache_dir=cache, executor=res.workers.executor,
-                         maps=res.heatmaps.values())
+                         maps=res.heatmaps)
         finally:
             res.workers.close()

@@ -275,7 +275,7 @@ def _report(res, cache_dir):
     try:
         return write_report(res.path, cache_dir=cache_dir, on_warning=warn,
                             executor=None if res.workers is None else res.workers.executor,
-                            maps=res.heatmaps.values())
+                            maps=res.heatmaps)
     except UavhoError as exc:
         raise type(exc)(f"{exc}; the sweep itself is complete: all {res.total} runs are "
                         f"recorded and their tables written to {res.path}") from None

@@ -143,8 +143,10 @@ def test_a_report_takes_the_maps_its_sweep_read_instead_of_reading_them_again(
         raise AssertionError("a map file was read again")
 
     monkeypatch.setattr(store, "open_hdf5", refuse)
-    res = write_report(d, cache_dir=made["cache"], maps=maps.values())
+    res = write_report(d, cache_dir=made["cache"], maps=maps)
     assert list(res.figures) == list(reference.figures)
+    for name, path in res.figures.items():
+        assert path.read_bytes() == reference.figures[name].read_bytes(), name
     assert res.report.read_text() == reference.report.read_text().replace("reference", "copy")
     with pytest.raises(AssertionError, match="read again"):
         write_report(d, cache_dir=made["cache"])

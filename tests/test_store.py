@@ -87,12 +87,32 @@ def test_a_lent_map_is_returned_for_its_unchanged_file_only_within_the_block(
             assert read_heatmap(hm.path) is hm
         assert read_heatmap(hm.path) is hm
     assert read_heatmap(hm.path) is not hm
+    with sharing({40.0: hm}), sharing(None):  # a sweep's maps by altitude; nothing
+        assert read_heatmap(hm.path) is hm
+    outer, inner = sharing([hm]), sharing([hm])  # blocks closed out of order (threads)
+    outer.__enter__()
+    inner.__enter__()
+    outer.__exit__(None, None, None)
+    assert read_heatmap(hm.path) is not hm
+    inner.__exit__(None, None, None)
+    assert read_heatmap(hm.path) is not hm
     st = os.stat(hm.path)
     os.utime(hm.path, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
     with sharing([hm]):  # its file is no longer the one it was read from
         again = read_heatmap(hm.path)
         assert again is not hm
         np.testing.assert_array_equal(again.rsrp, hm.rsrp)
+    # another file put in its place with the same size and modification time (cp -p): its
+    # checksum is checked, not the map lent for the file it replaced
+    copy = tmp_path / "copy.h5"
+    copy.write_bytes(Path(again.path).read_bytes())
+    with h5py.File(copy, "r+") as f:
+        f["rsrp"][0, 0, 0] += 1.0
+    st = os.stat(again.path)
+    os.utime(copy, ns=(st.st_atime_ns, st.st_mtime_ns))
+    os.replace(copy, again.path)
+    with sharing([again]), pytest.raises(DataError, match="does not match its checksum"):
+        read_heatmap(again.path)
 
 
 @pytest.mark.parametrize("change", [

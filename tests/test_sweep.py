@@ -766,10 +766,9 @@ def test_a_warm_sweep_forks_its_workers_and_a_process_with_numba_threads_spawns_
     script = tmp_path / "forked.py"
     script.write_text(_FORKED)
     (tmp_path / "probe.py").write_text(
-        "import os, time\nimport uavho.sweep.runner as r\nfrom uavho import store\n\n"
-        "def reads():\n"
+        "import os, time\nimport uavho.sweep.runner as r\n\ndef reads():\n"
         "    time.sleep(0.3)  # (so that each worker takes one)\n"
-        "    return os.getpid(), r._read_map.cache_info().misses * (not store._SHARED)\n")
+        "    return os.getpid(), r._read_map_file.cache_info().misses\n")
 
     def step(name):
         done = subprocess.run([sys.executable, str(script), tiny, str(tmp_path), name],
@@ -834,6 +833,23 @@ def test_a_script_without_a_main_guard_can_run_a_sweep_on_spawned_workers(tiny, 
     assert "Traceback" not in done.stderr, done.stderr
 
 
+def test_a_serial_sweep_lends_its_maps_to_its_runs_and_keeps_none_after_it(tiny, cache,
+                                                                           tmp_path):
+    """A serial sweep's runs take the maps it read (lent, not read again); once the sweep and its
+    result are gone, nothing of this process holds them."""
+    import gc
+    import weakref
+    hm, _ = load_or_build(load_scenario(tiny), 40.0)
+    reads = runner._read_map_file.cache_info().misses
+    res = run_sweep(tiny_config(tiny, altitudes_m=(40.0,)), tmp_path / "s", jobs=1)
+    assert runner._read_map_file.cache_info().misses == reads  # the runs read no map
+    assert res.heatmaps[40.0].key == hm.key and not store._SHARED
+    ref = weakref.ref(res.heatmaps[40.0])
+    del res
+    gc.collect()
+    assert ref() is None
+
+
 def test_a_map_file_touched_after_the_sweep_read_it_is_read_again_not_shared(tiny, cache):
     """The maps a sweep shares with its runs (serial, or forked workers) are keyed by what their
     files were when read: a file changed since is read again (and its key checked)."""
@@ -845,7 +861,7 @@ def test_a_map_file_touched_after_the_sweep_read_it_is_read_again_not_shared(tin
     now = (str(path), hm.key, st.st_mtime_ns, st.st_size)
     with store.sharing([hm]):
         again = runner._read_map(*now)
-    assert again is not hm and again.identity == now[2:]
+    assert again is not hm and again.identity[2:] == now[2:]
     with store.sharing([again]):
         assert store.read_heatmap(path, hm.key) is again
 

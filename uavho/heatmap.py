@@ -76,8 +76,9 @@ class Heatmap:
     attrs : the root attributes (format, altitude_m, step_m, fc_hz, scenario, los_mode, key, ...).
     buildings : ndarray(float32, (J, J)), m above ground, or None: the optional ``buildings``
         dataset (a ray-traced map's scene, for the coverage figure).
-    identity : (mtime_ns, size) of the file at ``path`` as it was before it was read (None for a
-        map not read from a file): a file that differs from it now may hold another map.
+    identity : (device, inode, mtime_ns, size) of the file at ``path`` as it was before it was
+        read (None for a map not read from a file): a file that differs from it now may hold
+        another map.
     """
 
     rsrp: np.ndarray
@@ -89,7 +90,7 @@ class Heatmap:
     attrs: dict
     path: str | None = None
     buildings: np.ndarray | None = None  # (J, J) float32 building height [m], ray-traced maps
-    identity: tuple[int, int] | None = None
+    identity: tuple[int, int, int, int] | None = None
 
     @property
     def key(self) -> str:

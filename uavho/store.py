@@ -18,7 +18,7 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 import h5py
@@ -54,8 +54,9 @@ from .radio.builder import build_heatmap, heatmap_identity
 from .radio.sionna_map import build_sionna_heatmap
 
 __all__ = ["resolve_cache_dir", "ensure_writable", "find_heatmap", "read_heatmap",
-           "write_heatmap", "load_or_build", "sharing", "atomic_path", "json_safe", "write_json",
-           "write_text", "heatmap_key", "heatmap_filename", "FORMAT", "FORMAT_VERSION"]
+           "write_heatmap", "load_or_build", "sharing", "lent_heatmap", "atomic_path",
+           "json_safe", "write_json", "write_text", "heatmap_key", "heatmap_filename", "FORMAT",
+           "FORMAT_VERSION"]
 
 
 def resolve_cache_dir(explicit: str | os.PathLike | None = None) -> Path:
@@ -151,42 +152,55 @@ def write_heatmap(hm, path: Path) -> Path:
     return write_hdf5(Path(path), fill)
 
 
-#: maps read and checked in this process that their owner lends to its later reads (a sweep to
-#: its report, and to the workers it forks, which inherit them): :func:`sharing`. Keyed by the
-#: file each was read from as it was then (device, inode, mtime, size)
+#: maps read in this process that their owner lends to the process's later reads (a sweep to
+#: its runs and report, and to the workers it forks, which inherit them): :func:`sharing`. Keyed
+#: by the identity of the file each was read from, as it was then (:func:`_identity`)
 _SHARED: dict[tuple, Heatmap] = {}
 
 
-@contextlib.contextmanager
-def sharing(maps: Iterable[Heatmap]):
-    """Within the block, :func:`read_heatmap` of a file that is still the one a map of ``maps``
-    was read from (the same device, inode, modification time and size) returns that map instead
-    of reading and checking it again; a file replaced or touched since is read as usual. Maps
-    that are not from a file, or whose file has changed since they were read, are not lent.
-    Blocks nest; a process forked inside one keeps the maps lent to it.
+def _identity(st: os.stat_result) -> tuple[int, int, int, int]:
+    """What :attr:`Heatmap.identity` holds of a file's status: device, inode, mtime, size."""
+    return (st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size)
 
-    The lent maps are the owner's very objects: a reader must not change their arrays."""
-    before = dict(_SHARED)
-    for hm in maps:
+
+@contextlib.contextmanager
+def sharing(maps: Iterable[Heatmap] | Mapping | None):
+    """Within the block, :func:`read_heatmap` (and so every reader of map files) of a file that
+    is still the one a map of ``maps`` was read from — the same device, inode, modification time
+    and size as :attr:`Heatmap.identity` — returns that map instead of reading and checking it
+    again; a file replaced or touched since is read as usual. ``maps``: Heatmaps, or a mapping of
+    them (its values); maps not from a file are not lent. Blocks nest, and each takes back only
+    what it lent; a process forked inside one keeps the maps lent to it.
+
+    The registry is the process's: every thread's reads see it. The lent maps are the owner's
+    very objects, with their arrays as they are: a reader must not change them."""
+    if isinstance(maps, Mapping):
+        maps = maps.values()
+    lent = []
+    for hm in maps or ():
         identity = getattr(hm, "identity", None)
-        if not getattr(hm, "path", None) or not identity:
-            continue
-        try:
-            st = os.stat(hm.path)
-        except OSError:
-            continue
-        if (st.st_mtime_ns, st.st_size) == tuple(identity):
-            _SHARED[(st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size)] = hm
+        if getattr(hm, "path", None) and identity and identity not in _SHARED:
+            _SHARED[identity] = hm
+            lent.append(identity)
     try:
         yield
     finally:
-        _SHARED.clear()
-        _SHARED.update(before)
+        for identity in lent:
+            _SHARED.pop(identity, None)
+
+
+def lent_heatmap(path: str | os.PathLike, expect_key: str | None = None):
+    """The map :func:`sharing` lends for the file at ``path`` as it is now (None if none, or one
+    of another key than ``expect_key``), without reading the file."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return _lent(Path(path), st, expect_key)
 
 
 def _lent(path: Path, st, expect_key: str | None):
-    """The map :func:`sharing` lends for the file ``path`` of status ``st``, or None."""
-    hm = _SHARED.get((st.st_dev, st.st_ino, st.st_mtime_ns, st.st_size))
+    hm = _SHARED.get(_identity(st))
     if hm is None or (expect_key is not None and hm.key != expect_key):
         return None  # (a map of another key: read, to say what is wrong)
     return hm if hm.path == str(path) else dataclasses.replace(hm, path=str(path))
@@ -263,7 +277,7 @@ def read_heatmap(path: str | os.PathLike, expect_key: str | None = None):
     attrs.pop("rsrp_sha256", None)
     hm = Heatmap(rsrp=rsrp, los=los, shadow_db=shadow, x=x.astype(np.float64),
                  y=y.astype(np.float64), cells=cells, attrs=attrs, path=str(path),
-                 buildings=buildings, identity=(st.st_mtime_ns, st.st_size))
+                 buildings=buildings, identity=_identity(st))
     check_heatmap_fields(hm, where)
     _check_against_config(attrs, cfg, x, y, where)
     return hm
@@ -475,4 +489,4 @@ def _cache(hm, path: Path):
         st = os.stat(path)
     except OSError as exc:
         raise CacheError(f"cannot write {str(path)!r}: {exc}") from None
-    return dataclasses.replace(hm, path=str(path), identity=(st.st_mtime_ns, st.st_size))
+    return dataclasses.replace(hm, path=str(path), identity=_identity(st))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from concurrent.futures import BrokenExecutor, Executor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -75,7 +75,7 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
                  on_warning: Callable[[str], None] | None = None,
                  progress: Callable[[str], None] | None = None,
                  executor: Executor | None = None, heatmap_file=None,
-                 maps: Iterable = ()) -> ReportResult:
+                 maps: Iterable | Mapping | None = ()) -> ReportResult:
     """Draw every figure of the sweep in ``path`` into ``path/figures`` and write ``report.md``
     (for a threshold other than the sweep's main one, ``figures/<name>_T<T_th>dBm.<fmt>`` and
     ``report_T<T_th>dBm.md``, so that one threshold's report never overwrites another's).
@@ -92,9 +92,9 @@ def write_report(path: str | os.PathLike, fmt: str = "png", altitude_m: float | 
         it is handed out).
     heatmap_file : for a sweep over one given map that has moved since, its new place (its key
         must be the recorded one).
-    maps : maps already read and checked (the sweep's own, ``SweepResult.heatmaps``): the
-        report and workers forked while they were lent take them for their unchanged files
-        instead of reading them again (:func:`uavho.store.sharing`).
+    maps : maps already read (Heatmaps, or a mapping of them: the sweep's own,
+        ``SweepResult.heatmaps``): the report takes them for their unchanged files instead of
+        reading them again (:func:`uavho.store.sharing`).
     executor : a ``concurrent.futures`` executor of local processes (the sweep's workers) that
         draw the figures side by side, each reading the sweep and the maps it needs from their
         files; the same files as drawn here, byte for byte.

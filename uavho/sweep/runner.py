@@ -62,12 +62,18 @@ class Task:
     layer_keys: tuple[str, ...] = ()
 
 
-@functools.lru_cache(maxsize=8)
 def _read_map(path: str, key: str, mtime_ns: int, size: int):
-    """A worker reads each map once, not once per run (keyed by the file's identity, so a file
-    replaced since is read again), and refuses one whose key is not ``key``; a serial sweep's
-    runs, and workers forked from the sweep, take the maps the sweep read
-    (:func:`uavho.store.sharing`)."""
+    """A serial sweep's runs, and workers forked from the sweep, take the maps the sweep lends
+    them (:func:`uavho.store.sharing`); otherwise a worker reads each map once, not once per run
+    (:func:`_read_map_file`)."""
+    lent = store.lent_heatmap(path, key)
+    return lent if lent is not None else _read_map_file(path, key, mtime_ns, size)
+
+
+@functools.lru_cache(maxsize=8)
+def _read_map_file(path: str, key: str, mtime_ns: int, size: int):
+    """A map read by a worker, kept by its file's identity (so a file replaced since is read
+    again); a file whose key is not ``key`` is refused."""
     return app.open_map(None, heatmap_file=path, expect_key=key)[0]
 
 
@@ -249,8 +255,8 @@ class SweepResult:
     #: interrupted because a local worker process died (killed from outside: by a user, the
     #: out-of-memory killer), not by a signal to the sweep
     worker_lost: bool = False
-    #: the maps the sweep read and checked, by altitude: its report takes them instead of reading
-    #: them again (``write_report(..., maps=res.heatmaps.values())``)
+    #: the maps the sweep used (read, or built), by altitude — a 3-D sweep's layers' too: its
+    #: report takes them instead of reading them again (``write_report(..., maps=res.heatmaps)``)
     heatmaps: dict = field(default_factory=dict, repr=False)
 
 
