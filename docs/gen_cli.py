@@ -35,7 +35,9 @@ This page is generated from the command line itself: it lists the same commands,
 defaults and help texts as `uavho COMMAND --help`. Results go to stdout, progress and diagnostics
 to stderr (progress bars only on a terminal); a mistake in the input gives one line on stderr
 naming the option, the value and what is allowed, a non-zero exit code, and no output file (see
-[Reliability](reliability.md)).
+[Reliability](reliability.md)). Each option is given once — a list is one comma-separated value,
+e.g. `--threshold -70,-75`; an option given twice is refused, not read as its last value —
+except those marked *repeatable* (`sweep --weights`, one weight set each).
 """
 
 

@@ -32,6 +32,24 @@ def test_numbers_are_ascii_numbers(cli, args):
     assert err.startswith(f"uavho: error: {option} '"), err  # the option is named
 
 
+@pytest.mark.parametrize("args, needle", [
+    (("sweep", "--threshold", "-70", "--threshold", "-75"), "e.g. --threshold -70,-75"),
+    (("sweep", "--thresholds", "-70", "--threshold=-75"), "--thresholds / --threshold is given 2"),
+    (("sweep", "--h", "40", "--altitudes", "80", "--h", "120"),
+     "--h / --altitudes is given 3 times ('40', '80', '120'); it is read once: give its values as "
+     "one comma-separated list, e.g. --h 40,80"),
+    (("plan", "--h", "40", "--h", "80"), "--h is given 2 times ('40', '80'); give it once"),
+    (("train", "--weights", "0.1,0.8,0.1", "--weights", "0.2,0.7,0.1"), "give it once"),
+    (("train", "--seed", "1", "--seed", "2"), "--seed is given 2 times"),
+])
+def test_an_option_of_one_value_given_twice_is_refused_not_read_as_its_last(cli, args, needle):
+    """Click keeps the last of repeated values without a word: a sweep asked for -70 and -75 dBm
+    would sweep -75 alone."""
+    code, out, err = cli(*args)
+    assert code == 2 and err.count("\n") == 1 and needle in err, err
+    assert out == ""
+
+
 @pytest.mark.parametrize("args", [
     ("report", "{d}/2024_12"),                                  # a positional folder
     ("report", "{d}/٣"),
