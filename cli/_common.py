@@ -10,6 +10,7 @@ import signal
 import sys
 from pathlib import Path
 
+import h5py
 import typer
 from rich.console import Console
 from rich.progress import (
@@ -24,6 +25,7 @@ from rich.progress import (
 from uavho import settings
 from uavho.errors import ConfigError, DataError, Terminated
 from uavho.files import name_bytes, probe_folder, strict_json, write_json
+from uavho.inputs import open_hdf5
 from uavho.interrupts import HANGUP
 from uavho.store import resolve_cache_dir
 
@@ -268,10 +270,12 @@ def progress_bar(description: str, total: float | None = None, extra: str = "",
 
 
 def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = True,
-                        kind: str | None = None) -> Path:
+                        kind: str | None = None, hdf5_format: str | None = None) -> Path:
     """Fail early (before any work) if ``path`` cannot be written (``-``: stdout, for the JSON
     outputs that allow it), or holds a file of another kind that it would destroy (``kind``:
-    what the output is; default an HDF5 file without ``stdout_ok``, else a JSON record)."""
+    what the output is; default an HDF5 file without ``stdout_ok``, else a JSON record). An HDF5
+    output of ``hdf5_format`` (the ``format`` attribute it writes) replaces only an HDF5 file of
+    that format: not a heatmap with a Q-table, nor another program's HDF5 data."""
     if path is None or (stdout_ok and is_stdout(path)):
         return path
     if is_stdout(path):
@@ -287,7 +291,7 @@ def check_writable_file(path: Path, option: str = "--out", stdout_ok: bool = Tru
             "a symbolic link" if path.is_symlink() else "not a regular file")
         raise ConfigError(f"{option} {str(path)!r} is {kind}; give the name of a regular file "
                           "(it is replaced as a whole)")
-    other = _other_kind(path, binary=not stdout_ok)
+    other = _other_kind(path, binary=not stdout_ok) or _other_format(path, hdf5_format)
     if other:
         kind = kind or ("an HDF5 file" if not stdout_ok else "a JSON record")
         raise ConfigError(f"{option} {str(path)!r} is {other}, and this output is {kind}: "
@@ -323,6 +327,29 @@ def _other_kind(path: Path, binary: bool) -> str | None:
     if binary:
         return None if hdf5 else "a file that is not HDF5"
     return "an HDF5 file (a heatmap or a Q-table?)" if hdf5 else None
+
+
+#: what the ``format`` attribute of uavho's HDF5 files names
+HDF5_FORMATS = {"uavho.heatmap": "a uavho heatmap", "uavho.qtable": "a uavho Q-table",
+                "uavho.sweep-runs": "a sweep's runs.h5"}
+
+
+def _other_format(path: Path, fmt: str | None) -> str | None:
+    """What an existing HDF5 ``path`` holds when it is not a file of format ``fmt`` (None: it is,
+    or it is absent, empty or not HDF5 — :func:`_other_kind` speaks of those)."""
+    if fmt is None or not path.is_file() or not h5py.is_hdf5(path):
+        return None
+    try:
+        with open_hdf5(path, f"{path}") as f:
+            found = f.attrs.get("format")
+    except DataError:
+        return "an HDF5 file uavho cannot read"
+    found = found.decode(errors="replace") if isinstance(found, bytes) else found
+    if found == fmt:
+        return None
+    if isinstance(found, str) and found in HDF5_FORMATS:
+        return HDF5_FORMATS[found]
+    return "an HDF5 file of another program"
 
 
 def _same_file(a: Path, b: Path) -> bool:

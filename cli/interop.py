@@ -52,7 +52,8 @@ def import_heatmap(
     thr = check_threshold(threshold, "--threshold")
     origin_m = parse_point(origin, "--origin") if origin is not None else None
     check_not_input(out_path, "--out", {"INPUT": source, "--cells": cells})
-    check_writable_file(out_path, stdout_ok=False)
+    check_writable_file(out_path, stdout_ok=False, kind="a uavho heatmap",
+                        hdf5_format=store.FORMAT)
     hm = interop.import_heatmap(source, altitude_m=h, step_m=step, origin_m=origin_m,
                                 dataset=dataset, cells=cells, name=name, fc_hz=fc_hz)
     try:
@@ -70,8 +71,15 @@ def import_heatmap(
                 "key", "file"):
         table.add_column(escape(col), justify="left" if col in ("grid", "key", "file") else "right",
                          overflow="fold" if col == "file" else None)
-    table.add_row(f"{n}x{n}", f"{hm.step_m:g}", f"{ox:g},{oy:g}", f"{hm.altitude_m:g}", str(m),
-                  f"{100 * interop.coverage_share(hm.rsrp, thr):.1f}%", f"{nan_pct:.1f}%",
+    table.add_row(f"{n}x{n}", f"{hm.step_m:g}", f"{ox:.10g},{oy:.10g}", f"{hm.altitude_m:g}",
+                  str(m), f"{100 * interop.coverage_share(hm.rsrp, thr):.1f}%", _share(nan_pct),
                   hm.key[:16], escape(str(out_path)))
     out.print(table)
     note(f"wrote {out_path}")
+
+
+def _share(pct: float) -> str:
+    """A share in % for the table: a share above 0 never reads 0.0 %."""
+    if 0.0 < pct < 0.05:
+        return "<0.1%"
+    return f"{pct:.1f}%"

@@ -130,7 +130,8 @@ def _check_outputs(out_file, save_q, inputs: dict, cache_dir=None) -> None:
     check_not_input(save_q, "--save-q", inputs, cache_dir)
     check_writable_file(out_file, "--out")
     if save_q is not None:
-        check_writable_file(save_q, "--save-q", stdout_ok=False)
+        check_writable_file(save_q, "--save-q", stdout_ok=False, kind="a uavho Q-table",
+                            hdf5_format=qfile.FORMAT)
         if out_file is not None and Path(save_q).resolve() == Path(out_file).resolve():
             raise ConfigError(f"--out and --save-q name the same file {str(out_file)!r}; give "
                               "two files (run record and Q-table)")

@@ -303,6 +303,31 @@ def test_an_output_never_replaces_a_file_of_another_kind(cli, tiny, cache, tmp_p
     assert target.read_bytes() == existing
 
 
+def test_an_hdf5_output_replaces_only_a_file_of_its_own_format(cli, tiny, cache, tmp_path):
+    """A Q-table never replaces a heatmap (an imported one may be all a user has of a measurement
+    campaign), a heatmap never a Q-table, neither another program's HDF5 data; each replaces a
+    file of its own format."""
+    import h5py
+    import numpy as np
+    np.save(tmp_path / "m.npy", np.full((4, 4, 2), -70.0, np.float32))
+    heatmap, qtable, other = tmp_path / "map.h5", tmp_path / "q.h5", tmp_path / "data.h5"
+    imported = ["import-heatmap", tmp_path / "m.npy", "--h", "80", "--step", "20", "--out"]
+    trained = ["train", "--episodes", "5", "--scenario", tiny, "--save-q"]
+    assert cli(*imported, heatmap)[0] == 0 and cli(*trained, qtable)[0] == 0
+    with h5py.File(other, "w") as f:
+        f["x"] = [1, 2]
+    kept = {p: p.read_bytes() for p in (heatmap, qtable, other)}
+    for argv, target, words in [
+            (trained, heatmap, "is a uavho heatmap, and this output is a uavho Q-table"),
+            (imported, qtable, "is a uavho Q-table, and this output is a uavho heatmap"),
+            (trained, other, "is an HDF5 file of another program"),
+            (imported, other, "is an HDF5 file of another program")]:
+        code, _, err = cli(*argv, target)
+        assert code == 1 and err.count("\n") == 1 and words in err and "destroy" in err, err
+        assert target.read_bytes() == kept[target]
+    assert cli(*imported, heatmap)[0] == 0 and cli(*trained, qtable)[0] == 0  # their own kind
+
+
 def test_sweep_out_is_a_folder_and_resume_needs_only_the_folder(cli, tiny, cache, tmp_path):
     assert cli("sweep", "--out", "-")[0] == 1
     (tmp_path / "f").write_text("")
