@@ -471,6 +471,27 @@ def test_a_cells_file_with_a_short_row_is_one_clear_error(tmp_path):
                                cells=tmp_path / "cells.csv")
 
 
+def test_a_semicolon_csv_and_an_off_grid_utm_point_are_named_as_they_are(tmp_path):
+    """A CSV saved with ';' (as spreadsheets write it in many locales) is named as such, not as
+    one lacking every column; a point off a UTM grid is named with all its digits, so that its
+    row can be found; an unknown cell of a --cells file is named against the map's cells."""
+    from uavho.errors import DataError
+    rows = grid_rows(n=3, step=20.0, origin=(448000.1, 5650000.3))
+    write_csv(tmp_path / "semi.csv", [";".join(map(str, r)).split(",") for r in rows],
+              header="x_m;y_m;cell;rsrp_dbm")
+    with pytest.raises(DataError, match="separated by ';', not by commas"):
+        interop.import_heatmap(tmp_path / "semi.csv", altitude_m=80)
+    rows[4] = (rows[4][0] + 3.0, *rows[4][1:])
+    write_csv(tmp_path / "utm.csv", rows)
+    with pytest.raises(DataError, match=r"point \(448013\.1, 5650050\.3\) is not on the"):
+        interop.import_heatmap(tmp_path / "utm.csv", altitude_m=80, step_m=20)
+    np.save(tmp_path / "m.npy", holey(2))
+    (tmp_path / "cells.csv").write_text("cell,x_m\n10,5\n")
+    with pytest.raises(DataError, match="cell '10' is not in the map .the map's cells: '0'"):
+        interop.import_heatmap(tmp_path / "m.npy", altitude_m=120, step_m=20,
+                               cells=tmp_path / "cells.csv")
+
+
 GYM_FORK_SCRIPT = r"""
 import sys, numba
 import uavho.gym

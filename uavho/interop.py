@@ -191,8 +191,8 @@ def _check_origin(origin_m) -> tuple[float, float]:
     except (TypeError, ValueError):
         raise ConfigError(f"origin_m {origin_m!r} is not allowed: give x,y in m") from None
     if not (math.isfinite(ox) and math.isfinite(oy)) or max(abs(ox), abs(oy)) > MAX_ORIGIN_M:
-        raise ConfigError(f"origin_m {ox:g},{oy:g} is not allowed: x and y must be finite and "
-                          f"within ±{MAX_ORIGIN_M:g} m (a projected coordinate system's range)")
+        raise ConfigError(f"origin_m {ox:.10g},{oy:.10g} is not allowed: x and y must be finite "
+                          f"and within ±{MAX_ORIGIN_M:g} m (a projected coordinate system's range)")
     return ox, oy
 
 
@@ -344,6 +344,12 @@ def _parse_csv_rows(path: Path, where: str):
             cols = [c.strip().lower() for c in header]
             missing = [c for c in CSV_COLUMNS if c not in cols]
             if missing:
+                if len(cols) == 1 and any(sep in cols[0] for sep in ";\t|"):
+                    sep = next(sep for sep in ";\t|" if sep in cols[0])
+                    raise DataError(f"{where} is separated by {sep!r}, not by commas: uavho "
+                                    f"reads comma-separated CSV with the columns "
+                                    f"{','.join(CSV_COLUMNS)}; save it with commas (e.g. "
+                                    "pandas.read_csv(path, sep=None).to_csv(...))")
                 raise DataError(f"{where} lacks column(s) {', '.join(missing)}; a long-format "
                                 f"CSV needs {', '.join(CSV_COLUMNS)} (header found: "
                                 f"{', '.join(shown(c) for c in cols[:8])}"
@@ -482,18 +488,19 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
           (np.abs(gj - jj) > 1e-6 * np.maximum(1.0, np.abs(gj)))
     if off.any():
         r = int(np.argmax(off))
-        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:g}, {ys[r]:g}) is not on the "
-                        f"regular grid of step {step_m:g} m and origin ({ox:g}, {oy:g}) (points "
-                        "are grid-square centres, origin + (n + 1/2) step); the grid is irregular")
+        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:.10g}, {ys[r]:.10g}) is not on "
+                        f"the regular grid of step {step_m:g} m and origin ({ox:.10g}, {oy:.10g}) "
+                        "(points are grid-square centres, origin + (n + 1/2) step); the grid is "
+                        "irregular")
     if ii.min() < 0 or jj.min() < 0:
         r = int(np.argmax((ii < 0) | (jj < 0)))
-        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:g}, {ys[r]:g}) lies west or "
-                        f"south of origin_m {ox:g},{oy:g}")
+        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:.10g}, {ys[r]:.10g}) lies west or "
+                        f"south of origin_m {ox:.10g},{oy:.10g}")
     nx, ny = int(ii.max()) + 1, int(jj.max()) + 1
     if max(nx, ny) > settings.GRID_SIZE.hi:
         r = int(np.argmax(np.maximum(ii, jj)))
-        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:g}, {ys[r]:g}) makes the grid "
-                        f"{max(nx, ny)} points per side at step {step_m:g} m; at most "
+        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:.10g}, {ys[r]:.10g}) makes the "
+                        f"grid {max(nx, ny)} points per side at step {step_m:g} m; at most "
                         f"{int(settings.GRID_SIZE.hi)} are allowed (check step_m and origin_m)")
     gx = math.gcd(*(np.unique(ii) - ii.min()).tolist())
     gy = math.gcd(*(np.unique(jj) - jj.min()).tolist())
@@ -519,9 +526,8 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
     if dup.size:
         a, b = order[dup[0]], order[dup[0] + 1]
         raise DataError(f"{where}: lines {lines[a]} and {lines[b]} both give cell "
-                        f"{shown(found[codes[a]])} at ({xs[a]:g}, {ys[a]:g}); keep one row per "
-                        "point and "
-                        "cell (average repeated measurements first)")
+                        f"{shown(found[codes[a]])} at ({xs[a]:.10g}, {ys[a]:.10g}); keep one row "
+                        "per point and cell (average repeated measurements first)")
     check_map_shape((nx, ny, len(labels)), 8, where)
     rsrp = np.full((nx, ny, len(labels)), np.nan, dtype=np.float64)
     rsrp.reshape(-1)[flat] = np.asarray(rs, dtype=np.float64)
@@ -565,7 +571,7 @@ def _cell_metadata(cells: str | Path | None, labels: list[str]) -> tuple[dict, s
                 label = row[pos_cell].strip()
                 if label not in index:
                     raise DataError(f"{where} line {n}: cell {shown(label)} is not in the map "
-                                    f"(cells: {', '.join(shown(c) for c in labels[:8])}"
+                                    f"(the map's cells: {', '.join(shown(c) for c in labels[:8])}"
                                     f"{' ...' if m > 8 else ''})")
                 c = index[label]
                 if c in seen:
