@@ -109,6 +109,16 @@ def test_sweep_with_layers_end_to_end(tiny, tmp_path, cache, cli):
     counts = [a for a in fig.axes[0].texts if (a.get_gid() or "").startswith("layer-changes-c")]
     assert [c.get_text() for c in counts] == ["×2"]
 
+    def legend(fig):
+        return [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+
+    assert "layer change" in legend(fig)
+    for r in sweep.records:  # optima that keep their layer: no marker, nor its legend entry
+        if r["row"]["layers"] and r["row"]["algorithm"] == "optimal":
+            r["altitudes_m"] = [r["altitudes_m"][0]] * len(r["trajectory"])
+    fig = altitude_figure(sweep, load_heatmaps(sweep, cache_dir=cache)[20.0], 20.0)
+    assert "layer change" not in legend(fig) and "3-D optimum" in legend(fig)
+
 
 def test_library_sweep_without_layers_has_an_empty_layers_column(tiny, tmp_path, cache):
     cfg = SweepConfig(scenario=tiny, altitudes_m=(40.0,), algorithms=("shortest", "optimal"),

@@ -65,6 +65,7 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
         n = max(len(weight_sets), 1)
         fig = _figure(height_in=2.2 + 2.6, width_in=max(3.5, 2.6 * n))
         axes = fig.subplots(2, n, squeeze=False, height_ratios=[1.35, 1.0])
+        changed = False  # whether a drawn optimum changes its layer somewhere
         for col, w in enumerate(weight_sets):
             top, bottom = axes[0, col], axes[1, col]
             top.imshow(np.where(best >= th, 0.86, 0.5).T, origin="lower", extent=extent,
@@ -101,6 +102,7 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
                             segs, colors=cmap(norm(alts[1:])), linewidths=1.6,
                             gid=f"path3d:{col}", zorder=3))
                         change = np.flatnonzero(np.diff(alts) != 0) + 1
+                        changed |= change.size > 0
                         top.plot(px[change], py[change], linestyle="none", marker="^",
                                  markersize=3, color="black", markerfacecolor="white",
                                  markeredgewidth=0.5, zorder=6, gid=f"layer-changes:{col}")
@@ -136,9 +138,10 @@ def altitude_figure(sweep: Sweep, heatmap, altitude_m: float, threshold_dbm: flo
         shown = sorted(set(layers) | set(takeoffs))
         extra = [(f"h = {v:g} m", Line2D([], [], color=cmap(norm(v)))) for v in shown]
         extra += [("3-D optimum", {"color": "0.2", "linestyle": "-"}),
-                  ("Q-learning (3-D)", {"color": "0.2", "linestyle": "--"}),
-                  ("layer change", {"color": "black", "marker": "^", "linestyle": "none",
-                                    "markerfacecolor": "white", "markersize": 3})]
+                  ("Q-learning (3-D)", {"color": "0.2", "linestyle": "--"})]
+        if changed:  # (an optimum that keeps its layer marks none)
+            extra.append(("layer change", {"color": "black", "marker": "^", "linestyle": "none",
+                                           "markerfacecolor": "white", "markersize": 3}))
         if any(not reached(r) for r in (_pick(rows, w, s_h, "qlearning") for w in weight_sets
                                           for s_h in takeoffs) if r is not None):
             extra.append(("n/r: did not reach (stops there)",
