@@ -1284,6 +1284,30 @@ def test_intervals_use_the_exact_student_t_quantile(n, t):
     assert half == pytest.approx(t * sd / math.sqrt(n), rel=1e-9)
 
 
+def test_episodes_auto_is_the_default_preset_s_own_setting_when_a_sweep_is_compared(
+        tiny, cache, tmp_path, cli):
+    """`--episodes auto` is what the default preset does (train until settled, at most 30 000
+    episodes): a sweep recorded without it is finished with it, and the reverse; auto:30000
+    (no scaling of the cap) and a fixed count are other learners, and so is auto for the paper's
+    preset (which trains a fixed count)."""
+    base = dict(altitudes_m=(40.0,), algorithms=("qlearning",), seeds=(0,))
+    plain, auto = SweepConfig(**base), SweepConfig(**base, episodes="auto")
+    assert plain.differences(auto) == [] and auto.differences(plain) == []
+    for other in ("auto:30000", 30000):
+        assert plain.differences(SweepConfig(**base, episodes=other)) == [
+            f"episodes: None vs {other}"]
+    both = dict(base, presets=("default", "paper"))
+    assert SweepConfig(**both).differences(SweepConfig(**both, episodes="auto")) == [
+        "episodes: None vs auto"]
+    args = ["sweep", "--scenario", tiny, "--h", "40", "--algorithms", "shortest,qlearning",
+            "--seeds", "1", "--jobs", "1", "--no-report", "--out", tmp_path / "s"]
+    code, _, err = cli(*args)
+    assert code == 0, err
+    code, _, err = cli("sweep", "--out", tmp_path / "s", "--resume", "--episodes", "auto",
+                       "--no-report")
+    assert code == 0 and "0 runs this time, 4 already recorded" in err, err
+
+
 def test_agent_settings_are_labelled_variants_with_their_own_runs():
     base = SweepConfig(altitudes_m=(40.0,), algorithms=("qlearning",), seeds=(0,),
                        weights=((0.025, 0.9, 0.075),))

@@ -204,6 +204,14 @@ def _point(values, n: int, what: str) -> tuple[float, ...]:
     return tuple(float(v) for v in values)
 
 
+def _episodes_agent(preset: str, episodes):
+    """The learner a preset is with an ``episodes`` setting (None: when the setting is not one)."""
+    try:
+        return agent_preset(preset).replace(**S.episodes_changes(episodes))
+    except (ConfigError, ValueError, TypeError):
+        return None
+
+
 @dataclass(frozen=True)
 class SweepConfig:
     """A sweep: the cross product altitudes × thresholds × weight sets × algorithms (× seeds and
@@ -485,6 +493,11 @@ class SweepConfig:
             for name in ("agent", "raytracing"):  # only the settings given
                 given = {k for k, _ in b[name]}
                 a[name] = [entry for entry in a[name] if entry[0] in given]
+        if a.get("episodes") != b.get("episodes"):  # 'auto' is the default preset's own
+            agents = [(_episodes_agent(p, a.get("episodes")), _episodes_agent(p, b.get("episodes")))
+                      for p in a.get("presets") or ("default",)]
+            if all(x is not None and x == y for x, y in agents):
+                b["episodes"] = a["episodes"]
         for d in (a, b):  # the same values in another order are the same runs
             for k in self._UNORDERED:
                 if isinstance(d.get(k), list):
