@@ -74,6 +74,31 @@ def test_prepare_and_open_map_agree_on_a_built_and_a_given_file(tiny, cache):
         app.prepare(tiny, heatmap_file=built.heatmap.path, los_mode="sampled")
 
 
+def test_a_map_file_of_another_scenario_flown_with_this_one_s_endpoints_is_said(tiny, cache,
+                                                                                tmp_path):
+    """The warehouse and drop-off of one scenario over a map built for another (plan --heatmap
+    MAP --scenario OTHER) is said, once, unless --start and --goal are given; the map's own
+    scenario says nothing."""
+    built = app.prepare(tiny, 40.0)
+    d = small_scenario_dict()
+    d["scenario"]["name"] = "other"
+    other = write_scenario_toml(tmp_path / "other.toml", d)
+    said = []
+    app.prepare(other, heatmap_file=built.heatmap.path, on_warning=said.append)
+    assert len(said) == 1 and ("built for scenario 'tiny'; the warehouse and drop-off are taken "
+                               "from scenario 'other'") in said[0], said
+    assert "--start and --goal" in said[0]
+    said.clear()
+    app.prepare(other, heatmap_file=built.heatmap.path, start_m=(30.0, 30.0),
+                on_warning=said.append)
+    assert len(said) == 1 and "the drop-off is taken from scenario 'other'" in said[0], said
+    said.clear()
+    app.prepare(tiny, heatmap_file=built.heatmap.path, on_warning=said.append)
+    app.prepare(other, heatmap_file=built.heatmap.path, start_m=(30.0, 30.0),
+                goal_m=tuple(built.scenario.dropoff_m), on_warning=said.append)
+    assert said == []
+
+
 def test_records_of_plan_train_and_rollout_share_one_schema(cli, tiny, cache, tmp_path):
     plan, run, replay, q = (tmp_path / n for n in ("plan.json", "train.json", "replay.json",
                                                    "q.h5"))
