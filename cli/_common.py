@@ -329,27 +329,34 @@ def _other_kind(path: Path, binary: bool) -> str | None:
     return "an HDF5 file (a heatmap or a Q-table?)" if hdf5 else None
 
 
-#: what the ``format`` attribute of uavho's HDF5 files names
+#: what the ``format`` attribute of uavho's HDF5 files names (the modules' FORMAT constants:
+#: tests/test_app.py checks that they agree; imported here they would load the learner)
 HDF5_FORMATS = {"uavho.heatmap": "a uavho heatmap", "uavho.qtable": "a uavho Q-table",
                 "uavho.sweep-runs": "a sweep's runs.h5"}
 
 
 def _other_format(path: Path, fmt: str | None) -> str | None:
     """What an existing HDF5 ``path`` holds when it is not a file of format ``fmt`` (None: it is,
-    or it is absent, empty or not HDF5 — :func:`_other_kind` speaks of those)."""
-    if fmt is None or not path.is_file() or not h5py.is_hdf5(path):
+    or it is absent, empty or not HDF5 — :func:`_other_kind` speaks of those). Only a scalar
+    text ``format`` of a few bytes is read: an untrusted file's attribute may be anything."""
+    if fmt is None or not h5py.is_hdf5(path):
         return None
     try:
         with open_hdf5(path, f"{path}") as f:
-            found = f.attrs.get("format")
+            found = None
+            if "format" in f.attrs:
+                aid = f.attrs.get_id("format")
+                if aid.shape == () and aid.get_storage_size() <= 256:
+                    found = f.attrs["format"]
     except DataError:
         return "an HDF5 file uavho cannot read"
-    found = found.decode(errors="replace") if isinstance(found, bytes) else found
+    if isinstance(found, bytes):
+        found = found.decode(errors="replace")
+    if not isinstance(found, str):
+        return "an HDF5 file of another program"
     if found == fmt:
         return None
-    if isinstance(found, str) and found in HDF5_FORMATS:
-        return HDF5_FORMATS[found]
-    return "an HDF5 file of another program"
+    return HDF5_FORMATS.get(found, "an HDF5 file of another program")
 
 
 def _same_file(a: Path, b: Path) -> bool:

@@ -127,30 +127,25 @@ def odd_number(values: list[tuple[str, str]]) -> tuple[str, str] | None:
     return None
 
 
-#: the options that take several values as one comma-separated list (by parameter name)
-_COMMA_LISTS = frozenset({"altitudes", "thresholds", "algorithms", "seeds", "preset",
-                          "associations", "layers"})
-
-
 def repeated_option(group, argv: list[str]) -> str | None:
     """The message for the first option that ``argv`` gives its command more than once though
     it takes one value (Click would keep the last one without a word: ``sweep --threshold -70
     --threshold -75`` would sweep -75 dBm alone), or None."""
-    given: dict[str, tuple[list[str], list[str]]] = {}
+    given: dict[str, tuple[object, list[str], list[str]]] = {}
     for name, param, value in _scan(group, argv):
         if param is not None and not param.multiple:
-            names, values = given.setdefault(param.name, ([], []))
+            _, names, values = given.setdefault(param.name, (param, [], []))
             values.append(value)
             if name not in names:
                 names.append(name)
-    for pname, (names, values) in given.items():
+    for param, names, values in given.values():
         if len(values) < 2:
             continue
         name = " / ".join(names)  # (--h 40 --altitudes 80: one option, two of its names)
         shown = ", ".join(repr(v) for v in values[:4]) + (", ..." if len(values) > 4 else "")
-        if pname in _COMMA_LISTS:
+        if "comma-separated" in (param.help or ""):  # a list, as its help says
             return (f"{name} is given {len(values)} times ({shown}); it is read once: give its "
-                    f"values as one comma-separated list, e.g. {names[0]} {','.join(values[:2])}")
+                    f"values as one comma-separated list, e.g. {names[0]} {','.join(values[:4])}")
         return f"{name} is given {len(values)} times ({shown}); give it once"
     return None
 

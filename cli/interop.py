@@ -71,15 +71,18 @@ def import_heatmap(
                 "key", "file"):
         table.add_column(escape(col), justify="left" if col in ("grid", "key", "file") else "right",
                          overflow="fold" if col == "file" else None)
-    table.add_row(f"{n}x{n}", f"{hm.step_m:g}", f"{ox:.10g},{oy:.10g}", f"{hm.altitude_m:g}",
-                  str(m), f"{100 * interop.coverage_share(hm.rsrp, thr):.1f}%", _share(nan_pct),
+    table.add_row(f"{n}x{n}", f"{hm.step_m:g}", f"{float(ox)!r},{float(oy)!r}",
+                  f"{hm.altitude_m:g}", str(m),
+                  _share(100 * interop.coverage_share(hm.rsrp, thr)), _share(nan_pct),
                   hm.key[:16], escape(str(out_path)))
     out.print(table)
     note(f"wrote {out_path}")
 
 
 def _share(pct: float) -> str:
-    """A share in % for the table: a share above 0 never reads 0.0 %."""
+    """A share in % for the table: one above 0 never reads 0.0 %, one below 100 never 100.0 %."""
     if 0.0 < pct < 0.05:
         return "<0.1%"
+    if 99.95 <= pct < 100.0:
+        return ">99.9%"
     return f"{pct:.1f}%"

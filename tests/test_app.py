@@ -82,6 +82,7 @@ def test_a_map_file_of_another_scenario_flown_with_this_one_s_endpoints_is_said(
     built = app.prepare(tiny, 40.0)
     d = small_scenario_dict()
     d["scenario"]["name"] = "other"
+    d["city"]["seed"] = 6  # another city: another map
     other = write_scenario_toml(tmp_path / "other.toml", d)
     said = []
     app.prepare(other, heatmap_file=built.heatmap.path, on_warning=said.append)
@@ -94,6 +95,10 @@ def test_a_map_file_of_another_scenario_flown_with_this_one_s_endpoints_is_said(
     assert len(said) == 1 and "the drop-off is taken from scenario 'other'" in said[0], said
     said.clear()
     app.prepare(tiny, heatmap_file=built.heatmap.path, on_warning=said.append)
+    d = small_scenario_dict()  # the same city by another name, another drop-off: its own map
+    d["scenario"].update(name="again", dropoff_m=[350.0, 370.0])
+    app.prepare(write_scenario_toml(tmp_path / "same.toml", d),
+                heatmap_file=built.heatmap.path, on_warning=said.append)
     app.prepare(other, heatmap_file=built.heatmap.path, start_m=(30.0, 30.0),
                 goal_m=tuple(built.scenario.dropoff_m), on_warning=said.append)
     assert said == []
@@ -341,16 +346,27 @@ def test_an_hdf5_output_replaces_only_a_file_of_its_own_format(cli, tiny, cache,
     assert cli(*imported, heatmap)[0] == 0 and cli(*trained, qtable)[0] == 0
     with h5py.File(other, "w") as f:
         f["x"] = [1, 2]
-    kept = {p: p.read_bytes() for p in (heatmap, qtable, other)}
+    arrays = []  # another program's 'format' attributes: not text, or not one text
+    for n, value in enumerate((["uavho.heatmap", "x"], ["uavho.heatmap"], np.arange(3),
+                               np.zeros(4000))):
+        arrays.append(tmp_path / f"array{n}.h5")
+        with h5py.File(arrays[-1], "w") as f:
+            f.attrs["format"] = value
+    kept = {p: p.read_bytes() for p in (heatmap, qtable, other, *arrays)}
     for argv, target, words in [
             (trained, heatmap, "is a uavho heatmap, and this output is a uavho Q-table"),
             (imported, qtable, "is a uavho Q-table, and this output is a uavho heatmap"),
             (trained, other, "is an HDF5 file of another program"),
-            (imported, other, "is an HDF5 file of another program")]:
+            (imported, other, "is an HDF5 file of another program"),
+            *[(imported, a, "is an HDF5 file of another program") for a in arrays]]:
         code, _, err = cli(*argv, target)
         assert code == 1 and err.count("\n") == 1 and words in err and "destroy" in err, err
         assert target.read_bytes() == kept[target]
     assert cli(*imported, heatmap)[0] == 0 and cli(*trained, qtable)[0] == 0  # their own kind
+    from uavho.cli._common import HDF5_FORMATS
+    from uavho.rl import qfile
+    from uavho.sweep.stats import RUNS_H5_FORMAT
+    assert set(HDF5_FORMATS) == {store.FORMAT, qfile.FORMAT, RUNS_H5_FORMAT}
 
 
 def test_sweep_out_is_a_folder_and_resume_needs_only_the_folder(cli, tiny, cache, tmp_path):

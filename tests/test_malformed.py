@@ -37,7 +37,12 @@ def test_numbers_are_ascii_numbers(cli, args):
     (("sweep", "--thresholds", "-70", "--threshold=-75"), "--thresholds / --threshold is given 2"),
     (("sweep", "--h", "40", "--altitudes", "80", "--h", "120"),
      "--h / --altitudes is given 3 times ('40', '80', '120'); it is read once: give its values as "
-     "one comma-separated list, e.g. --h 40,80"),
+     "one comma-separated list, e.g. --h 40,80,120"),
+    (("build-heatmap", "--h", "40", "--h", "80"), "e.g. --h 40,80"),
+    (("calibrate", "--tilts", "6", "--tilts", "8"), "e.g. --tilts 6,8"),
+    (("sweep", "--presets", "default", "--presets", "paper"), "--presets is given 2 times ("
+     "'default', 'paper'); give it once"),  # (not a list: one, or both)
+    (("sweep", "--seeds", "5", "--seeds", "3"), "give it once"),  # (5 is a count, 5,3 two seeds)
     (("plan", "--h", "40", "--h", "80"), "--h is given 2 times ('40', '80'); give it once"),
     (("train", "--weights", "0.1,0.8,0.1", "--weights", "0.2,0.7,0.1"), "give it once"),
     (("train", "--seed", "1", "--seed", "2"), "--seed is given 2 times"),

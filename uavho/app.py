@@ -27,7 +27,7 @@ from .config import (
     check_threshold,
     load_scenario,
 )
-from .errors import ConfigError
+from .errors import ConfigError, UavhoError
 from .heatmap import Heatmap
 from .mission import (
     Evaluation,
@@ -179,27 +179,35 @@ def prepare(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO,
     hm, built = open_map(sc, altitude_m, los_mode=los_mode, heatmap_file=heatmap_file,
                          cache_dir=cache_dir, progress=progress, on_warning=on_warning,
                          parallel=parallel)
-    _say_other_scenario(hm, sc, heatmap_file, start_m, goal_m, on_warning)
     mission = make_mission(hm, sc, top_k=top_k, threshold_dbm=threshold_dbm, weights=w,
                            start_m=start_m, goal_m=goal_m)
+    _say_other_scenario(hm, sc, heatmap_file, start_m, goal_m, on_warning)
     return Problem(scenario=sc, heatmap=hm, mission=mission, built=built,
                    heatmap_file=None if heatmap_file is None else str(Path(heatmap_file).resolve()))
 
 
 def _say_other_scenario(hm: Heatmap, sc: Scenario, heatmap_file, start_m, goal_m,
                         on_warning: Warn | None) -> None:
-    """A map file built from another scenario than the one whose warehouse or drop-off the
-    mission takes: say so (the endpoints of one city flown over another's map)."""
+    """A map file built for another scenario than the one whose warehouse or drop-off the
+    mission takes: say so (the endpoints of one city flown over another's map). Not for a map
+    this scenario would build itself (the same key: another name of the same city)."""
     built_for = hm.attrs.get("scenario")
     if (heatmap_file is None or on_warning is None or "source_format" in hm.attrs
             or not isinstance(built_for, str) or built_for == sc.name
             or (start_m is not None and goal_m is not None)):
         return
+    try:
+        own = store.heatmap_identity(sc, hm.altitude_m,
+                                     str(hm.attrs.get("los_mode", DEFAULT_LOS_MODE)))[1]
+    except (UavhoError, ValueError, TypeError):
+        own = None
+    if own == hm.key:
+        return
     which = " and ".join(n for n, v in (("warehouse", start_m), ("drop-off", goal_m))
                          if v is None)
     on_warning(f"the map of {str(heatmap_file)!r} was built for scenario {built_for!r}; the "
                f"{which} {'are' if ' and ' in which else 'is'} taken from scenario {sc.name!r}: "
-               f"give --scenario {built_for} (or its file), or --start and --goal")
+               "give the map's own scenario with --scenario, or --start and --goal")
 
 
 @dataclass(frozen=True)

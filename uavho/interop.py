@@ -174,6 +174,12 @@ def coverage_share(rsrp: np.ndarray, threshold_dbm: float) -> float:
 # --------------------------------------------------------------------------- validation
 
 
+def _xy(x, y, sep: str = ", ") -> str:
+    """A point's coordinates with every digit they have (a UTM northing is 7 digits before the
+    point: 5.65e+06 would not find its line)."""
+    return f"{float(x)!r}{sep}{float(y)!r}"
+
+
 def _check_step(step_m) -> float:
     try:
         v = float(step_m)
@@ -191,7 +197,7 @@ def _check_origin(origin_m) -> tuple[float, float]:
     except (TypeError, ValueError):
         raise ConfigError(f"origin_m {origin_m!r} is not allowed: give x,y in m") from None
     if not (math.isfinite(ox) and math.isfinite(oy)) or max(abs(ox), abs(oy)) > MAX_ORIGIN_M:
-        raise ConfigError(f"origin_m {ox:.10g},{oy:.10g} is not allowed: x and y must be finite "
+        raise ConfigError(f"origin_m {_xy(ox, oy, ',')} is not allowed: x and y must be finite "
                           f"and within ±{MAX_ORIGIN_M:g} m (a projected coordinate system's range)")
     return ox, oy
 
@@ -488,18 +494,18 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
           (np.abs(gj - jj) > 1e-6 * np.maximum(1.0, np.abs(gj)))
     if off.any():
         r = int(np.argmax(off))
-        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:.10g}, {ys[r]:.10g}) is not on "
-                        f"the regular grid of step {step_m:g} m and origin ({ox:.10g}, {oy:.10g}) "
+        raise DataError(f"{where} line {lines[r]}: point ({_xy(xs[r], ys[r])}) is not on "
+                        f"the regular grid of step {step_m:g} m and origin ({_xy(ox, oy)}) "
                         "(points are grid-square centres, origin + (n + 1/2) step); the grid is "
                         "irregular")
     if ii.min() < 0 or jj.min() < 0:
         r = int(np.argmax((ii < 0) | (jj < 0)))
-        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:.10g}, {ys[r]:.10g}) lies west or "
-                        f"south of origin_m {ox:.10g},{oy:.10g}")
+        raise DataError(f"{where} line {lines[r]}: point ({_xy(xs[r], ys[r])}) lies west or "
+                        f"south of origin_m {_xy(ox, oy, ',')}")
     nx, ny = int(ii.max()) + 1, int(jj.max()) + 1
     if max(nx, ny) > settings.GRID_SIZE.hi:
         r = int(np.argmax(np.maximum(ii, jj)))
-        raise DataError(f"{where} line {lines[r]}: point ({xs[r]:.10g}, {ys[r]:.10g}) makes the "
+        raise DataError(f"{where} line {lines[r]}: point ({_xy(xs[r], ys[r])}) makes the "
                         f"grid {max(nx, ny)} points per side at step {step_m:g} m; at most "
                         f"{int(settings.GRID_SIZE.hi)} are allowed (check step_m and origin_m)")
     gx = math.gcd(*(np.unique(ii) - ii.min()).tolist())
@@ -526,7 +532,7 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
     if dup.size:
         a, b = order[dup[0]], order[dup[0] + 1]
         raise DataError(f"{where}: lines {lines[a]} and {lines[b]} both give cell "
-                        f"{shown(found[codes[a]])} at ({xs[a]:.10g}, {ys[a]:.10g}); keep one row "
+                        f"{shown(found[codes[a]])} at ({_xy(xs[a], ys[a])}); keep one row "
                         "per point and cell (average repeated measurements first)")
     check_map_shape((nx, ny, len(labels)), 8, where)
     rsrp = np.full((nx, ny, len(labels)), np.nan, dtype=np.float64)
