@@ -736,7 +736,9 @@ def sweep(scenario, out, h):
     res = run_sweep(cfg, out, jobs=2, keep_workers=True)
     try:  # the workers kept for the report: the sweep's lock is not theirs
         ex = res.workers.executor
-        answers = [f.result() for f in [ex.submit(reads) for _ in range(2)]]
+        meet = out.with_name(out.name + "-meet")
+        meet.mkdir()
+        answers = [f.result() for f in [ex.submit(reads, str(meet)) for _ in range(2)]]
         assert len({pid for pid, _ in answers}) == 2, answers  # both workers
         read = sum(n for _, n in answers)
         print("fork" if res.workers.forked else "spawn", SweepDir(out).writer(), len(res.rows),
@@ -766,8 +768,11 @@ def test_a_warm_sweep_forks_its_workers_and_a_process_with_numba_threads_spawns_
     script = tmp_path / "forked.py"
     script.write_text(_FORKED)
     (tmp_path / "probe.py").write_text(
-        "import os, time\nimport uavho.sweep.runner as r\n\ndef reads():\n"
-        "    time.sleep(0.3)  # (so that each worker takes one)\n"
+        "import os, time\nimport uavho.sweep.runner as r\n\ndef reads(meet):\n"
+        "    open(os.path.join(meet, str(os.getpid())), 'w').close()\n"
+        "    end = time.monotonic() + 60  # each worker takes one: both wait for the other\n"
+        "    while len(os.listdir(meet)) < 2 and time.monotonic() < end:\n"
+        "        time.sleep(0.01)\n"
         "    return os.getpid(), r._read_map_file.cache_info().misses\n")
 
     def step(name):
