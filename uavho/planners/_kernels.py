@@ -82,7 +82,7 @@ def _heap_pop(h, size):
     if size > 0:
         for c in range(HEAP_COLS):
             h[0, c] = h[size, c]
-        pos = 0
+        pos = np.int64(0)  # (not a literal 0: one compiled version of _less and _swap)
         while True:
             left = 2 * pos + 1
             if left >= size:
@@ -107,12 +107,6 @@ def _copy_rows(a, b):
         for c in range(a.shape[1]):
             b[r, c] = a[r, c]
     return b
-
-
-@jit
-def _grow_int(a):
-    """A copy of the 2-D int64 table ``a`` with twice the rows."""
-    return _copy_rows(a, np.empty((2 * a.shape[0], a.shape[1]), dtype=np.int64))
 
 
 @jit
@@ -246,7 +240,7 @@ def optimal_search(top_ids, covered, si, sj, gi, gj, start_ok, start_res, goal_o
 
     hs, hd = _octile(si, sj, gi, gj)
     n_lab = 0
-    size = 0
+    size = np.int64(0)  # (not a literal 0: one compiled version of the heap helpers)
     for l0 in range(n_layers):
         if not start_ok[l0]:
             continue
@@ -456,8 +450,8 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj, outage_first):
     best_o = np.full(n_states, np.inf)
     best_d = np.full(n_states, np.inf)
     best_l = np.full(n_states, np.inf)
-    cap = 2 * n_states
-    lab = np.empty((cap, 7), dtype=np.int64)
+    cap = min(2 * n_states, 2**31 - 1)
+    lab = np.empty((cap, 7), dtype=np.int32)  # (as the optimum's: one version of the helpers)
     heap = np.empty((cap, HEAP_COLS), dtype=np.float64)  # rows (O, D, L + octile, label)
 
     s0 = si * n + sj
@@ -473,11 +467,11 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj, outage_first):
     best_d[s0] = 0.0
     best_l[s0] = 0.0
     n_lab = 1
-    size = _heap_push(heap, 0)
+    size = _heap_push(heap, np.int64(0))  # (not a literal: one compiled version of it)
     found = -1
     while size > 0:
         cur, size = _heap_pop(heap, size)
-        s = lab[cur, _RS]
+        s = np.int64(lab[cur, _RS])
         if settled[s]:
             continue
         settled[s] = True
@@ -496,11 +490,11 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj, outage_first):
                 continue
             diag = m >= 4
             disc = below[i, j] and below[ni, nj]
-            a_str = lab[cur, _RNSTR] + (0 if diag else 1)
-            a_diag = lab[cur, _RNDIAG] + (1 if diag else 0)
-            d_str = lab[cur, _RDSTR] + (1 if (disc and not diag) else 0)
-            d_diag = lab[cur, _RDDIAG] + (1 if (disc and diag) else 0)
-            n_out = lab[cur, _ROUT] + (1 if below[ni, nj] else 0)
+            a_str = np.int64(lab[cur, _RNSTR]) + (0 if diag else 1)
+            a_diag = np.int64(lab[cur, _RNDIAG]) + (1 if diag else 0)
+            d_str = np.int64(lab[cur, _RDSTR]) + (1 if (disc and not diag) else 0)
+            d_diag = np.int64(lab[cur, _RDDIAG]) + (1 if (disc and diag) else 0)
+            n_out = np.int64(lab[cur, _ROUT]) + (1 if below[ni, nj] else 0)
             o = float(n_out) if outage_first else 0.0
             d = d_str + SQRT2 * d_diag
             length = a_str + SQRT2 * a_diag
@@ -513,7 +507,7 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj, outage_first):
             best_d[t] = d
             best_l[t] = length
             if n_lab == lab.shape[0]:
-                lab = _grow_int(lab)
+                lab = _grow_labels(lab)
                 heap = _grow_float(heap)
             lab[n_lab, _RS] = t
             lab[n_lab, _RP] = cur
@@ -539,12 +533,12 @@ def rsrp_search(below, si, sj, gi, gj, move_di, move_dj, outage_first):
     cur = found
     while cur >= 0:
         steps += 1
-        cur = lab[cur, _RP]
+        cur = np.int64(lab[cur, _RP])
     path = np.empty((steps, 2), dtype=np.int64)
     cur = found
     for t in range(steps - 1, -1, -1):
-        s = lab[cur, _RS]
+        s = np.int64(lab[cur, _RS])
         path[t, 0] = s // n
         path[t, 1] = s % n
-        cur = lab[cur, _RP]
+        cur = np.int64(lab[cur, _RP])
     return path, counts

@@ -232,10 +232,10 @@ def _planners_loaded() -> None:
     _warm_planners()
 
 
-def _warm_planners() -> None:
+def _warm_planners(algorithms=("shortest", "rsrp", "optimal")) -> None:
     """Load (or compile, into Numba's cache) the planners' kernels on a 3 x 3 mission."""
     mission = _tiny_mission(1)
-    for algorithm in ("shortest", "rsrp", "optimal"):
+    for algorithm in algorithms:
         planners.plan(mission, algorithm)
 
 
@@ -312,10 +312,11 @@ class LocalPool:
 
     def warm_up(self, top_k: int | None) -> None:
         """Start the workers now, while the sweep prepares: one loads (with an empty Numba cache:
-        compiles) the planners' kernels, another the learner's at ``top_k`` (if given), the
-        others only import the library (forked, they have it). On a fresh install the two
-        compiles run side by side with the sweep building its maps; :meth:`ready` waits for
-        them."""
+        compiles) the exact planner's kernels, another the learner's at ``top_k`` (if given),
+        and the first of them done the other planners' (the three compiles of a fresh install
+        take about 5, 5 and 2 s: so they end together); the others only import the library
+        (forked, they have it). The compiles run side by side with the sweep building its maps;
+        :meth:`ready` waits for them."""
         # the workers are started here (on submit), with Ctrl-C ignored from their first line:
         # a terminal's Ctrl-C reaches the whole process group, and a worker still importing
         # the library would print a traceback (their initializer comes only after the imports)
@@ -332,9 +333,10 @@ class LocalPool:
             if self.executor is None:
                 self._start()
             with _main_left_alone():
-                jobs = [self.executor.submit(_warm_planners)]
+                jobs = [self.executor.submit(_warm_planners, ("optimal",))]
                 if top_k is not None:
                     jobs.append(self.executor.submit(_compile_learner, top_k))
+                jobs.append(self.executor.submit(_warm_planners, ("shortest", "rsrp")))
                 jobs += [self.executor.submit(int) for _ in range(self.jobs - len(jobs))]
         finally:
             if ctrl_c is not None:
@@ -344,8 +346,9 @@ class LocalPool:
         self._warming = jobs
 
     def ready(self, planners_only: bool = False) -> None:
-        """Wait for the warm-up: the planners' (``planners_only``), else all of it. Every worker
-        then finds the kernels in the cache: none compiles what another is compiling."""
+        """Wait for the warm-up: the exact planner's (``planners_only``: the sweep's optima),
+        else all of it. Every worker then finds the kernels in the cache: none compiles what
+        another is compiling."""
         for job in self._warming[:1] if planners_only else self._warming:
             job.result()
 
