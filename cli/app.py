@@ -21,7 +21,7 @@ import typer
 from typer.core import TyperGroup
 
 from uavho import __version__
-from uavho.cli.names import OPTION_OF
+from uavho.cli.names import FAR_TOO_LARGE, NOT_A_COUNT, NOT_A_SEED, OPTION_OF
 from uavho.errors import ScenarioError, Terminated, UavhoError
 from uavho.interrupts import HANGUP
 from uavho.numbers import FLOAT_TEXT
@@ -250,7 +250,10 @@ def usage_message(exc: typer.TyperException, argv: list[str] | None = None) -> s
 
 #: pydantic's words for a value of the wrong form, and what uavho says instead
 _NOT_A = {"Input should be a valid integer": "a whole number: write it in digits, e.g. 3 or 300000",
-          "Input should be a valid number": "a number: write it in ASCII, e.g. 40, -65.5 or 1e-7"}
+          "Input should be a valid number": "a number: write it in ASCII, e.g. 40, -65.5 or 1e-7",
+          NOT_A_COUNT: "a whole number: write it in ASCII, e.g. 3, 300000 or 3e5",
+          NOT_A_SEED: "a whole number: write it in digits, e.g. 3 or 300000",
+          FAR_TOO_LARGE: "a count this command can hold: it is far too large"}
 
 
 def _given(opts, argv: list[str]) -> str | None:

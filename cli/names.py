@@ -18,3 +18,9 @@ OPTION_OF = {
     "start_h": "--start-h", "goal_h": "--goal-h", "min_separation_m": "--min-separation",
     "name": "--name",
 }
+
+#: what the parsers of whole numbers (uavho.cli.options.count, .seed) raise: the command group
+#: words it with the option's name and the value given
+NOT_A_COUNT = "uavho: not a count"
+NOT_A_SEED = "uavho: not a seed"
+FAR_TOO_LARGE = "uavho: far too large"

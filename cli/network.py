@@ -30,14 +30,15 @@ MAX_VALUES = 1000  # tilts or powers in one scan
 
 
 def layout(
-    sites: int = typer.Option(22, "--sites", help=f"Number of sites N (1 to {lay.MAX_SITES})."),
+    sites: int = typer.Option(22, "--sites", parser=o.count,
+                              help=f"Number of sites N (1 to {lay.MAX_SITES})."),
     isd: float = typer.Option(650.0, "--isd", help="Inter-site distance M in m (200 to 100000)."),
-    seed: int = typer.Option(2023, "--layout-seed", help="Seed of the jitter and the sector "
-                             "draws."),
+    seed: int = typer.Option(2023, "--layout-seed", parser=o.seed,
+                             help="Seed of the jitter and the sector draws."),
     area: float = typer.Option(None, "--area", help="Side of the square area in m, a whole number "
                                "of --step [default: 3000, grown until every site fits]."),
     step: float = typer.Option(20.0, "--step", help="Grid step D in m (5 to 1000)."),
-    two_sector: int = typer.Option(None, "--two-sector", show_default=False,
+    two_sector: int = typer.Option(None, "--two-sector", show_default=False, parser=o.count,
                                    help="How many sites (drawn at random) have two sectors "
                                         "instead of three (0 to N) [default: 2, or N if fewer]."),
     tx_power: float = typer.Option(27.0, "--tx-power", help="P_T per cell in dBm (-50 to 80)."),

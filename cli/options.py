@@ -9,12 +9,15 @@ shown here.
 from __future__ import annotations
 
 import enum
+import re
+from decimal import Decimal
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
 from uavho import raytrace, settings
+from uavho.cli.names import FAR_TOO_LARGE, NOT_A_COUNT, NOT_A_SEED
 from uavho.config import (
     CITY_SOURCES,
     DEFAULT_THRESHOLD_DBM,
@@ -23,6 +26,7 @@ from uavho.config import (
     RayTracingConfig,
 )
 from uavho.errors import ConfigError
+from uavho.numbers import FLOAT_TEXT
 from uavho.sites import DEFAULT_ISD_M, LATTICES
 
 
@@ -79,16 +83,46 @@ Area = Annotated[Optional[str], typer.Option(
 _RT = RayTracingConfig()
 
 
-def _rt(flag: str, what: str, default):
+def count(text) -> int:
+    """A count as typed (steps, cells, workers, rays): digits, or any exact ASCII spelling of a
+    whole number, as ``--episodes`` takes it (``3.0``, ``1e5``, ``2.5e3``). The range is the
+    setting's check."""
+    if isinstance(text, int):
+        return text
+    t = str(text).strip()
+    finite = t.lower().lstrip("+-") not in ("inf", "infinity", "nan")
+    if len(t) <= 100 and FLOAT_TEXT.fullmatch(t) and finite:
+        d = Decimal(t)
+        if d == d.to_integral_value():
+            if d.is_zero() or d.adjusted() <= 4000:  # (the setting's check says its range)
+                return int(d)
+            raise typer.BadParameter(FAR_TOO_LARGE)  # (not made: 1e999999999 is 400 MB)
+    raise typer.BadParameter(NOT_A_COUNT)
+
+
+def seed(text) -> int:
+    """A seed as typed: digits only (a seed names a stream; ``1e3`` or ``3.0`` would be a
+    number read through a float, and 9007199254740993 another seed)."""
+    if isinstance(text, int):
+        return text
+    t = str(text).strip()
+    if re.fullmatch(r"[+-]?\d+", t, flags=re.ASCII) and len(t) <= 5000:
+        return int(t)
+    raise typer.BadParameter(NOT_A_SEED)
+
+
+def _rt(flag: str, what: str, default, parser=None):
     shown = default if not isinstance(default, bool) else ("on" if default else "off")
-    return typer.Option(flag, show_default=False,
+    return typer.Option(flag, show_default=False, parser=parser,
                         help=f"Ray tracing (with --source sionna or a ray-traced scenario): {what} "
                              f"[default: the scenario's, {shown}].")
 
 
 # Sionna RT settings on top of the scenario's [city.raytracing] (build-heatmap, sweep)
-Samples = Annotated[Optional[int], _rt("--samples", "rays per transmitter", _RT.samples_per_tx)]
-MaxDepth = Annotated[Optional[int], _rt("--max-depth", "interactions per path", _RT.max_depth)]
+Samples = Annotated[Optional[int], _rt("--samples", "rays per transmitter", _RT.samples_per_tx,
+                                        count)]
+MaxDepth = Annotated[Optional[int], _rt("--max-depth", "interactions per path", _RT.max_depth,
+                                        count)]
 Reflection = Annotated[Optional[bool], _rt("--reflection/--no-reflection", "specular reflection",
                                            _RT.reflection)]
 Diffraction = Annotated[Optional[bool], _rt("--diffraction/--no-diffraction", "diffraction",
@@ -139,14 +173,15 @@ Weights = Annotated[str, typer.Option(
     "--weights", help="Reward weights w_en,w_sig,w_ho: non-negative, summing to 1 (within 1e-4), "
                       "e.g. 0.025,0.9,0.075 (the paper's Prop. 1) or 0.04,0.8,0.16 (Prop. 2).")]
 TopK = Annotated[int, typer.Option(
-    "--top-k", help="K, the candidate serving cells per point (1 <= K <= the map's cells).")]
+    "--top-k", parser=count,
+    help="K, the candidate serving cells per point (1 <= K <= the map's cells).")]
 Start = Annotated[Optional[str], typer.Option(
     "--start", show_default=False,
     help="Warehouse q_w as x,y in m [default: the scenario's].")]
 Goal = Annotated[Optional[str], typer.Option(
     "--goal", show_default=False, help="Drop-off q_d as x,y in m [default: the scenario's].")]
 Seed = Annotated[int, typer.Option(
-    "--seed", help="Master seed (same seed, same result, bit for bit).")]
+    "--seed", parser=seed, help="Master seed (same seed, same result, bit for bit).")]
 Episodes = Annotated[Optional[str], typer.Option(
     "--episodes", show_default=False,
     help="Training episodes: a number (exactly that many), auto (until the greedy rollout "
@@ -167,8 +202,8 @@ DEFAULTS = {"scenario": settings.DEFAULT_SCENARIO, "los": LosMode(settings.DEFAU
             "top_k": settings.DEFAULT_TOP_K, "seed": 0}
 
 
-def _agent(flag: str, help: str):
-    return typer.Option(flag, help=help, show_default=False)
+def _agent(flag: str, help: str, parser=None):
+    return typer.Option(flag, help=help, show_default=False, parser=parser)
 
 
 # Q-learning hyperparameters on top of the preset (train, sweep)
@@ -181,7 +216,7 @@ EpsilonMin = Annotated[Optional[float], _agent("--epsilon-min", "Floor of epsilo
 EpsilonDecay = Annotated[Optional[float], _agent("--epsilon-decay", "Subtracted from epsilon "
                                                  "after every action [preset].")]
 MaxSteps = Annotated[Optional[int], _agent("--max-steps", "Step limit per episode [preset: "
-                                           "2000].")]
+                                           "2000].", count)]
 StateOpt = Annotated[Optional[State], _agent("--state", "Agent state: position-cell (i, j, "
                                              "serving rank; Markov) or position (the paper's "
                                              "table) [preset: position-cell].")]

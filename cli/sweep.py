@@ -74,7 +74,8 @@ def sweep(
         "--seeds", help="Q-learning seeds: a count N (seeds 0..N-1) or a list such as 0,3,7; one "
                         "seed: 5, (or --seed 5).")] = "5",
     seed: Annotated[Optional[int], typer.Option(
-        "--seed", show_default=False, help="One Q-learning seed (instead of --seeds).")] = None,
+        "--seed", show_default=False, parser=o.seed,
+        help="One Q-learning seed (instead of --seeds).")] = None,
     preset: Annotated[o.SweepPreset, typer.Option(
         "--presets", "--preset", help="Q-learning hyperparameter presets: default, paper, or "
                                       "both (two labelled variants).")] = o.SweepPreset("default"),
@@ -103,7 +104,8 @@ def sweep(
     max_steps: o.MaxSteps = None, state: o.StateOpt = None, q_init: o.QInitOpt = None,
     replay: o.ReplayOpt = None,
     jobs: Annotated[Optional[int], typer.Option(
-        "--jobs", show_default=False, help="Local worker processes [default: all cores].")] = None,
+        "--jobs", show_default=False, parser=o.count,
+        help="Local worker processes [default: all cores].")] = None,
     scheduler: Annotated[Optional[str], typer.Option(
         "--scheduler", show_default=False, help="Address of an existing Dask scheduler, e.g. "
         f"{EXAMPLE_ADDRESS} (needs uavho[dask]); the sweep prints its dashboard address.")

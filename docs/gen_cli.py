@@ -37,7 +37,10 @@ to stderr (progress bars only on a terminal); a mistake in the input gives one l
 naming the option, the value and what is allowed, a non-zero exit code, and no output file (see
 [Reliability](reliability.md)). Each option is given once — a list is one comma-separated value,
 e.g. `--threshold -70,-75`; an option given twice is refused, not read as its last value —
-except those marked *repeatable* (`sweep --weights`, one weight set each).
+except those marked *repeatable* (`sweep --weights`, one weight set each). Numbers are read
+as ASCII writes them; a count (`--episodes`, `--max-steps`, `--top-k`, `--jobs`, `--sites`, …)
+may be any exact spelling of a whole number (`300000`, `3e5`, `3.0`), a seed only digits (`1e3`
+would be a number read through a float: `--seed 1000`).
 """
 
 

@@ -4,13 +4,16 @@ bounded by what they mean, scenarios whose size is refused before any work."""
 from __future__ import annotations
 
 import copy
+import json
 import time
 
 import numpy as np
 import pytest
+import typer
 from conftest import small_scenario_dict, write_scenario_toml
 
 from uavho import interop
+from uavho.cli import options as o
 from uavho.cli._common import parse_seeds
 from uavho.config import load_scenario, scenario_from_dict
 from uavho.errors import ConfigError, DataError, ScenarioError
@@ -72,6 +75,11 @@ def test_names_that_read_as_numbers_are_names(cli, tmp_path, args):
 @pytest.mark.parametrize("args, shown", [
     (("sweep", "--jobs", "2.5"), "--jobs '2.5' is not a whole number"),
     (("train", "--seed=abc"), "--seed 'abc' is not a whole number"),
+    (("train", "--seed", "1e3"), "--seed '1e3' is not a whole number: write it in digits"),
+    (("train", "--max-steps", "2.5"), "--max-steps '2.5' is not a whole number"),
+    (("train", "--max-steps", "inf"), "--max-steps 'inf' is not a whole number"),
+    (("plan", "--top-k", "nan"), "--top-k 'nan' is not a whole number"),
+    (("layout", "--layout-seed", "2.0"), "--layout-seed '2.0' is not a whole number"),
     (("plan", "--h", "forty"), "--h 'forty' is not a number"),
 ])
 def test_a_value_of_the_wrong_form_is_named_with_what_is_allowed(cli, args, shown):
@@ -83,6 +91,34 @@ def test_a_value_of_the_wrong_form_is_named_with_what_is_allowed(cli, args, show
 def test_ordinary_numbers_are_still_numbers(cli, tmp_path):
     code, _, err = cli("report", tmp_path / "none", "--altitude", "4e1")
     assert "ASCII" not in err and "does not exist" in err
+
+
+def test_a_count_is_any_exact_spelling_of_a_whole_number_a_seed_only_digits():
+    """Counts as --episodes takes them (1e5 steps is a count a researcher writes); seeds exact."""
+    assert [o.count(t) for t in ("3", " 300000 ", "3e5", "3.0", "2.5e3", "100e-2", "0e9999",
+                                 "+7")] == [3, 300000, 300000, 3, 2500, 1, 0, 7]
+    assert o.count("1e400") == 10**400  # (the setting's range check refuses it, naming it)
+    for bad in ("2.5", "1e-3", "inf", "-Infinity", "nan", "", "abc", "0x10", "4_0", "٣", "1e5000"):
+        with pytest.raises(typer.BadParameter):
+            o.count(bad)
+    assert o.seed("9007199254740993") == 9007199254740993 and o.seed("-1") == -1  # (range: later)
+    for bad in ("1e3", "3.0", "", "٣", "0x10"):
+        with pytest.raises(typer.BadParameter):
+            o.seed(bad)
+
+
+def test_a_count_too_large_to_make_is_one_line_at_once(cli):
+    code, _, err = cli("sweep", "--jobs", "1e999999999")  # (as an integer: 400 MB)
+    assert code == 2 and err.count("\n") == 1 and "'1e999999999' is not a count" in err, err
+
+
+def test_a_count_in_exponent_form_is_the_count(cli, tmp_path):
+    out = tmp_path / "a.json"
+    code, _, err = cli("train", "--h", "40", "--max-steps", "1.2e3", "--top-k", "2.0",
+                       "--episodes", "3", "--out", out, "-q")
+    assert code == 0, err
+    config = json.loads(out.read_text())["config"]
+    assert (config["agent"]["max_steps"], config["top_k"]) == (1200, 2)
 
 
 def test_seeds_are_exact_integers():
