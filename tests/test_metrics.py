@@ -9,7 +9,9 @@ import pytest
 from conftest import make_mission
 from naive import naive_metrics
 
+from uavho.config import Weights
 from uavho.mission import MOVE_DI, MOVE_DJ, evaluate
+from uavho.stack import evaluate_stack, stack_mission
 
 
 def hand_mission():
@@ -147,3 +149,39 @@ def test_a_path_wholly_below_the_threshold_is_exactly_100_percent_disconnected(n
     for step in (20.0, 7.3, 0.3, 41.0):
         ev = evaluate(dataclasses.replace(m, step_m=step), traj, [0] * n)
         assert ev.metrics.disconnectivity_pct == 100.0
+
+
+def test_paths_with_the_same_counts_have_the_same_objective_to_the_last_bit():
+    """J is summed from the counts in one order (docs/planners.md#ties), not step by step: a
+    learned path that flies the optimum's moves in another order has exactly J_opt, never a
+    last-digit less (a sum over the steps rounds differently for each order)."""
+    n = 24
+    m = make_mission(np.full((n, n, 2), -60.0, dtype=np.float32), (0, 0), (n - 1, 9),
+                     weights=Weights(0.0371, 0.8517, 0.1112))
+    moves = [4] * 9 + [0] * (n - 1 - 9)  # 9 NE (+1, +1), then E (+1, 0): 23 moves
+    rng = np.random.default_rng(7)
+    seen = set()
+    for _ in range(40):
+        order = rng.permutation(moves)
+        path = [(0, 0)]
+        for mv in order:
+            path.append((path[-1][0] + MOVE_DI[mv], path[-1][1] + MOVE_DJ[mv]))
+        assert path[-1] == (n - 1, 9)
+        seen.add(evaluate(m, path, [0] * len(path)).metrics.objective)
+    w = m.weights
+    assert seen == {w.w_en / math.sqrt(2.0) * (n - 1 - 9) + w.w_en * 9}
+
+
+def test_a_layer_stack_path_has_the_same_objective_whatever_the_order_of_its_moves():
+    uniform = [make_mission(np.full((6, 6, 2), -60.0, dtype=np.float32), (0, 0), (5, 3),
+                            weights=Weights(0.0371, 0.8517, 0.1112), altitude_m=h)
+               for h in (20.0, 40.0, 80.0)]
+    stack = stack_mission(uniform, 20.0, 80.0)
+    flat = [(0, 0), (1, 1), (2, 2), (3, 3), (4, 3), (5, 3)]
+    climb_first = [(0, 0)] * 2 + flat, [0, 1, 2] + [2] * 5
+    climb_between = flat[:3] + [(2, 2)] + flat[3:4] + [(3, 3)] + flat[4:], \
+        [0, 0, 0, 1, 1, 2, 2, 2]
+    climb_last = flat + [(5, 3)] * 2, [0] * 6 + [1, 2]
+    js = {evaluate_stack(stack, path, layers, [0] * len(path)).metrics.objective
+          for path, layers in (climb_first, climb_between, climb_last)}
+    assert len(js) == 1

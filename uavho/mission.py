@@ -254,6 +254,32 @@ class Vertical:
     endpoint_j: float
 
 
+def _objective(w, n_axes, below, handoff, vertical) -> float:
+    """J of eq. (6) from the path's integer counts, term by term in the exact search's order
+    (``optimal_search``: straight moves and self-loops, diagonal moves, disconnected waypoints,
+    handoffs, then the layer changes boundary by boundary), so that two paths with the same
+    counts have the same J to the last bit, whatever the order of their moves
+    (docs/planners.md#ties) — a sum over the steps would round differently for each order."""
+    changes = np.zeros(len(n_axes), dtype=bool) if vertical is None else \
+        np.diff(np.asarray(vertical.layers, dtype=np.int64)) != 0
+    n_str = int(np.count_nonzero((n_axes == 1) | ((n_axes == 0) & ~changes)))  # (self-loops too)
+    n_diag = int(np.count_nonzero(n_axes == 2))
+    j = (w.w_en / math.sqrt(2.0) * n_str + w.w_en * n_diag + w.w_sig * int(np.count_nonzero(
+        below[1:])) + w.w_ho * int(np.count_nonzero(handoff)))
+    if vertical is None or not changes.any():
+        return float(j)
+    layers = np.asarray(vertical.layers, dtype=np.int64)
+    lower = np.minimum(layers[:-1], layers[1:])
+    up = changes & (layers[1:] > layers[:-1])
+    acc = 0.0
+    for q in range(int(lower[changes].max()) + 1):  # boundary q: between layers q and q + 1
+        ups, downs = up & (lower == q), changes & ~up & (lower == q)
+        up_cost = float(vertical.move_cost[ups][0]) if ups.any() else 0.0
+        down_cost = float(vertical.move_cost[downs][0]) if downs.any() else 0.0
+        acc += int(np.count_nonzero(ups)) * up_cost + int(np.count_nonzero(downs)) * down_cost
+    return float(j + w.w_en * acc)
+
+
 def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, *,
              cells=None, rsrp_dbm=None, min_stay_s: float = MIN_STAY_S,
              vertical: Vertical | None = None) -> Evaluation:
@@ -320,7 +346,6 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
     handoff = cells[1:] != cells[:-1]
     total = float(d.sum())
     w = mission.weights
-    move_cost = np.where(n_axes == 2, 1.0, 1.0 / math.sqrt(2.0))
     en = mission.energy
     if vertical is None:
         flown = d
@@ -331,7 +356,6 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
         changes = np.diff(np.asarray(vertical.layers, dtype=np.int64)) != 0
         if np.any(changes & (n_axes != 0)):
             raise ValueError("a step that changes layer must stay at its grid point")
-        move_cost = np.where(changes, vertical.move_cost, move_cost)
         flown = d + np.abs(np.diff(np.asarray(vertical.altitudes_m, dtype=np.float64)))
         step_s = d / en.uav.speed_mps + vertical.time_s
         flight_j = en.j_per_m * total + float(np.sum(vertical.energy_j))
@@ -339,7 +363,7 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
         feasible = bool(flight_j <= en.budget_j - vertical.endpoint_j)
     disc = float((flown * (below[:-1] & below[1:])).sum())
     flown_m = float(flown.sum())
-    objective = float((w.w_en * move_cost + w.w_sig * below[1:] + w.w_ho * handoff).sum())
+    objective = _objective(w, n_axes, below, handoff, vertical)
     reached = bool(tuple(path[-1]) == tuple(mission.goal))
     gap = None  # only a path within the budget compares with J_opt, the best J within it
     if optimum is not None and reached and feasible:
