@@ -116,6 +116,20 @@ def test_npz_and_hdf5_inputs(cli, tmp_path):
         np.testing.assert_array_equal(store.read_heatmap(tmp_path / f"o{n}.h5").rsrp, a)
 
 
+def test_nested_hdf5_datasets_are_named_by_their_paths(cli, tmp_path):
+    """The choice --dataset asks for names what to give it: HDF5 paths, not '(not shown)'."""
+    with h5py.File(tmp_path / "two.h5", "w") as f:
+        f.create_dataset("measurements/rsrp", data=holey(1))
+        f.create_dataset("sim/rsrp", data=holey(2))
+        f.create_dataset("../odd\nname", data=holey(2))  # (no path a message may show)
+    code, _, err = run_import(cli, tmp_path / "two.h5", tmp_path / "o.h5", "--step", "20")
+    assert code != 0 and err.count("\n") == 1, err
+    assert "'measurements/rsrp', " in err and "'sim/rsrp'" in err and "(not shown)" in err, err
+    code, _, err = run_import(cli, tmp_path / "two.h5", tmp_path / "o.h5", "--step", "20",
+                              "--dataset", "sim/nope")
+    assert code != 0 and "'sim/nope'" in err, err
+
+
 def test_imported_file_is_a_standard_heatmap_with_honest_placeholders(tmp_path):
     np.save(tmp_path / "m.npy", holey(2))
     (tmp_path / "cells.csv").write_text("cell,x_m,y_m,site\n1,10.5,20.5,0\n")

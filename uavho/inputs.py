@@ -49,12 +49,15 @@ def brief(text, limit: int = MAX_MESSAGE_CHARS) -> str:
     return s if len(s) <= limit else s[:limit - 1] + "…"
 
 
-def shown(value, limit: int = 32) -> str:
+def shown(value, limit: int = 32, path: bool = False) -> str:
     """A value taken from a user's file as a message may show it: quoted when it looks like a
-    name or a number (letters, digits, ``_ .+-``, at most ``limit`` characters), else
-    ``(not shown)`` — a message never reproduces a line of a file that is not what it claims."""
+    name or a number (letters, digits, ``_ .+-``, and ``/`` between the names of an HDF5 path
+    with ``path``; at most ``limit`` characters), else ``(not shown)`` — a message never
+    reproduces a line of a file that is not what it claims."""
     v = str(value)
-    if 0 < len(v) <= limit and re.fullmatch(r"[\w .+\-]+", v, flags=re.ASCII):
+    name = r"[\w .+\-]+"
+    pattern = rf"/?{name}(?:/{name})*" if path else name
+    if 0 < len(v) <= limit and re.fullmatch(pattern, v, flags=re.ASCII):
         return repr(v)
     return "(not shown)"
 

@@ -306,7 +306,7 @@ def _read_hdf5(path: Path, dataset: str | None) -> np.ndarray:
             f.visititems(lambda n, o: found.append((n, o.ndim))
                          if isinstance(o, h5py.Dataset) else None)
             three = [n for n, nd in found if nd == 3]
-            listed = ", ".join(shown(n, 60) for n, _ in found[:8]) + (
+            listed = ", ".join(shown(n, 60, path=True) for n, _ in found[:8]) + (
                 " …" if len(found) > 8 else "")
             if not three:
                 raise DataError(f"{where} holds no three-dimensional dataset (it holds: "
@@ -317,11 +317,12 @@ def _read_hdf5(path: Path, dataset: str | None) -> np.ndarray:
             dataset = three[0]
         obj = f.get(dataset)
         if not isinstance(obj, h5py.Dataset):
-            raise ConfigError(f"dataset {shown(dataset, 60)} is not a dataset of {where}")
+            raise ConfigError(f"dataset {shown(dataset, 60, path=True)} is not a dataset of "
+                              f"{where}")
+        named = f"{where}: dataset {shown(dataset, 60, path=True)}"
         if obj.dtype.kind not in "fiu" or obj.dtype == np.bool_:
-            raise DataError(f"{where}: dataset {shown(dataset, 60)} holds {obj.dtype} values; "
-                            "give RSRP as numbers in dBm")
-        check_map_shape(obj.shape, obj.dtype.itemsize, f"{where}: dataset {shown(dataset, 60)}")
+            raise DataError(f"{named} holds {obj.dtype} values; give RSRP as numbers in dBm")
+        check_map_shape(obj.shape, obj.dtype.itemsize, named)
         return obj[()]
 
 
