@@ -324,29 +324,41 @@ def test_same_seed_same_everything_and_chunking_does_not_matter():
     assert not np.array_equal(a.curve.episode_steps, c.curve.episode_steps)
 
 
-def test_slow_episodes_train_one_per_call_with_the_same_result(monkeypatch):
-    """With episodes slower than CALL_S, every call runs one episode (so that Ctrl-C acts
-    within about CALL_S); the table, the curve and the stop are the same."""
+@pytest.mark.parametrize("stop", ["episodes", "converged"])
+def test_calls_cut_anywhere_train_the_same(monkeypatch, stop):
+    """A call's work is bounded (steps plus model-sweep pops, about CALL_S: Ctrl-C acts between
+    calls): bounded to almost nothing, every call runs at most one episode and the model sweeps
+    are cut into many calls, each ended by the next before anything reads the table; the table,
+    the curve, the planning updates and the stop are the same."""
     import importlib
     T = importlib.import_module("uavho.rl.train")
     mission = random_mission(grid=8, seed=5)
-    cfg = AgentConfig(episodes=250, max_steps=200, epsilon=0.3, stop="episodes")
+    cfg = AgentConfig(episodes=250 if stop == "episodes" else 3000, max_steps=200, epsilon=0.3,
+                      stop=stop)
     a = train(mission, cfg, seed=3)
     calls = []
     kernel = T.K_.train_episodes
+    n_args = len(T.episode_args(build_tables(mission), cfg, np.zeros(1)))
 
     def counted(*args):
-        calls.append(args[len(T.episode_args(build_tables(mission), cfg, np.zeros(1))) + 1])
-        return kernel(*args)
+        counters, qinfo = args[n_args + 6], args[-2]
+        before = int(counters[0]), int(qinfo[2])
+        out = kernel(*args)
+        calls.append((int(counters[0]) - before[0], int(qinfo[2]) - before[1]))
+        return out
 
     monkeypatch.setattr(T, "CALL_S", 1e-12)
+    monkeypatch.setattr(T, "FIRST_CALL_WORK", 1)
     monkeypatch.setattr(T.K_, "train_episodes", counted)
     b = train(mission, cfg, seed=3)
-    # the warm-up call (0 episodes), the first call (its speed unknown), then one at a time
-    assert calls[:2] == [0, 100] and calls[2:] == [1] * 150
+    assert all(episodes <= 1 for episodes, _ in calls)
+    assert sum(1 for episodes, pops in calls if episodes == 0 and pops > 0) > 100  # cut sweeps
     np.testing.assert_array_equal(a.q, b.q)
     np.testing.assert_array_equal(a.curve.episode_return, b.curve.episode_return)
-    assert a.best_episode == b.best_episode
+    np.testing.assert_array_equal(a.curve.episode_steps, b.curve.episode_steps)
+    assert (a.best_episode, a.planning_updates, a.episodes_done, a.converged_episode) == \
+        (b.best_episode, b.planning_updates, b.episodes_done, b.converged_episode)
+    assert stop == "episodes" or a.converged_episode is not None
 
 
 def test_greedy_rollout_reports_loops_as_not_reached():

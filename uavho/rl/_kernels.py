@@ -387,7 +387,12 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, place_flags, move_
     rng : ndarray(uint64, (1,)) xorshift64* state, carried across calls.
     ep_return, ep_steps, ep_reached : per-episode learning curve (float64, int64, bool), written at
         ``counters[0]``, ``counters[0] + 1``, ...
-    counters : ndarray(int64, (2,)) episodes done, environment steps done (updated per episode).
+    counters : ndarray(int64, (2,) or (3,)) episodes done, environment steps done (updated per
+        episode); a third element above 0 bounds the work of this call, its steps plus the states
+        its model sweeps pop: it returns once they reach it, after an episode or within the
+        episode's sweep (the rest of the sweep left queued, ``qinfo[1]`` > 0: the next call ends
+        it first, even with ``n_episodes`` = 0). How the caller bounds a call's time: the results
+        do not depend on where calls end.
     cur_p, cur_k : ndarray(int64, (max_steps + 1,)) scratch for the running episode.
     best_p, best_k : ndarray(int64, (max_steps + 1,)) the best reaching episode's places, ranks.
     best_info : ndarray(float64, (3,)) [its return, its number of waypoints, its episode index];
@@ -421,6 +426,14 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, place_flags, move_
     eps = eps_state[0]
     e0 = counters[0]
     total = counters[1]
+    budget = counters[2] if counters.shape[0] > 2 else 0
+    total0 = total
+    pops0 = qinfo[2]
+    if sweep and qinfo[1] > 0:  # the last episode's sweep, cut short by the last call's budget
+        sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below, r_move,
+                    r_ho, alpha, beta, seen, vprop, queue, in_q, qinfo, budget)
+        if qinfo[1] > 0:
+            return total
     # the generator's state in a variable (a register), not in rng[0]: a store to q could
     # alias rng, so rng[0] would be stored and reloaded around every draw
     x = rng[0]
@@ -513,10 +526,7 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, place_flags, move_
         if replay and reached and changed:
             backward_update(q, n_actions, cur_p, cur_k, cur_a, cur_r, t, pos_stride,
                             rank_stride, alpha, beta)
-        if sweep and qinfo[1] > 0:
-            sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below, r_move,
-                        r_ho, alpha, beta, seen, vprop, queue, in_q, qinfo)
-        ep_return[e] = ret
+        ep_return[e] = ret  # (the bookkeeping reads no value: it may come before the sweep)
         ep_steps[e] = t
         ep_reached[e] = reached
         total += t
@@ -531,6 +541,16 @@ def train_episodes(q, n_actions, n_moves, act_move, act_rank, place_flags, move_
         counters[1] = total
         eps_state[0] = eps
         rng[0] = x
+        if sweep and qinfo[1] > 0:
+            left = 0  # pops this call may still do (0: no bound)
+            if budget > 0:
+                left = max(1, budget - (total - total0) - (qinfo[2] - pops0))
+            sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below, r_move,
+                        r_ho, alpha, beta, seen, vprop, queue, in_q, qinfo, left)
+            if qinfo[1] > 0:  # cut short: the next call ends it before anything reads q
+                break
+        if budget > 0 and (total - total0) + (qinfo[2] - pops0) >= budget:
+            break
     return total
 
 
@@ -665,7 +685,7 @@ def enqueue(queue, in_q, vprop, s, old, new, head, length):
 
 @jit
 def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below, r_move, r_ho,
-                alpha, beta, seen, vprop, queue, in_q, qinfo):
+                alpha, beta, seen, vprop, queue, in_q, qinfo, max_pops):
     """Dyna-style planning over the transitions tried so far (Sutton 1990; the queue of changed
     states as in prioritized sweeping, Moore & Atkeson 1993, here in FIFO order).
 
@@ -681,6 +701,9 @@ def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below
     then a blocked move at s' itself) and, for each, rank by rank: the set bits of ``seen``,
     lowest first, found by their trailing zeros — no test, and no mispredicted branch, per
     transition never tried.
+
+    With ``max_pops`` > 0 it returns after that many pops, the rest still queued: the next call
+    goes on from there, so a sweep cut into calls does exactly what one call does.
     """
     n_words = (2 * n_moves * n_ranks + 63) >> 6
     one_minus_alpha = 1.0 - alpha
@@ -695,7 +718,7 @@ def sweep_model(q, n_actions, n_moves, n_ranks, n_plane, prev_pos, code, r_below
     # the ring's head and length in variables (a store to q could alias qinfo), written back once
     head = qinfo[0]
     length = qinfo[1]
-    while length > 0:
+    while length > 0 and (max_pops <= 0 or done < max_pops):
         s2 = queue[head]
         head += 1
         if head >= n_states:

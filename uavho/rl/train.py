@@ -586,9 +586,13 @@ def episode_cap(config: AgentConfig, n_states: int) -> int:
         return config.episodes
     return min(max(config.episodes, math.ceil(config.episodes * n_states / REFERENCE_STATES)),
                int(S.EPISODES.hi))
-#: Seconds a jitted training call should take at most: fewer episodes per call when episodes are
-#: slow (Ctrl-C, SIGTERM and the progress bar act between calls; the results do not depend on it)
+#: Seconds a jitted training call should take at most: Ctrl-C, SIGTERM and the progress bar act
+#: between calls (the results do not depend on where calls end). A call stops after the episode
+#: at which its work — steps plus the states its model sweeps pop — reaches a budget of CALL_S
+#: at the speed of the call before (FIRST_CALL_WORK for the first): episodes grow slower as the
+#: model grows, by 10x within a run.
 CALL_S = 0.25
+FIRST_CALL_WORK = 1_000_000
 
 ProgressFn = Callable[[dict], None]
 
@@ -719,8 +723,9 @@ def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: 
     tables : ``build_tables(mission, config.state)``, when several runs on one mission share them
         (a sweep's seeds); they are only read.
 
-    Ctrl-C (KeyboardInterrupt) stops between chunks; the result then has ``interrupted=True`` and
-    holds what was learned so far.
+    Ctrl-C (KeyboardInterrupt) stops between chunks (each about :data:`CALL_S`, cut within a model
+    sweep if need be); the result then has ``interrupted=True`` and holds what was learned so far
+    (a model sweep it cut short is left as it was).
     """
     check_mission(mission, config)
     stack = as_stack(mission)
@@ -742,7 +747,7 @@ def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: 
     ep_return = np.zeros(n, dtype=np.float64)
     ep_steps = np.zeros(n, dtype=np.int64)
     ep_reached = np.zeros(n, dtype=np.bool_)
-    counters = np.zeros(2, dtype=np.int64)
+    counters = np.zeros(3, dtype=np.int64)  # episodes, steps, the work a call may do
     eps_state = np.array([config.epsilon], dtype=np.float64)
     m1 = config.max_steps + 1
     cur_p, cur_k = np.zeros(m1, np.int64), np.zeros(m1, np.int64)
@@ -764,22 +769,31 @@ def train(mission: Mission | StackMission, config: AgentConfig = DEFAULT, seed: 
     if config.stop == "converged" and provable:
         _settled(qf, t, config, visited)  # the stop check's kernel too (it only reads q)
     start = time.perf_counter()
-    per_episode = 0.0  # seconds, of the last call: Ctrl-C acts between calls
+    counters[2] = FIRST_CALL_WORK
+    reported = 0  # the episodes the progress callback has had
     try:
-        while counters[0] < n:
+        while counters[0] < n or model.info[1] > 0:
             e0 = int(counters[0])
-            chunk = min(config.chunk_episodes, n - e0, CHECK_EVERY - e0 % CHECK_EVERY)
-            if per_episode > 0.0:
-                chunk = max(1, min(chunk, int(CALL_S / per_episode)))
+            # a model sweep cut short by the last call's budget is ended first (no episode)
+            chunk = 0 if model.info[1] > 0 else min(config.chunk_episodes, n - e0,
+                                                    CHECK_EVERY - e0 % CHECK_EVERY)
+            work0 = int(counters[1]) + int(model.info[2])
             t_call = time.perf_counter()
             K_.train_episodes(qf, *args, int(chunk), *tail)
+            seconds_per_work = (time.perf_counter() - t_call) / max(
+                1, int(counters[1]) + int(model.info[2]) - work0)
+            counters[2] = max(1, min(10**12, int(CALL_S / max(seconds_per_work, 1e-12))))
             e1 = int(counters[0])
-            per_episode = (time.perf_counter() - t_call) / max(1, e1 - e0)
-            if progress is not None:
+            if e1 == e0 and int(counters[1]) + int(model.info[2]) == work0:
+                raise RuntimeError("the training kernel returned without doing any work")
+            if model.info[1] > 0:  # nothing reads the values before that sweep has ended
+                continue
+            if progress is not None and e1 > reported:
                 progress({"episodes": e1, "total": n, "epsilon": float(eps_state[0]),
-                          "mean_return": float(ep_return[e0:e1].mean()),
-                          "reached_share": float(ep_reached[e0:e1].mean()),
+                          "mean_return": float(ep_return[reported:e1].mean()),
+                          "reached_share": float(ep_reached[reported:e1].mean()),
                           "steps": int(counters[1])})
+                reported = e1
             if (config.stop == "converged" and provable and e1 % CHECK_EVERY == 0
                     and _settled(qf, t, config, visited)):
                 converged_at = e1
