@@ -244,6 +244,11 @@ def usage_message(exc: typer.TyperException, argv: list[str] | None = None) -> s
     if kind is not None and param is not None:  # say what was given and what is, not pydantic's
         given = _given(param.opts, argv or [])
         shown = f" {given!r}" if given is not None else ""
+        if given is not None and "," in given:  # a list where one value goes
+            lists = ("; to compare several, run uavho sweep (--altitudes, --thresholds, "
+                     "--weights, --seeds)") if where != "uavho sweep" else ""
+            return (f"{param.opts[0]}{shown} is a list: {param.opts[0]} takes one value{lists} "
+                    f"(see {where} --help)")
         return (f"{param.opts[0]}{shown} is not {kind} (see {where} --help)")
     return f"{msg} (see {where} --help)"
 

@@ -40,7 +40,8 @@ e.g. `--threshold -70,-75`; an option given twice is refused, not read as its la
 except those marked *repeatable* (`sweep --weights`, one weight set each). Numbers are read
 as ASCII writes them; a count (`--episodes`, `--max-steps`, `--top-k`, `--jobs`, `--sites`, …)
 may be any exact spelling of a whole number (`300000`, `3e5`, `3.0`), a seed only digits (`1e3`
-would be a number read through a float: `--seed 1000`).
+would be a number read through a float: `--seed 1000`). A list given to an option of one value
+is named as a list, with the `uavho sweep` options that compare several values.
 """
 
 

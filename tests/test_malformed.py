@@ -107,6 +107,18 @@ def test_a_count_is_any_exact_spelling_of_a_whole_number_a_seed_only_digits():
             o.seed(bad)
 
 
+@pytest.mark.parametrize("args, sweep_hint", [
+    (("plan", "--algorithm", "optimal", "--threshold", "-70,-75"), True),
+    (("train", "--seed", "1,2"), True),
+    (("sweep", "--top-k", "1,2"), False),
+])
+def test_a_list_given_to_a_one_value_option_is_named_as_a_list(cli, args, sweep_hint):
+    code, _, err = cli(*args)
+    assert code == 2 and err.count("\n") == 1, err
+    assert f"{args[-2]} {args[-1]!r} is a list: {args[-2]} takes one value" in err, err
+    assert ("run uavho sweep" in err) == sweep_hint, err
+
+
 def test_a_count_too_large_to_make_is_one_line_at_once(cli):
     code, _, err = cli("sweep", "--jobs", "1e999999999")  # (as an integer: 400 MB)
     assert code == 2 and err.count("\n") == 1 and "'1e999999999' is not a count" in err, err
