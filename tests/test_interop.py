@@ -116,6 +116,18 @@ def test_npz_and_hdf5_inputs(cli, tmp_path):
         np.testing.assert_array_equal(store.read_heatmap(tmp_path / f"o{n}.h5").rsrp, a)
 
 
+@pytest.mark.parametrize("cells", [("1", "01"), ("7", "7.0"), ("2", "+2")])
+def test_two_labels_of_one_number_are_refused_not_two_cells(tmp_path, cells):
+    def rows(labels):
+        return [(x, y, label, rsrp) for (x, y, c, rsrp) in grid_rows(cells=range(len(labels)))
+                for label in [labels[c]]]
+    src = write_csv(tmp_path / "m.csv", rows(cells))
+    with pytest.raises(DataError, match="are the same number"):
+        interop.import_heatmap(src, altitude_m=80)
+    ok = write_csv(tmp_path / "ok.csv", rows(("1", "10", "2")))
+    assert interop.import_heatmap(ok, altitude_m=80).rsrp.shape[2] == 3
+
+
 def test_nested_hdf5_datasets_are_named_by_their_paths(cli, tmp_path):
     """The choice --dataset asks for names what to give it: HDF5 paths, not '(not shown)'."""
     with h5py.File(tmp_path / "two.h5", "w") as f:

@@ -525,6 +525,7 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
         raise DataError(f"{where}: the grid is not square ({nx} x {ny} points of {step_m:g} m); "
                         "uavho needs a J x J grid (add rows with an empty rsrp_dbm to pad)")
     labels = _sorted_labels(set(found))
+    _same_number(labels, where)
     where_in = {c: n for n, c in enumerate(labels)}
     kk = np.array([where_in[c] for c in found], dtype=np.int64)[codes]
     flat = (ii * ny + jj) * len(labels) + kk
@@ -539,6 +540,19 @@ def read_long_csv(path: Path, *, step_m: float | None = None,
     rsrp = np.full((nx, ny, len(labels)), np.nan, dtype=np.float64)
     rsrp.reshape(-1)[flat] = np.asarray(rs, dtype=np.float64)
     return check_rsrp(rsrp, where), labels, float(step_m), (float(ox), float(oy))
+
+
+def _same_number(labels: list[str], where: str) -> None:
+    """Numeric labels (in numeric order) naming one number twice (1 and 01, 7 and 7.0) would be
+    two cells of one: refused, naming both."""
+    try:
+        numbers = [float(c) for c in labels]
+    except ValueError:
+        return
+    for a, b, x, y in zip(labels, labels[1:], numbers, numbers[1:]):
+        if x == y:
+            raise DataError(f"{where}: cells {shown(a)} and {shown(b)} are the same number; "
+                            "write each cell's label one way")
 
 
 def _sorted_labels(labels: set[str]) -> list[str]:
