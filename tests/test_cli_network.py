@@ -32,6 +32,10 @@ def tiny_toml(tmp_path):
     (["--out", "city.txt"], ".toml"),
     # a layout that is valid as a layout but that no command could load: refused unwritten
     (["--sites", "1400", "--isd", "200"], "cells and"),
+    # a grid too fine for the area the options make: named by those options, not scenario keys
+    (["--sites", "3", "--isd", "100000"], "the area of 100100 m that 3 site(s) at --isd 100000 "
+                                          "need is 5005 grid points of --step 20 per side"),
+    (["--area", "100000"], "--area 100000 is 5000 grid points of --step 20 per side"),
 ])
 def test_layout_bad_input_is_one_line_and_writes_nothing(cli, tmp_path, monkeypatch, args,
                                                          needle):

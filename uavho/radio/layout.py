@@ -119,7 +119,16 @@ def check_plan(sites: int, isd_m: float, seed: int, area_m: float | None, step_m
         if abs(ratio - round(ratio)) > 1e-9 * ratio:
             raise ConfigError(f"--area {area_m:g} / --step {step_m:g} = {ratio:g} is not "
                               "allowed: the area must be a whole number of grid steps")
-    return fit_area(sites, isd_m, step_m, area_m)
+    area = fit_area(sites, isd_m, step_m, area_m)
+    points = round(area / step_m)
+    if points > settings.GRID_SIZE.hi:  # (said here, in the options the user gave)
+        side = (f"--area {area_m:g}" if area_m is not None else
+                f"the area of {area:g} m that {sites} site(s) at --isd {isd_m:g} need")
+        fix = "a smaller --area" if area_m is not None else "a smaller --isd"
+        raise ConfigError(f"{side} is {points} grid points of --step {step_m:g} per side; at "
+                          f"most {int(settings.GRID_SIZE.hi)} are allowed: give a larger "
+                          f"--step or {fix}")
+    return area
 
 
 def _num(v: float) -> str:
