@@ -203,6 +203,7 @@ def test_plan_over_layers_prints_and_records_the_3d_optimum(cli, tmp_path, scena
     (["--heatmap", "map.h5"], "--layers and --heatmap are exclusive"),
     (["--algorithm", "rsrp"], "--layers applies to --algorithm optimal"),
     (["--layers", "20,20"], "twice"),
+    (["--layers", "40,40.0000001"], "--layers lists 40.0 m and 40.0000001 m, less than 1 cm"),
     (["--layers", "20,abc"], "--layers"),
     (["--layers", "0,40"], "--layers"),
     (["--start-h", "30"], "--start-h = 30"),

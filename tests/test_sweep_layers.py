@@ -44,6 +44,7 @@ def test_expansion_adds_a_3d_variant_of_optimal_and_qlearning_per_altitude():
 @pytest.mark.parametrize("kw, needle", [
     ({"layers_m": (40.0,)}, "two or more"),
     ({"layers_m": (20.0, 20.0)}, "twice"),
+    ({"layers_m": (40.0, 40.0000001), "altitudes_m": (40.0,)}, "less than 1 cm apart"),
     ({"layers_m": (20.0, 80.0), "altitudes_m": (40.0,)}, "is not one of layers_m"),
     ({"layers_m": (20.0, 40.0), "algorithms": ("shortest", "rsrp")}, "neither"),
     ({"layers_m": (20.0, 900.0)}, "layers_m"),

@@ -23,6 +23,7 @@ from .config import (
     Scenario,
     Weights,
     check_altitude,
+    check_layers,
     check_los_mode,
     check_threshold,
     load_scenario,
@@ -42,7 +43,6 @@ from .settings import (
     DEFAULT_LOS_MODE,
     DEFAULT_SCENARIO,
     DEFAULT_TOP_K,
-    MAX_LAYERS,
     TOP_K,
 )
 from .stack import StackMission, layer_of, stack_mission
@@ -224,25 +224,6 @@ class StackProblem:
     def mission(self) -> Mission:
         """The mission of layer 0 (grid, endpoints, weights, UAV of every layer)."""
         return self.stack.base
-
-
-def check_layers(layers_m) -> tuple[float, ...]:
-    """The layer altitudes [m], ascending: each 1.5 < h <= 300, none twice."""
-    try:
-        values = [float(h) for h in layers_m]
-    except (TypeError, ValueError):
-        raise ConfigError(f"layers_m = {layers_m!r} is not allowed: give altitudes in m, e.g. "
-                          "20,40,80,120") from None
-    if not values:
-        raise ConfigError("layers_m is empty: give one or more altitudes in m, e.g. 20,40,80,120")
-    if len(values) > MAX_LAYERS:
-        raise ConfigError(f"layers_m lists {len(values)} altitudes; a stack has at most "
-                          f"{MAX_LAYERS} layers (each is one radio map in memory)")
-    values = sorted(check_altitude(h, "layers_m") for h in values)
-    for a, b in zip(values[:-1], values[1:]):
-        if abs(a - b) <= 1e-9:
-            raise ConfigError(f"layers_m lists {a:g} m twice; give each altitude once")
-    return tuple(values)
 
 
 def prepare_stack(scenario: str | os.PathLike | Scenario = DEFAULT_SCENARIO, layers_m=(), *,

@@ -768,6 +768,36 @@ def check_altitude(h: float, name: str = "altitude_m") -> float:
     return float(settings.ALTITUDE_M.check(name, h))
 
 
+
+#: Layers closer than this are one altitude (refused): a stack of 40 and 40.0000001 m built two
+#: maps and read as '40,40 m' in every table.
+MIN_LAYER_GAP_M = 0.01
+
+
+def check_layers(layers_m) -> tuple[float, ...]:
+    """The layer altitudes [m], ascending: each 1.5 < h <= 300, none twice (nor two less than
+    :data:`MIN_LAYER_GAP_M` apart)."""
+    try:
+        values = [float(h) for h in layers_m]
+    except (TypeError, ValueError):
+        raise ConfigError(f"layers_m = {layers_m!r} is not allowed: give altitudes in m, e.g. "
+                          "20,40,80,120") from None
+    if not values:
+        raise ConfigError("layers_m is empty: give one or more altitudes in m, e.g. 20,40,80,120")
+    if len(values) > settings.MAX_LAYERS:
+        raise ConfigError(f"layers_m lists {len(values)} altitudes; a stack has at most "
+                          f"{settings.MAX_LAYERS} layers (each is one radio map in memory)")
+    values = sorted(check_altitude(h, "layers_m") for h in values)
+    for a, b in zip(values[:-1], values[1:]):
+        if abs(a - b) <= 1e-9:
+            raise ConfigError(f"layers_m lists {a:g} m twice; give each altitude once")
+        if b - a < MIN_LAYER_GAP_M:  # (two maps that would read as one: '40,40 m')
+            raise ConfigError(f"layers_m lists {a!r} m and {b!r} m, less than "
+                              f"{MIN_LAYER_GAP_M * 100:g} cm apart: one altitude; give each "
+                              "altitude once")
+    return tuple(values)
+
+
 def check_los_mode(los_mode: str, name: str = "los_mode") -> str:
     """Validate a LoS mode (one of :data:`LOS_MODES`)."""
     return settings.check_choice(name, los_mode, LOS_MODES)

@@ -20,6 +20,7 @@ from ..config import (
     SCENE_PREFIX,
     Weights,
     check_altitude,
+    check_layers,
     check_raytracing,
     check_threshold,
     load_scenario,
@@ -338,12 +339,7 @@ class SweepConfig:
                               "none: add one, or leave associations out")
         if self.layers_m:
             distinct("layers_m", self.layers_m)
-            for h in self.layers_m:
-                check_altitude(h, "layers_m")
-            object.__setattr__(self, "layers_m", tuple(sorted(float(h) for h in self.layers_m)))
-            if len(self.layers_m) > S.MAX_LAYERS:
-                raise ConfigError(f"layers_m lists {len(self.layers_m)} altitudes; a stack has "
-                                  f"at most {S.MAX_LAYERS} layers")
+            object.__setattr__(self, "layers_m", check_layers(self.layers_m))
             if len(self.layers_m) < 2:
                 raise ConfigError("layers_m needs two or more altitudes (a stack of one layer is "
                                   "the fixed altitude)")
