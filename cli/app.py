@@ -244,6 +244,9 @@ def usage_message(exc: typer.TyperException, argv: list[str] | None = None) -> s
     if kind is not None and param is not None:  # say what was given and what is, not pydantic's
         given = _given(param.opts, argv or [])
         shown = f" {given!r}" if given is not None else ""
+        if given is not None and re.fullmatch(r"[+-]?\d{1,3}(,\d{3})+", given.strip()):
+            return (f"{param.opts[0]}{shown} is not {kind}: write it without separators, e.g. "
+                    f"{given.strip().replace(',', '')} (see {where} --help)")
         if given is not None and "," in given:  # a list where one value goes
             lists = ("; to compare several, run uavho sweep (--altitudes, --thresholds, "
                      "--weights, --seeds)") if where != "uavho sweep" else ""
@@ -258,7 +261,7 @@ _NOT_A = {"Input should be a valid integer": "a whole number: write it in digits
           "Input should be a valid number": "a number: write it in ASCII, e.g. 40, -65.5 or 1e-7",
           NOT_A_COUNT: "a whole number: write it in ASCII, e.g. 3, 300000 or 3e5",
           NOT_A_SEED: "a whole number: write it in digits, e.g. 3 or 300000",
-          FAR_TOO_LARGE: "a count this command can hold: it is far too large"}
+          FAR_TOO_LARGE: "a number this command can hold: it is far too large"}
 
 
 def _given(opts, argv: list[str]) -> str | None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import enum
 import re
-from decimal import Decimal
+from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -92,7 +92,10 @@ def count(text) -> int:
     t = str(text).strip()
     finite = t.lower().lstrip("+-") not in ("inf", "infinity", "nan")
     if len(t) <= 100 and FLOAT_TEXT.fullmatch(t) and finite:
-        d = Decimal(t)
+        try:
+            d = Decimal(t)
+        except InvalidOperation:  # an exponent beyond what Decimal holds: 1e9999999999999999999
+            raise typer.BadParameter(FAR_TOO_LARGE) from None
         if d == d.to_integral_value():
             if d.is_zero() or d.adjusted() <= 4000:  # (the setting's check says its range)
                 return int(d)
@@ -106,7 +109,9 @@ def seed(text) -> int:
     if isinstance(text, int):
         return text
     t = str(text).strip()
-    if re.fullmatch(r"[+-]?\d+", t, flags=re.ASCII) and len(t) <= 5000:
+    if re.fullmatch(r"[+-]?\d+", t, flags=re.ASCII):
+        if len(t.lstrip("+-")) > 4000:  # (Python reads at most 4300 digits; the range is 19)
+            raise typer.BadParameter(FAR_TOO_LARGE)
         return int(t)
     raise typer.BadParameter(NOT_A_SEED)
 

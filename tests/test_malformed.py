@@ -119,9 +119,22 @@ def test_a_list_given_to_a_one_value_option_is_named_as_a_list(cli, args, sweep_
     assert ("run uavho sweep" in err) == sweep_hint, err
 
 
-def test_a_count_too_large_to_make_is_one_line_at_once(cli):
-    code, _, err = cli("sweep", "--jobs", "1e999999999")  # (as an integer: 400 MB)
-    assert code == 2 and err.count("\n") == 1 and "'1e999999999' is not a count" in err, err
+@pytest.mark.parametrize("args", [
+    ("sweep", "--jobs", "1e999999999"),  # (as an integer: 400 MB)
+    ("sweep", "--jobs", "1e9999999999999999999"),  # (beyond what Decimal holds)
+    ("plan", "--top-k", "0e9999999999999999999"),
+    ("train", "--seed", "9" * 4301),  # (beyond what Python reads as an int)
+])
+def test_a_number_too_large_to_make_is_one_line_at_once(cli, args):
+    code, _, err = cli(*args)
+    assert code == 2 and err.count("\n") == 1 and "is not a number this command can" in err, err
+    assert "Traceback" not in err
+
+
+def test_a_count_with_thousands_separators_is_told_to_drop_them(cli):
+    code, _, err = cli("train", "--max-steps", "1,000")
+    assert code == 2 and err.count("\n") == 1, err
+    assert "write it without separators, e.g. 1000" in err and "is a list" not in err, err
 
 
 def test_a_count_in_exponent_form_is_the_count(cli, tmp_path):
