@@ -96,6 +96,9 @@ def test_cli_generator_lists_every_option_and_is_width_independent():
     finally:
         sys.path.remove(str(DOCS))
     group = gen_cli.click_command()
+    # rendered once first: the command modules' consoles take their width when first imported,
+    # and one imported under COLUMNS=40 would print narrow tables in every test after this one
+    plain = gen_cli.render(group)
     old = os.environ.get("COLUMNS")
     try:
         os.environ["COLUMNS"] = "40"
@@ -107,7 +110,7 @@ def test_cli_generator_lists_every_option_and_is_width_independent():
             os.environ.pop("COLUMNS", None)
         else:
             os.environ["COLUMNS"] = old
-    assert narrow == wide
+    assert narrow == wide == plain
     ctx = group.context_class(group, info_name="uavho")
     for name in group.list_commands(ctx):
         command = group.get_command(ctx, name)
