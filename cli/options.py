@@ -90,13 +90,12 @@ def count(text) -> int:
     if isinstance(text, int):
         return text
     t = str(text).strip()
-    finite = t.lower().lstrip("+-") not in ("inf", "infinity", "nan")
-    if len(t) <= 100 and FLOAT_TEXT.fullmatch(t) and finite:
+    if len(t) <= 100 and FLOAT_TEXT.fullmatch(t):
         try:
             d = Decimal(t)
         except InvalidOperation:  # an exponent beyond what Decimal holds: 1e9999999999999999999
             raise typer.BadParameter(FAR_TOO_LARGE) from None
-        if d == d.to_integral_value():
+        if d.is_finite() and d == d.to_integral_value():
             if d.is_zero() or d.adjusted() <= 4000:  # (the setting's check says its range)
                 return int(d)
             raise typer.BadParameter(FAR_TOO_LARGE)  # (not made: 1e999999999 is 400 MB)

@@ -768,7 +768,6 @@ def check_altitude(h: float, name: str = "altitude_m") -> float:
     return float(settings.ALTITUDE_M.check(name, h))
 
 
-
 #: Layers closer than this are one altitude (refused): a stack of 40 and 40.0000001 m built two
 #: maps and read as '40,40 m' in every table.
 MIN_LAYER_GAP_M = 0.01

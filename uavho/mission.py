@@ -254,14 +254,13 @@ class Vertical:
     endpoint_j: float
 
 
-def _objective(w, n_axes, below, handoff, vertical) -> float:
+def _objective(w, n_axes, below, handoff, vertical, changes) -> float:
     """J of eq. (6) from the path's integer counts, term by term in the exact search's order
     (``optimal_search``: straight moves and self-loops, diagonal moves, disconnected waypoints,
     handoffs, then the layer changes boundary by boundary), so that two paths with the same
     counts have the same J to the last bit, whatever the order of their moves
-    (docs/planners.md#ties) — a sum over the steps would round differently for each order."""
-    changes = np.zeros(len(n_axes), dtype=bool) if vertical is None else \
-        np.diff(np.asarray(vertical.layers, dtype=np.int64)) != 0
+    (docs/planners.md#ties) — a sum over the steps would round differently for each order.
+    ``changes``: the steps that change layer."""
     n_str = int(np.count_nonzero((n_axes == 1) | ((n_axes == 0) & ~changes)))  # (self-loops too)
     n_diag = int(np.count_nonzero(n_axes == 2))
     j = (w.w_en / math.sqrt(2.0) * n_str + w.w_en * n_diag + w.w_sig * int(np.count_nonzero(
@@ -347,6 +346,7 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
     total = float(d.sum())
     w = mission.weights
     en = mission.energy
+    changes = np.zeros(len(n_axes), dtype=bool)  # the steps that change layer
     if vertical is None:
         flown = d
         step_s = d / en.uav.speed_mps
@@ -363,7 +363,7 @@ def evaluate(mission: Mission, trajectory, ranks, optimum: float | None = None, 
         feasible = bool(flight_j <= en.budget_j - vertical.endpoint_j)
     disc = float((flown * (below[:-1] & below[1:])).sum())
     flown_m = float(flown.sum())
-    objective = _objective(w, n_axes, below, handoff, vertical)
+    objective = _objective(w, n_axes, below, handoff, vertical, changes)
     reached = bool(tuple(path[-1]) == tuple(mission.goal))
     gap = None  # only a path within the budget compares with J_opt, the best J within it
     if optimum is not None and reached and feasible:
