@@ -245,7 +245,8 @@ def usage_message(exc: typer.TyperException, argv: list[str] | None = None) -> s
         given = _given(param.opts, argv or [])
         shown = f" {given!r}" if given is not None else ""
         if given is not None and re.fullmatch(r"[+-]?\d{1,3}(,\d{3})+", given.strip()):
-            return (f"{param.opts[0]}{shown} is not {kind}: write it without separators, e.g. "
+            return (f"{param.opts[0]}{shown} is not {kind.split(':')[0]}: write it without "
+                    "separators, e.g. "
                     f"{given.strip().replace(',', '')} (see {where} --help)")
         if given is not None and "," in given:  # a list where one value goes
             lists = ("; to compare several, run uavho sweep (--altitudes, --thresholds, "
